@@ -1,0 +1,43 @@
+# keyworld: two commands do all set-up on a fresh machine.
+#   make run    create/reuse the venv, install, `dvc repro` the default profile
+#   make test   same set-up, then the whole test suite
+# Use an existing environment (e.g. one with a CUDA torch) with: make test VENV=/path/to/env
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.kw-installed
+TORCH_VERSION ?= 2.13.0
+PYTEST_ARGS ?=
+
+.PHONY: install run test params check-params clean-venv
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	@# Keep a torch the environment already has (a GPU user's own build); else the CPU build.
+	@if $(PY) -c "import torch" 2>/dev/null; then \
+		echo "keeping installed torch $$($(PY) -c 'import torch; print(torch.__version__)')"; \
+	else \
+		$(PY) -m pip install --quiet "torch==$(TORCH_VERSION)"; \
+	fi
+	@# Pin the torch in place so that no dependency can pull a second (CUDA) build.
+	@$(PY) -c "import importlib.metadata as m; print('torch==' + m.version('torch'))" > $(VENV)/kw-constraints.txt
+	$(PY) -m pip install --quiet -c $(VENV)/kw-constraints.txt -e ".[test]"
+	@! $(PY) -c "import importlib.util as u, sys; sys.exit(u.find_spec('torchvision') is None)" || \
+		{ echo "torchvision is installed in $(VENV); it breaks beside this torch build: pip uninstall torchvision"; exit 1; }
+	@touch $(STAMP)
+
+run: install
+	$(VENV)/bin/dvc repro
+
+test: install
+	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
+
+# Recompose params.yaml from conf/ (hydra); `dvc exp run -S ...` does this itself.
+params: install
+	$(VENV)/bin/kw params --output params.yaml
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,33 @@
+# The keyworld pipeline. Params come from params.yaml (composed from conf/ by hydra: `make params`).
+# Each stage lists its script, the library modules it runs and only the params sections it reads.
+stages:
+  simulate:
+    cmd: python stages/simulate.py data/raw
+    deps:
+      - stages/simulate.py
+      - src/kw/data/procedural.py
+      - src/kw/config.py
+      - src/kw/io.py
+    params:
+      - simulate
+    outs:
+      - data/raw
+
+  prepare:
+    cmd: python stages/prepare.py data/raw data/prepared metrics/prepare.json
+    deps:
+      - stages/prepare.py
+      - src/kw/data/libero.py
+      - src/kw/data/episodes.py
+      - src/kw/data/prepared.py
+      - src/kw/data/prepare.py
+      - src/kw/config.py
+      - src/kw/io.py
+      - data/raw
+    params:
+      - prepare
+    outs:
+      - data/prepared
+    metrics:
+      - metrics/prepare.json:
+          cache: false

@@ -1,0 +1,31 @@
+profile: tiny
+keyframe_ratio: 0.2
+simulate:
+  backend: procedural
+  seed: 0
+  train_tasks: 12
+  eval_tasks: 3
+  demos_per_task: 25
+  image_size: 128
+  min_steps: 110
+  max_steps: 160
+prepare:
+  frames: 81
+  fps: 16
+  height: 64
+  width: 64
+  camera: agentview_rgb
+  flip: rot180
+  noop_threshold: 0.0001
+  min_steps: 81
+  train_suites:
+  - libero_90
+  eval_suites:
+  - libero_10
+  - libero_goal
+  - libero_object
+  - libero_spatial
+  on_bad_episode: raise
+  compression: 4
+keyframes:
+  selection: rdp

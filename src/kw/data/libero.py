@@ -1,0 +1,188 @@
+"""Reader for LIBERO demonstration files (the schema of the released HDF5 datasets).
+
+Layout of one task file ``<root>/<suite>/<TASK>_demo.hdf5``::
+
+    data.attrs: problem_info (JSON, key language_instruction), env_args (JSON), bddl_file_name
+    data/demo_<i>/                          i = 0, 1, ... ; numbering may have gaps
+        actions        (T, 7)  float    delta end-effector pose (3 pos, 3 rot) + gripper command (-1 open, +1 close)
+        states         (T, S)  float    flattened simulator state (S depends on the scene)
+        robot_states   (T, 9)  float    gripper_states (2) + ee_pos (3) + ee quaternion (4)
+        rewards        (T,)    dones (T,)
+        obs/agentview_rgb, obs/eye_in_hand_rgb   (T, H, W, 3) uint8, stored UPSIDE DOWN (OpenGL row order)
+        obs/ee_pos (T,3)  obs/ee_ori (T,3)  obs/ee_states (T,6)  obs/gripper_states (T,2)  obs/joint_states (T,7)
+
+Steps are indexed from 0 in recording order. Images are returned exactly as stored (upside down); turning them
+upright is the prepare stage's job. Episodes are read one at a time: a suite is never loaded whole.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, Iterator, Optional, Sequence, Tuple
+
+import h5py
+import numpy as np
+
+from kw.errors import InputError
+
+ACTION_DIM = 7
+IMAGE_KEYS = ("agentview_rgb", "eye_in_hand_rgb")
+# Low-dimensional per-step arrays: name -> (location inside the demo group, width).
+STATE_KEYS: Dict[str, Tuple[str, int]] = {
+    "ee_pos": ("obs/ee_pos", 3),
+    "ee_ori": ("obs/ee_ori", 3),
+    "ee_states": ("obs/ee_states", 6),
+    "gripper_states": ("obs/gripper_states", 2),
+    "joint_states": ("obs/joint_states", 7),
+    "robot_states": ("robot_states", 9),
+}
+FILE_SUFFIX = ".hdf5"
+_DEMO_RE = re.compile(r"^demo_(\d+)$")
+
+
+class LiberoFormatError(InputError):
+    """A LIBERO file or episode does not follow the schema; names the file, demo and key."""
+
+    def __init__(self, file: str | Path, demo: Optional[str], key: Optional[str], problem: str):
+        self.file, self.demo, self.key, self.problem = str(file), demo, key, problem
+        where = self.file + (f": {demo}" if demo else "") + (f"/{key}" if key else "")
+        super().__init__(f"{where}: {problem}")
+
+
+@dataclass
+class RawEpisode:
+    """One demonstration as stored. ``frames`` (T, H, W, 3) uint8 upside down; ``states[name]`` (T, D) float64."""
+
+    source: str  # file path
+    demo: str  # demo key, e.g. "demo_7"
+    suite: str
+    task: str
+    instruction: str
+    actions: np.ndarray  # (T, 7) float64
+    frames: np.ndarray  # (T, H, W, 3) uint8, upside down as stored
+    states: Dict[str, np.ndarray]
+
+    @property
+    def num_steps(self) -> int:
+        return int(self.actions.shape[0])
+
+
+def task_name(path: str | Path) -> str:
+    """``KITCHEN_SCENE3_turn_on_the_stove_demo.hdf5`` -> ``KITCHEN_SCENE3_turn_on_the_stove``."""
+    stem = Path(path).stem
+    return stem[: -len("_demo")] if stem.endswith("_demo") else stem
+
+
+def instruction_from_filename(path: str | Path) -> str:
+    """LIBERO's fallback: the task name without its upper-case scene prefix, underscores as spaces."""
+    words = task_name(path).split("_")
+    while words and (words[0].isupper() or words[0].isdigit()) and len(words) > 1:
+        words = words[1:]
+    return " ".join(words).strip()
+
+
+def read_instruction(f: h5py.File, path: Path) -> str:
+    raw = f["data"].attrs.get("problem_info")
+    if raw is None:
+        return instruction_from_filename(path)
+    if isinstance(raw, bytes):
+        raw = raw.decode("utf-8", errors="replace")
+    try:
+        info = json.loads(str(raw))
+    except json.JSONDecodeError as err:
+        raise LiberoFormatError(path, None, "data.attrs[problem_info]", f"not valid JSON ({err})") from None
+    text = info.get("language_instruction") if isinstance(info, dict) else None
+    if not isinstance(text, str) or not text.strip().strip('"').strip():
+        return instruction_from_filename(path)
+    return " ".join(text.strip().strip('"').split())
+
+
+def demo_keys(f: h5py.File, path: Path) -> list:
+    """Demo group names sorted by their number (``demo_2`` before ``demo_10``); gaps are allowed."""
+    if "data" not in f or not isinstance(f["data"], h5py.Group):
+        raise LiberoFormatError(path, None, "data", "missing group")
+    keys = [k for k in f["data"].keys() if _DEMO_RE.match(k)]
+    return sorted(keys, key=lambda k: int(_DEMO_RE.match(k).group(1)))
+
+
+def _read(group: h5py.Group, key: str, path: Path, demo: str, shape_tail: Tuple[int, ...], kind: str) -> np.ndarray:
+    if key not in group:
+        raise LiberoFormatError(path, demo, key, "missing")
+    node = group[key]
+    if not isinstance(node, h5py.Dataset):
+        raise LiberoFormatError(path, demo, key, "expected a dataset, found a group")
+    if node.ndim != 1 + len(shape_tail) or any(t is not None and s != t for s, t in zip(node.shape[1:], shape_tail)):
+        want = "(T, " + ", ".join("*" if t is None else str(t) for t in shape_tail) + ")"
+        raise LiberoFormatError(path, demo, key, f"shape {node.shape}, expected {want}")
+    if kind == "uint8" and node.dtype != np.uint8:
+        raise LiberoFormatError(path, demo, key, f"dtype {node.dtype}, expected uint8")
+    if kind == "float" and not (np.issubdtype(node.dtype, np.floating) or np.issubdtype(node.dtype, np.integer)):
+        raise LiberoFormatError(path, demo, key, f"dtype {node.dtype}, expected a real number type")
+    try:
+        data = node[()]
+    except OSError as err:  # a chunk past the end of a truncated file, a bad checksum, ...
+        raise LiberoFormatError(path, demo, key, f"unreadable data ({err})") from None
+    if kind == "float":
+        data = data.astype(np.float64, copy=False)
+        bad = ~np.isfinite(data)
+        if bad.any():
+            step = int(np.argwhere(bad)[0][0])
+            raise LiberoFormatError(path, demo, key, f"non-finite value {data[bad][0]} at step {step}")
+    return data
+
+
+def read_episode(f: h5py.File, path: Path, suite: str, demo: str, instruction: str,
+                 camera: str = "agentview_rgb") -> RawEpisode:
+    """Read and validate one demo group of an open LIBERO file."""
+    if camera not in IMAGE_KEYS:
+        raise ValueError(f"camera {camera!r}: expected one of {IMAGE_KEYS}")
+    g = f["data"][demo]
+    if not isinstance(g, h5py.Group):
+        raise LiberoFormatError(path, demo, None, "expected a group")
+    actions = _read(g, "actions", path, demo, (ACTION_DIM,), "float")
+    steps = actions.shape[0]
+    if steps == 0:
+        raise LiberoFormatError(path, demo, "actions", "empty episode (0 steps)")
+    frames = _read(g, f"obs/{camera}", path, demo, (None, None, 3), "uint8")
+    states = {name: _read(g, loc, path, demo, (width,), "float") for name, (loc, width) in STATE_KEYS.items()}
+    for key, arr in [(f"obs/{camera}", frames)] + [(STATE_KEYS[n][0], a) for n, a in states.items()]:
+        if arr.shape[0] != steps:
+            raise LiberoFormatError(path, demo, key, f"{arr.shape[0]} steps, but actions has {steps}")
+    return RawEpisode(source=str(path), demo=demo, suite=suite, task=task_name(path), instruction=instruction,
+                      actions=actions, frames=frames, states=states)
+
+
+def open_task_file(path: str | Path) -> h5py.File:
+    """Open a LIBERO task file read-only; a non-HDF5 or truncated file raises :class:`LiberoFormatError`."""
+    path = Path(path)
+    try:
+        return h5py.File(path, "r")
+    except (OSError, ValueError) as err:
+        raise LiberoFormatError(path, None, None, f"not a readable HDF5 file (truncated or corrupt?): {err}") from None
+
+
+def iter_task_episodes(path: str | Path, suite: str, camera: str = "agentview_rgb") -> Iterator[RawEpisode]:
+    """Yield the demos of one task file in demo-number order, one at a time."""
+    path = Path(path)
+    with open_task_file(path) as f:
+        instruction = read_instruction(f, path)
+        for demo in demo_keys(f, path):
+            yield read_episode(f, path, suite, demo, instruction, camera)
+
+
+def suite_files(root: str | Path, suite: str) -> list:
+    """Task files of one suite folder, sorted by name."""
+    folder = Path(root) / suite
+    if not folder.is_dir():
+        raise LiberoFormatError(folder, None, None, f"suite folder {suite!r} not found under {root}")
+    return sorted(p for p in folder.iterdir() if p.suffix == FILE_SUFFIX)
+
+
+def iter_suites(root: str | Path, suites: Sequence[str]) -> Iterator[Tuple[str, Path]]:
+    """(suite, task file) pairs in a deterministic order."""
+    for suite in suites:
+        for path in suite_files(root, suite):
+            yield suite, path

@@ -1,0 +1,106 @@
+"""The prepare stage's logic: LIBERO task files -> fixed-length, upright, resized episodes per split.
+
+Per demo, in order: validate (``kw.data.libero``), drop no-op steps, drop the episode if fewer than
+``min_steps`` steps remain, pick ``frames`` instants spread uniformly over the kept steps, turn those images
+upright and resize them, and sample every robot state at the same instants. The clip's rate is recorded as
+``fps`` (16 Hz in the paper). Suites listed in ``train_suites`` go to ``train.h5``, ``eval_suites`` to ``eval.h5``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Dict, Optional, Sequence
+
+from tqdm import tqdm
+
+from kw.config import PrepareConfig, as_dict
+from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames, upright
+from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, read_instruction, demo_keys, iter_suites,
+                            open_task_file, read_episode)
+from kw.data.prepared import PreparedEpisode, PreparedWriter
+from kw.errors import InputError
+from kw.io import atomic_path, write_json
+
+log = logging.getLogger(__name__)
+SPLITS = ("train", "eval")
+
+
+def prepare_episode(ep: RawEpisode, cfg: PrepareConfig, source: str) -> Optional[PreparedEpisode]:
+    """One raw demo -> a prepared episode, or None when too few steps survive no-op removal."""
+    kept = noop_keep_mask(ep.actions, cfg.noop_threshold).nonzero()[0]
+    if len(kept) < cfg.min_steps:
+        return None
+    steps = kept[resample_indices(len(kept), cfg.frames)]
+    frames = resize_frames(upright(ep.frames[steps], cfg.flip), cfg.height, cfg.width)
+    return PreparedEpisode(frames=frames, states={n: a[steps] for n, a in ep.states.items()}, steps=steps,
+                           instruction=ep.instruction, suite=ep.suite, task=ep.task, source=source, demo=ep.demo,
+                           raw_steps=ep.num_steps, kept_steps=int(len(kept)))
+
+
+def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: PrepareConfig,
+                   counts: Counter, per_suite: Dict[str, Counter]) -> None:
+    files = list(iter_suites(raw_dir, suites))
+    dims = {n: w for n, (_, w) in STATE_KEYS.items()}
+    with PreparedWriter(out_file, cfg.frames, cfg.height, cfg.width, dims, cfg.fps, cfg.compression) as writer, \
+            tqdm(files, desc=f"prepare {out_file.stem}", unit="file", leave=False) as bar:
+        for suite, path in bar:
+            source = path.relative_to(raw_dir).as_posix()
+            try:
+                f = open_task_file(path)
+                with f:
+                    instruction = read_instruction(f, path)
+                    demos = demo_keys(f, path)
+                    for demo in demos:
+                        counts["episodes_in"] += 1
+                        per_suite[suite]["episodes_in"] += 1
+                        try:
+                            raw = read_episode(f, path, suite, demo, instruction, cfg.camera)
+                        except LiberoFormatError as err:
+                            if cfg.on_bad_episode == "raise":
+                                raise
+                            log.warning("skipping bad episode: %s", err)
+                            counts["dropped_bad_episode"] += 1
+                            continue
+                        ep = prepare_episode(raw, cfg, source)
+                        if ep is None:
+                            counts["dropped_too_short"] += 1
+                            continue
+                        writer.append(ep)
+                        counts["episodes_out"] += 1
+                        per_suite[suite]["episodes_out"] += 1
+            except LiberoFormatError as err:
+                if cfg.on_bad_episode == "raise" or err.demo is not None:
+                    raise
+                log.warning("skipping bad file: %s", err)
+                counts["dropped_bad_file"] += 1
+    log.info("%s: %d episodes", out_file.name, writer.count)
+
+
+def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig) -> dict:
+    """Write ``out_dir/{train,eval}.h5`` and ``out_dir/meta.json`` atomically; return the meta dict.
+
+    ``meta.json`` holds only what is a function of the inputs (params, counts), so the artifact is
+    reproducible byte for byte; the throughput is returned under ``timing`` for the caller to report.
+    """
+    raw_dir, out_dir = Path(raw_dir), Path(out_dir)
+    start = time.perf_counter()
+    counts: Counter = Counter(episodes_in=0, episodes_out=0, dropped_too_short=0, dropped_bad_episode=0,
+                              dropped_bad_file=0)
+    per_suite: Dict[str, Counter] = {s: Counter(episodes_in=0, episodes_out=0)
+                                     for s in list(cfg.train_suites) + list(cfg.eval_suites)}
+    splits = {"train": cfg.train_suites, "eval": cfg.eval_suites}
+    with atomic_path(out_dir, is_dir=True) as tmp:
+        for split, suites in splits.items():
+            if suites:
+                _prepare_split(raw_dir, suites, tmp / f"{split}.h5", cfg, counts, per_suite)
+        if counts["episodes_out"] == 0:
+            raise InputError(f"{raw_dir}: no episode survived preparation ({dict(counts)})")
+        meta = {"stage": "prepare", "params": as_dict(cfg), "counts": dict(counts),
+                "suites": {s: dict(c) for s, c in per_suite.items()},
+                "splits": {k: list(v) for k, v in splits.items()}}
+        write_json(tmp / "meta.json", meta)
+    seconds = time.perf_counter() - start
+    return {**meta, "timing": {"seconds": seconds, "episodes_in_per_s": counts["episodes_in"] / max(seconds, 1e-9)}}

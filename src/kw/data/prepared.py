@@ -1,0 +1,130 @@
+"""The prepared dataset: one HDF5 file per split holding fixed-length episodes.
+
+Layout of ``<split>.h5`` (N episodes of F frames, upright images)::
+
+    frames          (N, F, H, W, 3) uint8   chunked one episode per chunk, gzip
+    states/<name>   (N, F, D) float64       robot states sampled at the frames' instants (ee_pos, joint_states, ...)
+    steps           (N, F) int64            index of each frame in the raw demo (before no-op removal)
+    instruction, suite, task, source, demo   (N,) UTF-8 strings; source is relative to the raw data root
+    raw_steps, kept_steps                    (N,) int64: demo length before / after no-op removal
+    attrs: fps, frames, height, width, format_version
+
+Episodes are appended one at a time and read one at a time, so neither side holds a split in memory.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, Iterator, Mapping
+
+import h5py
+import numpy as np
+
+FORMAT_VERSION = 1
+STRING_FIELDS = ("instruction", "suite", "task", "source", "demo")
+INT_FIELDS = ("raw_steps", "kept_steps")
+_STR = h5py.string_dtype("utf-8")
+
+
+@dataclass
+class PreparedEpisode:
+    frames: np.ndarray  # (F, H, W, 3) uint8, upright
+    states: Dict[str, np.ndarray]  # name -> (F, D) float64
+    steps: np.ndarray  # (F,) int64 raw step index of each frame
+    instruction: str
+    suite: str
+    task: str
+    source: str
+    demo: str
+    raw_steps: int
+    kept_steps: int
+
+
+class PreparedWriter:
+    """Append :class:`PreparedEpisode` s to a new split file. Use as a context manager."""
+
+    def __init__(self, path: str | Path, frames: int, height: int, width: int, state_dims: Mapping[str, int],
+                 fps: int, compression: int = 4):
+        self.path = Path(path)
+        # track_times=False everywhere (h5py's default) keeps the bytes a function of the content alone.
+        self._f = h5py.File(self.path, "w", libver="v110")
+        self._f.attrs.update(dict(fps=fps, frames=frames, height=height, width=width,
+                                  format_version=FORMAT_VERSION))
+        gz = dict(compression="gzip", compression_opts=compression) if compression else {}
+        self._frames = self._f.create_dataset("frames", (0, frames, height, width, 3), np.uint8,
+                                              maxshape=(None, frames, height, width, 3),
+                                              chunks=(1, frames, height, width, 3), **gz)
+        self._states = {n: self._f.create_dataset(f"states/{n}", (0, frames, d), np.float64,
+                                                  maxshape=(None, frames, d), chunks=(64, frames, d), **gz)
+                        for n, d in state_dims.items()}
+        self._steps = self._f.create_dataset("steps", (0, frames), np.int64, maxshape=(None, frames),
+                                             chunks=(256, frames))
+        self._scalars = {n: self._f.create_dataset(n, (0,), _STR, maxshape=(None,), chunks=(1024,))
+                         for n in STRING_FIELDS}
+        self._scalars.update({n: self._f.create_dataset(n, (0,), np.int64, maxshape=(None,), chunks=(1024,))
+                              for n in INT_FIELDS})
+        self.count = 0
+
+    def append(self, ep: PreparedEpisode) -> None:
+        i = self.count
+        for ds in [self._frames, self._steps, *self._states.values(), *self._scalars.values()]:
+            ds.resize(i + 1, axis=0)
+        self._frames[i] = ep.frames
+        self._steps[i] = ep.steps
+        for n, ds in self._states.items():
+            ds[i] = ep.states[n]
+        for n in STRING_FIELDS + INT_FIELDS:
+            self._scalars[n][i] = getattr(ep, n)
+        self.count += 1
+
+    def close(self) -> None:
+        self._f.close()
+
+    def __enter__(self) -> "PreparedWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class PreparedDataset:
+    """Read-only view of a split file; episodes load lazily, one at a time."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self._f = h5py.File(self.path, "r")
+        self.fps = int(self._f.attrs["fps"])
+        self.num_frames = int(self._f.attrs["frames"])
+        self.state_names = sorted(self._f["states"].keys())
+
+    def __len__(self) -> int:
+        return int(self._f["frames"].shape[0])
+
+    def states(self, name: str) -> np.ndarray:
+        """All episodes' ``(N, F, D)`` array of one state (small: no images)."""
+        return self._f["states"][name][()]
+
+    def column(self, name: str) -> list:
+        """A per-episode scalar field for all episodes (strings decoded)."""
+        data = self._f[name][()]
+        return [x.decode("utf-8") for x in data] if name in STRING_FIELDS else data.tolist()
+
+    def __getitem__(self, i: int) -> PreparedEpisode:
+        f = self._f
+        return PreparedEpisode(
+            frames=f["frames"][i], states={n: f["states"][n][i] for n in self.state_names}, steps=f["steps"][i],
+            **{n: f[n][i].decode("utf-8") for n in STRING_FIELDS}, **{n: int(f[n][i]) for n in INT_FIELDS})
+
+    def __iter__(self) -> Iterator[PreparedEpisode]:
+        for i in range(len(self)):
+            yield self[i]
+
+    def close(self) -> None:
+        self._f.close()
+
+    def __enter__(self) -> "PreparedDataset":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,26 @@
+"""DVC stage ``prepare``: LIBERO demos -> 81-frame, 16 Hz, upright, resized episodes per split.
+
+dvc.yaml cmd: ``python stages/prepare.py <raw_dir> <out_dir> <metrics_json>``  (params section ``prepare``)
+Writes ``<out_dir>/{train,eval}.h5`` and ``<out_dir>/meta.json`` (counts in/out and drop reasons);
+``<metrics_json>`` gets the counts and the measured throughput.
+"""
+
+import logging
+
+from kw.config import PrepareConfig, load_section
+from kw.data.prepare import prepare_dataset
+from kw.io import write_json
+from kw.stage import run_stage
+
+
+def main(argv: list) -> None:
+    raw_dir, out_dir, metrics_path = argv
+    cfg = load_section(PrepareConfig, "prepare")
+    meta = prepare_dataset(raw_dir, out_dir, cfg)
+    write_json(metrics_path, {**meta["counts"], **{k: round(v, 3) for k, v in meta["timing"].items()}})
+    logging.info("kept %d of %d episodes (%.1f episodes/s)", meta["counts"]["episodes_out"],
+                 meta["counts"]["episodes_in"], meta["timing"]["episodes_in_per_s"])
+
+
+if __name__ == "__main__":
+    run_stage("prepare", main)
