@@ -21,7 +21,7 @@ import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, Iterator, Optional, Sequence, Tuple
+from typing import Callable, Dict, Iterator, Optional, Sequence, Tuple
 
 import h5py
 import numpy as np
@@ -48,7 +48,7 @@ class LiberoFormatError(InputError):
 
     def __init__(self, file: str | Path, demo: Optional[str], key: Optional[str], problem: str):
         self.file, self.demo, self.key, self.problem = str(file), demo, key, problem
-        where = self.file + (f": {demo}" if demo else "") + (f"/{key}" if key else "")
+        where = self.file + (f": {demo}" if demo else "") + ((f"/{key}" if demo else f": {key}") if key else "")
         super().__init__(f"{where}: {problem}")
 
 
@@ -62,8 +62,9 @@ class RawEpisode:
     task: str
     instruction: str
     actions: np.ndarray  # (T, 7) float64
-    frames: np.ndarray  # (T, H, W, 3) uint8, upside down as stored
-    states: Dict[str, np.ndarray]
+    frames: np.ndarray  # (len(frame_steps), H, W, 3) uint8, upside down as stored
+    states: Dict[str, np.ndarray]  # name -> (T, D) float64
+    frame_steps: np.ndarray  # (len(frames),) int64: the steps whose frames were read (all, unless selected)
 
     @property
     def num_steps(self) -> int:
@@ -84,8 +85,15 @@ def instruction_from_filename(path: str | Path) -> str:
     return " ".join(words).strip()
 
 
+def _data_group(f: h5py.File, path: Path) -> h5py.Group:
+    if "data" not in f or not isinstance(f["data"], h5py.Group):
+        raise LiberoFormatError(path, None, "data", "missing group")
+    return f["data"]
+
+
 def read_instruction(f: h5py.File, path: Path) -> str:
-    raw = f["data"].attrs.get("problem_info")
+    """``problem_info.language_instruction`` (surrounding quotes and extra spaces removed), else the file name."""
+    raw = _data_group(f, path).attrs.get("problem_info")
     if raw is None:
         return instruction_from_filename(path)
     if isinstance(raw, bytes):
@@ -102,13 +110,12 @@ def read_instruction(f: h5py.File, path: Path) -> str:
 
 def demo_keys(f: h5py.File, path: Path) -> list:
     """Demo group names sorted by their number (``demo_2`` before ``demo_10``); gaps are allowed."""
-    if "data" not in f or not isinstance(f["data"], h5py.Group):
-        raise LiberoFormatError(path, None, "data", "missing group")
-    keys = [k for k in f["data"].keys() if _DEMO_RE.match(k)]
+    keys = [k for k in _data_group(f, path).keys() if _DEMO_RE.match(k)]
     return sorted(keys, key=lambda k: int(_DEMO_RE.match(k).group(1)))
 
 
-def _read(group: h5py.Group, key: str, path: Path, demo: str, shape_tail: Tuple[int, ...], kind: str) -> np.ndarray:
+def _read(group: h5py.Group, key: str, path: Path, demo: str, shape_tail: Tuple[int, ...], kind: str,
+          rows: Optional[np.ndarray] = None) -> np.ndarray:
     if key not in group:
         raise LiberoFormatError(path, demo, key, "missing")
     node = group[key]
@@ -122,7 +129,12 @@ def _read(group: h5py.Group, key: str, path: Path, demo: str, shape_tail: Tuple[
     if kind == "float" and not (np.issubdtype(node.dtype, np.floating) or np.issubdtype(node.dtype, np.integer)):
         raise LiberoFormatError(path, demo, key, f"dtype {node.dtype}, expected a real number type")
     try:
-        data = node[()]
+        if rows is None:
+            data = node[()]
+        else:  # one read per row: h5py's fancy indexing is ~70x slower for a list of rows
+            data = np.empty((len(rows), *node.shape[1:]), dtype=node.dtype)
+            for j, i in enumerate(rows):
+                data[j] = node[int(i)]
     except OSError as err:  # a chunk past the end of a truncated file, a bad checksum, ...
         raise LiberoFormatError(path, demo, key, f"unreadable data ({err})") from None
     if kind == "float":
@@ -135,8 +147,13 @@ def _read(group: h5py.Group, key: str, path: Path, demo: str, shape_tail: Tuple[
 
 
 def read_episode(f: h5py.File, path: Path, suite: str, demo: str, instruction: str,
-                 camera: str = "agentview_rgb") -> RawEpisode:
-    """Read and validate one demo group of an open LIBERO file."""
+                 camera: str = "agentview_rgb",
+                 select_frames: Optional[Callable[[np.ndarray], np.ndarray]] = None) -> RawEpisode:
+    """Read and validate one demo group of an open LIBERO file.
+
+    ``select_frames(actions)`` may return the sorted steps whose images are needed (images dominate the I/O),
+    so only those are read; by default all are.
+    """
     if camera not in IMAGE_KEYS:
         raise ValueError(f"camera {camera!r}: expected one of {IMAGE_KEYS}")
     g = f["data"][demo]
@@ -146,13 +163,17 @@ def read_episode(f: h5py.File, path: Path, suite: str, demo: str, instruction: s
     steps = actions.shape[0]
     if steps == 0:
         raise LiberoFormatError(path, demo, "actions", "empty episode (0 steps)")
-    frames = _read(g, f"obs/{camera}", path, demo, (None, None, 3), "uint8")
     states = {name: _read(g, loc, path, demo, (width,), "float") for name, (loc, width) in STATE_KEYS.items()}
-    for key, arr in [(f"obs/{camera}", frames)] + [(STATE_KEYS[n][0], a) for n, a in states.items()]:
+    for name, arr in states.items():
         if arr.shape[0] != steps:
-            raise LiberoFormatError(path, demo, key, f"{arr.shape[0]} steps, but actions has {steps}")
+            raise LiberoFormatError(path, demo, STATE_KEYS[name][0], f"{arr.shape[0]} steps, but actions has {steps}")
+    image_key = f"obs/{camera}"
+    if image_key in g and isinstance(g[image_key], h5py.Dataset) and g[image_key].shape[:1] != (steps,):
+        raise LiberoFormatError(path, demo, image_key, f"{g[image_key].shape[0]} steps, but actions has {steps}")
+    rows = np.arange(steps) if select_frames is None else np.asarray(select_frames(actions), dtype=np.int64)
+    frames = _read(g, image_key, path, demo, (None, None, 3), "uint8", None if select_frames is None else rows)
     return RawEpisode(source=str(path), demo=demo, suite=suite, task=task_name(path), instruction=instruction,
-                      actions=actions, frames=frames, states=states)
+                      actions=actions, frames=frames, states=states, frame_steps=rows)
 
 
 def open_task_file(path: str | Path) -> h5py.File:

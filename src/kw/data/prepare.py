@@ -14,6 +14,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Dict, Optional, Sequence
 
+import numpy as np
 from tqdm import tqdm
 
 from kw.config import PrepareConfig, as_dict
@@ -28,16 +29,30 @@ log = logging.getLogger(__name__)
 SPLITS = ("train", "eval")
 
 
-def prepare_episode(ep: RawEpisode, cfg: PrepareConfig, source: str) -> Optional[PreparedEpisode]:
-    """One raw demo -> a prepared episode, or None when too few steps survive no-op removal."""
-    kept = noop_keep_mask(ep.actions, cfg.noop_threshold).nonzero()[0]
+def frame_steps(actions: np.ndarray, cfg: PrepareConfig) -> np.ndarray:
+    """The raw steps that become the ``cfg.frames`` frames: uniformly spread over the steps kept after
+    no-op removal. Empty when fewer than ``cfg.min_steps`` steps are kept (the episode is dropped).
+
+    Args:
+        actions: ``(T, 7)``. Returns: ``(cfg.frames,)`` or ``(0,)`` int64, increasing.
+    """
+    kept = noop_keep_mask(actions, cfg.noop_threshold).nonzero()[0]
     if len(kept) < cfg.min_steps:
+        return np.zeros(0, dtype=np.int64)
+    return kept[resample_indices(len(kept), cfg.frames)]
+
+
+def prepare_episode(ep: RawEpisode, cfg: PrepareConfig, source: str) -> Optional[PreparedEpisode]:
+    """One raw demo (read with ``select_frames=frame_steps``) -> a prepared episode, or None when too short."""
+    steps = frame_steps(ep.actions, cfg)
+    if len(steps) == 0:
         return None
-    steps = kept[resample_indices(len(kept), cfg.frames)]
-    frames = resize_frames(upright(ep.frames[steps], cfg.flip), cfg.height, cfg.width)
+    frames = ep.frames[np.searchsorted(ep.frame_steps, steps)]
+    frames = resize_frames(upright(frames, cfg.flip), cfg.height, cfg.width)
     return PreparedEpisode(frames=frames, states={n: a[steps] for n, a in ep.states.items()}, steps=steps,
                            instruction=ep.instruction, suite=ep.suite, task=ep.task, source=source, demo=ep.demo,
-                           raw_steps=ep.num_steps, kept_steps=int(len(kept)))
+                           raw_steps=ep.num_steps,
+                           kept_steps=int(noop_keep_mask(ep.actions, cfg.noop_threshold).sum()))
 
 
 def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: PrepareConfig,
@@ -57,7 +72,8 @@ def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: Pr
                         counts["episodes_in"] += 1
                         per_suite[suite]["episodes_in"] += 1
                         try:
-                            raw = read_episode(f, path, suite, demo, instruction, cfg.camera)
+                            raw = read_episode(f, path, suite, demo, instruction, cfg.camera,
+                                               select_frames=lambda a: frame_steps(a, cfg))
                         except LiberoFormatError as err:
                             if cfg.on_bad_episode == "raise":
                                 raise

@@ -226,7 +226,9 @@ def write_task_file(path: str | Path, task: Task, task_index: int, cfg: Simulate
             g = data.create_group(f"demo_{n}")
             g.attrs["num_samples"] = len(arrays["actions"])
             for key, value in arrays.items():
-                g.create_dataset(key, data=value, **({"compression": "gzip"} if value.dtype == np.uint8 else {}))
+                # Images: one chunk per frame, so a reader can fetch only the frames it keeps.
+                img = dict(compression="gzip", compression_opts=1, chunks=(1, *value.shape[1:]))
+                g.create_dataset(key, data=value, **(img if value.ndim == 4 else {}))
     return len(numbers)
 
 

@@ -1,0 +1,113 @@
+import hashlib
+
+import numpy as np
+import pytest
+
+from conftest import marked_demo
+from kw.config import PrepareConfig
+from kw.data.libero import LiberoFormatError
+from kw.data.prepare import frame_steps, prepare_dataset
+from kw.data.prepared import PreparedDataset
+from kw.errors import InputError
+from kw.io import read_json
+
+SMALL = dict(height=32, width=32, train_suites=["libero_90"], eval_suites=["libero_10"])
+
+
+def _two_suites(make_libero, train_demos, eval_demos=None):
+    make_libero("libero_90", "KITCHEN_SCENE1_lift_the_cube", train_demos)
+    make_libero("libero_10", "LIVING_ROOM_SCENE1_stack_the_cubes", eval_demos or {"demo_0": marked_demo(90)},
+                instruction="stack the cubes")
+
+
+def test_prepare_flip_resample_and_alignment(tmp_path, make_libero):
+    _two_suites(make_libero, {"demo_0": marked_demo(200, idle=7), "demo_3": marked_demo(120)})
+    meta = prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL))
+    assert meta["counts"] == {"episodes_in": 3, "episodes_out": 3, "dropped_too_short": 0,
+                              "dropped_bad_episode": 0, "dropped_bad_file": 0}
+    with PreparedDataset(tmp_path / "out" / "train.h5") as ds:
+        assert len(ds) == 2 and ds.fps == 16 and ds.num_frames == 81
+        ep = ds[0]
+        assert ep.frames.shape == (81, 32, 32, 3) and ep.frames.dtype == np.uint8
+        assert (ep.demo, ep.suite, ep.raw_steps, ep.kept_steps) == ("demo_0", "libero_90", 200, 193)
+        assert ep.source == "libero_90/KITCHEN_SCENE1_lift_the_cube_demo.hdf5"
+        assert ep.instruction == "lift the red cube"
+        # 193 kept steps (7..199) spread over 81 frames: first and last kept, no idle step, no repeat.
+        assert ep.steps[0] == 7 and ep.steps[-1] == 199 and np.all(np.diff(ep.steps) > 0)
+        # Upright: the mark is in the top-left; its value is the raw step the frame came from.
+        assert (ep.frames[:, 0, 0, 0] == ep.steps % 250 + 1).all()
+        assert (ep.frames[:, -1, -1] == 0).all()
+        # States sampled at the same instants as the frames (column 0 holds the step index).
+        for name, arr in ep.states.items():
+            np.testing.assert_array_equal(arr[:, 0], ep.steps, err_msg=name)
+    with PreparedDataset(tmp_path / "out" / "eval.h5") as ds:
+        assert ds.column("suite") == ["libero_10"] and ds.column("instruction") == ["stack the cubes"]
+    assert read_json(tmp_path / "out" / "meta.json")["counts"]["episodes_out"] == 3
+
+
+def test_frame_steps_drops_short_episodes():
+    a = marked_demo(100, idle=30)["actions"]
+    assert len(frame_steps(a, PrepareConfig())) == 0  # 70 kept < 81
+    assert len(frame_steps(a, PrepareConfig(min_steps=81, frames=60))) == 0
+    assert frame_steps(a, PrepareConfig(frames=41, min_steps=41)).tolist()[:3] == [30, 32, 33]
+
+
+def test_short_episodes_are_counted(tmp_path, make_libero):
+    _two_suites(make_libero, {"demo_0": marked_demo(100, idle=30), "demo_1": marked_demo(100)})
+    meta = prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL))
+    assert meta["counts"]["dropped_too_short"] == 1 and meta["counts"]["episodes_out"] == 2
+    assert meta["suites"]["libero_90"] == {"episodes_in": 2, "episodes_out": 1}
+
+
+def _nan_demo():
+    d = marked_demo(100)
+    d["obs/joint_states"][50, 3] = np.nan
+    return d
+
+
+def test_bad_episode_raises_or_is_counted(tmp_path, make_libero):
+    _two_suites(make_libero, {"demo_0": marked_demo(100), "demo_1": _nan_demo()})
+    with pytest.raises(LiberoFormatError, match="demo_1/obs/joint_states: non-finite value nan at step 50"):
+        prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL))
+    assert not (tmp_path / "out").exists() and not list(tmp_path.glob("out.tmp-*"))
+    meta = prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL, on_bad_episode="skip"))
+    assert meta["counts"]["dropped_bad_episode"] == 1 and meta["counts"]["episodes_out"] == 2
+
+
+def test_bad_file_skipped_when_asked(tmp_path, make_libero):
+    _two_suites(make_libero, {"demo_0": marked_demo(100)})
+    (tmp_path / "raw" / "libero_90" / "BROKEN_demo.hdf5").write_bytes(b"\x89HDF\r\n garbage")
+    with pytest.raises(LiberoFormatError, match="BROKEN_demo.hdf5: not a readable HDF5 file"):
+        prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL))
+    meta = prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL, on_bad_episode="skip"))
+    assert meta["counts"]["dropped_bad_file"] == 1 and meta["counts"]["episodes_out"] == 2
+
+
+def test_failure_keeps_the_previous_artifact(tmp_path, make_libero):
+    _two_suites(make_libero, {"demo_0": marked_demo(100)})
+    prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL))
+    before = (tmp_path / "out" / "train.h5").read_bytes()
+    make_libero("libero_90", "ZZZ_broken", {"demo_0": _nan_demo()})
+    with pytest.raises(LiberoFormatError):
+        prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL))
+    assert (tmp_path / "out" / "train.h5").read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "raw"]
+
+
+def test_nothing_survives_is_an_error(tmp_path, make_libero):
+    _two_suites(make_libero, {"demo_0": marked_demo(60)}, {"demo_0": marked_demo(60)})
+    with pytest.raises(InputError, match="no episode survived"):
+        prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL))
+
+
+def _digest(folder):
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+def test_prepare_is_byte_deterministic(procedural_root, tmp_path):
+    cfg = PrepareConfig(height=32, width=32)
+    prepare_dataset(procedural_root, tmp_path / "a", cfg)
+    prepare_dataset(procedural_root, tmp_path / "b", cfg)
+    assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
+    with PreparedDataset(tmp_path / "a" / "eval.h5") as ds:
+        assert sorted(set(ds.column("suite"))) == ["libero_10", "libero_goal", "libero_object", "libero_spatial"]

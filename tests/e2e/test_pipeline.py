@@ -1,0 +1,94 @@
+"""End to end: the real `dvc repro` / `dvc exp run` on the smoke profile, in a temporary copy of the repo."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from conftest import REPO
+
+pytestmark = pytest.mark.e2e
+GIT_ENV = {"GIT_AUTHOR_NAME": "kw-test", "GIT_AUTHOR_EMAIL": "kw@test", "GIT_COMMITTER_NAME": "kw-test",
+           "GIT_COMMITTER_EMAIL": "kw@test"}
+
+
+def _run(args, cwd, check=True):
+    env = {**os.environ, **GIT_ENV, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    proc = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"{args} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+def _ran(proc) -> set:
+    return {line.split("'")[1] for line in (proc.stdout + proc.stderr).splitlines()
+            if line.startswith("Running stage '")}
+
+
+@pytest.fixture(scope="module")
+def smoke_repo(tmp_path_factory) -> Path:
+    """A git + DVC copy of the working tree whose default profile is smoke, after one `dvc repro`."""
+    repo = tmp_path_factory.mktemp("repo")
+    listed = _run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], REPO).stdout.split()
+    for rel in listed:
+        src = REPO / rel
+        if src.is_file():
+            (repo / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, repo / rel)
+    config = repo / "conf" / "config.yaml"
+    config.write_text(config.read_text().replace("- profile: tiny", "- profile: smoke"))
+    _run([sys.executable, "-m", "kw.cli", "params", "--config-dir", str(repo / "conf"), "--output", "params.yaml"],
+         repo)
+    _run(["git", "init", "-q"], repo)
+    _run(["git", "add", "-A"], repo)
+    _run(["git", "commit", "-qm", "smoke copy"], repo)
+    first = _run(["dvc", "repro"], repo)
+    assert _ran(first) == {"simulate", "prepare"}, first.stdout
+    return repo
+
+
+def test_repro_builds_the_data(smoke_repo):
+    params = yaml.safe_load((smoke_repo / "params.yaml").read_text())
+    assert params["profile"] == "smoke"
+    assert (smoke_repo / "dvc.lock").is_file()
+    meta = yaml.safe_load((smoke_repo / "data" / "prepared" / "meta.json").read_text())
+    assert meta["counts"]["episodes_out"] == meta["counts"]["episodes_in"] > 0
+    assert sorted(p.name for p in (smoke_repo / "data" / "prepared").iterdir()) == ["eval.h5", "meta.json",
+                                                                                      "train.h5"]
+    inspect = _run(["kw", "inspect", "data/prepared/train.h5"], smoke_repo).stdout
+    assert "81 frames at 16 Hz" in inspect and "(9, 81, 32, 32, 3)" in inspect
+
+
+def test_second_repro_runs_nothing(smoke_repo):
+    again = _run(["dvc", "repro"], smoke_repo)
+    assert _ran(again) == set()
+    assert _run(["dvc", "status"], smoke_repo).stdout.strip().endswith("up to date.")
+
+
+def test_exp_run_reruns_only_what_a_param_invalidates(smoke_repo):
+    _run(["git", "add", "-A"], smoke_repo)
+    _run(["git", "commit", "-qm", "lock"], smoke_repo)
+    ratio = _run(["dvc", "exp", "run", "-S", "keyframe_ratio=0.1"], smoke_repo)
+    assert _ran(ratio) == set()  # no stage reads keyframe_ratio yet; above all, not simulate or prepare
+    assert yaml.safe_load((smoke_repo / "params.yaml").read_text())["keyframe_ratio"] == 0.1
+    resize = _run(["dvc", "exp", "run", "-S", "prepare.height=16"], smoke_repo)
+    assert _ran(resize) == {"prepare"}
+
+
+def test_bad_param_fails_in_one_line(smoke_repo, tmp_path):
+    work = tmp_path / "w"
+    shutil.copytree(smoke_repo / "stages", work / "stages")
+    params = yaml.safe_load((smoke_repo / "params.yaml").read_text())
+    params["prepare"]["height"] = 30
+    (work / "params.yaml").write_text(yaml.safe_dump(params))
+    proc = _run([sys.executable, "stages/prepare.py", str(smoke_repo / "data" / "raw"), "out", "m.json"], work,
+                check=False)
+    assert proc.returncode == 2
+    assert "prepare.height=30" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (work / "out").exists()
