@@ -31,3 +31,24 @@ stages:
     metrics:
       - metrics/prepare.json:
           cache: false
+
+  keyframes:
+    cmd: python stages/keyframes.py data/prepared data/keyframes reports/keyframes metrics/keyframes.json
+    deps:
+      - stages/keyframes.py
+      - src/kw/keyframes.py
+      - src/kw/keyframe_dataset.py
+      - src/kw/keyframe_report.py
+      - src/kw/data/prepared.py
+      - src/kw/config.py
+      - src/kw/io.py
+      - data/prepared
+    params:
+      - keyframe_ratio
+      - keyframes
+    outs:
+      - data/keyframes
+      - reports/keyframes
+    metrics:
+      - metrics/keyframes.json:
+          cache: false

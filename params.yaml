@@ -29,3 +29,9 @@ prepare:
   compression: 4
 keyframes:
   selection: rdp
+  state_keys:
+  - ee_pos
+  - gripper_states
+  normalise_states: true
+  frame_multiple: 8
+  plot_episodes: 3

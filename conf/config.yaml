@@ -33,4 +33,8 @@ prepare:
   compression: 4
 
 keyframes:
-  selection: rdp
+  selection: rdp  # rdp (the paper) | uniform (the ablation)
+  state_keys: [ee_pos, gripper_states]
+  normalise_states: true
+  frame_multiple: 8
+  plot_episodes: 3

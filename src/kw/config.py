@@ -144,9 +144,19 @@ class KeyframesConfig:
     """Key-frame selection (section ``keyframes``; the budget is the top-level ``keyframe_ratio``)."""
 
     selection: str = "rdp"  # rdp: turning points of the state trajectory (the paper); uniform: the ablation
+    # State vector for RDP: end-effector position and gripper opening put key frames at reversals of the
+    # hand's motion and at grasps/releases (what a person marks); add ee_ori / joint_states to weigh them too.
+    state_keys: List[str] = field(default_factory=lambda: ["ee_pos", "gripper_states"])
+    normalise_states: bool = True  # z-score each dimension with training-split statistics (units weigh alike)
+    frame_multiple: int = 8  # K - 1 must be a multiple of this (CogVideoX1.5's VAE: 8); 1 = any K
+    plot_episodes: int = 3  # episodes per split drawn in reports/keyframes
 
     def __post_init__(self) -> None:
         _check(self.selection in SELECTIONS, "keyframes.selection", self.selection, f"expected one of {SELECTIONS}")
+        _check(len(self.state_keys) > 0 and len(set(self.state_keys)) == len(self.state_keys),
+               "keyframes.state_keys", self.state_keys, "must be a non-empty list without repeats")
+        _check(self.frame_multiple >= 1, "keyframes.frame_multiple", self.frame_multiple, "must be >= 1")
+        _check(self.plot_episodes >= 0, "keyframes.plot_episodes", self.plot_episodes, "must be >= 0")
 
 
 def check_keyframe_ratio(ratio: float) -> float:

@@ -49,7 +49,7 @@ def smoke_repo(tmp_path_factory) -> Path:
     _run(["git", "add", "-A"], repo)
     _run(["git", "commit", "-qm", "smoke copy"], repo)
     first = _run(["dvc", "repro"], repo)
-    assert _ran(first) == {"simulate", "prepare"}, first.stdout
+    assert _ran(first) == {"simulate", "prepare", "keyframes"}, first.stdout
     return repo
 
 
@@ -61,6 +61,8 @@ def test_repro_builds_the_data(smoke_repo):
     assert meta["counts"]["episodes_out"] == meta["counts"]["episodes_in"] > 0
     assert sorted(p.name for p in (smoke_repo / "data" / "prepared").iterdir()) == ["eval.h5", "meta.json",
                                                                                       "train.h5"]
+    figures = sorted(p.name for p in (smoke_repo / "reports" / "keyframes").iterdir())
+    assert "train_0_frames.png" in figures and "eval_0_trajectory.png" in figures
     inspect = _run(["kw", "inspect", "data/prepared/train.h5"], smoke_repo).stdout
     assert "81 frames at 16 Hz" in inspect and "(9, 81, 32, 32, 3)" in inspect
 
@@ -75,10 +77,14 @@ def test_exp_run_reruns_only_what_a_param_invalidates(smoke_repo):
     _run(["git", "add", "-A"], smoke_repo)
     _run(["git", "commit", "-qm", "lock"], smoke_repo)
     ratio = _run(["dvc", "exp", "run", "-S", "keyframe_ratio=0.1"], smoke_repo)
-    assert _ran(ratio) == set()  # no stage reads keyframe_ratio yet; above all, not simulate or prepare
+    assert _ran(ratio) == {"keyframes"}  # not simulate or prepare
     assert yaml.safe_load((smoke_repo / "params.yaml").read_text())["keyframe_ratio"] == 0.1
+    meta = yaml.safe_load((smoke_repo / "data" / "keyframes" / "meta.json").read_text())
+    assert meta["k"] == 9 and meta["splits"]["train"]["mean_gap"] == 10.0
+    uniform = _run(["dvc", "exp", "run", "-S", "keyframes.selection=uniform"], smoke_repo)
+    assert _ran(uniform) == {"keyframes"}
     resize = _run(["dvc", "exp", "run", "-S", "prepare.height=16"], smoke_repo)
-    assert _ran(resize) == {"prepare"}
+    assert _ran(resize) == {"prepare", "keyframes"}
 
 
 def test_bad_param_fails_in_one_line(smoke_repo, tmp_path):

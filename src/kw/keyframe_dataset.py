@@ -1,0 +1,111 @@
+"""The keyframes stage's logic: per-episode key frames of a prepared dataset, at an exact budget.
+
+Reads the robot states of ``<prepared>/{train,eval}.h5`` (states only: ``(E, F, D)``, no images), builds the
+state vector (``state_keys`` concatenated, each dimension z-scored with statistics of the *training* split so
+units weigh comparably), and selects K frames per episode by RDP (``kw.keyframes``) or uniformly.
+
+Output ``<out>/<split>.h5``::
+
+    indices (E, K) int64   key frames, sorted, include 0 and F - 1
+    gaps    (E, K-1) int64 differences of consecutive indices (what the gap estimator learns)
+    eps     (E,) float64   RDP threshold found per episode (NaN for uniform)
+    exact   (E,) bool      RDP at eps keeps exactly these frames (False where the tie-break cut a tie)
+    attrs: k, selection, keyframe_ratio
+
+and ``<out>/meta.json`` (params, normalisation statistics, per-split summaries).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Dict, Tuple
+
+import h5py
+import numpy as np
+
+from kw.config import KeyframesConfig, as_dict
+from kw.data.prepared import PreparedDataset
+from kw.errors import InputError
+from kw.io import atomic_path, write_json
+from kw.keyframes import Selection, keyframe_count, select_rdp, select_uniform
+
+log = logging.getLogger(__name__)
+SPLITS = ("train", "eval")
+
+
+def state_vectors(ds: PreparedDataset, keys) -> np.ndarray:
+    """``(E, F, D)`` float64: the named state arrays of every episode, concatenated along the last axis."""
+    missing = [k for k in keys if k not in ds.state_names]
+    if missing:
+        raise InputError(f"{ds.path}: keyframes.state_keys {missing} not in the prepared states {ds.state_names}")
+    return np.concatenate([ds.states(k) for k in keys], axis=2)
+
+
+def normalisation(train_states: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    """Per-dimension mean and standard deviation ``(D,)`` over all frames; constant dimensions get std 1."""
+    flat = train_states.reshape(-1, train_states.shape[-1])
+    std = flat.std(axis=0)
+    return flat.mean(axis=0), np.where(std > 1e-12, std, 1.0)
+
+
+def select(states: np.ndarray, k: int, selection: str) -> Selection:
+    """Exactly ``k`` key frames for each of ``states (E, F, D)``."""
+    if selection == "uniform":
+        return select_uniform(states.shape[0], states.shape[1], k)
+    return select_rdp(states, k)
+
+
+def summary(sel: Selection) -> dict:
+    gaps = sel.gaps
+    finite = sel.eps[np.isfinite(sel.eps)]
+    return {"episodes": int(len(sel.indices)), "mean_gap": float(gaps.mean()), "max_gap": int(gaps.max()),
+            "min_gap": int(gaps.min()), "exact_fraction": float(sel.exact.mean()),
+            "eps_median": float(np.median(finite)) if len(finite) else None}
+
+
+def _write_split(path: Path, sel: Selection, k: int, selection: str, ratio: float) -> None:
+    with h5py.File(path, "w") as f:
+        f.attrs.update(dict(k=k, selection=selection, keyframe_ratio=ratio))
+        f.create_dataset("indices", data=sel.indices.astype(np.int64))
+        f.create_dataset("gaps", data=sel.gaps.astype(np.int64))
+        f.create_dataset("eps", data=sel.eps.astype(np.float64))
+        f.create_dataset("exact", data=sel.exact)
+
+
+def build_keyframes(prepared_dir: str | Path, out_dir: str | Path, cfg: KeyframesConfig, ratio: float
+                    ) -> Dict[str, dict]:
+    """Select key frames for every split of ``prepared_dir``; write ``out_dir`` atomically; return meta."""
+    prepared_dir = Path(prepared_dir)
+    states: Dict[str, np.ndarray] = {}
+    num_frames = None
+    for split in SPLITS:
+        path = prepared_dir / f"{split}.h5"
+        if path.exists():
+            with PreparedDataset(path) as ds:
+                states[split] = state_vectors(ds, cfg.state_keys)
+                num_frames = ds.num_frames
+    if "train" not in states:
+        raise InputError(f"{prepared_dir}: no train.h5 (run the prepare stage first)")
+    try:
+        k = keyframe_count(ratio, num_frames, cfg.frame_multiple)
+    except ValueError as err:
+        raise InputError(str(err)) from None
+    mean, std = normalisation(states["train"]) if cfg.normalise_states else (0.0, 1.0)
+    meta = {"stage": "keyframes", "params": {**as_dict(cfg), "keyframe_ratio": ratio}, "k": k,
+            "num_frames": num_frames, "normalisation": {"mean": np.atleast_1d(mean).tolist(),
+                                                        "std": np.atleast_1d(std).tolist()}, "splits": {}}
+    with atomic_path(out_dir, is_dir=True) as tmp:
+        for split, x in states.items():
+            sel = select((x - mean) / std, k, cfg.selection)
+            _write_split(tmp / f"{split}.h5", sel, k, cfg.selection, ratio)
+            meta["splits"][split] = summary(sel)
+            log.info("%s: %d episodes, K=%d, mean gap %.2f", split, len(x), k, meta["splits"][split]["mean_gap"])
+        write_json(tmp / "meta.json", meta)
+    return meta
+
+
+def read_keyframes(path: str | Path) -> Selection:
+    """Read one ``<split>.h5`` written by :func:`build_keyframes`."""
+    with h5py.File(path, "r") as f:
+        return Selection(indices=f["indices"][()], eps=f["eps"][()], exact=f["exact"][()])
