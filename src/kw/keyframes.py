@@ -121,8 +121,8 @@ def rdp_mask(points: np.ndarray, eps: float, normalise: bool = True, metric: str
 @dataclass
 class Selection:
     """Exactly-K key frames of a batch: ``indices (E, K) int64`` sorted; ``eps (E,)`` the largest threshold at
-    which RDP keeps at least K frames (+inf when K = 2 and no interior point is ever needed is impossible: see
-    :func:`select_rdp`); ``exact (E,) bool`` True when RDP at ``eps`` keeps exactly these K (no tie was cut)."""
+    which RDP keeps at least K frames (see :func:`select_rdp` for K = 2; NaN for Uniform); ``exact (E,) bool``
+    True when RDP at ``eps`` keeps exactly these K frames (no tie had to be cut)."""
 
     indices: np.ndarray
     eps: np.ndarray
