@@ -25,13 +25,12 @@ import h5py
 import numpy as np
 
 from kw.config import KeyframesConfig, as_dict
-from kw.data.prepared import PreparedDataset
+from kw.data.prepared import SPLITS, PreparedDataset
 from kw.errors import InputError
 from kw.io import atomic_path, write_json
 from kw.keyframes import Selection, keyframe_count, select_rdp, select_uniform
 
 log = logging.getLogger(__name__)
-SPLITS = ("train", "eval")
 
 
 def state_vectors(ds: PreparedDataset, keys) -> np.ndarray:

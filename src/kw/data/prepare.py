@@ -21,12 +21,11 @@ from kw.config import PrepareConfig, as_dict
 from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames, upright
 from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, read_instruction, demo_keys, iter_suites,
                             open_task_file, read_episode)
-from kw.data.prepared import PreparedEpisode, PreparedWriter
+from kw.data.prepared import SPLITS, PreparedEpisode, PreparedWriter
 from kw.errors import InputError
 from kw.io import atomic_path, write_json
 
 log = logging.getLogger(__name__)
-SPLITS = ("train", "eval")
 
 
 def frame_steps(actions: np.ndarray, cfg: PrepareConfig) -> np.ndarray:
@@ -36,23 +35,26 @@ def frame_steps(actions: np.ndarray, cfg: PrepareConfig) -> np.ndarray:
     Args:
         actions: ``(T, 7)``. Returns: ``(cfg.frames,)`` or ``(0,)`` int64, increasing.
     """
+    return _kept_and_frame_steps(actions, cfg)[1]
+
+
+def _kept_and_frame_steps(actions: np.ndarray, cfg: PrepareConfig):
     kept = noop_keep_mask(actions, cfg.noop_threshold).nonzero()[0]
     if len(kept) < cfg.min_steps:
-        return np.zeros(0, dtype=np.int64)
-    return kept[resample_indices(len(kept), cfg.frames)]
+        return len(kept), np.zeros(0, dtype=np.int64)
+    return len(kept), kept[resample_indices(len(kept), cfg.frames)]
 
 
 def prepare_episode(ep: RawEpisode, cfg: PrepareConfig, source: str) -> Optional[PreparedEpisode]:
     """One raw demo (read with ``select_frames=frame_steps``) -> a prepared episode, or None when too short."""
-    steps = frame_steps(ep.actions, cfg)
+    kept, steps = _kept_and_frame_steps(ep.actions, cfg)
     if len(steps) == 0:
         return None
     frames = ep.frames[np.searchsorted(ep.frame_steps, steps)]
     frames = resize_frames(upright(frames, cfg.flip), cfg.height, cfg.width)
     return PreparedEpisode(frames=frames, states={n: a[steps] for n, a in ep.states.items()}, steps=steps,
                            instruction=ep.instruction, suite=ep.suite, task=ep.task, source=source, demo=ep.demo,
-                           raw_steps=ep.num_steps,
-                           kept_steps=int(noop_keep_mask(ep.actions, cfg.noop_threshold).sum()))
+                           raw_steps=ep.num_steps, kept_steps=int(kept))
 
 
 def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: PrepareConfig,
@@ -107,7 +109,7 @@ def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig
                               dropped_bad_file=0)
     per_suite: Dict[str, Counter] = {s: Counter(episodes_in=0, episodes_out=0)
                                      for s in list(cfg.train_suites) + list(cfg.eval_suites)}
-    splits = {"train": cfg.train_suites, "eval": cfg.eval_suites}
+    splits = dict(zip(SPLITS, (cfg.train_suites, cfg.eval_suites)))
     with atomic_path(out_dir, is_dir=True) as tmp:
         for split, suites in splits.items():
             if suites:

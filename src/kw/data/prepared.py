@@ -22,6 +22,7 @@ import h5py
 import numpy as np
 
 FORMAT_VERSION = 1
+SPLITS = ("train", "eval")  # file stems: <split>.h5
 STRING_FIELDS = ("instruction", "suite", "task", "source", "demo")
 INT_FIELDS = ("raw_steps", "kept_steps")
 _STR = h5py.string_dtype("utf-8")
