@@ -8,13 +8,18 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.kw-installed
 TORCH_VERSION ?= 2.13.0
+ROBOSUITE_VERSION ?= 1.5.2
+# Offscreen MuJoCo rendering on the CPU: EGL through Mesa's llvmpipe (Debian packages).
+GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1
 PYTEST_ARGS ?=
 
 .PHONY: install run test params check-params clean-venv
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
+	@dpkg -s $(GL_PACKAGES) >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq $(GL_PACKAGES); } || \
+		{ echo "could not install $(GL_PACKAGES) (needed to render the simulator offscreen)"; exit 1; }
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	@# Keep a torch the environment already has (a GPU user's own build); else the CPU build.
 	@if $(PY) -c "import torch" 2>/dev/null; then \
@@ -24,16 +29,17 @@ $(STAMP): pyproject.toml
 	fi
 	@# Pin the torch in place so that no dependency can pull a second (CUDA) build.
 	@$(PY) -c "import importlib.metadata as m; print('torch==' + m.version('torch'))" > $(VENV)/kw-constraints.txt
-	$(PY) -m pip install --quiet -c $(VENV)/kw-constraints.txt -e ".[test]"
+	$(PY) -m pip install --quiet -c $(VENV)/kw-constraints.txt -e ".[test,sim]"
+	$(PY) -m pip install --quiet --no-deps "robosuite==$(ROBOSUITE_VERSION)"
 	@! $(PY) -c "import importlib.util as u, sys; sys.exit(u.find_spec('torchvision') is None)" || \
 		{ echo "torchvision is installed in $(VENV); it breaks beside this torch build: pip uninstall torchvision"; exit 1; }
 	@touch $(STAMP)
 
 run: install
-	$(VENV)/bin/dvc repro
+	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/dvc repro
 
 test: install
-	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
+	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/python -m pytest $(PYTEST_ARGS)
 
 # Recompose params.yaml from conf/ (hydra); `dvc exp run -S ...` does this itself.
 params: install

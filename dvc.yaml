@@ -2,16 +2,27 @@
 # Each stage lists its script, the library modules it runs and only the params sections it reads.
 stages:
   simulate:
-    cmd: python stages/simulate.py data/raw
+    cmd: python stages/simulate.py data/raw reports/simulate metrics/simulate.json
     deps:
       - stages/simulate.py
       - src/kw/data/procedural.py
+      - src/kw/data/simulate.py
+      - src/kw/data/sim_scene.py
+      - src/kw/data/sim_tasks.py
+      - src/kw/data/sim_policy.py
+      - src/kw/data/sim_report.py
+      - src/kw/data/libero.py
+      - src/kw/keyframe_report.py
       - src/kw/config.py
       - src/kw/io.py
     params:
       - simulate
     outs:
       - data/raw
+      - reports/simulate
+    metrics:
+      - metrics/simulate.json:
+          cache: false
 
   prepare:
     cmd: python stages/prepare.py data/raw data/prepared metrics/prepare.json

@@ -1,14 +1,16 @@
 profile: tiny
 keyframe_ratio: 0.2
 simulate:
-  backend: procedural
+  backend: robosuite
   seed: 0
-  train_tasks: 12
-  eval_tasks: 3
-  demos_per_task: 25
+  train_tasks: 9
+  eval_tasks: 2
+  demos_per_task: 20
+  eval_demos_per_task: 5
   image_size: 128
-  min_steps: 110
-  max_steps: 160
+  min_steps: 90
+  max_steps: 400
+  workers: 2
 prepare:
   frames: 81
   fps: 16

@@ -9,14 +9,16 @@ profile: base
 keyframe_ratio: 0.2
 
 simulate:
-  backend: procedural
+  backend: robosuite  # robosuite: physics, minutes (needs the `sim` extra) | procedural: drawings, seconds
   seed: 0
   train_tasks: 6
   eval_tasks: 2
   demos_per_task: 10
+  eval_demos_per_task: 10
   image_size: 128
   min_steps: 110
   max_steps: 160
+  workers: 2
 
 prepare:
   frames: 81

@@ -1,27 +1,45 @@
 """DVC stage ``simulate``: the embedded data source, written in LIBERO's HDF5 schema.
 
-dvc.yaml cmd: ``python stages/simulate.py <out_dir>``  (params section ``simulate``)
-Writes ``<out_dir>/<suite>/<TASK>_demo.hdf5`` for the five LIBERO suites and ``<out_dir>/meta.json``.
+dvc.yaml cmd: ``python stages/simulate.py <out_dir> <sheets_dir> <metrics.json>``  (params section ``simulate``)
+Writes ``<out_dir>/<suite>/<TASK>_demo.hdf5`` for the five LIBERO suites and ``<out_dir>/meta.json`` (counts and
+per-task success rates: deterministic), one contact sheet per task under ``<sheets_dir>``, and the run's wall
+time, throughput and size on disk in ``<metrics.json>`` (kept apart: they differ between runs).
 """
 
 import logging
 import time
 
-from kw.config import SimulateConfig, as_dict, load_section
+from kw.config import LIBERO_SUITES, SimulateConfig, as_dict, load_section
 from kw.data import procedural
-from kw.io import atomic_path, write_json
+from kw.data.sim_report import write_contact_sheets
+from kw.io import atomic_path, tree_size, write_json
 from kw.stage import run_stage
 
 
+def generate(out_dir, cfg: SimulateConfig) -> dict:
+    if cfg.backend == "procedural":
+        return procedural.generate(out_dir, cfg)
+    from kw.data import simulate  # the robosuite backend needs the optional `sim` extra
+
+    return simulate.generate(out_dir, cfg)
+
+
 def main(argv: list) -> None:
-    (out_dir,) = argv
+    out_dir, sheets_dir, metrics_path = argv
     cfg = load_section(SimulateConfig, "simulate")
     start = time.perf_counter()
     with atomic_path(out_dir, is_dir=True) as tmp:
-        summary = procedural.generate(tmp, cfg)
+        summary = generate(tmp, cfg)
         write_json(tmp / "meta.json", {"stage": "simulate", "params": as_dict(cfg), **summary})
-    logging.info("wrote %d episodes in %d task files in %.1f s", summary["episodes"], len(summary["tasks"]),
-                 time.perf_counter() - start)
+        seconds = time.perf_counter() - start
+        with atomic_path(sheets_dir, is_dir=True) as sheets:
+            write_contact_sheets(tmp, LIBERO_SUITES, sheets)
+        size = tree_size(tmp)
+    write_json(metrics_path, {"simulate_episodes": summary["episodes"], "simulate_seconds": round(seconds, 1),
+                              "simulate_episodes_per_minute": round(60 * summary["episodes"] / seconds, 1),
+                              "simulate_megabytes": round(size / 2**20, 1)})
+    logging.info("wrote %d episodes in %d task files in %.1f s (%.1f MB)", summary["episodes"],
+                 len(summary["tasks"]), seconds, size / 2**20)
 
 
 if __name__ == "__main__":

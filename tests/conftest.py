@@ -66,5 +66,5 @@ def make_libero(tmp_path: Path) -> Callable:
 def procedural_root(tmp_path_factory) -> Path:
     """All five suites of the procedural source at toy size (one task per held-out suite)."""
     root = tmp_path_factory.mktemp("procedural")
-    procedural.generate(root, SimulateConfig(train_tasks=2, eval_tasks=1, demos_per_task=3, image_size=64))
+    procedural.generate(root, SimulateConfig(train_tasks=2, eval_tasks=1, demos_per_task=3, eval_demos_per_task=3, image_size=64))
     return root

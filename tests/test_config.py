@@ -5,7 +5,7 @@ from kw.config import (ConfigError, KeyframesConfig, PrepareConfig, SimulateConf
 
 
 def test_defaults_are_valid():
-    assert PrepareConfig().frames == 81 and SimulateConfig().backend == "procedural"
+    assert PrepareConfig().frames == 81 and SimulateConfig().backend == "robosuite"
 
 
 def test_unknown_key_is_named():

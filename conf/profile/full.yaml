@@ -3,9 +3,14 @@
 # the simulator's output; models load from local weight directories (later stages).
 profile: full
 simulate:
-  train_tasks: 90
-  eval_tasks: 10
+  backend: robosuite
+  train_tasks: 27
+  eval_tasks: 9
   demos_per_task: 50
+  eval_demos_per_task: 20
+  min_steps: 90
+  max_steps: 400
+  workers: 16
 prepare:
   height: 768
   width: 1360

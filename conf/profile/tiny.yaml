@@ -1,10 +1,15 @@
 # @package _global_
-# tiny (the default): small models trained from scratch on the CPU in minutes, on the embedded dataset.
+# tiny (the default): small models trained from scratch on the CPU in minutes, on the embedded dataset
+# (robosuite demos: ~220 episodes in about 10 minutes on 2 cores).
 profile: tiny
 simulate:
-  train_tasks: 12
-  eval_tasks: 3
-  demos_per_task: 25
+  backend: robosuite
+  train_tasks: 9
+  eval_tasks: 2
+  demos_per_task: 20
+  eval_demos_per_task: 5
+  min_steps: 90
+  max_steps: 400
 prepare:
   height: 64
   width: 64

@@ -25,7 +25,7 @@ LIBERO_SUITES = ("libero_90", "libero_10", "libero_goal", "libero_object", "libe
 FLIP_MODES = ("rot180", "vflip", "none")
 BAD_EPISODE_POLICIES = ("raise", "skip")
 SELECTIONS = ("rdp", "uniform")
-SIM_BACKENDS = ("procedural",)
+SIM_BACKENDS = ("robosuite", "procedural")
 
 
 class ConfigError(InputError):
@@ -41,18 +41,24 @@ def _check(cond: bool, key: str, value: Any, why: str) -> None:
 class SimulateConfig:
     """Embedded data source written in the LIBERO HDF5 schema (section ``simulate``)."""
 
-    backend: str = "procedural"  # procedural: numpy/OpenCV arm drawings, seconds; for tests and smoke runs
+    # robosuite: physically simulated Panda demos (the ``sim`` extra), minutes; procedural: numpy/OpenCV
+    # drawings, seconds, for tests and smoke runs. Both write the same LIBERO schema.
+    backend: str = "robosuite"
     seed: int = 0
     train_tasks: int = 6  # task files in the training suite (libero_90)
     eval_tasks: int = 2  # task files in each of the four held-out suites
-    demos_per_task: int = 10
+    demos_per_task: int = 10  # demos per training task file
+    eval_demos_per_task: int = 10  # demos per held-out task file
     image_size: int = 128  # LIBERO stores 128x128 renders
-    min_steps: int = 110  # raw length range of a demo before no-op removal (LIBERO: ~100-300 at 20 Hz)
+    # Demo length in control steps. procedural: the raw length range; robosuite: attempts shorter than
+    # min_steps are rejected (their no-op-free part could be under prepare's 81 frames), max_steps is unused.
+    min_steps: int = 110
     max_steps: int = 160
+    workers: int = 2  # robosuite: worker processes, one simulator each (results do not depend on it)
 
     def __post_init__(self) -> None:
         _check(self.backend in SIM_BACKENDS, "simulate.backend", self.backend, f"expected one of {SIM_BACKENDS}")
-        for name in ("train_tasks", "eval_tasks", "demos_per_task"):
+        for name in ("train_tasks", "eval_tasks", "demos_per_task", "eval_demos_per_task", "workers"):
             _check(getattr(self, name) >= 1, f"simulate.{name}", getattr(self, name), "must be >= 1")
         _check(self.image_size >= 32, "simulate.image_size", self.image_size, "must be >= 32")
         _check(40 <= self.min_steps <= self.max_steps, "simulate.min_steps", self.min_steps,

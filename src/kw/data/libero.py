@@ -21,7 +21,7 @@ import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Dict, Iterator, Optional, Sequence, Tuple
+from typing import Callable, Dict, Iterable, Iterator, Optional, Sequence, Tuple
 
 import h5py
 import numpy as np
@@ -207,3 +207,37 @@ def iter_suites(root: str | Path, suites: Sequence[str]) -> Iterator[Tuple[str, 
     for suite in suites:
         for path in suite_files(root, suite):
             yield suite, path
+
+
+def write_task_file(path: str | Path, instruction: str, problem_name: str, env_args: dict, bddl_file_name: str,
+                    demos: Iterable[Tuple[int, Dict[str, np.ndarray]]], extra_attrs: Optional[dict] = None) -> int:
+    """Write one LIBERO task file; ``demos`` yields ``(number, arrays)`` with the schema's keys (images upside
+    down, ``obs/...`` paths) plus any extras; ``extra_attrs`` values are stored on ``data`` as JSON.
+
+    Images get one gzip chunk per frame, so a reader fetches only the frames it keeps. Returns the demo count.
+    """
+    count = 0
+    with h5py.File(path, "w") as f:
+        data = f.create_group("data")
+        data.attrs["problem_info"] = json.dumps({"language_instruction": instruction, "problem_name": problem_name})
+        data.attrs["env_args"] = json.dumps(env_args)
+        data.attrs["bddl_file_name"] = bddl_file_name
+        for key, value in (extra_attrs or {}).items():
+            data.attrs[key] = json.dumps(value)
+        for number, arrays in demos:
+            g = data.create_group(f"demo_{number}")
+            g.attrs["num_samples"] = len(arrays["actions"])
+            for key, value in arrays.items():
+                image = dict(compression="gzip", compression_opts=1, chunks=(1, *value.shape[1:]))
+                g.create_dataset(key, data=value, **(image if value.ndim == 4 else {}))
+            count += 1
+    return count
+
+
+def gapped_demo_numbers(count: int, task_index: int) -> list:
+    """``count`` demo numbers for a generated file; one value is skipped (real LIBERO files have such gaps)
+    when there are at least 3, at a position that varies with ``task_index``."""
+    numbers = list(range(count + (1 if count >= 3 else 0)))
+    if count >= 3:
+        numbers.pop(1 + task_index % (len(numbers) - 2))
+    return numbers

@@ -13,16 +13,15 @@ Conventions: world frame x right, y away from the camera, z up, metres; the tabl
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, List, Optional, Tuple
 
 import cv2
-import h5py
 import numpy as np
 
 from kw.config import SimulateConfig
+from kw.data.libero import gapped_demo_numbers, write_task_file as write_libero_file
 
 CUBE_COLORS: Dict[str, Tuple[int, int, int]] = {
     "red": (200, 40, 40), "green": (40, 170, 60), "blue": (40, 70, 210), "yellow": (225, 200, 40)}
@@ -206,31 +205,19 @@ def _wrist_view(frame: np.ndarray, ee: np.ndarray, size: int) -> np.ndarray:
 
 
 def write_task_file(path: str | Path, task: Task, task_index: int, cfg: SimulateConfig) -> int:
-    """Write one task file with ``cfg.demos_per_task`` demos; returns the number written.
+    """Write one task file with ``cfg.demos_per_task`` (training) or ``cfg.eval_demos_per_task`` demos; returns
+    the number written.
 
     Demo numbers skip one value (as real LIBERO files can) when there are at least 3 demos.
     """
-    numbers = list(range(cfg.demos_per_task + (1 if cfg.demos_per_task >= 3 else 0)))
-    if cfg.demos_per_task >= 3:
-        numbers.pop(1 + task_index % (len(numbers) - 2))
-    with h5py.File(path, "w") as f:
-        data = f.create_group("data")
-        data.attrs["problem_info"] = json.dumps({"language_instruction": task.instruction,
-                                                 "problem_name": "procedural_pick_place"})
-        data.attrs["env_args"] = json.dumps({"env_name": "procedural", "env_kwargs": {"camera_heights": cfg.image_size}})
-        data.attrs["bddl_file_name"] = task.file_name.replace("_demo.hdf5", ".bddl")
-        data.attrs["obj_of_interest"] = json.dumps([f"{task.target}_cube", f"{task.plate}_plate"])
-        for n in numbers:
-            rng = np.random.default_rng([cfg.seed, task_index, n])
-            arrays = demo_arrays(task, rng, cfg)
-            g = data.create_group(f"demo_{n}")
-            g.attrs["num_samples"] = len(arrays["actions"])
-            for key, value in arrays.items():
-                # Images: one chunk per frame, so a reader can fetch only the frames it keeps.
-                img = dict(compression="gzip", compression_opts=1, chunks=(1, *value.shape[1:]))
-                g.create_dataset(key, data=value, **(img if value.ndim == 4 else {}))
-    return len(numbers)
-
+    numbers = gapped_demo_numbers(cfg.demos_per_task if task.suite == "libero_90" else cfg.eval_demos_per_task,
+                                  task_index)
+    demos = ((n, demo_arrays(task, np.random.default_rng([cfg.seed, task_index, n]), cfg)) for n in numbers)
+    return write_libero_file(
+        path, task.instruction, "procedural_pick_place", {"env_name": "procedural",
+                                                          "env_kwargs": {"camera_heights": cfg.image_size}},
+        task.file_name.replace("_demo.hdf5", ".bddl"), demos,
+        {"obj_of_interest": [f"{task.target}_cube", f"{task.plate}_plate"]})
 
 def generate(out_dir: str | Path, cfg: SimulateConfig) -> dict:
     """Write every suite folder under ``out_dir``; returns per-task counts for meta.json."""
