@@ -1,0 +1,114 @@
+"""The robosuite backend for real: the `simulate` stage renders one short demo per task of every kind (place,
+stack, held-out suites, two-step), in worker processes, then the files go through the unchanged LIBERO reader and
+prepare. Rendering must work here: a missing GL backend fails these tests, it does not skip them."""
+
+import json
+import os
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+import yaml
+
+from conftest import REPO
+from kw.config import LIBERO_SUITES, PrepareConfig
+from kw.data.libero import IMAGE_KEYS, iter_suites, iter_task_episodes
+from kw.data.prepare import prepare_dataset
+from kw.data.prepared import PreparedDataset
+from kw.data.sim_scene import CUBE_COLORS, object_names, project
+from kw.data.simulate import frame_is_sane
+from kw.io import read_json
+
+SIM = dict(backend="robosuite", seed=3, train_tasks=3, eval_tasks=1, demos_per_task=1, eval_demos_per_task=1,
+           image_size=64, min_steps=90, max_steps=400, workers=2)
+ENV = {**os.environ, "MUJOCO_GL": "egl"}
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    root = tmp_path_factory.mktemp("sim")
+    (root / "params.yaml").write_text(yaml.safe_dump({"simulate": SIM}))
+    done = subprocess.run([sys.executable, str(REPO / "stages" / "simulate.py"), "raw", "sheets", "sim.json"],
+                          cwd=root, env=ENV, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return root
+
+
+def test_every_task_succeeds_and_is_recorded(simulated):
+    meta = read_json(simulated / "raw" / "meta.json")
+    assert len(meta["tasks"]) == 3 + 4 and meta["episodes"] == 7
+    assert all(t["demos"] == 1 and 0 < t["success_rate"] <= 1 for t in meta["tasks"])
+    metrics = read_json(simulated / "sim.json")
+    assert metrics["simulate_episodes"] == 7 and metrics["simulate_episodes_per_minute"] > 0
+    sheets = sorted((simulated / "sheets").rglob("*.png"))
+    assert len(sheets) == 7
+
+
+def test_files_pass_the_libero_reader_with_evaluation_extras(simulated):
+    files = list(iter_suites(simulated / "raw", LIBERO_SUITES))
+    assert {suite for suite, _ in files} == set(LIBERO_SUITES)
+    for suite, path in files:
+        (ep,) = list(iter_task_episodes(path, suite))
+        assert ep.num_steps >= SIM["min_steps"] and ep.frames.shape[1:] == (64, 64, 3)
+        assert all(frame_is_sane(f) for f in ep.frames)
+        with h5py.File(path) as f:
+            data, demo = f["data"], f["data"][ep.demo]
+            targets = json.loads(data.attrs["obj_of_interest"])
+            assert set(targets) <= set(object_names()) and targets[0].split("_")[0] in ep.instruction
+            assert demo["rewards"][-1] == 1 and demo["dones"][-1] == 1 and demo["rewards"][0] == 0
+            assert demo["object_positions"].shape == (ep.num_steps, len(object_names()), 3)
+            assert demo["states"].shape[0] == ep.num_steps
+            assert all(demo[f"obs/{k}"].shape[0] == ep.num_steps for k in IMAGE_KEYS)
+            assert set(json.loads(data.attrs["cameras"])) == set(IMAGE_KEYS)
+
+
+def test_prepared_frames_are_upright_the_camera_projects_onto_the_target(simulated, tmp_path):
+    cfg = PrepareConfig(height=64, width=64)
+    prepare_dataset(simulated / "raw", tmp_path / "prepared", cfg)
+    names = object_names()
+    with PreparedDataset(tmp_path / "prepared" / "train.h5") as ds:
+        assert len(ds) == 3
+        for ep in ds:
+            with h5py.File(simulated / "raw" / ep.source) as f:
+                world_to_pixel = np.array(json.loads(f["data"].attrs["cameras"])["agentview_rgb"]["world_to_pixel"])
+                target = json.loads(f["data"].attrs["obj_of_interest"])[0]
+                position = f["data"][ep.demo]["object_positions"][ep.steps[0], names.index(target)]
+            u, v = np.round(project(world_to_pixel, position)).astype(int)
+            colour = ep.frames[0, v - 1:v + 2, u - 1:u + 2].reshape(-1, 3).mean(axis=0)
+            expected = np.array(CUBE_COLORS[target.split("_")[0]]) * 255
+            # the cube's colour where the camera says the cube is: fails if the image were flipped
+            assert np.abs(colour - expected).max() < 80, (ep.source, colour, expected)
+
+
+def test_same_seed_same_demo_in_a_fresh_process(simulated, tmp_path):
+    """Demo 0 of task 0 again, alone in a new process: byte-identical to the stage's (made in a worker that
+    may have run other demos first)."""
+    script = (
+        "import sys, numpy as np, yaml\n"
+        "from kw.config import SimulateConfig\n"
+        "from kw.data.sim_tasks import make_sim_tasks\n"
+        "from kw.data.simulate import make_demo\n"
+        "cfg = SimulateConfig(**yaml.safe_load(open('params.yaml'))['simulate'])\n"
+        "demo = make_demo(make_sim_tasks(cfg.train_tasks, cfg.eval_tasks)[0], 0, 0, cfg)\n"
+        f"np.savez(r'{tmp_path / 'again.npz'}', **{{k.replace('/', '.'): v for k, v in demo.arrays.items()}})\n")
+    done = subprocess.run([sys.executable, "-c", script], cwd=simulated, env=ENV, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    again = np.load(tmp_path / "again.npz")
+    (suite, path), *_ = iter_suites(simulated / "raw", ["libero_90"])
+    with h5py.File(path) as f:
+        demo = f["data"]["demo_0"]
+        for key in again.files:
+            stored = demo[key.replace(".", "/")][()]
+            assert stored.dtype == again[key].dtype and np.array_equal(stored, again[key]), key
+
+
+def test_frame_sanity_check_rejects_noise_and_blank_frames(simulated):
+    (suite, path), *_ = iter_suites(simulated / "raw", ["libero_90"])
+    frame = next(iter_task_episodes(path, suite)).frames[0]
+    rng = np.random.default_rng(0)
+    assert frame_is_sane(frame)
+    assert not frame_is_sane(rng.integers(0, 256, frame.shape, dtype=np.uint8))
+    assert not frame_is_sane(np.zeros_like(frame))
