@@ -63,3 +63,53 @@ stages:
     metrics:
       - metrics/keyframes.json:
           cache: false
+
+  train_gap:
+    cmd: python stages/train_gap.py data/prepared data/keyframes models/gap checkpoints/train_gap plots/train_gap.csv
+    deps:
+      - stages/train_gap.py
+      - src/kw/models/gap.py
+      - src/kw/train.py
+      - src/kw/training_run.py
+      - src/kw/training_data.py
+      - src/kw/config.py
+      - src/kw/io.py
+      - data/prepared
+      - data/keyframes
+    params:
+      - train_gap
+    outs:
+      - models/gap
+      - checkpoints/train_gap:
+          cache: false
+          persist: true
+    plots:
+      - plots/train_gap.csv:
+          cache: false
+          x: step
+          y: loss
+
+  train_interp:
+    cmd: python stages/train_interp.py data/prepared data/keyframes models/interp checkpoints/train_interp plots/train_interp.csv
+    deps:
+      - stages/train_interp.py
+      - src/kw/models/film.py
+      - src/kw/train.py
+      - src/kw/training_run.py
+      - src/kw/training_data.py
+      - src/kw/config.py
+      - src/kw/io.py
+      - data/prepared
+      - data/keyframes
+    params:
+      - train_interp
+    outs:
+      - models/interp
+      - checkpoints/train_interp:
+          cache: false
+          persist: true
+    plots:
+      - plots/train_interp.csv:
+          cache: false
+          x: step
+          y: loss

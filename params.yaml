@@ -5,7 +5,7 @@ simulate:
   seed: 0
   train_tasks: 9
   eval_tasks: 2
-  demos_per_task: 20
+  demos_per_task: 18
   eval_demos_per_task: 5
   image_size: 128
   min_steps: 90
@@ -37,3 +37,66 @@ keyframes:
   normalise_states: true
   frame_multiple: 8
   plot_episodes: 3
+train_gap:
+  model:
+    weights: ''
+    embedding_size: 16
+    hidden_sizes:
+    - 16
+    - 32
+    - 64
+    depths:
+    - 1
+    - 1
+    - 1
+    layer_type: basic
+    head_width: 128
+  loop:
+    steps: 600
+    batch_size: 32
+    grad_accum: 1
+    optimizer: adam
+    lr: 0.0003
+    weight_decay: 0.0
+    betas:
+    - 0.9
+    - 0.999
+    max_grad_norm: 1.0
+    mixed_precision: 'no'
+    checkpoint_every: 100
+    keep_checkpoints: 2
+    log_every: 10
+    seed: 0
+train_interp:
+  model:
+    weights: ''
+    pyramid_levels: 4
+    fusion_pyramid_levels: 4
+    specialized_levels: 2
+    sub_levels: 3
+    filters: 16
+    flow_convs:
+    - 2
+    - 2
+    - 2
+    flow_filters:
+    - 16
+    - 32
+    - 32
+    ssim_weight: 0.2
+  loop:
+    steps: 500
+    batch_size: 8
+    grad_accum: 1
+    optimizer: adam
+    lr: 0.0005
+    weight_decay: 0.0
+    betas:
+    - 0.9
+    - 0.999
+    max_grad_norm: 1.0
+    mixed_precision: 'no'
+    checkpoint_every: 100
+    keep_checkpoints: 2
+    log_every: 10
+    seed: 0

@@ -40,3 +40,54 @@ keyframes:
   normalise_states: true
   frame_multiple: 8
   plot_episodes: 3
+
+# Training stages share one loop (kw.train): `loop` sets steps, batch, optimizer (paper appendix table), precision,
+# checkpoints. A killed stage resumes from checkpoints/<stage> when rerun with the same config and data.
+train_gap:
+  model:  # transformers ResNet; full: ResNet-50 from a local folder (`weights`)
+    weights: ""
+    embedding_size: 16
+    hidden_sizes: [16, 32, 64]
+    depths: [1, 1, 1]
+    layer_type: basic
+    head_width: 128
+  loop:
+    steps: 600
+    batch_size: 32
+    grad_accum: 1
+    optimizer: adam  # paper: Adam, lr 3e-4, batch 8
+    lr: 0.0003
+    weight_decay: 0.0
+    betas: [0.9, 0.999]
+    max_grad_norm: 1.0
+    mixed_precision: "no"
+    checkpoint_every: 100
+    keep_checkpoints: 2
+    log_every: 10
+    seed: 0
+
+train_interp:
+  model:  # FILM; full sets FILM's published size (~34 M parameters)
+    weights: ""  # safetensors with kw.models.film parameter names (a converted FILM checkpoint)
+    pyramid_levels: 4
+    fusion_pyramid_levels: 4
+    specialized_levels: 2
+    sub_levels: 3
+    filters: 16
+    flow_convs: [2, 2, 2]
+    flow_filters: [16, 32, 32]
+    ssim_weight: 0.2
+  loop:
+    steps: 500
+    batch_size: 8
+    grad_accum: 1
+    optimizer: adam  # paper: Adam, lr 5e-5 (fine-tuning); from scratch here, so higher
+    lr: 0.0005
+    weight_decay: 0.0
+    betas: [0.9, 0.999]
+    max_grad_norm: 1.0
+    mixed_precision: "no"
+    checkpoint_every: 100
+    keep_checkpoints: 2
+    log_every: 10
+    seed: 0

@@ -68,3 +68,16 @@ def procedural_root(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("procedural")
     procedural.generate(root, SimulateConfig(train_tasks=2, eval_tasks=1, demos_per_task=3, eval_demos_per_task=3, image_size=64))
     return root
+
+
+@pytest.fixture(scope="session")
+def keyframed(procedural_root, tmp_path_factory) -> Dict[str, Path]:
+    """Prepared (32x32) procedural episodes and their RDP key frames at ratio 0.2 (K = 17)."""
+    from kw.config import KeyframesConfig, PrepareConfig
+    from kw.data.prepare import prepare_dataset
+    from kw.keyframe_dataset import build_keyframes
+
+    root = tmp_path_factory.mktemp("keyframed")
+    prepare_dataset(procedural_root, root / "prepared", PrepareConfig(height=32, width=32))
+    build_keyframes(root / "prepared", root / "keyframes", KeyframesConfig(), 0.2)
+    return {"prepared": root / "prepared", "keyframes": root / "keyframes"}

@@ -14,3 +14,32 @@ simulate:
 prepare:
   height: 768
   width: 1360
+train_gap:
+  model:  # ResNet-50 (microsoft/resnet-50 saved with save_pretrained) from a local folder
+    weights: weights/resnet-50
+    hidden_sizes: [256, 512, 1024, 2048]
+    depths: [3, 4, 6, 3]
+    embedding_size: 64
+    layer_type: bottleneck
+    head_width: 512
+  loop:
+    steps: 20000
+    batch_size: 8
+    mixed_precision: bf16
+    checkpoint_every: 1000
+train_interp:
+  model:
+    weights: weights/film/film_net_style.safetensors
+    pyramid_levels: 7
+    fusion_pyramid_levels: 5
+    specialized_levels: 3
+    sub_levels: 4
+    filters: 64
+    flow_convs: [3, 3, 3, 3]
+    flow_filters: [32, 64, 128, 256]
+  loop:
+    steps: 20000
+    batch_size: 4
+    lr: 0.00005
+    mixed_precision: bf16
+    checkpoint_every: 1000

@@ -11,3 +11,28 @@ simulate:
 prepare:
   height: 32
   width: 32
+train_gap:
+  model:
+    hidden_sizes: [8, 16]
+    depths: [1, 1]
+    embedding_size: 8
+    head_width: 32
+  loop:
+    steps: 6
+    batch_size: 4
+    checkpoint_every: 3
+    log_every: 1
+train_interp:
+  model:
+    pyramid_levels: 3
+    fusion_pyramid_levels: 3
+    specialized_levels: 1
+    sub_levels: 2
+    filters: 8
+    flow_convs: [1, 1]
+    flow_filters: [8, 8]
+  loop:
+    steps: 6
+    batch_size: 4
+    checkpoint_every: 3
+    log_every: 1

@@ -26,6 +26,8 @@ FLIP_MODES = ("rot180", "vflip", "none")
 BAD_EPISODE_POLICIES = ("raise", "skip")
 SELECTIONS = ("rdp", "uniform")
 SIM_BACKENDS = ("robosuite", "procedural")
+OPTIMIZERS = ("adamw", "adam")
+PRECISIONS = ("no", "fp16", "bf16")
 
 
 class ConfigError(InputError):
@@ -163,6 +165,173 @@ class KeyframesConfig:
                "keyframes.state_keys", self.state_keys, "must be a non-empty list without repeats")
         _check(self.frame_multiple >= 1, "keyframes.frame_multiple", self.frame_multiple, "must be >= 1")
         _check(self.plot_episodes >= 0, "keyframes.plot_episodes", self.plot_episodes, "must be >= 0")
+
+
+@dataclass
+class LoopConfig:
+    """Optimisation settings shared by every training stage (each stage's ``loop`` sub-section)."""
+
+    steps: int = 100  # optimizer updates
+    batch_size: int = 8  # global batch per update (all processes, before accumulation)
+    grad_accum: int = 1  # micro-batches per update
+    optimizer: str = "adamw"
+    lr: float = 1e-4
+    weight_decay: float = 0.0
+    betas: List[float] = field(default_factory=lambda: [0.9, 0.999])
+    max_grad_norm: float = 1.0  # 0 disables clipping
+    mixed_precision: str = "no"  # no | fp16 | bf16 (accelerate)
+    checkpoint_every: int = 50  # steps; 0 = only at the end
+    keep_checkpoints: int = 2
+    log_every: int = 5
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size", "grad_accum", "log_every"):
+            _check(getattr(self, name) >= 1, f"loop.{name}", getattr(self, name), "must be >= 1")
+        _check(self.optimizer in OPTIMIZERS, "loop.optimizer", self.optimizer, f"expected one of {OPTIMIZERS}")
+        _check(self.lr > 0, "loop.lr", self.lr, "must be > 0")
+        _check(len(self.betas) == 2 and all(0 <= b < 1 for b in self.betas), "loop.betas", self.betas,
+               "expected two numbers in [0, 1)")
+        _check(self.mixed_precision in PRECISIONS, "loop.mixed_precision", self.mixed_precision,
+               f"expected one of {PRECISIONS}")
+        _check(self.checkpoint_every >= 0 and self.keep_checkpoints >= 1, "loop.checkpoint_every",
+               self.checkpoint_every, "must be >= 0 (with keep_checkpoints >= 1)")
+
+
+@dataclass
+class GapModelConfig:
+    """``weights``: a local folder with a transformers ResNet (``config.json`` + weights) to start from; empty ->
+    a ResNet built from ``hidden_sizes``/``depths``/``layer_type`` with random weights."""
+
+    weights: str = ""
+    embedding_size: int = 16
+    hidden_sizes: List[int] = field(default_factory=lambda: [16, 32, 64])
+    depths: List[int] = field(default_factory=lambda: [1, 1, 1])
+    layer_type: str = "basic"  # basic (ResNet-18/34 blocks) | bottleneck (ResNet-50)
+    head_width: int = 128
+
+    def __post_init__(self) -> None:
+        _check(self.layer_type in ("basic", "bottleneck"), "model.layer_type", self.layer_type,
+               "expected basic or bottleneck")
+        _check(len(self.hidden_sizes) == len(self.depths) > 0, "model.hidden_sizes", self.hidden_sizes,
+               f"needs one entry per stage of depths {self.depths}")
+        _check(self.head_width >= 1, "model.head_width", self.head_width, "must be >= 1")
+
+
+@dataclass
+class FilmConfig:
+    """FILM interpolator size (``train_interp.model``); defaults are a tiny one, ``full`` sets FILM's.
+    ``weights``: a safetensors file with this module's parameter names (e.g. converted from FILM's release)."""
+
+    weights: str = ""
+    pyramid_levels: int = 4
+    fusion_pyramid_levels: int = 4
+    specialized_levels: int = 2
+    sub_levels: int = 3
+    filters: int = 16
+    flow_convs: List[int] = field(default_factory=lambda: [2, 2, 2])
+    flow_filters: List[int] = field(default_factory=lambda: [16, 32, 32])
+    ssim_weight: float = 0.2
+
+    def __post_init__(self) -> None:
+        _check(self.pyramid_levels >= 2, "model.pyramid_levels", self.pyramid_levels, "must be >= 2")
+        _check(1 <= self.fusion_pyramid_levels <= self.pyramid_levels, "model.fusion_pyramid_levels",
+               self.fusion_pyramid_levels, f"must be in [1, pyramid_levels={self.pyramid_levels}]")
+        _check(1 <= self.specialized_levels < self.pyramid_levels, "model.specialized_levels",
+               self.specialized_levels, f"must be in [1, pyramid_levels={self.pyramid_levels})")
+        _check(1 <= self.sub_levels <= self.pyramid_levels, "model.sub_levels", self.sub_levels,
+               f"must be in [1, pyramid_levels={self.pyramid_levels}]")
+        _check(len(self.flow_convs) == len(self.flow_filters) == self.specialized_levels + 1, "model.flow_filters",
+               self.flow_filters, f"flow_convs and flow_filters need specialized_levels + 1 = "
+               f"{self.specialized_levels + 1} entries (the last is shared by coarser levels)")
+        _check(self.filters >= 1 and min(self.flow_filters) >= 2, "model.filters", self.filters, "must be >= 1")
+
+
+@dataclass
+class TrainInterpConfig:
+    """FILM training (section ``train_interp``)."""
+
+    model: FilmConfig = field(default_factory=FilmConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+
+
+@dataclass
+class VaeConfig:
+    """CogVideoX's 3D VAE (``AutoencoderKLCogVideoX``). ``pretrained``: a local CogVideoX checkpoint folder whose
+    ``vae/`` is used frozen (full); empty -> a small VAE of the same class, trained by ``train_vae`` (tiny)."""
+
+    pretrained: str = ""
+    block_out_channels: List[int] = field(default_factory=lambda: [8, 16, 16, 32])
+    latent_channels: int = 4
+    layers_per_block: int = 1
+    norm_num_groups: int = 4
+    kl_weight: float = 1e-6
+    # Frames per training clip: 1 + 8n (time is compressed by 4, and diffusers decodes latents in pairs after
+    # the first, so only 1 + 8n frames round-trip). The VAE is causal in time: the first latent frame encodes
+    # the first frame alone, so single-image encoding (the I2V conditioning) is trained too.
+    clip_frames: int = 9
+
+    def __post_init__(self) -> None:
+        _check((self.clip_frames - 1) % 8 == 0 and self.clip_frames >= 1, "model.clip_frames", self.clip_frames,
+               "must be 1 + 8n (what CogVideoX's VAE reconstructs exactly)")
+        _check(all(c % self.norm_num_groups == 0 for c in self.block_out_channels), "model.norm_num_groups",
+               self.norm_num_groups, f"must divide every block_out_channels {self.block_out_channels}")
+
+
+@dataclass
+class TrainVaeConfig:
+    """Tiny VAE training (section ``train_vae``); with ``model.pretrained`` set the stage only records it."""
+
+    model: VaeConfig = field(default_factory=VaeConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+
+
+@dataclass
+class GeneratorConfig:
+    """Key-frame generator: ``CogVideoXTransformer3DModel`` for image-to-video (``train_generator.model``).
+
+    ``pretrained``: a local CogVideoX(1.5)-I2V folder in diffusers layout (``transformer/``, ``vae/``,
+    ``text_encoder/``, ``tokenizer/``, ``scheduler/``): its transformer is fine-tuned (full). Empty -> a transformer
+    of the shape below with random weights (tiny). ``patch_size_t`` 0 means none (CogVideoX 1.0); 2 is 1.5's."""
+
+    pretrained: str = ""
+    text_encoder: str = "minilm"  # minilm (tiny) | t5 (from pretrained)
+    max_text_tokens: int = 32
+    num_attention_heads: int = 4
+    attention_head_dim: int = 32
+    num_layers: int = 4
+    time_embed_dim: int = 64
+    patch_size: int = 2
+    patch_size_t: int = 0
+    ofs_embedding: bool = False  # CogVideoX1.5-I2V's offset embedding (width time_embed_dim; the pipeline passes 2)
+    text_dropout: float = 0.1  # prompts replaced by the empty prompt (enables classifier-free guidance)
+    image_noise_mean: float = -3.0  # log-sigma of the noise added to the conditioning frame (CogVideoX I2V SFT)
+    image_noise_std: float = 0.5
+    gradient_checkpointing: bool = False
+
+    def __post_init__(self) -> None:
+        _check(self.text_encoder in ("minilm", "t5"), "model.text_encoder", self.text_encoder,
+               "expected minilm or t5")
+        _check(self.patch_size_t in (0, 1, 2), "model.patch_size_t", self.patch_size_t, "expected 0 (none), 1 or 2")
+        _check(0 <= self.text_dropout < 1, "model.text_dropout", self.text_dropout, "must be in [0, 1)")
+        _check(self.attention_head_dim % 4 == 0, "model.attention_head_dim", self.attention_head_dim,
+               "must be a multiple of 4 (3D rotary embeddings)")
+
+
+@dataclass
+class TrainGeneratorConfig:
+    """Key-frame generator fine-tuning (section ``train_generator``)."""
+
+    model: GeneratorConfig = field(default_factory=GeneratorConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+
+
+@dataclass
+class TrainGapConfig:
+    """Gap estimator training (section ``train_gap``)."""
+
+    model: GapModelConfig = field(default_factory=GapModelConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
 
 
 def check_keyframe_ratio(ratio: float) -> float:

@@ -69,3 +69,19 @@ def tree_size(path: str | Path) -> int:
     if path.is_file():
         return path.stat().st_size
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+
+
+def file_digest(path: str | Path, chunk: int = 1 << 20) -> str:
+    """MD5 of a file's bytes, or of a folder's files (relative paths and contents, sorted): DVC's notion of
+    "the same data", used to decide whether a training checkpoint belongs to this run."""
+    import hashlib
+
+    path = Path(path)
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+    digest = hashlib.md5()
+    for p in files:
+        digest.update(str(p.relative_to(path) if p != path else p.name).encode())
+        with open(p, "rb") as f:
+            for block in iter(lambda: f.read(chunk), b""):
+                digest.update(block)
+    return digest.hexdigest()

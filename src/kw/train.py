@@ -20,7 +20,7 @@ import logging
 import math
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Dict, List, Optional, Sequence
 
@@ -28,27 +28,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from kw.config import LoopConfig
+
 log = logging.getLogger(__name__)
-OPTIMIZERS = ("adamw", "adam")
-
-
-@dataclass
-class LoopConfig:
-    """Optimisation settings shared by every training stage (each stage's ``loop`` sub-section)."""
-
-    steps: int = 100  # optimizer updates
-    batch_size: int = 8  # global batch per update (all processes, before accumulation)
-    grad_accum: int = 1  # micro-batches per update
-    optimizer: str = "adamw"
-    lr: float = 1e-4
-    weight_decay: float = 0.0
-    betas: List[float] = field(default_factory=lambda: [0.9, 0.999])
-    max_grad_norm: float = 1.0  # 0 disables clipping
-    mixed_precision: str = "no"  # no | fp16 | bf16 (accelerate)
-    checkpoint_every: int = 50  # steps; 0 = only at the end
-    keep_checkpoints: int = 2
-    log_every: int = 5
-    seed: int = 0
 
 
 @dataclass

@@ -11,26 +11,13 @@ At rollout the K-1 predicted gaps of a trajectory are turned into integers that 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import List
 
 import numpy as np
 import torch
 from torch import nn
 
-
-@dataclass
-class GapModelConfig:
-    """``weights``: a local folder with a transformers ResNet (``config.json`` + weights) to start from; empty ->
-    a ResNet built from ``hidden_sizes``/``depths``/``layer_type`` with random weights."""
-
-    weights: str = ""
-    embedding_size: int = 16
-    hidden_sizes: List[int] = field(default_factory=lambda: [16, 32, 64])
-    depths: List[int] = field(default_factory=lambda: [1, 1, 1])
-    layer_type: str = "basic"  # basic (ResNet-18/34 blocks) | bottleneck (ResNet-50)
-    head_width: int = 128
+from kw.config import GapModelConfig
 
 
 class GapEstimator(nn.Module):

@@ -1,0 +1,111 @@
+"""Training samples for the learned parts, read from a prepared split and its key frames.
+
+Conventions: frames come from ``data/prepared/<split>.h5`` (upright, ``(F, H, W, 3) uint8``) and key-frame
+indices from ``data/keyframes/<split>.h5`` (``(N, K)`` sorted frame indices, first 0, last F-1). Images become
+``(3, H, W) float32`` in [-1, 1] (:func:`to_model`). Samples are dicts of arrays, as ``kw.train.fit`` expects;
+any randomness inside a sample (the in-between frame of a FILM triplet) uses torch's generator, which the loop
+seeds per step, so samples are reproducible and resumable.
+
+Episodes are read lazily, one whole episode per access (the prepared file has one chunk per episode), with a
+small cache of recently read episodes: memory stays bounded by the cache, not by the split.
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from pathlib import Path
+from typing import Dict
+
+import numpy as np
+import torch
+
+from kw.data.prepared import PreparedDataset
+from kw.keyframe_dataset import read_keyframes
+
+
+def to_model(frames: np.ndarray) -> torch.Tensor:
+    """``(..., H, W, 3) uint8`` -> ``(..., 3, H, W) float32`` in [-1, 1]."""
+    t = torch.from_numpy(np.ascontiguousarray(frames)).float().div(127.5).sub(1.0)
+    return t.movedim(-1, -3)
+
+
+def to_uint8(images: torch.Tensor) -> np.ndarray:
+    """``(..., 3, H, W)`` in [-1, 1] -> ``(..., H, W, 3) uint8`` (rounded, clipped)."""
+    x = images.detach().float().clamp(-1, 1).add(1).mul(127.5).round().to(torch.uint8)
+    return x.movedim(-3, -1).cpu().numpy()
+
+
+class EpisodeReader:
+    """Lazy, cached access to the frames of a prepared split."""
+
+    def __init__(self, prepared_file: str | Path, cache: int = 16):
+        self.path = Path(prepared_file)
+        self._ds = None
+        self._cache: "OrderedDict[int, np.ndarray]" = OrderedDict()
+        self._size = cache
+        with PreparedDataset(self.path) as ds:
+            self.instructions = ds.column("instruction")
+            self.num_episodes = len(ds)
+            self.num_frames = ds.num_frames
+
+    def frames(self, episode: int) -> np.ndarray:
+        """``(F, H, W, 3) uint8`` of one episode."""
+        if episode in self._cache:
+            self._cache.move_to_end(episode)
+            return self._cache[episode]
+        if self._ds is None:
+            self._ds = PreparedDataset(self.path)
+        frames = self._ds._f["frames"][episode]
+        self._cache[episode] = frames
+        if len(self._cache) > self._size:
+            self._cache.popitem(last=False)
+        return frames
+
+    def __getstate__(self):  # an open HDF5 handle does not cross process boundaries
+        state = dict(self.__dict__)
+        state["_ds"], state["_cache"] = None, OrderedDict()
+        return state
+
+
+class GapPairs(torch.utils.data.Dataset):
+    """Every consecutive key-frame pair ``(i, j)`` of every episode: ``first``, ``second`` images, ``gap = j - i``."""
+
+    def __init__(self, prepared_file: str | Path, keyframes_file: str | Path):
+        self.reader = EpisodeReader(prepared_file)
+        self.indices = read_keyframes(keyframes_file).indices  # (N, K)
+        n, k = self.indices.shape
+        self.pairs = np.stack(np.meshgrid(np.arange(n), np.arange(k - 1), indexing="ij"), -1).reshape(-1, 2)
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def __getitem__(self, item: int) -> Dict[str, torch.Tensor]:
+        episode, p = self.pairs[item]
+        i, j = self.indices[episode, p], self.indices[episode, p + 1]
+        frames = self.reader.frames(int(episode))
+        return {"first": to_model(frames[i]), "second": to_model(frames[j]),
+                "gap": torch.tensor(float(j - i))}
+
+
+class InterpolationTriplets(torch.utils.data.Dataset):
+    """Key-frame pairs with at least one frame between them, plus one true in-between frame drawn uniformly:
+    ``first``, ``second``, ``middle`` images and its time ``t = (m - i) / (j - i)`` in (0, 1)."""
+
+    def __init__(self, prepared_file: str | Path, keyframes_file: str | Path):
+        self.reader = EpisodeReader(prepared_file)
+        self.indices = read_keyframes(keyframes_file).indices
+        gaps = np.diff(self.indices, axis=1)
+        self.pairs = np.argwhere(gaps >= 2)  # (episode, pair)
+        if len(self.pairs) == 0:
+            raise ValueError(f"{keyframes_file}: no key-frame pair has a frame between it (keyframe_ratio=1.0?)")
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def __getitem__(self, item: int) -> Dict[str, torch.Tensor]:
+        episode, p = self.pairs[item]
+        i, j = int(self.indices[episode, p]), int(self.indices[episode, p + 1])
+        m = int(torch.randint(i + 1, j, ()).item())
+        frames = self.reader.frames(int(episode))
+        return {"first": to_model(frames[i]), "second": to_model(frames[j]), "middle": to_model(frames[m]),
+                "t": torch.tensor((m - i) / (j - i), dtype=torch.float32)}

@@ -1,0 +1,88 @@
+"""What every training stage does around ``kw.train.fit``: fingerprint, checkpoints, the model folder, the plot.
+
+A model folder holds ``model.safetensors`` (weights), ``config.json`` (the model config, enough to rebuild the
+module) and ``meta.json`` (data digests, steps, resumed-from step, final loss, wall time), plus ``loss.png``.
+The loss log also goes to a CSV that ``dvc.yaml`` declares as a plot. The folder is written under a temporary name
+and renamed, so a killed stage leaves the previous model intact; checkpoints live in their own (persistent)
+folder and are resumed only when the fingerprint (model config + loop config + data digests) matches.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import logging
+from pathlib import Path
+from typing import Callable, Dict, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+from safetensors.torch import load_file, save_file  # noqa: E402
+
+from kw.config import LoopConfig, as_dict  # noqa: E402
+from kw.io import atomic_path, file_digest, write_json  # noqa: E402
+from kw.train import TrainResult, fit  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+
+def fingerprint(model_config, loop: LoopConfig, data: Dict[str, str]) -> str:
+    blob = json.dumps({"model": as_dict(model_config), "loop": as_dict(loop), "data": data}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def save_model(folder: Path, model: torch.nn.Module, model_config, meta: dict) -> None:
+    """Weights (contiguous CPU tensors), config and meta into an existing ``folder``."""
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    save_file(state, str(folder / "model.safetensors"))
+    write_json(folder / "config.json", as_dict(model_config))
+    write_json(folder / "meta.json", meta)
+
+
+def load_weights(folder: str | Path, model: torch.nn.Module) -> torch.nn.Module:
+    """Load ``model.safetensors`` from a model folder into ``model`` (strict); safetensors: no pickle."""
+    model.load_state_dict(load_file(str(Path(folder) / "model.safetensors")))
+    return model
+
+
+def plot_losses(path: Path, losses, title: str) -> None:
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    ax.plot([r["step"] for r in losses], [r["loss"] for r in losses], lw=1.2)
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90, metadata={"Software": None})
+    plt.close(fig)
+
+
+def write_loss_csv(path: str | Path, losses) -> None:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=["step", "loss"])
+        writer.writeheader()
+        writer.writerows({"step": r["step"], "loss": f"{r['loss']:.6g}"} for r in losses)
+
+
+def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset, model_config, loop: LoopConfig,
+                   data_paths: Sequence[str | Path], out_dir: str | Path, checkpoint_dir: str | Path,
+                   loss_csv: str | Path, parameters=None, extra_meta: dict | None = None) -> TrainResult:
+    """Fit, then write the model folder and the loss CSV. ``data_paths`` are hashed into the fingerprint."""
+    data = {str(p): file_digest(p) for p in data_paths}
+    fp = fingerprint(model_config, loop, data)
+    log.info("%s: %d samples, %d steps, batch %d, fingerprint %s", name, len(dataset), loop.steps, loop.batch_size, fp)
+    result = fit(model, loss_fn, dataset, loop, checkpoint_dir, fp, desc=name, parameters=parameters)
+    meta = {"stage": name, "fingerprint": fp, "data": data, "samples": len(dataset), "steps": result.steps,
+            "resumed_from": result.resumed_from, "final_loss": result.losses[-1]["loss"] if result.losses else None,
+            "seconds": round(result.seconds, 1),
+            "parameters": sum(p.numel() for p in model.parameters()), **(extra_meta or {})}
+    with atomic_path(out_dir, is_dir=True) as tmp:
+        unwrapped = getattr(model, "module", model)
+        save_model(tmp, unwrapped, model_config, meta)
+        plot_losses(tmp / "loss.png", result.losses, f"{name}: {meta['parameters']:,} parameters")
+    write_loss_csv(loss_csv, result.losses)
+    return result

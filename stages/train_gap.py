@@ -1,0 +1,30 @@
+"""DVC stage ``train_gap``: the gap estimator on consecutive key-frame pairs of the training split.
+
+dvc.yaml cmd: ``python stages/train_gap.py <prepared_dir> <keyframes_dir> <model_dir> <checkpoint_dir> <loss.csv>``
+(params section ``train_gap``). Writes the model folder (``model.safetensors``, ``config.json``, ``meta.json``,
+``loss.png``) and the loss log; resumes from ``<checkpoint_dir>`` after an interruption.
+"""
+
+import logging
+from pathlib import Path
+
+from kw.config import TrainGapConfig, load_section
+from kw.models.gap import GapEstimator, gap_loss
+from kw.stage import run_stage
+from kw.training_data import GapPairs
+from kw.training_run import train_and_save
+
+
+def main(argv: list) -> None:
+    prepared_dir, keyframes_dir, model_dir, checkpoint_dir, loss_csv = argv
+    cfg = load_section(TrainGapConfig, "train_gap")
+    prepared, keyframes = Path(prepared_dir) / "train.h5", Path(keyframes_dir) / "train.h5"
+    dataset = GapPairs(prepared, keyframes)
+    result = train_and_save("train_gap", GapEstimator(cfg.model), gap_loss, dataset, cfg.model, cfg.loop,
+                            [prepared, keyframes], model_dir, checkpoint_dir, loss_csv)
+    logging.info("trained %d steps (resumed from %d) in %.1f s, final loss %.4g", result.steps,
+                 result.resumed_from, result.seconds, result.losses[-1]["loss"])
+
+
+if __name__ == "__main__":
+    run_stage("train_gap", main)

@@ -1,0 +1,32 @@
+"""DVC stage ``train_interp``: the FILM interpolator on key-frame pairs and their true in-between frames.
+
+dvc.yaml cmd: ``python stages/train_interp.py <prepared_dir> <keyframes_dir> <model_dir> <checkpoint_dir> <loss.csv>``
+(params section ``train_interp``). Starts from ``model.weights`` (a converted FILM checkpoint) when given; writes
+the model folder and the loss log; resumes from ``<checkpoint_dir>`` after an interruption.
+"""
+
+import functools
+import logging
+from pathlib import Path
+
+from kw.config import TrainInterpConfig, load_section
+from kw.models.film import FILM, film_loss, load_film_weights
+from kw.stage import run_stage
+from kw.training_data import InterpolationTriplets
+from kw.training_run import train_and_save
+
+
+def main(argv: list) -> None:
+    prepared_dir, keyframes_dir, model_dir, checkpoint_dir, loss_csv = argv
+    cfg = load_section(TrainInterpConfig, "train_interp")
+    prepared, keyframes = Path(prepared_dir) / "train.h5", Path(keyframes_dir) / "train.h5"
+    model = load_film_weights(FILM(cfg.model), cfg.model.weights)
+    loss = functools.partial(film_loss, ssim_weight=cfg.model.ssim_weight)
+    result = train_and_save("train_interp", model, loss, InterpolationTriplets(prepared, keyframes), cfg.model,
+                            cfg.loop, [prepared, keyframes], model_dir, checkpoint_dir, loss_csv)
+    logging.info("trained %d steps (resumed from %d) in %.1f s, final loss %.4g", result.steps,
+                 result.resumed_from, result.seconds, result.losses[-1]["loss"])
+
+
+if __name__ == "__main__":
+    run_stage("train_interp", main)
