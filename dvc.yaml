@@ -113,3 +113,55 @@ stages:
           cache: false
           x: step
           y: loss
+
+  train_vae:
+    cmd: python stages/train_vae.py data/prepared models/vae checkpoints/train_vae plots/train_vae.csv
+    deps:
+      - stages/train_vae.py
+      - src/kw/generator_training.py
+      - src/kw/models/vae.py
+      - src/kw/train.py
+      - src/kw/training_run.py
+      - src/kw/training_data.py
+      - src/kw/config.py
+      - data/prepared
+    params:
+      - train_vae
+    outs:
+      - models/vae
+      - checkpoints/train_vae:
+          cache: false
+          persist: true
+    plots:
+      - plots/train_vae.csv:
+          cache: false
+          x: step
+          y: loss
+
+  train_generator:
+    cmd: python stages/train_generator.py data/prepared data/keyframes models/vae models/generator checkpoints/train_generator plots/train_generator.csv
+    deps:
+      - stages/train_generator.py
+      - src/kw/generator_training.py
+      - src/kw/models/generator.py
+      - src/kw/models/text.py
+      - src/kw/models/vae.py
+      - src/kw/train.py
+      - src/kw/training_run.py
+      - src/kw/config.py
+      - data/prepared
+      - data/keyframes
+      - models/vae
+    params:
+      - train_generator
+      - train_vae.model
+    outs:
+      - models/generator
+      - checkpoints/train_generator:
+          cache: false
+          persist: true
+    plots:
+      - plots/train_generator.csv:
+          cache: false
+          x: step
+          y: loss

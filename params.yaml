@@ -100,3 +100,64 @@ train_interp:
     keep_checkpoints: 2
     log_every: 10
     seed: 0
+train_vae:
+  model:
+    pretrained: ''
+    block_out_channels:
+    - 8
+    - 16
+    - 16
+    - 32
+    latent_channels: 4
+    layers_per_block: 1
+    norm_num_groups: 4
+    kl_weight: 1.0e-06
+    clip_frames: 9
+  loop:
+    steps: 300
+    batch_size: 4
+    grad_accum: 1
+    optimizer: adamw
+    lr: 0.001
+    weight_decay: 0.0
+    betas:
+    - 0.9
+    - 0.999
+    max_grad_norm: 1.0
+    mixed_precision: 'no'
+    checkpoint_every: 50
+    keep_checkpoints: 2
+    log_every: 10
+    seed: 0
+train_generator:
+  model:
+    pretrained: ''
+    text_encoder: minilm
+    max_text_tokens: 32
+    num_attention_heads: 4
+    attention_head_dim: 32
+    num_layers: 4
+    time_embed_dim: 64
+    patch_size: 2
+    patch_size_t: 0
+    ofs_embedding: false
+    text_dropout: 0.1
+    image_noise_mean: -3.0
+    image_noise_std: 0.5
+    gradient_checkpointing: false
+  loop:
+    steps: 1500
+    batch_size: 8
+    grad_accum: 1
+    optimizer: adamw
+    lr: 0.0005
+    weight_decay: 0.0001
+    betas:
+    - 0.9
+    - 0.95
+    max_grad_norm: 1.0
+    mixed_precision: 'no'
+    checkpoint_every: 250
+    keep_checkpoints: 2
+    log_every: 10
+    seed: 0

@@ -43,3 +43,21 @@ train_interp:
     lr: 0.00005
     mixed_precision: bf16
     checkpoint_every: 1000
+train_vae:
+  model:
+    pretrained: weights/CogVideoX1.5-5B-I2V
+train_generator:
+  model:  # the checkpoint's transformer, T5 encoder and scheduler; 768x1360, patch_size_t 2, ofs embedding
+    pretrained: weights/CogVideoX1.5-5B-I2V
+    text_encoder: t5
+    max_text_tokens: 226
+    patch_size_t: 2
+    ofs_embedding: true
+    gradient_checkpointing: true
+  loop:
+    steps: 40000  # ~10 epochs of LIBERO-90 at batch 1 per GPU x 8 (paper)
+    batch_size: 8
+    lr: 0.00002
+    betas: [0.9, 0.95]
+    mixed_precision: bf16
+    checkpoint_every: 500

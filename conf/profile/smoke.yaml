@@ -36,3 +36,24 @@ train_interp:
     batch_size: 4
     checkpoint_every: 3
     log_every: 1
+train_vae:
+  model:
+    block_out_channels: [4, 8]
+    norm_num_groups: 4
+  loop:
+    steps: 4
+    batch_size: 2
+    checkpoint_every: 2
+    log_every: 1
+train_generator:
+  model:
+    num_attention_heads: 2
+    attention_head_dim: 16
+    num_layers: 1
+    time_embed_dim: 16
+    max_text_tokens: 16
+  loop:
+    steps: 4
+    batch_size: 2
+    checkpoint_every: 2
+    log_every: 1

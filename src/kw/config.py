@@ -314,8 +314,8 @@ class GeneratorConfig:
                "expected minilm or t5")
         _check(self.patch_size_t in (0, 1, 2), "model.patch_size_t", self.patch_size_t, "expected 0 (none), 1 or 2")
         _check(0 <= self.text_dropout < 1, "model.text_dropout", self.text_dropout, "must be in [0, 1)")
-        _check(self.attention_head_dim % 4 == 0, "model.attention_head_dim", self.attention_head_dim,
-               "must be a multiple of 4 (3D rotary embeddings)")
+        _check(self.attention_head_dim % 16 == 0, "model.attention_head_dim", self.attention_head_dim,
+               "must be a multiple of 16 (3D rotary embeddings split it 2:3:3 into even parts)")
 
 
 @dataclass

@@ -109,3 +109,25 @@ class InterpolationTriplets(torch.utils.data.Dataset):
         frames = self.reader.frames(int(episode))
         return {"first": to_model(frames[i]), "second": to_model(frames[j]), "middle": to_model(frames[m]),
                 "t": torch.tensor((m - i) / (j - i), dtype=torch.float32)}
+
+
+class VaeClips(torch.utils.data.Dataset):
+    """One random clip of ``frames`` frames per episode and access: a random stride from 1 (contiguous video) to
+    the widest that fits (key-frame-like jumps), a random start. ``video`` is ``(3, frames, H, W)``."""
+
+    def __init__(self, prepared_file: str | Path, frames: int):
+        self.reader = EpisodeReader(prepared_file)
+        self.frames = frames
+        if frames > self.reader.num_frames:
+            raise ValueError(f"clip of {frames} frames from episodes of {self.reader.num_frames}")
+
+    def __len__(self) -> int:
+        return self.reader.num_episodes
+
+    def __getitem__(self, item: int) -> Dict[str, torch.Tensor]:
+        span = self.reader.num_frames - 1
+        widest = span // max(1, self.frames - 1)
+        stride = int(torch.randint(1, widest + 1, ()).item()) if self.frames > 1 else 1
+        start = int(torch.randint(0, span - stride * (self.frames - 1) + 1, ()).item())
+        clip = self.reader.frames(item)[start:start + stride * (self.frames - 1) + 1:stride]
+        return {"video": to_model(clip).movedim(0, 1)}  # (T, 3, H, W) -> (3, T, H, W)

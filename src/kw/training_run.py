@@ -70,8 +70,11 @@ def write_loss_csv(path: str | Path, losses) -> None:
 
 def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset, model_config, loop: LoopConfig,
                    data_paths: Sequence[str | Path], out_dir: str | Path, checkpoint_dir: str | Path,
-                   loss_csv: str | Path, parameters=None, extra_meta: dict | None = None) -> TrainResult:
-    """Fit, then write the model folder and the loss CSV. ``data_paths`` are hashed into the fingerprint."""
+                   loss_csv: str | Path, parameters=None, extra_meta: dict | None = None,
+                   save: Callable[[Path, torch.nn.Module], None] | None = None) -> TrainResult:
+    """Fit, then write the model folder and the loss CSV. ``data_paths`` are hashed into the fingerprint.
+    ``save(folder, model)`` writes the weights (default: ``model.safetensors``; diffusers models pass their own
+    ``save_pretrained``); config.json, meta.json and loss.png are always written."""
     data = {str(p): file_digest(p) for p in data_paths}
     fp = fingerprint(model_config, loop, data)
     log.info("%s: %d samples, %d steps, batch %d, fingerprint %s", name, len(dataset), loop.steps, loop.batch_size, fp)
@@ -82,7 +85,12 @@ def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset
             "parameters": sum(p.numel() for p in model.parameters()), **(extra_meta or {})}
     with atomic_path(out_dir, is_dir=True) as tmp:
         unwrapped = getattr(model, "module", model)
-        save_model(tmp, unwrapped, model_config, meta)
+        if save is None:
+            save_model(tmp, unwrapped, model_config, meta)
+        else:
+            save(tmp, unwrapped)
+            write_json(tmp / "config.json", as_dict(model_config))
+            write_json(tmp / "meta.json", meta)
         plot_losses(tmp / "loss.png", result.losses, f"{name}: {meta['parameters']:,} parameters")
     write_loss_csv(loss_csv, result.losses)
     return result

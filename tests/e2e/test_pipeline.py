@@ -26,6 +26,10 @@ def _run(args, cwd, check=True):
     return proc
 
 
+TRAINING = {"train_vae", "train_gap", "train_interp", "train_generator"}
+PER_BUDGET = TRAINING - {"train_vae"}  # the VAE is trained once, whatever the key-frame budget
+
+
 def _ran(proc) -> set:
     return {line.split("'")[1] for line in (proc.stdout + proc.stderr).splitlines()
             if line.startswith("Running stage '")}
@@ -49,7 +53,7 @@ def smoke_repo(tmp_path_factory) -> Path:
     _run(["git", "add", "-A"], repo)
     _run(["git", "commit", "-qm", "smoke copy"], repo)
     first = _run(["dvc", "repro"], repo)
-    assert _ran(first) == {"simulate", "prepare", "keyframes"}, first.stdout
+    assert _ran(first) == {"simulate", "prepare", "keyframes"} | TRAINING, first.stdout
     return repo
 
 
@@ -63,6 +67,14 @@ def test_repro_builds_the_data(smoke_repo):
                                                                                       "train.h5"]
     figures = sorted(p.name for p in (smoke_repo / "reports" / "keyframes").iterdir())
     assert "train_0_frames.png" in figures and "eval_0_trajectory.png" in figures
+    for model, weights in (("vae", "vae/diffusion_pytorch_model.safetensors"), ("gap", "model.safetensors"),
+                           ("interp", "model.safetensors"),
+                           ("generator", "transformer/diffusion_pytorch_model.safetensors")):
+        folder = smoke_repo / "models" / model
+        assert (folder / weights).is_file() and (folder / "loss.png").is_file(), model
+        meta = yaml.safe_load((folder / "meta.json").read_text())
+        assert meta["steps"] == params[f"train_{model}"]["loop"]["steps"] and meta["resumed_from"] == 0
+        assert (smoke_repo / "plots" / f"train_{model}.csv").read_text().startswith("step,loss")
     inspect = _run(["kw", "inspect", "data/prepared/train.h5"], smoke_repo).stdout
     assert "81 frames at 16 Hz" in inspect and "(9, 81, 32, 32, 3)" in inspect
 
@@ -77,14 +89,14 @@ def test_exp_run_reruns_only_what_a_param_invalidates(smoke_repo):
     _run(["git", "add", "-A"], smoke_repo)
     _run(["git", "commit", "-qm", "lock"], smoke_repo)
     ratio = _run(["dvc", "exp", "run", "-S", "keyframe_ratio=0.1"], smoke_repo)
-    assert _ran(ratio) == {"keyframes"}  # not simulate or prepare
+    assert _ran(ratio) == {"keyframes"} | PER_BUDGET  # not simulate, prepare or train_vae
     assert yaml.safe_load((smoke_repo / "params.yaml").read_text())["keyframe_ratio"] == 0.1
     meta = yaml.safe_load((smoke_repo / "data" / "keyframes" / "meta.json").read_text())
     assert meta["k"] == 9 and meta["splits"]["train"]["mean_gap"] == 10.0
     uniform = _run(["dvc", "exp", "run", "-S", "keyframes.selection=uniform"], smoke_repo)
-    assert _ran(uniform) == {"keyframes"}
+    assert _ran(uniform) == {"keyframes"} | PER_BUDGET
     resize = _run(["dvc", "exp", "run", "-S", "prepare.height=16"], smoke_repo)
-    assert _ran(resize) == {"prepare", "keyframes"}
+    assert _ran(resize) == {"prepare", "keyframes"} | TRAINING
 
 
 def test_bad_param_fails_in_one_line(smoke_repo, tmp_path):

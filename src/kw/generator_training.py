@@ -1,0 +1,110 @@
+"""The two generator-side training stages: the tiny VAE (``train_vae``) and the key-frame generator
+(``train_generator``), on top of ``kw.train`` / ``kw.training_run``.
+
+Model folders (diffusers' own format inside, so ``from_pretrained`` reads them):
+``models/vae/vae/`` (``AutoencoderKLCogVideoX``; absent when ``train_vae.model.pretrained`` points at a CogVideoX
+checkpoint, whose VAE is then used frozen) and ``models/generator/transformer/``
+(``CogVideoXTransformer3DModel``), each beside ``config.json`` / ``meta.json`` / ``loss.png``.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from kw.config import TrainGeneratorConfig, TrainVaeConfig, VaeConfig, as_dict
+from kw.data.prepared import PreparedDataset
+from kw.io import atomic_path, write_json
+from kw.keyframe_dataset import read_keyframes
+from kw.models.generator import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
+                                 latent_geometry, make_pipeline)
+from kw.models.text import TextEncoder
+from kw.models.vae import build_vae, vae_loss
+from kw.training_data import VaeClips
+from kw.training_run import train_and_save
+
+log = logging.getLogger(__name__)
+
+
+def load_vae(vae_dir: str | Path, cfg: VaeConfig):
+    """The pipeline's VAE, frozen: the checkpoint's (``cfg.pretrained``) or the one ``train_vae`` wrote."""
+    from diffusers import AutoencoderKLCogVideoX
+
+    if cfg.pretrained:
+        vae = build_vae(cfg)
+    else:
+        folder = Path(vae_dir) / "vae"
+        if not folder.is_dir():
+            raise FileNotFoundError(f"{folder}: no trained VAE (run the train_vae stage)")
+        vae = AutoencoderKLCogVideoX.from_pretrained(folder, local_files_only=True)
+    return vae.requires_grad_(False).eval()
+
+
+def train_vae(prepared_dir: str | Path, out_dir: str | Path, checkpoint_dir: str | Path, loss_csv: str | Path,
+              cfg: TrainVaeConfig) -> dict:
+    """Train the small VAE on random clips of the training split (or record the pretrained one)."""
+    if cfg.model.pretrained:
+        with atomic_path(out_dir, is_dir=True) as tmp:
+            write_json(tmp / "config.json", as_dict(cfg.model))
+            write_json(tmp / "meta.json", {"stage": "train_vae", "pretrained": cfg.model.pretrained, "steps": 0})
+        with atomic_path(loss_csv) as tmp:
+            Path(tmp).write_text("step,loss\n")
+        return {"steps": 0}
+    prepared = Path(prepared_dir) / "train.h5"
+    vae = build_vae(cfg.model)
+    result = train_and_save("train_vae", vae, functools.partial(vae_loss, kl_weight=cfg.model.kl_weight),
+                            VaeClips(prepared, cfg.model.clip_frames), cfg.model, cfg.loop, [prepared], out_dir,
+                            checkpoint_dir, loss_csv, save=lambda folder, m: m.save_pretrained(folder / "vae"))
+    return {"steps": result.steps, "final_loss": result.losses[-1]["loss"]}
+
+
+def _clips(prepared_file: Path, keyframes_file: Path):
+    """Key-frame clips ``(K, H, W, 3) uint8`` and instructions of a split, in episode order."""
+    indices = read_keyframes(keyframes_file).indices
+    with PreparedDataset(prepared_file) as ds:
+        instructions = ds.column("instruction")
+        clips = [ds._f["frames"][i][indices[i]] for i in range(len(ds))]
+    return clips, instructions
+
+
+def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir: str | Path, out_dir: str | Path,
+                    checkpoint_dir: str | Path, loss_csv: str | Path, cfg: TrainGeneratorConfig,
+                    vae_cfg: VaeConfig) -> dict:
+    """Fine-tune (full) or train (tiny) the CogVideoX I2V transformer on the key-frame clips of the training split."""
+    prepared, keyframes = Path(prepared_dir) / "train.h5", Path(keyframes_dir) / "train.h5"
+    model = cfg.model
+    clips, instructions = _clips(prepared, keyframes)
+    frames, height, width = clips[0].shape[:3]
+    vae = load_vae(vae_dir, vae_cfg)
+    spatial, _, _ = latent_geometry(vae, height, width)
+    text = TextEncoder(model.text_encoder, model.max_text_tokens, model.pretrained)
+    prompts = sorted(set(instructions))
+    embeds = text.encode(prompts)
+    empty = text.encode([""])[0]
+    log.info("train_generator: %d clips of %d key frames at %dx%d, %d distinct prompts", len(clips), frames,
+             height, width, len(prompts))
+    transformer = build_transformer(model, vae.config.latent_channels, text.dim, height, width, frames, spatial)
+    cache = cache_clips(vae, clips, model, cfg.loop.seed, patch_size_t=model.patch_size_t)
+    dataset = CachedClips(cache, embeds, np.array([prompts.index(s) for s in instructions]))
+    pipeline = make_pipeline(vae, transformer, build_scheduler(model))
+    loss = GeneratorLoss(pipeline, model, empty, height, width)
+    data = [prepared, keyframes] + ([] if vae_cfg.pretrained else [Path(vae_dir)])
+    result = train_and_save(
+        "train_generator", transformer, loss, dataset, model, cfg.loop, data, out_dir, checkpoint_dir, loss_csv,
+        extra_meta={"keyframes": frames, "height": height, "width": width, "text_dim": text.dim},
+        save=lambda folder, m: m.save_pretrained(folder / "transformer"))
+    return {"steps": result.steps, "final_loss": result.losses[-1]["loss"]}
+
+
+def load_generator(generator_dir: str | Path):
+    """The trained transformer (frozen, eval mode)."""
+    from diffusers import CogVideoXTransformer3DModel
+
+    folder = Path(generator_dir) / "transformer"
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no trained generator (run the train_generator stage)")
+    return CogVideoXTransformer3DModel.from_pretrained(folder, local_files_only=True).requires_grad_(False).eval()
+

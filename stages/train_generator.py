@@ -1,0 +1,27 @@
+"""DVC stage ``train_generator``: the CogVideoX image-to-video transformer on key-frame clips (text + first frame).
+At ``keyframe_ratio=1.0`` the clips are whole 81-frame episodes: the frame-to-frame baseline.
+
+dvc.yaml cmd: ``python stages/train_generator.py <prepared_dir> <keyframes_dir> <vae_dir> <model_dir>
+<checkpoint_dir> <loss.csv>`` (params section ``train_generator`` and ``train_vae.model``, which says where the
+VAE comes from).
+"""
+
+import logging
+
+from kw.config import TrainGeneratorConfig, VaeConfig, load_section, read_params, structured
+from kw.generator_training import train_generator
+from kw.stage import run_stage
+
+
+def main(argv: list) -> None:
+    prepared_dir, keyframes_dir, vae_dir, model_dir, checkpoint_dir, loss_csv = argv
+    cfg = load_section(TrainGeneratorConfig, "train_generator")
+    vae_cfg = structured(VaeConfig, read_params().get("train_vae", {}).get("model", {}), "train_vae.model",
+                         "params.yaml")
+    summary = train_generator(prepared_dir, keyframes_dir, vae_dir, model_dir, checkpoint_dir, loss_csv, cfg,
+                              vae_cfg)
+    logging.info("train_generator: %s", summary)
+
+
+if __name__ == "__main__":
+    run_stage("train_generator", main)
