@@ -7,7 +7,7 @@ any randomness inside a sample (the in-between frame of a FILM triplet) uses tor
 seeds per step, so samples are reproducible and resumable.
 
 Episodes are read lazily, one whole episode per access (the prepared file has one chunk per episode), with a
-small cache of recently read episodes: memory stays bounded by the cache, not by the split.
+cache of recently read episodes (512 MiB by default): memory stays bounded by the cache, not by the split.
 """
 
 from __future__ import annotations
@@ -38,15 +38,17 @@ def to_uint8(images: torch.Tensor) -> np.ndarray:
 class EpisodeReader:
     """Lazy, cached access to the frames of a prepared split."""
 
-    def __init__(self, prepared_file: str | Path, cache: int = 16):
+    def __init__(self, prepared_file: str | Path, cache_bytes: int = 1 << 29):
         self.path = Path(prepared_file)
         self._ds = None
         self._cache: "OrderedDict[int, np.ndarray]" = OrderedDict()
-        self._size = cache
         with PreparedDataset(self.path) as ds:
             self.instructions = ds.column("instruction")
             self.num_episodes = len(ds)
             self.num_frames = ds.num_frames
+            episode_bytes = int(np.prod(ds._f["frames"].shape[1:]))
+        # a tiny split fits whole (no re-reading); a full-resolution one keeps a couple of episodes
+        self._size = max(2, cache_bytes // max(1, episode_bytes))
 
     def frames(self, episode: int) -> np.ndarray:
         """``(F, H, W, 3) uint8`` of one episode."""
