@@ -38,7 +38,7 @@ train_interp:
     log_every: 1
 train_vae:
   model:
-    block_out_channels: [4, 8]
+    block_out_channels: [4, 8, 8]
     norm_num_groups: 4
   loop:
     steps: 4

@@ -274,6 +274,8 @@ class VaeConfig:
     def __post_init__(self) -> None:
         _check((self.clip_frames - 1) % 8 == 0 and self.clip_frames >= 1, "model.clip_frames", self.clip_frames,
                "must be 1 + 8n (what CogVideoX's VAE reconstructs exactly)")
+        _check(len(self.block_out_channels) >= 3, "model.block_out_channels", self.block_out_channels,
+               "needs at least 3 blocks (two downsamplers compress time by 4, as the pipeline assumes)")
         _check(all(c % self.norm_num_groups == 0 for c in self.block_out_channels), "model.norm_num_groups",
                self.norm_num_groups, f"must divide every block_out_channels {self.block_out_channels}")
 
