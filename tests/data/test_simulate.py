@@ -112,3 +112,25 @@ def test_frame_sanity_check_rejects_noise_and_blank_frames(simulated):
     assert frame_is_sane(frame)
     assert not frame_is_sane(rng.integers(0, 256, frame.shape, dtype=np.uint8))
     assert not frame_is_sane(np.zeros_like(frame))
+
+
+def test_the_judge_calls_every_ground_truth_video_correct(simulated, tmp_path):
+    """The object-level judge's own accuracy on true videos of every task kind (the reference it is read by)."""
+    from kw.judge import judge, project
+
+    prepare_dataset(simulated / "raw", tmp_path / "prepared", PrepareConfig(height=64, width=64))
+    names = object_names()
+    cubes = [n for n in names if n.endswith("_cube")]
+    for split in ("train", "eval"):
+        with PreparedDataset(tmp_path / "prepared" / f"{split}.h5") as ds:
+            for ep in ds:
+                with h5py.File(simulated / "raw" / ep.source) as f:
+                    camera = json.loads(f["data"].attrs["cameras"])["agentview_rgb"]
+                    source, dest = json.loads(f["data"].attrs["obj_of_interest"])[:2]
+                    positions = f["data"][ep.demo]["object_positions"][()]
+                size = int(round(2 * camera["K"][1][2]))
+                pixels = project(np.array(camera["world_to_pixel"]), positions[ep.steps[0]], (size, size), (64, 64))
+                dest_px = project(np.array(camera["world_to_pixel"]), positions[ep.steps[-1], names.index(dest)],
+                                  (size, size), (64, 64))
+                verdict = judge(ep.frames, cubes, pixels[[names.index(c) for c in cubes]], source, dest_px)
+                assert verdict.correct and verdict.placed, (ep.source, verdict)
