@@ -165,3 +165,43 @@ stages:
           cache: false
           x: step
           y: loss
+
+  rollout:
+    cmd: python stages/rollout.py data/prepared data/keyframes models/vae models/generator models/gap models/interp data/rollout reports/rollout
+    deps:
+      - stages/rollout.py
+      - src/kw/rollout.py
+      - src/kw/models/generator.py
+      - src/kw/models/film.py
+      - src/kw/models/gap.py
+      - src/kw/models/text.py
+      - src/kw/models/vae.py
+      - src/kw/config.py
+      - data/prepared
+      - data/keyframes
+      - models/vae
+      - models/generator
+      - models/gap
+      - models/interp
+    params:
+      - rollout
+    outs:
+      - data/rollout
+      - reports/rollout
+
+  evaluate:
+    cmd: python stages/evaluate.py data/raw data/prepared data/keyframes data/rollout metrics/eval.json reports/evaluate
+    deps:
+      - stages/evaluate.py
+      - src/kw/evaluate.py
+      - src/kw/judge.py
+      - src/kw/quality.py
+      - data/raw
+      - data/prepared
+      - data/keyframes
+      - data/rollout
+    outs:
+      - reports/evaluate
+    metrics:
+      - metrics/eval.json:
+          cache: false

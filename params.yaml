@@ -161,3 +161,11 @@ train_generator:
     keep_checkpoints: 2
     log_every: 10
     seed: 0
+rollout:
+  max_episodes: 0
+  batch_size: 8
+  num_inference_steps: 20
+  guidance_scale: 2.0
+  warmup_batches: 1
+  sample_videos: 4
+  seed: 0

@@ -21,14 +21,14 @@ def _video(moves: dict, frames: int = 20, size: int = 64) -> np.ndarray:
     return video
 
 
-def _judge(video, target="red_cube"):
+def _judge(video, targets=("red_cube",), dests=(PLATE,)):
     names = list(START)
-    return judge(video, names, np.array([START[n] for n in names], float), target, PLATE)
+    return judge(video, names, np.array([START[n] for n in names], float), list(targets), np.array(dests))
 
 
 def test_right_object_moved_to_the_destination():
     v = _judge(_video({"red_cube": tuple(PLATE)}))
-    assert v.moved == "red_cube" and v.correct and v.placed
+    assert v.moved == ["red_cube"] and v.correct and v.placed
     assert v.displacement["red_cube"] > 20 and v.displacement["blue_cube"] < 1
 
 
@@ -39,12 +39,20 @@ def test_right_object_moved_elsewhere_is_correct_but_not_placed():
 
 def test_wrong_object_moved():
     v = _judge(_video({"blue_cube": tuple(PLATE)}))
-    assert v.moved == "blue_cube" and not v.correct and not v.placed
+    assert v.moved == ["blue_cube"] and not v.correct and not v.placed
 
 
 def test_no_motion():
     v = _judge(_video({}))
-    assert v.moved is None and not v.correct
+    assert v.moved == [] and not v.correct
+
+
+def test_two_step_tasks_need_both_targets_moved():
+    both = _video({"red_cube": tuple(PLATE), "green_cube": (50, 12)})
+    assert _judge(both, ("red_cube", "green_cube"), (PLATE, (50, 12))).placed
+    one = _video({"red_cube": tuple(PLATE)})
+    assert not _judge(one, ("red_cube", "green_cube"), (PLATE, (50, 12))).correct
+    assert not _judge(both).correct  # an extra object moved
 
 
 def test_tracking_survives_a_frame_where_the_cube_is_hidden():

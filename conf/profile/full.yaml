@@ -61,3 +61,8 @@ train_generator:
     betas: [0.9, 0.95]
     mixed_precision: bf16
     checkpoint_every: 500
+rollout:
+  max_episodes: 0
+  batch_size: 1
+  num_inference_steps: 50
+  guidance_scale: 6.0

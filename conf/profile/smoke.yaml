@@ -57,3 +57,9 @@ train_generator:
     batch_size: 2
     checkpoint_every: 2
     log_every: 1
+rollout:
+  max_episodes: 4
+  batch_size: 2
+  num_inference_steps: 2
+  warmup_batches: 0
+  sample_videos: 1

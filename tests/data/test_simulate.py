@@ -126,11 +126,12 @@ def test_the_judge_calls_every_ground_truth_video_correct(simulated, tmp_path):
             for ep in ds:
                 with h5py.File(simulated / "raw" / ep.source) as f:
                     camera = json.loads(f["data"].attrs["cameras"])["agentview_rgb"]
-                    source, dest = json.loads(f["data"].attrs["obj_of_interest"])[:2]
+                    interest = json.loads(f["data"].attrs["obj_of_interest"])
                     positions = f["data"][ep.demo]["object_positions"][()]
+                targets, dests = interest[0::2], interest[1::2]
                 size = int(round(2 * camera["K"][1][2]))
                 pixels = project(np.array(camera["world_to_pixel"]), positions[ep.steps[0]], (size, size), (64, 64))
-                dest_px = project(np.array(camera["world_to_pixel"]), positions[ep.steps[-1], names.index(dest)],
-                                  (size, size), (64, 64))
-                verdict = judge(ep.frames, cubes, pixels[[names.index(c) for c in cubes]], source, dest_px)
+                dest_px = project(np.array(camera["world_to_pixel"]),
+                                  positions[ep.steps[-1], [names.index(d) for d in dests]], (size, size), (64, 64))
+                verdict = judge(ep.frames, cubes, pixels[[names.index(c) for c in cubes]], targets, dest_px)
                 assert verdict.correct and verdict.placed, (ep.source, verdict)

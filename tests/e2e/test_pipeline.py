@@ -8,6 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import json
+
+import numpy as np
 import pytest
 import yaml
 
@@ -27,7 +30,8 @@ def _run(args, cwd, check=True):
 
 
 TRAINING = {"train_vae", "train_gap", "train_interp", "train_generator"}
-PER_BUDGET = TRAINING - {"train_vae"}  # the VAE is trained once, whatever the key-frame budget
+DOWNSTREAM = {"rollout", "evaluate"}
+PER_BUDGET = TRAINING - {"train_vae"} | DOWNSTREAM  # the VAE is trained once, whatever the key-frame budget
 
 
 def _ran(proc) -> set:
@@ -53,7 +57,7 @@ def smoke_repo(tmp_path_factory) -> Path:
     _run(["git", "add", "-A"], repo)
     _run(["git", "commit", "-qm", "smoke copy"], repo)
     first = _run(["dvc", "repro"], repo)
-    assert _ran(first) == {"simulate", "prepare", "keyframes"} | TRAINING, first.stdout
+    assert _ran(first) == {"simulate", "prepare", "keyframes"} | TRAINING | DOWNSTREAM, first.stdout
     return repo
 
 
@@ -75,6 +79,14 @@ def test_repro_builds_the_data(smoke_repo):
         meta = yaml.safe_load((folder / "meta.json").read_text())
         assert meta["steps"] == params[f"train_{model}"]["loop"]["steps"] and meta["resumed_from"] == 0
         assert (smoke_repo / "plots" / f"train_{model}.csv").read_text().startswith("step,loss")
+    metrics = json.loads((smoke_repo / "metrics" / "eval.json").read_text())
+    suites = params["prepare"]["eval_suites"]
+    for row in ("keyworld", "oracle", "static"):
+        for suite in suites:
+            assert np.isfinite(metrics[f"{row}/{suite}/psnr"]) and 0 <= metrics[f"{row}/{suite}/ssim"] <= 1
+    assert metrics["judge_gt_correct"] == 1.0  # procedural data: the judge reads every true video right
+    assert metrics["time_total"] > 0 and metrics["keyframes"] == 17
+    assert (smoke_repo / "reports" / "rollout" / "episode_0.mp4").stat().st_size > 0
     inspect = _run(["kw", "inspect", "data/prepared/train.h5"], smoke_repo).stdout
     assert "81 frames at 16 Hz" in inspect and "(9, 81, 32, 32, 3)" in inspect
 
@@ -96,7 +108,7 @@ def test_exp_run_reruns_only_what_a_param_invalidates(smoke_repo):
     uniform = _run(["dvc", "exp", "run", "-S", "keyframes.selection=uniform"], smoke_repo)
     assert _ran(uniform) == {"keyframes"} | PER_BUDGET
     resize = _run(["dvc", "exp", "run", "-S", "prepare.height=16"], smoke_repo)
-    assert _ran(resize) == {"prepare", "keyframes"} | TRAINING
+    assert _ran(resize) == {"prepare", "keyframes"} | TRAINING | DOWNSTREAM
 
 
 def test_bad_param_fails_in_one_line(smoke_repo, tmp_path):

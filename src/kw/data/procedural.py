@@ -120,6 +120,15 @@ def rollout(task: Task, rng: np.random.Generator, cfg: SimulateConfig) -> Dict[s
                 objects=np.stack([np.array(objs[n]) for n in objects], axis=1), names=list(objects))
 
 
+def camera_parameters(size: int) -> dict:
+    """The agent view's projection as the simulator records cameras (``world_to_pixel``: homogeneous world point
+    -> homogeneous upright pixel); it is affine (an orthographic-like oblique view), so ``K`` is nominal."""
+    world_to_pixel = [[size * ZOOM, 0.0, 0.0, 0.5 * size], [0.0, -0.7 * ZOOM * size, -ZOOM * size, 0.72 * size],
+                      [0.0, 0.0, 0.0, 1.0]]
+    return {"K": [[size * ZOOM, 0.0, size / 2], [0.0, size * ZOOM, size / 2], [0.0, 0.0, 1.0]],
+            "world_to_pixel": world_to_pixel, "moving": False}
+
+
 def _project(p: np.ndarray, size: int) -> Tuple[int, int]:
     """Agent-view camera: oblique view from the front, z lifts points up the image."""
     u = size * (0.5 + ZOOM * p[0])
@@ -133,7 +142,8 @@ def render(ee: np.ndarray, opening: float, objects: np.ndarray, names: List[str]
     img[:] = (90, 75, 60)
     cv2.rectangle(img, (0, int(size * 0.3)), (size, size), (150, 130, 105), -1)  # table top
     half = int(0.025 * size * ZOOM * 4)
-    for i in np.argsort(-objects[:, 1]):  # far objects first
+    flat = np.array([n.endswith("_plate") for n in names])
+    for i in np.lexsort((-objects[:, 1], ~flat)):  # plates (flat on the table) first, then cubes far to near
         u, v = _project(objects[i], size)
         name = names[i]
         if name.endswith("_plate"):
@@ -217,7 +227,10 @@ def write_task_file(path: str | Path, task: Task, task_index: int, cfg: Simulate
         path, task.instruction, "procedural_pick_place", {"env_name": "procedural",
                                                           "env_kwargs": {"camera_heights": cfg.image_size}},
         task.file_name.replace("_demo.hdf5", ".bddl"), demos,
-        {"obj_of_interest": [f"{task.target}_cube", f"{task.plate}_plate"]})
+        {"obj_of_interest": [f"{c}_{kind}" for pair in [(task.target, task.plate)] + ([task.then] if task.then else [])
+                             for c, kind in zip(pair, ("cube", "plate"))],
+         "object_names": [f"{c}_cube" for c in CUBE_COLORS] + [f"{p}_plate" for p in PLATE_COLORS],
+         "cameras": {"agentview_rgb": camera_parameters(cfg.image_size)}})
 
 def generate(out_dir: str | Path, cfg: SimulateConfig) -> dict:
     """Write every suite folder under ``out_dir``; returns per-task counts for meta.json."""

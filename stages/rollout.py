@@ -1,0 +1,26 @@
+"""DVC stage ``rollout``: text + first frame -> key frames -> gaps -> FILM -> full videos, per held-out episode.
+
+dvc.yaml cmd: ``python stages/rollout.py <prepared_dir> <keyframes_dir> <vae_dir> <generator_dir> <gap_dir>
+<interp_dir> <out_dir> <videos_dir>`` (params section ``rollout``; the models' own config.json say how to rebuild
+them). Also runs under ``accelerate launch`` (episodes split across processes).
+"""
+
+import logging
+
+from kw.config import RolloutConfig, load_section
+from kw.rollout import run
+from kw.stage import run_stage
+
+
+def main(argv: list) -> None:
+    prepared_dir, keyframes_dir, vae_dir, generator_dir, gap_dir, interp_dir, out_dir, videos_dir = argv
+    cfg = load_section(RolloutConfig, "rollout")
+    models = {"vae": vae_dir, "generator": generator_dir, "gap": gap_dir, "interp": interp_dir}
+    meta = run(prepared_dir, keyframes_dir, models, out_dir, videos_dir, cfg)
+    if meta:
+        logging.info("rolled out %d episodes (%d key frames -> %d frames)", meta["episodes"], meta["keyframes"],
+                     meta["frames"])
+
+
+if __name__ == "__main__":
+    run_stage("rollout", main)
