@@ -13,7 +13,9 @@ ROBOSUITE_VERSION ?= 1.5.2
 GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1
 PYTEST_ARGS ?=
 
-.PHONY: install run test params check-params clean-venv
+.PHONY: install run test params paper check-metrics smoke-baseline clean-venv
+SMOKE_DIR ?= /tmp/kw-smoke-$(shell id -u)
+ENVPATH = PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl
 
 install: $(STAMP)
 
@@ -40,6 +42,25 @@ run: install
 
 test: install
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/python -m pytest $(PYTEST_ARGS)
+
+# The paper's experiments (KeyWorld-10/20/40, Uniform-20, frame-to-frame) and their report in reports/paper.
+paper: install
+	$(ENVPATH) $(VENV)/bin/kw paper
+
+# CI: the smoke profile's metrics against ci/smoke_baseline.json (rules in ci/metric_rules.yaml).
+check-metrics: install
+	rm -rf $(SMOKE_DIR)
+	$(ENVPATH) $(VENV)/bin/kw smoke-copy $(SMOKE_DIR)
+	cd $(SMOKE_DIR) && $(ENVPATH) $(abspath $(VENV))/bin/dvc repro --quiet
+	$(ENVPATH) $(VENV)/bin/kw check-metrics --repo $(SMOKE_DIR) --baseline ci/smoke_baseline.json \
+		--rules ci/metric_rules.yaml
+
+# Refresh the committed baseline from a smoke run (after an intended change in results).
+smoke-baseline: install
+	rm -rf $(SMOKE_DIR)
+	$(ENVPATH) $(VENV)/bin/kw smoke-copy $(SMOKE_DIR)
+	cd $(SMOKE_DIR) && $(ENVPATH) $(abspath $(VENV))/bin/dvc repro --quiet
+	cp $(SMOKE_DIR)/metrics/eval.json ci/smoke_baseline.json
 
 # Recompose params.yaml from conf/ (hydra); `dvc exp run -S ...` does this itself.
 params: install

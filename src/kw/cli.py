@@ -2,6 +2,9 @@
 
     kw params [--output params.yaml] [--check] [OVERRIDE ...]   compose params.yaml from conf/ (hydra)
     kw inspect FILE                                             summarise a LIBERO task file or a prepared split
+    kw smoke-copy DEST                                          a git + DVC copy of this tree on the smoke profile
+    kw check-metrics --repo DIR [--metrics F] --baseline B --rules R   CI metric regression check
+    kw paper [--no-run] [-S OVERRIDE ...]                      run the paper's variants, write reports/paper
 """
 
 from __future__ import annotations
@@ -58,6 +61,37 @@ def _inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _smoke_copy(args: argparse.Namespace) -> int:
+    from kw.smoke_copy import make_smoke_copy
+
+    print(make_smoke_copy(args.source, args.dest))
+    return 0
+
+
+def _check_metrics(args: argparse.Namespace) -> int:
+    from kw.metric_check import check
+
+    findings = check(args.repo, args.metrics, args.baseline, args.rules)
+    bad = [f for f in findings if f.status in ("regression", "missing")]
+    for f in findings:
+        if f.status != "ok" or args.verbose:
+            print(f.line())
+    print(f"{len(findings)} metrics compared with {args.baseline}: {len(bad)} regressions or missing, "
+          f"{sum(f.status == 'improved' for f in findings)} improved, "
+          f"{sum(f.status == 'unchecked' for f in findings)} unchecked")
+    return 1 if bad else 0
+
+
+def _paper(args: argparse.Namespace) -> int:
+    from kw.paper import VARIANTS, run_variants, write_report
+
+    if not args.no_run:
+        chosen = [v for v in VARIANTS if not args.only or v.name in args.only]
+        run_variants(".", chosen, args.set)
+    print(write_report("."))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="kw", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -70,6 +104,22 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("inspect", help="summarise a LIBERO task file or a prepared split")
     p.add_argument("file")
     p.set_defaults(func=_inspect)
+    p = sub.add_parser("smoke-copy", help="a git + DVC copy of this working tree on the smoke profile")
+    p.add_argument("dest")
+    p.add_argument("--source", default=".")
+    p.set_defaults(func=_smoke_copy)
+    p = sub.add_parser("check-metrics", help="compare a run's metrics with a committed baseline (dvc metrics diff)")
+    p.add_argument("--repo", required=True, help="git + DVC working copy holding the new metrics")
+    p.add_argument("--metrics", default="metrics/eval.json")
+    p.add_argument("--baseline", required=True)
+    p.add_argument("--rules", required=True)
+    p.add_argument("--verbose", action="store_true")
+    p.set_defaults(func=_check_metrics)
+    p = sub.add_parser("paper", help="run KeyWorld-10/20/40, Uniform-20, frame-to-frame; write reports/paper")
+    p.add_argument("--no-run", action="store_true", help="only rebuild the report from reports/paper/runs")
+    p.add_argument("--only", nargs="*", help="variant names to run (default: all)")
+    p.add_argument("-S", "--set", action="append", default=[], help="extra override for every variant")
+    p.set_defaults(func=_paper)
     return parser
 
 

@@ -2,31 +2,23 @@
 
 from __future__ import annotations
 
-import os
+import json
 import shutil
-import subprocess
 import sys
 from pathlib import Path
-
-import json
 
 import numpy as np
 import pytest
 import yaml
 
 from conftest import REPO
+from kw.smoke_copy import make_smoke_copy, run
 
 pytestmark = pytest.mark.e2e
-GIT_ENV = {"GIT_AUTHOR_NAME": "kw-test", "GIT_AUTHOR_EMAIL": "kw@test", "GIT_COMMITTER_NAME": "kw-test",
-           "GIT_COMMITTER_EMAIL": "kw@test"}
 
 
 def _run(args, cwd, check=True):
-    env = {**os.environ, **GIT_ENV, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
-    proc = subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True)
-    if check and proc.returncode != 0:
-        raise AssertionError(f"{args} failed ({proc.returncode}):\n{proc.stdout}\n{proc.stderr}")
-    return proc
+    return run(args, cwd, check)
 
 
 TRAINING = {"train_vae", "train_gap", "train_interp", "train_generator"}
@@ -42,20 +34,7 @@ def _ran(proc) -> set:
 @pytest.fixture(scope="module")
 def smoke_repo(tmp_path_factory) -> Path:
     """A git + DVC copy of the working tree whose default profile is smoke, after one `dvc repro`."""
-    repo = tmp_path_factory.mktemp("repo")
-    listed = _run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], REPO).stdout.split()
-    for rel in listed:
-        src = REPO / rel
-        if src.is_file():
-            (repo / rel).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(src, repo / rel)
-    config = repo / "conf" / "config.yaml"
-    config.write_text(config.read_text().replace("- profile: tiny", "- profile: smoke"))
-    _run([sys.executable, "-m", "kw.cli", "params", "--config-dir", str(repo / "conf"), "--output", "params.yaml"],
-         repo)
-    _run(["git", "init", "-q"], repo)
-    _run(["git", "add", "-A"], repo)
-    _run(["git", "commit", "-qm", "smoke copy"], repo)
+    repo = make_smoke_copy(REPO, tmp_path_factory.mktemp("repo"))
     first = _run(["dvc", "repro"], repo)
     assert _ran(first) == {"simulate", "prepare", "keyframes"} | TRAINING | DOWNSTREAM, first.stdout
     return repo
@@ -95,6 +74,26 @@ def test_second_repro_runs_nothing(smoke_repo):
     again = _run(["dvc", "repro"], smoke_repo)
     assert _ran(again) == set()
     assert _run(["dvc", "status"], smoke_repo).stdout.strip().endswith("up to date.")
+
+
+def test_metric_check_passes_on_itself_and_fails_on_a_planted_regression(smoke_repo, tmp_path):
+    current = json.loads((smoke_repo / "metrics" / "eval.json").read_text())
+    rules = REPO / "ci" / "metric_rules.yaml"
+    status = _run(["git", "status", "--porcelain"], smoke_repo).stdout
+
+    def check(baseline: dict):
+        path = tmp_path / "baseline.json"
+        path.write_text(json.dumps(baseline))
+        return _run(["kw", "check-metrics", "--repo", str(smoke_repo), "--baseline", str(path), "--rules",
+                     str(rules)], smoke_repo, check=False)
+
+    same = check(current)
+    assert same.returncode == 0 and "0 regressions" in same.stdout, same.stdout + same.stderr
+    planted = check({**current, "keyworld/psnr": current["keyworld/psnr"] + 5.0})
+    assert planted.returncode == 1 and "regression  keyworld/psnr" in planted.stdout
+    missing = check({**current, "oracle/placement_accuracy_extra": 1.0})
+    assert missing.returncode == 1 and "missing  oracle/placement_accuracy_extra" in missing.stdout
+    assert _run(["git", "status", "--porcelain"], smoke_repo).stdout == status  # the working copy is untouched
 
 
 def test_exp_run_reruns_only_what_a_param_invalidates(smoke_repo):
