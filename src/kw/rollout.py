@@ -79,11 +79,11 @@ def _sync(device: torch.device) -> None:
 def generate_keyframes(models: Models, first: torch.Tensor, prompts: List[str], k: int, cfg: RolloutConfig,
                        seeds: List[int]) -> torch.Tensor:
     """``first (B, 3, H, W)`` in [-1, 1] -> key frames ``(B, K, 3, H, W)`` in [-1, 1]."""
-    device = models.device
-    embeds = models.text.encode(prompts).to(device)
-    empty = models.text.encode([""]).to(device).expand(len(prompts), -1, -1)
+    device, dtype = models.device, models.pipeline.transformer.dtype
+    embeds = models.text.encode(prompts).to(device, dtype)
+    empty = models.text.encode([""]).to(device, dtype).expand(len(prompts), -1, -1)
     generators = [torch.Generator(device="cpu").manual_seed(s) for s in seeds]
-    out = models.pipeline(image=((first + 1) / 2).to(device), prompt_embeds=embeds, negative_prompt_embeds=empty,
+    out = models.pipeline(image=((first.float() + 1) / 2).to(device, dtype), prompt_embeds=embeds, negative_prompt_embeds=empty,
                           height=first.shape[-2], width=first.shape[-1], num_frames=k,
                           num_inference_steps=cfg.num_inference_steps, guidance_scale=cfg.guidance_scale,
                           generator=generators, output_type="pt").frames  # (B, K, 3, H, W) in [0, 1]
@@ -94,8 +94,9 @@ def generate_keyframes(models: Models, first: torch.Tensor, prompts: List[str], 
 def predict_gaps(models: Models, keyframes: torch.Tensor, frames: int) -> np.ndarray:
     """``(B, K, 3, H, W)`` -> integer gaps ``(B, K-1)`` summing to ``frames - 1`` per episode."""
     b, k = keyframes.shape[:2]
-    first = keyframes[:, :-1].reshape(-1, *keyframes.shape[2:]).to(models.device)
-    second = keyframes[:, 1:].reshape(-1, *keyframes.shape[2:]).to(models.device)
+    dtype = next(models.gap.parameters()).dtype
+    first = keyframes[:, :-1].reshape(-1, *keyframes.shape[2:]).to(models.device, dtype)
+    second = keyframes[:, 1:].reshape(-1, *keyframes.shape[2:]).to(models.device, dtype)
     raw = models.gap(first, second).float().cpu().numpy().reshape(b, k - 1)
     return np.stack([normalise_gaps(r, frames - 1) for r in raw])
 
@@ -110,7 +111,7 @@ def fill(models: Models, keyframes: torch.Tensor, gaps: np.ndarray) -> torch.Ten
     frames = int(positions[0, -1]) + 1
     video = torch.empty(b, frames, *keyframes.shape[2:])
     for e in range(b):
-        video[e, positions[e]] = keyframes[e].cpu()
+        video[e, positions[e]] = keyframes[e].float().cpu()
         for p in range(k - 1):
             for j in range(1, int(gaps[e, p])):
                 firsts.append(keyframes[e, p])
@@ -118,8 +119,9 @@ def fill(models: Models, keyframes: torch.Tensor, gaps: np.ndarray) -> torch.Ten
                 times.append(j / gaps[e, p])
                 slots.append((e, positions[e, p] + j))
     if slots:
-        out = models.film(torch.stack(firsts).to(models.device), torch.stack(seconds).to(models.device),
-                          torch.tensor(times, dtype=torch.float32, device=models.device)).clamp(-1, 1).cpu()
+        dtype = next(models.film.parameters()).dtype
+        out = models.film(torch.stack(firsts).to(models.device, dtype), torch.stack(seconds).to(models.device, dtype),
+                          torch.tensor(times, dtype=dtype, device=models.device)).clamp(-1, 1).float().cpu()
         for (e, f), frame in zip(slots, out):
             video[e, f] = frame
     return video
