@@ -52,7 +52,7 @@ train_gap:
     layer_type: basic
     head_width: 128
   loop:
-    steps: 2000
+    steps: 1500
     batch_size: 32
     grad_accum: 1
     optimizer: adam
@@ -85,7 +85,7 @@ train_interp:
     - 32
     ssim_weight: 0.2
   loop:
-    steps: 1000
+    steps: 500
     batch_size: 8
     grad_accum: 1
     optimizer: adam
@@ -114,7 +114,7 @@ train_vae:
     kl_weight: 1.0e-06
     clip_frames: 9
   loop:
-    steps: 400
+    steps: 500
     batch_size: 4
     grad_accum: 1
     optimizer: adamw
@@ -146,7 +146,7 @@ train_generator:
     image_noise_std: 0.5
     gradient_checkpointing: false
   loop:
-    steps: 2000
+    steps: 4500
     batch_size: 8
     grad_accum: 1
     optimizer: adamw
