@@ -11,6 +11,7 @@ from pathlib import Path
 from kw.config import TrainGapConfig, load_section
 from kw.models.gap import GapEstimator, gap_loss
 from kw.stage import run_stage
+from kw.train import seed_everything
 from kw.training_data import GapPairs
 from kw.training_run import train_and_save
 
@@ -19,6 +20,7 @@ def main(argv: list) -> None:
     prepared_dir, keyframes_dir, model_dir, checkpoint_dir, loss_csv = argv
     cfg = load_section(TrainGapConfig, "train_gap")
     prepared, keyframes = Path(prepared_dir) / "train.h5", Path(keyframes_dir) / "train.h5"
+    seed_everything(cfg.loop.seed)  # model initialisation
     dataset = GapPairs(prepared, keyframes)
     result = train_and_save("train_gap", GapEstimator(cfg.model), gap_loss, dataset, cfg.model, cfg.loop,
                             [prepared, keyframes], model_dir, checkpoint_dir, loss_csv)

@@ -12,6 +12,7 @@ from pathlib import Path
 from kw.config import TrainInterpConfig, load_section
 from kw.models.film import FILM, film_loss, load_film_weights
 from kw.stage import run_stage
+from kw.train import seed_everything
 from kw.training_data import InterpolationTriplets
 from kw.training_run import train_and_save
 
@@ -20,6 +21,7 @@ def main(argv: list) -> None:
     prepared_dir, keyframes_dir, model_dir, checkpoint_dir, loss_csv = argv
     cfg = load_section(TrainInterpConfig, "train_interp")
     prepared, keyframes = Path(prepared_dir) / "train.h5", Path(keyframes_dir) / "train.h5"
+    seed_everything(cfg.loop.seed)  # model initialisation
     model = load_film_weights(FILM(cfg.model), cfg.model.weights)
     loss = functools.partial(film_loss, ssim_weight=cfg.model.ssim_weight)
     result = train_and_save("train_interp", model, loss, InterpolationTriplets(prepared, keyframes), cfg.model,

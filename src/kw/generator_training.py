@@ -24,6 +24,7 @@ from kw.models.generator import (CachedClips, GeneratorLoss, build_scheduler, bu
 from kw.models.text import TextEncoder
 from kw.models.vae import build_vae, vae_loss
 from kw.training_data import VaeClips
+from kw.train import seed_everything
 from kw.training_run import train_and_save
 
 log = logging.getLogger(__name__)
@@ -54,6 +55,7 @@ def train_vae(prepared_dir: str | Path, out_dir: str | Path, checkpoint_dir: str
             Path(tmp).write_text("step,loss\n")
         return {"steps": 0}
     prepared = Path(prepared_dir) / "train.h5"
+    seed_everything(cfg.loop.seed)  # model initialisation
     vae = build_vae(cfg.model)
     result = train_and_save("train_vae", vae, functools.partial(vae_loss, kl_weight=cfg.model.kl_weight),
                             VaeClips(prepared, cfg.model.clip_frames), cfg.model, cfg.loop, [prepared], out_dir,
@@ -86,6 +88,7 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
     empty = text.encode([""])[0]
     log.info("train_generator: %d clips of %d key frames at %dx%d, %d distinct prompts", len(clips), frames,
              height, width, len(prompts))
+    seed_everything(cfg.loop.seed)  # model initialisation
     transformer = build_transformer(model, vae.config.latent_channels, text.dim, height, width, frames, spatial)
     cache = cache_clips(vae, clips, model, cfg.loop.seed, patch_size_t=model.patch_size_t)
     dataset = CachedClips(cache, embeds, np.array([prompts.index(s) for s in instructions]))

@@ -41,6 +41,13 @@ class TrainResult:
     seconds: float  # wall time of this invocation (excludes earlier, interrupted ones)
 
 
+def seed_everything(seed: int) -> None:
+    """Seed torch (CPU and CUDA) and numpy's legacy global RNG: call before building a model, so that its random
+    initialisation is part of "same params and seed, same artifacts"."""
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+
+
 def batch_indices(step: int, size: int, batch: int, seed: int) -> np.ndarray:
     """Global batch of update ``step`` (1-based): ``batch`` dataset indices ``(batch,) int64`` taken in order from
     an endless sequence of epoch permutations, each ``default_rng([seed, epoch])``. Pure: resume recomputes it."""
