@@ -100,3 +100,16 @@ def test_model_folder_round_trip(tmp_path):
     model.eval()
     b = {k: torch.stack([data[i][k] for i in range(2)]) for k in data[0]}
     assert torch.equal(model(b["first"], b["second"]), again(b["first"], b["second"]))
+
+
+def test_a_checkpoint_made_by_other_code_is_not_resumed(tmp_path, monkeypatch):
+    import kw.training_run as tr
+
+    make, loss, data = gap_case()
+    cfg = GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8)
+    args = (loss, data, cfg, LOOP, [], tmp_path / "model", tmp_path / "ckpt", tmp_path / "loss.csv")
+    first = train_and_save("train_gap", make(), *args)
+    assert first.resumed_from == 0
+    assert train_and_save("train_gap", make(), *args).resumed_from == 4  # same code: the finished run is reused
+    monkeypatch.setattr(tr, "code_digest", lambda: "edited")
+    assert train_and_save("train_gap", make(), *args).resumed_from == 0

@@ -4,7 +4,8 @@ A model folder holds ``model.safetensors`` (weights), ``config.json`` (the model
 module) and ``meta.json`` (data digests, steps, resumed-from step, final loss, wall time), plus ``loss.png``.
 The loss log also goes to a CSV that ``dvc.yaml`` declares as a plot. The folder is written under a temporary name
 and renamed, so a killed stage leaves the previous model intact; checkpoints live in their own (persistent)
-folder and are resumed only when the fingerprint (model config + loop config + data digests) matches.
+folder and are resumed only when the fingerprint (model config + loop config + data digests + the ``kw`` source)
+matches: a killed run resumes, a changed one starts over.
 """
 
 from __future__ import annotations
@@ -30,8 +31,27 @@ from kw.train import TrainResult, fit  # noqa: E402
 log = logging.getLogger(__name__)
 
 
+def code_digest() -> str:
+    """MD5 of the ``kw`` package's Python sources and the running script: a checkpoint made by other code is not
+    resumed (DVC would rerun the stage from scratch for a code change; so does the loop)."""
+    import sys
+
+    import kw
+
+    digest = hashlib.md5()
+    files = sorted(Path(kw.__file__).parent.rglob("*.py"))
+    if sys.argv and Path(sys.argv[0]).is_file():
+        files.append(Path(sys.argv[0]))
+    for path in files:
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
 def fingerprint(model_config, loop: LoopConfig, data: Dict[str, str]) -> str:
-    blob = json.dumps({"model": as_dict(model_config), "loop": as_dict(loop), "data": data}, sort_keys=True)
+    """What a checkpoint must match to be resumed: model and loop config, data digests, code."""
+    blob = json.dumps({"model": as_dict(model_config), "loop": as_dict(loop), "data": data, "code": code_digest()},
+                      sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 

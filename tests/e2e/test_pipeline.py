@@ -64,7 +64,8 @@ def test_repro_builds_the_data(smoke_repo):
         for suite in suites:
             assert np.isfinite(metrics[f"{row}/{suite}/psnr"]) and 0 <= metrics[f"{row}/{suite}/ssim"] <= 1
     assert metrics["judge_gt_correct"] == 1.0  # procedural data: the judge reads every true video right
-    assert metrics["time_total"] > 0 and metrics["keyframes"] == 17
+    assert metrics["keyframes"] == 17
+    assert all(metrics[f"time_{c}"] > 0 for c in ("generate", "gap", "interpolate", "total"))
     assert (smoke_repo / "reports" / "rollout" / "episode_0.mp4").stat().st_size > 0
     inspect = _run(["kw", "inspect", "data/prepared/train.h5"], smoke_repo).stdout
     assert "81 frames at 16 Hz" in inspect and "(9, 81, 32, 32, 3)" in inspect
@@ -104,6 +105,8 @@ def test_exp_run_reruns_only_what_a_param_invalidates(smoke_repo):
     assert yaml.safe_load((smoke_repo / "params.yaml").read_text())["keyframe_ratio"] == 0.1
     meta = yaml.safe_load((smoke_repo / "data" / "keyframes" / "meta.json").read_text())
     assert meta["k"] == 9 and meta["splits"]["train"]["mean_gap"] == 10.0
+    diff = json.loads(_run(["dvc", "metrics", "diff", "--json"], smoke_repo).stdout)["metrics/eval.json"]
+    assert diff["keyframes"]["old"] == 17 and diff["keyframes"]["new"] == 9  # `dvc metrics diff` shows the change
     uniform = _run(["dvc", "exp", "run", "-S", "keyframes.selection=uniform"], smoke_repo)
     assert _ran(uniform) == {"keyframes"} | PER_BUDGET
     resize = _run(["dvc", "exp", "run", "-S", "prepare.height=16"], smoke_repo)
