@@ -26,6 +26,7 @@ def test_directions_and_tolerances():
 def test_missing_and_unmatched_metrics():
     assert _status({"oracle/psnr": {"old": 20.0, "new": None}}) == {"oracle/psnr": "missing"}
     assert _status({"something_new": {"old": None, "new": 1.0}}) == {"something_new": "unchecked"}
+    assert _status({"no_rule_for_it": {"old": 1.0, "new": None}}) == {"no_rule_for_it": "missing"}
 
 
 def test_rules_file_is_validated(tmp_path):

@@ -66,10 +66,10 @@ def compare(diff: Dict[str, dict], rules: List[Rule]) -> List[Finding]:
     for metric in sorted(diff):
         old, new = diff[metric].get("old"), diff[metric].get("new")
         rule = next((r for r in rules if fnmatch.fnmatchcase(metric, r.pattern)), None)
-        if rule is None:
-            findings.append(Finding(metric, old, new, "unchecked"))
-        elif new is None:
+        if new is None:  # in the baseline, gone from the run: always a failure, whatever the rules
             findings.append(Finding(metric, old, new, "missing" if old is not None else "ok"))
+        elif rule is None:
+            findings.append(Finding(metric, old, new, "unchecked"))
         elif old is None:
             findings.append(Finding(metric, old, new, "unchecked"))
         else:

@@ -29,7 +29,7 @@ def test_shapes_and_a_few_steps_reduce_the_loss():
         opt.zero_grad()
         gap_loss(model, batch).backward()
         opt.step()
-    assert float(gap_loss(model, batch)) < 0.3 * start
+    assert float(gap_loss(model, batch).detach()) < 0.3 * start
 
 
 def test_save_load_round_trip_gives_identical_outputs(tmp_path):
