@@ -14,7 +14,7 @@ from kw.models.film import FILM, film_loss, load_film_weights
 from kw.stage import run_stage
 from kw.train import seed_everything
 from kw.training_data import InterpolationTriplets
-from kw.training_run import train_and_save
+from kw.training_run import save_untrained, train_and_save
 
 
 def main(argv: list) -> None:
@@ -24,8 +24,14 @@ def main(argv: list) -> None:
     seed_everything(cfg.loop.seed)  # model initialisation
     model = load_film_weights(FILM(cfg.model), cfg.model.weights)
     loss = functools.partial(film_loss, ssim_weight=cfg.model.ssim_weight)
-    result = train_and_save("train_interp", model, loss, InterpolationTriplets(prepared, keyframes), cfg.model,
-                            cfg.loop, [prepared, keyframes], model_dir, checkpoint_dir, loss_csv)
+    triplets = InterpolationTriplets(prepared, keyframes)
+    if len(triplets) == 0:  # keyframe_ratio=1.0: frame-to-frame needs no interpolator (rollout skips it)
+        save_untrained("train_interp", model, cfg.model, model_dir, loss_csv,
+                       "every frame is a key frame (keyframe_ratio=1.0): nothing to interpolate")
+        Path(checkpoint_dir).mkdir(parents=True, exist_ok=True)  # a declared (persistent) output
+        return
+    result = train_and_save("train_interp", model, loss, triplets, cfg.model, cfg.loop, [prepared, keyframes],
+                            model_dir, checkpoint_dir, loss_csv)
     logging.info("trained %d steps (resumed from %d) in %.1f s, final loss %.4g", result.steps,
                  result.resumed_from, result.seconds, result.losses[-1]["loss"])
 

@@ -148,15 +148,15 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
             keyframes = generate_keyframes(models, first, [instructions[e] for e in batch], k, cfg, seeds).cpu()
             _sync(models.device)
             t1 = time.perf_counter()
-            if keyframe_only:
-                video, gaps, t2 = keyframes, np.ones((len(batch), k - 1), np.int64), t1
+            if keyframe_only:  # frame-to-frame: no gap estimation, no interpolation (0 s each)
+                video, gaps, t2, t3 = keyframes, np.ones((len(batch), k - 1), np.int64), t1, t1
             else:
                 gaps = predict_gaps(models, keyframes, frames)
                 _sync(models.device)
                 t2 = time.perf_counter()
                 video = fill(models, keyframes, gaps)
-            _sync(models.device)
-            t3 = time.perf_counter()
+                _sync(models.device)
+                t3 = time.perf_counter()
             if b >= cfg.warmup_batches:
                 for name, dt in zip(COMPONENTS, (t1 - t0, t2 - t1, t3 - t2, t3 - t0)):
                     times[name] += [dt / len(batch)] * len(batch)

@@ -91,15 +91,14 @@ class GapPairs(torch.utils.data.Dataset):
 
 class InterpolationTriplets(torch.utils.data.Dataset):
     """Key-frame pairs with at least one frame between them, plus one true in-between frame drawn uniformly:
-    ``first``, ``second``, ``middle`` images and its time ``t = (m - i) / (j - i)`` in (0, 1)."""
+    ``first``, ``second``, ``middle`` images and its time ``t = (m - i) / (j - i)`` in (0, 1). Empty when every
+    frame is a key frame."""
 
     def __init__(self, prepared_file: str | Path, keyframes_file: str | Path):
         self.reader = EpisodeReader(prepared_file)
         self.indices = read_keyframes(keyframes_file).indices
         gaps = np.diff(self.indices, axis=1)
-        self.pairs = np.argwhere(gaps >= 2)  # (episode, pair)
-        if len(self.pairs) == 0:
-            raise ValueError(f"{keyframes_file}: no key-frame pair has a frame between it (keyframe_ratio=1.0?)")
+        self.pairs = np.argwhere(gaps >= 2)  # (episode, pair); none at keyframe_ratio=1.0
 
     def __len__(self) -> int:
         return len(self.pairs)

@@ -114,3 +114,15 @@ def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset
         plot_losses(tmp / "loss.png", result.losses, f"{name}: {meta['parameters']:,} parameters")
     write_loss_csv(loss_csv, result.losses)
     return result
+
+
+def save_untrained(name: str, model: torch.nn.Module, model_config, out_dir: str | Path, loss_csv: str | Path,
+                   reason: str) -> None:
+    """A model folder for a model the run does not use (e.g. FILM at ``keyframe_ratio=1.0``, where every frame
+    is a key frame): initial weights, ``steps`` 0 and the reason in meta.json, an empty loss log."""
+    meta = {"stage": name, "steps": 0, "resumed_from": 0, "final_loss": None, "seconds": 0.0, "unused": reason,
+            "parameters": sum(p.numel() for p in model.parameters())}
+    with atomic_path(out_dir, is_dir=True) as tmp:
+        save_model(tmp, model, model_config, meta)
+    write_loss_csv(loss_csv, [])
+    log.warning("%s: not trained: %s", name, reason)

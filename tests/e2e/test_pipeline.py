@@ -107,6 +107,11 @@ def test_exp_run_reruns_only_what_a_param_invalidates(smoke_repo):
     assert meta["k"] == 9 and meta["splits"]["train"]["mean_gap"] == 10.0
     diff = json.loads(_run(["dvc", "metrics", "diff", "--json"], smoke_repo).stdout)["metrics/eval.json"]
     assert diff["keyframes"]["old"] == 17 and diff["keyframes"]["new"] == 9  # `dvc metrics diff` shows the change
+    f2f = _run(["dvc", "exp", "run", "-S", "keyframe_ratio=1.0"], smoke_repo)  # the frame-to-frame baseline
+    assert _ran(f2f) == {"keyframes"} | PER_BUDGET
+    metrics = json.loads((smoke_repo / "metrics" / "eval.json").read_text())
+    assert metrics["keyframes"] == 81 and metrics["time_interpolate"] == 0 and metrics["gap_rmse"] == 0
+    assert "unused" in json.loads((smoke_repo / "models" / "interp" / "meta.json").read_text())
     uniform = _run(["dvc", "exp", "run", "-S", "keyframes.selection=uniform"], smoke_repo)
     assert _ran(uniform) == {"keyframes"} | PER_BUDGET
     resize = _run(["dvc", "exp", "run", "-S", "prepare.height=16"], smoke_repo)
