@@ -22,6 +22,7 @@ Each table says which profile and machine produced it.
 from __future__ import annotations
 
 import json
+import os
 import platform
 import shutil
 import subprocess
@@ -83,7 +84,7 @@ def machine(repo: str | Path = ".") -> dict:
     except Exception:  # pragma: no cover - torch is a dependency
         device = "CPU"
     return {"profile": params.get("profile"), "machine": f"{platform.machine()}, {platform.processor() or 'cpu'}, "
-            f"{__import__('os').cpu_count()} cores", "device": device, "python": platform.python_version()}
+            f"{os.cpu_count()} cores", "device": device, "python": platform.python_version()}
 
 
 def load_runs(runs: Path) -> Dict[str, dict]:

@@ -5,8 +5,8 @@ tasks share this one scene; a task only chooses a layout and a goal, so one envi
 serves every task (a second GL context in one process has been seen to turn every frame into noise).
 
 Conventions:
-- World frame as robosuite's: x away from the robot base towards the agent-view camera... z up, metres; the table
-  top is at ``TABLE_TOP`` (z = 0.8 + half the table thickness).
+- World frame as robosuite's: x from the robot base towards the agent-view camera, z up, metres; the table top
+  is at ``TABLE_TOP`` (z = 0.8).
 - Object placement is ours, not robosuite's samplers: ``place_objects`` sets every free joint from the layout the
   caller computed with its own seeded generator, so the same seed gives the same scene.
 - ``render_upright`` returns ``(H, W, 3) uint8`` images with row 0 at the top (MuJoCo's OpenGL buffer is

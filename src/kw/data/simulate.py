@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -115,7 +116,7 @@ def render_pass(env, states: np.ndarray, size: int, where: str) -> Dict[str, np.
             out[t] = sim_scene.render_upright(env, key, size)
             if not frame_is_sane(out[t]):
                 raise RenderError(f"{where}: camera {key}, step {t}: rendered frame is noise or blank "
-                                  f"(broken GL context? MUJOCO_GL={__import__('os').environ.get('MUJOCO_GL')})")
+                                  f"(broken GL context? MUJOCO_GL={os.environ.get('MUJOCO_GL')})")
     return frames
 
 
