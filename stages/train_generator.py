@@ -8,7 +8,7 @@ VAE comes from).
 
 import logging
 
-from kw.config import TrainGeneratorConfig, VaeConfig, load_section, read_params, structured
+from kw.config import TrainGeneratorConfig, VaeConfig, load_section
 from kw.generator_training import train_generator
 from kw.stage import run_stage
 
@@ -16,8 +16,7 @@ from kw.stage import run_stage
 def main(argv: list) -> None:
     prepared_dir, keyframes_dir, vae_dir, model_dir, checkpoint_dir, loss_csv = argv
     cfg = load_section(TrainGeneratorConfig, "train_generator")
-    vae_cfg = structured(VaeConfig, read_params().get("train_vae", {}).get("model", {}), "train_vae.model",
-                         "params.yaml")
+    vae_cfg = load_section(VaeConfig, "train_vae.model")
     summary = train_generator(prepared_dir, keyframes_dir, vae_dir, model_dir, checkpoint_dir, loss_csv, cfg,
                               vae_cfg)
     logging.info("train_generator: %s", summary)

@@ -61,7 +61,7 @@ def test_deterministic_bytes(prepared, tmp_path):
 
 
 def test_bad_inputs(prepared, tmp_path):
-    with pytest.raises(InputError, match=r"state_keys \['ee_velocity'\]"):
+    with pytest.raises(InputError, match=r"state_keys=\['ee_velocity'\]: unknown"):
         build_keyframes(prepared, tmp_path / "x", KeyframesConfig(state_keys=["ee_velocity"]), 0.2)
     with pytest.raises(InputError, match="no train.h5"):
         build_keyframes(tmp_path, tmp_path / "y", KeyframesConfig(), 0.2)

@@ -18,6 +18,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from kw.errors import InputError
+from kw.weights import check_param_path
 
 T = TypeVar("T")
 
@@ -116,8 +117,9 @@ def structured(cls: Type[T], values: Mapping[str, Any], section: str, source: st
         key = getattr(err, "full_key", None) or getattr(err, "key", None) or "?"
         msg = str(getattr(err, "msg", err)).splitlines()[0]
         raise ConfigError(f"{source}: {section}.{key}: {msg}") from None
-    except ConfigError as err:
-        raise ConfigError(f"{source}: {err}") from None
+    except InputError as err:  # a range check in __post_init__: its key is relative to the section
+        text = str(err)
+        raise ConfigError(f"{source}: {text if text.startswith(section + '.') else section + '.' + text}") from None
 
 
 def read_params(path: str | Path = "params.yaml") -> dict:
@@ -125,21 +127,44 @@ def read_params(path: str | Path = "params.yaml") -> dict:
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"{path}: params file not found (run from the repository root, or `make params`)")
-    data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{path}: not valid YAML ({' '.join(str(err).split())})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
     return data
 
 
+WEIGHT_PATH_FIELDS = ("weights", "pretrained")  # path-valued fields of model configs (see kw.weights)
+
+
+def check_local_paths(cfg: Any, section: str, source: str = "params") -> None:
+    """Every set ``weights``/``pretrained`` field of ``cfg`` (nested too) must exist: a stage about to run checks
+    this before touching data, so a missing weights folder in ``full`` fails at once, in one line."""
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            check_local_paths(value, f"{section}.{f.name}", source)
+        elif f.name in WEIGHT_PATH_FIELDS and value and not Path(value).exists():
+            raise ConfigError(f"{source}: {section}.{f.name}={value!r}: not found (place the local weights there; "
+                              "nothing is downloaded)")
+
+
 def load_section(cls: Type[T], section: str, path: str | Path = "params.yaml") -> T:
-    """Read section ``section`` of the params file into ``cls``, strictly."""
-    params = read_params(path)
-    if section not in params:
-        raise ConfigError(f"{path}: section {section!r} is missing")
-    values = params[section]
+    """Read section ``section`` (dotted for a sub-section, e.g. ``train_vae.model``) of the params file into
+    ``cls``, strictly, and check that the weights it names exist."""
+    values: Any = read_params(path)
+    for depth, name in enumerate(section.split(".")):
+        where = ".".join(section.split(".")[: depth + 1])
+        if not isinstance(values, Mapping) or name not in values:
+            raise ConfigError(f"{path}: section {where!r} is missing")
+        values = values[name]
     if not isinstance(values, Mapping):
         raise ConfigError(f"{path}: section {section!r} must be a mapping, got {values!r}")
-    return structured(cls, values, section, str(path))
+    cfg = structured(cls, values, section, str(path))
+    check_local_paths(cfg, section, str(path))
+    return cfg
 
 
 def as_dict(cfg: Any) -> dict:
@@ -163,6 +188,11 @@ class KeyframesConfig:
         _check(self.selection in SELECTIONS, "keyframes.selection", self.selection, f"expected one of {SELECTIONS}")
         _check(len(self.state_keys) > 0 and len(set(self.state_keys)) == len(self.state_keys),
                "keyframes.state_keys", self.state_keys, "must be a non-empty list without repeats")
+        from kw.data.libero import STATE_KEYS
+
+        unknown = [k for k in self.state_keys if k not in STATE_KEYS]
+        _check(not unknown, "keyframes.state_keys", self.state_keys, f"unknown {unknown}; expected names from "
+               f"{sorted(STATE_KEYS)}")
         _check(self.frame_multiple >= 1, "keyframes.frame_multiple", self.frame_multiple, "must be >= 1")
         _check(self.plot_episodes >= 0, "keyframes.plot_episodes", self.plot_episodes, "must be >= 0")
 
@@ -211,6 +241,7 @@ class GapModelConfig:
     head_width: int = 128
 
     def __post_init__(self) -> None:
+        check_param_path("model.weights", self.weights)
         _check(self.layer_type in ("basic", "bottleneck"), "model.layer_type", self.layer_type,
                "expected basic or bottleneck")
         _check(len(self.hidden_sizes) == len(self.depths) > 0, "model.hidden_sizes", self.hidden_sizes,
@@ -234,6 +265,7 @@ class FilmConfig:
     ssim_weight: float = 0.2
 
     def __post_init__(self) -> None:
+        check_param_path("model.weights", self.weights)
         _check(self.pyramid_levels >= 2, "model.pyramid_levels", self.pyramid_levels, "must be >= 2")
         _check(1 <= self.fusion_pyramid_levels <= self.pyramid_levels, "model.fusion_pyramid_levels",
                self.fusion_pyramid_levels, f"must be in [1, pyramid_levels={self.pyramid_levels}]")
@@ -272,6 +304,7 @@ class VaeConfig:
     clip_frames: int = 9
 
     def __post_init__(self) -> None:
+        check_param_path("model.pretrained", self.pretrained)
         _check((self.clip_frames - 1) % 8 == 0 and self.clip_frames >= 1, "model.clip_frames", self.clip_frames,
                "must be 1 + 8n (what CogVideoX's VAE reconstructs exactly)")
         _check(len(self.block_out_channels) >= 3, "model.block_out_channels", self.block_out_channels,
@@ -312,6 +345,7 @@ class GeneratorConfig:
     gradient_checkpointing: bool = False
 
     def __post_init__(self) -> None:
+        check_param_path("model.pretrained", self.pretrained)
         _check(self.text_encoder in ("minilm", "t5"), "model.text_encoder", self.text_encoder,
                "expected minilm or t5")
         _check(self.patch_size_t in (0, 1, 2), "model.patch_size_t", self.patch_size_t, "expected 0 (none), 1 or 2")

@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from kw.data.prepared import PreparedDataset
+from kw.io import open_h5
 from kw.judge import judge, project
 from kw.keyframe_dataset import read_keyframes, state_vectors
 from kw.quality import video_psnr, video_ssim
@@ -63,7 +64,7 @@ def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval
     truth_keys = read_keyframes(keyframes_eval).indices
     rows: List[dict] = []
     judged = True
-    with h5py.File(rollout_file, "r") as ro, PreparedDataset(prepared_eval) as ds:
+    with open_h5(rollout_file, "rollout", keys=("episode",)) as ro, PreparedDataset(prepared_eval) as ds:
         episodes = ro["episode"][()]
         states = state_vectors(ds, keyframes_meta["params"]["state_keys"])
         mean, std = (np.array(keyframes_meta["normalisation"][m]) for m in ("mean", "std"))

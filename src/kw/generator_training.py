@@ -26,6 +26,7 @@ from kw.models.vae import build_vae, vae_loss
 from kw.training_data import VaeClips
 from kw.train import seed_everything
 from kw.training_run import train_and_save
+from kw.weights import load_pretrained
 
 log = logging.getLogger(__name__)
 
@@ -37,10 +38,7 @@ def load_vae(vae_dir: str | Path, cfg: VaeConfig):
     if cfg.pretrained:
         vae = build_vae(cfg)
     else:
-        folder = Path(vae_dir) / "vae"
-        if not folder.is_dir():
-            raise FileNotFoundError(f"{folder}: no trained VAE (run the train_vae stage)")
-        vae = AutoencoderKLCogVideoX.from_pretrained(folder, local_files_only=True)
+        vae = load_pretrained(AutoencoderKLCogVideoX, "vae model folder (train_vae's output)", vae_dir, "vae")
     return vae.requires_grad_(False).eval()
 
 
@@ -106,8 +104,6 @@ def load_generator(generator_dir: str | Path):
     """The trained transformer (frozen, eval mode)."""
     from diffusers import CogVideoXTransformer3DModel
 
-    folder = Path(generator_dir) / "transformer"
-    if not folder.is_dir():
-        raise FileNotFoundError(f"{folder}: no trained generator (run the train_generator stage)")
-    return CogVideoXTransformer3DModel.from_pretrained(folder, local_files_only=True).requires_grad_(False).eval()
+    return load_pretrained(CogVideoXTransformer3DModel, "generator model folder (train_generator's output)",
+                           generator_dir, "transformer").requires_grad_(False).eval()
 

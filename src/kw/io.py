@@ -12,7 +12,9 @@ import json
 import os
 import shutil
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterable, Iterator
+
+from kw.errors import InputError
 
 
 def _tmp_sibling(path: Path) -> Path:
@@ -51,6 +53,25 @@ def atomic_path(path: str | Path, is_dir: bool = False) -> Iterator[Path]:
         shutil.rmtree(old)
     else:
         os.replace(tmp, path)
+
+
+def open_h5(path: str | Path, what: str, keys: Iterable[str] = (), attrs: Iterable[str] = ()):
+    """Open an HDF5 artifact read-only, checking it has ``keys`` (datasets/groups) and ``attrs``; a missing,
+    truncated or foreign file is an :class:`InputError` naming it (``what`` says which artifact it should be)."""
+    import h5py
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: {what} not found")
+    try:
+        f = h5py.File(path, "r")
+    except (OSError, ValueError) as err:
+        raise InputError(f"{path}: {what} is not a readable HDF5 file (truncated or corrupt?): {err}") from None
+    missing = [k for k in keys if k not in f] + [f"attrs[{a}]" for a in attrs if a not in f.attrs]
+    if missing:
+        f.close()
+        raise InputError(f"{path}: {what} lacks {', '.join(missing)} (written by another version? rerun its stage)")
+    return f
 
 
 def write_json(path: str | Path, obj: Any) -> None:

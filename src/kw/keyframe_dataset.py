@@ -27,7 +27,7 @@ import numpy as np
 from kw.config import KeyframesConfig, as_dict
 from kw.data.prepared import SPLITS, PreparedDataset
 from kw.errors import InputError
-from kw.io import atomic_path, write_json
+from kw.io import atomic_path, open_h5, write_json
 from kw.keyframes import Selection, keyframe_count, select_rdp, select_uniform
 
 log = logging.getLogger(__name__)
@@ -106,5 +106,5 @@ def build_keyframes(prepared_dir: str | Path, out_dir: str | Path, cfg: Keyframe
 
 def read_keyframes(path: str | Path) -> Selection:
     """Read one ``<split>.h5`` written by :func:`build_keyframes`."""
-    with h5py.File(path, "r") as f:
+    with open_h5(path, "key-frame selection", keys=("indices", "eps", "exact")) as f:
         return Selection(indices=f["indices"][()], eps=f["eps"][()], exact=f["exact"][()])

@@ -6,6 +6,7 @@ import torch
 from hypothesis import given, settings, strategies as st
 from safetensors.torch import load_file, save_file
 
+from kw.errors import InputError
 from kw.models.gap import GapEstimator, GapModelConfig, gap_loss, normalise_gaps
 
 TINY = GapModelConfig(embedding_size=8, hidden_sizes=[8, 16], depths=[1, 1], head_width=32)
@@ -53,7 +54,7 @@ def test_full_size_encoder_is_resnet50_shaped_and_loads_from_a_local_folder(tmp_
     assert model.encoder.config.layer_type == "bottleneck"
     b = _batch()
     assert model(b["first"], b["second"]).shape == (6,)
-    with pytest.raises(FileNotFoundError, match="missing-folder"):
+    with pytest.raises(InputError, match="train_gap.model.weights=.*missing-folder.*not found"):
         GapEstimator(GapModelConfig(weights=str(tmp_path / "missing-folder")))
     assert ResNetConfig().layer_type == "bottleneck" and list(ResNetConfig().depths) == [3, 4, 6, 3]  # ResNet-50
 

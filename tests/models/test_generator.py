@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from conftest import REPO
+from kw.errors import InputError
 from kw.config import GeneratorConfig, VaeConfig
 from kw.models.generator import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
                                  make_pipeline, pad_for_patch_t)
@@ -122,8 +123,14 @@ def test_full_path_loads_a_checkpoint_folder_with_a_t5_encoder(tmp_path):
     with torch.no_grad():
         assert torch.equal(vae.encode(x).latent_dist.mean, vae_loaded.encode(x).latent_dist.mean)
     assert build_scheduler(full).config.prediction_type == "v_prediction"
-    with pytest.raises(FileNotFoundError, match="transformer"):
+    with pytest.raises(InputError, match=r"train_generator.model.pretrained=.*missing.*\(transformer/\).*not found"):
         build_transformer(GeneratorConfig(pretrained=str(tmp_path / "missing"), **TOY), 4, TEXT_DIM, 16, 16, 9, 4)
+    # a folder with only a pickle checkpoint is refused, not unpickled
+    (tmp_path / "pickled" / "transformer").mkdir(parents=True)
+    (tmp_path / "pickled" / "transformer" / "config.json").write_text("{}")
+    (tmp_path / "pickled" / "transformer" / "diffusion_pytorch_model.bin").write_bytes(b"not loaded")
+    with pytest.raises(InputError, match="only pickle checkpoints"):
+        build_transformer(GeneratorConfig(pretrained=str(tmp_path / "pickled"), **TOY), 4, TEXT_DIM, 16, 16, 9, 4)
 
 
 def test_minilm_encoder_gives_distinct_prompt_states():

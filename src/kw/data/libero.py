@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import re
+import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Dict, Iterable, Iterator, Optional, Sequence, Tuple
@@ -103,8 +104,15 @@ def read_instruction(f: h5py.File, path: Path) -> str:
     except json.JSONDecodeError as err:
         raise LiberoFormatError(path, None, "data.attrs[problem_info]", f"not valid JSON ({err})") from None
     text = info.get("language_instruction") if isinstance(info, dict) else None
-    if not isinstance(text, str) or not text.strip().strip('"').strip():
+    if not isinstance(text, str) or not normalise_instruction(text):
         return instruction_from_filename(path)
+    return normalise_instruction(text)
+
+
+def normalise_instruction(text: str) -> str:
+    """Surrounding quotes dropped, control characters made spaces, runs of white space collapsed; any other
+    Unicode (accents, CJK, emoji) is kept as written."""
+    text = "".join(" " if unicodedata.category(c)[0] == "C" else c for c in text)
     return " ".join(text.strip().strip('"').split())
 
 

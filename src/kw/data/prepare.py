@@ -58,7 +58,7 @@ def prepare_episode(ep: RawEpisode, cfg: PrepareConfig, source: str) -> Optional
 
 
 def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: PrepareConfig,
-                   counts: Counter, per_suite: Dict[str, Counter]) -> None:
+                   counts: Counter, per_suite: Dict[str, Counter], short: Dict[str, str]) -> None:
     files = list(iter_suites(raw_dir, suites))
     dims = {n: w for n, (_, w) in STATE_KEYS.items()}
     with PreparedWriter(out_file, cfg.frames, cfg.height, cfg.width, dims, cfg.fps, cfg.compression) as writer, \
@@ -70,6 +70,8 @@ def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: Pr
                 with f:
                     instruction = read_instruction(f, path)
                     demos = demo_keys(f, path)
+                    if not demos:
+                        raise LiberoFormatError(path, None, "data", "no demo_<i> groups (an empty task file)")
                     for demo in demos:
                         counts["episodes_in"] += 1
                         per_suite[suite]["episodes_in"] += 1
@@ -85,6 +87,9 @@ def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: Pr
                         ep = prepare_episode(raw, cfg, source)
                         if ep is None:
                             counts["dropped_too_short"] += 1
+                            log.info("dropping %s %s: %d steps after no-op removal (< min_steps %d)", source, demo,
+                                     int(noop_keep_mask(raw.actions, cfg.noop_threshold).sum()), cfg.min_steps)
+                            short.setdefault("first", f"{source} {demo} ({raw.num_steps} steps)")
                             continue
                         writer.append(ep)
                         counts["episodes_out"] += 1
@@ -110,12 +115,15 @@ def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig
     per_suite: Dict[str, Counter] = {s: Counter(episodes_in=0, episodes_out=0)
                                      for s in list(cfg.train_suites) + list(cfg.eval_suites)}
     splits = dict(zip(SPLITS, (cfg.train_suites, cfg.eval_suites)))
+    short: Dict[str, str] = {}  # the first episode dropped as too short, for the error message
     with atomic_path(out_dir, is_dir=True) as tmp:
         for split, suites in splits.items():
             if suites:
-                _prepare_split(raw_dir, suites, tmp / f"{split}.h5", cfg, counts, per_suite)
+                _prepare_split(raw_dir, suites, tmp / f"{split}.h5", cfg, counts, per_suite, short)
         if counts["episodes_out"] == 0:
-            raise InputError(f"{raw_dir}: no episode survived preparation ({dict(counts)})")
+            example = f"; too short (< prepare.min_steps={cfg.min_steps} steps without no-ops): e.g. " \
+                f"{short['first']}" if short else ""
+            raise InputError(f"{raw_dir}: no episode survived preparation ({dict(counts)}){example}")
         meta = {"stage": "prepare", "params": as_dict(cfg), "counts": dict(counts),
                 "suites": {s: dict(c) for s, c in per_suite.items()},
                 "splits": {k: list(v) for k, v in splits.items()}}

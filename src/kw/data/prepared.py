@@ -21,6 +21,8 @@ from typing import Dict, Iterator, Mapping
 import h5py
 import numpy as np
 
+from kw.io import open_h5
+
 FORMAT_VERSION = 1
 SPLITS = ("train", "eval")  # file stems: <split>.h5
 STRING_FIELDS = ("instruction", "suite", "task", "source", "demo")
@@ -94,7 +96,8 @@ class PreparedDataset:
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self._f = h5py.File(self.path, "r")
+        self._f = open_h5(self.path, "prepared split", keys=("frames", "states", "steps", *STRING_FIELDS, *INT_FIELDS),
+                          attrs=("fps", "frames"))
         self.fps = int(self._f.attrs["fps"])
         self.num_frames = int(self._f.attrs["frames"])
         self.state_names = sorted(self._f["states"].keys())

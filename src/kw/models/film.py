@@ -224,15 +224,13 @@ def load_film_weights(model: FILM, path: str) -> FILM:
     """Start from a safetensors file with this module's parameter names (no pickle); '' keeps random init."""
     if not path:
         return model
-    from pathlib import Path
-
     from safetensors.torch import load_file
 
     from kw.errors import InputError
+    from kw.weights import weights_file
 
-    if not Path(path).is_file():
-        raise InputError(f"train_interp.model.weights={path!r}: file not found")
-    missing, unexpected = model.load_state_dict(load_file(path), strict=False)
+    missing, unexpected = model.load_state_dict(load_file(weights_file("train_interp.model.weights", path)),
+                                                strict=False)
     if missing or unexpected:
         raise InputError(f"{path}: does not match this FILM config (missing {missing[:3]}..., "
                          f"unexpected {unexpected[:3]}...)")

@@ -18,6 +18,7 @@ import torch
 from torch import nn
 
 from kw.config import GapModelConfig
+from kw.weights import load_pretrained
 
 
 class GapEstimator(nn.Module):
@@ -26,9 +27,7 @@ class GapEstimator(nn.Module):
         from transformers import ResNetConfig, ResNetModel
 
         if cfg.weights:
-            if not Path(cfg.weights).is_dir():
-                raise FileNotFoundError(f"gap encoder weights folder not found: {cfg.weights}")
-            self.encoder = ResNetModel.from_pretrained(cfg.weights, local_files_only=True)
+            self.encoder = load_pretrained(ResNetModel, "train_gap.model.weights", cfg.weights)
         else:
             self.encoder = ResNetModel(ResNetConfig(
                 embedding_size=cfg.embedding_size, hidden_sizes=list(cfg.hidden_sizes), depths=list(cfg.depths),

@@ -28,7 +28,9 @@ import torch
 from tqdm import tqdm
 
 from kw.config import GeneratorConfig
+from kw.errors import InputError
 from kw.models.vae import scale_image_latents, spatial_factor
+from kw.weights import load_pretrained
 
 OFS = 2.0  # the offset-embedding value CogVideoXImageToVideoPipeline passes for CogVideoX1.5-I2V
 
@@ -38,10 +40,8 @@ def build_transformer(cfg: GeneratorConfig, latent_channels: int, text_dim: int,
     from diffusers import CogVideoXTransformer3DModel
 
     if cfg.pretrained:
-        folder = Path(cfg.pretrained) / "transformer"
-        if not folder.is_dir():
-            raise FileNotFoundError(f"CogVideoX transformer not found: {folder}")
-        model = CogVideoXTransformer3DModel.from_pretrained(folder, local_files_only=True)
+        model = load_pretrained(CogVideoXTransformer3DModel, "train_generator.model.pretrained", cfg.pretrained,
+                                "transformer")
     else:
         model = CogVideoXTransformer3DModel(
             num_attention_heads=cfg.num_attention_heads, attention_head_dim=cfg.attention_head_dim,
@@ -61,7 +61,11 @@ def build_scheduler(cfg: GeneratorConfig):
     from diffusers import CogVideoXDPMScheduler
 
     if cfg.pretrained:
-        return CogVideoXDPMScheduler.from_pretrained(Path(cfg.pretrained) / "scheduler", local_files_only=True)
+        folder = Path(cfg.pretrained) / "scheduler"
+        if not (folder / "scheduler_config.json").is_file():
+            raise InputError(f"train_generator.model.pretrained={cfg.pretrained!r}: {folder}/scheduler_config.json "
+                             "not found")
+        return CogVideoXDPMScheduler.from_pretrained(folder, local_files_only=True)
     return CogVideoXDPMScheduler(num_train_timesteps=1000, beta_start=0.00085, beta_end=0.012,
                                  beta_schedule="scaled_linear", prediction_type="v_prediction", clip_sample=False,
                                  set_alpha_to_one=True, rescale_betas_zero_snr=True, snr_shift_scale=1.0,

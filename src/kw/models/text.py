@@ -17,6 +17,9 @@ from typing import List, Sequence
 
 import torch
 
+from kw.errors import InputError
+from kw.weights import load_pretrained
+
 ENCODERS = ("minilm", "t5")
 
 
@@ -39,13 +42,13 @@ class TextEncoder:
         if kind == "minilm":
             folder = minilm_folder()
             self.tokenizer = AutoTokenizer.from_pretrained(folder, local_files_only=True)
-            self.model = AutoModel.from_pretrained(folder, local_files_only=True)
+            self.model = load_pretrained(AutoModel, "train_generator.model.text_encoder", folder)
         elif kind == "t5":
             root = Path(pretrained)
-            if not (root / "text_encoder").is_dir():
-                raise FileNotFoundError(f"T5 text encoder not found: {root / 'text_encoder'}")
+            self.model = load_pretrained(T5EncoderModel, "train_generator.model.pretrained", root, "text_encoder")
+            if not (root / "tokenizer").is_dir():
+                raise InputError(f"train_generator.model.pretrained={pretrained!r}: {root / 'tokenizer'} not found")
             self.tokenizer = AutoTokenizer.from_pretrained(root / "tokenizer", local_files_only=True)
-            self.model = T5EncoderModel.from_pretrained(root / "text_encoder", local_files_only=True)
         else:
             raise ValueError(f"text encoder {kind!r}: expected one of {ENCODERS}")
         self.model.requires_grad_(False).eval().to(device)

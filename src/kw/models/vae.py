@@ -16,16 +16,14 @@ import torch
 import torch.nn.functional as F
 
 from kw.config import VaeConfig
+from kw.weights import load_pretrained
 
 
 def build_vae(cfg: VaeConfig):
     from diffusers import AutoencoderKLCogVideoX
 
     if cfg.pretrained:
-        folder = Path(cfg.pretrained) / "vae"
-        if not folder.is_dir():
-            raise FileNotFoundError(f"CogVideoX VAE not found: {folder}")
-        return AutoencoderKLCogVideoX.from_pretrained(folder, local_files_only=True)
+        return load_pretrained(AutoencoderKLCogVideoX, "train_vae.model.pretrained", cfg.pretrained, "vae")
     n = len(cfg.block_out_channels)
     return AutoencoderKLCogVideoX(
         block_out_channels=tuple(cfg.block_out_channels), latent_channels=cfg.latent_channels,
