@@ -6,7 +6,7 @@ import pytest
 
 from conftest import marked_demo, write_libero
 from kw.data.libero import (LiberoFormatError, demo_keys, instruction_from_filename, iter_suites,
-                            iter_task_episodes, open_task_file, read_instruction, task_name)
+                            iter_task_episodes, read_instruction, task_name)
 
 
 def test_reads_procedural_files_with_gaps(procedural_root):
@@ -49,39 +49,7 @@ def test_filename_helpers():
     assert instruction_from_filename("LIVING_ROOM_SCENE2_put_both_the_soup_demo.hdf5") == "put both the soup"
 
 
-def _bad(mutate):
-    demo = marked_demo(20)
-    mutate(demo)
-    return demo
-
-
-BAD_EPISODES = {
-    "missing key": (lambda d: d.pop("obs/joint_states"), "demo_0/obs/joint_states: missing"),
-    "wrong action width": (lambda d: d.update(actions=np.zeros((20, 6))), "demo_0/actions: shape (20, 6)"),
-    "wrong image dtype": (lambda d: d.update({"obs/agentview_rgb": d["obs/agentview_rgb"].astype(np.float32)}),
-                          "demo_0/obs/agentview_rgb: dtype float32, expected uint8"),
-    "image without channels": (lambda d: d.update({"obs/agentview_rgb": d["obs/agentview_rgb"][..., 0]}),
-                               "demo_0/obs/agentview_rgb: shape (20, 64, 64)"),
-    "nan state": (lambda d: d["obs/ee_pos"].__setitem__((7, 1), np.nan),
-                  "demo_0/obs/ee_pos: non-finite value nan at step 7"),
-    "inf state": (lambda d: d["robot_states"].__setitem__((3, 0), np.inf), "demo_0/robot_states: non-finite"),
-    "string states": (lambda d: d.update({"obs/ee_ori": np.array([["a"] * 3] * 20, dtype="S1")}),
-                      "demo_0/obs/ee_ori: dtype |S1"),
-    "length mismatch": (lambda d: d.update({"obs/gripper_states": np.zeros((19, 2))}),
-                        "demo_0/obs/gripper_states: 19 steps, but actions has 20"),
-    "image length mismatch": (lambda d: d.update({"obs/agentview_rgb": d["obs/agentview_rgb"][:5]}),
-                              "demo_0/obs/agentview_rgb: 5 steps, but actions has 20"),
-    "empty episode": (lambda d: d.update({k: v[:0] for k, v in d.items()}), "demo_0/actions: empty episode"),
-}
-
-
-@pytest.mark.parametrize("case", sorted(BAD_EPISODES))
-def test_bad_episode_is_named(tmp_path, case):
-    mutate, message = BAD_EPISODES[case]
-    p = write_libero(tmp_path / "libero_90" / "T_demo.hdf5", {"demo_0": _bad(mutate)})
-    with pytest.raises(LiberoFormatError) as err:
-        list(iter_task_episodes(p, "libero_90"))
-    assert str(p) in str(err.value) and message in str(err.value)
+# Broken files and demos, through the prepare stage: tests/test_bad_input.py (one table for every stage).
 
 
 def test_group_where_dataset_expected(tmp_path):
@@ -91,18 +59,6 @@ def test_group_where_dataset_expected(tmp_path):
         f.create_group("data/demo_0/actions")
     with pytest.raises(LiberoFormatError, match="demo_0/actions: expected a dataset"):
         list(iter_task_episodes(p, "libero_90"))
-
-
-def test_truncated_and_non_hdf5_files(tmp_path):
-    good = write_libero(tmp_path / "good_demo.hdf5", {"demo_0": marked_demo(50)})
-    truncated = tmp_path / "truncated_demo.hdf5"
-    truncated.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
-    text = tmp_path / "text_demo.hdf5"
-    text.write_text("not hdf5")
-    for p in (truncated, text):
-        with pytest.raises(LiberoFormatError, match="not a readable HDF5 file") as err:
-            open_task_file(p)
-        assert str(p) in str(err.value)
 
 
 def test_missing_data_group_and_bad_problem_info(tmp_path):

@@ -58,7 +58,7 @@ def prepare_episode(ep: RawEpisode, cfg: PrepareConfig, source: str) -> Optional
 
 
 def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: PrepareConfig,
-                   counts: Counter, per_suite: Dict[str, Counter], short: Dict[str, str]) -> None:
+                   counts: Counter, per_suite: Dict[str, Counter], short: Dict[str, str]) -> int:
     files = list(iter_suites(raw_dir, suites))
     dims = {n: w for n, (_, w) in STATE_KEYS.items()}
     with PreparedWriter(out_file, cfg.frames, cfg.height, cfg.width, dims, cfg.fps, cfg.compression) as writer, \
@@ -100,6 +100,7 @@ def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: Pr
                 log.warning("skipping bad file: %s", err)
                 counts["dropped_bad_file"] += 1
     log.info("%s: %d episodes", out_file.name, writer.count)
+    return writer.count
 
 
 def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig) -> dict:
@@ -118,12 +119,15 @@ def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig
     short: Dict[str, str] = {}  # the first episode dropped as too short, for the error message
     with atomic_path(out_dir, is_dir=True) as tmp:
         for split, suites in splits.items():
-            if suites:
-                _prepare_split(raw_dir, suites, tmp / f"{split}.h5", cfg, counts, per_suite, short)
-        if counts["episodes_out"] == 0:
+            if not suites:
+                continue
+            short.clear()
+            if _prepare_split(raw_dir, suites, tmp / f"{split}.h5", cfg, counts, per_suite, short) > 0:
+                continue
             example = f"; too short (< prepare.min_steps={cfg.min_steps} steps without no-ops): e.g. " \
                 f"{short['first']}" if short else ""
-            raise InputError(f"{raw_dir}: no episode survived preparation ({dict(counts)}){example}")
+            raise InputError(f"{raw_dir}: no {split} episode ({', '.join(suites)}) survived preparation "
+                             f"({dict(counts)}){example}")
         meta = {"stage": "prepare", "params": as_dict(cfg), "counts": dict(counts),
                 "suites": {s: dict(c) for s, c in per_suite.items()},
                 "splits": {k: list(v) for k, v in splits.items()}}
