@@ -5,16 +5,22 @@ stages:
     cmd: python stages/simulate.py data/raw reports/simulate metrics/simulate.json
     deps:
       - stages/simulate.py
+      - src/kw/config.py
+      - src/kw/data/episodes.py
+      - src/kw/data/libero.py
       - src/kw/data/procedural.py
-      - src/kw/data/simulate.py
-      - src/kw/data/sim_scene.py
-      - src/kw/data/sim_tasks.py
       - src/kw/data/sim_policy.py
       - src/kw/data/sim_report.py
-      - src/kw/data/libero.py
-      - src/kw/keyframe_report.py
-      - src/kw/config.py
+      - src/kw/data/sim_scene.py
+      - src/kw/data/sim_tasks.py
+      - src/kw/data/simulate.py
+      - src/kw/errors.py
+      - src/kw/faults.py
       - src/kw/io.py
+      - src/kw/keyframe_report.py
+      - src/kw/keyframes.py
+      - src/kw/stage.py
+      - src/kw/weights.py
     params:
       - simulate
     outs:
@@ -28,12 +34,16 @@ stages:
     cmd: python stages/prepare.py data/raw data/prepared metrics/prepare.json
     deps:
       - stages/prepare.py
-      - src/kw/data/libero.py
-      - src/kw/data/episodes.py
-      - src/kw/data/prepared.py
-      - src/kw/data/prepare.py
       - src/kw/config.py
+      - src/kw/data/episodes.py
+      - src/kw/data/libero.py
+      - src/kw/data/prepare.py
+      - src/kw/data/prepared.py
+      - src/kw/errors.py
+      - src/kw/faults.py
       - src/kw/io.py
+      - src/kw/stage.py
+      - src/kw/weights.py
       - data/raw
     params:
       - prepare
@@ -47,12 +57,18 @@ stages:
     cmd: python stages/keyframes.py data/prepared data/keyframes reports/keyframes metrics/keyframes.json
     deps:
       - stages/keyframes.py
-      - src/kw/keyframes.py
+      - src/kw/config.py
+      - src/kw/data/episodes.py
+      - src/kw/data/libero.py
+      - src/kw/data/prepared.py
+      - src/kw/errors.py
+      - src/kw/faults.py
+      - src/kw/io.py
       - src/kw/keyframe_dataset.py
       - src/kw/keyframe_report.py
-      - src/kw/data/prepared.py
-      - src/kw/config.py
-      - src/kw/io.py
+      - src/kw/keyframes.py
+      - src/kw/stage.py
+      - src/kw/weights.py
       - data/prepared
     params:
       - keyframe_ratio
@@ -68,12 +84,21 @@ stages:
     cmd: python stages/train_gap.py data/prepared data/keyframes models/gap checkpoints/train_gap plots/train_gap.csv
     deps:
       - stages/train_gap.py
-      - src/kw/models/gap.py
-      - src/kw/train.py
-      - src/kw/training_run.py
-      - src/kw/training_data.py
       - src/kw/config.py
+      - src/kw/data/episodes.py
+      - src/kw/data/libero.py
+      - src/kw/data/prepared.py
+      - src/kw/errors.py
+      - src/kw/faults.py
       - src/kw/io.py
+      - src/kw/keyframe_dataset.py
+      - src/kw/keyframes.py
+      - src/kw/models/gap.py
+      - src/kw/stage.py
+      - src/kw/train.py
+      - src/kw/training_data.py
+      - src/kw/training_run.py
+      - src/kw/weights.py
       - data/prepared
       - data/keyframes
     params:
@@ -93,12 +118,21 @@ stages:
     cmd: python stages/train_interp.py data/prepared data/keyframes models/interp checkpoints/train_interp plots/train_interp.csv
     deps:
       - stages/train_interp.py
-      - src/kw/models/film.py
-      - src/kw/train.py
-      - src/kw/training_run.py
-      - src/kw/training_data.py
       - src/kw/config.py
+      - src/kw/data/episodes.py
+      - src/kw/data/libero.py
+      - src/kw/data/prepared.py
+      - src/kw/errors.py
+      - src/kw/faults.py
       - src/kw/io.py
+      - src/kw/keyframe_dataset.py
+      - src/kw/keyframes.py
+      - src/kw/models/film.py
+      - src/kw/stage.py
+      - src/kw/train.py
+      - src/kw/training_data.py
+      - src/kw/training_run.py
+      - src/kw/weights.py
       - data/prepared
       - data/keyframes
     params:
@@ -118,12 +152,25 @@ stages:
     cmd: python stages/train_vae.py data/prepared models/vae checkpoints/train_vae plots/train_vae.csv
     deps:
       - stages/train_vae.py
-      - src/kw/generator_training.py
-      - src/kw/models/vae.py
-      - src/kw/train.py
-      - src/kw/training_run.py
-      - src/kw/training_data.py
       - src/kw/config.py
+      - src/kw/data/episodes.py
+      - src/kw/data/libero.py
+      - src/kw/data/prepared.py
+      - src/kw/errors.py
+      - src/kw/faults.py
+      - src/kw/generator_training.py
+      - src/kw/io.py
+      - src/kw/keyframe_dataset.py
+      - src/kw/keyframes.py
+      - src/kw/latent_cache.py
+      - src/kw/models/generator.py
+      - src/kw/models/text.py
+      - src/kw/models/vae.py
+      - src/kw/stage.py
+      - src/kw/train.py
+      - src/kw/training_data.py
+      - src/kw/training_run.py
+      - src/kw/weights.py
       - data/prepared
     params:
       - train_vae
@@ -142,13 +189,25 @@ stages:
     cmd: python stages/train_generator.py data/prepared data/keyframes models/vae models/generator checkpoints/train_generator plots/train_generator.csv
     deps:
       - stages/train_generator.py
+      - src/kw/config.py
+      - src/kw/data/episodes.py
+      - src/kw/data/libero.py
+      - src/kw/data/prepared.py
+      - src/kw/errors.py
+      - src/kw/faults.py
       - src/kw/generator_training.py
+      - src/kw/io.py
+      - src/kw/keyframe_dataset.py
+      - src/kw/keyframes.py
+      - src/kw/latent_cache.py
       - src/kw/models/generator.py
       - src/kw/models/text.py
       - src/kw/models/vae.py
+      - src/kw/stage.py
       - src/kw/train.py
+      - src/kw/training_data.py
       - src/kw/training_run.py
-      - src/kw/config.py
+      - src/kw/weights.py
       - data/prepared
       - data/keyframes
       - models/vae
@@ -170,13 +229,28 @@ stages:
     cmd: python stages/rollout.py data/prepared data/keyframes models/vae models/generator models/gap models/interp data/rollout reports/rollout
     deps:
       - stages/rollout.py
-      - src/kw/rollout.py
-      - src/kw/models/generator.py
+      - src/kw/config.py
+      - src/kw/data/episodes.py
+      - src/kw/data/libero.py
+      - src/kw/data/prepared.py
+      - src/kw/errors.py
+      - src/kw/faults.py
+      - src/kw/generator_training.py
+      - src/kw/io.py
+      - src/kw/keyframe_dataset.py
+      - src/kw/keyframes.py
+      - src/kw/latent_cache.py
       - src/kw/models/film.py
       - src/kw/models/gap.py
+      - src/kw/models/generator.py
       - src/kw/models/text.py
       - src/kw/models/vae.py
-      - src/kw/config.py
+      - src/kw/rollout.py
+      - src/kw/stage.py
+      - src/kw/train.py
+      - src/kw/training_data.py
+      - src/kw/training_run.py
+      - src/kw/weights.py
       - data/prepared
       - data/keyframes
       - models/vae
@@ -193,9 +267,20 @@ stages:
     cmd: python stages/evaluate.py data/raw data/prepared data/keyframes data/rollout metrics/eval.json reports/evaluate
     deps:
       - stages/evaluate.py
+      - src/kw/config.py
+      - src/kw/data/episodes.py
+      - src/kw/data/libero.py
+      - src/kw/data/prepared.py
+      - src/kw/errors.py
       - src/kw/evaluate.py
+      - src/kw/faults.py
+      - src/kw/io.py
       - src/kw/judge.py
+      - src/kw/keyframe_dataset.py
+      - src/kw/keyframes.py
       - src/kw/quality.py
+      - src/kw/stage.py
+      - src/kw/weights.py
       - data/raw
       - data/prepared
       - data/keyframes

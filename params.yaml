@@ -161,6 +161,7 @@ train_generator:
     keep_checkpoints: 2
     log_every: 10
     seed: 0
+  latent_cache: memory
 rollout:
   max_episodes: 0
   batch_size: 8

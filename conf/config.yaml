@@ -146,6 +146,7 @@ train_generator:
     keep_checkpoints: 2
     log_every: 10
     seed: 0
+  latent_cache: memory  # memory | disk (kw.latent_cache: an HDF5 file beside the checkpoints, read per sample)
 
 rollout:
   max_episodes: 0  # 0: every held-out episode

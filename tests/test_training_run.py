@@ -92,7 +92,9 @@ def test_model_folder_round_trip(tmp_path):
                    depths=[1, 1], head_width=8), LOOP, [], tmp_path / "model", tmp_path / "ckpt",
                    tmp_path / "loss.csv")
     meta = json.loads((tmp_path / "model" / "meta.json").read_text())
-    assert meta["steps"] == 4 and meta["resumed_from"] == 0 and meta["final_loss"] > 0 and meta["seconds"] >= 0
+    assert meta["steps"] == 4 and meta["final_loss"] > 0 and "seconds" not in meta
+    run = json.loads((tmp_path / "ckpt" / "run.json").read_text())
+    assert run["steps"] == 4 and run["resumed_from"] == 0 and run["seconds"] >= 0
     assert (tmp_path / "model" / "loss.png").is_file()
     assert (tmp_path / "loss.csv").read_text().splitlines()[0] == "step,loss"
     torch.manual_seed(5)

@@ -61,6 +61,7 @@ train_generator:
     betas: [0.9, 0.95]
     mixed_precision: bf16
     checkpoint_every: 500
+  latent_cache: disk  # ~3 MB of latents per clip at 768x1360: streamed from disk, never all in memory
 rollout:
   max_episodes: 0
   batch_size: 1

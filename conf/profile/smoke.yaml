@@ -57,6 +57,7 @@ train_generator:
     batch_size: 2
     checkpoint_every: 2
     log_every: 1
+  latent_cache: disk  # the full profile's streaming path, at toy size
 rollout:
   max_episodes: 4
   batch_size: 2

@@ -360,6 +360,12 @@ class TrainGeneratorConfig:
 
     model: GeneratorConfig = field(default_factory=GeneratorConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
+    # Where the clips' VAE latents are kept while training (kw.latent_cache): memory (small runs) or disk (an
+    # HDF5 file beside the checkpoints, read per sample: a full-size training set never sits in memory).
+    latent_cache: str = "memory"
+
+    def __post_init__(self) -> None:
+        _check(self.latent_cache in ("memory", "disk"), "latent_cache", self.latent_cache, "expected memory or disk")
 
 
 @dataclass

@@ -14,18 +14,18 @@ import logging
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from kw.config import TrainGeneratorConfig, TrainVaeConfig, VaeConfig, as_dict
-from kw.data.prepared import PreparedDataset
-from kw.io import atomic_path, write_json
-from kw.keyframe_dataset import read_keyframes
-from kw.models.generator import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
-                                 latent_geometry, make_pipeline)
+from kw.io import atomic_path, file_digest, write_json
+from kw.latent_cache import cache_key, disk_cache
+from kw.models.generator import (CachedClips, GeneratorLoss, build_scheduler, build_transformer,
+                                 encode_clip_batches, latent_geometry, make_pipeline)
 from kw.models.text import TextEncoder
 from kw.models.vae import build_vae, vae_loss
-from kw.training_data import VaeClips
+from kw.training_data import KeyframeClips, VaeClips
 from kw.train import seed_everything
-from kw.training_run import train_and_save
+from kw.training_run import code_digest, train_and_save
 from kw.weights import load_pretrained
 
 log = logging.getLogger(__name__)
@@ -61,13 +61,18 @@ def train_vae(prepared_dir: str | Path, out_dir: str | Path, checkpoint_dir: str
     return {"steps": result.steps, "final_loss": result.losses[-1]["loss"]}
 
 
-def _clips(prepared_file: Path, keyframes_file: Path):
-    """Key-frame clips ``(K, H, W, 3) uint8`` and instructions of a split, in episode order."""
-    indices = read_keyframes(keyframes_file).indices
-    with PreparedDataset(prepared_file) as ds:
-        instructions = ds.column("instruction")
-        clips = [ds._f["frames"][i][indices[i]] for i in range(len(ds))]
-    return clips, instructions
+def _latents(vae, clips: KeyframeClips, cfg: TrainGeneratorConfig, vae_cfg: VaeConfig, data: list,
+             checkpoint_dir: str | Path):
+    """The clips' latents, in memory or in a keyed file beside the checkpoints (``cfg.latent_cache``)."""
+    model = cfg.model
+    batches = encode_clip_batches(vae, clips, model, cfg.loop.seed, patch_size_t=model.patch_size_t)
+    if cfg.latent_cache == "memory":
+        parts = list(batches)
+        return {name: torch.cat([p[name] for p in parts]) for name in parts[0]}
+    key = cache_key({"data": {str(p): file_digest(p) for p in data}, "vae": vae_cfg.pretrained,
+                     "noise": [model.image_noise_mean, model.image_noise_std], "patch_size_t": model.patch_size_t,
+                     "seed": cfg.loop.seed, "code": code_digest()})
+    return disk_cache(checkpoint_dir, key, batches, len(clips))
 
 
 def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir: str | Path, out_dir: str | Path,
@@ -76,7 +81,8 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
     """Fine-tune (full) or train (tiny) the CogVideoX I2V transformer on the key-frame clips of the training split."""
     prepared, keyframes = Path(prepared_dir) / "train.h5", Path(keyframes_dir) / "train.h5"
     model = cfg.model
-    clips, instructions = _clips(prepared, keyframes)
+    clips = KeyframeClips(prepared, keyframes)
+    instructions = clips.instructions
     frames, height, width = clips[0].shape[:3]
     vae = load_vae(vae_dir, vae_cfg)
     spatial, _, _ = latent_geometry(vae, height, width)
@@ -88,11 +94,11 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
              height, width, len(prompts))
     seed_everything(cfg.loop.seed)  # model initialisation
     transformer = build_transformer(model, vae.config.latent_channels, text.dim, height, width, frames, spatial)
-    cache = cache_clips(vae, clips, model, cfg.loop.seed, patch_size_t=model.patch_size_t)
+    data = [prepared, keyframes] + ([] if vae_cfg.pretrained else [Path(vae_dir)])
+    cache = _latents(vae, clips, cfg, vae_cfg, data, checkpoint_dir)
     dataset = CachedClips(cache, embeds, np.array([prompts.index(s) for s in instructions]))
     pipeline = make_pipeline(vae, transformer, build_scheduler(model))
     loss = GeneratorLoss(pipeline, model, empty, height, width)
-    data = [prepared, keyframes] + ([] if vae_cfg.pretrained else [Path(vae_dir)])
     result = train_and_save(
         "train_generator", transformer, loss, dataset, model, cfg.loop, data, out_dir, checkpoint_dir, loss_csv,
         extra_meta={"keyframes": frames, "height": height, "width": width, "text_dim": text.dim},

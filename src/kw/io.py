@@ -1,8 +1,10 @@
-"""Artifact I/O: atomic writes, JSON metadata.
+"""Artifact I/O: atomic writes, JSON metadata, checked HDF5 opening.
 
 Every artifact is written to a temporary sibling path (``<name>.tmp-<pid>``) and renamed into place only once
 complete, so a killed or failed stage never leaves a half-written output behind; an existing artifact at the
-destination is replaced only at that final rename.
+destination is replaced only at that final rename. A process killed outright (SIGKILL, a lost node) cannot
+delete its temporary sibling: the next write of the same artifact removes every ``<name>.tmp-<pid>`` /
+``<name>.old-<pid>`` sibling whose process is gone, so reruns do not pile up debris beside the outputs.
 """
 
 from __future__ import annotations
@@ -10,11 +12,13 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
 from kw.errors import InputError
+from kw.faults import fault_point
 
 
 def _tmp_sibling(path: Path) -> Path:
@@ -28,6 +32,30 @@ def _remove(path: Path) -> None:
         path.unlink()
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
+
+
+def remove_stale_siblings(path: str | Path) -> list:
+    """Delete the temporary siblings of ``path`` left by processes that no longer run; returns them."""
+    path = Path(path)
+    pattern = re.compile(re.escape(path.name) + r"\.(tmp|old)-(\d+)$")
+    stale = []
+    if path.parent.is_dir():
+        for sibling in path.parent.iterdir():
+            match = pattern.match(sibling.name)
+            if match and int(match.group(2)) != os.getpid() and not _pid_alive(int(match.group(2))):
+                _remove(sibling)
+                stale.append(sibling)
+    return stale
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path, is_dir: bool = False) -> Iterator[Path]:
     """Yield a temporary path to write ``path`` into; rename it into place on success, delete it on error.
@@ -36,6 +64,7 @@ def atomic_path(path: str | Path, is_dir: bool = False) -> Iterator[Path]:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_siblings(path)
     tmp = _tmp_sibling(path)
     _remove(tmp)
     if is_dir:
@@ -45,6 +74,7 @@ def atomic_path(path: str | Path, is_dir: bool = False) -> Iterator[Path]:
     except BaseException:
         _remove(tmp)
         raise
+    fault_point(f"io.rename:{path.name}")
     if path.is_dir() and not path.is_symlink():
         # os.replace cannot replace a non-empty directory: move the old one aside, then drop it.
         old = path.with_name(f"{path.name}.old-{os.getpid()}")

@@ -27,6 +27,7 @@ import numpy as np
 from kw.config import KeyframesConfig, as_dict
 from kw.data.prepared import SPLITS, PreparedDataset
 from kw.errors import InputError
+from kw.faults import fault_point
 from kw.io import atomic_path, open_h5, write_json
 from kw.keyframes import Selection, keyframe_count, select_rdp, select_uniform
 
@@ -98,6 +99,7 @@ def build_keyframes(prepared_dir: str | Path, out_dir: str | Path, cfg: Keyframe
         for split, x in states.items():
             sel = select((x - mean) / std, k, cfg.selection)
             _write_split(tmp / f"{split}.h5", sel, k, cfg.selection, ratio)
+            fault_point("keyframes.split")
             meta["splits"][split] = summary(sel)
             log.info("%s: %d episodes, K=%d, mean gap %.2f", split, len(x), k, meta["splits"][split]["mean_gap"])
         write_json(tmp / "meta.json", meta)

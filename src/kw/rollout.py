@@ -29,6 +29,7 @@ from tqdm import tqdm
 
 from kw.config import FilmConfig, GapModelConfig, GeneratorConfig, RolloutConfig, VaeConfig, structured
 from kw.data.prepared import PreparedDataset
+from kw.faults import fault_point
 from kw.keyframe_dataset import read_keyframes
 from kw.models.film import FILM
 from kw.models.gap import GapEstimator, normalise_gaps
@@ -174,6 +175,7 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
                 oracle_gaps = predict_gaps(models, truth, frames)
                 out["oracle"].append(to_uint8(fill(models, truth, oracle_gaps)))
                 out["oracle_gaps"].append(oracle_gaps)
+            fault_point("rollout.batch")
     result = {name: np.concatenate(v) for name, v in out.items()}
     result.update({f"time_{c}": np.asarray(v, np.float64) for c, v in times.items()})
     result["episode"] = np.asarray(episodes, np.int64)

@@ -29,6 +29,7 @@ import torch
 from tqdm import tqdm
 
 from kw.config import LoopConfig
+from kw.faults import fault_point
 
 log = logging.getLogger(__name__)
 
@@ -98,8 +99,9 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
             log.info("%s: resuming from %s (step %d of %d)", desc, ckpt, start_step, cfg.steps)
             break
     else:
-        if checkpoint_dir.exists() and accelerator.is_main_process:
-            shutil.rmtree(checkpoint_dir)  # stale: another config or other data
+        if checkpoint_dir.exists() and accelerator.is_main_process:  # stale: another config or other data
+            for stale in [*checkpoint_dir.glob("step_*"), *checkpoint_dir.glob(".step_*.tmp")]:
+                shutil.rmtree(stale)  # (other files there, e.g. a latent cache, keep their own keys)
     micro = cfg.batch_size // (cfg.grad_accum * accelerator.num_processes)
     if micro * cfg.grad_accum * accelerator.num_processes != cfg.batch_size:
         raise ValueError(f"loop.batch_size={cfg.batch_size} must be divisible by grad_accum x processes "
@@ -134,13 +136,14 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
             losses.append({"step": step, "loss": total})
             bar.set_postfix(loss=f"{total:.4g}")
         if (cfg.checkpoint_every and step % cfg.checkpoint_every == 0) or step == cfg.steps:
-            _save_checkpoint(accelerator, checkpoint_dir, step, losses, fingerprint, cfg.keep_checkpoints)
+            _save_checkpoint(accelerator, checkpoint_dir, step, losses, fingerprint, cfg.keep_checkpoints, desc)
     bar.close()
     accelerator.wait_for_everyone()
     return TrainResult(steps=last, resumed_from=start_step, losses=losses, seconds=time.perf_counter() - began)
 
 
-def _save_checkpoint(accelerator, folder: Path, step: int, losses, fingerprint: str, keep: int) -> None:
+def _save_checkpoint(accelerator, folder: Path, step: int, losses, fingerprint: str, keep: int,
+                     name: str = "train") -> None:
     """``step_<s>/state`` + ``loop.json``, complete or absent (temporary name, then rename)."""
     final = folder / f"step_{step}"
     tmp = folder / f".step_{step}.tmp"
@@ -151,8 +154,10 @@ def _save_checkpoint(accelerator, folder: Path, step: int, losses, fingerprint: 
     accelerator.save_state(str(tmp / "state"))
     if accelerator.is_main_process:
         (tmp / "loop.json").write_text(json.dumps({"step": step, "losses": losses, "fingerprint": fingerprint}))
+        fault_point(f"{name}.checkpoint_rename")
         shutil.rmtree(final, ignore_errors=True)
         tmp.rename(final)
         for old in _checkpoints(folder)[:-keep] if keep > 0 else []:
             shutil.rmtree(old)
     accelerator.wait_for_everyone()
+    fault_point(f"{name}.checkpoint")

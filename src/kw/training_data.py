@@ -69,6 +69,25 @@ class EpisodeReader:
         return state
 
 
+class KeyframeClips:
+    """The key-frame clips of a split, read on access: ``clips[i]`` -> ``(K, H, W, 3) uint8`` of episode ``i``.
+    Holds only the key-frame indices and the reader's small episode cache (streams a split of any size)."""
+
+    def __init__(self, prepared_file: str | Path, keyframes_file: str | Path, cache_bytes: int = 1 << 27):
+        self.reader = EpisodeReader(prepared_file, cache_bytes)
+        self.indices = read_keyframes(keyframes_file).indices  # (N, K)
+        self.instructions = self.reader.instructions
+        if len(self.indices) != self.reader.num_episodes:
+            raise ValueError(f"{keyframes_file}: {len(self.indices)} episodes, {prepared_file}: "
+                             f"{self.reader.num_episodes}")
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        return self.reader.frames(int(i))[self.indices[i]]
+
+
 class GapPairs(torch.utils.data.Dataset):
     """Every consecutive key-frame pair ``(i, j)`` of every episode: ``first``, ``second`` images, ``gap = j - i``."""
 

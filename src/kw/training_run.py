@@ -1,7 +1,9 @@
 """What every training stage does around ``kw.train.fit``: fingerprint, checkpoints, the model folder, the plot.
 
 A model folder holds ``model.safetensors`` (weights), ``config.json`` (the model config, enough to rebuild the
-module) and ``meta.json`` (data digests, steps, resumed-from step, final loss, wall time), plus ``loss.png``.
+module) and ``meta.json`` (fingerprint, data digests, steps, final loss), plus ``loss.png``: all functions of the
+inputs, so an interrupted-and-resumed run writes the same bytes as an uninterrupted one. How the run went
+(``resumed_from``, ``seconds``) is recorded in ``<checkpoint_dir>/run.json``.
 The loss log also goes to a CSV that ``dvc.yaml`` declares as a plot. The folder is written under a temporary name
 and renamed, so a killed stage leaves the previous model intact; checkpoints live in their own (persistent)
 folder and are resumed only when the fingerprint (model config + loop config + data digests + the ``kw`` source)
@@ -27,6 +29,8 @@ from safetensors.torch import load_file, save_file  # noqa: E402
 from kw.config import LoopConfig, as_dict  # noqa: E402
 from kw.io import atomic_path, file_digest, write_json  # noqa: E402
 from kw.train import TrainResult, fit  # noqa: E402
+
+RUN_RECORD = "run.json"  # in the checkpoint folder: steps, resumed_from, seconds of the last run
 
 log = logging.getLogger(__name__)
 
@@ -99,10 +103,13 @@ def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset
     fp = fingerprint(model_config, loop, data)
     log.info("%s: %d samples, %d steps, batch %d, fingerprint %s", name, len(dataset), loop.steps, loop.batch_size, fp)
     result = fit(model, loss_fn, dataset, loop, checkpoint_dir, fp, desc=name, parameters=parameters)
+    # meta.json is a function of the inputs (a resumed run writes the same bytes as an uninterrupted one); how this
+    # run went (resumed from which step, how long) is run bookkeeping, kept beside the checkpoints.
     meta = {"stage": name, "fingerprint": fp, "data": data, "samples": len(dataset), "steps": result.steps,
-            "resumed_from": result.resumed_from, "final_loss": result.losses[-1]["loss"] if result.losses else None,
-            "seconds": round(result.seconds, 1),
+            "final_loss": result.losses[-1]["loss"] if result.losses else None,
             "parameters": sum(p.numel() for p in model.parameters()), **(extra_meta or {})}
+    write_json(Path(checkpoint_dir) / RUN_RECORD, {"steps": result.steps, "resumed_from": result.resumed_from,
+                                                  "seconds": round(result.seconds, 1)})
     with atomic_path(out_dir, is_dir=True) as tmp:
         unwrapped = getattr(model, "module", model)
         if save is None:
@@ -120,7 +127,7 @@ def save_untrained(name: str, model: torch.nn.Module, model_config, out_dir: str
                    reason: str) -> None:
     """A model folder for a model the run does not use (e.g. FILM at ``keyframe_ratio=1.0``, where every frame
     is a key frame): initial weights, ``steps`` 0 and the reason in meta.json, an empty loss log."""
-    meta = {"stage": name, "steps": 0, "resumed_from": 0, "final_loss": None, "seconds": 0.0, "unused": reason,
+    meta = {"stage": name, "steps": 0, "final_loss": None, "unused": reason,
             "parameters": sum(p.numel() for p in model.parameters())}
     with atomic_path(out_dir, is_dir=True) as tmp:
         save_model(tmp, model, model_config, meta)

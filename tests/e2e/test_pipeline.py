@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 import yaml
 
+from kw.smoke_copy import run
 from conftest import REPO
-from kw.smoke_copy import make_smoke_copy, run
+from smoke import DOWNSTREAM, TRAINING, ran as _ran
 
 pytestmark = pytest.mark.e2e
 
@@ -21,23 +22,7 @@ def _run(args, cwd, check=True):
     return run(args, cwd, check)
 
 
-TRAINING = {"train_vae", "train_gap", "train_interp", "train_generator"}
-DOWNSTREAM = {"rollout", "evaluate"}
 PER_BUDGET = TRAINING - {"train_vae"} | DOWNSTREAM  # the VAE is trained once, whatever the key-frame budget
-
-
-def _ran(proc) -> set:
-    return {line.split("'")[1] for line in (proc.stdout + proc.stderr).splitlines()
-            if line.startswith("Running stage '")}
-
-
-@pytest.fixture(scope="module")
-def smoke_repo(tmp_path_factory) -> Path:
-    """A git + DVC copy of the working tree whose default profile is smoke, after one `dvc repro`."""
-    repo = make_smoke_copy(REPO, tmp_path_factory.mktemp("repo"))
-    first = _run(["dvc", "repro"], repo)
-    assert _ran(first) == {"simulate", "prepare", "keyframes"} | TRAINING | DOWNSTREAM, first.stdout
-    return repo
 
 
 def test_repro_builds_the_data(smoke_repo):
@@ -56,7 +41,8 @@ def test_repro_builds_the_data(smoke_repo):
         folder = smoke_repo / "models" / model
         assert (folder / weights).is_file() and (folder / "loss.png").is_file(), model
         meta = yaml.safe_load((folder / "meta.json").read_text())
-        assert meta["steps"] == params[f"train_{model}"]["loop"]["steps"] and meta["resumed_from"] == 0
+        run = yaml.safe_load((smoke_repo / "checkpoints" / f"train_{model}" / "run.json").read_text())
+        assert meta["steps"] == run["steps"] == params[f"train_{model}"]["loop"]["steps"] and run["resumed_from"] == 0
         assert (smoke_repo / "plots" / f"train_{model}.csv").read_text().startswith("step,loss")
     metrics = json.loads((smoke_repo / "metrics" / "eval.json").read_text())
     suites = params["prepare"]["eval_suites"]

@@ -23,6 +23,7 @@ from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, read_inst
                             open_task_file, read_episode)
 from kw.data.prepared import SPLITS, PreparedEpisode, PreparedWriter
 from kw.errors import InputError
+from kw.faults import fault_point
 from kw.io import atomic_path, write_json
 
 log = logging.getLogger(__name__)
@@ -92,6 +93,7 @@ def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: Pr
                             short.setdefault("first", f"{source} {demo} ({raw.num_steps} steps)")
                             continue
                         writer.append(ep)
+                        fault_point("prepare.episode")
                         counts["episodes_out"] += 1
                         per_suite[suite]["episodes_out"] += 1
             except LiberoFormatError as err:

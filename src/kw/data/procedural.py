@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from kw.config import SimulateConfig
+from kw.faults import fault_point
 from kw.data.libero import gapped_demo_numbers, write_task_file as write_libero_file
 
 CUBE_COLORS: Dict[str, Tuple[int, int, int]] = {
@@ -240,5 +241,6 @@ def generate(out_dir: str | Path, cfg: SimulateConfig) -> dict:
     for i, task in enumerate(tasks):
         (out_dir / task.suite).mkdir(parents=True, exist_ok=True)
         n = write_task_file(out_dir / task.suite / task.file_name, task, i, cfg)
+        fault_point("simulate.task")
         summary.append({"suite": task.suite, "file": task.file_name, "instruction": task.instruction, "demos": n})
     return {"tasks": summary, "episodes": sum(t["demos"] for t in summary)}

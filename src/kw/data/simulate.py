@@ -32,6 +32,7 @@ from tqdm import tqdm
 from kw.config import SimulateConfig
 from kw.data import sim_scene
 from kw.data.libero import gapped_demo_numbers, write_task_file
+from kw.faults import fault_point
 from kw.data.sim_policy import ScriptedPolicy, plan
 from kw.data.sim_tasks import SimTask, layout_positions, make_sim_tasks, task_done
 
@@ -202,6 +203,7 @@ def generate(out_dir: str | Path, cfg: SimulateConfig) -> dict:
                         "demos": written, "attempts": counts["attempts"], "failed_demos": counts["failed_demos"],
                         "success_rate": round(written / max(1, counts["attempts"]), 4)})
         log.info("%s: %d demos, success rate %.2f", task.file_name, written, summary[-1]["success_rate"])
+        fault_point("simulate.task")
     results.close()  # shuts the worker pool down
     progress.close()
     return {"tasks": summary, "episodes": sum(t["demos"] for t in summary)}

@@ -3,7 +3,7 @@
 The K key frames of a training episode form one short video; its first frame is the conditioning image and its
 instruction the prompt. Training follows diffusers' CogVideoX I2V SFT recipe:
 - only the transformer trains; the VAE and the text encoder are frozen, and their outputs are cached once
-  (:func:`cache_clips`): the clip's latent posterior (mean, std: a fresh latent is sampled every step), the
+  (:func:`encode_clip_batches`; in memory or on disk, see ``kw.latent_cache``): the clip's latent posterior (mean, std: a fresh latent is sampled every step), the
   conditioning latents and the prompt's token states;
 - the conditioning frame gets a little pixel noise (``sigma = exp(N(image_noise_mean, image_noise_std))``) before it
   is VAE-encoded, then it is zero-padded in time to the clip's latent length and concatenated on channels with the
@@ -21,7 +21,7 @@ inference position tokens identically. Conventions: latents ``(B, T', C, h, w)``
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Dict, List
+from typing import Dict, Iterator, List, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -89,45 +89,50 @@ def pad_for_patch_t(latents: torch.Tensor, patch_size_t: int) -> torch.Tensor:
 
 
 @torch.no_grad()
-def cache_clips(vae, clips: List[np.ndarray], cfg: GeneratorConfig, seed: int, batch: int = 4,
-                patch_size_t: int = 0) -> Dict[str, torch.Tensor]:
-    """Encode key-frame clips ``(K, H, W, 3) uint8`` once: ``latent_mean``/``latent_std`` ``(N, T', C, h, w)``
-    (scaled) and padded conditioning latents ``image_latents`` of the same shape. The conditioning noise is drawn
-    from ``seed`` per clip."""
+def encode_clip_batches(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, seed: int, batch: int = 4,
+                        patch_size_t: int = 0) -> Iterator[Dict[str, torch.Tensor]]:
+    """Encode key-frame clips ``clips[i]: (K, H, W, 3) uint8`` (any indexable sequence: read as they are needed),
+    ``batch`` at a time. Yields per batch ``latent_mean``/``latent_std`` ``(B, T', C, h, w)`` (scaled) and padded
+    conditioning latents ``image_latents`` of the same shape. The conditioning noise is drawn from ``seed`` and
+    the clip's index, so the result does not depend on ``batch``'s grouping."""
     from kw.training_data import to_model
 
-    means, stds, images = [], [], []
     s = vae.config.scaling_factor
     for start in tqdm(range(0, len(clips), batch), desc="cache latents", unit="batch", mininterval=5):
-        chunk = torch.stack([to_model(c) for c in clips[start:start + batch]]).permute(0, 2, 1, 3, 4)  # B,3,K,H,W
+        rows = range(start, min(start + batch, len(clips)))
+        chunk = torch.stack([to_model(clips[i]) for i in rows]).permute(0, 2, 1, 3, 4)  # B,3,K,H,W
         dist = vae.encode(chunk).latent_dist
-        means.append((dist.mean * s).permute(0, 2, 1, 3, 4))
-        stds.append((dist.std * s).permute(0, 2, 1, 3, 4))
+        mean = pad_for_patch_t((dist.mean * s).permute(0, 2, 1, 3, 4), patch_size_t)
+        std = pad_for_patch_t((dist.std * s).permute(0, 2, 1, 3, 4), patch_size_t)
         noisy_first = []
         for j in range(len(chunk)):
             g = torch.Generator().manual_seed(int(np.random.default_rng([seed, start + j]).integers(2**62)))
             sigma = float(torch.exp(cfg.image_noise_mean + cfg.image_noise_std * torch.randn((), generator=g)))
             noisy_first.append(chunk[j, :, :1] + sigma * torch.randn(chunk[j, :, :1].shape, generator=g))
         first = vae.encode(torch.stack(noisy_first)).latent_dist.mode()
-        images.append(scale_image_latents(vae, first).permute(0, 2, 1, 3, 4))  # B,1,C,h,w
-    mean, std, image = torch.cat(means), torch.cat(stds), torch.cat(images)
-    mean, std = pad_for_patch_t(mean, patch_size_t), pad_for_patch_t(std, patch_size_t)
-    padded = torch.zeros_like(mean)
-    padded[:, :1] = image  # pipeline: [image latent, zeros...] over the (padded) latent length
-    return {"latent_mean": mean, "latent_std": std, "image_latents": padded}
+        padded = torch.zeros_like(mean)
+        padded[:, :1] = scale_image_latents(vae, first).permute(0, 2, 1, 3, 4)  # [image latent, zeros...]
+        yield {"latent_mean": mean, "latent_std": std, "image_latents": padded}
+
+
+def cache_clips(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, seed: int, batch: int = 4,
+                patch_size_t: int = 0) -> Dict[str, torch.Tensor]:
+    """:func:`encode_clip_batches`, kept in memory: each field ``(N, T', C, h, w)``."""
+    parts = list(encode_clip_batches(vae, clips, cfg, seed, batch, patch_size_t))
+    return {name: torch.cat([p[name] for p in parts]) for name in parts[0]}
 
 
 class CachedClips(torch.utils.data.Dataset):
     """Cached latents plus the token states of each clip's prompt."""
 
-    def __init__(self, cache: Dict[str, torch.Tensor], prompt_embeds: torch.Tensor, prompt_index: np.ndarray):
+    def __init__(self, cache: Mapping[str, Sequence[torch.Tensor]], prompt_embeds: torch.Tensor, prompt_index: np.ndarray):
         self.cache, self.prompts, self.index = cache, prompt_embeds, np.asarray(prompt_index)
 
     def __len__(self) -> int:
         return len(self.index)
 
     def __getitem__(self, i: int) -> Dict[str, torch.Tensor]:
-        item = {k: v[i] for k, v in self.cache.items()}
+        item = {k: v[i] for k, v in self.cache.items()}  # in-memory tensors or a kw.latent_cache.LatentFile
         item["prompt_embeds"] = self.prompts[self.index[i]]
         return item
 
