@@ -1,5 +1,7 @@
 # The keyworld pipeline. Params come from params.yaml (composed from conf/ by hydra: `make params`).
 # Each stage lists its script, the library modules it runs and only the params sections it reads.
+# checkpoints/<stage> (a training stage's resume state, argument 4 or 5) is deliberately not an output: DVC
+# leaves it alone between runs (a killed run resumes from it) and it is not pushed to or pulled from remotes.
 stages:
   simulate:
     cmd: python stages/simulate.py data/raw reports/simulate metrics/simulate.json
@@ -105,9 +107,6 @@ stages:
       - train_gap
     outs:
       - models/gap
-      - checkpoints/train_gap:
-          cache: false
-          persist: true
     plots:
       - plots/train_gap.csv:
           cache: false
@@ -139,9 +138,6 @@ stages:
       - train_interp
     outs:
       - models/interp
-      - checkpoints/train_interp:
-          cache: false
-          persist: true
     plots:
       - plots/train_interp.csv:
           cache: false
@@ -176,9 +172,6 @@ stages:
       - train_vae
     outs:
       - models/vae
-      - checkpoints/train_vae:
-          cache: false
-          persist: true
     plots:
       - plots/train_vae.csv:
           cache: false
@@ -216,9 +209,6 @@ stages:
       - train_vae.model
     outs:
       - models/generator
-      - checkpoints/train_generator:
-          cache: false
-          persist: true
     plots:
       - plots/train_generator.csv:
           cache: false

@@ -28,7 +28,6 @@ def main(argv: list) -> None:
     if len(triplets) == 0:  # keyframe_ratio=1.0: frame-to-frame needs no interpolator (rollout skips it)
         save_untrained("train_interp", model, cfg.model, model_dir, loss_csv,
                        "every frame is a key frame (keyframe_ratio=1.0): nothing to interpolate")
-        Path(checkpoint_dir).mkdir(parents=True, exist_ok=True)  # a declared (persistent) output
         return
     result = train_and_save("train_interp", model, loss, triplets, cfg.model, cfg.loop, [prepared, keyframes],
                             model_dir, checkpoint_dir, loss_csv)

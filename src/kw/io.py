@@ -33,6 +33,15 @@ def _remove(path: Path) -> None:
 
 
 def _pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` still runs. A killed process stays a zombie until its parent (often init, after
+    a SIGKILL took its parent too) reaps it; a zombie writes nothing, so it counts as gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        return stat.rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+    except FileNotFoundError:
+        return False
+    except (OSError, IndexError):  # no procfs (macOS): ask the kernel
+        pass
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
