@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from accelerate import PartialState
 
 from kw.config import TrainGeneratorConfig, TrainVaeConfig, VaeConfig, as_dict
 from kw.io import atomic_path, file_digest, write_json
@@ -84,18 +85,25 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
     clips = KeyframeClips(prepared, keyframes)
     instructions = clips.instructions
     frames, height, width = clips[0].shape[:3]
+    # the frozen encoders run once, on this process's accelerator, then leave it to the transformer
+    state = PartialState()
     vae = load_vae(vae_dir, vae_cfg)
     spatial, _, _ = latent_geometry(vae, height, width)
-    text = TextEncoder(model.text_encoder, model.max_text_tokens, model.pretrained)
+    text = TextEncoder(model.text_encoder, model.max_text_tokens, model.pretrained, device=state.device)
     prompts = sorted(set(instructions))
-    embeds = text.encode(prompts)
-    empty = text.encode([""])[0]
+    embeds, empty, text_dim = text.encode(prompts), text.encode([""])[0], text.dim
+    del text  # (T5-XXL: ~9.5 GB in bf16)
     log.info("train_generator: %d clips of %d key frames at %dx%d, %d distinct prompts", len(clips), frames,
              height, width, len(prompts))
     seed_everything(cfg.loop.seed)  # model initialisation
-    transformer = build_transformer(model, vae.config.latent_channels, text.dim, height, width, frames, spatial)
+    transformer = build_transformer(model, vae.config.latent_channels, text_dim, height, width, frames, spatial)
     data = [prepared, keyframes] + ([] if vae_cfg.pretrained else [Path(vae_dir)])
-    cache = _latents(vae, clips, cfg, vae_cfg, data, checkpoint_dir)
+    if vae_cfg.pretrained:
+        vae.enable_tiling()  # 17 frames at 768x1360 in one pass would not fit; diffusers' SFT scripts do the same
+    vae.to(state.device)
+    with state.main_process_first():  # rank 0 writes a disk cache, the others then find and reuse it
+        cache = _latents(vae, clips, cfg, vae_cfg, data, checkpoint_dir)
+    vae.to("cpu")
     dataset = CachedClips(cache, embeds, np.array([prompts.index(s) for s in instructions]))
     pipeline = make_pipeline(vae, transformer, build_scheduler(model))
     loss = GeneratorLoss(pipeline, model, empty, height, width)

@@ -12,7 +12,7 @@ from smoke import ALL_STAGES, ran  # tests/e2e/smoke.py (pytest puts this folder
 
 REPO = Path(__file__).resolve().parents[2]
 
-SNAPSHOT = ("dvc.lock", "metrics", "data/rollout/rollout.h5")  # kept as they were right after the first repro
+SNAPSHOT = ("dvc.lock", "metrics", "data/rollout/rollout.h5", "reports/evaluate/episodes.csv")  # kept as they were right after the first repro
 
 
 @pytest.fixture(scope="session")

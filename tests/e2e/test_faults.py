@@ -22,6 +22,7 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 
@@ -119,9 +120,14 @@ def test_artifacts_equal_the_uninterrupted_run(killed_and_rerun, smoke_repo):
     clean = smoke_repo.parent / "snapshot"
     ours, theirs = _lock_hashes(repo / "dvc.lock"), _lock_hashes(clean / "dvc.lock")
     assert ours.keys() == theirs.keys()
-    # checkpoints: run bookkeeping (run.json times); rollout.h5 holds measured per-episode times (compared below)
-    differ = sorted(p for p in ours if ours[p] != theirs[p] and not p.startswith(("checkpoints/", "data/rollout")))
+    # rollout.h5, the evaluation tables and the metrics hold measured times beside computed values: compared below
+    measured = ("data/rollout", "reports/evaluate", "metrics/")
+    differ = sorted(p for p in ours if ours[p] != theirs[p] and not p.startswith(measured))
     assert differ == [], differ
+    a, b = (pd.read_csv(r / "reports/evaluate/episodes.csv") for r in (repo, smoke_repo.parent / "snapshot"))
+    computed = [c for c in a.columns if not TIMING.search(c)]
+    assert list(a.columns) == list(b.columns) and len(computed) > 5
+    pd.testing.assert_frame_equal(a[computed], b[computed])
     with h5py.File(repo / "data/rollout/rollout.h5") as a, h5py.File(clean / "data/rollout/rollout.h5") as b:
         assert a.keys() == b.keys()
         for key in a:

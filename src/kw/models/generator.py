@@ -97,11 +97,11 @@ def encode_clip_batches(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, 
     the clip's index, so the result does not depend on ``batch``'s grouping."""
     from kw.training_data import to_model
 
-    s = vae.config.scaling_factor
+    s, device = vae.config.scaling_factor, next(vae.parameters()).device
     for start in tqdm(range(0, len(clips), batch), desc="cache latents", unit="batch", mininterval=5):
         rows = range(start, min(start + batch, len(clips)))
-        chunk = torch.stack([to_model(clips[i]) for i in rows]).permute(0, 2, 1, 3, 4)  # B,3,K,H,W
-        dist = vae.encode(chunk).latent_dist
+        chunk = torch.stack([to_model(clips[i]) for i in rows]).permute(0, 2, 1, 3, 4)  # B,3,K,H,W (CPU)
+        dist = vae.encode(chunk.to(device)).latent_dist
         mean = pad_for_patch_t((dist.mean * s).permute(0, 2, 1, 3, 4), patch_size_t)
         std = pad_for_patch_t((dist.std * s).permute(0, 2, 1, 3, 4), patch_size_t)
         noisy_first = []
@@ -109,10 +109,10 @@ def encode_clip_batches(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, 
             g = torch.Generator().manual_seed(int(np.random.default_rng([seed, start + j]).integers(2**62)))
             sigma = float(torch.exp(cfg.image_noise_mean + cfg.image_noise_std * torch.randn((), generator=g)))
             noisy_first.append(chunk[j, :, :1] + sigma * torch.randn(chunk[j, :, :1].shape, generator=g))
-        first = vae.encode(torch.stack(noisy_first)).latent_dist.mode()
+        first = vae.encode(torch.stack(noisy_first).to(device)).latent_dist.mode()
         padded = torch.zeros_like(mean)
         padded[:, :1] = scale_image_latents(vae, first).permute(0, 2, 1, 3, 4)  # [image latent, zeros...]
-        yield {"latent_mean": mean, "latent_std": std, "image_latents": padded}
+        yield {"latent_mean": mean.cpu(), "latent_std": std.cpu(), "image_latents": padded.cpu()}
 
 
 def cache_clips(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, seed: int, batch: int = 4,
