@@ -109,7 +109,7 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
     loss = GeneratorLoss(pipeline, model, empty, height, width)
     result = train_and_save(
         "train_generator", transformer, loss, dataset, model, cfg.loop, data, out_dir, checkpoint_dir, loss_csv,
-        extra_meta={"keyframes": frames, "height": height, "width": width, "text_dim": text.dim},
+        extra_meta={"keyframes": frames, "height": height, "width": width, "text_dim": text_dim},
         save=lambda folder, m: m.save_pretrained(folder / "transformer"))
     return {"steps": result.steps, "final_loss": result.losses[-1]["loss"]}
 
