@@ -1,11 +1,13 @@
 import hashlib
 
 import numpy as np
+import pytest
 
 from kw.config import SimulateConfig
 from kw.data import procedural
 from kw.data.episodes import noop_keep_mask
 from kw.data.libero import iter_suites, iter_task_episodes
+from kw.errors import InputError
 
 
 def test_tasks_cover_the_five_suites_with_language():
@@ -42,3 +44,13 @@ def test_same_seed_same_bytes(tmp_path):
         digests.append({p.relative_to(tmp_path / name).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
                         for p in sorted((tmp_path / name).rglob("*.hdf5"))})
     assert digests[0] == digests[1] and len(digests[0]) == 5
+
+
+def test_many_tasks_get_distinct_files_and_the_first_twelve_keep_their_layouts():
+    from kw.data.procedural import make_tasks
+
+    tasks = make_tasks(SimulateConfig(backend="procedural", train_tasks=200, eval_tasks=50))
+    assert len({(t.suite, t.file_name) for t in tasks}) == len(tasks) == 200 + 4 * 50
+    assert [t.layout_seed for t in tasks[:12]] == [0, 1, 2] * 4
+    with pytest.raises(InputError, match="simulate.train_tasks=400"):
+        make_tasks(SimulateConfig(backend="procedural", train_tasks=400))

@@ -20,7 +20,7 @@ from typing import Dict, List, Optional, Tuple
 import cv2
 import numpy as np
 
-from kw.config import SimulateConfig
+from kw.config import ConfigError, SimulateConfig
 from kw.faults import fault_point
 from kw.data.libero import gapped_demo_numbers, write_task_file as write_libero_file
 
@@ -55,16 +55,28 @@ class Task:
         return f"{scene}_{self.instruction.replace(',', '').replace(' ', '_')}_demo.hdf5"
 
 
+def _scene(i: int, period: int) -> int:
+    """Layout seed of the ``i``-th task of a suite whose goals repeat every ``period`` tasks: the three training
+    layouts first, then three new ones per further round of goals (so no two task files share a name)."""
+    return i % 3 + 3 * (i // period)
+
+
 def make_tasks(cfg: SimulateConfig) -> List[Task]:
     """The task files of all five suites. libero_goal reuses training layouts with other goals, libero_object
-    asks for other targets, libero_spatial uses unseen layouts, libero_10 chains two pick-and-place steps."""
+    asks for other targets, libero_spatial uses unseen layouts (seeds from 100), libero_10 chains two
+    pick-and-place steps. Beyond 12 training tasks the goals repeat in new layouts."""
     cubes, plates = list(CUBE_COLORS), list(PLATE_COLORS)
-    tasks = [Task("libero_90", i % 3, cubes[i % 2], plates[(i // 2) % 2]) for i in range(cfg.train_tasks)]
+    tasks = [Task("libero_90", _scene(i, 12), cubes[i % 2], plates[(i // 2) % 2]) for i in range(cfg.train_tasks)]
     for i in range(cfg.eval_tasks):
-        tasks.append(Task("libero_goal", i % 3, cubes[i % 2], plates[(i // 2 + 1) % 2]))
-        tasks.append(Task("libero_object", i % 3, cubes[2 + i % 2], plates[i % 2]))
+        tasks.append(Task("libero_goal", _scene(i, 12), cubes[i % 2], plates[(i // 2 + 1) % 2]))
+        tasks.append(Task("libero_object", _scene(i, 6), cubes[2 + i % 2], plates[i % 2]))
         tasks.append(Task("libero_spatial", 100 + i, cubes[i % 2], plates[i % 2]))
-        tasks.append(Task("libero_10", i % 3, cubes[i % 2], plates[0], then=(cubes[2 + i % 2], plates[1])))
+        tasks.append(Task("libero_10", _scene(i, 6), cubes[i % 2], plates[0], then=(cubes[2 + i % 2], plates[1])))
+    if max(t.layout_seed for t in tasks if t.suite != "libero_spatial") >= 100:
+        raise ConfigError(f"simulate.train_tasks={cfg.train_tasks}, simulate.eval_tasks={cfg.eval_tasks}: the "
+                          "procedural backend has 99 seen layouts (at most 395 training tasks)")
+    names = [(t.suite, t.file_name) for t in tasks]
+    assert len(set(names)) == len(names), "procedural task files must have distinct names"
     return tasks
 
 
