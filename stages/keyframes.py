@@ -24,8 +24,8 @@ def main(argv: list) -> None:
     with atomic_path(reports_dir, is_dir=True) as tmp:
         for split in meta["splits"]:
             with PreparedDataset(f"{prepared_dir}/{split}.h5") as ds:
-                states = (state_vectors(ds, cfg.state_keys) - mean) / std
-                labels = state_labels(cfg.state_keys, [ds.states(k).shape[2] for k in cfg.state_keys])
+                states = (state_vectors(ds, cfg.state_keys, 0, cfg.plot_episodes) - mean) / std  # plotted only
+                labels = state_labels(cfg.state_keys, [ds.states(k, 0, 1).shape[2] for k in cfg.state_keys])
                 for i in range(min(cfg.plot_episodes, len(ds))):
                     ep = ds[i]
                     draw_episode(tmp, f"{split}_{i}", ep.frames, states[i], labels, meta["k"], ep.instruction)

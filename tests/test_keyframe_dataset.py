@@ -68,3 +68,19 @@ def test_bad_inputs(prepared, tmp_path):
     with pytest.raises(InputError, match="frame_multiple=3"):
         build_keyframes(prepared, tmp_path / "z", KeyframesConfig(frame_multiple=3), 0.2)
     assert not (tmp_path / "x").exists() and not (tmp_path / "z").exists()
+
+
+def test_chunked_selection_and_normalisation_equal_the_whole_split(prepared, monkeypatch):
+    import kw.keyframe_dataset as kd
+    from kw.data.prepared import PreparedDataset
+
+    keys = ["ee_pos", "gripper_states"]
+    with PreparedDataset(prepared / "train.h5") as ds:
+        assert len(ds) > 3
+        whole_mean, whole_std = kd.normalisation(kd.state_vectors(ds, keys))
+        whole = kd.select((kd.state_vectors(ds, keys) - whole_mean) / whole_std, 9, "rdp")
+        monkeypatch.setattr(kd, "STATE_CHUNK", 2)  # several chunks, the last one short
+        mean, std = kd.split_normalisation(ds, keys)
+        chunked = kd.select_split(ds, keys, mean, std, 9, "rdp")
+    assert np.allclose(mean, whole_mean, rtol=1e-12) and np.allclose(std, whole_std, rtol=1e-12)
+    assert np.array_equal(chunked.indices, whole.indices) and np.array_equal(chunked.exact, whole.exact)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Dict, Tuple
+from typing import Dict, List, Tuple
 
 import h5py
 import numpy as np
@@ -34,12 +34,44 @@ from kw.keyframes import Selection, keyframe_count, select_rdp, select_uniform
 log = logging.getLogger(__name__)
 
 
-def state_vectors(ds: PreparedDataset, keys) -> np.ndarray:
-    """``(E, F, D)`` float64: the named state arrays of every episode, concatenated along the last axis."""
+STATE_CHUNK = 512  # episodes read and selected at a time: memory stays flat in the number of episodes
+
+
+def state_vectors(ds: PreparedDataset, keys, start: int = 0, stop: int | None = None) -> np.ndarray:
+    """``(E, F, D)`` float64: the named state arrays of episodes ``[start, stop)`` (default all), concatenated
+    along the last axis."""
     missing = [k for k in keys if k not in ds.state_names]
     if missing:
         raise InputError(f"{ds.path}: keyframes.state_keys {missing} not in the prepared states {ds.state_names}")
-    return np.concatenate([ds.states(k) for k in keys], axis=2)
+    return np.concatenate([ds.states(k, start, stop) for k in keys], axis=2)
+
+
+def _chunks(count: int) -> List[Tuple[int, int]]:
+    return [(a, min(a + STATE_CHUNK, count)) for a in range(0, count, STATE_CHUNK)]
+
+
+def split_normalisation(ds: PreparedDataset, keys) -> Tuple[np.ndarray, np.ndarray]:
+    """:func:`normalisation` of a whole split, read :data:`STATE_CHUNK` episodes at a time (two passes: mean, then
+    squared deviations); bit-identical to it when the split fits in one chunk."""
+    if len(ds) <= STATE_CHUNK:
+        return normalisation(state_vectors(ds, keys))
+    flat = lambda a, b: (lambda x: x.reshape(-1, x.shape[-1]))(state_vectors(ds, keys, a, b))  # noqa: E731
+    total, count = 0.0, 0
+    for a, b in _chunks(len(ds)):
+        x = flat(a, b)
+        total, count = total + x.sum(axis=0), count + len(x)
+    mean = total / count
+    squares = sum(((flat(a, b) - mean) ** 2).sum(axis=0) for a, b in _chunks(len(ds)))
+    std = np.sqrt(squares / count)
+    return mean, np.where(std > 1e-12, std, 1.0)
+
+
+def select_split(ds: PreparedDataset, keys, mean, std, k: int, selection: str) -> Selection:
+    """:func:`select` over a split's normalised state vectors, :data:`STATE_CHUNK` episodes at a time (each
+    episode's selection is independent of the others)."""
+    parts = [select((state_vectors(ds, keys, a, b) - mean) / std, k, selection) for a, b in _chunks(len(ds))]
+    return Selection(indices=np.concatenate([p.indices for p in parts]), eps=np.concatenate([p.eps for p in parts]),
+                     exact=np.concatenate([p.exact for p in parts]))
 
 
 def normalisation(train_states: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -77,31 +109,28 @@ def build_keyframes(prepared_dir: str | Path, out_dir: str | Path, cfg: Keyframe
                     ) -> Dict[str, dict]:
     """Select key frames for every split of ``prepared_dir``; write ``out_dir`` atomically; return meta."""
     prepared_dir = Path(prepared_dir)
-    states: Dict[str, np.ndarray] = {}
-    num_frames = None
-    for split in SPLITS:
-        path = prepared_dir / f"{split}.h5"
-        if path.exists():
-            with PreparedDataset(path) as ds:
-                states[split] = state_vectors(ds, cfg.state_keys)
-                num_frames = ds.num_frames
-    if "train" not in states:
+    paths = {split: prepared_dir / f"{split}.h5" for split in SPLITS if (prepared_dir / f"{split}.h5").exists()}
+    if "train" not in paths:
         raise InputError(f"{prepared_dir}: no train.h5 (run the prepare stage first)")
+    with PreparedDataset(paths["train"]) as ds:
+        num_frames = ds.num_frames
+        mean, std = split_normalisation(ds, cfg.state_keys) if cfg.normalise_states else (0.0, 1.0)
     try:
         k = keyframe_count(ratio, num_frames, cfg.frame_multiple)
     except ValueError as err:
         raise InputError(str(err)) from None
-    mean, std = normalisation(states["train"]) if cfg.normalise_states else (0.0, 1.0)
     meta = {"stage": "keyframes", "params": {**as_dict(cfg), "keyframe_ratio": ratio}, "k": k,
             "num_frames": num_frames, "normalisation": {"mean": np.atleast_1d(mean).tolist(),
                                                         "std": np.atleast_1d(std).tolist()}, "splits": {}}
     with atomic_path(out_dir, is_dir=True) as tmp:
-        for split, x in states.items():
-            sel = select((x - mean) / std, k, cfg.selection)
+        for split, path in paths.items():
+            with PreparedDataset(path) as ds:
+                sel = select_split(ds, cfg.state_keys, mean, std, k, cfg.selection)
             _write_split(tmp / f"{split}.h5", sel, k, cfg.selection, ratio)
             fault_point("keyframes.split")
             meta["splits"][split] = summary(sel)
-            log.info("%s: %d episodes, K=%d, mean gap %.2f", split, len(x), k, meta["splits"][split]["mean_gap"])
+            log.info("%s: %d episodes, K=%d, mean gap %.2f", split, len(sel.indices), k,
+                     meta["splits"][split]["mean_gap"])
         write_json(tmp / "meta.json", meta)
     return meta
 

@@ -28,6 +28,7 @@ SPLITS = ("train", "eval")  # file stems: <split>.h5
 STRING_FIELDS = ("instruction", "suite", "task", "source", "demo")
 INT_FIELDS = ("raw_steps", "kept_steps")
 _STR = h5py.string_dtype("utf-8")
+BLOCK = 64  # episodes per chunk of the per-episode fields (states, steps, strings)
 
 
 @dataclass
@@ -51,7 +52,13 @@ class PreparedWriter:
                  fps: int, compression: int = 4):
         self.path = Path(path)
         # track_times=False everywhere (h5py's default) keeps the bytes a function of the content alone.
-        self._f = h5py.File(self.path, "w", libver="v110")
+        # Small HDF5 caches: every chunk is written once, so caching buys nothing, and HDF5's default caches (1 MiB
+        # of chunks per dataset, an adaptive metadata cache up to 32 MiB) grew the writer by ~70 MiB over 5,000
+        # episodes before levelling off; bounded, it stays within a few MiB (benchmarks/bench_memory.py).
+        self._f = h5py.File(self.path, "w", libver="v110", rdcc_nbytes=1 << 18)
+        mdc = self._f.id.get_mdc_config()
+        mdc.set_initial_size, mdc.initial_size, mdc.min_size, mdc.max_size = True, 1 << 20, 1 << 19, 1 << 21
+        self._f.id.set_mdc_config(mdc)
         self._f.attrs.update(dict(fps=fps, frames=frames, height=height, width=width,
                                   format_version=FORMAT_VERSION))
         gz = dict(compression="gzip", compression_opts=compression) if compression else {}
@@ -59,7 +66,7 @@ class PreparedWriter:
                                               maxshape=(None, frames, height, width, 3),
                                               chunks=(1, frames, height, width, 3), **gz)
         self._states = {n: self._f.create_dataset(f"states/{n}", (0, frames, d), np.float64,
-                                                  maxshape=(None, frames, d), chunks=(64, frames, d), **gz)
+                                                  maxshape=(None, frames, d), chunks=(BLOCK, frames, d), **gz)
                         for n, d in state_dims.items()}
         self._steps = self._f.create_dataset("steps", (0, frames), np.int64, maxshape=(None, frames),
                                              chunks=(256, frames))
@@ -68,21 +75,38 @@ class PreparedWriter:
         self._scalars.update({n: self._f.create_dataset(n, (0,), np.int64, maxshape=(None,), chunks=(1024,))
                               for n in INT_FIELDS})
         self.count = 0
+        self._pending: list = []  # episodes whose small fields are not written yet
 
     def append(self, ep: PreparedEpisode) -> None:
+        """Write the episode's frames now (their own chunk); its small per-episode fields go out in blocks of
+        :data:`BLOCK` episodes, one whole chunk at a time: rewriting a half-filled compressed chunk on every append
+        fragments the file and made HDF5's bookkeeping grow with the episode count."""
         i = self.count
-        for ds in [self._frames, self._steps, *self._states.values(), *self._scalars.values()]:
-            ds.resize(i + 1, axis=0)
+        self._frames.resize(i + 1, axis=0)
         self._frames[i] = ep.frames
-        self._steps[i] = ep.steps
-        for n, ds in self._states.items():
-            ds[i] = ep.states[n]
-        for n in STRING_FIELDS + INT_FIELDS:
-            self._scalars[n][i] = getattr(ep, n)
+        self._pending.append(ep)
         self.count += 1
+        if len(self._pending) == BLOCK:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        start, eps = self.count - len(self._pending), self._pending
+        stop = start + len(eps)
+        for ds in [self._steps, *self._states.values(), *self._scalars.values()]:
+            ds.resize(stop, axis=0)
+        self._steps[start:stop] = np.stack([ep.steps for ep in eps])
+        for n, ds in self._states.items():
+            ds[start:stop] = np.stack([ep.states[n] for ep in eps])
+        for n in STRING_FIELDS + INT_FIELDS:
+            self._scalars[n][start:stop] = [getattr(ep, n) for ep in eps]
+        self._pending = []
 
     def close(self) -> None:
-        self._f.close()
+        if self._f.id.valid:
+            self._flush()
+            self._f.close()
 
     def __enter__(self) -> "PreparedWriter":
         return self
@@ -105,9 +129,9 @@ class PreparedDataset:
     def __len__(self) -> int:
         return int(self._f["frames"].shape[0])
 
-    def states(self, name: str) -> np.ndarray:
-        """All episodes' ``(N, F, D)`` array of one state (small: no images)."""
-        return self._f["states"][name][()]
+    def states(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """Episodes ``[start, stop)``' ``(E, F, D)`` array of one state (default: all; no images)."""
+        return self._f["states"][name][start:stop]
 
     def column(self, name: str) -> list:
         """A per-episode scalar field for all episodes (strings decoded)."""
