@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from kw.keyframes import keyframe_count, rdp_mask, rdp_tree, select_rdp, select_uniform
@@ -13,8 +13,9 @@ def seg_dist(p, a, b):
     return float(np.linalg.norm(p - (a + t * ab)))
 
 
-def reference_rdp(s, eps, lo=0, hi=None):
-    """Textbook recursion of the paper's criterion, with the module's documented conventions."""
+def reference_rdp(s, eps, lo=0, hi=None, ratios=None):
+    """Textbook recursion of the paper's criterion, with the module's documented conventions; the chord ratios it
+    compares with ``eps`` are appended to ``ratios`` when given."""
     hi = len(s) - 1 if hi is None else hi
     if hi - lo < 2:
         return {lo, hi}
@@ -25,8 +26,10 @@ def reference_rdp(s, eps, lo=0, hi=None):
     i = min(cands, key=lambda i: (abs(2 * i - lo - hi), 2 * i > lo + hi))
     dmax = 0.0 if d.max() <= 1e-9 * length else d.max()
     r = dmax / length if length > 0 else (np.inf if dmax > 0 else 0.0)
+    if ratios is not None:
+        ratios.append(r)
     if r >= eps:
-        return reference_rdp(s, eps, lo, i) | reference_rdp(s, eps, i, hi)
+        return reference_rdp(s, eps, lo, i, ratios) | reference_rdp(s, eps, i, hi, ratios)
     return {lo, hi}
 
 
@@ -68,7 +71,11 @@ def test_exact_k_endpoints_sorted_unique(s, data):
 @settings(max_examples=200, deadline=None)
 @given(trajectories(), st.floats(1e-3, 3.0))
 def test_matches_bruteforce_reference(s, eps):
-    assert sorted(reference_rdp(s, eps)) == rdp_mask(s, eps).nonzero()[0].tolist()
+    ratios = []
+    expected = sorted(reference_rdp(s, eps, ratios=ratios))
+    # a ratio equal to eps up to rounding (e.g. a point exactly half a chord away, eps=0.5) may fall either way
+    assume(all(abs(r - eps) > 1e-9 * max(1.0, eps) for r in ratios))
+    assert expected == rdp_mask(s, eps).nonzero()[0].tolist()
 
 
 @settings(max_examples=200, deadline=None)

@@ -113,6 +113,19 @@ def open_h5(path: str | Path, what: str, keys: Iterable[str] = (), attrs: Iterab
     return f
 
 
+def create_h5(path: str | Path):
+    """A new HDF5 file for an artifact written once, front to back, with small caches: caching chunks that are
+    never re-read buys nothing, and HDF5's defaults (1 MiB of chunks per dataset, an adaptive metadata cache up to
+    32 MiB) grew a writer by ~70 MiB over 5,000 episodes before levelling off (benchmarks/bench_memory.py)."""
+    import h5py
+
+    f = h5py.File(path, "w", libver="v110", rdcc_nbytes=1 << 18)
+    mdc = f.id.get_mdc_config()
+    mdc.set_initial_size, mdc.initial_size, mdc.min_size, mdc.max_size = True, 1 << 20, 1 << 19, 1 << 21
+    f.id.set_mdc_config(mdc)
+    return f
+
+
 def write_json(path: str | Path, obj: Any) -> None:
     """Write ``obj`` as stable (sorted, indented) JSON, atomically."""
     with atomic_path(path) as tmp:

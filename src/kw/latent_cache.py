@@ -25,7 +25,7 @@ from typing import Dict, Iterable, Mapping
 import numpy as np
 import torch
 
-from kw.io import atomic_path, open_h5
+from kw.io import atomic_path, create_h5, open_h5
 
 log = logging.getLogger(__name__)
 
@@ -40,11 +40,9 @@ def cache_key(inputs: Mapping[str, object]) -> str:
 
 def write_latent_file(path: str | Path, batches: Iterable[Dict[str, torch.Tensor]], count: int) -> Path:
     """Stream per-batch latent dicts (each field ``(B, T', C, h, w)``) into ``path``, atomically; ``count`` clips."""
-    import h5py
-
     path = Path(path)
     written = 0
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+    with atomic_path(path) as tmp, create_h5(tmp) as f:
         for batch in batches:
             b = len(batch[FIELDS[0]])
             for name in FIELDS:

@@ -71,9 +71,10 @@ class EpisodeReader:
 
 class KeyframeClips:
     """The key-frame clips of a split, read on access: ``clips[i]`` -> ``(K, H, W, 3) uint8`` of episode ``i``.
-    Holds only the key-frame indices and the reader's small episode cache (streams a split of any size)."""
+    Holds only the key-frame indices and the reader's minimal episode cache (2 episodes: each clip is read once,
+    in order, so a larger cache would only grow with the split)."""
 
-    def __init__(self, prepared_file: str | Path, keyframes_file: str | Path, cache_bytes: int = 1 << 27):
+    def __init__(self, prepared_file: str | Path, keyframes_file: str | Path, cache_bytes: int = 0):
         self.reader = EpisodeReader(prepared_file, cache_bytes)
         self.indices = read_keyframes(keyframes_file).indices  # (N, K)
         self.instructions = self.reader.instructions

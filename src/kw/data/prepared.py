@@ -21,7 +21,7 @@ from typing import Dict, Iterator, Mapping
 import h5py
 import numpy as np
 
-from kw.io import open_h5
+from kw.io import create_h5, open_h5
 
 FORMAT_VERSION = 1
 SPLITS = ("train", "eval")  # file stems: <split>.h5
@@ -52,13 +52,7 @@ class PreparedWriter:
                  fps: int, compression: int = 4):
         self.path = Path(path)
         # track_times=False everywhere (h5py's default) keeps the bytes a function of the content alone.
-        # Small HDF5 caches: every chunk is written once, so caching buys nothing, and HDF5's default caches (1 MiB
-        # of chunks per dataset, an adaptive metadata cache up to 32 MiB) grew the writer by ~70 MiB over 5,000
-        # episodes before levelling off; bounded, it stays within a few MiB (benchmarks/bench_memory.py).
-        self._f = h5py.File(self.path, "w", libver="v110", rdcc_nbytes=1 << 18)
-        mdc = self._f.id.get_mdc_config()
-        mdc.set_initial_size, mdc.initial_size, mdc.min_size, mdc.max_size = True, 1 << 20, 1 << 19, 1 << 21
-        self._f.id.set_mdc_config(mdc)
+        self._f = create_h5(self.path)  # small caches: memory flat in the number of episodes
         self._f.attrs.update(dict(fps=fps, frames=frames, height=height, width=width,
                                   format_version=FORMAT_VERSION))
         gz = dict(compression="gzip", compression_opts=compression) if compression else {}
