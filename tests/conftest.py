@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 from typing import Callable, Dict
 
@@ -12,6 +13,7 @@ import pytest
 
 from kw.config import SimulateConfig
 from kw.data import procedural
+from kw.smoke_copy import make_smoke_copy, run
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -81,3 +83,32 @@ def keyframed(procedural_root, tmp_path_factory) -> Dict[str, Path]:
     prepare_dataset(procedural_root, root / "prepared", PrepareConfig(height=32, width=32))
     build_keyframes(root / "prepared", root / "keyframes", KeyframesConfig(), 0.2)
     return {"prepared": root / "prepared", "keyframes": root / "keyframes"}
+
+
+# ------------------------------------------------------------------------------------------ end to end (tests/e2e)
+TRAINING = {"train_vae", "train_gap", "train_interp", "train_generator"}
+DOWNSTREAM = {"rollout", "evaluate"}
+ALL_STAGES = {"simulate", "prepare", "keyframes"} | TRAINING | DOWNSTREAM
+SNAPSHOT = ("dvc.lock", "metrics", "data/rollout/rollout.h5", "reports/evaluate/episodes.csv")
+
+
+def ran(proc) -> set:
+    """The stages a ``dvc repro`` / ``dvc exp run`` ran, from its output."""
+    return {line.split("'")[1] for line in (proc.stdout + proc.stderr).splitlines()
+            if line.startswith("Running stage '")}
+
+
+@pytest.fixture(scope="session")
+def smoke_repo(tmp_path_factory) -> Path:
+    """A git + DVC copy of the working tree whose default profile is smoke, after one `dvc repro` (the session's
+    uninterrupted run). Tests may change it afterwards (exp runs, commits); ``<repo>/../snapshot`` keeps the first
+    run's lock, metrics, rollout file and evaluation table as they were."""
+    repo = make_smoke_copy(REPO, tmp_path_factory.mktemp("repo"))
+    first = run(["dvc", "repro"], repo)
+    assert ran(first) == ALL_STAGES, first.stdout
+    snapshot = repo.parent / "snapshot"
+    for rel in SNAPSHOT:
+        (snapshot / rel).parent.mkdir(parents=True, exist_ok=True)
+        copy = shutil.copytree if (repo / rel).is_dir() else shutil.copy2
+        copy(repo / rel, snapshot / rel)
+    return repo

@@ -12,8 +12,7 @@ import pytest
 import yaml
 
 from kw.smoke_copy import run
-from conftest import REPO
-from smoke import DOWNSTREAM, TRAINING, ran as _ran
+from conftest import DOWNSTREAM, REPO, TRAINING, ran as _ran
 
 pytestmark = pytest.mark.e2e
 

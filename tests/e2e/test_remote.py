@@ -7,7 +7,7 @@ import pytest
 
 from kw.io import file_digest
 from kw.smoke_copy import run
-from smoke import ran
+from conftest import ran
 
 pytestmark = pytest.mark.e2e
 

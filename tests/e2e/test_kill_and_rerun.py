@@ -26,10 +26,9 @@ import pandas as pd
 import pytest
 import yaml
 
-from conftest import REPO
+from conftest import REPO, ran
 from kw.io import file_digest
 from kw.smoke_copy import GIT_ENV, make_smoke_copy, run
-from smoke import ran
 
 pytestmark = pytest.mark.e2e
 
