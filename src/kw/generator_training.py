@@ -14,13 +14,12 @@ import logging
 from pathlib import Path
 
 import numpy as np
-import torch
 from accelerate import PartialState
 
 from kw.config import TrainGeneratorConfig, TrainVaeConfig, VaeConfig, as_dict
 from kw.io import atomic_path, file_digest, write_json
 from kw.latent_cache import cache_key, disk_cache
-from kw.models.generator import (CachedClips, GeneratorLoss, build_scheduler, build_transformer,
+from kw.models.generator import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
                                  encode_clip_batches, latent_geometry, make_pipeline)
 from kw.models.text import TextEncoder
 from kw.models.vae import build_vae, vae_loss
@@ -66,10 +65,9 @@ def _latents(vae, clips: KeyframeClips, cfg: TrainGeneratorConfig, vae_cfg: VaeC
              checkpoint_dir: str | Path):
     """The clips' latents, in memory or in a keyed file beside the checkpoints (``cfg.latent_cache``)."""
     model = cfg.model
-    batches = encode_clip_batches(vae, clips, model, cfg.loop.seed, patch_size_t=model.patch_size_t)
     if cfg.latent_cache == "memory":
-        parts = list(batches)
-        return {name: torch.cat([p[name] for p in parts]) for name in parts[0]}
+        return cache_clips(vae, clips, model, cfg.loop.seed, patch_size_t=model.patch_size_t)
+    batches = encode_clip_batches(vae, clips, model, cfg.loop.seed, patch_size_t=model.patch_size_t)
     key = cache_key({"data": {str(p): file_digest(p) for p in data}, "vae": vae_cfg.pretrained,
                      "noise": [model.image_noise_mean, model.image_noise_std], "patch_size_t": model.patch_size_t,
                      "seed": cfg.loop.seed, "code": code_digest()})

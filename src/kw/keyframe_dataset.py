@@ -55,7 +55,10 @@ def split_normalisation(ds: PreparedDataset, keys) -> Tuple[np.ndarray, np.ndarr
     squared deviations); bit-identical to it when the split fits in one chunk."""
     if len(ds) <= STATE_CHUNK:
         return normalisation(state_vectors(ds, keys))
-    flat = lambda a, b: (lambda x: x.reshape(-1, x.shape[-1]))(state_vectors(ds, keys, a, b))  # noqa: E731
+    def flat(a: int, b: int) -> np.ndarray:
+        x = state_vectors(ds, keys, a, b)
+        return x.reshape(-1, x.shape[-1])
+
     total, count = 0.0, 0
     for a, b in _chunks(len(ds)):
         x = flat(a, b)

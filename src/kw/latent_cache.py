@@ -30,7 +30,6 @@ from kw.io import atomic_path, create_h5, open_h5
 log = logging.getLogger(__name__)
 
 FIELDS = ("latent_mean", "latent_std", "image_latents")
-LATENT_CACHES = ("memory", "disk")
 
 
 def cache_key(inputs: Mapping[str, object]) -> str:

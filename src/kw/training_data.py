@@ -20,6 +20,7 @@ import numpy as np
 import torch
 
 from kw.data.prepared import PreparedDataset
+from kw.errors import InputError
 from kw.keyframe_dataset import read_keyframes
 
 
@@ -79,8 +80,8 @@ class KeyframeClips:
         self.indices = read_keyframes(keyframes_file).indices  # (N, K)
         self.instructions = self.reader.instructions
         if len(self.indices) != self.reader.num_episodes:
-            raise ValueError(f"{keyframes_file}: {len(self.indices)} episodes, {prepared_file}: "
-                             f"{self.reader.num_episodes}")
+            raise InputError(f"{keyframes_file}: {len(self.indices)} episodes, {prepared_file}: "
+                             f"{self.reader.num_episodes} (rerun the keyframes stage)")
 
     def __len__(self) -> int:
         return len(self.indices)

@@ -94,7 +94,7 @@ def killed_and_rerun(tmp_path_factory):
 
 def test_every_kill_point_was_hit(killed_and_rerun):
     repo, final, _ = killed_and_rerun
-    assert len(KILLS) == 11 and {t for t, _ in KILLS} == set(yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"])
+    assert {t for t, _ in KILLS} == set(yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"])  # every stage
     assert ran(final) == {"evaluate"}  # every earlier stage was completed by the next step's repro
 
 

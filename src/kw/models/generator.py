@@ -3,8 +3,8 @@
 The K key frames of a training episode form one short video; its first frame is the conditioning image and its
 instruction the prompt. Training follows diffusers' CogVideoX I2V SFT recipe:
 - only the transformer trains; the VAE and the text encoder are frozen, and their outputs are cached once
-  (:func:`encode_clip_batches`; in memory or on disk, see ``kw.latent_cache``): the clip's latent posterior (mean, std: a fresh latent is sampled every step), the
-  conditioning latents and the prompt's token states;
+  (:func:`encode_clip_batches`; in memory or on disk, see ``kw.latent_cache``): the clip's latent posterior (mean,
+  std: a fresh latent is sampled every step), the conditioning latents and the prompt's token states;
 - the conditioning frame gets a little pixel noise (``sigma = exp(N(image_noise_mean, image_noise_std))``) before it
   is VAE-encoded, then it is zero-padded in time to the clip's latent length and concatenated on channels with the
   noisy latents (so the transformer's ``in_channels`` is twice the VAE's latent channels);
@@ -21,7 +21,7 @@ inference position tokens identically. Conventions: latents ``(B, T', C, h, w)``
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Dict, Iterator, List, Mapping, Sequence
+from typing import Dict, Iterator, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -125,7 +125,8 @@ def cache_clips(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, seed: in
 class CachedClips(torch.utils.data.Dataset):
     """Cached latents plus the token states of each clip's prompt."""
 
-    def __init__(self, cache: Mapping[str, Sequence[torch.Tensor]], prompt_embeds: torch.Tensor, prompt_index: np.ndarray):
+    def __init__(self, cache: Mapping[str, Sequence[torch.Tensor]], prompt_embeds: torch.Tensor,
+                 prompt_index: np.ndarray):
         self.cache, self.prompts, self.index = cache, prompt_embeds, np.asarray(prompt_index)
 
     def __len__(self) -> int:
