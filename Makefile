@@ -13,7 +13,7 @@ ROBOSUITE_VERSION ?= 1.5.2
 GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1
 PYTEST_ARGS ?=
 
-.PHONY: install run test params paper check-metrics smoke-baseline clean-venv
+.PHONY: install run test params deps paper check-metrics smoke-baseline clean-venv
 SMOKE_DIR ?= /tmp/kw-smoke-$(shell id -u)
 ENVPATH = PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl
 
@@ -65,6 +65,10 @@ smoke-baseline: install
 # Recompose params.yaml from conf/ (hydra); `dvc exp run -S ...` does this itself.
 params: install
 	$(VENV)/bin/kw params --output params.yaml
+
+# Rewrite dvc.yaml's code deps from each stage script's import closure (after adding or removing an import).
+deps: install
+	$(VENV)/bin/kw deps
 
 clean-venv:
 	rm -rf $(VENV)

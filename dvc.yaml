@@ -8,7 +8,8 @@ stages:
     deps:
       - stages/simulate.py
       - src/kw/config.py
-      - src/kw/data/episodes.py
+      - src/kw/data/cameras.py
+      - src/kw/data/config.py
       - src/kw/data/libero.py
       - src/kw/data/procedural.py
       - src/kw/data/sim_policy.py
@@ -19,10 +20,7 @@ stages:
       - src/kw/errors.py
       - src/kw/faults.py
       - src/kw/io.py
-      - src/kw/keyframe_report.py
-      - src/kw/keyframes.py
-      - src/kw/stage.py
-      - src/kw/weights.py
+      - src/kw/report/sheets.py
     params:
       - simulate
     outs:
@@ -37,15 +35,15 @@ stages:
     deps:
       - stages/prepare.py
       - src/kw/config.py
+      - src/kw/data/cameras.py
+      - src/kw/data/config.py
       - src/kw/data/episodes.py
       - src/kw/data/libero.py
       - src/kw/data/prepare.py
-      - src/kw/data/prepared.py
+      - src/kw/data/prepared_split.py
       - src/kw/errors.py
       - src/kw/faults.py
       - src/kw/io.py
-      - src/kw/stage.py
-      - src/kw/weights.py
       - data/raw
     params:
       - prepare
@@ -62,15 +60,12 @@ stages:
       - src/kw/config.py
       - src/kw/data/episodes.py
       - src/kw/data/libero.py
-      - src/kw/data/prepared.py
+      - src/kw/data/prepared_split.py
       - src/kw/errors.py
       - src/kw/faults.py
       - src/kw/io.py
-      - src/kw/keyframe_dataset.py
-      - src/kw/keyframe_report.py
-      - src/kw/keyframes.py
-      - src/kw/stage.py
-      - src/kw/weights.py
+      - src/kw/keyframes
+      - src/kw/report/sheets.py
       - data/prepared
     params:
       - keyframe_ratio
@@ -87,19 +82,13 @@ stages:
     deps:
       - stages/train_gap.py
       - src/kw/config.py
-      - src/kw/data/episodes.py
-      - src/kw/data/libero.py
-      - src/kw/data/prepared.py
+      - src/kw/data/prepared_split.py
       - src/kw/errors.py
       - src/kw/faults.py
+      - src/kw/gaps
       - src/kw/io.py
-      - src/kw/keyframe_dataset.py
-      - src/kw/keyframes.py
-      - src/kw/models/gap.py
-      - src/kw/stage.py
-      - src/kw/train.py
-      - src/kw/training_data.py
-      - src/kw/training_run.py
+      - src/kw/keyframes/selection.py
+      - src/kw/training
       - src/kw/weights.py
       - data/prepared
       - data/keyframes
@@ -118,19 +107,13 @@ stages:
     deps:
       - stages/train_interp.py
       - src/kw/config.py
-      - src/kw/data/episodes.py
-      - src/kw/data/libero.py
-      - src/kw/data/prepared.py
+      - src/kw/data/prepared_split.py
       - src/kw/errors.py
       - src/kw/faults.py
+      - src/kw/interp
       - src/kw/io.py
-      - src/kw/keyframe_dataset.py
-      - src/kw/keyframes.py
-      - src/kw/models/film.py
-      - src/kw/stage.py
-      - src/kw/train.py
-      - src/kw/training_data.py
-      - src/kw/training_run.py
+      - src/kw/keyframes/selection.py
+      - src/kw/training
       - src/kw/weights.py
       - data/prepared
       - data/keyframes
@@ -149,23 +132,13 @@ stages:
     deps:
       - stages/train_vae.py
       - src/kw/config.py
-      - src/kw/data/episodes.py
-      - src/kw/data/libero.py
-      - src/kw/data/prepared.py
+      - src/kw/data/prepared_split.py
       - src/kw/errors.py
       - src/kw/faults.py
-      - src/kw/generator_training.py
+      - src/kw/generator
       - src/kw/io.py
-      - src/kw/keyframe_dataset.py
-      - src/kw/keyframes.py
-      - src/kw/latent_cache.py
-      - src/kw/models/generator.py
-      - src/kw/models/text.py
-      - src/kw/models/vae.py
-      - src/kw/stage.py
-      - src/kw/train.py
-      - src/kw/training_data.py
-      - src/kw/training_run.py
+      - src/kw/keyframes/selection.py
+      - src/kw/training
       - src/kw/weights.py
       - data/prepared
     params:
@@ -183,23 +156,13 @@ stages:
     deps:
       - stages/train_generator.py
       - src/kw/config.py
-      - src/kw/data/episodes.py
-      - src/kw/data/libero.py
-      - src/kw/data/prepared.py
+      - src/kw/data/prepared_split.py
       - src/kw/errors.py
       - src/kw/faults.py
-      - src/kw/generator_training.py
+      - src/kw/generator
       - src/kw/io.py
-      - src/kw/keyframe_dataset.py
-      - src/kw/keyframes.py
-      - src/kw/latent_cache.py
-      - src/kw/models/generator.py
-      - src/kw/models/text.py
-      - src/kw/models/vae.py
-      - src/kw/stage.py
-      - src/kw/train.py
-      - src/kw/training_data.py
-      - src/kw/training_run.py
+      - src/kw/keyframes/selection.py
+      - src/kw/training
       - src/kw/weights.py
       - data/prepared
       - data/keyframes
@@ -220,26 +183,16 @@ stages:
     deps:
       - stages/rollout.py
       - src/kw/config.py
-      - src/kw/data/episodes.py
-      - src/kw/data/libero.py
-      - src/kw/data/prepared.py
+      - src/kw/data/prepared_split.py
       - src/kw/errors.py
       - src/kw/faults.py
-      - src/kw/generator_training.py
+      - src/kw/gaps
+      - src/kw/generator
+      - src/kw/interp
       - src/kw/io.py
-      - src/kw/keyframe_dataset.py
-      - src/kw/keyframes.py
-      - src/kw/latent_cache.py
-      - src/kw/models/film.py
-      - src/kw/models/gap.py
-      - src/kw/models/generator.py
-      - src/kw/models/text.py
-      - src/kw/models/vae.py
-      - src/kw/rollout.py
-      - src/kw/stage.py
-      - src/kw/train.py
-      - src/kw/training_data.py
-      - src/kw/training_run.py
+      - src/kw/keyframes/selection.py
+      - src/kw/rollout
+      - src/kw/training
       - src/kw/weights.py
       - data/prepared
       - data/keyframes
@@ -257,20 +210,13 @@ stages:
     cmd: python stages/evaluate.py data/raw data/prepared data/keyframes data/rollout metrics/eval.json reports/evaluate
     deps:
       - stages/evaluate.py
-      - src/kw/config.py
-      - src/kw/data/episodes.py
-      - src/kw/data/libero.py
-      - src/kw/data/prepared.py
+      - src/kw/data/cameras.py
+      - src/kw/data/prepared_split.py
       - src/kw/errors.py
-      - src/kw/evaluate.py
+      - src/kw/evaluation
       - src/kw/faults.py
       - src/kw/io.py
-      - src/kw/judge.py
-      - src/kw/keyframe_dataset.py
-      - src/kw/keyframes.py
-      - src/kw/quality.py
-      - src/kw/stage.py
-      - src/kw/weights.py
+      - src/kw/keyframes/selection.py
       - data/raw
       - data/prepared
       - data/keyframes

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import yaml
 
-from kw.params import compose_params
+from kw.tools.params import compose_params
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -58,11 +58,11 @@ def latents_child(work: Path) -> None:
     """The disk latent cache over the prepared training split (a child process of the benchmark)."""
     import torch
 
-    from kw.config import GeneratorConfig, VaeConfig
-    from kw.latent_cache import disk_cache
-    from kw.models.generator import encode_clip_batches
-    from kw.models.vae import build_vae
-    from kw.training_data import KeyframeClips
+    from kw.generator.config import GeneratorConfig, VaeConfig
+    from kw.generator.latent_cache import disk_cache
+    from kw.generator.model import encode_clip_batches
+    from kw.generator.vae import build_vae
+    from kw.training.samples import KeyframeClips
 
     torch.manual_seed(0)
     vae = build_vae(VaeConfig(block_out_channels=[4, 8, 8], norm_num_groups=4)).eval()

@@ -1,4 +1,4 @@
-"""Benchmark kw.keyframes against PyPI `rdp` (pip install .[bench]); prints measured figures, asserts agreement.
+"""Benchmark kw.keyframes.rdp against PyPI `rdp` (pip install .[bench]); prints measured figures, asserts agreement.
 
     python benchmarks/bench_rdp.py [--episodes 5000] [--compare 1000]
 
@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from kw.keyframes import keyframe_count, rdp_mask, select_rdp
+from kw.keyframes.rdp import keyframe_count, rdp_mask, select_rdp
 
 
 def main() -> None:
@@ -38,7 +38,7 @@ def main() -> None:
     disagree = int((theirs != ours).any(axis=1).sum())
     print(f"agreement with rdp on {args.compare} 3-D episodes (eps={eps}, un-normalised, line distance): "
           f"{args.compare - disagree}/{args.compare} identical, mean kept {ours.sum(1).mean():.1f}")
-    print(f"rdp: {t_theirs * 1000 / args.compare * 1000:.1f} ms per 1,000 episodes; kw.keyframes.rdp_mask: "
+    print(f"rdp: {t_theirs * 1000 / args.compare * 1000:.1f} ms per 1,000 episodes; kw.keyframes.rdp.rdp_mask: "
           f"{t_ours * 1000 / args.compare * 1000:.1f} ms per 1,000; ratio {t_theirs / t_ours:.0f}x")
     states = np.cumsum(rng.normal(size=(args.episodes, args.frames, 5)), axis=1)
     for ratio in (0.1, 0.2, 0.4):

@@ -19,12 +19,15 @@ import time
 import numpy as np
 import torch
 
-from kw.config import FilmConfig, GapModelConfig, GeneratorConfig, RolloutConfig, VaeConfig
-from kw.models.film import FILM
-from kw.models.gap import GapEstimator
-from kw.models.generator import build_scheduler, build_transformer, make_pipeline
-from kw.models.vae import build_vae
-from kw.rollout import Models, fill, generate_keyframes, predict_gaps
+from kw.gaps.config import GapModelConfig
+from kw.gaps.model import GapEstimator
+from kw.generator.config import GeneratorConfig, VaeConfig
+from kw.generator.model import build_scheduler, build_transformer, make_pipeline
+from kw.generator.vae import build_vae
+from kw.interp.config import FilmConfig
+from kw.interp.film import FILM
+from kw.rollout.config import RolloutConfig
+from kw.rollout.rollout import Models, fill, generate_keyframes, predict_gaps
 
 COGVIDEOX_5B = dict(num_attention_heads=48, attention_head_dim=64, num_layers=42, time_embed_dim=512,
                     patch_size=2, patch_size_t=2, ofs_embedding=True, max_text_tokens=226)

@@ -8,9 +8,9 @@ flat metrics file and ``<reports_dir>/episodes.csv`` (one row per episode) and `
 import logging
 from pathlib import Path
 
-from kw.evaluate import evaluate, summary_table
+from kw.errors import run_stage
+from kw.evaluation.evaluate import evaluate, summary_table
 from kw.io import atomic_path, read_json, write_json
-from kw.stage import run_stage
 
 
 def main(argv: list) -> None:

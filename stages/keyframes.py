@@ -7,12 +7,13 @@ figures of a few episodes (RDP and Uniform side by side) in ``<reports_dir>``, a
 
 import numpy as np
 
-from kw.config import KeyframesConfig, check_keyframe_ratio, load_section, read_params
-from kw.data.prepared import PreparedDataset
+from kw.config import load_section, read_params
+from kw.data.prepared_split import PreparedDataset
+from kw.errors import run_stage
 from kw.io import atomic_path, write_json
-from kw.keyframe_dataset import build_keyframes, state_vectors
-from kw.keyframe_report import draw_episode, state_labels
-from kw.stage import run_stage
+from kw.keyframes.config import KeyframesConfig, check_keyframe_ratio
+from kw.keyframes.figures import draw_episode, state_labels
+from kw.keyframes.select import build_keyframes
 
 
 def main(argv: list) -> None:
@@ -24,7 +25,7 @@ def main(argv: list) -> None:
     with atomic_path(reports_dir, is_dir=True) as tmp:
         for split in meta["splits"]:
             with PreparedDataset(f"{prepared_dir}/{split}.h5") as ds:
-                states = (state_vectors(ds, cfg.state_keys, 0, cfg.plot_episodes) - mean) / std  # plotted only
+                states = (ds.state_vectors(cfg.state_keys, 0, cfg.plot_episodes) - mean) / std  # plotted only
                 labels = state_labels(cfg.state_keys, [ds.states(k, 0, 1).shape[2] for k in cfg.state_keys])
                 for i in range(min(cfg.plot_episodes, len(ds))):
                     ep = ds[i]

@@ -7,10 +7,11 @@ Writes ``<out_dir>/{train,eval}.h5`` and ``<out_dir>/meta.json`` (counts in/out 
 
 import logging
 
-from kw.config import PrepareConfig, load_section
+from kw.config import load_section
+from kw.data.config import PrepareConfig
 from kw.data.prepare import prepare_dataset
+from kw.errors import run_stage
 from kw.io import write_json
-from kw.stage import run_stage
 
 
 def main(argv: list) -> None:

@@ -7,9 +7,10 @@ them). Also runs under ``accelerate launch`` (episodes split across processes).
 
 import logging
 
-from kw.config import RolloutConfig, load_section
-from kw.rollout import run
-from kw.stage import run_stage
+from kw.config import load_section
+from kw.errors import run_stage
+from kw.rollout.config import RolloutConfig
+from kw.rollout.rollout import run
 
 
 def main(argv: list) -> None:

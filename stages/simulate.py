@@ -9,11 +9,12 @@ time, throughput and size on disk in ``<metrics.json>`` (kept apart: they differ
 import logging
 import time
 
-from kw.config import LIBERO_SUITES, SimulateConfig, as_dict, load_section
+from kw.config import as_dict, load_section
 from kw.data import procedural
+from kw.data.config import LIBERO_SUITES, SimulateConfig
 from kw.data.sim_report import write_contact_sheets
+from kw.errors import run_stage
 from kw.io import atomic_path, tree_size, write_json
-from kw.stage import run_stage
 
 
 def generate(out_dir, cfg: SimulateConfig) -> dict:

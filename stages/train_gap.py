@@ -8,12 +8,13 @@ dvc.yaml cmd: ``python stages/train_gap.py <prepared_dir> <keyframes_dir> <model
 import logging
 from pathlib import Path
 
-from kw.config import TrainGapConfig, load_section
-from kw.models.gap import GapEstimator, gap_loss
-from kw.stage import run_stage
-from kw.train import seed_everything
-from kw.training_data import GapPairs
-from kw.training_run import train_and_save
+from kw.config import load_section
+from kw.errors import run_stage
+from kw.gaps.config import TrainGapConfig
+from kw.gaps.model import GapEstimator, gap_loss
+from kw.training.loop import seed_everything
+from kw.training.run import train_and_save
+from kw.training.samples import GapPairs
 
 
 def main(argv: list) -> None:

@@ -8,9 +8,10 @@ VAE comes from).
 
 import logging
 
-from kw.config import TrainGeneratorConfig, VaeConfig, load_section
-from kw.generator_training import train_generator
-from kw.stage import run_stage
+from kw.config import load_section
+from kw.errors import run_stage
+from kw.generator.config import TrainGeneratorConfig, VaeConfig
+from kw.generator.train import train_generator
 
 
 def main(argv: list) -> None:

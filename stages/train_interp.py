@@ -9,12 +9,13 @@ import functools
 import logging
 from pathlib import Path
 
-from kw.config import TrainInterpConfig, load_section
-from kw.models.film import FILM, film_loss, load_film_weights
-from kw.stage import run_stage
-from kw.train import seed_everything
-from kw.training_data import InterpolationTriplets
-from kw.training_run import save_untrained, train_and_save
+from kw.config import load_section
+from kw.errors import run_stage
+from kw.interp.config import TrainInterpConfig
+from kw.interp.film import FILM, film_loss, load_film_weights
+from kw.training.loop import seed_everything
+from kw.training.run import save_untrained, train_and_save
+from kw.training.samples import InterpolationTriplets
 
 
 def main(argv: list) -> None:

@@ -7,9 +7,10 @@ dvc.yaml cmd: ``python stages/train_vae.py <prepared_dir> <model_dir> <checkpoin
 
 import logging
 
-from kw.config import TrainVaeConfig, load_section
-from kw.generator_training import train_vae
-from kw.stage import run_stage
+from kw.config import load_section
+from kw.errors import run_stage
+from kw.generator.config import TrainVaeConfig
+from kw.generator.train import train_vae
 
 
 def main(argv: list) -> None:

@@ -11,9 +11,9 @@ import h5py
 import numpy as np
 import pytest
 
-from kw.config import SimulateConfig
 from kw.data import procedural
-from kw.smoke_copy import make_smoke_copy, run
+from kw.data.config import SimulateConfig
+from kw.tools.smoke_copy import make_smoke_copy, run
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -75,9 +75,10 @@ def procedural_root(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def keyframed(procedural_root, tmp_path_factory) -> Dict[str, Path]:
     """Prepared (32x32) procedural episodes and their RDP key frames at ratio 0.2 (K = 17)."""
-    from kw.config import KeyframesConfig, PrepareConfig
+    from kw.data.config import PrepareConfig
     from kw.data.prepare import prepare_dataset
-    from kw.keyframe_dataset import build_keyframes
+    from kw.keyframes.config import KeyframesConfig
+    from kw.keyframes.select import build_keyframes
 
     root = tmp_path_factory.mktemp("keyframed")
     prepare_dataset(procedural_root, root / "prepared", PrepareConfig(height=32, width=32))

@@ -1,5 +1,5 @@
 """Bad input, systematically: one table of broken data files and bad params, each run through a stage's entry
-point (``kw.stage.run_stage``, what ``python stages/<name>.py`` runs).
+point (``kw.errors.run_stage``, what ``python stages/<name>.py`` runs).
 
 Every case must end the stage with exit status 2 and exactly one error line, ``<stage>: error: ...``, naming the
 offending file / demo / key or param and its value; no traceback, and no output left behind. Cases that are
@@ -19,9 +19,9 @@ import numpy as np
 import pytest
 import yaml
 
-from kw.data.prepared import PreparedDataset
-from kw.params import compose_params
-from kw.stage import run_stage
+from kw.data.prepared_split import PreparedDataset
+from kw.errors import run_stage
+from kw.tools.params import compose_params
 from conftest import marked_demo, write_libero
 
 REPO = Path(__file__).resolve().parents[1]
@@ -274,7 +274,7 @@ CASES = [
 
 
 def _prepared(root: Path) -> None:
-    from kw.config import PrepareConfig
+    from kw.data.config import PrepareConfig
     from kw.data.prepare import prepare_dataset
 
     write_libero(root / "src" / TASK, {"demo_0": _demo()})

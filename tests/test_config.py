@@ -1,7 +1,8 @@
 import pytest
 
-from kw.config import (ConfigError, KeyframesConfig, PrepareConfig, SimulateConfig, check_keyframe_ratio,
-                       load_section, structured)
+from kw.config import ConfigError, load_section, structured
+from kw.data.config import PrepareConfig, SimulateConfig
+from kw.keyframes.config import KeyframesConfig, check_keyframe_ratio
 
 
 def test_defaults_are_valid():

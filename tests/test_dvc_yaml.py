@@ -1,5 +1,5 @@
-"""dvc.yaml declares what each stage really runs: every ``kw`` module its script imports (transitively) is a dep,
-so a code change reruns exactly the stages it can affect (and content hashes mean what they say)."""
+"""dvc.yaml declares what each stage really runs: its code deps are generated from the stage script's import
+closure (``kw deps``, kw.tools.deps), so a code change reruns exactly the stages it can affect."""
 
 import ast
 from pathlib import Path
@@ -7,40 +7,11 @@ from pathlib import Path
 import pytest
 import yaml
 
+from kw.tools.deps import closure, code_deps, rewrite_dvc_yaml, sync_dvc_yaml
+
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
 STAGES = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
-
-
-def _module_file(name: str) -> Path | None:
-    base = SRC.joinpath(*name.split("."))
-    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
-        if candidate.is_file():
-            return candidate
-    return None
-
-
-def _imports(path: Path) -> set:
-    names = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.Import):
-            names |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module)
-            names |= {f"{node.module}.{a.name}" for a in node.names}  # `from kw.models import gap`
-    return {n for n in names if n == "kw" or n.startswith("kw.")}
-
-
-def closure(script: Path) -> set:
-    """The ``kw`` source files ``script`` imports, directly or through other ``kw`` modules."""
-    seen, todo = set(), [script]
-    while todo:
-        for name in _imports(todo.pop()):
-            path = _module_file(name)
-            if path and path not in seen:
-                seen.add(path)
-                todo.append(path)
-    return seen
 
 
 def test_package_init_files_hold_no_code():
@@ -50,12 +21,45 @@ def test_package_init_files_hold_no_code():
         assert all(isinstance(n, (ast.Expr, ast.Assign)) and isinstance(n.value, ast.Constant) for n in body), init
 
 
+def test_dvc_yaml_code_deps_are_the_generated_ones():
+    assert sync_dvc_yaml(ROOT, check=True), "dvc.yaml's code deps are stale: run `kw deps`"
+
+
 @pytest.mark.parametrize("stage", sorted(STAGES))
-def test_every_imported_module_is_a_dep(stage):
+def test_every_imported_module_is_covered_by_a_dep(stage):
     spec = STAGES[stage]
     script = ROOT / spec["cmd"].split()[1]
     deps = {ROOT / d for d in spec["deps"]}
     assert script in deps
-    needed = {p for p in closure(script) if p.name != "__init__.py"}
-    missing = sorted(str(p.relative_to(ROOT)) for p in needed - deps)
-    assert not missing, f"{stage}: add to deps in dvc.yaml: {missing}"
+    needed = {p for p in closure(script, SRC) if p.name != "__init__.py"}
+    missing = sorted(str(p.relative_to(ROOT)) for p in needed if p not in deps and not deps & set(p.parents))
+    assert not missing, f"{stage}: not covered by its deps: {missing}"
+
+
+def test_no_stage_depends_on_code_it_does_not_import():
+    for stage, spec in STAGES.items():
+        code = {d for d in spec["deps"] if d.startswith("src/")}
+        needed = {p for p in closure(ROOT / spec["cmd"].split()[1], SRC) if p.name != "__init__.py"}
+        for dep in code:
+            path = ROOT / dep
+            files = set(path.rglob("*.py")) - set(path.rglob("__init__.py")) if path.is_dir() else {path}
+            assert files <= needed, f"{stage}: {dep} holds files it never imports: {sorted(files - needed)}"
+
+
+def test_whole_packages_collapse_to_their_folder(tmp_path):
+    src = tmp_path / "src" / "kw"
+    for rel, text in {"a/x.py": "", "a/y.py": "", "b/z.py": "", "b/w.py": "", "c.py": ""}.items():
+        (src / rel).parent.mkdir(parents=True, exist_ok=True)
+        (src / rel).write_text(text)
+    script = tmp_path / "stages" / "s.py"
+    script.parent.mkdir()
+    script.write_text("from kw.a.x import f\nfrom kw.a import y\nfrom kw.b.z import g\n\ndef h():\n    import kw.c\n")
+    assert code_deps(script, tmp_path) == ["stages/s.py", "src/kw/a", "src/kw/b/z.py", "src/kw/c.py"]
+
+
+def test_rewrite_replaces_only_code_deps():
+    text = ("stages:\n  one:\n    cmd: python stages/one.py\n    deps:\n      - stages/one.py\n      - src/kw/old.py\n"
+            "      - data/raw\n    outs:\n      - data/x\n")
+    new = rewrite_dvc_yaml(text, {"one": ["stages/one.py", "src/kw/new"]})
+    assert new == ("stages:\n  one:\n    cmd: python stages/one.py\n    deps:\n      - stages/one.py\n"
+                   "      - src/kw/new\n      - data/raw\n    outs:\n      - data/x\n")

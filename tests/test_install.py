@@ -8,7 +8,7 @@ def test_no_torchvision_beside_torch():
 
 def test_package_importable_with_entry_point():
     import kw
-    from kw.cli import build_parser
+    from kw.tools.cli import build_parser
 
     assert kw.__version__
     assert build_parser().parse_args(["params", "--check"]).check

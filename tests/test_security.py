@@ -9,8 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from kw.config import FilmConfig, GapModelConfig, GeneratorConfig, TrainGeneratorConfig, VaeConfig, structured
+from kw.config import structured
 from kw.errors import InputError
+from kw.gaps.config import GapModelConfig
+from kw.generator.config import GeneratorConfig, TrainGeneratorConfig, VaeConfig
+from kw.interp.config import FilmConfig
 from kw.weights import check_param_path, load_pretrained, pretrained_folder, weights_file
 
 ROOT = Path(__file__).resolve().parents[1]

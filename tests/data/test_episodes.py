@@ -4,7 +4,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames, upright
+from kw.data.cameras import upright
+from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames
 
 
 def noop_reference(actions, threshold=1e-4):

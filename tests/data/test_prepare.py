@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from conftest import marked_demo
-from kw.config import PrepareConfig
+from kw.data.config import PrepareConfig
 from kw.data.libero import LiberoFormatError
 from kw.data.prepare import frame_steps, prepare_dataset
-from kw.data.prepared import PreparedDataset
+from kw.data.prepared_split import PreparedDataset
 from kw.errors import InputError
 from kw.io import read_json
 

@@ -3,8 +3,8 @@ import hashlib
 import numpy as np
 import pytest
 
-from kw.config import SimulateConfig
 from kw.data import procedural
+from kw.data.config import SimulateConfig
 from kw.data.episodes import noop_keep_mask
 from kw.data.libero import iter_suites, iter_task_episodes
 from kw.errors import InputError

@@ -13,11 +13,12 @@ import pytest
 import yaml
 
 from conftest import REPO
-from kw.config import LIBERO_SUITES, PrepareConfig
+from kw.data.cameras import project
+from kw.data.config import LIBERO_SUITES, PrepareConfig
 from kw.data.libero import IMAGE_KEYS, iter_suites, iter_task_episodes
 from kw.data.prepare import prepare_dataset
-from kw.data.prepared import PreparedDataset
-from kw.data.sim_scene import CUBE_COLORS, object_names, project
+from kw.data.prepared_split import PreparedDataset
+from kw.data.sim_scene import CUBE_COLORS, object_names
 from kw.data.simulate import frame_is_sane
 from kw.io import read_json
 
@@ -87,7 +88,7 @@ def test_same_seed_same_demo_in_a_fresh_process(simulated, tmp_path):
     may have run other demos first)."""
     script = (
         "import sys, numpy as np, yaml\n"
-        "from kw.config import SimulateConfig\n"
+        "from kw.data.config import SimulateConfig\n"
         "from kw.data.sim_tasks import make_sim_tasks\n"
         "from kw.data.simulate import make_demo\n"
         "cfg = SimulateConfig(**yaml.safe_load(open('params.yaml'))['simulate'])\n"
@@ -116,7 +117,8 @@ def test_frame_sanity_check_rejects_noise_and_blank_frames(simulated):
 
 def test_the_judge_calls_every_ground_truth_video_correct(simulated, tmp_path):
     """The object-level judge's own accuracy on true videos of every task kind (the reference it is read by)."""
-    from kw.judge import judge, project
+    from kw.data.cameras import project
+    from kw.evaluation.judge import judge
 
     prepare_dataset(simulated / "raw", tmp_path / "prepared", PrepareConfig(height=64, width=64))
     names = object_names()

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO
-from kw.smoke_copy import run
+from kw.tools.smoke_copy import run
 
 pytestmark = pytest.mark.e2e
 

@@ -28,7 +28,7 @@ import yaml
 
 from conftest import REPO, ran
 from kw.io import file_digest
-from kw.smoke_copy import GIT_ENV, make_smoke_copy, run
+from kw.tools.smoke_copy import GIT_ENV, make_smoke_copy, run
 
 pytestmark = pytest.mark.e2e
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from kw.smoke_copy import run
+from kw.tools.smoke_copy import run
 from conftest import DOWNSTREAM, REPO, TRAINING, ran as _ran
 
 pytestmark = pytest.mark.e2e
@@ -114,3 +114,23 @@ def test_bad_param_fails_in_one_line(smoke_repo, tmp_path):
     assert proc.returncode == 2
     assert "prepare.height=30" in proc.stderr and "Traceback" not in proc.stderr
     assert not (work / "out").exists()
+
+
+@pytest.mark.parametrize("edit, changed, untouched", [
+    ("src/kw/rollout/config.py", {"rollout"}, {"simulate", "prepare", "keyframes"} | TRAINING),
+    ("src/kw/keyframes/rdp.py", {"keyframes"}, {"simulate", "prepare"} | TRAINING | DOWNSTREAM),
+])
+def test_a_code_edit_invalidates_only_the_stages_that_import_it(smoke_repo, edit, changed, untouched):
+    path = smoke_repo / edit
+    original = path.read_bytes()
+    try:
+        path.write_bytes(original + b"\n# an edit a newcomer might make\n")
+        status = json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout)
+    finally:
+        path.write_bytes(original)
+    covering = {edit} | {str(p) for p in Path(edit).parents}
+    stale = {stage.split(":")[-1] for stage, entries in status.items()
+             if any(isinstance(e, dict) and covering & set(e.get("changed deps", {})) for e in entries)}
+    assert changed <= stale, status
+    assert not stale & untouched, status
+    assert json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout) == {}

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from kw.io import file_digest
-from kw.smoke_copy import run
+from kw.tools.smoke_copy import run
 from conftest import ran
 
 pytestmark = pytest.mark.e2e

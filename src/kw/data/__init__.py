@@ -1,2 +1,4 @@
-"""Data: the LIBERO HDF5 reader (``libero``), episode transforms (``episodes``), the prepared-dataset format
-(``prepared``), the prepare pipeline (``prepare``) and the procedural LIBERO-format source (``procedural``)."""
+"""Data: sources in LIBERO's HDF5 schema (the LIBERO reader/writer ``libero``; the embedded simulators
+``simulate`` + ``sim_*`` (robosuite) and ``procedural``), ``prepare`` (demos -> 81-frame episodes, with the
+frame transforms of ``episodes``), the prepared split format (``prepared_split``) and camera conventions
+(``cameras``). Configs: ``kw.data.config``."""

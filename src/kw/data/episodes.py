@@ -38,22 +38,6 @@ def noop_keep_mask(actions: np.ndarray, threshold: float = 1e-4) -> np.ndarray:
     return keep
 
 
-def upright(frames: np.ndarray, mode: str = "rot180") -> np.ndarray:
-    """Turn stored (upside-down) LIBERO frames upright. ``frames`` (T, H, W, C); returns a contiguous copy.
-
-    ``rot180`` rotates by 180 degrees (what WorldVLA and OpenVLA do), ``vflip`` mirrors rows only, ``none`` keeps.
-    """
-    codes = {"rot180": -1, "vflip": 0}
-    if mode == "none":
-        return frames.copy()
-    if mode not in codes:
-        raise ValueError(f"flip mode {mode!r}: expected rot180, vflip or none")
-    out = np.empty_like(frames)
-    for i in range(len(frames)):  # cv2.flip per frame: ~2x faster than copying a negatively strided view
-        cv2.flip(frames[i], codes[mode], dst=out[i])
-    return out
-
-
 def resize_frames(frames: np.ndarray, height: int, width: int) -> np.ndarray:
     """Resize ``(T, H, W, 3) uint8`` frames to ``(T, height, width, 3)``: area averaging when shrinking
     (no aliasing), bicubic when enlarging."""

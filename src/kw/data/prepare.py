@@ -17,11 +17,13 @@ from typing import Dict, Optional, Sequence
 import numpy as np
 from tqdm import tqdm
 
-from kw.config import PrepareConfig, as_dict
-from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames, upright
+from kw.config import as_dict
+from kw.data.config import PrepareConfig
+from kw.data.cameras import upright
+from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames
 from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, read_instruction, demo_keys, iter_suites,
                             open_task_file, read_episode)
-from kw.data.prepared import SPLITS, PreparedEpisode, PreparedWriter
+from kw.data.prepared_split import SPLITS, PreparedEpisode, PreparedWriter
 from kw.errors import InputError
 from kw.faults import fault_point
 from kw.io import atomic_path, write_json

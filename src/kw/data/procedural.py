@@ -20,9 +20,11 @@ from typing import Dict, List, Optional, Tuple
 import cv2
 import numpy as np
 
-from kw.config import ConfigError, SimulateConfig
-from kw.faults import fault_point
+from kw.config import ConfigError
+from kw.data.cameras import camera_record, project
+from kw.data.config import SimulateConfig
 from kw.data.libero import gapped_demo_numbers, write_task_file as write_libero_file
+from kw.faults import fault_point
 
 CUBE_COLORS: Dict[str, Tuple[int, int, int]] = {
     "red": (200, 40, 40), "green": (40, 170, 60), "blue": (40, 70, 210), "yellow": (225, 200, 40)}
@@ -134,19 +136,18 @@ def rollout(task: Task, rng: np.random.Generator, cfg: SimulateConfig) -> Dict[s
 
 
 def camera_parameters(size: int) -> dict:
-    """The agent view's projection as the simulator records cameras (``world_to_pixel``: homogeneous world point
-    -> homogeneous upright pixel); it is affine (an orthographic-like oblique view), so ``K`` is nominal."""
+    """The agent view's camera record (``kw.data.cameras``); it is affine (an orthographic-like oblique view from
+    the front, z lifting points up the image), so ``K`` is nominal."""
     world_to_pixel = [[size * ZOOM, 0.0, 0.0, 0.5 * size], [0.0, -0.7 * ZOOM * size, -ZOOM * size, 0.72 * size],
                       [0.0, 0.0, 0.0, 1.0]]
-    return {"K": [[size * ZOOM, 0.0, size / 2], [0.0, size * ZOOM, size / 2], [0.0, 0.0, 1.0]],
-            "world_to_pixel": world_to_pixel, "moving": False}
+    K = [[size * ZOOM, 0.0, size / 2], [0.0, size * ZOOM, size / 2], [0.0, 0.0, 1.0]]
+    return camera_record(K, world_to_pixel, moving=False)
 
 
-def _project(p: np.ndarray, size: int) -> Tuple[int, int]:
-    """Agent-view camera: oblique view from the front, z lifts points up the image."""
-    u = size * (0.5 + ZOOM * p[0])
-    v = size * (0.72 - 0.7 * ZOOM * p[1] - ZOOM * p[2])
-    return int(round(u * 4)), int(round(v * 4))  # 2 bits of sub-pixel precision (cv2 shift=2)
+def _pixel(p: np.ndarray, size: int) -> Tuple[int, int]:
+    """The agent-view pixel of world point ``p`` in cv2's fixed point (2 bits of sub-pixel precision, shift=2)."""
+    u, v = project(camera_parameters(size)["world_to_pixel"], p)
+    return int(round(u * 4)), int(round(v * 4))
 
 
 def render(ee: np.ndarray, opening: float, objects: np.ndarray, names: List[str], size: int) -> np.ndarray:
@@ -157,20 +158,20 @@ def render(ee: np.ndarray, opening: float, objects: np.ndarray, names: List[str]
     half = int(0.025 * size * ZOOM * 4)
     flat = np.array([n.endswith("_plate") for n in names])
     for i in np.lexsort((-objects[:, 1], ~flat)):  # plates (flat on the table) first, then cubes far to near
-        u, v = _project(objects[i], size)
+        u, v = _pixel(objects[i], size)
         name = names[i]
         if name.endswith("_plate"):
             cv2.ellipse(img, (u, v), (int(half * 2.2), int(half * 1.2)), 0, 0, 360,
                         PLATE_COLORS[name[:-6]], -1, cv2.LINE_AA, 2)
         else:
-            top = _project(objects[i] + [0, 0, 0.035], size)
+            top = _pixel(objects[i] + [0, 0, 0.035], size)
             cv2.rectangle(img, (u - half, top[1]), (u + half, v), CUBE_COLORS[name[:-5]], -1, cv2.LINE_AA, 2)
-    shadow = _project(np.array([ee[0], ee[1], 0.0]), size)
+    shadow = _pixel(np.array([ee[0], ee[1], 0.0]), size)
     cv2.circle(img, shadow, int(half * 0.7), (110, 95, 75), -1, cv2.LINE_AA, 2)
-    base, hand = _project(np.array([0.3, -0.3, 0.0]), size), _project(ee + [0, 0, 0.06], size)
-    elbow = _project(np.array([0.5 * ee[0] + 0.2, 0.5 * ee[1] - 0.2, 0.3]), size)
+    base, hand = _pixel(np.array([0.3, -0.3, 0.0]), size), _pixel(ee + [0, 0, 0.06], size)
+    elbow = _pixel(np.array([0.5 * ee[0] + 0.2, 0.5 * ee[1] - 0.2, 0.3]), size)
     cv2.polylines(img, [np.array([base, elbow, hand])], False, (60, 60, 70), max(2, size // 20), cv2.LINE_AA, 2)
-    tip = _project(ee, size)
+    tip = _pixel(ee, size)
     spread = int(4 * size * ZOOM * (0.01 + opening))
     for side in (-1, 1):
         cv2.line(img, (hand[0] + side * spread, hand[1]), (tip[0] + side * spread, tip[1]), (30, 30, 30),
@@ -220,7 +221,7 @@ def demo_arrays(task: Task, rng: np.random.Generator, cfg: SimulateConfig) -> Di
 
 def _wrist_view(frame: np.ndarray, ee: np.ndarray, size: int) -> np.ndarray:
     """Wrist camera stand-in: a zoomed crop of the agent view around the gripper tip, closer when lower."""
-    u, v = (c / 4 for c in _project(ee, size))
+    u, v = (c / 4 for c in _pixel(ee, size))
     half = size * (0.18 + 0.6 * ee[2])
     m = np.float32([[size / (2 * half), 0, size / 2 - u * size / (2 * half)],
                     [0, size / (2 * half), size / 2 - v * size / (2 * half)]])

@@ -12,15 +12,11 @@ from typing import Sequence
 import cv2
 import numpy as np
 
+from kw.data.cameras import upright
 from kw.data.libero import demo_keys, iter_suites, open_task_file, read_episode, read_instruction, task_name
-from kw.keyframe_report import contact_sheet
+from kw.report.sheets import contact_sheet
 
 SHEET_STEPS = 8
-
-
-def upright(frames: np.ndarray) -> np.ndarray:
-    """``(T, H, W, 3)`` as LIBERO stores them (rotated by 180 degrees) -> upright."""
-    return np.ascontiguousarray(frames[:, ::-1, ::-1])
 
 
 def write_contact_sheets(raw_root: str | Path, suites: Sequence[str], out_dir: str | Path) -> int:

@@ -22,6 +22,8 @@ from typing import Dict, List
 
 import numpy as np
 
+from kw.data.cameras import camera_record
+
 CUBE_COLORS: Dict[str, tuple] = {"red": (0.85, 0.12, 0.12), "green": (0.15, 0.7, 0.2),
                                  "blue": (0.15, 0.3, 0.9), "yellow": (0.95, 0.8, 0.1)}
 PLATE_COLORS: Dict[str, tuple] = {"black": (0.12, 0.12, 0.14), "pink": (0.98, 0.55, 0.75)}
@@ -140,13 +142,5 @@ def camera_parameters(env, size: int) -> Dict[str, dict]:
         K = camera_utils.get_camera_intrinsic_matrix(env.sim, name, size, size)
         cam_to_world = camera_utils.get_camera_extrinsic_matrix(env.sim, name)
         world_to_pixel = K @ np.linalg.inv(cam_to_world)[:3]
-        params[key] = {"K": K.tolist(), "camera_to_world": cam_to_world.tolist(),
-                       "world_to_pixel": world_to_pixel.tolist(), "moving": key == "eye_in_hand_rgb"}
+        params[key] = camera_record(K, world_to_pixel, key == "eye_in_hand_rgb", cam_to_world)
     return params
-
-
-def project(world_to_pixel: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """World points ``(..., 3)`` metres -> upright pixel coordinates ``(..., 2)`` float (column, row)."""
-    homogeneous = np.concatenate([points, np.ones(points.shape[:-1] + (1,))], axis=-1)
-    uvw = homogeneous @ np.asarray(world_to_pixel).T
-    return uvw[..., :2] / uvw[..., 2:3]

@@ -24,17 +24,18 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, Iterator, List, Optional, Tuple
+from typing import Dict, Iterator, Optional, Tuple
 
 import numpy as np
 from tqdm import tqdm
 
-from kw.config import SimulateConfig
 from kw.data import sim_scene
+from kw.data.cameras import upright
+from kw.data.config import SimulateConfig
 from kw.data.libero import gapped_demo_numbers, write_task_file
-from kw.faults import fault_point
 from kw.data.sim_policy import ScriptedPolicy, plan
 from kw.data.sim_tasks import SimTask, layout_positions, make_sim_tasks, task_done
+from kw.faults import fault_point
 
 log = logging.getLogger(__name__)
 SETTLE_STEPS = 5  # unrecorded zero-action steps after placing the objects
@@ -138,8 +139,8 @@ def libero_arrays(rec: Dict[str, np.ndarray], frames: Dict[str, np.ndarray]) -> 
         "obs/ee_states": np.concatenate([rec["ee_pos"], ee_ori], axis=1),
         "obs/gripper_states": rec["gripper"], "obs/joint_states": rec["joints"],
         "object_positions": rec["objects"]}
-    for key, upright in frames.items():
-        arrays[f"obs/{key}"] = np.ascontiguousarray(upright[:, ::-1, ::-1])
+    for key, upright_frames in frames.items():  # stored as LIBERO stores them (rot180 is its own inverse)
+        arrays[f"obs/{key}"] = upright(upright_frames)
     return arrays
 
 

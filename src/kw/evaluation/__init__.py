@@ -1,0 +1,2 @@
+"""Evaluation: frame quality (``quality``: PSNR, SSIM), the automated object-level judge (``judge``) and the
+``evaluate`` stage logic (``evaluate``)."""

@@ -1,0 +1,145 @@
+"""Evaluation (paper section 4 and appendix E): every rolled-out video against its ground truth.
+
+Rows: ``keyworld`` (the pipeline's answer), ``oracle`` (true key frames + learned gaps + FILM: the interpolator's
+ceiling) and ``static`` (the first frame repeated: the floor a world model must beat). Per row, per held-out suite
+and overall: PSNR and SSIM over all F frames, object-level accuracy (the right objects moved, ``kw.evaluation.judge``) and
+placement accuracy (and they ended on their destinations). Beside them: the judge's own accuracy on the
+ground-truth videos, the gap estimator's RMSE in frames on true key frames (appendix E), and the mean time per
+component and episode (Table 1). Metrics go to one flat JSON (``<row>/<metric>``, ``<row>/<suite>/<metric>``) for
+``dvc metrics``; one CSV row per episode (with the trajectory complexity of Figure 3) goes to the reports.
+
+The judge needs what the simulator records (``object_positions``, ``cameras``, ``obj_of_interest``); for files
+without them (real LIBERO) the object metrics are left out and the reason logged.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections import defaultdict
+from pathlib import Path
+from typing import Dict, List, Optional
+
+import h5py
+import numpy as np
+import pandas as pd
+
+from kw.data.cameras import project
+from kw.data.prepared_split import PreparedDataset
+from kw.evaluation.judge import judge
+from kw.evaluation.quality import video_psnr, video_ssim
+from kw.io import open_h5
+from kw.keyframes.selection import read_keyframes
+
+log = logging.getLogger(__name__)
+ROWS = ("keyworld", "oracle", "static")
+
+
+def _judge_inputs(raw_dir: Path, source: str, demo: str, steps: np.ndarray, size) -> Optional[dict]:
+    """Cube names and start pixels, targets and destination pixels for one episode, or None if not recorded."""
+    path = raw_dir / source
+    if not path.is_file():
+        return None
+    with h5py.File(path, "r") as f:
+        attrs, group = f["data"].attrs, f["data"][demo]
+        if not all(k in attrs for k in ("cameras", "object_names", "obj_of_interest")) or \
+                "object_positions" not in group:
+            return None
+        camera = json.loads(attrs["cameras"])["agentview_rgb"]
+        names = json.loads(attrs["object_names"])
+        interest = json.loads(attrs["obj_of_interest"])
+        positions = group["object_positions"][()]
+    cam_size = (int(round(2 * camera["K"][1][2])), int(round(2 * camera["K"][0][2])))
+    w2p = np.array(camera["world_to_pixel"])
+    cubes = [n for n in names if n.endswith("_cube")]
+    start = project(w2p, positions[steps[0], [names.index(c) for c in cubes]], cam_size, size)
+    dests = interest[1::2]
+    dest = project(w2p, positions[steps[-1], [names.index(d) for d in dests]], cam_size, size)
+    return {"cubes": cubes, "start": start, "targets": interest[0::2], "dest": dest}
+
+
+def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval: str | Path,
+             keyframes_meta: dict, raw_dir: str | Path) -> tuple:
+    """Returns ``(metrics, episodes)``: the flat metrics dict and a per-episode DataFrame."""
+    raw_dir = Path(raw_dir)
+    truth_keys = read_keyframes(keyframes_eval).indices
+    rows: List[dict] = []
+    judged = True
+    with open_h5(rollout_file, "rollout", keys=("episode",)) as ro, PreparedDataset(prepared_eval) as ds:
+        episodes = ro["episode"][()]
+        states = ds.state_vectors(keyframes_meta["params"]["state_keys"])
+        mean, std = (np.array(keyframes_meta["normalisation"][m]) for m in ("mean", "std"))
+        for i, e in enumerate(episodes):
+            ep = ds[int(e)]
+            truth = ep.frames
+            videos = {"keyworld": ro["keyworld"][i], "oracle": ro["oracle"][i],
+                      "static": np.repeat(truth[:1], len(truth), axis=0)}
+            z = (states[e] - mean) / std
+            row = {"episode": int(e), "suite": ep.suite, "instruction": ep.instruction,
+                   "state_change": float(np.abs(np.diff(z, axis=0)).sum()),
+                   "gap_rmse": float(np.sqrt(np.mean((ro["oracle_gaps"][i] - np.diff(truth_keys[e])) ** 2)))}
+            for c in ("generate", "gap", "interpolate", "total"):
+                row[f"time_{c}"] = float(ro[f"time_{c}"][i])
+            inputs = _judge_inputs(raw_dir, ep.source, ep.demo, ep.steps, truth.shape[1:3])
+            judged = judged and inputs is not None
+            if inputs is not None:
+                gt = judge(truth, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"])
+                row["judge_gt_correct"], row["judge_gt_placed"] = float(gt.correct), float(gt.placed)
+            for name, video in videos.items():
+                row[f"{name}/psnr"] = video_psnr(video, truth)
+                row[f"{name}/ssim"] = video_ssim(video, truth)
+                if inputs is not None:
+                    v = judge(video, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"])
+                    row[f"{name}/object_accuracy"] = float(v.correct)
+                    row[f"{name}/placement_accuracy"] = float(v.placed)
+            rows.append(row)
+    if not judged:
+        log.warning("object-level accuracy left out: the raw files lack object_positions/cameras/obj_of_interest")
+    table = pd.DataFrame(rows)
+    return summarise(table), table
+
+
+def summarise(table: pd.DataFrame) -> Dict[str, float]:
+    """Means per suite and overall of every numeric column, as flat ``<row>/[<suite>/]<metric>`` keys."""
+    metrics: Dict[str, float] = {"episodes": int(len(table))}
+    numeric = [c for c in table.columns if c not in ("episode", "suite", "instruction")]
+    groups = [("", table)] + [(f"{suite}/", part) for suite, part in table.groupby("suite", sort=True)]
+    for prefix, part in groups:
+        for col in numeric:
+            values = part[col].dropna()
+            if len(values) == 0:
+                continue
+            row, _, metric = col.rpartition("/")
+            key = f"{row}/{prefix}{metric}" if row else f"{prefix}{metric}"
+            metrics[key] = round(float(values.mean()), 6)
+    total = metrics.get("time_total")
+    if total:
+        metrics["time_share_gap_interpolate"] = round((metrics["time_gap"] + metrics["time_interpolate"]) / total, 6)
+    return metrics
+
+
+def per_suite(metrics: Dict[str, float]) -> Dict[str, Dict[str, float]]:
+    """``{suite: {key: value}}`` view of the flat metrics (for tables)."""
+    out: Dict[str, Dict[str, float]] = defaultdict(dict)
+    for key, value in metrics.items():
+        parts = key.split("/")
+        if len(parts) == 3:
+            out[parts[1]][f"{parts[0]}/{parts[2]}"] = value
+    return dict(out)
+
+
+def summary_table(metrics: Dict[str, float]) -> str:
+    """Markdown: one row per method, columns per metric, for every suite and overall."""
+    lines = [f"# Evaluation (K = {metrics.get('keyframes')}, {metrics.get('episodes')} episodes)", ""]
+    names = ("psnr", "ssim", "object_accuracy", "placement_accuracy")
+    suites = [""] + sorted(per_suite(metrics))
+    for suite in suites:
+        prefix = f"{suite}/" if suite else ""
+        lines += [f"## {suite or 'all suites'}", "", "| method | " + " | ".join(names) + " |",
+                  "|---|" + "---|" * len(names)]
+        for row in ROWS:
+            cells = [metrics.get(f"{row}/{prefix}{n}") for n in names]
+            lines.append(f"| {row} | " + " | ".join("-" if c is None else f"{c:.4g}" for c in cells) + " |")
+        extra = [(k, metrics.get(f"{prefix}{k}")) for k in ("judge_gt_correct", "gap_rmse", "time_total")]
+        lines += ["", ", ".join(f"{k} = {v:.4g}" for k, v in extra if v is not None), ""]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,105 @@
+"""Object-level accuracy, automated (the paper judged by hand whether the robot handled the right object).
+
+From a video alone plus what the dataset records (every candidate object's name and initial position, the target
+object and its destination, the camera's world-to-pixel matrix), the judge decides which object the video moved:
+
+1. each cube's reference colour comes from its name (``red_cube`` -> red, as a person reading the instruction
+   knows it), else from the first frame at the cube's projected initial position;
+2. in every frame, find each cube by chromaticity (saturated pixels whose normalised rgb is within
+   ``CHROMA_TOLERANCE`` of the reference, nearest reference wins: robust to shading), and track its centroid;
+3. a cube moved if its centroid ends more than ``MOTION_FRACTION`` of the width from where it started. The
+   verdict is *correct* when the moved cubes are exactly the task's targets (one, or two for two-step tasks),
+   and *placed* when, in addition, each target ends within ``PLACE_FRACTION`` of its destination's projection.
+
+The judge is itself measured: run on the ground-truth videos it should call (nearly) all of them correct; that
+rate is reported beside every accuracy it produces. Conventions: videos ``(F, H, W, 3) uint8`` upright; pixel
+coordinates ``(u, v)`` = (column, row); distances in pixels of the video; the ``world_to_pixel`` matrix maps to an
+image of ``camera_size`` pixels and is rescaled to the video's size.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Dict, List, Sequence
+
+import numpy as np
+
+NAMED_COLOURS = {"red": (0.9, 0.15, 0.15), "green": (0.15, 0.7, 0.2), "blue": (0.15, 0.3, 0.9),
+                 "yellow": (0.95, 0.8, 0.1), "orange": (1.0, 0.5, 0.0), "purple": (0.55, 0.2, 0.75)}
+CHROMA_TOLERANCE = 0.12  # distance in normalised rgb (r, g, b) / (r + g + b)
+MIN_SATURATION = 0.35  # (max - min) / max: table, arm and shadows are below
+MIN_PIXELS = 2  # fewer matching pixels: the cube is not visible in that frame
+VISIBLE_SHARE = 0.5  # of the cube's first-frame pixel count
+END_FRAMES = 5  # the end position is the median over the last frames where the cube is seen
+MOTION_FRACTION = 0.06  # of the image width: less is "no motion"
+PLACE_FRACTION = 0.12
+
+
+@dataclass
+class Verdict:
+    moved: List[str]  # names of the cubes that moved, most displaced first (empty: no motion)
+    correct: bool  # the moved cubes are exactly the targets
+    placed: bool  # correct, and every target ends at its destination
+    displacement: Dict[str, float]  # pixels, per cube
+
+
+def chromaticity(rgb: np.ndarray) -> np.ndarray:
+    """``(..., 3)`` -> normalised rgb ``(..., 3)`` (sums to 1)."""
+    rgb = np.asarray(rgb, np.float64)
+    return rgb / np.maximum(rgb.sum(axis=-1, keepdims=True), 1e-6)
+
+
+def reference_colours(frame: np.ndarray, names: Sequence[str], pixels: np.ndarray) -> np.ndarray:
+    """Reference RGB ``(O, 3)`` per cube: from its colour word, else the median of the 3x3 patch of ``frame`` at
+    its pixel ``(O, 2)``."""
+    h, w = frame.shape[:2]
+    out = []
+    for name, (u, v) in zip(names, np.round(pixels).astype(int)):
+        word = name.split("_")[0]
+        if word in NAMED_COLOURS:
+            out.append(np.array(NAMED_COLOURS[word]) * 255)
+            continue
+        u, v = np.clip(u, 1, w - 2), np.clip(v, 1, h - 2)
+        out.append(np.median(frame[v - 1:v + 2, u - 1:u + 2].reshape(-1, 3).astype(np.float64), axis=0))
+    return np.array(out)
+
+
+def track(video: np.ndarray, colours: np.ndarray) -> np.ndarray:
+    """Centroids ``(F, O, 2)`` (u, v) of each colour's pixels per frame; NaN where the cube is not visible: fewer
+    than ``MIN_PIXELS`` pixels, or under ``VISIBLE_SHARE`` of its pixel count in the first frame (a cube half
+    hidden by the gripper, or a few stray pixels of a similar colour, give no position)."""
+    f, h, w = video.shape[:3]
+    pixels = video.astype(np.float64)
+    saturation = (pixels.max(-1) - pixels.min(-1)) / np.maximum(pixels.max(-1), 1e-6)
+    dist = np.linalg.norm(chromaticity(pixels)[:, :, :, None, :] - chromaticity(colours)[None, None, None], axis=-1)
+    nearest = dist.argmin(axis=-1)
+    close = (dist.min(axis=-1) < CHROMA_TOLERANCE) & (saturation > MIN_SATURATION)
+    vs, us = np.mgrid[0:h, 0:w]
+    out = np.full((f, len(colours), 2), np.nan)
+    for o in range(len(colours)):
+        mask = close & (nearest == o)
+        count = mask.sum(axis=(1, 2))
+        ok = count >= max(MIN_PIXELS, VISIBLE_SHARE * count[0])
+        out[ok, o, 0] = (mask * us).sum(axis=(1, 2))[ok] / count[ok]
+        out[ok, o, 1] = (mask * vs).sum(axis=(1, 2))[ok] / count[ok]
+    return out
+
+
+def judge(video: np.ndarray, cubes: Sequence[str], start_pixels: np.ndarray, targets: Sequence[str],
+          dest_pixels: np.ndarray) -> Verdict:
+    """Which cubes ``video`` moved. ``start_pixels (O, 2)``: the cubes' initial projections (order of ``cubes``);
+    ``targets`` the task's target cubes and ``dest_pixels (S, 2)`` their destinations' projections."""
+    colours = reference_colours(video[0], cubes, start_pixels)
+    tracks = track(video, colours)
+    width = video.shape[2]
+    displacement, end = {}, {}
+    for o, name in enumerate(cubes):
+        seen = np.flatnonzero(~np.isnan(tracks[:, o, 0]))
+        start = tracks[0, o] if len(seen) and seen[0] == 0 else start_pixels[o]
+        end[name] = np.median(tracks[seen[-END_FRAMES:], o], axis=0) if len(seen) else start
+        displacement[name] = float(np.linalg.norm(end[name] - start))
+    moved = sorted((n for n in cubes if displacement[n] >= MOTION_FRACTION * width), key=lambda n: -displacement[n])
+    correct = set(moved) == set(targets)
+    dest_pixels = np.asarray(dest_pixels, np.float64).reshape(-1, 2)
+    placed = correct and all(np.linalg.norm(end[t] - d) < PLACE_FRACTION * width for t, d in zip(targets, dest_pixels))
+    return Verdict(moved, bool(correct), bool(placed), displacement)

@@ -1,0 +1,75 @@
+"""Gap estimator (paper section 3.4): how many frames lie between two consecutive key frames.
+
+A CNN encoder embeds both key frames, ``e_i = E(x_i)``, ``e_j = E(x_j)``; an MLP maps ``[e_i, e_j, e_j - e_i]``
+to the gap ``j - i`` (frames, a positive real; MSE loss). The encoder is transformers' ``ResNetModel``: ResNet-50
+from a local weights folder in ``full``, a small ResNet of the same code in ``tiny`` (random init).
+
+Conventions: images ``(B, 3, H, W) float32`` in [-1, 1], upright; gaps in frames of the 81-frame clip.
+At rollout the K-1 predicted gaps of a trajectory are turned into integers that add up to exactly ``F - 1``
+(:func:`normalise_gaps`), so key frames plus in-between frames make exactly ``F`` frames.
+"""
+
+from __future__ import annotations
+
+
+import numpy as np
+import torch
+from torch import nn
+
+from kw.gaps.config import GapModelConfig
+from kw.weights import load_pretrained
+
+
+class GapEstimator(nn.Module):
+    def __init__(self, cfg: GapModelConfig):
+        super().__init__()
+        from transformers import ResNetConfig, ResNetModel
+
+        if cfg.weights:
+            self.encoder = load_pretrained(ResNetModel, "train_gap.model.weights", cfg.weights)
+        else:
+            self.encoder = ResNetModel(ResNetConfig(
+                embedding_size=cfg.embedding_size, hidden_sizes=list(cfg.hidden_sizes), depths=list(cfg.depths),
+                layer_type=cfg.layer_type, num_channels=3))
+        width = self.encoder.config.hidden_sizes[-1]
+        self.head = nn.Sequential(nn.Linear(3 * width, cfg.head_width), nn.GELU(),
+                                  nn.Linear(cfg.head_width, cfg.head_width), nn.GELU(), nn.Linear(cfg.head_width, 1))
+
+    def embed(self, images: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, H, W)`` -> ``(B, C)`` pooled features."""
+        return self.encoder(pixel_values=images).pooler_output.flatten(1)
+
+    def forward(self, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
+        """Predicted gap ``(B,)`` frames between key frames ``first`` and ``second`` (both ``(B, 3, H, W)``)."""
+        e = self.embed(torch.cat([first, second]))
+        e_i, e_j = e.chunk(2)
+        return self.head(torch.cat([e_i, e_j, e_j - e_i], dim=1)).squeeze(1)
+
+
+def gap_loss(model: GapEstimator, batch) -> torch.Tensor:
+    """MSE between predicted and true gaps (frames)."""
+    return nn.functional.mse_loss(model(batch["first"], batch["second"]), batch["gap"].float())
+
+
+def normalise_gaps(predicted: np.ndarray, total: int) -> np.ndarray:
+    """Predicted gaps of one trajectory ``(K-1,) float`` -> integer gaps ``(K-1,) int64``, each >= 1, summing to
+    exactly ``total`` (``F - 1``: the key frames then sit at ``0, cumsum(gaps)``, the last at ``F - 1``).
+
+    The paper normalises at the trajectory level and truncates; precisely: every gap first gets its 1 frame;
+    the other ``total - (K-1)`` frames are shared in proportion to ``max(pred - 1, 0)`` (uniformly if all are
+    zero), truncated to integers, and the frames truncation left over go one each to the largest remainders
+    (ties to the earlier gap). Non-finite predictions count as 0.
+    """
+    pred = np.asarray(predicted, np.float64).ravel()
+    count = len(pred)
+    if count == 0 or total < count:
+        raise ValueError(f"cannot split {total} frames into {count} gaps of at least 1")
+    weight = np.where(np.isfinite(pred), np.maximum(pred - 1.0, 0.0), 0.0)
+    if weight.sum() <= 0:
+        weight = np.ones(count)
+    share = weight / weight.sum() * (total - count)
+    base = np.floor(share).astype(np.int64)
+    left = int(total - count - base.sum())
+    order = np.lexsort((np.arange(count), -(share - base)))  # largest remainder first, then earlier
+    base[order[:left]] += 1
+    return base + 1

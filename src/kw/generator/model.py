@@ -1,0 +1,182 @@
+"""Key-frame generator (paper section 3.3): CogVideoX image-to-video fine-tuned on key-frame clips.
+
+The K key frames of a training episode form one short video; its first frame is the conditioning image and its
+instruction the prompt. Training follows diffusers' CogVideoX I2V SFT recipe:
+- only the transformer trains; the VAE and the text encoder are frozen, and their outputs are cached once
+  (:func:`encode_clip_batches`; in memory or on disk, see ``kw.generator.latent_cache``): the clip's latent posterior (mean,
+  std: a fresh latent is sampled every step), the conditioning latents and the prompt's token states;
+- the conditioning frame gets a little pixel noise (``sigma = exp(N(image_noise_mean, image_noise_std))``) before it
+  is VAE-encoded, then it is zero-padded in time to the clip's latent length and concatenated on channels with the
+  noisy latents (so the transformer's ``in_channels`` is twice the VAE's latent channels);
+- v-prediction: the output is turned into an x0 estimate with ``scheduler.get_velocity(out, noisy, t)`` and
+  compared with the clean latents, weighted by ``1 / (1 - alphas_cumprod[t])``;
+- with ``patch_size_t = 2`` (CogVideoX 1.5) an odd latent length is made even by repeating the first latent frame
+  at the front, which is what ``CogVideoXImageToVideoPipeline`` discards after sampling; ``ofs = 2`` as it passes;
+- a share ``text_dropout`` of prompts is replaced by the empty prompt so classifier-free guidance works.
+
+Rotary embeddings come from the pipeline's own ``_prepare_rotary_positional_embeddings``, so training and
+inference position tokens identically. Conventions: latents ``(B, T', C, h, w)``; clips of ``K = 1 + 8n`` frames.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Dict, Iterator, Mapping, Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from kw.errors import InputError
+from kw.generator.config import GeneratorConfig
+from kw.generator.vae import scale_image_latents, spatial_factor
+from kw.weights import load_pretrained
+
+OFS = 2.0  # the offset-embedding value CogVideoXImageToVideoPipeline passes for CogVideoX1.5-I2V
+
+
+def build_transformer(cfg: GeneratorConfig, latent_channels: int, text_dim: int, height: int, width: int,
+                      num_frames: int, spatial: int):
+    from diffusers import CogVideoXTransformer3DModel
+
+    if cfg.pretrained:
+        model = load_pretrained(CogVideoXTransformer3DModel, "train_generator.model.pretrained", cfg.pretrained,
+                                "transformer")
+    else:
+        model = CogVideoXTransformer3DModel(
+            num_attention_heads=cfg.num_attention_heads, attention_head_dim=cfg.attention_head_dim,
+            in_channels=2 * latent_channels, out_channels=latent_channels, time_embed_dim=cfg.time_embed_dim,
+            ofs_embed_dim=cfg.time_embed_dim if cfg.ofs_embedding else None, text_embed_dim=text_dim, num_layers=cfg.num_layers,
+            sample_width=width // spatial, sample_height=height // spatial, sample_frames=num_frames,
+            patch_size=cfg.patch_size, patch_size_t=cfg.patch_size_t or None,
+            max_text_seq_length=cfg.max_text_tokens, use_rotary_positional_embeddings=True,
+            use_learned_positional_embeddings=False)
+    if cfg.gradient_checkpointing:
+        model.enable_gradient_checkpointing()
+    return model
+
+
+def build_scheduler(cfg: GeneratorConfig):
+    """CogVideoX's DPM scheduler: from the checkpoint (full) or CogVideoX-5B's settings (v-prediction, zero SNR)."""
+    from diffusers import CogVideoXDPMScheduler
+
+    if cfg.pretrained:
+        folder = Path(cfg.pretrained) / "scheduler"
+        if not (folder / "scheduler_config.json").is_file():
+            raise InputError(f"train_generator.model.pretrained={cfg.pretrained!r}: {folder}/scheduler_config.json "
+                             "not found")
+        return CogVideoXDPMScheduler.from_pretrained(folder, local_files_only=True)
+    return CogVideoXDPMScheduler(num_train_timesteps=1000, beta_start=0.00085, beta_end=0.012,
+                                 beta_schedule="scaled_linear", prediction_type="v_prediction", clip_sample=False,
+                                 set_alpha_to_one=True, rescale_betas_zero_snr=True, snr_shift_scale=1.0,
+                                 timestep_spacing="trailing")
+
+
+def make_pipeline(vae, transformer, scheduler, text=None):
+    """The diffusers I2V pipeline over our modules (``text``: a :class:`kw.generator.text.TextEncoder` or None when
+    prompts are passed as embeddings)."""
+    from diffusers import CogVideoXImageToVideoPipeline
+
+    return CogVideoXImageToVideoPipeline(tokenizer=getattr(text, "tokenizer", None),
+                                         text_encoder=getattr(text, "model", None), vae=vae,
+                                         transformer=transformer, scheduler=scheduler)
+
+
+def pad_for_patch_t(latents: torch.Tensor, patch_size_t: int) -> torch.Tensor:
+    """``(B, T', ...)``: repeat the first latent frame in front until T' is a multiple of ``patch_size_t``."""
+    extra = (-latents.shape[1]) % patch_size_t if patch_size_t else 0
+    return torch.cat([latents[:, :1].expand(-1, extra, *latents.shape[2:]), latents], dim=1) if extra else latents
+
+
+@torch.no_grad()
+def encode_clip_batches(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, seed: int, batch: int = 4,
+                        patch_size_t: int = 0) -> Iterator[Dict[str, torch.Tensor]]:
+    """Encode key-frame clips ``clips[i]: (K, H, W, 3) uint8`` (any indexable sequence: read as they are needed),
+    ``batch`` at a time. Yields per batch ``latent_mean``/``latent_std`` ``(B, T', C, h, w)`` (scaled) and padded
+    conditioning latents ``image_latents`` of the same shape. The conditioning noise is drawn from ``seed`` and
+    the clip's index, so the result does not depend on ``batch``'s grouping."""
+    from kw.training.samples import to_model
+
+    s, device = vae.config.scaling_factor, next(vae.parameters()).device
+    for start in tqdm(range(0, len(clips), batch), desc="cache latents", unit="batch", mininterval=5):
+        rows = range(start, min(start + batch, len(clips)))
+        chunk = torch.stack([to_model(clips[i]) for i in rows]).permute(0, 2, 1, 3, 4)  # B,3,K,H,W (CPU)
+        dist = vae.encode(chunk.to(device)).latent_dist
+        mean = pad_for_patch_t((dist.mean * s).permute(0, 2, 1, 3, 4), patch_size_t)
+        std = pad_for_patch_t((dist.std * s).permute(0, 2, 1, 3, 4), patch_size_t)
+        noisy_first = []
+        for j in range(len(chunk)):
+            g = torch.Generator().manual_seed(int(np.random.default_rng([seed, start + j]).integers(2**62)))
+            sigma = float(torch.exp(cfg.image_noise_mean + cfg.image_noise_std * torch.randn((), generator=g)))
+            noisy_first.append(chunk[j, :, :1] + sigma * torch.randn(chunk[j, :, :1].shape, generator=g))
+        first = vae.encode(torch.stack(noisy_first).to(device)).latent_dist.mode()
+        padded = torch.zeros_like(mean)
+        padded[:, :1] = scale_image_latents(vae, first).permute(0, 2, 1, 3, 4)  # [image latent, zeros...]
+        yield {"latent_mean": mean.cpu(), "latent_std": std.cpu(), "image_latents": padded.cpu()}
+
+
+def cache_clips(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, seed: int, batch: int = 4,
+                patch_size_t: int = 0) -> Dict[str, torch.Tensor]:
+    """:func:`encode_clip_batches`, kept in memory: each field ``(N, T', C, h, w)``."""
+    parts = list(encode_clip_batches(vae, clips, cfg, seed, batch, patch_size_t))
+    return {name: torch.cat([p[name] for p in parts]) for name in parts[0]}
+
+
+class CachedClips(torch.utils.data.Dataset):
+    """Cached latents plus the token states of each clip's prompt."""
+
+    def __init__(self, cache: Mapping[str, Sequence[torch.Tensor]], prompt_embeds: torch.Tensor,
+                 prompt_index: np.ndarray):
+        self.cache, self.prompts, self.index = cache, prompt_embeds, np.asarray(prompt_index)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, i: int) -> Dict[str, torch.Tensor]:
+        item = {k: v[i] for k, v in self.cache.items()}  # in-memory tensors or a kw.generator.latent_cache.LatentFile
+        item["prompt_embeds"] = self.prompts[self.index[i]]
+        return item
+
+
+class GeneratorLoss:
+    """The I2V SFT objective on cached clips; callable as ``loss_fn(transformer, batch)`` for ``kw.training.loop.fit``."""
+
+    def __init__(self, pipeline, cfg: GeneratorConfig, empty_prompt: torch.Tensor, height: int, width: int):
+        self.pipeline, self.cfg, self.empty = pipeline, cfg, empty_prompt
+        self.height, self.width = height, width
+        self._rotary: Dict[tuple, tuple] = {}
+
+    def rotary(self, latent_frames: int, device) -> tuple:
+        key = (latent_frames, str(device))
+        if key not in self._rotary:
+            self._rotary[key] = self.pipeline._prepare_rotary_positional_embeddings(
+                self.height, self.width, latent_frames, device)
+        return self._rotary[key]
+
+    def __call__(self, transformer, batch: Dict[str, torch.Tensor]) -> torch.Tensor:
+        scheduler = self.pipeline.scheduler
+        latents = batch["latent_mean"] + batch["latent_std"] * torch.randn_like(batch["latent_std"])
+        b, device = latents.shape[0], latents.device
+        prompts = batch["prompt_embeds"]
+        drop = torch.rand(b, device=device) < self.cfg.text_dropout
+        prompts = torch.where(drop[:, None, None], self.empty.to(device, prompts.dtype), prompts)
+        t = torch.randint(0, scheduler.config.num_train_timesteps, (b,), device=device).long()
+        noise = torch.randn_like(latents)
+        noisy = scheduler.add_noise(latents, noise, t)
+        inputs = torch.cat([noisy, batch["image_latents"]], dim=2)
+        config = getattr(transformer, "module", transformer).config
+        ofs = latents.new_full((b,), OFS) if config.ofs_embed_dim else None
+        out = transformer(hidden_states=inputs, encoder_hidden_states=prompts, timestep=t, ofs=ofs,
+                          image_rotary_emb=self.rotary(latents.shape[1], device), return_dict=False)[0]
+        x0 = scheduler.get_velocity(out, noisy, t)  # v-prediction -> x0 estimate
+        alphas = scheduler.alphas_cumprod.to(device)[t]
+        weights = (1 / (1 - alphas)).view(b, 1, 1, 1, 1)
+        return (weights * (x0.float() - latents.float()) ** 2).mean()
+
+
+def latent_geometry(vae, height: int, width: int) -> tuple:
+    """Spatial factor and latent (h, w) for frames of ``height`` x ``width``."""
+    f = spatial_factor(vae)
+    if height % (2 * f) or width % (2 * f):
+        raise ValueError(f"frames {height}x{width}: must be divisible by {2 * f} (VAE factor {f} x patch 2)")
+    return f, height // f, width // f

@@ -1,0 +1,122 @@
+"""The two generator-side training stages: the tiny VAE (``train_vae``) and the key-frame generator
+(``train_generator``), on top of ``kw.training.loop`` / ``kw.training.run``.
+
+Model folders (diffusers' own format inside, so ``from_pretrained`` reads them):
+``models/vae/vae/`` (``AutoencoderKLCogVideoX``; absent when ``train_vae.model.pretrained`` points at a CogVideoX
+checkpoint, whose VAE is then used frozen) and ``models/generator/transformer/``
+(``CogVideoXTransformer3DModel``), each beside ``config.json`` / ``meta.json`` / ``loss.png``.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+from pathlib import Path
+
+import numpy as np
+from accelerate import PartialState
+
+from kw.config import as_dict
+from kw.generator.config import TrainGeneratorConfig, TrainVaeConfig, VaeConfig
+from kw.io import atomic_path, file_digest, write_json
+from kw.generator.latent_cache import cache_key, disk_cache
+from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
+                                 encode_clip_batches, latent_geometry, make_pipeline)
+from kw.generator.text import TextEncoder
+from kw.generator.vae import build_vae, vae_loss
+from kw.training.loop import seed_everything
+from kw.training.run import code_digest, train_and_save
+from kw.training.samples import KeyframeClips, VaeClips
+from kw.weights import load_pretrained
+
+log = logging.getLogger(__name__)
+
+
+def load_vae(vae_dir: str | Path, cfg: VaeConfig):
+    """The pipeline's VAE, frozen: the checkpoint's (``cfg.pretrained``) or the one ``train_vae`` wrote."""
+    from diffusers import AutoencoderKLCogVideoX
+
+    if cfg.pretrained:
+        vae = build_vae(cfg)
+    else:
+        vae = load_pretrained(AutoencoderKLCogVideoX, "vae model folder (train_vae's output)", vae_dir, "vae")
+    return vae.requires_grad_(False).eval()
+
+
+def train_vae(prepared_dir: str | Path, out_dir: str | Path, checkpoint_dir: str | Path, loss_csv: str | Path,
+              cfg: TrainVaeConfig) -> dict:
+    """Train the small VAE on random clips of the training split (or record the pretrained one)."""
+    if cfg.model.pretrained:
+        with atomic_path(out_dir, is_dir=True) as tmp:
+            write_json(tmp / "config.json", as_dict(cfg.model))
+            write_json(tmp / "meta.json", {"stage": "train_vae", "pretrained": cfg.model.pretrained, "steps": 0})
+        with atomic_path(loss_csv) as tmp:
+            Path(tmp).write_text("step,loss\n")
+        return {"steps": 0}
+    prepared = Path(prepared_dir) / "train.h5"
+    seed_everything(cfg.loop.seed)  # model initialisation
+    vae = build_vae(cfg.model)
+    result = train_and_save("train_vae", vae, functools.partial(vae_loss, kl_weight=cfg.model.kl_weight),
+                            VaeClips(prepared, cfg.model.clip_frames), cfg.model, cfg.loop, [prepared], out_dir,
+                            checkpoint_dir, loss_csv, save=lambda folder, m: m.save_pretrained(folder / "vae"))
+    return {"steps": result.steps, "final_loss": result.losses[-1]["loss"]}
+
+
+def _latents(vae, clips: KeyframeClips, cfg: TrainGeneratorConfig, vae_cfg: VaeConfig, data: list,
+             checkpoint_dir: str | Path):
+    """The clips' latents, in memory or in a keyed file beside the checkpoints (``cfg.latent_cache``)."""
+    model = cfg.model
+    if cfg.latent_cache == "memory":
+        return cache_clips(vae, clips, model, cfg.loop.seed, patch_size_t=model.patch_size_t)
+    batches = encode_clip_batches(vae, clips, model, cfg.loop.seed, patch_size_t=model.patch_size_t)
+    key = cache_key({"data": {str(p): file_digest(p) for p in data}, "vae": vae_cfg.pretrained,
+                     "noise": [model.image_noise_mean, model.image_noise_std], "patch_size_t": model.patch_size_t,
+                     "seed": cfg.loop.seed, "code": code_digest()})
+    return disk_cache(checkpoint_dir, key, batches, len(clips))
+
+
+def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir: str | Path, out_dir: str | Path,
+                    checkpoint_dir: str | Path, loss_csv: str | Path, cfg: TrainGeneratorConfig,
+                    vae_cfg: VaeConfig) -> dict:
+    """Fine-tune (full) or train (tiny) the CogVideoX I2V transformer on the key-frame clips of the training split."""
+    prepared, keyframes = Path(prepared_dir) / "train.h5", Path(keyframes_dir) / "train.h5"
+    model = cfg.model
+    clips = KeyframeClips(prepared, keyframes)
+    instructions = clips.instructions
+    frames, height, width = clips[0].shape[:3]
+    # the frozen encoders run once, on this process's accelerator, then leave it to the transformer
+    state = PartialState()
+    vae = load_vae(vae_dir, vae_cfg)
+    spatial, _, _ = latent_geometry(vae, height, width)
+    text = TextEncoder(model.text_encoder, model.max_text_tokens, model.pretrained, device=state.device)
+    prompts = sorted(set(instructions))
+    embeds, empty, text_dim = text.encode(prompts), text.encode([""])[0], text.dim
+    del text  # (T5-XXL: ~9.5 GB in bf16)
+    log.info("train_generator: %d clips of %d key frames at %dx%d, %d distinct prompts", len(clips), frames,
+             height, width, len(prompts))
+    seed_everything(cfg.loop.seed)  # model initialisation
+    transformer = build_transformer(model, vae.config.latent_channels, text_dim, height, width, frames, spatial)
+    data = [prepared, keyframes] + ([] if vae_cfg.pretrained else [Path(vae_dir)])
+    if vae_cfg.pretrained:
+        vae.enable_tiling()  # 17 frames at 768x1360 in one pass would not fit; diffusers' SFT scripts do the same
+    vae.to(state.device)
+    with state.main_process_first():  # rank 0 writes a disk cache, the others then find and reuse it
+        cache = _latents(vae, clips, cfg, vae_cfg, data, checkpoint_dir)
+    vae.to("cpu")
+    dataset = CachedClips(cache, embeds, np.array([prompts.index(s) for s in instructions]))
+    pipeline = make_pipeline(vae, transformer, build_scheduler(model))
+    loss = GeneratorLoss(pipeline, model, empty, height, width)
+    result = train_and_save(
+        "train_generator", transformer, loss, dataset, model, cfg.loop, data, out_dir, checkpoint_dir, loss_csv,
+        extra_meta={"keyframes": frames, "height": height, "width": width, "text_dim": text_dim},
+        save=lambda folder, m: m.save_pretrained(folder / "transformer"))
+    return {"steps": result.steps, "final_loss": result.losses[-1]["loss"]}
+
+
+def load_generator(generator_dir: str | Path):
+    """The trained transformer (frozen, eval mode)."""
+    from diffusers import CogVideoXTransformer3DModel
+
+    return load_pretrained(CogVideoXTransformer3DModel, "generator model folder (train_generator's output)",
+                           generator_dir, "transformer").requires_grad_(False).eval()
+

@@ -1,0 +1,2 @@
+"""The FILM interpolator (``film``): feature pyramid, bidirectional flow, warping, fusion; trainable.
+Config: ``kw.interp.config``."""

@@ -1,1 +1,0 @@
-"""The learned parts of the pipeline: key-frame generator, gap estimator, interpolator."""

@@ -1,0 +1,267 @@
+"""The paper's experiments as ``dvc exp run`` variants of the one pipeline, and the report of their tables.
+
+Variants (paper section 4): KeyWorld-10/20/40 (RDP key frames at 10/20/40%), Uniform-20 (the ablation) and
+frame-to-frame (``keyframe_ratio=1.0``). :func:`run_variants` runs each with ``dvc exp run -n <name> -S ...`` (DVC
+reruns only what a variant invalidates) and keeps its metrics and per-episode table under
+``reports/paper/runs/<name>/``; :func:`write_report` turns those into ``reports/paper/README.md`` with PNG figures:
+
+- Table 1: inference time per episode by component, and the speed-up over frame-to-frame;
+- Table 2: quality (PSNR, SSIM, object-level accuracy) per suite, frame-to-frame vs KeyWorld-20, with the static and
+  oracle reference rows and the judge's accuracy on true videos;
+- Table 3: KeyWorld-20 vs Uniform-20 per suite;
+- Figure 4: cost bars and the CV-weighted normalised quality index of every density, with its raw data: each
+  (metric, suite) column is min-max normalised across the variants to [0, 1] and weighted by its coefficient of
+  variation across them (std / mean; constant columns get weight 0), the index is the weighted mean;
+- Appendix E: gap RMSE (frames) of the gap estimator on true key frames, per variant and suite;
+- Figure 3: per-episode PSNR/SSIM gain of KeyWorld-20 over Uniform-20 against trajectory complexity (cumulative
+  absolute change of the z-scored robot state), with a least-squares line;
+- frame strips (ground truth, KeyWorld-20, Uniform-20, frame-to-frame) for a few episodes.
+Each table says which profile and machine produced it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import shutil
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, List, Sequence
+
+import numpy as np
+import pandas as pd
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    overrides: Sequence[str]
+
+
+VARIANTS = (
+    Variant("keyworld-20", ("keyframe_ratio=0.2", "keyframes.selection=rdp")),
+    Variant("keyworld-10", ("keyframe_ratio=0.1", "keyframes.selection=rdp")),
+    Variant("keyworld-40", ("keyframe_ratio=0.4", "keyframes.selection=rdp")),
+    Variant("uniform-20", ("keyframe_ratio=0.2", "keyframes.selection=uniform")),
+    Variant("frame-to-frame", ("keyframe_ratio=1.0", "keyframes.selection=rdp")),
+)
+QUALITY = ("psnr", "ssim", "object_accuracy")
+RUNS = Path("reports/paper/runs")
+
+
+def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra: Sequence[str] = (),
+                 dvc: str = "dvc") -> None:
+    """``dvc exp run`` each variant in turn; keep its metrics, episode table and rollout videos."""
+    import h5py
+
+    repo = Path(repo)
+    for v in variants:
+        subprocess.run([dvc, "exp", "remove", v.name], cwd=repo, capture_output=True)  # a rerun replaces it
+        args = [dvc, "exp", "run", "-n", v.name]
+        for o in (*v.overrides, *extra):
+            args += ["-S", o]
+        print("$", " ".join(args), flush=True)
+        subprocess.run(args, cwd=repo, check=True)
+        out = repo / RUNS / v.name
+        out.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(repo / "metrics" / "eval.json", out / "eval.json")
+        shutil.copy2(repo / "reports" / "evaluate" / "episodes.csv", out / "episodes.csv")
+        with h5py.File(repo / "data" / "rollout" / "rollout.h5", "r") as f:  # a few videos for the strips
+            np.savez_compressed(out / "videos.npz", keyworld=f["keyworld"][:3], episode=f["episode"][:3])
+    (repo / RUNS / "machine.json").write_text(json.dumps(machine(repo), indent=2))
+
+
+def machine(repo: str | Path = ".") -> dict:
+    import yaml
+
+    params = yaml.safe_load((Path(repo) / "params.yaml").read_text())
+    try:
+        import torch
+
+        device = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "CPU"
+    except Exception:  # pragma: no cover - torch is a dependency
+        device = "CPU"
+    return {"profile": params.get("profile"), "machine": f"{platform.machine()}, {platform.processor() or 'cpu'}, "
+            f"{os.cpu_count()} cores", "device": device, "python": platform.python_version()}
+
+
+def load_runs(runs: Path) -> Dict[str, dict]:
+    return {p.name: {"metrics": json.loads((p / "eval.json").read_text()),
+                     "episodes": pd.read_csv(p / "episodes.csv")}
+            for p in sorted(runs.iterdir()) if (p / "eval.json").is_file()}
+
+
+def suites_of(metrics: dict) -> List[str]:
+    return sorted({k.split("/")[1] for k in metrics if k.startswith("keyworld/") and k.count("/") == 2})
+
+
+def quality_index(table: pd.DataFrame) -> pd.Series:
+    """``table``: rows = variants, columns = (metric, suite) values. Min-max normalise each column to [0, 1]
+    across the variants, weight it by its coefficient of variation, average: one index per variant."""
+    lo, hi = table.min(), table.max()
+    span = (hi - lo).replace(0, np.nan)
+    normed = ((table - lo) / span).fillna(0.0)
+    mean = table.mean().replace(0, np.nan)
+    cv = (table.std(ddof=0) / mean.abs()).fillna(0.0)
+    if cv.sum() == 0:
+        return pd.Series(0.0, index=table.index)
+    return (normed * cv).sum(axis=1) / cv.sum()
+
+
+def _fmt(x, digits=3) -> str:
+    return "-" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{x:.{digits}f}"
+
+
+def _md(df: pd.DataFrame, digits=3) -> str:
+    cols = list(df.columns)
+    lines = ["| | " + " | ".join(str(c) for c in cols) + " |", "|---|" + "---|" * len(cols)]
+    for idx, row in df.iterrows():
+        lines.append(f"| {idx} | " + " | ".join(_fmt(row[c], digits) if not isinstance(row[c], str) else row[c]
+                                             for c in cols) + " |")
+    return "\n".join(lines)
+
+
+def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
+    """Every table of the report as DataFrames (missing variants are left out)."""
+    out: Dict[str, pd.DataFrame] = {}
+    m = {name: r["metrics"] for name, r in runs.items()}
+    any_metrics = next(iter(m.values()))
+    suites = suites_of(any_metrics)
+    timing = pd.DataFrame({name: {"key frames (s)": mm.get("time_generate"), "gaps (s)": mm.get("time_gap"),
+                                  "interpolation (s)": mm.get("time_interpolate"), "total (s)": mm.get("time_total")}
+                           for name, mm in m.items()}).T
+    if "frame-to-frame" in m:
+        timing["speed-up vs frame-to-frame"] = m["frame-to-frame"]["time_total"] / timing["total (s)"]
+    timing["gaps + interpolation share"] = (timing["gaps (s)"] + timing["interpolation (s)"]) / timing["total (s)"]
+    out["table1_time"] = timing
+    ref = m.get("keyworld-20") or any_metrics
+
+    def row(metrics: dict, prefix: str) -> dict:
+        cells = {f"{s} {q}": metrics.get(f"{prefix}/{s}/{q}") for s in suites for q in QUALITY}
+        cells.update({f"all {q}": metrics.get(f"{prefix}/{q}") for q in QUALITY})
+        return cells
+
+    for title, names in (("table2_quality", ["frame-to-frame", "keyworld-20"]),
+                         ("table3_rdp_vs_uniform", ["uniform-20", "keyworld-20"])):
+        data = {name: row(m[name], "keyworld") for name in names if name in m}
+        data.update({f"{r} (reference)": row(ref, r) for r in ("static", "oracle")})
+        out[title] = pd.DataFrame(data).T
+    density = [n for n in ("keyworld-10", "keyworld-20", "keyworld-40", "frame-to-frame") if n in m]
+    if density:
+        raw = pd.DataFrame({n: {f"{q} {s}": m[n].get(f"keyworld/{s}/{q}") for q in QUALITY for s in suites}
+                            for n in density}).T.astype(float)
+        raw = raw.dropna(axis=1, how="all").fillna(0.0)
+        fig4 = pd.DataFrame({"total time (s)": [m[n]["time_total"] for n in density],
+                             "quality index": quality_index(raw).values}, index=density)
+        out["figure4_density"] = fig4
+        out["figure4_raw"] = raw
+    out["appendixE_gap_rmse"] = pd.DataFrame(
+        {n: {s: mm.get(f"{s}/gap_rmse") for s in suites + ["all"]} for n, mm in m.items()}).T
+    out["appendixE_gap_rmse"]["all"] = [mm.get("gap_rmse") for mm in m.values()]
+    return out
+
+
+def complexity_gain(runs: Dict[str, dict], metric: str = "psnr") -> pd.DataFrame:
+    """Per episode: trajectory complexity and the gain of KeyWorld-20 over Uniform-20 in ``metric``."""
+    a, b = runs["keyworld-20"]["episodes"], runs["uniform-20"]["episodes"]
+    merged = a[["episode", "suite", "state_change", f"keyworld/{metric}"]].merge(
+        b[["episode", f"keyworld/{metric}"]], on="episode", suffixes=("_rdp", "_uniform"))
+    merged["gain"] = merged[f"keyworld/{metric}_rdp"] - merged[f"keyworld/{metric}_uniform"]
+    return merged
+
+
+def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") -> Path:
+    """Markdown + PNGs from ``reports/paper/runs``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    repo, out_dir = Path(repo), Path(repo) / out_dir
+    out_dir.mkdir(parents=True, exist_ok=True)
+    runs = load_runs(repo / RUNS)
+    if not runs:
+        raise FileNotFoundError(f"{repo / RUNS}: no runs (make paper runs them first)")
+    info = json.loads((repo / RUNS / "machine.json").read_text()) if (repo / RUNS / "machine.json").is_file() \
+        else machine(repo)
+    where = f"profile `{info['profile']}`, {info['machine']}, device {info['device']}"
+    t = tables(runs)
+    lines = ["# KeyWorld: the paper's tables, reproduced", "", f"Produced by: {where}. Variants: "
+             + ", ".join(runs) + ".", ""]
+    captions = {"table1_time": "Table 1: inference time per episode by component (warm-up excluded)",
+                "table2_quality": "Table 2: quality per suite (PSNR dB, SSIM, object-level accuracy by the "
+                                  "automated judge); reference rows need no generator",
+                "table3_rdp_vs_uniform": "Table 3: motion-aware (RDP) vs Uniform key frames at 20%",
+                "figure4_density": "Figure 4: cost and CV-weighted normalised quality index per key-frame density",
+                "figure4_raw": "Figure 4 raw data (KeyWorld rows)",
+                "appendixE_gap_rmse": "Appendix E: gap estimator RMSE (frames) on true key frames"}
+    for key, df in t.items():
+        lines += [f"## {captions[key]}", "", f"_{where}_", "", _md(df), ""]
+    judge = next(iter(runs.values()))["metrics"].get("judge_gt_correct")
+    if judge is not None:
+        lines += [f"Judge accuracy on ground-truth videos: {judge:.3f} (the object-level accuracy above is read "
+                  "by this judge).", ""]
+    if "figure4_density" in t:
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        d = t["figure4_density"]
+        ax.bar(d.index, d["total time (s)"], color="#9db4d6")
+        ax.set_ylabel("time per episode (s)")
+        ax2 = ax.twinx()
+        ax2.plot(d.index, d["quality index"], "o-", color="#c0392b")
+        ax2.set_ylabel("quality index")
+        ax.set_title(f"cost and quality ({info['profile']})", fontsize=9)
+        fig.tight_layout()
+        fig.savefig(out_dir / "figure4_density.png", dpi=100, metadata={"Software": None})
+        plt.close(fig)
+        lines += ["![Figure 4](figure4_density.png)", ""]
+    if {"keyworld-20", "uniform-20"} <= set(runs):
+        for metric in ("psnr", "ssim"):
+            g = complexity_gain(runs, metric)
+            slope, intercept = np.polyfit(g["state_change"], g["gain"], 1) if len(g) > 1 else (np.nan, np.nan)
+            fig, ax = plt.subplots(figsize=(5, 3.5))
+            ax.scatter(g["state_change"], g["gain"], s=12)
+            xs = np.linspace(g["state_change"].min(), g["state_change"].max(), 10)
+            ax.plot(xs, slope * xs + intercept, "r-", lw=1)
+            ax.axhline(0, color="k", lw=0.5)
+            ax.set_xlabel("trajectory complexity (cumulative |d state|, z-scored)")
+            ax.set_ylabel(f"{metric} gain, RDP - Uniform")
+            fig.tight_layout()
+            fig.savefig(out_dir / f"figure3_{metric}.png", dpi=100, metadata={"Software": None})
+            plt.close(fig)
+            g.to_csv(out_dir / f"figure3_{metric}.csv", index=False, float_format="%.6g")
+            lines += [f"## Figure 3 ({metric}): gain against trajectory complexity", "",
+                      f"Least-squares trend: gain = {slope:.4g} x complexity + {intercept:.4g} "
+                      f"({len(g)} episodes; data in `figure3_{metric}.csv`).", "",
+                      f"![Figure 3 {metric}](figure3_{metric}.png)", ""]
+    strips = _frame_strips(repo, runs, out_dir)
+    if strips:
+        lines += ["## Frame strips (rows: ground truth, then each variant; every 10th frame)", ""]
+        lines += [f"![{p.stem}]({p.name})" for p in strips] + [""]
+    (out_dir / "README.md").write_text("\n".join(lines) + "\n")
+    return out_dir / "README.md"
+
+
+def _frame_strips(repo: Path, runs: Dict[str, dict], out_dir: Path) -> List[Path]:
+    import cv2
+
+    from kw.data.prepared_split import PreparedDataset
+    from kw.report.sheets import contact_sheet
+
+    order = [n for n in ("keyworld-20", "uniform-20", "frame-to-frame") if (repo / RUNS / n / "videos.npz").is_file()]
+    if not order or not (repo / "data" / "prepared" / "eval.h5").is_file():
+        return []
+    videos = {n: np.load(repo / RUNS / n / "videos.npz") for n in order}
+    paths = []
+    with PreparedDataset(repo / "data" / "prepared" / "eval.h5") as ds:
+        for i, e in enumerate(videos[order[0]]["episode"]):
+            truth = ds.frames(int(e))
+            rows = [truth] + [videos[n]["keyworld"][i] for n in order]
+            frames = np.concatenate(rows)
+            step = np.arange(0, truth.shape[0], 10)
+            sheet = contact_sheet(frames, [step + r * truth.shape[0] for r in range(len(rows))])
+            path = out_dir / f"strip_{i}.png"
+            cv2.imwrite(str(path), sheet)
+            paths.append(path)
+    return paths

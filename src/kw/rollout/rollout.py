@@ -1,0 +1,259 @@
+"""Rollout (paper section 3.5): instruction + first frame -> key frames -> gaps -> in-between frames -> F frames.
+
+For every held-out episode (in ``eval.h5`` order, capped by ``max_episodes``), in batches:
+1. **key frames**: ``CogVideoXImageToVideoPipeline`` generates the K-frame key-frame clip from the episode's first
+   frame and instruction (seeded per episode);
+2. **gaps**: the gap estimator predicts the K-1 gaps between consecutive generated key frames, normalised to
+   integers summing to F-1 (``kw.gaps.model.normalise_gaps``);
+3. **interpolation**: FILM fills ``gap - 1`` frames between each pair, time-conditioned at ``k / gap``.
+At K = F (``keyframe_ratio=1.0``, frame-to-frame) steps 2 and 3 are skipped, as in the paper.
+
+The *oracle key frames* reference row runs steps 2-3 on the ground-truth key frames (the interpolator's ceiling).
+Times per component are per episode (a batch's time divided by its size), measured after ``warmup_batches``
+excluded batches, with CUDA synchronised. Under ``accelerate launch`` the episodes are split across processes.
+Conventions: videos ``(N, F, H, W, 3) uint8`` upright; model tensors ``(B, 3, H, W)`` in [-1, 1].
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, List
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from kw.config import structured
+from kw.data.prepared_split import PreparedDataset
+from kw.faults import fault_point
+from kw.gaps.config import GapModelConfig
+from kw.gaps.model import GapEstimator, normalise_gaps
+from kw.generator.config import GeneratorConfig, VaeConfig
+from kw.interp.config import FilmConfig
+from kw.interp.film import FILM
+from kw.keyframes.selection import read_keyframes
+from kw.rollout.config import RolloutConfig
+from kw.training.samples import to_model, to_uint8
+
+log = logging.getLogger(__name__)
+COMPONENTS = ("generate", "gap", "interpolate", "total")
+
+
+@dataclass
+class Models:
+    pipeline: object  # CogVideoXImageToVideoPipeline
+    text: object  # kw.generator.text.TextEncoder
+    gap: GapEstimator
+    film: FILM
+    device: torch.device
+
+
+def _config(folder: Path, cls):
+    return structured(cls, json.loads((folder / "config.json").read_text()), "model", str(folder / "config.json"))
+
+
+def load_models(vae_dir: str | Path, generator_dir: str | Path, gap_dir: str | Path, interp_dir: str | Path,
+                device: torch.device) -> Models:
+    """Every trained part, from its model folder (each folder's config.json says how to rebuild it)."""
+    from kw.generator.model import build_scheduler, make_pipeline
+    from kw.generator.text import TextEncoder
+    from kw.generator.train import load_generator, load_vae
+    from kw.training.run import load_weights
+
+    gen_cfg = _config(Path(generator_dir), GeneratorConfig)
+    vae = load_vae(vae_dir, _config(Path(vae_dir), VaeConfig)).to(device)
+    transformer = load_generator(generator_dir).to(device)
+    text = TextEncoder(gen_cfg.text_encoder, gen_cfg.max_text_tokens, gen_cfg.pretrained, device)
+    pipeline = make_pipeline(vae, transformer, build_scheduler(gen_cfg), text)
+    pipeline.set_progress_bar_config(disable=True)
+    gap = load_weights(gap_dir, GapEstimator(_config(Path(gap_dir), GapModelConfig))).to(device).eval()
+    film = load_weights(interp_dir, FILM(_config(Path(interp_dir), FilmConfig))).to(device).eval()
+    return Models(pipeline, text, gap, film, device)
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+@torch.no_grad()
+def generate_keyframes(models: Models, first: torch.Tensor, prompts: List[str], k: int, cfg: RolloutConfig,
+                       seeds: List[int]) -> torch.Tensor:
+    """``first (B, 3, H, W)`` in [-1, 1] -> key frames ``(B, K, 3, H, W)`` in [-1, 1]."""
+    device, dtype = models.device, models.pipeline.transformer.dtype
+    embeds = models.text.encode(prompts).to(device, dtype)
+    empty = models.text.encode([""]).to(device, dtype).expand(len(prompts), -1, -1)
+    generators = [torch.Generator(device="cpu").manual_seed(s) for s in seeds]
+    out = models.pipeline(image=((first.float() + 1) / 2).to(device, dtype), prompt_embeds=embeds, negative_prompt_embeds=empty,
+                          height=first.shape[-2], width=first.shape[-1], num_frames=k,
+                          num_inference_steps=cfg.num_inference_steps, guidance_scale=cfg.guidance_scale,
+                          generator=generators, output_type="pt").frames  # (B, K, 3, H, W) in [0, 1]
+    return out.float() * 2 - 1
+
+
+@torch.no_grad()
+def predict_gaps(models: Models, keyframes: torch.Tensor, frames: int) -> np.ndarray:
+    """``(B, K, 3, H, W)`` -> integer gaps ``(B, K-1)`` summing to ``frames - 1`` per episode."""
+    b, k = keyframes.shape[:2]
+    dtype = next(models.gap.parameters()).dtype
+    first = keyframes[:, :-1].reshape(-1, *keyframes.shape[2:]).to(models.device, dtype)
+    second = keyframes[:, 1:].reshape(-1, *keyframes.shape[2:]).to(models.device, dtype)
+    raw = models.gap(first, second).float().cpu().numpy().reshape(b, k - 1)
+    return np.stack([normalise_gaps(r, frames - 1) for r in raw])
+
+
+@torch.no_grad()
+def fill(models: Models, keyframes: torch.Tensor, gaps: np.ndarray) -> torch.Tensor:
+    """Key frames ``(B, K, 3, H, W)`` + gaps ``(B, K-1)`` -> full videos ``(B, F, 3, H, W)``: every in-between
+    frame of the batch in one FILM pass (pairs repeated per in-between time)."""
+    b, k = keyframes.shape[:2]
+    firsts, seconds, times, slots = [], [], [], []
+    positions = np.concatenate([np.zeros((b, 1), np.int64), np.cumsum(gaps, axis=1)], axis=1)  # (B, K)
+    frames = int(positions[0, -1]) + 1
+    video = torch.empty(b, frames, *keyframes.shape[2:])
+    for e in range(b):
+        video[e, positions[e]] = keyframes[e].float().cpu()
+        for p in range(k - 1):
+            for j in range(1, int(gaps[e, p])):
+                firsts.append(keyframes[e, p])
+                seconds.append(keyframes[e, p + 1])
+                times.append(j / gaps[e, p])
+                slots.append((e, positions[e, p] + j))
+    if slots:
+        dtype = next(models.film.parameters()).dtype
+        out = models.film(torch.stack(firsts).to(models.device, dtype), torch.stack(seconds).to(models.device, dtype),
+                          torch.tensor(times, dtype=dtype, device=models.device)).clamp(-1, 1).float().cpu()
+        for (e, f), frame in zip(slots, out):
+            video[e, f] = frame
+    return video
+
+
+def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Models, cfg: RolloutConfig,
+            episodes: List[int], progress: bool = True) -> Dict[str, np.ndarray]:
+    """Roll out ``episodes`` (indices into ``eval.h5``); returns arrays for the rollout file."""
+    truth_keys = read_keyframes(keyframes_eval).indices
+    k = truth_keys.shape[1]
+    with PreparedDataset(prepared_eval) as ds:
+        frames = ds.num_frames
+        instructions = ds.column("instruction")
+        keyframe_only = k == frames
+        out = {name: [] for name in ("keyworld", "oracle", "gaps", "oracle_gaps", "raw_keyframes")}
+        times = {c: [] for c in COMPONENTS}
+        batches = [episodes[i:i + cfg.batch_size] for i in range(0, len(episodes), cfg.batch_size)]
+        for b, batch in enumerate(tqdm(batches, desc="rollout", unit="batch", disable=not progress)):
+            clips = np.stack([ds.frames(e) for e in batch])  # (B, F, H, W, 3)
+            first = to_model(clips[:, 0])
+            seeds = [int(np.random.default_rng([cfg.seed, e]).integers(2**62)) for e in batch]
+            _sync(models.device)
+            t0 = time.perf_counter()
+            keyframes = generate_keyframes(models, first, [instructions[e] for e in batch], k, cfg, seeds).cpu()
+            _sync(models.device)
+            t1 = time.perf_counter()
+            if keyframe_only:  # frame-to-frame: no gap estimation, no interpolation (0 s each)
+                video, gaps, t2, t3 = keyframes, np.ones((len(batch), k - 1), np.int64), t1, t1
+            else:
+                gaps = predict_gaps(models, keyframes, frames)
+                _sync(models.device)
+                t2 = time.perf_counter()
+                video = fill(models, keyframes, gaps)
+                _sync(models.device)
+                t3 = time.perf_counter()
+            if b >= cfg.warmup_batches:
+                for name, dt in zip(COMPONENTS, (t1 - t0, t2 - t1, t3 - t2, t3 - t0)):
+                    times[name] += [dt / len(batch)] * len(batch)
+            else:
+                for name in COMPONENTS:
+                    times[name] += [np.nan] * len(batch)
+            out["keyworld"].append(to_uint8(video))
+            out["raw_keyframes"].append(to_uint8(keyframes))
+            out["gaps"].append(gaps)
+            truth = torch.stack([to_model(clips[i, truth_keys[e]]) for i, e in enumerate(batch)])
+            if keyframe_only:  # the oracle of frame-to-frame is the ground truth itself
+                out["oracle"].append(clips)
+                out["oracle_gaps"].append(np.ones((len(batch), k - 1), np.int64))
+            else:
+                oracle_gaps = predict_gaps(models, truth, frames)
+                out["oracle"].append(to_uint8(fill(models, truth, oracle_gaps)))
+                out["oracle_gaps"].append(oracle_gaps)
+            fault_point("rollout.batch")
+    result = {name: np.concatenate(v) for name, v in out.items()}
+    result.update({f"time_{c}": np.asarray(v, np.float64) for c, v in times.items()})
+    result["episode"] = np.asarray(episodes, np.int64)
+    return result
+
+
+def select_episodes(suites: List[str], cfg: RolloutConfig) -> List[int]:
+    """The episode indices to roll out: all, or ``max_episodes`` taken in turn from each suite (so that a capped
+    run still covers every held-out suite), in file order."""
+    if cfg.max_episodes == 0 or cfg.max_episodes >= len(suites):
+        return list(range(len(suites)))
+    by_suite: Dict[str, List[int]] = {}
+    for i, s in enumerate(suites):
+        by_suite.setdefault(s, []).append(i)
+    chosen: List[int] = []
+    queues = [list(v) for _, v in sorted(by_suite.items())]
+    while len(chosen) < cfg.max_episodes:
+        for q in queues:
+            if q and len(chosen) < cfg.max_episodes:
+                chosen.append(q.pop(0))
+    return sorted(chosen)
+
+
+def run(prepared_dir: str | Path, keyframes_dir: str | Path, model_dirs: Dict[str, str], out_dir: str | Path,
+        videos_dir: str | Path, cfg: RolloutConfig) -> dict:
+    """The rollout stage: every process rolls out its share; the main one merges and writes ``rollout.h5``
+    (arrays of :func:`rollout`) and ``meta.json`` into ``out_dir`` and sample MP4s into ``videos_dir``."""
+    import h5py
+    from accelerate import PartialState
+    from accelerate.utils import gather_object
+
+    from kw.io import atomic_path, write_json
+
+    state = PartialState()
+    prepared, keyframes = Path(prepared_dir) / "eval.h5", Path(keyframes_dir) / "eval.h5"
+    with PreparedDataset(prepared) as ds:
+        episodes = select_episodes(ds.column("suite"), cfg)
+    models = load_models(model_dirs["vae"], model_dirs["generator"], model_dirs["gap"], model_dirs["interp"],
+                         state.device)
+    with state.split_between_processes(episodes) as mine:
+        part = rollout(prepared, keyframes, models, cfg, list(mine), progress=state.is_local_main_process)
+    parts = gather_object([part])
+    if not state.is_main_process:
+        return {}
+    arrays = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    order = np.argsort(arrays["episode"], kind="stable")
+    arrays = {key: v[order] for key, v in arrays.items()}
+    with atomic_path(out_dir, is_dir=True) as tmp:
+        with h5py.File(tmp / "rollout.h5", "w") as f:
+            for key, value in arrays.items():
+                image = value.dtype == np.uint8 and value.ndim == 5
+                f.create_dataset(key, data=value, **(dict(compression="gzip", compression_opts=4,
+                                                          chunks=(1, *value.shape[1:])) if image else {}))
+        meta = {"episodes": len(arrays["episode"]), "keyframes": int(arrays["raw_keyframes"].shape[1]),
+                "frames": int(arrays["keyworld"].shape[1]), "processes": state.num_processes,
+                "device": str(state.device)}
+        write_json(tmp / "meta.json", meta)
+    with atomic_path(videos_dir, is_dir=True) as tmp:
+        with PreparedDataset(prepared) as ds:
+            for i in range(min(cfg.sample_videos, len(arrays["episode"]))):
+                truth = ds.frames(int(arrays["episode"][i]))
+                write_mp4(tmp / f"episode_{i}.mp4", [truth, arrays["keyworld"][i], arrays["oracle"][i]], ds.fps)
+    return meta
+
+
+def write_mp4(path: Path, videos: List[np.ndarray], fps: int, scale: int = 2) -> None:
+    """Side-by-side MP4 of ``videos`` (each ``(F, H, W, 3) uint8`` RGB): ground truth, KeyWorld, oracle."""
+    import cv2
+
+    strip = np.concatenate(videos, axis=2)
+    h, w = strip.shape[1] * scale, strip.shape[2] * scale
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+    if not writer.isOpened():
+        raise RuntimeError(f"{path}: OpenCV cannot write MP4 (mp4v) here")
+    for frame in strip:
+        writer.write(cv2.resize(frame, (w, h), interpolation=cv2.INTER_NEAREST)[:, :, ::-1])
+    writer.release()

@@ -1,0 +1,156 @@
+"""The ``kw`` command: library utilities beside the DVC stages.
+
+    kw params [--output params.yaml] [--check] [OVERRIDE ...]   compose params.yaml from conf/ (hydra)
+    kw inspect FILE                                             summarise a LIBERO task file or a prepared split
+    kw smoke-copy DEST                                          a git + DVC copy of this tree on the smoke profile
+    kw check-metrics --repo DIR [--metrics F] --baseline B --rules R   CI metric regression check
+    kw paper [--no-run] [-S OVERRIDE ...]                      run the paper's variants, write reports/paper
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from kw.errors import InputError
+
+
+def _params(args: argparse.Namespace) -> int:
+    from kw.tools.params import compose_params, validate
+
+    text = compose_params(args.overrides, args.config_dir)
+    validate(text, "composed params")  # every section as its stage will load it
+    if args.check:
+        current = Path(args.output).read_text(encoding="utf-8") if Path(args.output).exists() else ""
+        if current != text:
+            print(f"{args.output} differs from the composition of conf/ (run `make params`)", file=sys.stderr)
+            return 1
+        print(f"{args.output} is up to date")
+        return 0
+    if args.output == "-":
+        sys.stdout.write(text)
+    else:
+        from kw.io import atomic_path
+
+        with atomic_path(args.output) as tmp:
+            tmp.write_text(text, encoding="utf-8")
+    return 0
+
+
+def _deps(args: argparse.Namespace) -> int:
+    from kw.tools.deps import sync_dvc_yaml
+
+    root = Path(args.repo)
+    if sync_dvc_yaml(root, check=args.check):
+        print(f"{root / 'dvc.yaml'}: code deps are up to date")
+        return 0
+    if args.check:
+        print(f"{root / 'dvc.yaml'}: code deps differ from the stages' import closures (run `kw deps`)",
+              file=sys.stderr)
+        return 1
+    print(f"{root / 'dvc.yaml'}: code deps rewritten from the stages' import closures")
+    return 0
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    import h5py
+
+    path = Path(args.file)
+    with h5py.File(path, "r") as f:
+        if "frames" in f:
+            from kw.data.prepared_split import PreparedDataset
+
+            with PreparedDataset(path) as ds:
+                print(f"{path}: prepared split, {len(ds)} episodes x {ds.num_frames} frames at {ds.fps} Hz, "
+                      f"frames {f['frames'].shape}, states {ds.state_names}")
+                for suite in sorted(set(ds.column("suite"))):
+                    print(f"  {suite}: {ds.column('suite').count(suite)} episodes")
+            return 0
+    from kw.data.libero import demo_keys, open_task_file, read_instruction
+
+    with open_task_file(path) as f:
+        demos = demo_keys(f, path)
+        lengths = [f["data"][d]["actions"].shape[0] for d in demos]
+        print(f"{path}: LIBERO task file, instruction {read_instruction(f, path)!r}, {len(demos)} demos, "
+              f"steps min/max {min(lengths, default=0)}/{max(lengths, default=0)}")
+    return 0
+
+
+def _smoke_copy(args: argparse.Namespace) -> int:
+    from kw.tools.smoke_copy import make_smoke_copy
+
+    print(make_smoke_copy(args.source, args.dest))
+    return 0
+
+
+def _check_metrics(args: argparse.Namespace) -> int:
+    from kw.tools.metric_check import check
+
+    findings = check(args.repo, args.metrics, args.baseline, args.rules)
+    bad = [f for f in findings if f.status in ("regression", "missing")]
+    for f in findings:
+        if f.status != "ok" or args.verbose:
+            print(f.line())
+    print(f"{len(findings)} metrics compared with {args.baseline}: {len(bad)} regressions or missing, "
+          f"{sum(f.status == 'improved' for f in findings)} improved, "
+          f"{sum(f.status == 'unchecked' for f in findings)} unchecked")
+    return 1 if bad else 0
+
+
+def _paper(args: argparse.Namespace) -> int:
+    from kw.report.paper import VARIANTS, run_variants, write_report
+
+    if not args.no_run:
+        chosen = [v for v in VARIANTS if not args.only or v.name in args.only]
+        run_variants(".", chosen, args.set)
+    print(write_report("."))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="kw", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("params", help="compose params.yaml from conf/ with hydra")
+    p.add_argument("overrides", nargs="*", help="hydra overrides, e.g. profile=smoke keyframe_ratio=0.1")
+    p.add_argument("-o", "--output", default="params.yaml", help="file to write ('-' for stdout)")
+    p.add_argument("--config-dir", default=None, help="hydra config folder (default: the repository's conf/)")
+    p.add_argument("--check", action="store_true", help="exit 1 if --output differs from the composition")
+    p.set_defaults(func=_params)
+    p = sub.add_parser("deps", help="write each dvc.yaml stage's code deps from its import closure")
+    p.add_argument("--repo", default=".", help="repository root (default: .)")
+    p.add_argument("--check", action="store_true", help="exit 1 if dvc.yaml's code deps are out of date")
+    p.set_defaults(func=_deps)
+    p = sub.add_parser("inspect", help="summarise a LIBERO task file or a prepared split")
+    p.add_argument("file")
+    p.set_defaults(func=_inspect)
+    p = sub.add_parser("smoke-copy", help="a git + DVC copy of this working tree on the smoke profile")
+    p.add_argument("dest")
+    p.add_argument("--source", default=".")
+    p.set_defaults(func=_smoke_copy)
+    p = sub.add_parser("check-metrics", help="compare a run's metrics with a committed baseline (dvc metrics diff)")
+    p.add_argument("--repo", required=True, help="git + DVC working copy holding the new metrics")
+    p.add_argument("--metrics", default="metrics/eval.json")
+    p.add_argument("--baseline", required=True)
+    p.add_argument("--rules", required=True)
+    p.add_argument("--verbose", action="store_true")
+    p.set_defaults(func=_check_metrics)
+    p = sub.add_parser("paper", help="run KeyWorld-10/20/40, Uniform-20, frame-to-frame; write reports/paper")
+    p.add_argument("--no-run", action="store_true", help="only rebuild the report from reports/paper/runs")
+    p.add_argument("--only", nargs="*", help="variant names to run (default: all)")
+    p.add_argument("-S", "--set", action="append", default=[], help="extra override for every variant")
+    p.set_defaults(func=_paper)
+    return parser
+
+
+def main(argv: list | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except InputError as err:
+        print(f"kw {args.command}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,106 @@
+"""DVC code deps from import closures: a stage depends on its script and on exactly the ``kw`` source files the
+script imports, directly or through other ``kw`` modules (a lazy import inside a function counts too).
+
+``kw deps`` writes them into ``dvc.yaml`` (``--check``: exit 1 when they are out of date; a test runs it), so a code
+edit reruns exactly the stages it can affect and the list is never kept by hand. Where a stage imports every file
+of a package folder, the folder is listed instead of its files. Data deps (``data/...``) are left as written.
+Package ``__init__.py`` files hold only docstrings (tested), so they are not deps.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+from typing import Dict, List, Set
+
+import yaml
+
+from kw.errors import InputError
+
+CODE_PREFIXES = ("stages/", "src/kw/")
+
+
+def _module_file(src: Path, name: str) -> Path | None:
+    base = src.joinpath(*name.split("."))
+    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def imported_modules(path: Path) -> Set[str]:
+    """Dotted ``kw`` names a Python file imports (``from kw.a import b`` yields ``kw.a`` and ``kw.a.b``)."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+            names |= {f"{node.module}.{a.name}" for a in node.names}
+    return {n for n in names if n == "kw" or n.startswith("kw.")}
+
+
+def closure(script: Path, src: Path) -> Set[Path]:
+    """The ``kw`` source files under ``src`` that ``script`` imports, directly or transitively."""
+    seen, todo = set(), [script]
+    while todo:
+        for name in imported_modules(todo.pop()):
+            path = _module_file(src, name)
+            if path and path not in seen:
+                seen.add(path)
+                todo.append(path)
+    return seen
+
+
+def code_deps(script: Path, root: Path) -> List[str]:
+    """``script`` and its closure as repository-relative paths, whole package folders collapsed."""
+    src = root / "src"
+    files = {p for p in closure(script, src) if p.name != "__init__.py"}
+    deps = set(files)
+    for package in sorted({p.parent for p in files}, key=lambda p: len(p.parts)):
+        members = {p for p in package.rglob("*.py") if p.name != "__init__.py"}
+        if package != src / "kw" and members and members <= files:
+            deps = {d for d in deps if package not in d.parents} | {package}
+    collapsed = {d for d in deps if not any(parent in deps for parent in d.parents)}
+    return [str(script.relative_to(root))] + sorted(str(d.relative_to(root)) for d in collapsed)
+
+
+def expected_deps(root: Path) -> Dict[str, List[str]]:
+    """Per stage of ``root/dvc.yaml``: its code deps, as :func:`code_deps` computes them."""
+    stages = yaml.safe_load((root / "dvc.yaml").read_text(encoding="utf-8"))["stages"]
+    return {name: code_deps(root / spec["cmd"].split()[1], root) for name, spec in stages.items()}
+
+
+def rewrite_dvc_yaml(text: str, deps: Dict[str, List[str]]) -> str:
+    """``dvc.yaml`` text with each stage's code deps (entries under ``stages/`` or ``src/kw/``) replaced by
+    ``deps[stage]``; comments, data deps and everything else stay as they are."""
+    out, stage, in_deps, indent = [], None, False, ""
+    for line in text.splitlines(keepends=True):
+        stripped = line.strip()
+        if line.startswith("  ") and not line.startswith("   ") and stripped.endswith(":"):
+            stage, in_deps = stripped[:-1], False
+        elif stripped == "deps:" and stage is not None:
+            in_deps, indent = True, line[: len(line) - len(line.lstrip())] + "  "
+            out.append(line)
+            out.extend(f"{indent}- {d}\n" for d in deps.get(stage, []))
+            continue
+        elif in_deps and not stripped.startswith("- "):
+            in_deps = False
+        if in_deps and stripped[2:].startswith(CODE_PREFIXES):
+            continue
+        out.append(line)
+    return "".join(out)
+
+
+def sync_dvc_yaml(root: Path, check: bool) -> bool:
+    """Bring ``root/dvc.yaml``'s code deps up to date (or, with ``check``, only compare); True if it was."""
+    path = root / "dvc.yaml"
+    if not path.is_file():
+        raise InputError(f"{path}: not found (run from the repository root)")
+    text = path.read_text(encoding="utf-8")
+    new = rewrite_dvc_yaml(text, expected_deps(root))
+    if new == text:
+        return True
+    if not check:
+        path.write_text(new, encoding="utf-8")
+    return False

@@ -1,0 +1,114 @@
+"""``params.yaml``: its schema (every stage's config, with the only copy of the defaults), its hydra composition
+from ``conf/``, and its validation.
+
+The schema :class:`Params` gathers the stage configs that live beside their code (``kw.<step>.config``); it is
+registered with hydra's ConfigStore as ``kw_schema``, the first entry of ``conf/config.yaml``'s defaults list, so
+``conf/`` holds no defaults of its own: ``conf/profile/<name>.yaml`` (``tiny``, ``smoke``, ``full``) overrides
+what a profile changes. ``dvc exp run -S key=value`` composes the same way (DVC's hydra integration, enabled in
+``.dvc/config``); DVC finds the schema through ``hydra_plugins/kw_schema.py`` (hydra's plugin scan on DVC's
+plugins path, the repository root). Plain ``dvc repro`` reads the committed ``params.yaml`` as it is:
+``kw params`` rewrites it, and a test fails when it differs from the composed default. The text is produced exactly
+as DVC produces it (``OmegaConf.to_yaml`` of the resolved composition), so the two never disagree by formatting.
+
+Composition checks structure and types (an unknown key or a string for an int fails); :func:`validate` then
+checks every section's values as the stage that reads it will (``rollout.guidance_scale=0.5`` fails here, not an
+hour later in rollout).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import yaml
+
+from kw.config import ConfigError, structured
+from kw.data.config import PrepareConfig, SimulateConfig
+from kw.gaps.config import TrainGapConfig
+from kw.generator.config import TrainGeneratorConfig, TrainVaeConfig
+from kw.interp.config import TrainInterpConfig
+from kw.keyframes.config import KeyframesConfig, check_keyframe_ratio
+from kw.rollout.config import RolloutConfig
+
+CONFIG_NAME = "config"
+SCHEMA_NAME = "kw_schema"
+
+
+@dataclass
+class Params:
+    """Everything ``params.yaml`` holds; each stage reads only its own section(s) (see ``dvc.yaml``)."""
+
+    profile: str = "base"  # the profile composed in (conf/profile/<name>.yaml); informational
+    # Share of each 81-frame episode generated as key frames (paper: 0.1 / 0.2 / 0.4; 1.0 = frame-to-frame).
+    keyframe_ratio: float = 0.2
+    simulate: SimulateConfig = field(default_factory=SimulateConfig)
+    prepare: PrepareConfig = field(default_factory=PrepareConfig)
+    keyframes: KeyframesConfig = field(default_factory=KeyframesConfig)
+    train_gap: TrainGapConfig = field(default_factory=TrainGapConfig)
+    train_interp: TrainInterpConfig = field(default_factory=TrainInterpConfig)
+    train_vae: TrainVaeConfig = field(default_factory=TrainVaeConfig)
+    train_generator: TrainGeneratorConfig = field(default_factory=TrainGeneratorConfig)
+    rollout: RolloutConfig = field(default_factory=RolloutConfig)
+
+
+def register_schema() -> None:
+    """Store :class:`Params` in hydra's ConfigStore as ``kw_schema`` (idempotent)."""
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name=SCHEMA_NAME, node=Params)
+
+
+def default_config_dir() -> Path:
+    """``conf/`` of the repository this package is installed from (editable install) or the working directory."""
+    here = Path(__file__).resolve().parents[3] / "conf"
+    return here if here.is_dir() else Path.cwd() / "conf"
+
+
+def compose_params(overrides: Sequence[str] = (), config_dir: str | Path | None = None) -> str:
+    """The YAML text of ``params.yaml`` composed from ``config_dir`` with hydra ``overrides``. A bad override or
+    profile key raises :class:`ConfigError` in one line."""
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    register_schema()
+    config_dir = Path(config_dir or default_config_dir()).resolve()
+    try:
+        with initialize_config_dir(config_dir=str(config_dir), version_base=None):
+            cfg = compose(config_name=CONFIG_NAME, overrides=list(overrides))
+        OmegaConf.resolve(cfg)
+    except (HydraException, OmegaConfBaseException) as err:
+        raise ConfigError(f"{config_dir}: {_first_line(err)}") from None
+    return OmegaConf.to_yaml(cfg)
+
+
+def _first_line(err: BaseException) -> str:
+    """Hydra nests the cause ("Could not override 'x'. ... Key 'y' is not in struct"): keep both, on one line."""
+    parts = []
+    while err is not None:
+        text = " ".join(str(err).split("\n")[0].split())
+        if text and text not in parts:
+            parts.append(text)
+        err = err.__cause__
+    return "; ".join(parts)
+
+
+def validate(text: str, source: str = "params") -> Params:
+    """Check the composed ``text`` section by section, exactly as the stages will load it."""
+    values = yaml.safe_load(text) or {}
+    known = {f.name for f in dataclasses.fields(Params)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise ConfigError(f"{source}: {unknown[0]}={values[unknown[0]]!r}: unknown key; expected one of {sorted(known)}")
+    check_keyframe_ratio(values.get("keyframe_ratio"))
+    sections = {}
+    for f in dataclasses.fields(Params):
+        if f.default_factory is dataclasses.MISSING:  # a scalar (profile, keyframe_ratio), not a section
+            continue
+        if not isinstance(values.get(f.name), dict):
+            raise ConfigError(f"{source}: section {f.name!r} is missing")
+        sections[f.name] = structured(f.default_factory, values[f.name], f.name, source)
+    return Params(profile=str(values.get("profile")), keyframe_ratio=float(values["keyframe_ratio"]), **sections)

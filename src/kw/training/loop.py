@@ -1,0 +1,163 @@
+"""One training loop for every learned part (generator, gap estimator, interpolator), built on ``accelerate``.
+
+What it guarantees:
+- **Deterministic data order and noise**: step ``s`` (1-based, counted in optimizer updates) draws its global
+  batch from a per-epoch permutation seeded by ``(seed, epoch)``, split across processes by rank, and seeds
+  torch's RNG with ``(seed, s, rank)`` before the loss is computed. A run resumed from a checkpoint therefore
+  sees exactly the batches and noise an uninterrupted run would have seen.
+- **Resume**: every ``checkpoint_every`` steps, ``accelerator.save_state`` (model, optimizer, scaler) plus the loss
+  log go to ``<checkpoint_dir>/step_<s>`` (written under a temporary name, then renamed); a rerun loads the newest
+  complete one whose ``fingerprint`` (config + data hash, given by the caller) matches, and skips the rest.
+- **Scale**: mixed precision, gradient accumulation and multi-process/multi-node come from ``accelerate launch``
+  and the config; DeepSpeed is used when the launcher's config asks for it (see ``conf/accelerate/``).
+- A loss log (``step, loss`` per logged step) for a DVC plot, and tqdm progress on the main process.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from kw.faults import fault_point
+from kw.training.config import LoopConfig
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TrainResult:
+    steps: int
+    resumed_from: int  # 0 when started from scratch
+    losses: List[Dict[str, float]]  # [{"step": s, "loss": l}, ...]
+    seconds: float  # wall time of this invocation (excludes earlier, interrupted ones)
+
+
+def seed_everything(seed: int) -> None:
+    """Seed torch (CPU and CUDA) and numpy's legacy global RNG: call before building a model, so that its random
+    initialisation is part of "same params and seed, same artifacts"."""
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+
+
+def batch_indices(step: int, size: int, batch: int, seed: int) -> np.ndarray:
+    """Global batch of update ``step`` (1-based): ``batch`` dataset indices ``(batch,) int64`` taken in order from
+    an endless sequence of epoch permutations, each ``default_rng([seed, epoch])``. Pure: resume recomputes it."""
+    start = (step - 1) * batch
+    out = np.empty(batch, np.int64)
+    filled = 0
+    while filled < batch:
+        epoch, offset = divmod(start + filled, size)
+        perm = np.random.default_rng([seed, epoch]).permutation(size)
+        take = min(batch - filled, size - offset)
+        out[filled:filled + take] = perm[offset:offset + take]
+        filled += take
+    return out
+
+
+def _collate(items: Sequence[Dict[str, torch.Tensor]]) -> Dict[str, torch.Tensor]:
+    return {k: torch.stack([torch.as_tensor(it[k]) for it in items]) for k in items[0]}
+
+
+def _checkpoints(folder: Path) -> List[Path]:
+    done = [p for p in folder.glob("step_*") if p.is_dir() and (p / "loop.json").is_file()]
+    return sorted(done, key=lambda p: int(p.name.split("_")[1]))
+
+
+def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, torch.Tensor]], torch.Tensor],
+        dataset, cfg: LoopConfig, checkpoint_dir: str | Path, fingerprint: str, desc: str = "train",
+        parameters: Optional[Sequence[torch.nn.Parameter]] = None,
+        stop_after: Optional[int] = None) -> TrainResult:
+    """Train ``model`` for ``cfg.steps`` updates of ``loss_fn(model, batch)`` on ``dataset`` (a sequence of dicts
+    of arrays); returns the loss log. ``parameters`` (default: all trainable ones) are optimised.
+    ``stop_after`` ends early after that step (tests use it to simulate an interrupted run)."""
+    from accelerate import Accelerator
+
+    accelerator = Accelerator(mixed_precision=cfg.mixed_precision, gradient_accumulation_steps=cfg.grad_accum)
+    params = list(parameters) if parameters is not None else [p for p in model.parameters() if p.requires_grad]
+    opt_cls = torch.optim.AdamW if cfg.optimizer == "adamw" else torch.optim.Adam
+    optimizer = opt_cls(params, lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
+    model, optimizer = accelerator.prepare(model, optimizer)
+
+    checkpoint_dir = Path(checkpoint_dir)
+    losses: List[Dict[str, float]] = []
+    start_step = 0
+    for ckpt in reversed(_checkpoints(checkpoint_dir)):
+        meta = json.loads((ckpt / "loop.json").read_text())
+        if meta.get("fingerprint") == fingerprint:
+            accelerator.load_state(str(ckpt / "state"))
+            start_step, losses = meta["step"], meta["losses"]
+            log.info("%s: resuming from %s (step %d of %d)", desc, ckpt, start_step, cfg.steps)
+            break
+    else:
+        if checkpoint_dir.exists() and accelerator.is_main_process:  # stale: another config or other data
+            for stale in [*checkpoint_dir.glob("step_*"), *checkpoint_dir.glob(".step_*.tmp")]:
+                shutil.rmtree(stale)  # (other files there, e.g. a latent cache, keep their own keys)
+    micro = cfg.batch_size // (cfg.grad_accum * accelerator.num_processes)
+    if micro * cfg.grad_accum * accelerator.num_processes != cfg.batch_size:
+        raise ValueError(f"loop.batch_size={cfg.batch_size} must be divisible by grad_accum x processes "
+                         f"({cfg.grad_accum} x {accelerator.num_processes})")
+
+    began = time.perf_counter()
+    last = min(cfg.steps, stop_after or cfg.steps)
+    model.train()
+    bar = tqdm(range(start_step + 1, last + 1), desc=desc, unit="step", mininterval=5,
+               disable=not accelerator.is_local_main_process)
+    for step in bar:
+        indices = batch_indices(step, len(dataset), cfg.batch_size, cfg.seed)
+        mine = indices.reshape(accelerator.num_processes, -1)[accelerator.process_index]
+        total = 0.0
+        for k in range(cfg.grad_accum):
+            torch.manual_seed(int(np.random.default_rng([cfg.seed, step, accelerator.process_index, k])
+                                  .integers(2**62)))
+            batch = _collate([dataset[int(i)] for i in mine[k * micro:(k + 1) * micro]])
+            batch = {key: v.to(accelerator.device) for key, v in batch.items()}
+            with accelerator.accumulate(model):
+                with accelerator.autocast():
+                    loss = loss_fn(model, batch)
+                accelerator.backward(loss)
+                if accelerator.sync_gradients and cfg.max_grad_norm > 0:
+                    accelerator.clip_grad_norm_(params, cfg.max_grad_norm)
+                optimizer.step()
+                optimizer.zero_grad(set_to_none=True)
+            total += float(accelerator.gather(loss.detach()[None]).mean()) / cfg.grad_accum
+        if not math.isfinite(total):
+            raise FloatingPointError(f"{desc}: loss is {total} at step {step}")
+        if step % cfg.log_every == 0 or step == cfg.steps:
+            losses.append({"step": step, "loss": total})
+            bar.set_postfix(loss=f"{total:.4g}")
+        if (cfg.checkpoint_every and step % cfg.checkpoint_every == 0) or step == cfg.steps:
+            _save_checkpoint(accelerator, checkpoint_dir, step, losses, fingerprint, cfg.keep_checkpoints, desc)
+    bar.close()
+    accelerator.wait_for_everyone()
+    return TrainResult(steps=last, resumed_from=start_step, losses=losses, seconds=time.perf_counter() - began)
+
+
+def _save_checkpoint(accelerator, folder: Path, step: int, losses, fingerprint: str, keep: int,
+                     name: str = "train") -> None:
+    """``step_<s>/state`` + ``loop.json``, complete or absent (temporary name, then rename)."""
+    final = folder / f"step_{step}"
+    tmp = folder / f".step_{step}.tmp"
+    if accelerator.is_main_process:
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+    accelerator.wait_for_everyone()
+    accelerator.save_state(str(tmp / "state"))
+    if accelerator.is_main_process:
+        (tmp / "loop.json").write_text(json.dumps({"step": step, "losses": losses, "fingerprint": fingerprint}))
+        fault_point(f"{name}.checkpoint_rename")
+        shutil.rmtree(final, ignore_errors=True)
+        tmp.rename(final)
+        for old in _checkpoints(folder)[:-keep] if keep > 0 else []:
+            shutil.rmtree(old)
+    accelerator.wait_for_everyone()
+    fault_point(f"{name}.checkpoint")

@@ -1,0 +1,136 @@
+"""What every training stage does around ``kw.training.loop.fit``: fingerprint, checkpoints, the model folder, the plot.
+
+A model folder holds ``model.safetensors`` (weights), ``config.json`` (the model config, enough to rebuild the
+module) and ``meta.json`` (fingerprint, data digests, steps, final loss), plus ``loss.png``: all functions of the
+inputs, so an interrupted-and-resumed run writes the same bytes as an uninterrupted one. How the run went
+(``resumed_from``, ``seconds``) is recorded in ``<checkpoint_dir>/run.json``.
+The loss log also goes to a CSV that ``dvc.yaml`` declares as a plot. The folder is written under a temporary name
+and renamed, so a killed stage leaves the previous model intact; checkpoints live in their own (persistent)
+folder and are resumed only when the fingerprint (model config + loop config + data digests + the ``kw`` source)
+matches: a killed run resumes, a changed one starts over.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import logging
+from pathlib import Path
+from typing import Callable, Dict, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+from safetensors.torch import load_file, save_file  # noqa: E402
+
+from kw.config import as_dict  # noqa: E402
+from kw.io import atomic_path, file_digest, write_json  # noqa: E402
+from kw.training.config import LoopConfig  # noqa: E402
+from kw.training.loop import TrainResult, fit  # noqa: E402
+
+RUN_RECORD = "run.json"  # in the checkpoint folder: steps, resumed_from, seconds of the last run
+
+log = logging.getLogger(__name__)
+
+
+def code_digest() -> str:
+    """MD5 of the ``kw`` package's Python sources and the running script: a checkpoint made by other code is not
+    resumed (DVC would rerun the stage from scratch for a code change; so does the loop)."""
+    import sys
+
+    import kw
+
+    digest = hashlib.md5()
+    files = sorted(Path(kw.__file__).parent.rglob("*.py"))
+    if sys.argv and Path(sys.argv[0]).is_file():
+        files.append(Path(sys.argv[0]))
+    for path in files:
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def fingerprint(model_config, loop: LoopConfig, data: Dict[str, str]) -> str:
+    """What a checkpoint must match to be resumed: model and loop config, data digests, code."""
+    blob = json.dumps({"model": as_dict(model_config), "loop": as_dict(loop), "data": data, "code": code_digest()},
+                      sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def save_model(folder: Path, model: torch.nn.Module, model_config, meta: dict) -> None:
+    """Weights (contiguous CPU tensors), config and meta into an existing ``folder``."""
+    state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    save_file(state, str(folder / "model.safetensors"))
+    write_json(folder / "config.json", as_dict(model_config))
+    write_json(folder / "meta.json", meta)
+
+
+def load_weights(folder: str | Path, model: torch.nn.Module) -> torch.nn.Module:
+    """Load ``model.safetensors`` from a model folder into ``model`` (strict); safetensors: no pickle."""
+    model.load_state_dict(load_file(str(Path(folder) / "model.safetensors")))
+    return model
+
+
+def plot_losses(path: Path, losses, title: str) -> None:
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    ax.plot([r["step"] for r in losses], [r["loss"] for r in losses], lw=1.2)
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90, metadata={"Software": None})
+    plt.close(fig)
+
+
+def write_loss_csv(path: str | Path, losses) -> None:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=["step", "loss"])
+        writer.writeheader()
+        writer.writerows({"step": r["step"], "loss": f"{r['loss']:.6g}"} for r in losses)
+
+
+def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset, model_config, loop: LoopConfig,
+                   data_paths: Sequence[str | Path], out_dir: str | Path, checkpoint_dir: str | Path,
+                   loss_csv: str | Path, parameters=None, extra_meta: dict | None = None,
+                   save: Callable[[Path, torch.nn.Module], None] | None = None) -> TrainResult:
+    """Fit, then write the model folder and the loss CSV. ``data_paths`` are hashed into the fingerprint.
+    ``save(folder, model)`` writes the weights (default: ``model.safetensors``; diffusers models pass their own
+    ``save_pretrained``); config.json, meta.json and loss.png are always written."""
+    data = {str(p): file_digest(p) for p in data_paths}
+    fp = fingerprint(model_config, loop, data)
+    log.info("%s: %d samples, %d steps, batch %d, fingerprint %s", name, len(dataset), loop.steps, loop.batch_size, fp)
+    result = fit(model, loss_fn, dataset, loop, checkpoint_dir, fp, desc=name, parameters=parameters)
+    # meta.json is a function of the inputs (a resumed run writes the same bytes as an uninterrupted one); how this
+    # run went (resumed from which step, how long) is run bookkeeping, kept beside the checkpoints.
+    meta = {"stage": name, "fingerprint": fp, "data": data, "samples": len(dataset), "steps": result.steps,
+            "final_loss": result.losses[-1]["loss"] if result.losses else None,
+            "parameters": sum(p.numel() for p in model.parameters()), **(extra_meta or {})}
+    write_json(Path(checkpoint_dir) / RUN_RECORD, {"steps": result.steps, "resumed_from": result.resumed_from,
+                                                  "seconds": round(result.seconds, 1)})
+    with atomic_path(out_dir, is_dir=True) as tmp:
+        unwrapped = getattr(model, "module", model)
+        if save is None:
+            save_model(tmp, unwrapped, model_config, meta)
+        else:
+            save(tmp, unwrapped)
+            write_json(tmp / "config.json", as_dict(model_config))
+            write_json(tmp / "meta.json", meta)
+        plot_losses(tmp / "loss.png", result.losses, f"{name}: {meta['parameters']:,} parameters")
+    write_loss_csv(loss_csv, result.losses)
+    return result
+
+
+def save_untrained(name: str, model: torch.nn.Module, model_config, out_dir: str | Path, loss_csv: str | Path,
+                   reason: str) -> None:
+    """A model folder for a model the run does not use (e.g. FILM at ``keyframe_ratio=1.0``, where every frame
+    is a key frame): initial weights, ``steps`` 0 and the reason in meta.json, an empty loss log."""
+    meta = {"stage": name, "steps": 0, "final_loss": None, "unused": reason,
+            "parameters": sum(p.numel() for p in model.parameters())}
+    with atomic_path(out_dir, is_dir=True) as tmp:
+        save_model(tmp, model, model_config, meta)
+    write_loss_csv(loss_csv, [])
+    log.warning("%s: not trained: %s", name, reason)

@@ -1,0 +1,70 @@
+"""The automated object-level judge on constructed videos: right object, wrong object, no motion."""
+
+import numpy as np
+
+from kw.data.cameras import project
+from kw.evaluation.judge import judge, track
+
+COLOURS = {"red_cube": (220, 30, 30), "blue_cube": (40, 70, 230), "green_cube": (40, 180, 60)}
+START = {"red_cube": (10, 40), "blue_cube": (30, 40), "green_cube": (50, 40)}
+PLATE = np.array([32.0, 12.0])
+
+
+def _video(moves: dict, frames: int = 20, size: int = 64) -> np.ndarray:
+    """White table, 4x4 cubes; ``moves[name]`` is where that cube ends (linear motion)."""
+    video = np.full((frames, size, size, 3), 245, np.uint8)
+    for t in range(frames):
+        s = t / (frames - 1)
+        for name, (u, v) in START.items():
+            end = np.array(moves.get(name, (u, v)), float)
+            cu, cv = np.round((1 - s) * np.array([u, v]) + s * end).astype(int)
+            video[t, cv - 2:cv + 2, cu - 2:cu + 2] = COLOURS[name]
+    return video
+
+
+def _judge(video, targets=("red_cube",), dests=(PLATE,)):
+    names = list(START)
+    return judge(video, names, np.array([START[n] for n in names], float), list(targets), np.array(dests))
+
+
+def test_right_object_moved_to_the_destination():
+    v = _judge(_video({"red_cube": tuple(PLATE)}))
+    assert v.moved == ["red_cube"] and v.correct and v.placed
+    assert v.displacement["red_cube"] > 20 and v.displacement["blue_cube"] < 1
+
+
+def test_right_object_moved_elsewhere_is_correct_but_not_placed():
+    v = _judge(_video({"red_cube": (10, 15)}))
+    assert v.correct and not v.placed
+
+
+def test_wrong_object_moved():
+    v = _judge(_video({"blue_cube": tuple(PLATE)}))
+    assert v.moved == ["blue_cube"] and not v.correct and not v.placed
+
+
+def test_no_motion():
+    v = _judge(_video({}))
+    assert v.moved == [] and not v.correct
+
+
+def test_two_step_tasks_need_both_targets_moved():
+    both = _video({"red_cube": tuple(PLATE), "green_cube": (50, 12)})
+    assert _judge(both, ("red_cube", "green_cube"), (PLATE, (50, 12))).placed
+    one = _video({"red_cube": tuple(PLATE)})
+    assert not _judge(one, ("red_cube", "green_cube"), (PLATE, (50, 12))).correct
+    assert not _judge(both).correct  # an extra object moved
+
+
+def test_tracking_survives_a_frame_where_the_cube_is_hidden():
+    video = _video({"red_cube": tuple(PLATE)})
+    video[-1, :, :] = 245  # last frame: every cube hidden -> the last frame where it was seen counts
+    tracks = track(video, np.array(list(COLOURS.values()), float))
+    assert np.isnan(tracks[-1]).all() and not np.isnan(tracks[-2]).any()
+    assert _judge(video).placed
+
+
+def test_projection_rescales_to_the_video_size():
+    world_to_pixel = np.array([[100.0, 0, 0, 64], [0, -100.0, 0, 64], [0, 0, 0, 1]])  # affine camera, 128x128
+    uv = project(world_to_pixel, np.array([[0.1, 0.2, 0.0]]), (128, 128), (64, 64))
+    assert np.allclose(uv, [[(64 + 10) / 2, (64 - 20) / 2]])

@@ -1,0 +1,147 @@
+"""Key-frame generator at toy sizes: the CogVideoX I2V recipe's shapes, learning, the pipeline, and the full
+profile's code path (patch_size_t=2 + ofs, a T5 encoder, loading a checkpoint folder, DeepSpeed config)."""
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import REPO
+from kw.errors import InputError
+from kw.generator.config import GeneratorConfig, VaeConfig
+from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
+                                 make_pipeline, pad_for_patch_t)
+from kw.generator.text import TextEncoder
+from kw.generator.vae import build_vae, decode_latents, encode_video
+
+VAE = VaeConfig(block_out_channels=[4, 8, 8], norm_num_groups=4)
+TOY = dict(num_attention_heads=2, attention_head_dim=16, num_layers=1, time_embed_dim=16, max_text_tokens=8)
+TEXT_DIM = 12
+
+
+def _setup(patch_size_t=0, frames=9, n=4):
+    torch.manual_seed(0)
+    cfg = GeneratorConfig(patch_size_t=patch_size_t, ofs_embedding=bool(patch_size_t), **TOY)
+    vae = build_vae(VAE).eval()
+    clips = [np.random.default_rng(i).integers(0, 256, (frames, 16, 16, 3), dtype=np.uint8) for i in range(n)]
+    cache = cache_clips(vae, clips, cfg, seed=0, patch_size_t=patch_size_t)
+    transformer = build_transformer(cfg, vae.config.latent_channels, TEXT_DIM, 16, 16, frames, 4)
+    pipe = make_pipeline(vae, transformer, build_scheduler(cfg))
+    prompts = torch.randn(2, 8, TEXT_DIM)
+    data = CachedClips(cache, prompts, np.arange(n) % 2)
+    return cfg, vae, transformer, pipe, data
+
+
+def _batch(data):
+    return {k: torch.stack([data[i][k] for i in range(len(data))]) for k in data[0]}
+
+
+@pytest.mark.parametrize("patch_size_t,latent_frames", [(0, 3), (2, 4)])
+def test_cached_latents_follow_the_i2v_layout(patch_size_t, latent_frames):
+    _, vae, transformer, _, data = _setup(patch_size_t)
+    item = data[0]
+    c = vae.config.latent_channels
+    assert item["latent_mean"].shape == (latent_frames, c, 4, 4) == item["image_latents"].shape
+    assert item["image_latents"][0].abs().sum() > 0 and not item["image_latents"][1:].any()  # [image, 0, ...]
+    assert transformer.config.in_channels == 2 * c  # noisy latents + conditioning, on channels
+    if patch_size_t:  # the repeated first latent frame the 1.5 pipeline discards
+        assert torch.equal(item["latent_mean"][0], item["latent_mean"][1])
+
+
+def test_pad_for_patch_t():
+    x = torch.arange(3.0).view(1, 3, 1)
+    assert pad_for_patch_t(x, 2).flatten().tolist() == [0, 0, 1, 2]
+    assert pad_for_patch_t(x, 0).shape == x.shape
+
+
+@pytest.mark.parametrize("patch_size_t", [0, 2])
+def test_a_few_steps_reduce_the_loss_on_a_fixed_batch(patch_size_t):
+    cfg, _, transformer, pipe, data = _setup(patch_size_t)
+    loss = GeneratorLoss(pipe, cfg, torch.zeros(8, TEXT_DIM), 16, 16)
+    batch = _batch(data)
+
+    def evaluate():
+        torch.manual_seed(123)  # the same noise and timesteps each time
+        with torch.no_grad():
+            return float(loss(transformer, batch))
+
+    before = evaluate()
+    opt = torch.optim.AdamW(transformer.parameters(), lr=2e-3)
+    for step in range(60):
+        torch.manual_seed(step)
+        opt.zero_grad()
+        loss(transformer, batch).backward()
+        opt.step()
+    assert evaluate() < 0.8 * before
+
+
+def test_pipeline_generates_k_frames_from_text_and_first_frame():
+    cfg, _, transformer, pipe, _ = _setup(2)
+    out = pipe(image=torch.rand(1, 3, 16, 16), prompt_embeds=torch.randn(1, 8, TEXT_DIM),
+               negative_prompt_embeds=torch.zeros(1, 8, TEXT_DIM), height=16, width=16, num_frames=9,
+               num_inference_steps=2, guidance_scale=2.0, output_type="pt",
+               generator=torch.Generator().manual_seed(0)).frames
+    assert out.shape == (1, 9, 3, 16, 16) and 0 <= float(out.min()) and float(out.max()) <= 1
+
+
+def test_vae_round_trip_shapes():
+    vae = build_vae(VAE).eval()
+    with torch.no_grad():
+        z = encode_video(vae, torch.rand(1, 3, 17, 16, 16) * 2 - 1)
+        assert z.shape == (1, 5, 4, 4, 4)
+        assert decode_latents(vae, z).shape == (1, 3, 17, 16, 16)
+
+
+def test_full_path_loads_a_checkpoint_folder_with_a_t5_encoder(tmp_path):
+    """The full profile's loaders on a CogVideoX-layout folder holding tiny random weights."""
+    from transformers import T5Config, T5EncoderModel
+
+    from kw.generator.text import minilm_folder
+    from transformers import AutoTokenizer
+
+    root = tmp_path / "CogVideoX-toy"
+    cfg, vae, transformer, pipe, _ = _setup(2)
+    transformer.save_pretrained(root / "transformer")
+    vae.save_pretrained(root / "vae")
+    pipe.scheduler.save_pretrained(root / "scheduler")
+    T5EncoderModel(T5Config(vocab_size=30522, d_model=TEXT_DIM, d_kv=4, d_ff=16, num_layers=1, num_heads=2)
+                   ).save_pretrained(root / "text_encoder")
+    AutoTokenizer.from_pretrained(minilm_folder()).save_pretrained(root / "tokenizer")  # no T5 vocab offline
+
+    full = GeneratorConfig(pretrained=str(root), text_encoder="t5", patch_size_t=2, ofs_embedding=True, **TOY)
+    loaded = build_transformer(full, 4, TEXT_DIM, 16, 16, 9, 4)
+    assert loaded.config.patch_size_t == 2 and loaded.config.ofs_embed_dim == 16
+    inputs = dict(hidden_states=torch.randn(1, 4, 8, 4, 4), encoder_hidden_states=torch.randn(1, 8, TEXT_DIM),
+                  timestep=torch.tensor([10]), ofs=torch.tensor([2.0]),
+                  image_rotary_emb=pipe._prepare_rotary_positional_embeddings(16, 16, 4, "cpu"), return_dict=False)
+    with torch.no_grad():  # save -> load round trip: identical outputs
+        assert torch.equal(transformer.eval()(**inputs)[0], loaded.eval()(**inputs)[0])
+    vae_loaded = build_vae(VaeConfig(pretrained=str(root))).eval()
+    text = TextEncoder("t5", 8, str(root))
+    embeds = text.encode(["pick up the red cube"])
+    assert embeds.shape == (1, 8, TEXT_DIM) and text.dim == TEXT_DIM
+    x = torch.rand(1, 3, 1, 16, 16)
+    with torch.no_grad():
+        assert torch.equal(vae.encode(x).latent_dist.mean, vae_loaded.encode(x).latent_dist.mean)
+    assert build_scheduler(full).config.prediction_type == "v_prediction"
+    with pytest.raises(InputError, match=r"train_generator.model.pretrained=.*missing.*\(transformer/\).*not found"):
+        build_transformer(GeneratorConfig(pretrained=str(tmp_path / "missing"), **TOY), 4, TEXT_DIM, 16, 16, 9, 4)
+    # a folder with only a pickle checkpoint is refused, not unpickled
+    (tmp_path / "pickled" / "transformer").mkdir(parents=True)
+    (tmp_path / "pickled" / "transformer" / "config.json").write_text("{}")
+    (tmp_path / "pickled" / "transformer" / "diffusion_pytorch_model.bin").write_bytes(b"not loaded")
+    with pytest.raises(InputError, match="only pickle checkpoints"):
+        build_transformer(GeneratorConfig(pretrained=str(tmp_path / "pickled"), **TOY), 4, TEXT_DIM, 16, 16, 9, 4)
+
+
+def test_minilm_encoder_gives_distinct_prompt_states():
+    text = TextEncoder("minilm", 16)
+    a, b = text.encode(["pick up the red cube", "stack the blue cube on the red cube"])
+    assert a.shape == (16, 384) and float((a - b).abs().mean()) > 0.01
+
+
+def test_deepspeed_zero2_config_parses():
+    from accelerate.commands.config.config_args import load_config_from_file
+
+    cfg = load_config_from_file(str(REPO / "conf" / "accelerate" / "deepspeed_zero2.yaml"))
+    assert cfg.distributed_type.value == "DEEPSPEED" and cfg.deepspeed_config["zero_stage"] == 2
+    assert cfg.mixed_precision == "bf16"

@@ -1,0 +1,62 @@
+"""The paper report from per-variant metrics: table shapes, the quality index, the complexity fit."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from kw.report.paper import RUNS, VARIANTS, quality_index, tables, write_report
+
+SUITES = ("libero_10", "libero_goal")
+
+
+def test_quality_index_min_max_and_cv_weights():
+    table = pd.DataFrame({"a": [10.0, 20.0, 30.0], "b": [1.0, 1.0, 1.0], "c": [0.5, 0.4, 0.3]},
+                         index=["x", "y", "z"])
+    index = quality_index(table)
+    # column b is constant: weight 0; a normalises to 0, .5, 1 (CV .408); c to 1, .5, 0 (CV .204)
+    cv_a, cv_c = np.std([10, 20, 30]) / 20, np.std([0.5, 0.4, 0.3]) / 0.4
+    assert index["x"] == pytest.approx(cv_c / (cv_a + cv_c))
+    assert index["y"] == pytest.approx(0.5)
+    assert index["z"] == pytest.approx(cv_a / (cv_a + cv_c))
+
+
+def _fake_runs(root, rng):
+    for v in VARIANTS:
+        out = root / RUNS / v.name
+        out.mkdir(parents=True)
+        k = {"keyworld-10": 9, "keyworld-20": 17, "keyworld-40": 33, "uniform-20": 17, "frame-to-frame": 81}[v.name]
+        metrics = {"keyframes": k, "episodes": 4, "time_generate": k * 0.1, "time_gap": 0.01, "time_interpolate": 0.05,
+                   "time_total": k * 0.1 + 0.06, "gap_rmse": 2.0, "judge_gt_correct": 1.0}
+        for row in ("keyworld", "oracle", "static"):
+            for q in ("psnr", "ssim", "object_accuracy"):
+                metrics[f"{row}/{q}"] = float(rng.uniform(0.2, 30))
+                for s in SUITES:
+                    metrics[f"{row}/{s}/{q}"] = float(rng.uniform(0.2, 30))
+        for s in SUITES:
+            metrics[f"{s}/gap_rmse"] = 2.0
+        (out / "eval.json").write_text(json.dumps(metrics))
+        pd.DataFrame({"episode": range(4), "suite": [SUITES[i % 2] for i in range(4)],
+                      "state_change": [1.0, 2.0, 3.0, 4.0],
+                      "keyworld/psnr": rng.uniform(15, 25, 4), "keyworld/ssim": rng.uniform(0.5, 0.9, 4)}
+                     ).to_csv(out / "episodes.csv", index=False)
+
+
+def test_report_has_every_table(tmp_path):
+    _fake_runs(tmp_path, np.random.default_rng(0))
+    (tmp_path / "params.yaml").write_text("profile: tiny\n")
+    readme = write_report(tmp_path).read_text()
+    for caption in ("Table 1", "Table 2", "Table 3", "Figure 4", "Appendix E", "Figure 3 (psnr)", "profile `tiny`"):
+        assert caption in readme
+    assert (tmp_path / "reports" / "paper" / "figure4_density.png").is_file()
+    assert (tmp_path / "reports" / "paper" / "figure3_ssim.csv").is_file()
+
+
+def test_table1_speedup_is_relative_to_frame_to_frame(tmp_path):
+    _fake_runs(tmp_path, np.random.default_rng(1))
+    from kw.report.paper import load_runs
+
+    t = tables(load_runs(tmp_path / RUNS))["table1_time"]
+    assert t.loc["frame-to-frame", "speed-up vs frame-to-frame"] == pytest.approx(1.0)
+    assert t.loc["keyworld-20", "speed-up vs frame-to-frame"] == pytest.approx((8.1 + 0.06) / (1.7 + 0.06))

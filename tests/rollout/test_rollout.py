@@ -1,0 +1,37 @@
+"""Rollout assembly: any predicted gaps give exactly 81 frames with the key frames where the gaps put them, and
+capped runs cover every suite."""
+
+import numpy as np
+import torch
+from hypothesis import given, settings, strategies as st
+
+from kw.gaps.model import normalise_gaps
+from kw.interp.config import FilmConfig
+from kw.interp.film import FILM
+from kw.rollout.config import RolloutConfig
+from kw.rollout.rollout import Models, fill, select_episodes
+
+torch.manual_seed(0)
+FILM_TOY = FILM(FilmConfig(pyramid_levels=2, fusion_pyramid_levels=2, specialized_levels=1, sub_levels=1,
+                           filters=4, flow_convs=[1, 1], flow_filters=[4, 4])).eval()
+MODELS = Models(pipeline=None, text=None, gap=None, film=FILM_TOY, device=torch.device("cpu"))
+
+
+@given(k=st.sampled_from([9, 17, 33]), raw=st.lists(st.floats(0, 50), min_size=32, max_size=32), seed=st.integers(0, 9))
+@settings(max_examples=15, deadline=None)
+def test_any_gaps_give_exactly_81_frames_with_key_frames_in_place(k, raw, seed):
+    gaps = np.stack([normalise_gaps(np.array(raw[:k - 1]), 80)])
+    keyframes = torch.rand(1, k, 3, 8, 8, generator=torch.Generator().manual_seed(seed)) * 2 - 1
+    video = fill(MODELS, keyframes, gaps)
+    assert video.shape == (1, 81, 3, 8, 8)
+    positions = np.concatenate([[0], np.cumsum(gaps[0])])
+    assert positions[-1] == 80
+    assert torch.equal(video[0, positions], keyframes[0])
+    assert torch.isfinite(video).all() and video.abs().max() <= 1
+
+
+def test_capped_rollouts_take_episodes_from_every_suite_in_turn():
+    suites = ["a"] * 5 + ["b"] * 2 + ["c"] * 5
+    assert select_episodes(suites, RolloutConfig(max_episodes=4)) == [0, 1, 5, 7]
+    assert select_episodes(suites, RolloutConfig(max_episodes=0)) == list(range(12))
+    assert select_episodes(suites, RolloutConfig(max_episodes=7)) == [0, 1, 2, 5, 6, 7, 8]

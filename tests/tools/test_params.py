@@ -1,0 +1,39 @@
+"""params.yaml is hydra's composition of conf/: plain `dvc repro` reads it as committed, so it must match."""
+
+import subprocess
+import sys
+
+import yaml
+
+from kw.tools.params import compose_params
+from conftest import REPO
+
+
+def test_committed_params_equal_composed_default():
+    committed = (REPO / "params.yaml").read_text(encoding="utf-8")
+    assert committed == compose_params(config_dir=REPO / "conf"), "params.yaml is stale: run `make params`"
+
+
+def test_user_interface_keys_exist():
+    params = yaml.safe_load(compose_params(config_dir=REPO / "conf"))
+    assert params["profile"] == "tiny"
+    assert params["keyframe_ratio"] == 0.2
+    assert params["keyframes"]["selection"] == "rdp"
+
+
+def test_profiles_and_overrides_compose():
+    smoke = yaml.safe_load(compose_params(["profile=smoke", "keyframe_ratio=0.1", "keyframes.selection=uniform"],
+                                          REPO / "conf"))
+    full = yaml.safe_load(compose_params(["profile=full"], REPO / "conf"))
+    assert (smoke["profile"], smoke["keyframe_ratio"], smoke["keyframes"]["selection"]) == ("smoke", 0.1, "uniform")
+    assert (smoke["prepare"]["height"], full["prepare"]["height"], full["prepare"]["width"]) == (32, 768, 1360)
+    assert smoke["prepare"]["frames"] == full["prepare"]["frames"] == 81
+
+
+def test_cli_check_detects_a_stale_file(tmp_path):
+    stale = tmp_path / "params.yaml"
+    stale.write_text(compose_params(config_dir=REPO / "conf").replace("keyframe_ratio: 0.2", "keyframe_ratio: 0.3"))
+    kw = [sys.executable, "-m", "kw.tools.cli", "params", "--config-dir", str(REPO / "conf"), "--output", str(stale)]
+    assert subprocess.run(kw + ["--check"], capture_output=True).returncode == 1
+    assert subprocess.run(kw, capture_output=True).returncode == 0
+    assert subprocess.run(kw + ["--check"], capture_output=True).returncode == 0

@@ -1,0 +1,120 @@
+"""Every model trains through the same loop and resumes exactly: an interrupted run continued from its checkpoint
+ends with the same weights and losses as an uninterrupted one; the model folder round-trips."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from kw.gaps.config import GapModelConfig
+from kw.generator.config import GeneratorConfig, VaeConfig
+from kw.interp.config import FilmConfig
+from kw.training.config import LoopConfig
+from kw.interp.film import FILM, film_loss
+from kw.gaps.model import GapEstimator, gap_loss
+from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
+                                 make_pipeline)
+from kw.generator.vae import build_vae, vae_loss
+from kw.training.loop import fit
+from kw.training.run import load_weights, train_and_save
+
+LOOP = LoopConfig(steps=4, batch_size=2, checkpoint_every=2, log_every=1, lr=1e-3)
+
+
+class Samples(torch.utils.data.Dataset):
+    def __init__(self, make, n=4):
+        self.items = [make(i) for i in range(n)]
+
+    def __len__(self):
+        return len(self.items)
+
+    def __getitem__(self, i):
+        return self.items[i]
+
+
+def _img(i, size=16):
+    return torch.rand(3, size, size, generator=torch.Generator().manual_seed(i)) * 2 - 1
+
+
+def gap_case():
+    return (lambda: GapEstimator(GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8)),
+            gap_loss, Samples(lambda i: {"first": _img(i), "second": _img(i + 9), "gap": torch.tensor(float(i + 1))}))
+
+
+def film_case():
+    cfg = FilmConfig(pyramid_levels=3, fusion_pyramid_levels=3, specialized_levels=1, sub_levels=2, filters=4,
+                     flow_convs=[1, 1], flow_filters=[4, 4])
+    return (lambda: FILM(cfg), film_loss,
+            Samples(lambda i: {"first": _img(i), "second": _img(i + 1), "middle": _img(i + 2),
+                               "t": torch.tensor(0.5)}))
+
+
+def vae_case():
+    cfg = VaeConfig(block_out_channels=[4, 4, 4], norm_num_groups=4)
+    return (lambda: build_vae(cfg), lambda m, b: vae_loss(m, b, 1e-6),
+            Samples(lambda i: {"video": torch.stack([_img(i + k) for k in range(9)], dim=1)}))
+
+
+def generator_case():
+    cfg = GeneratorConfig(num_attention_heads=2, attention_head_dim=16, num_layers=1, time_embed_dim=16,
+                          max_text_tokens=4, patch_size_t=2, ofs_embedding=True)
+    torch.manual_seed(0)
+    vae = build_vae(VaeConfig(block_out_channels=[4, 4, 4], norm_num_groups=4)).eval()
+    clips = [np.random.default_rng(i).integers(0, 256, (9, 16, 16, 3), dtype=np.uint8) for i in range(4)]
+    data = CachedClips(cache_clips(vae, clips, cfg, 0, patch_size_t=2), torch.randn(2, 4, 6), np.arange(4) % 2)
+    make = lambda: build_transformer(cfg, 4, 6, 16, 16, 9, 4)  # noqa: E731
+    loss = GeneratorLoss(make_pipeline(vae, make(), build_scheduler(cfg)), cfg, torch.zeros(4, 6), 16, 16)
+    return make, loss, data
+
+
+@pytest.mark.parametrize("case", [gap_case, film_case, vae_case, generator_case])
+def test_resume_equals_uninterrupted_for_every_model(case, tmp_path):
+    make, loss, data = case()
+
+    def fresh():
+        torch.manual_seed(0)
+        return make()
+
+    whole_model = fresh()
+    whole = fit(whole_model, loss, data, LOOP, tmp_path / "a", "fp")
+    part = fresh()
+    fit(part, loss, data, LOOP, tmp_path / "b", "fp", stop_after=3)  # killed after step 3: step_2 is on disk
+    resumed_model = fresh()
+    resumed = fit(resumed_model, loss, data, LOOP, tmp_path / "b", "fp")
+    assert resumed.resumed_from == 2 and resumed.losses == whole.losses
+    for (name, a), b in zip(whole_model.state_dict().items(), resumed_model.state_dict().values()):
+        assert torch.equal(a, b), name
+
+
+def test_model_folder_round_trip(tmp_path):
+    make, loss, data = gap_case()
+    torch.manual_seed(0)
+    model = make()
+    train_and_save("train_gap", model, loss, data, GapModelConfig(embedding_size=4, hidden_sizes=[4, 8],
+                   depths=[1, 1], head_width=8), LOOP, [], tmp_path / "model", tmp_path / "ckpt",
+                   tmp_path / "loss.csv")
+    meta = json.loads((tmp_path / "model" / "meta.json").read_text())
+    assert meta["steps"] == 4 and meta["final_loss"] > 0 and "seconds" not in meta
+    run = json.loads((tmp_path / "ckpt" / "run.json").read_text())
+    assert run["steps"] == 4 and run["resumed_from"] == 0 and run["seconds"] >= 0
+    assert (tmp_path / "model" / "loss.png").is_file()
+    assert (tmp_path / "loss.csv").read_text().splitlines()[0] == "step,loss"
+    torch.manual_seed(5)
+    again = load_weights(tmp_path / "model", make()).eval()
+    model.eval()
+    b = {k: torch.stack([data[i][k] for i in range(2)]) for k in data[0]}
+    assert torch.equal(model(b["first"], b["second"]), again(b["first"], b["second"]))
+
+
+def test_a_checkpoint_made_by_other_code_is_not_resumed(tmp_path, monkeypatch):
+    import kw.training.run as tr
+
+    make, loss, data = gap_case()
+    cfg = GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8)
+    args = (loss, data, cfg, LOOP, [], tmp_path / "model", tmp_path / "ckpt", tmp_path / "loss.csv")
+    first = train_and_save("train_gap", make(), *args)
+    assert first.resumed_from == 0
+    assert train_and_save("train_gap", make(), *args).resumed_from == 4  # same code: the finished run is reused
+    monkeypatch.setattr(tr, "code_digest", lambda: "edited")
+    assert train_and_save("train_gap", make(), *args).resumed_from == 0

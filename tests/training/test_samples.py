@@ -1,0 +1,43 @@
+"""Training samples drawn from prepared episodes and their key frames."""
+
+import numpy as np
+import torch
+
+from kw.data.prepared_split import PreparedDataset
+from kw.keyframes.selection import read_keyframes
+from kw.training.samples import GapPairs, InterpolationTriplets, to_model, to_uint8
+
+
+def test_image_conversion_round_trip():
+    frames = np.random.default_rng(0).integers(0, 256, (2, 5, 4, 3), dtype=np.uint8)
+    t = to_model(frames)
+    assert t.shape == (2, 3, 5, 4) and t.min() >= -1 and t.max() <= 1
+    assert np.array_equal(to_uint8(t), frames)
+
+
+def test_gap_pairs_are_consecutive_key_frames(keyframed):
+    train = keyframed["prepared"] / "train.h5"
+    pairs = GapPairs(train, keyframed["keyframes"] / "train.h5")
+    idx = read_keyframes(keyframed["keyframes"] / "train.h5").indices
+    assert len(pairs) == idx.shape[0] * (idx.shape[1] - 1)
+    with PreparedDataset(train) as ds:
+        ep = ds[1]
+    sample = pairs[1 * (idx.shape[1] - 1) + 2]  # episode 1, third pair
+    i, j = idx[1, 2], idx[1, 3]
+    assert float(sample["gap"]) == j - i
+    assert np.array_equal(to_uint8(sample["first"]), ep.frames[i])
+    assert np.array_equal(to_uint8(sample["second"]), ep.frames[j])
+
+
+def test_interpolation_triplets_draw_a_true_in_between_frame(keyframed):
+    triplets = InterpolationTriplets(keyframed["prepared"] / "train.h5", keyframed["keyframes"] / "train.h5")
+    torch.manual_seed(0)
+    a = triplets[0]
+    torch.manual_seed(0)
+    b = triplets[0]
+    assert torch.equal(a["middle"], b["middle"]) and 0 < float(a["t"]) < 1
+    episode, p = triplets.pairs[0]
+    i, j = triplets.indices[episode, p], triplets.indices[episode, p + 1]
+    frames = triplets.reader.frames(int(episode))
+    m = i + round(float(a["t"]) * (j - i))
+    assert np.array_equal(to_uint8(a["middle"]), frames[m])
