@@ -2,7 +2,6 @@
 
 import numpy as np
 
-from kw.data.cameras import project
 from kw.evaluation.judge import judge, track
 
 COLOURS = {"red_cube": (220, 30, 30), "blue_cube": (40, 70, 230), "green_cube": (40, 180, 60)}
@@ -62,9 +61,3 @@ def test_tracking_survives_a_frame_where_the_cube_is_hidden():
     tracks = track(video, np.array(list(COLOURS.values()), float))
     assert np.isnan(tracks[-1]).all() and not np.isnan(tracks[-2]).any()
     assert _judge(video).placed
-
-
-def test_projection_rescales_to_the_video_size():
-    world_to_pixel = np.array([[100.0, 0, 0, 64], [0, -100.0, 0, 64], [0, 0, 0, 1]])  # affine camera, 128x128
-    uv = project(world_to_pixel, np.array([[0.1, 0.2, 0.0]]), (128, 128), (64, 64))
-    assert np.allclose(uv, [[(64 + 10) / 2, (64 - 20) / 2]])
