@@ -45,9 +45,11 @@ def test_repro_builds_the_data(smoke_repo):
         assert (smoke_repo / "plots" / f"train_{model}.csv").read_text().startswith("step,loss")
     metrics = json.loads((smoke_repo / "metrics" / "eval.json").read_text())
     suites = params["prepare"]["eval_suites"]
-    for row in ("keyworld", "oracle", "static"):
+    for row in ("keyworld", "vae", "oracle", "static"):
         for suite in suites:
             assert np.isfinite(metrics[f"{row}/{suite}/psnr"]) and 0 <= metrics[f"{row}/{suite}/ssim"] <= 1
+    for key in ("keyframe_psnr", "keyframe_ssim", "first_frame_psnr"):  # where the generator loses quality
+        assert np.isfinite(metrics[f"keyworld/{key}"]) and all(f"keyworld/{s}/{key}" in metrics for s in suites)
     assert metrics["judge_gt_correct"] == 1.0  # procedural data: the judge reads every true video right
     assert metrics["keyframes"] == 17
     assert all(metrics[f"time_{c}"] > 0 for c in ("generate", "gap", "interpolate", "total"))
@@ -133,4 +135,18 @@ def test_a_code_edit_invalidates_only_the_stages_that_import_it(smoke_repo, edit
              if any(isinstance(e, dict) and covering & set(e.get("changed deps", {})) for e in entries)}
     assert changed <= stale, status
     assert not stale & untouched, status
+    assert json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout) == {}
+
+
+def test_paper_variants_leave_the_workspace_as_they_found_it(smoke_repo):
+    from kw.report.paper import Variant, run_variants
+
+    before = {rel: (smoke_repo / rel).read_bytes() for rel in ("params.yaml", "dvc.lock", "metrics/eval.json")}
+    _run(["dvc", "status"], smoke_repo)
+    run_variants(smoke_repo, [Variant("keyworld-10", ("keyframe_ratio=0.1",))],
+                 dvc=str(Path(sys.executable).parent / "dvc"))
+    assert (smoke_repo / "reports" / "paper" / "runs" / "keyworld-10" / "eval.json").is_file()
+    ran_k = json.loads((smoke_repo / "reports" / "paper" / "runs" / "keyworld-10" / "eval.json").read_text())
+    assert ran_k["keyframes"] == 9
+    assert {rel: (smoke_repo / rel).read_bytes() for rel in before} == before
     assert json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout) == {}

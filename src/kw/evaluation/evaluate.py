@@ -1,7 +1,11 @@
 """Evaluation (paper section 4 and appendix E): every rolled-out video against its ground truth.
 
-Rows: ``keyworld`` (the pipeline's answer), ``oracle`` (true key frames + learned gaps + FILM: the interpolator's
-ceiling) and ``static`` (the first frame repeated: the floor a world model must beat). Per row, per held-out suite
+Rows: ``keyworld`` (the pipeline's answer), ``vae`` (true key frames through the VAE, then learned gaps + FILM: the
+ceiling of anything that goes through the VAE), ``oracle`` (true key frames + learned gaps + FILM: the
+interpolator's ceiling) and ``static`` (the first frame repeated: the floor a world model must beat). Where the
+generator loses quality: ``keyworld/keyframe_psnr`` / ``keyframe_ssim`` (generated key frames against the true
+frames at the true key-frame indices) and ``keyworld/first_frame_psnr`` (the generated first frame against the
+conditioning frame). Per row, per held-out suite
 and overall: PSNR and SSIM over all F frames, object-level accuracy (the right objects moved, ``kw.evaluation.judge``) and
 placement accuracy (and they ended on their destinations). Beside them: the judge's own accuracy on the
 ground-truth videos, the gap estimator's RMSE in frames on true key frames (appendix E), and the mean time per
@@ -27,12 +31,12 @@ import pandas as pd
 from kw.data.cameras import project
 from kw.data.prepared_split import PreparedDataset
 from kw.evaluation.judge import judge
-from kw.evaluation.quality import video_psnr, video_ssim
+from kw.evaluation.quality import PSNR_CAP, psnr, video_psnr, video_ssim
 from kw.io import open_h5
 from kw.keyframes.selection import read_keyframes
 
 log = logging.getLogger(__name__)
-ROWS = ("keyworld", "oracle", "static")
+ROWS = ("keyworld", "vae", "oracle", "static")
 
 
 def _judge_inputs(raw_dir: Path, source: str, demo: str, steps: np.ndarray, size) -> Optional[dict]:
@@ -58,6 +62,15 @@ def _judge_inputs(raw_dir: Path, source: str, demo: str, steps: np.ndarray, size
     return {"cubes": cubes, "start": start, "targets": interest[0::2], "dest": dest}
 
 
+def keyframe_quality(generated: np.ndarray, truth: np.ndarray, keys: np.ndarray) -> Dict[str, float]:
+    """Where the generator loses quality, before gaps and interpolation: ``generated (K, H, W, 3) uint8`` key
+    frames against the true frames at the true key-frame indices ``keys (K,)`` of ``truth (F, H, W, 3)``, and the
+    generated clip's first frame against the conditioning frame it was given (``truth[0]``)."""
+    return {"keyworld/keyframe_psnr": video_psnr(generated, truth[keys]),
+            "keyworld/keyframe_ssim": video_ssim(generated, truth[keys]),
+            "keyworld/first_frame_psnr": min(psnr(generated[0], truth[0]), PSNR_CAP)}
+
+
 def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval: str | Path,
              keyframes_meta: dict, raw_dir: str | Path) -> tuple:
     """Returns ``(metrics, episodes)``: the flat metrics dict and a per-episode DataFrame."""
@@ -72,12 +85,13 @@ def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval
         for i, e in enumerate(episodes):
             ep = ds[int(e)]
             truth = ep.frames
-            videos = {"keyworld": ro["keyworld"][i], "oracle": ro["oracle"][i],
+            videos = {"keyworld": ro["keyworld"][i], "vae": ro["vae"][i], "oracle": ro["oracle"][i],
                       "static": np.repeat(truth[:1], len(truth), axis=0)}
             z = (states[e] - mean) / std
             row = {"episode": int(e), "suite": ep.suite, "instruction": ep.instruction,
                    "state_change": float(np.abs(np.diff(z, axis=0)).sum()),
                    "gap_rmse": float(np.sqrt(np.mean((ro["oracle_gaps"][i] - np.diff(truth_keys[e])) ** 2)))}
+            row.update(keyframe_quality(ro["raw_keyframes"][i], truth, truth_keys[e]))
             for c in ("generate", "gap", "interpolate", "total"):
                 row[f"time_{c}"] = float(ro[f"time_{c}"][i])
             inputs = _judge_inputs(raw_dir, ep.source, ep.demo, ep.steps, truth.shape[1:3])

@@ -2,8 +2,8 @@
 
 Variants (paper section 4): KeyWorld-10/20/40 (RDP key frames at 10/20/40%), Uniform-20 (the ablation) and
 frame-to-frame (``keyframe_ratio=1.0``). :func:`run_variants` runs each with ``dvc exp run -n <name> -S ...`` (DVC
-reruns only what a variant invalidates) and keeps its metrics and per-episode table under
-``reports/paper/runs/<name>/``; :func:`write_report` turns those into ``reports/paper/README.md`` with PNG figures:
+reruns only what a variant invalidates), keeps its metrics and per-episode table under
+``reports/paper/runs/<name>/`` and leaves the workspace on its own (default) variant afterwards; :func:`write_report` turns those into ``reports/paper/README.md`` with PNG figures:
 
 - Table 1: inference time per episode by component, and the speed-up over frame-to-frame;
 - Table 2: quality (PSNR, SSIM, object-level accuracy) per suite, frame-to-frame vs KeyWorld-20, with the static and
@@ -53,24 +53,45 @@ RUNS = Path("reports/paper/runs")
 
 def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra: Sequence[str] = (),
                  dvc: str = "dvc") -> None:
-    """``dvc exp run`` each variant in turn; keep its metrics, episode table and rollout videos."""
+    """``dvc exp run`` each variant in turn; keep its metrics, episode table and rollout videos. The workspace is
+    left as it was found: its params, lock, metrics and plots are put back and ``dvc checkout`` restores the
+    outputs they name (from DVC's cache, where the experiments left them)."""
+    repo = Path(repo)
+    saved = workspace_files(repo)
+    try:
+        for v in variants:
+            run_variant(repo, v, extra, dvc)
+        (repo / RUNS / "machine.json").write_text(json.dumps(machine(repo), indent=2))
+    finally:
+        for rel, data in saved.items():
+            (repo / rel).write_bytes(data)
+        print("$ dvc checkout  (back to the workspace's own params and outputs)", flush=True)
+        subprocess.run([dvc, "checkout", "--quiet"], cwd=repo, check=False)
+
+
+def workspace_files(repo: Path) -> Dict[str, bytes]:
+    """What ``dvc exp run`` rewrites in place and DVC's cache does not keep: params, lock, metrics and plots."""
+    rels = ["params.yaml", "dvc.lock"] + [str(p.relative_to(repo)) for folder in ("metrics", "plots")
+                                          for p in sorted((repo / folder).glob("*")) if p.is_file()]
+    return {rel: (repo / rel).read_bytes() for rel in rels if (repo / rel).is_file()}
+
+
+def run_variant(repo: Path, v: Variant, extra: Sequence[str] = (), dvc: str = "dvc") -> None:
+    """One ``dvc exp run``; its metrics, episode table and three rollout videos go to ``reports/paper/runs/<name>``."""
     import h5py
 
-    repo = Path(repo)
-    for v in variants:
-        subprocess.run([dvc, "exp", "remove", v.name], cwd=repo, capture_output=True)  # a rerun replaces it
-        args = [dvc, "exp", "run", "-n", v.name]
-        for o in (*v.overrides, *extra):
-            args += ["-S", o]
-        print("$", " ".join(args), flush=True)
-        subprocess.run(args, cwd=repo, check=True)
-        out = repo / RUNS / v.name
-        out.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(repo / "metrics" / "eval.json", out / "eval.json")
-        shutil.copy2(repo / "reports" / "evaluate" / "episodes.csv", out / "episodes.csv")
-        with h5py.File(repo / "data" / "rollout" / "rollout.h5", "r") as f:  # a few videos for the strips
-            np.savez_compressed(out / "videos.npz", keyworld=f["keyworld"][:3], episode=f["episode"][:3])
-    (repo / RUNS / "machine.json").write_text(json.dumps(machine(repo), indent=2))
+    subprocess.run([dvc, "exp", "remove", v.name], cwd=repo, capture_output=True)  # a rerun replaces it
+    args = [dvc, "exp", "run", "-n", v.name]
+    for o in (*v.overrides, *extra):
+        args += ["-S", o]
+    print("$", " ".join(args), flush=True)
+    subprocess.run(args, cwd=repo, check=True)
+    out = repo / RUNS / v.name
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copy2(repo / "metrics" / "eval.json", out / "eval.json")
+    shutil.copy2(repo / "reports" / "evaluate" / "episodes.csv", out / "episodes.csv")
+    with h5py.File(repo / "data" / "rollout" / "rollout.h5", "r") as f:  # a few videos for the strips
+        np.savez_compressed(out / "videos.npz", keyworld=f["keyworld"][:3], episode=f["episode"][:3])
 
 
 def machine(repo: str | Path = ".") -> dict:
@@ -146,7 +167,7 @@ def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
     for title, names in (("table2_quality", ["frame-to-frame", "keyworld-20"]),
                          ("table3_rdp_vs_uniform", ["uniform-20", "keyworld-20"])):
         data = {name: row(m[name], "keyworld") for name in names if name in m}
-        data.update({f"{r} (reference)": row(ref, r) for r in ("static", "oracle")})
+        data.update({f"{r} (reference)": row(ref, r) for r in ("static", "vae", "oracle")})
         out[title] = pd.DataFrame(data).T
     density = [n for n in ("keyworld-10", "keyworld-20", "keyworld-40", "frame-to-frame") if n in m]
     if density:

@@ -8,7 +8,9 @@ For every held-out episode (in ``eval.h5`` order, capped by ``max_episodes``), i
 3. **interpolation**: FILM fills ``gap - 1`` frames between each pair, time-conditioned at ``k / gap``.
 At K = F (``keyframe_ratio=1.0``, frame-to-frame) steps 2 and 3 are skipped, as in the paper.
 
-The *oracle key frames* reference row runs steps 2-3 on the ground-truth key frames (the interpolator's ceiling).
+The *oracle key frames* reference row runs steps 2-3 on the ground-truth key frames (the interpolator's ceiling);
+the *vae* row runs them on the ground-truth key frames after a VAE encode + decode (the ceiling of anything the
+generator makes, since its frames come out of the same decoder).
 Times per component are per episode (a batch's time divided by its size), measured after ``warmup_batches``
 excluded batches, with CUDA synchronised. Under ``accelerate launch`` the episodes are split across processes.
 Conventions: videos ``(N, F, H, W, 3) uint8`` upright; model tensors ``(B, 3, H, W)`` in [-1, 1].
@@ -68,7 +70,7 @@ def load_models(vae_dir: str | Path, generator_dir: str | Path, gap_dir: str | P
     vae = load_vae(vae_dir, _config(Path(vae_dir), VaeConfig)).to(device)
     transformer = load_generator(generator_dir).to(device)
     text = TextEncoder(gen_cfg.text_encoder, gen_cfg.max_text_tokens, gen_cfg.pretrained, device)
-    pipeline = make_pipeline(vae, transformer, build_scheduler(gen_cfg), text)
+    pipeline = make_pipeline(vae, transformer, build_scheduler(gen_cfg), text, gen_cfg.condition)
     pipeline.set_progress_bar_config(disable=True)
     gap = load_weights(gap_dir, GapEstimator(_config(Path(gap_dir), GapModelConfig))).to(device).eval()
     film = load_weights(interp_dir, FILM(_config(Path(interp_dir), FilmConfig))).to(device).eval()
@@ -93,6 +95,16 @@ def generate_keyframes(models: Models, first: torch.Tensor, prompts: List[str], 
                           num_inference_steps=cfg.num_inference_steps, guidance_scale=cfg.guidance_scale,
                           generator=generators, output_type="pt").frames  # (B, K, 3, H, W) in [0, 1]
     return out.float() * 2 - 1
+
+
+@torch.no_grad()
+def reconstruct(models: Models, clips: torch.Tensor) -> torch.Tensor:
+    """``(B, K, 3, H, W)`` in [-1, 1] through the generator's VAE (posterior mode) and back, same shape."""
+    from kw.generator.vae import decode_latents, encode_video
+
+    vae = models.pipeline.vae
+    x = clips.to(models.device, vae.dtype).permute(0, 2, 1, 3, 4)  # (B, 3, K, H, W)
+    return decode_latents(vae, encode_video(vae, x)).permute(0, 2, 1, 3, 4).float().cpu()
 
 
 @torch.no_grad()
@@ -141,7 +153,7 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
         frames = ds.num_frames
         instructions = ds.column("instruction")
         keyframe_only = k == frames
-        out = {name: [] for name in ("keyworld", "oracle", "gaps", "oracle_gaps", "raw_keyframes")}
+        out = {name: [] for name in ("keyworld", "oracle", "vae", "gaps", "oracle_gaps", "vae_gaps", "raw_keyframes")}
         times = {c: [] for c in COMPONENTS}
         batches = [episodes[i:i + cfg.batch_size] for i in range(0, len(episodes), cfg.batch_size)]
         for b, batch in enumerate(tqdm(batches, desc="rollout", unit="batch", disable=not progress)):
@@ -172,13 +184,19 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
             out["raw_keyframes"].append(to_uint8(keyframes))
             out["gaps"].append(gaps)
             truth = torch.stack([to_model(clips[i, truth_keys[e]]) for i, e in enumerate(batch)])
-            if keyframe_only:  # the oracle of frame-to-frame is the ground truth itself
+            recon = reconstruct(models, truth)
+            if keyframe_only:  # the oracle of frame-to-frame is the ground truth itself (and its VAE round trip)
+                ones = np.ones((len(batch), k - 1), np.int64)
                 out["oracle"].append(clips)
-                out["oracle_gaps"].append(np.ones((len(batch), k - 1), np.int64))
+                out["vae"].append(to_uint8(recon))
+                out["oracle_gaps"].append(ones)
+                out["vae_gaps"].append(ones)
             else:
-                oracle_gaps = predict_gaps(models, truth, frames)
+                oracle_gaps, vae_gaps = predict_gaps(models, truth, frames), predict_gaps(models, recon, frames)
                 out["oracle"].append(to_uint8(fill(models, truth, oracle_gaps)))
+                out["vae"].append(to_uint8(fill(models, recon, vae_gaps)))
                 out["oracle_gaps"].append(oracle_gaps)
+                out["vae_gaps"].append(vae_gaps)
             fault_point("rollout.batch")
     result = {name: np.concatenate(v) for name, v in out.items()}
     result.update({f"time_{c}": np.asarray(v, np.float64) for c, v in times.items()})

@@ -85,14 +85,14 @@ def _smoke_copy(args: argparse.Namespace) -> int:
 
 
 def _check_metrics(args: argparse.Namespace) -> int:
-    from kw.tools.metric_check import check
+    from kw.tools.metric_check import FAILING, check
 
     findings = check(args.repo, args.metrics, args.baseline, args.rules)
-    bad = [f for f in findings if f.status in ("regression", "missing")]
+    bad = [f for f in findings if f.status in FAILING]
     for f in findings:
-        if f.status != "ok" or args.verbose:
+        if f.status not in ("ok", "ignored") or args.verbose:
             print(f.line())
-    print(f"{len(findings)} metrics compared with {args.baseline}: {len(bad)} regressions or missing, "
+    print(f"{len(findings)} metrics compared with {args.baseline}: {len(bad)} regressions, missing or unfailable, "
           f"{sum(f.status == 'improved' for f in findings)} improved, "
           f"{sum(f.status == 'unchecked' for f in findings)} unchecked")
     return 1 if bad else 0

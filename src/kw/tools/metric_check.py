@@ -1,9 +1,12 @@
 """CI metric regression check: a run's metrics against a committed baseline, through ``dvc metrics diff --json``.
 
 Rules (``ci/metric_rules.yaml``) give, per metric-name pattern (``fnmatch``; the first match wins), a direction
-(``higher`` or ``lower`` is better, or ``equal``) and an absolute tolerance. A metric regresses when it moves the
-wrong way by more than its tolerance; a metric present in the baseline but missing from the run fails too;
-metrics no rule matches are reported, not checked.
+(``higher`` or ``lower`` is better, or ``equal``), a finite absolute tolerance and optionally the ``range`` the
+metric can take (``[0, 1]`` for an accuracy). A metric regresses when it moves the wrong way by more than its
+tolerance; a metric present in the baseline but missing from the run fails too. Every rule must be able to fail:
+one that cannot at its baseline (an accuracy of 0 that must not fall by more than 0.26) is reported as
+``unfailable`` and fails the check, so a check that guards nothing is never mistaken for one that passes.
+Patterns under ``ignore`` (timings) are not checked; metrics no rule matches are reported, not checked.
 
 How the diff is made: in a git + DVC working copy holding the new metrics file, a commit equal to HEAD but with
 the baseline in that file's place is written with git plumbing (no branch, working tree or index touched), and
@@ -14,11 +17,12 @@ from __future__ import annotations
 
 import fnmatch
 import json
+import math
 import subprocess
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, List, Optional
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import yaml
 
@@ -32,6 +36,16 @@ class Rule:
     pattern: str
     direction: str
     tolerance: float
+    low: float = -math.inf  # the range the metric can take
+    high: float = math.inf
+
+    def can_fail(self, baseline: float) -> bool:
+        """Whether some value in the metric's range would fail this rule, given ``baseline``."""
+        if self.direction == "higher":
+            return baseline - self.tolerance > self.low
+        if self.direction == "lower":
+            return baseline + self.tolerance < self.high
+        return baseline - self.tolerance > self.low or baseline + self.tolerance < self.high
 
 
 @dataclass
@@ -39,28 +53,36 @@ class Finding:
     metric: str
     old: Optional[float]
     new: Optional[float]
-    status: str  # ok | regression | missing | unchecked | improved
+    status: str  # ok | regression | missing | unfailable | unchecked | ignored | improved
 
     def line(self) -> str:
         return f"{self.status:>10}  {self.metric}: {self.old} -> {self.new}"
 
 
-def load_rules(path: str | Path) -> List[Rule]:
+FAILING = ("regression", "missing", "unfailable")
+
+
+def load_rules(path: str | Path) -> Tuple[List[Rule], List[str]]:
+    """The rules and the ignored patterns of a rules file."""
     data = yaml.safe_load(Path(path).read_text()) or {}
     rules = []
     for i, item in enumerate(data.get("rules", [])):
         try:
-            rule = Rule(str(item["metric"]), str(item["direction"]), float(item.get("tolerance", 0.0)))
+            low, high = item.get("range", [-math.inf, math.inf])
+            rule = Rule(str(item["metric"]), str(item["direction"]), float(item.get("tolerance", 0.0)),
+                        float(low), float(high))
         except (KeyError, TypeError, ValueError) as err:
-            raise InputError(f"{path}: rules[{i}]: needs metric, direction, tolerance ({err})") from None
-        if rule.direction not in DIRECTIONS or rule.tolerance < 0:
+            raise InputError(f"{path}: rules[{i}]: needs metric, direction, tolerance[, range: [low, high]] "
+                             f"({err})") from None
+        if rule.direction not in DIRECTIONS or not 0 <= rule.tolerance < math.inf:
             raise InputError(f"{path}: rules[{i}]: direction={rule.direction!r} tolerance={rule.tolerance}: "
-                             f"expected one of {DIRECTIONS} and a tolerance >= 0")
+                             f"expected one of {DIRECTIONS} and a finite tolerance >= 0 (list metrics that are "
+                             "never checked under `ignore`)")
         rules.append(rule)
-    return rules
+    return rules, [str(p) for p in data.get("ignore", [])]
 
 
-def compare(diff: Dict[str, dict], rules: List[Rule]) -> List[Finding]:
+def compare(diff: Dict[str, dict], rules: List[Rule], ignore: Sequence[str] = ()) -> List[Finding]:
     """``diff``: ``{metric: {"old": x, "new": y}}`` (one file's part of ``dvc metrics diff --json``)."""
     findings = []
     for metric in sorted(diff):
@@ -68,6 +90,10 @@ def compare(diff: Dict[str, dict], rules: List[Rule]) -> List[Finding]:
         rule = next((r for r in rules if fnmatch.fnmatchcase(metric, r.pattern)), None)
         if new is None:  # in the baseline, gone from the run: always a failure, whatever the rules
             findings.append(Finding(metric, old, new, "missing" if old is not None else "ok"))
+        elif any(fnmatch.fnmatchcase(metric, p) for p in ignore):
+            findings.append(Finding(metric, old, new, "ignored"))
+        elif rule is not None and old is not None and not rule.can_fail(float(old)):
+            findings.append(Finding(metric, old, new, "unfailable"))
         elif rule is None:
             findings.append(Finding(metric, old, new, "unchecked"))
         elif old is None:
@@ -116,4 +142,5 @@ def dvc_diff(repo: str | Path, metrics_file: str, baseline: str | Path, dvc: str
 
 def check(repo: str | Path, metrics_file: str, baseline: str | Path, rules_file: str | Path,
           dvc: str = "dvc") -> List[Finding]:
-    return compare(dvc_diff(repo, metrics_file, baseline, dvc), load_rules(rules_file))
+    rules, ignore = load_rules(rules_file)
+    return compare(dvc_diff(repo, metrics_file, baseline, dvc), rules, ignore)
