@@ -19,9 +19,10 @@ def test_keyframe_quality_reads_the_true_frames_at_the_key_indices():
     off = keyframe_quality(generated, truth, keys)
     assert off["keyworld/first_frame_psnr"] == 100.0
     assert off["keyworld/keyframe_psnr"] == pytest.approx((100.0 + 3 * 20 * np.log10(255 / 5)) / 4)
-    shifted = keyframe_quality(truth[keys + 1], truth, keys)  # the frames one step late are not the key frames
-    assert shifted["keyworld/keyframe_psnr"] < 60 and shifted["keyworld/first_frame_psnr"] == pytest.approx(
-        20 * np.log10(255))
+    late = keyframe_quality(truth[np.minimum(keys + 1, 80)], truth, keys)  # one frame late: not the key frames
+    one_off = 20 * np.log10(255)  # frames one grey level apart
+    assert late["keyworld/keyframe_psnr"] == pytest.approx((3 * one_off + 100.0) / 4)  # the last one is frame 80
+    assert late["keyworld/first_frame_psnr"] == pytest.approx(one_off)
 
 
 def test_the_vae_row_is_reported_between_keyworld_and_the_references():
