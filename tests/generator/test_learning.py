@@ -43,7 +43,7 @@ def video(x: torch.Tensor) -> np.ndarray:
 
 def train_vae_on(clips, steps: int):
     seed_everything(0)
-    vae = build_vae(VaeConfig(block_out_channels=[16, 32, 32], latent_channels=8, norm_num_groups=4))
+    vae = build_vae(VaeConfig(block_out_channels=[8, 8, 16], latent_channels=4, norm_num_groups=4))
     data = [{"video": to_model(c).permute(1, 0, 2, 3)} for c in clips]
     loop = LoopConfig(steps=steps, batch_size=len(clips), lr=3e-3, checkpoint_every=0, log_every=50)
     return vae, loop, data

@@ -194,9 +194,11 @@ class GeneratorLoss:
         return (weights * (x0.float() - latents.float()) ** 2).mean()
 
 
-def latent_geometry(vae, height: int, width: int) -> tuple:
-    """Spatial factor and latent (h, w) for frames of ``height`` x ``width``."""
+def latent_geometry(vae, height: int, width: int, patch_size: int = 2) -> tuple:
+    """Spatial factor and latent (h, w) for frames of ``height`` x ``width`` (tokens are ``patch_size`` latents
+    wide)."""
     f = spatial_factor(vae)
-    if height % (2 * f) or width % (2 * f):
-        raise ValueError(f"frames {height}x{width}: must be divisible by {2 * f} (VAE factor {f} x patch 2)")
+    if height % (patch_size * f) or width % (patch_size * f):
+        raise ValueError(f"frames {height}x{width}: must be divisible by {patch_size * f} (VAE factor {f} x patch "
+                         f"{patch_size})")
     return f, height // f, width // f

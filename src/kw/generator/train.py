@@ -88,7 +88,7 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
     # the frozen encoders run once, on this process's accelerator, then leave it to the transformer
     state = PartialState()
     vae = load_vae(vae_dir, vae_cfg)
-    spatial, _, _ = latent_geometry(vae, height, width)
+    spatial, _, _ = latent_geometry(vae, height, width, model.patch_size)
     text = TextEncoder(model.text_encoder, model.max_text_tokens, model.pretrained, device=state.device)
     prompts = sorted(set(instructions))
     embeds, empty, text_dim = text.encode(prompts), text.encode([""])[0], text.dim
