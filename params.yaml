@@ -106,8 +106,9 @@ train_vae:
     block_out_channels:
     - 8
     - 16
+    - 16
     - 32
-    latent_channels: 16
+    latent_channels: 4
     layers_per_block: 1
     norm_num_groups: 4
     kl_weight: 1.0e-06
@@ -137,10 +138,9 @@ train_generator:
     attention_head_dim: 32
     num_layers: 4
     time_embed_dim: 64
-    patch_size: 4
+    patch_size: 2
     patch_size_t: 0
     ofs_embedding: false
-    condition: repeat
     text_dropout: 0.1
     image_noise_mean: -3.0
     image_noise_std: 0.5

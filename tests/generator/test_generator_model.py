@@ -47,28 +47,6 @@ def test_cached_latents_follow_the_i2v_layout(patch_size_t, latent_frames):
         assert torch.equal(item["latent_mean"][0], item["latent_mean"][1])
 
 
-def test_repeat_conditioning_fills_every_latent_frame_in_training_and_sampling():
-    torch.manual_seed(0)
-    cfg = GeneratorConfig(condition="repeat", **TOY)
-    vae = build_vae(VAE).eval()
-    clip = np.random.default_rng(0).integers(0, 256, (9, 16, 16, 3), dtype=np.uint8)
-    image = cache_clips(vae, [clip], cfg, seed=0)["image_latents"][0]  # (T', C, h, w)
-    assert all(torch.equal(image[0], frame) for frame in image[1:]) and image.abs().sum() > 0
-    transformer = build_transformer(cfg, vae.config.latent_channels, TEXT_DIM, 16, 16, 9, 4)
-    seen = {}
-
-    def spy(module, args, kwargs):
-        seen["inputs"] = kwargs["hidden_states"]
-
-    transformer.register_forward_pre_hook(spy, with_kwargs=True)
-    pipe = make_pipeline(vae, transformer, build_scheduler(cfg), condition="repeat")
-    pipe.set_progress_bar_config(disable=True)
-    pipe(image=torch.rand(1, 3, 16, 16), prompt_embeds=torch.randn(1, 8, TEXT_DIM), height=16, width=16,
-         num_frames=9, num_inference_steps=1, guidance_scale=1.0, output_type="pt")
-    cond = seen["inputs"][0, :, vae.config.latent_channels:]  # the conditioning half of the channels
-    assert all(torch.equal(cond[0], frame) for frame in cond[1:]) and cond.abs().sum() > 0
-
-
 def test_pad_for_patch_t():
     x = torch.arange(3.0).view(1, 3, 1)
     assert pad_for_patch_t(x, 2).flatten().tolist() == [0, 0, 1, 2]

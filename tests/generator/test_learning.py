@@ -83,21 +83,20 @@ def sample(pipe, clips, prompts, steps: int = 10) -> list:
 
 
 # Known failure (issue 13): at this toy size the transformer does not fit two clips in 400 steps (sampled PSNR
-# 17.4 dB before and after, loss between 1.5 and 12 per step where the zero predictor scores about 1), with pad or
-# repeat conditioning, at lr 3e-4..2e-3, 1500 steps, or 4x wider. strict: the day it passes, this marker must go.
+# 17.4 dB before and after, loss between 1.5 and 12 per step where the zero predictor scores about 1), with CogVideoX's
+# padded conditioning (and, tried on a branch, with the conditioning latent repeated in every frame), at lr 3e-4..2e-3, 1500 steps, or 4x wider. strict: the day it passes, this marker must go.
 @pytest.mark.xfail(strict=True, reason="issue 13: the I2V transformer does not overfit two toy clips yet")
-@pytest.mark.parametrize("condition", ["pad", "repeat"])
-def test_the_generator_overfits_a_few_clips(tmp_path, condition):
+def test_the_generator_overfits_a_few_clips(tmp_path):
     """Through a fixed (untrained) VAE, the transformer must learn to produce each clip's latents from its first
     frame and prompt: sampled clips are compared with the VAE's own decoding of the clips, the best any
     generator can do through that decoder."""
     clips = toy_clips()
     seed_everything(0)
     vae = build_vae(VaeConfig(block_out_channels=[4, 8, 8], norm_num_groups=4)).eval()
-    cfg = GeneratorConfig(condition=condition, **TOY)
+    cfg = GeneratorConfig(**TOY)
     cache = cache_clips(vae, clips, cfg, seed=0)
     transformer = build_transformer(cfg, vae.config.latent_channels, TEXT_DIM, SIZE, SIZE, FRAMES, 4)
-    pipe = make_pipeline(vae, transformer, build_scheduler(cfg), condition=condition)
+    pipe = make_pipeline(vae, transformer, build_scheduler(cfg))
     pipe.set_progress_bar_config(disable=True)
     prompts = torch.randn(len(clips), 4, TEXT_DIM, generator=torch.Generator().manual_seed(1))
     data = CachedClips(cache, prompts, np.arange(len(clips)))

@@ -64,11 +64,6 @@ class GeneratorConfig:
     patch_size: int = 2
     patch_size_t: int = 0
     ofs_embedding: bool = False  # CogVideoX1.5-I2V's offset embedding (width time_embed_dim; the pipeline passes 2)
-    # How the conditioning frame's latent reaches the transformer (concatenated on channels): pad = in the first
-    # latent frame, zeros after (CogVideoX I2V, the pretrained checkpoint's layout); repeat = in every latent
-    # frame, so each token sees the scene it starts from (a small model trained from scratch copies the static
-    # background instead of having to carry it through attention).
-    condition: str = "pad"
     text_dropout: float = 0.1  # prompts replaced by the empty prompt (enables classifier-free guidance)
     image_noise_mean: float = -3.0  # log-sigma of the noise added to the conditioning frame (CogVideoX I2V SFT)
     image_noise_std: float = 0.5
@@ -79,7 +74,6 @@ class GeneratorConfig:
         check(self.text_encoder in ("minilm", "t5"), "model.text_encoder", self.text_encoder,
                "expected minilm or t5")
         check(self.patch_size_t in (0, 1, 2), "model.patch_size_t", self.patch_size_t, "expected 0 (none), 1 or 2")
-        check(self.condition in ("pad", "repeat"), "model.condition", self.condition, "expected pad or repeat")
         check(0 <= self.text_dropout < 1, "model.text_dropout", self.text_dropout, "must be in [0, 1)")
         check(self.attention_head_dim % 16 == 0, "model.attention_head_dim", self.attention_head_dim,
                "must be a multiple of 16 (3D rotary embeddings split it 2:3:3 into even parts)")

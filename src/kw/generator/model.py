@@ -12,8 +12,6 @@ instruction the prompt. Training follows diffusers' CogVideoX I2V SFT recipe:
   compared with the clean latents, weighted by ``1 / (1 - alphas_cumprod[t])``;
 - with ``patch_size_t = 2`` (CogVideoX 1.5) an odd latent length is made even by repeating the first latent frame
   at the front, which is what ``CogVideoXImageToVideoPipeline`` discards after sampling; ``ofs = 2`` as it passes;
-- ``condition = "repeat"`` (the tiny profile) puts the conditioning latent in every latent frame instead of only
-  the first; :func:`make_pipeline` then samples with the same layout;
 - a share ``text_dropout`` of prompts is replaced by the empty prompt so classifier-free guidance works.
 
 Rotary embeddings come from the pipeline's own ``_prepare_rotary_positional_embeddings``, so training and
@@ -22,7 +20,6 @@ inference position tokens identically. Conventions: latents ``(B, T', C, h, w)``
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 from typing import Dict, Iterator, Mapping, Sequence
 
@@ -75,27 +72,14 @@ def build_scheduler(cfg: GeneratorConfig):
                                  timestep_spacing="trailing")
 
 
-@functools.cache
-def _repeat_pipeline_class():
-    """``CogVideoXImageToVideoPipeline`` whose conditioning latent fills every latent frame (``condition="repeat"``)."""
-    from diffusers import CogVideoXImageToVideoPipeline
-
-    class RepeatConditionPipeline(CogVideoXImageToVideoPipeline):
-        def prepare_latents(self, *args, **kwargs):
-            latents, image_latents = super().prepare_latents(*args, **kwargs)
-            return latents, image_latents[:, :1].expand_as(image_latents).contiguous()  # [image, image, ...]
-
-    return RepeatConditionPipeline
-
-
-def make_pipeline(vae, transformer, scheduler, text=None, condition: str = "pad"):
+def make_pipeline(vae, transformer, scheduler, text=None):
     """The diffusers I2V pipeline over our modules (``text``: a :class:`kw.generator.text.TextEncoder` or None when
-    prompts are passed as embeddings), sampling with the conditioning layout the transformer was trained on."""
+    prompts are passed as embeddings)."""
     from diffusers import CogVideoXImageToVideoPipeline
 
-    cls = _repeat_pipeline_class() if condition == "repeat" else CogVideoXImageToVideoPipeline
-    return cls(tokenizer=getattr(text, "tokenizer", None), text_encoder=getattr(text, "model", None), vae=vae,
-               transformer=transformer, scheduler=scheduler)
+    return CogVideoXImageToVideoPipeline(tokenizer=getattr(text, "tokenizer", None),
+                                         text_encoder=getattr(text, "model", None), vae=vae,
+                                         transformer=transformer, scheduler=scheduler)
 
 
 def pad_for_patch_t(latents: torch.Tensor, patch_size_t: int) -> torch.Tensor:
@@ -127,11 +111,7 @@ def encode_clip_batches(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, 
             noisy_first.append(chunk[j, :, :1] + sigma * torch.randn(chunk[j, :, :1].shape, generator=g))
         first = vae.encode(torch.stack(noisy_first).to(device)).latent_dist.mode()
         padded = torch.zeros_like(mean)
-        image = scale_image_latents(vae, first).permute(0, 2, 1, 3, 4)  # (B, 1, C, h, w)
-        if cfg.condition == "repeat":
-            padded[:] = image  # [image latent, image latent, ...]
-        else:
-            padded[:, :1] = image  # [image latent, zeros...]
+        padded[:, :1] = scale_image_latents(vae, first).permute(0, 2, 1, 3, 4)  # [image latent, zeros...]
         yield {"latent_mean": mean.cpu(), "latent_std": std.cpu(), "image_latents": padded.cpu()}
 
 
@@ -194,11 +174,9 @@ class GeneratorLoss:
         return (weights * (x0.float() - latents.float()) ** 2).mean()
 
 
-def latent_geometry(vae, height: int, width: int, patch_size: int = 2) -> tuple:
-    """Spatial factor and latent (h, w) for frames of ``height`` x ``width`` (tokens are ``patch_size`` latents
-    wide)."""
+def latent_geometry(vae, height: int, width: int) -> tuple:
+    """Spatial factor and latent (h, w) for frames of ``height`` x ``width``."""
     f = spatial_factor(vae)
-    if height % (patch_size * f) or width % (patch_size * f):
-        raise ValueError(f"frames {height}x{width}: must be divisible by {patch_size * f} (VAE factor {f} x patch "
-                         f"{patch_size})")
+    if height % (2 * f) or width % (2 * f):
+        raise ValueError(f"frames {height}x{width}: must be divisible by {2 * f} (VAE factor {f} x patch 2)")
     return f, height // f, width // f

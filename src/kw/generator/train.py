@@ -71,7 +71,6 @@ def _latents(vae, clips: KeyframeClips, cfg: TrainGeneratorConfig, vae_cfg: VaeC
     batches = encode_clip_batches(vae, clips, model, cfg.loop.seed, patch_size_t=model.patch_size_t)
     key = cache_key({"data": {str(p): file_digest(p) for p in data}, "vae": vae_cfg.pretrained,
                      "noise": [model.image_noise_mean, model.image_noise_std], "patch_size_t": model.patch_size_t,
-                     "condition": model.condition,
                      "seed": cfg.loop.seed, "code": code_digest()})
     return disk_cache(checkpoint_dir, key, batches, len(clips))
 
@@ -88,7 +87,7 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
     # the frozen encoders run once, on this process's accelerator, then leave it to the transformer
     state = PartialState()
     vae = load_vae(vae_dir, vae_cfg)
-    spatial, _, _ = latent_geometry(vae, height, width, model.patch_size)
+    spatial, _, _ = latent_geometry(vae, height, width)
     text = TextEncoder(model.text_encoder, model.max_text_tokens, model.pretrained, device=state.device)
     prompts = sorted(set(instructions))
     embeds, empty, text_dim = text.encode(prompts), text.encode([""])[0], text.dim
@@ -105,7 +104,7 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
         cache = _latents(vae, clips, cfg, vae_cfg, data, checkpoint_dir)
     vae.to("cpu")
     dataset = CachedClips(cache, embeds, np.array([prompts.index(s) for s in instructions]))
-    pipeline = make_pipeline(vae, transformer, build_scheduler(model), condition=model.condition)
+    pipeline = make_pipeline(vae, transformer, build_scheduler(model))
     loss = GeneratorLoss(pipeline, model, empty, height, width)
     result = train_and_save(
         "train_generator", transformer, loss, dataset, model, cfg.loop, data, out_dir, checkpoint_dir, loss_csv,
