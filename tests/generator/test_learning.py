@@ -83,8 +83,9 @@ def sample(pipe, clips, prompts, steps: int = 10) -> list:
 
 
 # Known failure (issue 13): at this toy size the transformer does not fit two clips in 400 steps (sampled PSNR
-# 17.4 dB before and after, loss between 1.5 and 12 per step where the zero predictor scores about 1), with CogVideoX's
-# padded conditioning (and, tried on a branch, with the conditioning latent repeated in every frame), at lr 3e-4..2e-3, 1500 steps, or 4x wider. strict: the day it passes, this marker must go.
+# 17.4 dB before and after; per-step loss between 1.5 and 12, where the zero predictor scores about 1), with
+# CogVideoX's padded conditioning or with the conditioning latent repeated in every frame (e15bb8a), at lr
+# 3e-4..2e-3, 1500 steps, or 4x wider. strict: the day it passes, this marker must go.
 @pytest.mark.xfail(strict=True, reason="issue 13: the I2V transformer does not overfit two toy clips yet")
 def test_the_generator_overfits_a_few_clips(tmp_path):
     """Through a fixed (untrained) VAE, the transformer must learn to produce each clip's latents from its first
