@@ -26,6 +26,7 @@ import os
 import platform
 import shutil
 import subprocess
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, List, Sequence
@@ -66,7 +67,10 @@ def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra
         for rel, data in saved.items():
             (repo / rel).write_bytes(data)
         print("$ dvc checkout  (back to the workspace's own params and outputs)", flush=True)
-        subprocess.run([dvc, "checkout", "--quiet"], cwd=repo, check=False)
+        restored = subprocess.run([dvc, "checkout", "--quiet"], cwd=repo, capture_output=True, text=True)
+        if restored.returncode:  # said, not raised: an exception here would hide the variant's own failure
+            print(f"make paper: `dvc checkout` failed ({restored.returncode}); the workspace's outputs are not back on "
+                  f"its params: {' '.join(restored.stderr.split())[:300]}", file=sys.stderr, flush=True)
 
 
 def workspace_files(repo: Path) -> Dict[str, bytes]:
