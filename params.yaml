@@ -103,19 +103,25 @@ train_interp:
 train_vae:
   model:
     pretrained: ''
+    kind: patch
+    kl_weight: 1.0e-06
+    mse_weight: 1.0
+    clip_frames: 1
     block_out_channels:
     - 8
     - 16
     - 16
     - 32
-    latent_channels: 4
+    latent_channels: 16
     layers_per_block: 1
     norm_num_groups: 4
-    kl_weight: 1.0e-06
-    clip_frames: 9
+    patch_size: 4
+    hidden_channels: 32
+    refine_layers: 2
+    pca_frames: 512
   loop:
-    steps: 500
-    batch_size: 4
+    steps: 400
+    batch_size: 16
     grad_accum: 1
     optimizer: adamw
     lr: 0.001
@@ -138,15 +144,18 @@ train_generator:
     attention_head_dim: 32
     num_layers: 4
     time_embed_dim: 64
-    patch_size: 2
-    patch_size_t: 0
+    patch_size: 4
+    patch_size_t: 2
+    image_conditioning: repeat
+    residual: true
+    prediction_type: sample
     ofs_embedding: false
     text_dropout: 0.1
     image_noise_mean: -3.0
     image_noise_std: 0.5
     gradient_checkpointing: false
   loop:
-    steps: 4500
+    steps: 2000
     batch_size: 8
     grad_accum: 1
     optimizer: adamw

@@ -18,3 +18,29 @@ rollout:
   # 2.0 and 13.83 at 4.0 (key frames vs truth; 20 steps); prompts of held-out tasks are unseen, and guidance
   # amplifies what the model reads into them. It also halves sampling (no unconditional pass).
   guidance_scale: 1.0
+train_vae:
+  model:
+    # The per-frame patch VAE started from PCA (kw.generator.patch_vae): 4x4 pixels -> 16 numbers, 31 dB on
+    # held-out key frames before training, where CogVideoX's 3D VAE at this size reached 21-23 dB after 4 minutes.
+    kind: patch
+    patch_size: 4
+    latent_channels: 16
+    mse_weight: 1.0
+    clip_frames: 1
+  loop:
+    steps: 400
+    batch_size: 16
+train_generator:
+  model:
+    # 16x16x16 latents per key frame -> 4x4 tokens per 2 frames (144 tokens for 17 key frames). Each token holds
+    # 512 latent numbers, more than the transformer's width (128): so it predicts x0 (v would have to carry the
+    # noisy input through), and the residual from the repeated conditioning latent (the static scene is free).
+    # Measured on 20 held-out clips after 800 steps: key frames 14.86 dB and first frame 29.4 dB with x0, 12.12
+    # and 14.64 with v.
+    patch_size: 4
+    patch_size_t: 2
+    image_conditioning: repeat
+    residual: true
+    prediction_type: sample
+  loop:
+    steps: 2000

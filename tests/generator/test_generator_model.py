@@ -145,3 +145,25 @@ def test_deepspeed_zero2_config_parses():
     cfg = load_config_from_file(str(REPO / "conf" / "accelerate" / "deepspeed_zero2.yaml"))
     assert cfg.distributed_type.value == "DEEPSPEED" and cfg.deepspeed_config["zero_stage"] == 2
     assert cfg.mixed_precision == "bf16"
+
+
+def test_x0_prediction_of_the_residual_is_what_the_loss_and_the_sampler_use():
+    """With ``prediction_type=sample`` the scheduler treats the output as x0; with ``residual`` the target is the
+    clip minus the repeated image latent, so a model that outputs exactly that has zero loss."""
+    torch.manual_seed(0)
+    cfg = GeneratorConfig(image_conditioning="repeat", residual=True, prediction_type="sample", **TOY)
+    vae = build_vae(VAE).eval()
+    clips = [np.random.default_rng(i).integers(0, 256, (9, 16, 16, 3), dtype=np.uint8) for i in range(2)]
+    cache = cache_clips(vae, clips, cfg, seed=0)
+    transformer = build_transformer(cfg, vae.config.latent_channels, TEXT_DIM, 16, 16, 9, 4)
+    pipe = make_pipeline(vae, transformer, build_scheduler(cfg), image_conditioning="repeat", residual=True)
+    assert pipe.scheduler.config.prediction_type == "sample"
+    batch = {k: v for k, v in cache.items()}
+    batch["latent_std"] = torch.zeros_like(batch["latent_std"])  # the target is then exactly the mean
+    batch["prompt_embeds"] = torch.zeros(2, 8, TEXT_DIM)
+    target = batch["latent_mean"] - batch["image_latents"]
+    transformer.forward = lambda **kw: (target,)
+    loss = GeneratorLoss(pipe, cfg, torch.zeros(8, TEXT_DIM), 16, 16)
+    assert float(loss(transformer, batch)) == 0.0
+    transformer.forward = lambda **kw: (batch["latent_mean"],)  # the clip itself is not the residual target
+    assert float(loss(transformer, batch)) > 0.0

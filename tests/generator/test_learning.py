@@ -15,6 +15,7 @@ from kw.training.loop import fit, seed_everything
 from kw.training.samples import to_model, to_uint8
 
 SIZE, FRAMES = 16, 9
+PATCH_STEPS, PATCH_PSNR, PATCH_GAIN = 300, 26.5, 3.0  # measured: 23.8 dB (PCA) -> 28.0
 
 
 def toy_clips(n: int = 2) -> list:
@@ -65,6 +66,23 @@ def test_the_vae_overfits_a_few_clips(tmp_path):
     after = vae_psnr(vae, clips)
     assert after > 27.0, (before, after)
     assert after > before + 10
+
+
+def test_the_patch_vae_learns_beyond_its_pca_start(tmp_path):
+    """The tiny profile's VAE starts at the best linear code (PCA) of its size; training its refiners must then
+    improve on it, so a broken loss (detached, mis-targeted) shows as no gain over the start."""
+    clips = toy_clips(3)
+    seed_everything(0)
+    vae = build_vae(VaeConfig(kind="patch", patch_size=4, latent_channels=6, hidden_channels=16))
+    vae.fit_pca(np.concatenate(clips).astype(np.float32) / 127.5 - 1)
+    start = vae_psnr(vae, clips)
+    data = [{"video": to_model(c).permute(1, 0, 2, 3)} for c in clips]
+    loop = LoopConfig(steps=PATCH_STEPS, batch_size=len(clips), lr=2e-3, checkpoint_every=0, log_every=50)
+    vae.train()
+    fit(vae, lambda m, b: vae_loss(m, b, kl_weight=1e-6, mse_weight=1.0), data, loop, tmp_path, "vae", desc="vae")
+    after = vae_psnr(vae, clips)
+    assert after > PATCH_PSNR, (start, after)
+    assert after > start + PATCH_GAIN, (start, after)
 
 
 TOY = dict(num_attention_heads=2, attention_head_dim=16, num_layers=2, time_embed_dim=32, max_text_tokens=4,

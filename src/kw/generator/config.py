@@ -12,25 +12,50 @@ from kw.training.config import LoopConfig
 from kw.weights import check_param_path
 
 
+VAE_KINDS = ("cogvideox", "patch")
+
+
 @dataclass
 class VaeConfig:
-    """CogVideoX's 3D VAE (``AutoencoderKLCogVideoX``). ``pretrained``: a local CogVideoX checkpoint folder whose
-    ``vae/`` is used frozen (full); empty -> a small VAE of the same class, trained by ``train_vae`` (tiny)."""
+    """The video VAE. ``pretrained``: a local CogVideoX checkpoint folder whose ``vae/`` is used frozen (full).
+    Empty -> a small VAE trained by ``train_vae``, of ``kind``:
+
+    - ``cogvideox``: CogVideoX's 3D causal VAE (``AutoencoderKLCogVideoX``) with the block sizes below, 4x time
+      compression;
+    - ``patch``: ``kw.generator.patch_vae.PatchVAE``, a per-frame patch autoencoder started from the training
+      frames' PCA (the tiny profile's: it reaches 31 dB on held-out key frames before any training, where the
+      small 3D VAE reaches 21-23 dB after 4 minutes on a CPU)."""
 
     pretrained: str = ""
+    kind: str = "cogvideox"
+    kl_weight: float = 1e-6
+    mse_weight: float = 0.0  # an MSE term beside L1 (PSNR is an MSE)
+    # Frames per training clip. cogvideox: 1 + 8n (time is compressed by 4, and diffusers decodes latents in pairs
+    # after the first, so only 1 + 8n frames round-trip); the VAE is causal in time, so the first latent frame
+    # encodes the first frame alone and single-image encoding (the I2V conditioning) is trained too. patch: any
+    # (frames are coded one by one; 1 trains on single frames).
+    clip_frames: int = 9
+    # cogvideox
     block_out_channels: List[int] = field(default_factory=lambda: [8, 16, 16, 32])
     latent_channels: int = 4
     layers_per_block: int = 1
     norm_num_groups: int = 4
-    kl_weight: float = 1e-6
-    # Frames per training clip: 1 + 8n (time is compressed by 4, and diffusers decodes latents in pairs after
-    # the first, so only 1 + 8n frames round-trip). The VAE is causal in time: the first latent frame encodes
-    # the first frame alone, so single-image encoding (the I2V conditioning) is trained too.
-    clip_frames: int = 9
+    # patch (its latent width is latent_channels)
+    patch_size: int = 4
+    hidden_channels: int = 32  # of the residual refiners
+    refine_layers: int = 2
+    pca_frames: int = 512  # random training frames the PCA start is fitted on
 
     def __post_init__(self) -> None:
         check_param_path("model.pretrained", self.pretrained)
-        check((self.clip_frames - 1) % 8 == 0 and self.clip_frames >= 1, "model.clip_frames", self.clip_frames,
+        check(self.kind in VAE_KINDS, "model.kind", self.kind, f"expected one of {VAE_KINDS}")
+        check(self.clip_frames >= 1, "model.clip_frames", self.clip_frames, "must be >= 1")
+        if self.kind == "patch":
+            check(self.patch_size >= 1 and not self.patch_size & (self.patch_size - 1), "model.patch_size",
+                   self.patch_size, "must be a power of 2")
+            check(self.pca_frames >= 1, "model.pca_frames", self.pca_frames, "must be >= 1")
+            return
+        check((self.clip_frames - 1) % 8 == 0, "model.clip_frames", self.clip_frames,
                "must be 1 + 8n (what CogVideoX's VAE reconstructs exactly)")
         check(len(self.block_out_channels) >= 3, "model.block_out_channels", self.block_out_channels,
                "needs at least 3 blocks (two downsamplers compress time by 4, as the pipeline assumes)")
@@ -63,6 +88,18 @@ class GeneratorConfig:
     time_embed_dim: int = 64
     patch_size: int = 2
     patch_size_t: int = 0
+    # How the conditioning frame's latent reaches the transformer (concatenated on channels): "first" at the first
+    # latent frame and zeros after it (CogVideoX I2V, what its checkpoints were trained with), or "repeat"ed at every
+    # latent frame (so every frame's tokens see the scene they must change; for models trained from scratch).
+    image_conditioning: str = "first"
+    # Generate each latent frame as its difference from the conditioning frame's latent (needs "repeat"): the
+    # static scene then costs the transformer nothing, and detail it could not carry through its width survives.
+    residual: bool = False
+    # What the transformer outputs (a new model's scheduler is built with it; a checkpoint's comes with its own):
+    # v_prediction (CogVideoX's) or sample (the clean latents, x0). With patches wider than the transformer
+    # (patch_size**2 x patch_size_t x latent channels > heads x head_dim) v cannot be carried through it, and x0 can
+    # (Li & He 2025, "Back to Basics: Let Denoising Generative Models Denoise").
+    prediction_type: str = "v_prediction"
     ofs_embedding: bool = False  # CogVideoX1.5-I2V's offset embedding (width time_embed_dim; the pipeline passes 2)
     text_dropout: float = 0.1  # prompts replaced by the empty prompt (enables classifier-free guidance)
     image_noise_mean: float = -3.0  # log-sigma of the noise added to the conditioning frame (CogVideoX I2V SFT)
@@ -74,6 +111,12 @@ class GeneratorConfig:
         check(self.text_encoder in ("minilm", "t5"), "model.text_encoder", self.text_encoder,
                "expected minilm or t5")
         check(self.patch_size_t in (0, 1, 2), "model.patch_size_t", self.patch_size_t, "expected 0 (none), 1 or 2")
+        check(self.image_conditioning in ("first", "repeat"), "model.image_conditioning", self.image_conditioning,
+               "expected first or repeat")
+        check(self.prediction_type in ("v_prediction", "sample"), "model.prediction_type", self.prediction_type,
+               "expected v_prediction or sample")
+        check(not self.residual or self.image_conditioning == "repeat", "model.residual", self.residual,
+               "needs model.image_conditioning=repeat (the residual is taken from the repeated image latent)")
         check(0 <= self.text_dropout < 1, "model.text_dropout", self.text_dropout, "must be in [0, 1)")
         check(self.attention_head_dim % 16 == 0, "model.attention_head_dim", self.attention_head_dim,
                "must be a multiple of 16 (3D rotary embeddings split it 2:3:3 into even parts)")

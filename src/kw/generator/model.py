@@ -8,10 +8,14 @@ instruction the prompt. Training follows diffusers' CogVideoX I2V SFT recipe:
   states;
 - the conditioning frame gets a little pixel noise (``sigma = exp(N(image_noise_mean, image_noise_std))``) before it
   is VAE-encoded (a posterior sample, as the pipeline draws at inference), then it is zero-padded in time to the
-  clip's latent length and concatenated on channels with the noisy latents (so the transformer's ``in_channels``
-  is twice the VAE's latent channels);
+  clip's latent length (or repeated at every latent frame: ``image_conditioning``, :func:`conditioning_latents`)
+  and concatenated on channels with the noisy latents (so the transformer's ``in_channels`` is twice the VAE's
+  latent channels);
+- with ``residual`` the target is each latent frame minus the (repeated) image latent, and the pipeline adds the
+  image latent back before decoding;
 - v-prediction: the output is turned into an x0 estimate with ``scheduler.get_velocity(out, noisy, t)`` and
-  compared with the clean latents, weighted by ``1 / (1 - alphas_cumprod[t])``;
+  compared with the clean latents, weighted by ``1 / (1 - alphas_cumprod[t])`` (or, with ``prediction_type``
+  ``sample``, the output is the x0 estimate);
 - with ``patch_size_t = 2`` (CogVideoX 1.5) an odd latent length is made even by repeating the first latent frame
   at the front, which is what ``CogVideoXImageToVideoPipeline`` discards after sampling; ``ofs = 2`` as it passes;
 - a share ``text_dropout`` of prompts is replaced by the empty prompt so classifier-free guidance works.
@@ -60,7 +64,8 @@ def build_transformer(cfg: GeneratorConfig, latent_channels: int, text_dim: int,
 
 
 def build_scheduler(cfg: GeneratorConfig):
-    """CogVideoX's DPM scheduler: from the checkpoint (full) or CogVideoX-5B's settings (v-prediction, zero SNR)."""
+    """CogVideoX's DPM scheduler: from the checkpoint (full) or CogVideoX-5B's settings (zero SNR) with
+    ``cfg.prediction_type``."""
     from diffusers import CogVideoXDPMScheduler
 
     if cfg.pretrained:
@@ -70,19 +75,48 @@ def build_scheduler(cfg: GeneratorConfig):
                              "not found")
         return CogVideoXDPMScheduler.from_pretrained(folder, local_files_only=True)
     return CogVideoXDPMScheduler(num_train_timesteps=1000, beta_start=0.00085, beta_end=0.012,
-                                 beta_schedule="scaled_linear", prediction_type="v_prediction", clip_sample=False,
+                                 beta_schedule="scaled_linear", prediction_type=cfg.prediction_type, clip_sample=False,
                                  set_alpha_to_one=True, rescale_betas_zero_snr=True, snr_shift_scale=1.0,
                                  timestep_spacing="trailing")
 
 
-def make_pipeline(vae, transformer, scheduler, text=None):
+def conditioning_latents(image: torch.Tensor, latent_frames: int, mode: str, patch_size_t: int = 0) -> torch.Tensor:
+    """The conditioning channels of a clip of ``latent_frames`` latent frames (before :func:`pad_for_patch_t`),
+    from the image latent ``(B, 1, C, h, w)``, as ``CogVideoXImageToVideoPipeline`` feeds them when sampling:
+    ``first``: the image latent, then zeros up to the padded length; ``repeat``: the image latent at every frame."""
+    frames = latent_frames + ((-latent_frames) % patch_size_t if patch_size_t else 0)
+    if mode == "repeat":
+        return image.expand(-1, frames, *image.shape[2:]).clone()
+    padded = image.new_zeros(image.shape[0], frames, *image.shape[2:])
+    padded[:, :1] = image
+    return padded
+
+
+def make_pipeline(vae, transformer, scheduler, text=None, image_conditioning: str = "first", residual: bool = False):
     """The diffusers I2V pipeline over our modules (``text``: a :class:`kw.generator.text.TextEncoder` or None when
-    prompts are passed as embeddings)."""
+    prompts are passed as embeddings); ``image_conditioning`` as :func:`conditioning_latents`; with ``residual``
+    the sampled latents are differences from the image latent, which is added back before decoding."""
     from diffusers import CogVideoXImageToVideoPipeline
 
-    return CogVideoXImageToVideoPipeline(tokenizer=getattr(text, "tokenizer", None),
-                                         text_encoder=getattr(text, "model", None), vae=vae,
-                                         transformer=transformer, scheduler=scheduler)
+    class KeyframePipeline(CogVideoXImageToVideoPipeline):
+        """CogVideoX I2V with the conditioning layout (and target) the transformer was trained with."""
+
+        def prepare_latents(self, *args, **kwargs):
+            latents, image_latents = super().prepare_latents(*args, **kwargs)
+            # the pipeline's first latent frame is the image's in both layouts
+            self.image_latent = image_latents[:, :1]
+            image_latents = image_latents[:, :1].expand_as(image_latents).clone()
+            return latents, image_latents
+
+        def decode_latents(self, latents):  # (B, T', C, h, w), after the patch_size_t padding is dropped
+            return super().decode_latents(latents + self.image_latent if residual else latents)
+
+    if image_conditioning == "first":
+        return CogVideoXImageToVideoPipeline(tokenizer=getattr(text, "tokenizer", None),
+                                             text_encoder=getattr(text, "model", None), vae=vae,
+                                             transformer=transformer, scheduler=scheduler)
+    return KeyframePipeline(tokenizer=getattr(text, "tokenizer", None), text_encoder=getattr(text, "model", None),
+                            vae=vae, transformer=transformer, scheduler=scheduler)
 
 
 def pad_for_patch_t(latents: torch.Tensor, patch_size_t: int) -> torch.Tensor:
@@ -117,8 +151,8 @@ def encode_clip_batches(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, 
         # a posterior sample, as the I2V pipeline's prepare_latents takes at inference (and diffusers' SFT script)
         eps = torch.stack([torch.randn(first_dist.mean.shape[1:], generator=g) for g in draws]).to(device)
         first = first_dist.mean + first_dist.std * eps
-        padded = torch.zeros_like(mean)
-        padded[:, :1] = scale_image_latents(vae, first).permute(0, 2, 1, 3, 4)  # [image latent, zeros...]
+        image = scale_image_latents(vae, first).permute(0, 2, 1, 3, 4)  # (B, 1, C, h, w)
+        padded = conditioning_latents(image, dist.mean.shape[2], cfg.image_conditioning, patch_size_t)
         yield {"latent_mean": mean.cpu(), "latent_std": std.cpu(), "image_latents": padded.cpu()}
 
 
@@ -163,6 +197,8 @@ class GeneratorLoss:
     def __call__(self, transformer, batch: Dict[str, torch.Tensor]) -> torch.Tensor:
         scheduler = self.pipeline.scheduler
         latents = batch["latent_mean"] + batch["latent_std"] * torch.randn_like(batch["latent_std"])
+        if self.cfg.residual:
+            latents = latents - batch["image_latents"]
         b, device = latents.shape[0], latents.device
         prompts = batch["prompt_embeds"]
         drop = torch.rand(b, device=device) < self.cfg.text_dropout
@@ -175,15 +211,17 @@ class GeneratorLoss:
         ofs = latents.new_full((b,), OFS) if config.ofs_embed_dim else None
         out = transformer(hidden_states=inputs, encoder_hidden_states=prompts, timestep=t, ofs=ofs,
                           image_rotary_emb=self.rotary(latents.shape[1], device), return_dict=False)[0]
-        x0 = scheduler.get_velocity(out, noisy, t)  # v-prediction -> x0 estimate
+        # v-prediction -> x0 estimate (get_velocity is its own inverse in this form); x0-prediction is x0
+        x0 = out if scheduler.config.prediction_type == "sample" else scheduler.get_velocity(out, noisy, t)
         alphas = scheduler.alphas_cumprod.to(device)[t]
         weights = (1 / (1 - alphas)).view(b, 1, 1, 1, 1)
         return (weights * (x0.float() - latents.float()) ** 2).mean()
 
 
-def latent_geometry(vae, height: int, width: int) -> tuple:
+def latent_geometry(vae, height: int, width: int, patch_size: int = 2) -> tuple:
     """Spatial factor and latent (h, w) for frames of ``height`` x ``width``."""
     f = spatial_factor(vae)
-    if height % (2 * f) or width % (2 * f):
-        raise ValueError(f"frames {height}x{width}: must be divisible by {2 * f} (VAE factor {f} x patch 2)")
+    if height % (patch_size * f) or width % (patch_size * f):
+        raise ValueError(f"frames {height}x{width}: must be divisible by {patch_size * f} (VAE factor {f} x "
+                         f"patch {patch_size})")
     return f, height // f, width // f

@@ -2,7 +2,7 @@
 (``train_generator``), on top of ``kw.training.loop`` / ``kw.training.run``.
 
 Model folders (diffusers' own format inside, so ``from_pretrained`` reads them):
-``models/vae/vae/`` (``AutoencoderKLCogVideoX``; absent when ``train_vae.model.pretrained`` points at a CogVideoX
+``models/vae/vae/`` (``AutoencoderKLCogVideoX`` or ``PatchVAE``, per ``train_vae.model.kind``; absent when ``train_vae.model.pretrained`` points at a CogVideoX
 checkpoint, whose VAE is then used frozen) and ``models/generator/transformer/``
 (``CogVideoXTransformer3DModel``), each beside ``config.json`` / ``meta.json`` / ``loss.png``.
 """
@@ -23,10 +23,10 @@ from kw.generator.latent_cache import cache_key, disk_cache
 from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
                                  encode_clip_batches, latent_geometry, make_pipeline)
 from kw.generator.text import TextEncoder
-from kw.generator.vae import build_vae, vae_loss
+from kw.generator.vae import build_vae, set_latent_scale, vae_class, vae_loss
 from kw.training.loop import seed_everything
 from kw.training.run import code_digest, train_and_save
-from kw.training.samples import KeyframeClips, VaeClips
+from kw.training.samples import EpisodeReader, KeyframeClips, VaeClips, to_model
 from kw.weights import load_pretrained
 
 log = logging.getLogger(__name__)
@@ -34,13 +34,34 @@ log = logging.getLogger(__name__)
 
 def load_vae(vae_dir: str | Path, cfg: VaeConfig):
     """The pipeline's VAE, frozen: the checkpoint's (``cfg.pretrained``) or the one ``train_vae`` wrote."""
-    from diffusers import AutoencoderKLCogVideoX
-
     if cfg.pretrained:
         vae = build_vae(cfg)
     else:
-        vae = load_pretrained(AutoencoderKLCogVideoX, "vae model folder (train_vae's output)", vae_dir, "vae")
+        vae = load_pretrained(vae_class(cfg), "vae model folder (train_vae's output)", vae_dir, "vae")
     return vae.requires_grad_(False).eval()
+
+
+def sample_frames(prepared: Path, count: int, seed: int) -> np.ndarray:
+    """``count`` frames drawn at random (with replacement) from a prepared split: ``(count, H, W, 3) uint8``."""
+    reader = EpisodeReader(prepared)
+    rng = np.random.default_rng([seed, count])
+    episodes = rng.integers(0, reader.num_episodes, count)
+    frames = rng.integers(0, reader.num_frames, count)
+    order = np.argsort(episodes, kind="stable")  # one read per episode
+    out = np.empty((count, *reader.frames(0).shape[1:]), np.uint8)
+    for i in order:
+        out[i] = reader.frames(int(episodes[i]))[frames[i]]
+    return out
+
+
+def _save_vae(folder: Path, vae, frames: np.ndarray) -> None:
+    """Record the latent scale measured on ``frames`` (single-frame videos), then save in diffusers' layout."""
+    videos = to_model(frames)[:, :, None]  # (N, 3, 1, H, W)
+    was_training = vae.training
+    factor = set_latent_scale(vae.eval(), videos)
+    vae.train(was_training)
+    log.info("train_vae: latent scaling factor %.4f", factor)
+    vae.save_pretrained(folder / "vae")
 
 
 def train_vae(prepared_dir: str | Path, out_dir: str | Path, checkpoint_dir: str | Path, loss_csv: str | Path,
@@ -56,9 +77,13 @@ def train_vae(prepared_dir: str | Path, out_dir: str | Path, checkpoint_dir: str
     prepared = Path(prepared_dir) / "train.h5"
     seed_everything(cfg.loop.seed)  # model initialisation
     vae = build_vae(cfg.model)
-    result = train_and_save("train_vae", vae, functools.partial(vae_loss, kl_weight=cfg.model.kl_weight),
-                            VaeClips(prepared, cfg.model.clip_frames), cfg.model, cfg.loop, [prepared], out_dir,
-                            checkpoint_dir, loss_csv, save=lambda folder, m: m.save_pretrained(folder / "vae"))
+    frames = sample_frames(prepared, cfg.model.pca_frames, cfg.loop.seed)
+    if cfg.model.kind == "patch":
+        vae.fit_pca(frames.astype(np.float32) / 127.5 - 1)
+    loss = functools.partial(vae_loss, kl_weight=cfg.model.kl_weight, mse_weight=cfg.model.mse_weight)
+    result = train_and_save("train_vae", vae, loss, VaeClips(prepared, cfg.model.clip_frames), cfg.model, cfg.loop,
+                            [prepared], out_dir, checkpoint_dir, loss_csv,
+                            save=lambda folder, m: _save_vae(folder, m, frames))
     return {"steps": result.steps, "final_loss": result.losses[-1]["loss"]}
 
 
@@ -87,7 +112,7 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
     # the frozen encoders run once, on this process's accelerator, then leave it to the transformer
     state = PartialState()
     vae = load_vae(vae_dir, vae_cfg)
-    spatial, _, _ = latent_geometry(vae, height, width)
+    spatial, _, _ = latent_geometry(vae, height, width, model.patch_size)
     text = TextEncoder(model.text_encoder, model.max_text_tokens, model.pretrained, device=state.device)
     prompts = sorted(set(instructions))
     embeds, empty, text_dim = text.encode(prompts), text.encode([""])[0], text.dim
@@ -104,7 +129,8 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
         cache = _latents(vae, clips, cfg, vae_cfg, data, checkpoint_dir)
     vae.to("cpu")
     dataset = CachedClips(cache, embeds, np.array([prompts.index(s) for s in instructions]))
-    pipeline = make_pipeline(vae, transformer, build_scheduler(model))
+    pipeline = make_pipeline(vae, transformer, build_scheduler(model), image_conditioning=model.image_conditioning,
+                             residual=model.residual)
     loss = GeneratorLoss(pipeline, model, empty, height, width)
     result = train_and_save(
         "train_generator", transformer, loss, dataset, model, cfg.loop, data, out_dir, checkpoint_dir, loss_csv,

@@ -1,11 +1,13 @@
-"""CogVideoX's 3D causal VAE (diffusers ``AutoencoderKLCogVideoX``): built small and trained here (tiny), or
-loaded frozen from a local CogVideoX checkpoint (full).
+"""The video VAE: CogVideoX's 3D causal VAE (diffusers ``AutoencoderKLCogVideoX``), loaded frozen from a local
+CogVideoX checkpoint (full) or built small and trained here; or the per-frame ``kw.generator.patch_vae.PatchVAE``
+(tiny). Both are used through the same interface (``encode(video).latent_dist``, ``decode(z).sample``, config
+``scaling_factor`` / ``temporal_compression_ratio`` / ``block_out_channels``).
 
-Conventions: videos ``(B, 3, T, H, W) float32`` in [-1, 1] with ``T = 1 + 8n`` (what round-trips: time is
-compressed by 4 and diffusers decodes latents in pairs after the first); latents as the transformer takes them,
-``(B, T', C, h, w)`` with ``T' = 1 + 2n``, ``h = H / 2**(len(block_out_channels) - 1)``, multiplied by the
-VAE's ``scaling_factor`` (the CogVideoX convention; :func:`scale_image_latents` mirrors the I2V pipeline's quirk
-for conditioning latents, so training sees what inference feeds).
+Conventions: videos ``(B, 3, T, H, W) float32`` in [-1, 1]; with CogVideoX's VAE ``T = 1 + 8n`` (what round-trips:
+time is compressed by 4 and diffusers decodes latents in pairs after the first), with the patch VAE any T. Latents
+as the transformer takes them, ``(B, T', C, h, w)`` with ``h = H / 2**(len(block_out_channels) - 1)``, multiplied
+by the VAE's ``scaling_factor`` (the CogVideoX convention; :func:`scale_image_latents` mirrors the I2V pipeline's
+quirk for conditioning latents, so training sees what inference feeds).
 """
 
 from __future__ import annotations
@@ -18,11 +20,25 @@ from kw.generator.config import VaeConfig
 from kw.weights import load_pretrained
 
 
-def build_vae(cfg: VaeConfig):
+def vae_class(cfg: VaeConfig):
+    """The model class of ``cfg`` (what its saved folder is loaded with)."""
+    if cfg.kind == "patch" and not cfg.pretrained:
+        from kw.generator.patch_vae import PatchVAE
+
+        return PatchVAE
     from diffusers import AutoencoderKLCogVideoX
 
+    return AutoencoderKLCogVideoX
+
+
+def build_vae(cfg: VaeConfig):
     if cfg.pretrained:
-        return load_pretrained(AutoencoderKLCogVideoX, "train_vae.model.pretrained", cfg.pretrained, "vae")
+        return load_pretrained(vae_class(cfg), "train_vae.model.pretrained", cfg.pretrained, "vae")
+    if cfg.kind == "patch":
+        return vae_class(cfg)(patch_size=cfg.patch_size, latent_channels=cfg.latent_channels,
+                              hidden_channels=cfg.hidden_channels, refine_layers=cfg.refine_layers)
+    from diffusers import AutoencoderKLCogVideoX
+
     n = len(cfg.block_out_channels)
     return AutoencoderKLCogVideoX(
         block_out_channels=tuple(cfg.block_out_channels), latent_channels=cfg.latent_channels,
@@ -35,13 +51,26 @@ def spatial_factor(vae) -> int:
     return 2 ** (len(vae.config.block_out_channels) - 1)
 
 
-def vae_loss(vae, batch, kl_weight: float) -> torch.Tensor:
-    """L1 reconstruction + ``kl_weight`` x KL of ``batch["video"] (B, 3, T, H, W)``. (CogVideoX's VAE was trained
-    with LPIPS and a GAN loss as well; both need pretrained networks that are not available offline.)"""
+def vae_loss(vae, batch, kl_weight: float, mse_weight: float = 0.0) -> torch.Tensor:
+    """L1 (+ ``mse_weight`` x MSE) reconstruction + ``kl_weight`` x KL of ``batch["video"] (B, 3, T, H, W)``.
+    (CogVideoX's VAE was trained with LPIPS and a GAN loss as well; both need pretrained networks that are not
+    available offline.)"""
     video = batch["video"]
     posterior = vae.encode(video).latent_dist
     recon = vae.decode(posterior.sample()).sample
-    return F.l1_loss(recon, video) + kl_weight * posterior.kl().mean() / video[0].numel()
+    loss = F.l1_loss(recon, video) + kl_weight * posterior.kl().mean() / video[0].numel()
+    return loss + mse_weight * F.mse_loss(recon, video) if mse_weight else loss
+
+
+@torch.no_grad()
+def set_latent_scale(vae, videos: torch.Tensor) -> float:
+    """Set ``vae.config.scaling_factor`` to 1 / the std of the posterior means of ``videos (B, 3, T, H, W)``, so
+    the transformer's latents have unit variance (what the noise schedule assumes; diffusers' VAEs record it the
+    same way). Returns the factor."""
+    z = torch.cat([vae.encode(videos[i:i + 64]).latent_dist.mode().float() for i in range(0, len(videos), 64)])
+    factor = float(1.0 / z.std())
+    vae.register_to_config(scaling_factor=factor)
+    return factor
 
 
 def encode_video(vae, video: torch.Tensor, sample: bool = False) -> torch.Tensor:

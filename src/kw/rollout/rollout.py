@@ -70,7 +70,8 @@ def load_models(vae_dir: str | Path, generator_dir: str | Path, gap_dir: str | P
     vae = load_vae(vae_dir, _config(Path(vae_dir), VaeConfig)).to(device)
     transformer = load_generator(generator_dir).to(device)
     text = TextEncoder(gen_cfg.text_encoder, gen_cfg.max_text_tokens, gen_cfg.pretrained, device)
-    pipeline = make_pipeline(vae, transformer, build_scheduler(gen_cfg), text)
+    pipeline = make_pipeline(vae, transformer, build_scheduler(gen_cfg), text, gen_cfg.image_conditioning,
+                             gen_cfg.residual)
     pipeline.set_progress_bar_config(disable=True)
     gap = load_weights(gap_dir, GapEstimator(_config(Path(gap_dir), GapModelConfig))).to(device).eval()
     film = load_weights(interp_dir, FILM(_config(Path(interp_dir), FilmConfig))).to(device).eval()
