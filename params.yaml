@@ -155,7 +155,7 @@ train_generator:
     image_noise_std: 0.5
     gradient_checkpointing: false
   loop:
-    steps: 2000
+    steps: 4000
     batch_size: 8
     grad_accum: 1
     optimizer: adamw

@@ -43,4 +43,4 @@ train_generator:
     residual: true
     prediction_type: sample
   loop:
-    steps: 2000
+    steps: 4000  # 2000 steps (11 min): keyworld 14.93 dB / SSIM 0.612, key frames 16.00; 4000 (16.5 min): 15.38 / 0.636, 16.69
