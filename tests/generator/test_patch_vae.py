@@ -101,3 +101,25 @@ def test_training_conditions_as_the_pipeline_does_at_inference(mode, patch_size_
         assert torch.equal(trained[:, -1], trained[:, 0])
     else:
         assert not trained[:, 1:].any()
+
+
+def test_a_residual_x0_model_that_predicts_no_change_samples_the_conditioning_frame():
+    """With ``residual`` and x0-prediction, a transformer that outputs zeros (no change from the conditioning
+    latent) must make the pipeline return the conditioning frame at every key frame: the image latent is added back
+    before decoding, exactly once, after the patch_size_t padding is dropped."""
+    frames = frames_in_subspace(4, 16, 4, rank=4)
+    vae = PatchVAE(patch_size=4, latent_channels=4, hidden_channels=8, initial_logvar=-40.0).eval()
+    vae.fit_pca(frames)
+    cfg = GeneratorConfig(num_attention_heads=2, attention_head_dim=16, num_layers=1, time_embed_dim=16,
+                          max_text_tokens=4, patch_size=2, patch_size_t=2, image_conditioning="repeat",
+                          residual=True, prediction_type="sample")
+    transformer = build_transformer(cfg, 4, 8, 16, 16, 5, 4)
+    transformer.forward = lambda hidden_states, **kw: (torch.zeros_like(hidden_states[:, :, :4]),)
+    pipe = make_pipeline(vae, transformer, build_scheduler(cfg), image_conditioning="repeat", residual=True)
+    pipe.set_progress_bar_config(disable=True)
+    image = torch.from_numpy(frames[:1]).permute(0, 3, 1, 2)  # (1, 3, H, W) in [-0.3, 0.3]
+    with torch.no_grad():
+        out = pipe(image=(image + 1) / 2, prompt_embeds=torch.randn(1, 4, 8), height=16, width=16, num_frames=5,
+                   num_inference_steps=3, guidance_scale=1.0, output_type="pt").frames[0] * 2 - 1  # (5, 3, H, W)
+    assert out.shape == (5, 3, 16, 16)
+    assert torch.allclose(out, image.expand_as(out), atol=2e-3)
