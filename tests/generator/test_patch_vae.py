@@ -30,6 +30,11 @@ def test_pca_basis_is_orthonormal_and_spans_a_low_rank_patch_space(patch, rank, 
     mean, basis = pca_basis(frames, patch, rank)
     assert basis.shape == (rank, 3 * patch * patch) and mean.shape == (3 * patch * patch,)
     np.testing.assert_allclose(basis @ basis.T, np.eye(rank), atol=1e-5)
+    n, size = frames.shape[:2]  # every centred patch, as (channel, row, column) vectors, lies in the basis' span
+    g = size // patch
+    patches = frames.reshape(n, g, patch, g, patch, 3).transpose(0, 1, 3, 5, 2, 4).reshape(-1, 3 * patch * patch)
+    centred = patches - mean
+    np.testing.assert_allclose(centred @ basis.T @ basis, centred, atol=1e-4)
 
 
 def test_the_pca_start_reconstructs_frames_of_that_rank_exactly():

@@ -61,7 +61,7 @@ def pca_basis(frames: np.ndarray, patch_size: int, components: int) -> Tuple[np.
     x = x.astype(np.float64)
     mean = x.mean(0)
     cov = np.cov(x - mean, rowvar=False)
-    values, vectors = np.linalg.eigh(cov)
+    _, vectors = np.linalg.eigh(cov)  # eigenvalues ascending
     basis = vectors[:, ::-1][:, :components].T
     signs = np.sign(basis[np.arange(len(basis)), np.abs(basis).argmax(1)])
     return mean.astype(np.float32), (basis * signs[:, None]).astype(np.float32)
@@ -90,10 +90,6 @@ class PatchVAE(ModelMixin, ConfigMixin):
         self.decode_patches = nn.ConvTranspose2d(c, 3, p, stride=p, bias=False)
         self.patch_mean = nn.Parameter(torch.zeros(1, 3, p, p))  # added to every decoded patch
         self.decode_refine = _residual_branch(3, hidden_channels, refine_layers)
-
-    @property
-    def spatial_factor(self) -> int:
-        return self.config.patch_size
 
     @torch.no_grad()
     def fit_pca(self, frames: np.ndarray) -> None:

@@ -2,8 +2,8 @@
 (``train_generator``), on top of ``kw.training.loop`` / ``kw.training.run``.
 
 Model folders (diffusers' own format inside, so ``from_pretrained`` reads them):
-``models/vae/vae/`` (``AutoencoderKLCogVideoX`` or ``PatchVAE``, per ``train_vae.model.kind``; absent when ``train_vae.model.pretrained`` points at a CogVideoX
-checkpoint, whose VAE is then used frozen) and ``models/generator/transformer/``
+``models/vae/vae/`` (``AutoencoderKLCogVideoX`` or ``PatchVAE``, per ``train_vae.model.kind``; absent when
+``train_vae.model.pretrained`` points at a CogVideoX checkpoint, whose VAE is then used frozen) and ``models/generator/transformer/``
 (``CogVideoXTransformer3DModel``), each beside ``config.json`` / ``meta.json`` / ``loss.png``.
 """
 
