@@ -6,10 +6,14 @@ memory is read from the kernel (``os.wait4`` rusage, ``ru_maxrss``):
 
 - ``simulate`` / ``prepare`` / ``keyframes``: the real stage scripts (``stages/<name>.py``) with a params file;
 - ``generator latents``: the full profile's training-data path (``train_generator.latent_cache=disk``): every
-  training clip streamed from the prepared split through a small CogVideoX VAE into the latent file.
+  training clip streamed from the prepared split through a small CogVideoX VAE into the latent file;
+- ``rollout`` (with ``--rollout``): the real rollout stage over every held-out episode (a fifth of the dataset),
+  with the smoke profile's models trained for 2 steps each by the real training stages (untimed, unmeasured).
+
+Stages run with the exact commands of ``dvc.yaml``, in a work folder laid out like the repository.
 
     python benchmarks/bench_memory.py                     # 500 and 5000 episodes (~15 min on 2 cores)
-    python benchmarks/bench_memory.py --sizes 200 2000 --workdir /tmp/kw-mem
+    python benchmarks/bench_memory.py --sizes 200 2000 --rollout      # rollout of 40 vs 400 held-out episodes
 
 Prints a table: peak RSS in MiB per step and size, and the ratio of the largest to the smallest size.
 """
@@ -66,34 +70,46 @@ def latents_child(work: Path) -> None:
 
     torch.manual_seed(0)
     vae = build_vae(VaeConfig(block_out_channels=[4, 8, 8], norm_num_groups=4)).eval()
-    clips = KeyframeClips(work / "prepared" / "train.h5", work / "keyframes" / "train.h5")
+    clips = KeyframeClips(work / "data" / "prepared" / "train.h5", work / "data" / "keyframes" / "train.h5")
     batches = encode_clip_batches(vae, clips, GeneratorConfig(), seed=0, batch=8)
     store = disk_cache(work / "latents", "bench", batches, len(clips))
     print(json.dumps({"clips": store.rows()}))
 
 
-def measure(episodes: int, root: Path) -> dict:
+def dvc_command(stage: str) -> list:
+    """``dvc.yaml``'s command of ``stage``, with this interpreter and the repository's stage script."""
+    argv = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"][stage]["cmd"].split()
+    assert argv[0] == "python" and argv[1] == f"stages/{stage}.py", argv
+    return [sys.executable, str(REPO / argv[1]), *argv[2:]]
+
+
+def measure(episodes: int, root: Path, with_rollout: bool) -> dict:
     work = root / f"n{episodes}"
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
     params = yaml.safe_load(compose_params(["profile=smoke"], REPO / "conf"))
     params["simulate"] = layout(episodes)
+    for stage in ("train_vae", "train_generator", "train_gap", "train_interp"):
+        params[stage]["loop"].update(steps=2, checkpoint_every=2)
+    params["rollout"]["max_episodes"] = 0  # every held-out episode
     (work / "params.yaml").write_text(yaml.safe_dump(params))
-    stage = lambda name, *argv: [sys.executable, str(REPO / "stages" / f"{name}.py"), *argv]  # noqa: E731
-    steps = {
-        "simulate": stage("simulate", "raw", "sheets", "m_sim.json"),
-        "prepare": stage("prepare", "raw", "prepared", "m_prep.json"),
-        "keyframes": stage("keyframes", "prepared", "keyframes", "kreports", "m_kf.json"),
-        "generator latents": [sys.executable, __file__, "--latents-child", str(work)],
-    }
+    steps = {name: dvc_command(name) for name in ("simulate", "prepare", "keyframes")}
+    steps["generator latents"] = [sys.executable, __file__, "--latents-child", str(work)]
     row = {}
     for name, args in steps.items():
         rss, seconds = run_measured(args, work)
         row[name] = (rss, seconds)
         print(f"  {episodes} episodes, {name}: peak RSS {rss:.0f} MiB, {seconds:.1f} s", flush=True)
-    counts = json.loads((work / "m_prep.json").read_text())
+    if with_rollout:
+        for stage in ("train_vae", "train_generator", "train_gap", "train_interp"):
+            run_measured(dvc_command(stage), work)
+        rss, seconds = run_measured(dvc_command("rollout"), work)
+        row["rollout"] = (rss, seconds)
+        rolled = json.loads((work / "data" / "rollout" / "meta.json").read_text())["episodes"]
+        print(f"  {episodes} episodes, rollout of {rolled}: peak RSS {rss:.0f} MiB, {seconds:.1f} s", flush=True)
+    counts = json.loads((work / "metrics" / "prepare.json").read_text())
     row["episodes_out"] = counts["episodes_out"]
-    row["raw_mb"] = sum(p.stat().st_size for p in (work / "raw").rglob("*") if p.is_file()) / 2**20
+    row["raw_mb"] = sum(p.stat().st_size for p in (work / "data" / "raw").rglob("*") if p.is_file()) / 2**20
     return row
 
 
@@ -102,15 +118,16 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[500, 5000])
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/kw-bench-memory"))
     parser.add_argument("--keep", action="store_true", help="keep the generated data")
+    parser.add_argument("--rollout", action="store_true", help="also measure the rollout stage")
     parser.add_argument("--latents-child", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.latents_child:
         return latents_child(args.latents_child)
     rows = {}
     for n in args.sizes:
-        rows[n] = measure(n, args.workdir)
+        rows[n] = measure(n, args.workdir, args.rollout)
         if not args.keep:
-            shutil.rmtree(args.workdir / f"n{n}" / "raw")
+            shutil.rmtree(args.workdir / f"n{n}" / "data" / "raw")
     steps = [k for k in rows[args.sizes[0]] if isinstance(rows[args.sizes[0]][k], tuple)]
     lo, hi = args.sizes[0], args.sizes[-1]
     print(f"\n| step | " + " | ".join(f"{n} episodes: peak RSS MiB (s)" for n in args.sizes)

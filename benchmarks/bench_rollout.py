@@ -1,13 +1,27 @@
-"""Rollout cost of KeyWorld-10/20/40 against frame-to-frame with the same generator shape (paper Table 1).
+"""Rollout cost of KeyWorld-10/20/40 against frame-to-frame with the same generator shape (paper Table 1), and a
+cost model that explains it.
 
-Cost does not depend on training, so every model has random weights. For each key-frame count K (9, 17, 33) the
-generator samples a K-frame clip, the gap estimator predicts K-1 gaps and FILM fills the rest up to 81 frames;
-frame-to-frame samples all 81 frames. Everything runs in one process, one after the other, after one warm-up
-rollout per configuration; the ratios of the mean times are printed (the paper: 5.68x at 20%, interpolation
-under 7% of the total).
+Cost does not depend on training, so every model has random weights. The tiny shape builds the models a profile
+configures (``--profile``, default ``tiny``: the default run's VAE, transformer, gap estimator and FILM; ``--size``
+changes the frame size); ``--shape cogvideox-5b`` builds CogVideoX1.5-5B's transformer and VAE, ResNet-50 and the
+full FILM at 768x1360. For each key-frame count K (9, 17, 33, 81) the generator samples a K-frame clip, the gap
+estimator predicts K-1 gaps and FILM fills the rest up to 81 frames; frame-to-frame (K = 81) samples all 81.
+Everything runs in one process, one after the other, after one warm-up rollout per configuration.
 
-    python benchmarks/bench_rollout.py                      # tiny shape, 64x64, CPU
-    python benchmarks/bench_rollout.py --size 128 --layers 8 --heads 8
+Printed: time per component for each K and the speed-up over frame-to-frame (the paper: 5.68x at 20%,
+interpolation under 7% of the total); then a least-squares cost model
+
+- generator: ``a + b L + c L^2`` seconds, ``L`` = the transformer's sequence length at K (text + video tokens, read
+  from its input); the ``L^2`` term is attention;
+- interpolation: ``d (K - 1) + e (81 - K)``: FILM's encoding + flows once per key-frame pair, warp + fusion once per
+  in-between frame;
+
+with the speed-up it predicts beside the measured one. ``--interp per-frame`` runs a full FILM forward for every
+in-between frame (the rollout before key-frame encodings and pair flows were reused) for a before/after comparison.
+
+    python benchmarks/bench_rollout.py                      # the tiny profile's models, 64x64, CPU
+    python benchmarks/bench_rollout.py --size 128
+    python benchmarks/bench_rollout.py --interp per-frame train_interp.model.filters=16 rollout.num_inference_steps=20
     python benchmarks/bench_rollout.py --shape cogvideox-5b --steps 4 --device cuda --dtype bf16   # GPU
 """
 
@@ -23,12 +37,14 @@ from kw.gaps.config import GapModelConfig
 from kw.gaps.model import GapEstimator
 from kw.generator.config import GeneratorConfig, VaeConfig
 from kw.generator.model import build_scheduler, build_transformer, make_pipeline
-from kw.generator.vae import build_vae
+from kw.generator.vae import build_vae, spatial_factor
 from kw.interp.config import FilmConfig
 from kw.interp.film import FILM
 from kw.rollout.config import RolloutConfig
 from kw.rollout.rollout import Models, fill, generate_keyframes, predict_gaps
+from kw.tools.params import compose_params, validate
 
+FRAMES = 81
 COGVIDEOX_5B = dict(num_attention_heads=48, attention_head_dim=64, num_layers=42, time_embed_dim=512,
                     patch_size=2, patch_size_t=2, ofs_embedding=True, max_text_tokens=226)
 COGVIDEOX_VAE = VaeConfig(block_out_channels=[128, 256, 256, 512], latent_channels=16, layers_per_block=3,
@@ -50,82 +66,155 @@ class RandomText:
         return torch.randn(len(prompts), self.tokens, self.dim, generator=g)
 
 
-def build(args) -> Models:
+def configs(args):
+    """(generator, vae, film, gap, text dim, rollout) configs of the chosen shape."""
+    if args.shape == "cogvideox-5b":
+        return GeneratorConfig(**COGVIDEOX_5B), COGVIDEOX_VAE, FILM_FULL, RESNET50, 4096, RolloutConfig()
+    overrides = [f"profile={args.profile}", *args.override]
+    p = validate(compose_params(overrides), " ".join(overrides))
+    gen = p.train_generator.model
+    gen.pretrained = ""
+    p.train_vae.model.pretrained = ""
+    p.train_gap.model.pretrained = ""
+    p.train_interp.model.weights = ""
+    return gen, p.train_vae.model, p.train_interp.model, p.train_gap.model, 384, p.rollout
+
+
+def build(args) -> tuple:
     device = torch.device(args.device)
     dtype = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}[args.dtype]
     torch.manual_seed(0)
-    if args.shape == "cogvideox-5b":
-        gen, vae_cfg, film_cfg, gap_cfg, text_dim = GeneratorConfig(**COGVIDEOX_5B), COGVIDEOX_VAE, FILM_FULL, RESNET50, 4096
-    else:
-        gen = GeneratorConfig(num_attention_heads=args.heads, attention_head_dim=32, num_layers=args.layers,
-                              time_embed_dim=64, max_text_tokens=32)
-        vae_cfg, film_cfg, gap_cfg, text_dim = VaeConfig(), FilmConfig(), GapModelConfig(), 384
+    gen, vae_cfg, film_cfg, gap_cfg, text_dim, rollout_cfg = configs(args)
     vae = build_vae(vae_cfg).to(device, dtype).eval()
-    f = 2 ** (len(vae_cfg.block_out_channels) - 1)
-    transformer = build_transformer(gen, vae_cfg.latent_channels, text_dim, args.height, args.width, 81, f)
+    transformer = build_transformer(gen, vae_cfg.latent_channels, text_dim, args.height, args.width, FRAMES,
+                                    spatial_factor(vae))
     transformer = transformer.to(device, dtype).eval()
-    pipeline = make_pipeline(vae, transformer, build_scheduler(gen))
+    pipeline = make_pipeline(vae, transformer, build_scheduler(gen), image_conditioning=gen.image_conditioning,
+                             residual=gen.residual)
     pipeline.set_progress_bar_config(disable=True)
     gap = GapEstimator(gap_cfg).to(device, dtype).eval()
     film = FILM(film_cfg).to(device, dtype).eval()
-    return Models(pipeline, RandomText(gen.max_text_tokens, text_dim), gap, film, device)
+    return Models(pipeline, RandomText(gen.max_text_tokens, text_dim), gap, film, device), rollout_cfg
 
 
-def one_rollout(models: Models, k: int, cfg: RolloutConfig, size) -> dict:
+def per_frame_fill(models: Models, keyframes: torch.Tensor, gaps: np.ndarray, chunk: int) -> torch.Tensor:
+    """The reference: one full FILM forward (features and flows included) per in-between frame."""
+    b, k = keyframes.shape[:2]
+    firsts, seconds, times = [], [], []
+    for e in range(b):
+        for p in range(k - 1):
+            for j in range(1, int(gaps[e, p])):
+                firsts.append(keyframes[e, p])
+                seconds.append(keyframes[e, p + 1])
+                times.append(j / gaps[e, p])
+    dtype = next(models.film.parameters()).dtype
+    out = [models.film(torch.stack(firsts[i:i + chunk]).to(models.device, dtype),
+                       torch.stack(seconds[i:i + chunk]).to(models.device, dtype),
+                       torch.tensor(times[i:i + chunk], dtype=dtype, device=models.device))
+           for i in range(0, len(times), chunk)]
+    return torch.cat(out)
+
+
+def one_rollout(models: Models, k: int, cfg: RolloutConfig, size, interp: str) -> dict:
     dtype = next(models.film.parameters()).dtype
     first = torch.rand(1, 3, *size, dtype=dtype) * 2 - 1
     sync = (lambda: torch.cuda.synchronize()) if models.device.type == "cuda" else (lambda: None)
-    sync()
-    t0 = time.perf_counter()
-    keyframes = generate_keyframes(models, first, ["pick up the red cube"], k, cfg, [0]).to(dtype)
-    sync()
-    t1 = time.perf_counter()
-    if k < 81:
-        gaps = predict_gaps(models, keyframes, 81)
+    with torch.no_grad():
         sync()
-        t2 = time.perf_counter()
-        fill(models, keyframes, gaps)
-    else:
-        t2 = t1
-    sync()
-    t3 = time.perf_counter()
+        t0 = time.perf_counter()
+        keyframes = generate_keyframes(models, first, ["pick up the red cube"], k, cfg, [0]).to(dtype)
+        sync()
+        t1 = time.perf_counter()
+        if k < FRAMES:
+            gaps = predict_gaps(models, keyframes, FRAMES)
+            sync()
+            t2 = time.perf_counter()
+            (fill if interp == "cached" else per_frame_fill)(models, keyframes, gaps, cfg.interp_chunk)
+        else:
+            t2 = t1
+        sync()
+        t3 = time.perf_counter()
     return {"generate": t1 - t0, "gap": t2 - t1, "interpolate": t3 - t2, "total": t3 - t0}
+
+
+def sequence_length(models: Models, k: int, cfg: RolloutConfig, size) -> int:
+    """Tokens the transformer attends over at K key frames (text + video), read from its input once."""
+    seen = {}
+    gen = models.pipeline.transformer.config
+
+    def hook(module, args, kwargs):
+        x = kwargs["hidden_states"]  # (B, F_latent, C, h, w)
+        frames = -(-x.shape[1] // (gen.patch_size_t or 1))
+        seen["L"] = kwargs["encoder_hidden_states"].shape[1] + frames * (x.shape[3] // gen.patch_size) * \
+            (x.shape[4] // gen.patch_size)
+        raise StopIteration
+
+    handle = models.pipeline.transformer.register_forward_pre_hook(hook, with_kwargs=True)
+    try:
+        one_rollout(models, k, RolloutConfig(num_inference_steps=1, guidance_scale=1.0), size, "cached")
+    except StopIteration:
+        pass
+    finally:
+        handle.remove()
+    return seen["L"]
+
+
+def fit(columns: list, y: list) -> np.ndarray:
+    return np.linalg.lstsq(np.array(columns, np.float64).T, np.array(y, np.float64), rcond=None)[0]
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--shape", choices=["tiny", "cogvideox-5b"], default="tiny")
+    parser.add_argument("--profile", default="tiny", help="whose models the tiny shape builds (tiny, smoke)")
+    parser.add_argument("override", nargs="*", help="hydra overrides of that profile, e.g. train_interp.model.filters=16")
     parser.add_argument("--size", type=int, default=64, help="square frames (tiny shape)")
     parser.add_argument("--height", type=int, default=None)
     parser.add_argument("--width", type=int, default=None)
-    parser.add_argument("--layers", type=int, default=4)
-    parser.add_argument("--heads", type=int, default=4)
-    parser.add_argument("--steps", type=int, default=20, help="denoising steps")
+    parser.add_argument("--steps", type=int, default=None, help="denoising steps (default: the profile's)")
+    parser.add_argument("--interp", choices=["cached", "per-frame"], default="cached")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--dtype", choices=["fp32", "bf16", "fp16"], default="fp32")
     args = parser.parse_args()
     args.height = args.height or (768 if args.shape == "cogvideox-5b" else args.size)
     args.width = args.width or (1360 if args.shape == "cogvideox-5b" else args.size)
-    models = build(args)
-    cfg = RolloutConfig(num_inference_steps=args.steps, guidance_scale=1.0)
+    models, cfg = build(args)
+    cfg.num_inference_steps = args.steps or cfg.num_inference_steps
     size = (args.height, args.width)
-    results = {}
-    for k in (9, 17, 33, 81):
-        one_rollout(models, k, cfg, size)  # warm-up (excluded, as in the paper)
-        runs = [one_rollout(models, k, cfg, size) for _ in range(args.repeats)]
+    ks = (9, 17, 33, FRAMES)
+    results, tokens = {}, {}
+    for k in ks:
+        tokens[k] = sequence_length(models, k, cfg, size)
+        one_rollout(models, k, cfg, size, args.interp)  # warm-up (excluded, as in the paper)
+        runs = [one_rollout(models, k, cfg, size, args.interp) for _ in range(args.repeats)]
         results[k] = {c: float(np.mean([r[c] for r in runs])) for c in runs[0]}
         r = results[k]
-        print(f"K={k:2d}: total {r['total']:.3f} s (generate {r['generate']:.3f}, gaps {r['gap']:.4f}, "
-              f"interpolate {r['interpolate']:.3f}) over {args.repeats} runs", flush=True)
-    base = results[81]["total"]
-    print(f"\n{args.shape} {args.height}x{args.width}, {args.steps} steps, {args.device} {args.dtype}; "
-          f"frame-to-frame {base:.3f} s per episode")
-    for k, name in ((9, "KeyWorld-10"), (17, "KeyWorld-20"), (33, "KeyWorld-40")):
+        print(f"K={k:2d}: L={tokens[k]:5d} tokens; total {r['total']:.3f} s (generate {r['generate']:.3f}, "
+              f"gaps {r['gap']:.4f}, interpolate {r['interpolate']:.3f}) over {args.repeats} runs", flush=True)
+
+    L = np.array([tokens[k] for k in ks], np.float64)
+    a, b, c = fit([np.ones_like(L), L, L ** 2], [results[k]["generate"] for k in ks])
+    inter = [k for k in ks if k < FRAMES]
+    d, e = fit([[k - 1 for k in inter], [FRAMES - k for k in inter]], [results[k]["interpolate"] for k in inter])
+    gap = float(np.mean([results[k]["gap"] / (k - 1) for k in inter]))  # per pair
+    model = {k: a + b * tokens[k] + c * tokens[k] ** 2 + (0.0 if k == FRAMES else gap * (k - 1) + d * (k - 1) +
+                                                          e * (FRAMES - k)) for k in ks}
+    base = results[FRAMES]["total"]
+    print(f"\n{args.shape} ({' '.join([args.profile, *args.override]) if args.shape == 'tiny' else 'full'}) "
+          f"{args.height}x{args.width}, "
+          f"{cfg.num_inference_steps} steps, {args.device} {args.dtype}, interpolation {args.interp}, "
+          f"interp_chunk {cfg.interp_chunk}; frame-to-frame {base:.3f} s per episode")
+    print(f"cost model: generate = {a:.3g} + {b:.3g} L + {c:.3g} L^2 s; interpolate = {d:.3g} (K-1) + "
+          f"{e:.3g} (81-K) s; gaps {gap:.3g} s per pair")
+    print("| variant | K | tokens | generate s | gaps + interpolation s | share | speed-up measured | "
+          "speed-up predicted |")
+    print("|---|---|---|---|---|---|---|---|")
+    for k, name in ((9, "KeyWorld-10"), (17, "KeyWorld-20"), (33, "KeyWorld-40"), (FRAMES, "frame-to-frame")):
         r = results[k]
         share = (r["gap"] + r["interpolate"]) / r["total"]
-        print(f"{name}: {base / r['total']:.2f}x faster than frame-to-frame; gap estimation + interpolation "
-              f"{100 * share:.1f}% of its time; per denoising step {r['generate'] / args.steps * 1000:.1f} ms")
+        print(f"| {name} | {k} | {tokens[k]} | {r['generate']:.3f} | {r['gap'] + r['interpolate']:.3f} | "
+              f"{100 * share:.1f}% | {base / r['total']:.2f}x | {model[FRAMES] / model[k]:.2f}x |")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
-"""The rollout stage under `accelerate launch` with 2 CPU processes: episodes are split between the processes and
-gathered on the main one, and the result is the single-process rollout's (each episode's noise is seeded by
-its index, not by its process or batch)."""
+"""The rollout stage under `accelerate launch` with 2 CPU processes: episodes are split between the processes, each
+writes its part file, the main one merges them, and the result is the single-process rollout's (each episode's
+noise is seeded by its index, not by its process or batch)."""
 
 from __future__ import annotations
 
@@ -35,3 +35,4 @@ def test_two_processes_roll_out_what_one_does(smoke_repo, tmp_path):
                 assert np.array_equal(one[key][()], two[key][()]), key
     assert sorted(p.name for p in (tmp_path / "videos").iterdir()) == sorted(
         p.name for p in (smoke_repo / "reports/rollout").iterdir())
+    assert list((smoke_repo / "checkpoints/rollout").iterdir()) == []  # merged parts are removed

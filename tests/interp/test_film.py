@@ -1,15 +1,19 @@
-"""FILM interpolator: warping, shapes, any number of in-between frames, learning, save/load, FILM's full size."""
+"""FILM interpolator: warping, shapes, any number of in-between frames, the encode-once inference path equal to the
+per-frame forward, learning, save/load, FILM's full size."""
 
 import pytest
 import torch
+from hypothesis import given, settings, strategies as st
 from safetensors.torch import load_file, save_file
 
 from kw.config import ConfigError
 from kw.interp.config import FilmConfig
-from kw.interp.film import FILM, film_loss, interpolate, ssim_loss, warp
+from kw.interp.film import FILM, film_loss, interpolate, interpolate_pairs, ssim_loss, warp
 
 TINY = FilmConfig(pyramid_levels=3, fusion_pyramid_levels=3, specialized_levels=1, sub_levels=2, filters=8,
                   flow_convs=[1, 1], flow_filters=[8, 8])
+torch.manual_seed(0)
+MODEL_TINY = FILM(TINY).eval()
 FULL = dict(pyramid_levels=7, fusion_pyramid_levels=5, specialized_levels=3, sub_levels=4, filters=64,
             flow_convs=[3, 3, 3, 3], flow_filters=[32, 64, 128, 256])
 
@@ -29,8 +33,23 @@ def test_shapes_times_and_size_check():
     frames = interpolate(model, a[0], b[0], 5)
     assert frames.shape == (5, 3, 16, 16) and frames.abs().max() <= 1
     assert interpolate(model, a[0], b[0], 0).shape == (0, 3, 16, 16)
-    with pytest.raises(ValueError, match="divisible by 4"):
-        model(torch.zeros(1, 3, 18, 16), torch.zeros(1, 3, 18, 16), torch.tensor([0.5]))
+    with pytest.raises(ValueError, match="divisible by 4"):  # encode() itself takes padded images only
+        model.encode(torch.zeros(1, 3, 18, 16))
+
+
+def test_full_pyramid_depth_runs_at_a_size_that_is_not_a_multiple_of_64():
+    """768x1360 (the paper's) is not a multiple of 64 = 2 ** (7 - 1): inputs are padded and outputs cropped."""
+    torch.manual_seed(0)
+    model = FILM(FilmConfig(**{**FULL, "filters": 2, "flow_filters": [2, 2, 2, 2], "flow_convs": [1, 1, 1, 1]})).eval()
+    images = torch.rand(3, 3, 72, 100) * 2 - 1
+    padded, crop = model.pad(images)
+    assert padded.shape[-2:] == (128, 128) and crop == (28, 14, 72, 100)
+    assert torch.equal(padded[..., 28:100, 14:114], images) and padded[..., :28, :].eq(-1).all()
+    with torch.no_grad():
+        one = model(images[:2], images[1:], torch.tensor([0.3, 0.6]))
+    cached = interpolate_pairs(model, images, torch.tensor([[0, 1], [1, 2]]), torch.tensor([0.3, 0.6]))
+    assert one.shape == cached.shape == (2, 3, 72, 100)
+    assert torch.allclose(one.clamp(-1, 1), cached, atol=1e-5)
 
 
 def test_a_few_steps_reduce_the_loss_on_a_fixed_batch():
@@ -76,3 +95,31 @@ def test_bad_sizes_are_refused_by_the_config():
         FilmConfig(specialized_levels=2, flow_convs=[1], flow_filters=[8])
     with pytest.raises(ConfigError, match="fusion_pyramid_levels"):
         FilmConfig(pyramid_levels=3, fusion_pyramid_levels=4)
+
+
+@given(n=st.integers(2, 5), m=st.integers(0, 12), chunk=st.integers(1, 7), seed=st.integers(0, 99))
+@settings(max_examples=20, deadline=None)
+def test_encoding_once_and_flowing_once_equals_the_per_frame_forward(n, m, chunk, seed):
+    gen = torch.Generator().manual_seed(seed)
+    images = torch.rand(n, 3, 16, 16, generator=gen) * 2 - 1
+    pairs = torch.randint(0, n, (m, 2), generator=gen)
+    times = torch.rand(m, generator=gen) * 0.98 + 0.01
+    cached = interpolate_pairs(MODEL_TINY, images, pairs, times, chunk)
+    per_frame = MODEL_TINY(images[pairs[:, 0]], images[pairs[:, 1]], times).clamp(-1, 1) if m else cached
+    assert cached.shape == (m, 3, 16, 16)
+    assert torch.allclose(cached, per_frame, atol=1e-5), float((cached - per_frame).abs().max())
+
+
+def test_interpolate_pairs_encodes_each_image_once_and_flows_each_pair_once(monkeypatch):
+    calls = {"encode": 0, "pair_flows": 0}
+    for name in calls:
+        original = getattr(FILM, name)
+
+        def counted(self, *args, _original=original, _name=name):
+            calls[_name] += args[0].shape[0] if _name == "encode" else args[0].pyramid[0].shape[0]
+            return _original(self, *args)
+        monkeypatch.setattr(FILM, name, counted)
+    images = torch.rand(4, 3, 16, 16) * 2 - 1
+    pairs = torch.tensor([[0, 1]] * 5 + [[1, 2]] * 3 + [[2, 3]] * 4)  # 3 pairs, 12 in-between frames
+    interpolate_pairs(MODEL_TINY, images, pairs, torch.rand(12), chunk=5)
+    assert calls == {"encode": 4, "pair_flows": 3}

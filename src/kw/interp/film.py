@@ -13,15 +13,22 @@ Architecture, as in FILM's ``interpolator.py``:
 5. **Fusion decoder**: a U-Net-style decoder over the ``fusion_pyramid_levels`` finest levels of the warped images,
    features and flows predicts the output frame.
 
-The model is time-conditioned (``t`` in (0, 1) per sample), so any number of in-between frames comes from one pass
-per frame (:func:`interpolate`). Conventions: images ``(B, 3, H, W) float32`` in [-1, 1], upright; ``H`` and ``W``
-divisible by ``2 ** (pyramid_levels - 1)``; flow channels are (x, y) displacements in pixels of their level.
+The model is time-conditioned (``t`` in (0, 1) per sample). Steps 1-2 depend only on each input image and step 3
+only on each pair, so inference splits the forward pass in three (:meth:`FILM.encode`, :meth:`FILM.pair_flows`,
+:meth:`FILM.synthesize`): a sequence of K key frames with many in-between times costs K encodings, K - 1 flow
+pyramids and one warp + fusion per in-between frame (:func:`interpolate_sequence`), where calling ``forward`` per
+frame would recompute features and flows for every frame. ``forward`` (training: one ``t`` per sample) is the
+composition of the three and gives the same numbers.
+Conventions: images ``(B, 3, H, W) float32`` in [-1, 1], upright, any size: ``forward`` and
+:func:`interpolate_pairs` pad the sides to a multiple of ``2 ** (pyramid_levels - 1)`` as FILM does (centred, black)
+and crop the output back; flow channels are (x, y) displacements in pixels of their level.
 Full size (pyramid 7, fusion 5, specialised 3, sub-levels 4, filters 64, flow filters 32/64/128/256) has
 about 34 M parameters, as FILM's.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import List, Sequence
 
 import torch
@@ -162,6 +169,42 @@ class Fusion(nn.Module):
         return self.out(net)
 
 
+@dataclass
+class Encoded:
+    """Per-image pyramids, finest first: ``pyramid[i] (N, 3, H / 2^i, W / 2^i)``, ``features[i] (N, C_i, ...)``."""
+
+    pyramid: List[torch.Tensor]
+    features: List[torch.Tensor]
+
+    def select(self, index: torch.Tensor, levels: int | None = None) -> "Encoded":
+        """The entries ``index (M,) int64`` (repeats allowed) of the ``levels`` finest levels (default all)."""
+        return Encoded([p.index_select(0, index) for p in self.pyramid[:levels]],
+                       [f.index_select(0, index) for f in self.features[:levels]])
+
+    @staticmethod
+    def cat(parts: Sequence["Encoded"]) -> "Encoded":
+        return Encoded([torch.cat(level) for level in zip(*(p.pyramid for p in parts))],
+                       [torch.cat(level) for level in zip(*(p.features for p in parts))])
+
+
+@dataclass
+class PairFlows:
+    """Flow pyramids of pairs, finest first, ``(N, 2, H / 2^i, W / 2^i)`` pixels: ``to_first`` lives on the
+    second image's grid and points into the first, ``to_second`` the reverse."""
+
+    to_first: List[torch.Tensor]
+    to_second: List[torch.Tensor]
+
+    def select(self, index: torch.Tensor) -> "PairFlows":
+        return PairFlows([f.index_select(0, index) for f in self.to_first],
+                         [f.index_select(0, index) for f in self.to_second])
+
+    @staticmethod
+    def cat(parts: Sequence["PairFlows"]) -> "PairFlows":
+        return PairFlows([torch.cat(level) for level in zip(*(p.to_first for p in parts))],
+                         [torch.cat(level) for level in zip(*(p.to_second for p in parts))])
+
+
 class FILM(nn.Module):
     def __init__(self, cfg: FilmConfig):
         super().__init__()
@@ -172,25 +215,51 @@ class FILM(nn.Module):
         fusion_in = [2 * (3 + feature_channels[i]) + 4 for i in range(cfg.fusion_pyramid_levels)]
         self.fusion = Fusion(cfg, fusion_in)
 
-    def forward(self, first: torch.Tensor, second: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-        """Frame at time ``t (B,)`` in (0, 1) between ``first`` (t = 0) and ``second`` (t = 1)."""
-        levels, fusion = self.cfg.pyramid_levels, self.cfg.fusion_pyramid_levels
+    def encode(self, images: torch.Tensor) -> Encoded:
+        """Image and feature pyramids of ``images (N, 3, H, W)`` (sides divisible by ``2 ** (pyramid_levels - 1)``;
+        see :meth:`pad`): what every pair that contains an image reuses."""
+        levels = self.cfg.pyramid_levels
         side = 2 ** (levels - 1)
-        if first.shape[-1] % side or first.shape[-2] % side:
-            raise ValueError(f"FILM: image size {tuple(first.shape[-2:])} must be divisible by {side} "
+        if images.shape[-1] % side or images.shape[-2] % side:
+            raise ValueError(f"FILM: image size {tuple(images.shape[-2:])} must be divisible by {side} "
                              f"(pyramid_levels={levels})")
-        pyr0, pyr1 = image_pyramid(first, levels), image_pyramid(second, levels)
-        feat0, feat1 = self.features(pyr0), self.features(pyr1)
-        flow_1_to_0 = self.flow(feat1, feat0)[:fusion]  # on image 1's grid, pointing into image 0
-        flow_0_to_1 = self.flow(feat0, feat1)[:fusion]
-        t = t.view(-1, 1, 1, 1).to(first.dtype)
+        pyramid = image_pyramid(images, levels)
+        return Encoded(pyramid, self.features(pyramid))
+
+    def pair_flows(self, first: Encoded, second: Encoded) -> PairFlows:
+        """Bidirectional flow pyramids (finest ``fusion_pyramid_levels`` levels) of ``N`` pairs."""
+        fusion = self.cfg.fusion_pyramid_levels
+        return PairFlows(self.flow(second.features, first.features)[:fusion],
+                         self.flow(first.features, second.features)[:fusion])
+
+    def synthesize(self, first: Encoded, second: Encoded, flows: PairFlows, t: torch.Tensor) -> torch.Tensor:
+        """Frames at times ``t (N,)`` in (0, 1): warp both inputs to ``t`` and fuse. ``first``, ``second`` and
+        ``flows`` hold one entry per output (see :meth:`Encoded.select`)."""
+        t = t.view(-1, 1, 1, 1).to(flows.to_first[0].dtype)
         aligned = []
-        for i in range(fusion):
-            back, fwd = flow_1_to_0[i] * t, flow_0_to_1[i] * (1 - t)  # FILM's approximation of flows from time t
-            warped0 = warp(torch.cat([pyr0[i], feat0[i]], dim=1), back)
-            warped1 = warp(torch.cat([pyr1[i], feat1[i]], dim=1), fwd)
+        for i in range(self.cfg.fusion_pyramid_levels):
+            back, fwd = flows.to_first[i] * t, flows.to_second[i] * (1 - t)  # FILM's approximation of flows from t
+            warped0 = warp(torch.cat([first.pyramid[i], first.features[i]], dim=1), back)
+            warped1 = warp(torch.cat([second.pyramid[i], second.features[i]], dim=1), fwd)
             aligned.append(torch.cat([warped0, warped1, back, fwd], dim=1))
         return self.fusion(aligned)
+
+    def pad(self, images: torch.Tensor) -> tuple:
+        """``images`` padded to the pyramid's multiple, and the ``(top, left, height, width)`` to crop back.
+        As FILM's ``_pad_to_align``: centred, with black (-1 here, 0 in FILM's [0, 1] images)."""
+        side = 2 ** (self.cfg.pyramid_levels - 1)
+        h, w = images.shape[-2:]
+        dh, dw = -h % side, -w % side
+        if not dh and not dw:
+            return images, (0, 0, h, w)
+        padded = F.pad(images, (dw // 2, dw - dw // 2, dh // 2, dh - dh // 2), value=-1.0)
+        return padded, (dh // 2, dw // 2, h, w)
+
+    def forward(self, first: torch.Tensor, second: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        """Frame at time ``t (B,)`` in (0, 1) between ``first`` (t = 0) and ``second`` (t = 1); any size."""
+        (first, (top, left, h, w)), (second, _) = self.pad(first), self.pad(second)
+        enc0, enc1 = self.encode(first), self.encode(second)
+        return self.synthesize(enc0, enc1, self.pair_flows(enc0, enc1), t)[..., top:top + h, left:left + w]
 
 
 def ssim_loss(x: torch.Tensor, y: torch.Tensor, window: int = 7) -> torch.Tensor:
@@ -212,12 +281,46 @@ def film_loss(model: FILM, batch, ssim_weight: float = 0.2) -> torch.Tensor:
 
 
 @torch.no_grad()
+def interpolate_pairs(model: FILM, images: torch.Tensor, pairs: torch.Tensor, times: torch.Tensor,
+                      chunk: int = 64) -> torch.Tensor:
+    """In-between frames ``(M, 3, H, W)``, clamped to [-1, 1]: output ``m`` lies at time ``times[m]`` in (0, 1)
+    between ``images[pairs[m, 0]]`` (t = 0) and ``images[pairs[m, 1]]`` (t = 1).
+
+    ``images (N, 3, H, W)``; ``pairs (M, 2) int64``; ``times (M,)``. Each image is encoded once and each distinct
+    pair's flows are computed once; at most ``chunk`` images are encoded, ``chunk`` pairs flowed and ``chunk``
+    frames warped and fused at a time, which bounds the activations' memory. The encodings of all ``N`` images
+    (their fusion levels) and the flows of all distinct pairs are held until the end. Equal, within float
+    rounding, to ``model(images[pairs[:, 0]], images[pairs[:, 1]], times)``.
+    """
+    if chunk < 1:
+        raise ValueError(f"interpolate_pairs: chunk={chunk} must be >= 1")
+    if len(pairs) == 0:
+        return images.new_zeros((0, *images.shape[1:]))
+    pairs = pairs.to(images.device, torch.int64)
+    images, (top, left, h, w) = model.pad(images)
+    fusion = model.cfg.fusion_pyramid_levels
+    used, image_of = torch.unique(pairs, return_inverse=True)  # encode only the images some pair uses
+    encoded = Encoded.cat([model.encode(images.index_select(0, used[i:i + chunk])) for i in range(0, len(used), chunk)])
+    distinct, pair_of = torch.unique(image_of, dim=0, return_inverse=True)
+    flows = PairFlows.cat([model.pair_flows(encoded.select(distinct[i:i + chunk, 0]),
+                                            encoded.select(distinct[i:i + chunk, 1]))
+                           for i in range(0, len(distinct), chunk)])
+    encoded = encoded.select(torch.arange(len(used), device=images.device), fusion)  # coarse levels: flows only
+    times = times.to(images.device, images.dtype)
+    out = []
+    for i in range(0, len(pairs), chunk):
+        ends = image_of[i:i + chunk]
+        frames = model.synthesize(encoded.select(ends[:, 0]), encoded.select(ends[:, 1]),
+                                  flows.select(pair_of[i:i + chunk]), times[i:i + chunk])
+        out.append(frames[..., top:top + h, left:left + w].clamp(-1, 1))
+    return torch.cat(out)
+
+
 def interpolate(model: FILM, first: torch.Tensor, second: torch.Tensor, count: int) -> torch.Tensor:
-    """``count`` evenly spaced in-between frames ``(count, 3, H, W)`` for one pair ``(3, H, W)`` (one batch)."""
-    if count <= 0:
-        return first.new_zeros((0, *first.shape))
+    """``count`` evenly spaced in-between frames ``(count, 3, H, W)`` for one pair ``(3, H, W)``."""
     t = torch.arange(1, count + 1, device=first.device, dtype=first.dtype) / (count + 1)
-    return model(first.expand(count, -1, -1, -1), second.expand(count, -1, -1, -1), t).clamp(-1, 1)
+    pairs = torch.tensor([[0, 1]] * max(count, 0), dtype=torch.int64).reshape(-1, 2)
+    return interpolate_pairs(model, torch.stack([first, second]), pairs, t, chunk=max(count, 1))
 
 
 def load_film_weights(model: FILM, path: str) -> FILM:

@@ -5,14 +5,17 @@ For every held-out episode (in ``eval.h5`` order, capped by ``max_episodes``), i
    frame and instruction (seeded per episode);
 2. **gaps**: the gap estimator predicts the K-1 gaps between consecutive generated key frames, normalised to
    integers summing to F-1 (``kw.gaps.model.normalise_gaps``);
-3. **interpolation**: FILM fills ``gap - 1`` frames between each pair, time-conditioned at ``k / gap``.
+3. **interpolation**: FILM fills ``gap - 1`` frames between each pair, time-conditioned at ``k / gap``; each key
+   frame is encoded once and each pair's flows computed once (:func:`kw.interp.film.interpolate_pairs`).
 At K = F (``keyframe_ratio=1.0``, frame-to-frame) steps 2 and 3 are skipped, as in the paper.
 
 The *oracle key frames* reference row runs steps 2-3 on the ground-truth key frames (the interpolator's ceiling);
 the *vae* row runs them on the ground-truth key frames after a VAE encode + decode (the ceiling of anything the
 generator makes, since its frames come out of the same decoder).
 Times per component are per episode (a batch's time divided by its size), measured after ``warmup_batches``
-excluded batches, with CUDA synchronised. Under ``accelerate launch`` the episodes are split across processes.
+excluded batches, with CUDA synchronised. Under ``accelerate launch`` the episodes are split across processes; each
+writes its own part file batch by batch and the main process merges them (:mod:`kw.rollout.parts`), so memory
+does not grow with the number of episodes.
 Conventions: videos ``(N, F, H, W, 3) uint8`` upright; model tensors ``(B, 3, H, W)`` in [-1, 1].
 """
 
@@ -23,7 +26,7 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, List
+from typing import Dict, Iterator, List
 
 import numpy as np
 import torch
@@ -36,7 +39,7 @@ from kw.gaps.config import GapModelConfig
 from kw.gaps.model import GapEstimator, normalise_gaps
 from kw.generator.config import GeneratorConfig, VaeConfig
 from kw.interp.config import FilmConfig
-from kw.interp.film import FILM
+from kw.interp.film import FILM, interpolate_pairs
 from kw.keyframes.selection import read_keyframes
 from kw.rollout.config import RolloutConfig
 from kw.training.samples import to_model, to_uint8
@@ -120,42 +123,42 @@ def predict_gaps(models: Models, keyframes: torch.Tensor, frames: int) -> np.nda
 
 
 @torch.no_grad()
-def fill(models: Models, keyframes: torch.Tensor, gaps: np.ndarray) -> torch.Tensor:
-    """Key frames ``(B, K, 3, H, W)`` + gaps ``(B, K-1)`` -> full videos ``(B, F, 3, H, W)``: every in-between
-    frame of the batch in one FILM pass (pairs repeated per in-between time)."""
+def fill(models: Models, keyframes: torch.Tensor, gaps: np.ndarray, chunk: int = 64) -> torch.Tensor:
+    """Key frames ``(B, K, 3, H, W)`` + gaps ``(B, K-1)`` -> full videos ``(B, F, 3, H, W)``. FILM encodes each key
+    frame once, computes each pair's flows once, and warps + fuses the in-between frames ``chunk`` at a time
+    (``rollout.interp_chunk``; :func:`kw.interp.film.interpolate_pairs`)."""
     b, k = keyframes.shape[:2]
-    firsts, seconds, times, slots = [], [], [], []
     positions = np.concatenate([np.zeros((b, 1), np.int64), np.cumsum(gaps, axis=1)], axis=1)  # (B, K)
     frames = int(positions[0, -1]) + 1
     video = torch.empty(b, frames, *keyframes.shape[2:])
+    pairs, times, slots = [], [], []
     for e in range(b):
         video[e, positions[e]] = keyframes[e].float().cpu()
         for p in range(k - 1):
             for j in range(1, int(gaps[e, p])):
-                firsts.append(keyframes[e, p])
-                seconds.append(keyframes[e, p + 1])
+                pairs.append((e * k + p, e * k + p + 1))
                 times.append(j / gaps[e, p])
                 slots.append((e, positions[e, p] + j))
     if slots:
         dtype = next(models.film.parameters()).dtype
-        out = models.film(torch.stack(firsts).to(models.device, dtype), torch.stack(seconds).to(models.device, dtype),
-                          torch.tensor(times, dtype=dtype, device=models.device)).clamp(-1, 1).float().cpu()
+        out = interpolate_pairs(models.film, keyframes.reshape(b * k, *keyframes.shape[2:]).to(models.device, dtype),
+                                torch.tensor(pairs, dtype=torch.int64), torch.tensor(times, dtype=dtype),
+                                chunk).float().cpu()
         for (e, f), frame in zip(slots, out):
             video[e, f] = frame
     return video
 
 
 def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Models, cfg: RolloutConfig,
-            episodes: List[int], progress: bool = True) -> Dict[str, np.ndarray]:
-    """Roll out ``episodes`` (indices into ``eval.h5``); returns arrays for the rollout file."""
+            episodes: List[int], progress: bool = True) -> Iterator[Dict[str, np.ndarray]]:
+    """Roll out ``episodes`` (indices into ``eval.h5``) batch by batch; yields each batch's arrays for the rollout
+    file (episodes on axis 0, keys as in :mod:`kw.rollout.parts`), so that no more than one batch is in memory."""
     truth_keys = read_keyframes(keyframes_eval).indices
     k = truth_keys.shape[1]
     with PreparedDataset(prepared_eval) as ds:
         frames = ds.num_frames
         instructions = ds.column("instruction")
         keyframe_only = k == frames
-        out = {name: [] for name in ("keyworld", "oracle", "vae", "gaps", "oracle_gaps", "vae_gaps", "raw_keyframes")}
-        times = {c: [] for c in COMPONENTS}
         batches = [episodes[i:i + cfg.batch_size] for i in range(0, len(episodes), cfg.batch_size)]
         for b, batch in enumerate(tqdm(batches, desc="rollout", unit="batch", disable=not progress)):
             clips = np.stack([ds.frames(e) for e in batch])  # (B, F, H, W, 3)
@@ -172,37 +175,26 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
                 gaps = predict_gaps(models, keyframes, frames)
                 _sync(models.device)
                 t2 = time.perf_counter()
-                video = fill(models, keyframes, gaps)
+                video = fill(models, keyframes, gaps, cfg.interp_chunk)
                 _sync(models.device)
                 t3 = time.perf_counter()
-            if b >= cfg.warmup_batches:
-                for name, dt in zip(COMPONENTS, (t1 - t0, t2 - t1, t3 - t2, t3 - t0)):
-                    times[name] += [dt / len(batch)] * len(batch)
-            else:
-                for name in COMPONENTS:
-                    times[name] += [np.nan] * len(batch)
-            out["keyworld"].append(to_uint8(video))
-            out["raw_keyframes"].append(to_uint8(keyframes))
-            out["gaps"].append(gaps)
+            timed = b >= cfg.warmup_batches
+            out = {f"time_{name}": np.full(len(batch), dt / len(batch) if timed else np.nan)
+                   for name, dt in zip(COMPONENTS, (t1 - t0, t2 - t1, t3 - t2, t3 - t0))}
+            out.update(episode=np.asarray(batch, np.int64), keyworld=to_uint8(video),
+                       raw_keyframes=to_uint8(keyframes), gaps=gaps)
             truth = torch.stack([to_model(clips[i, truth_keys[e]]) for i, e in enumerate(batch)])
             recon = reconstruct(models, truth)
             if keyframe_only:  # the oracle of frame-to-frame is the ground truth itself (and its VAE round trip)
                 ones = np.ones((len(batch), k - 1), np.int64)
-                out["oracle"].append(clips)
-                out["vae"].append(to_uint8(recon))
-                out["oracle_gaps"].append(ones)
-                out["vae_gaps"].append(ones)
+                out.update(oracle=clips, vae=to_uint8(recon), oracle_gaps=ones, vae_gaps=ones)
             else:
                 oracle_gaps, vae_gaps = predict_gaps(models, truth, frames), predict_gaps(models, recon, frames)
-                out["oracle"].append(to_uint8(fill(models, truth, oracle_gaps)))
-                out["vae"].append(to_uint8(fill(models, recon, vae_gaps)))
-                out["oracle_gaps"].append(oracle_gaps)
-                out["vae_gaps"].append(vae_gaps)
+                out.update(oracle=to_uint8(fill(models, truth, oracle_gaps, cfg.interp_chunk)),
+                           vae=to_uint8(fill(models, recon, vae_gaps, cfg.interp_chunk)),
+                           oracle_gaps=oracle_gaps, vae_gaps=vae_gaps)
+            yield out
             fault_point("rollout.batch")
-    result = {name: np.concatenate(v) for name, v in out.items()}
-    result.update({f"time_{c}": np.asarray(v, np.float64) for c, v in times.items()})
-    result["episode"] = np.asarray(episodes, np.int64)
-    return result
 
 
 def select_episodes(suites: List[str], cfg: RolloutConfig) -> List[int]:
@@ -223,14 +215,15 @@ def select_episodes(suites: List[str], cfg: RolloutConfig) -> List[int]:
 
 
 def run(prepared_dir: str | Path, keyframes_dir: str | Path, model_dirs: Dict[str, str], out_dir: str | Path,
-        videos_dir: str | Path, cfg: RolloutConfig) -> dict:
-    """The rollout stage: every process rolls out its share; the main one merges and writes ``rollout.h5``
-    (arrays of :func:`rollout`) and ``meta.json`` into ``out_dir`` and sample MP4s into ``videos_dir``."""
+        videos_dir: str | Path, cfg: RolloutConfig, parts_dir: str | Path = "checkpoints/rollout") -> dict:
+    """The rollout stage: every process rolls out its share into ``parts_dir/part-<rank>.h5``; the main one merges
+    the parts into ``rollout.h5`` (:mod:`kw.rollout.parts`) and writes it with ``meta.json`` into ``out_dir``,
+    and sample MP4s into ``videos_dir``. The merged parts are removed (they are a copy of ``rollout.h5``)."""
     import h5py
     from accelerate import PartialState
-    from accelerate.utils import gather_object
 
     from kw.io import atomic_path, write_json
+    from kw.rollout.parts import PartWriter, merge_parts
 
     state = PartialState()
     prepared, keyframes = Path(prepared_dir) / "eval.h5", Path(keyframes_dir) / "eval.h5"
@@ -238,29 +231,28 @@ def run(prepared_dir: str | Path, keyframes_dir: str | Path, model_dirs: Dict[st
         episodes = select_episodes(ds.column("suite"), cfg)
     models = load_models(model_dirs["vae"], model_dirs["generator"], model_dirs["gap"], model_dirs["interp"],
                          state.device)
+    parts = [Path(parts_dir) / f"part-{rank}.h5" for rank in range(state.num_processes)]
     with state.split_between_processes(episodes) as mine:
-        part = rollout(prepared, keyframes, models, cfg, list(mine), progress=state.is_local_main_process)
-    parts = gather_object([part])
+        with atomic_path(parts[state.process_index]) as tmp, PartWriter(tmp) as writer:
+            for batch in rollout(prepared, keyframes, models, cfg, list(mine), progress=state.is_local_main_process):
+                writer.append(batch)
+    state.wait_for_everyone()
     if not state.is_main_process:
         return {}
-    arrays = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
-    order = np.argsort(arrays["episode"], kind="stable")
-    arrays = {key: v[order] for key, v in arrays.items()}
     with atomic_path(out_dir, is_dir=True) as tmp:
-        with h5py.File(tmp / "rollout.h5", "w") as f:
-            for key, value in arrays.items():
-                image = value.dtype == np.uint8 and value.ndim == 5
-                f.create_dataset(key, data=value, **(dict(compression="gzip", compression_opts=4,
-                                                          chunks=(1, *value.shape[1:])) if image else {}))
-        meta = {"episodes": len(arrays["episode"]), "keyframes": int(arrays["raw_keyframes"].shape[1]),
-                "frames": int(arrays["keyworld"].shape[1]), "processes": state.num_processes,
-                "device": str(state.device)}
+        merge_parts(parts, tmp / "rollout.h5")
+        with h5py.File(tmp / "rollout.h5", "r") as f:
+            meta = {"episodes": len(f["episode"]), "keyframes": int(f["raw_keyframes"].shape[1]),
+                    "frames": int(f["keyworld"].shape[1]), "processes": state.num_processes,
+                    "device": str(state.device)}
         write_json(tmp / "meta.json", meta)
-    with atomic_path(videos_dir, is_dir=True) as tmp:
+    for part in parts:
+        part.unlink()
+    with atomic_path(videos_dir, is_dir=True) as tmp, h5py.File(Path(out_dir) / "rollout.h5", "r") as f:
         with PreparedDataset(prepared) as ds:
-            for i in range(min(cfg.sample_videos, len(arrays["episode"]))):
-                truth = ds.frames(int(arrays["episode"][i]))
-                write_mp4(tmp / f"episode_{i}.mp4", [truth, arrays["keyworld"][i], arrays["oracle"][i]], ds.fps)
+            for i in range(min(cfg.sample_videos, meta["episodes"])):
+                truth = ds.frames(int(f["episode"][i]))
+                write_mp4(tmp / f"episode_{i}.mp4", [truth, f["keyworld"][i], f["oracle"][i]], ds.fps)
     return meta
 
 
