@@ -3,9 +3,9 @@ keyframe_ratio: 0.2
 simulate:
   backend: robosuite
   seed: 0
-  train_tasks: 9
+  train_tasks: 27
   eval_tasks: 2
-  demos_per_task: 18
+  demos_per_task: 6
   eval_demos_per_task: 5
   image_size: 128
   min_steps: 90
@@ -52,7 +52,7 @@ train_gap:
     layer_type: basic
     head_width: 128
   loop:
-    steps: 1500
+    steps: 1000
     batch_size: 32
     grad_accum: 1
     optimizer: adam
@@ -74,7 +74,7 @@ train_interp:
     fusion_pyramid_levels: 4
     specialized_levels: 2
     sub_levels: 3
-    filters: 16
+    filters: 8
     flow_convs:
     - 2
     - 2
@@ -85,7 +85,7 @@ train_interp:
     - 32
     ssim_weight: 0.2
   loop:
-    steps: 500
+    steps: 1000
     batch_size: 8
     grad_accum: 1
     optimizer: adam
@@ -155,7 +155,7 @@ train_generator:
     image_noise_std: 0.5
     gradient_checkpointing: false
   loop:
-    steps: 4000
+    steps: 2000
     batch_size: 8
     grad_accum: 1
     optimizer: adamw
@@ -174,8 +174,9 @@ train_generator:
 rollout:
   max_episodes: 0
   batch_size: 8
-  num_inference_steps: 20
+  num_inference_steps: 1
   guidance_scale: 1.0
+  interp_chunk: 64
   warmup_batches: 1
   sample_videos: 4
   seed: 0

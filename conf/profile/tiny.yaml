@@ -1,12 +1,16 @@
 # @package _global_
 # tiny (the default): small models trained from scratch on the CPU in minutes, on the embedded dataset
-# (robosuite demos: 202 episodes, about 10 minutes on 2 cores).
+# (robosuite demos: 202 episodes, 16-19 minutes on 2 cores).
 profile: tiny
 simulate:
   backend: robosuite
-  train_tasks: 9
+  # Every one of the 27 (layout, goal) training pairs, 6 demos each, rather than 9 pairs x 18 demos: same number of
+  # demos, and the generator sees each goal in every layout. Same generator (4000 steps), 40 held-out episodes:
+  # key frames 17.46 dB / SSIM 0.692 (1 sampling step) and 15.92 / 0.647 (20 steps), against 16.84 / 0.662 and
+  # 15.79 / 0.636 with 9 pairs.
+  train_tasks: 27
   eval_tasks: 2
-  demos_per_task: 18
+  demos_per_task: 6
   eval_demos_per_task: 5
   min_steps: 90
   max_steps: 400
@@ -14,6 +18,12 @@ prepare:
   height: 64
   width: 64
 rollout:
+  # One sampling step: from pure noise the x0-predicting generator returns its estimate of the clean clip given the
+  # first frame and the instruction, i.e. the conditional mean, the best an uncertain model can do for PSNR and
+  # SSIM. More steps draw sharper samples that are more often wrong. Key frames on 40 held-out episodes (27-pair
+  # data, 4000 steps): 17.46 dB / SSIM 0.692 at 1 step, 15.92 / 0.647 at 20 (9-pair data: 16.84 at 1, 16.43 at
+  # 2, 16.06 at 5, 15.79 at 20).
+  num_inference_steps: 1
   # No classifier-free guidance: on 8 held-out clips the default run's generator scored 14.65 dB at 1.0, 14.33 at
   # 2.0 and 13.83 at 4.0 (key frames vs truth; 20 steps); prompts of held-out tasks are unseen, and guidance
   # amplifies what the model reads into them. It also halves sampling (no unconditional pass).
@@ -43,4 +53,20 @@ train_generator:
     residual: true
     prediction_type: sample
   loop:
-    steps: 4000  # 2000 steps (11 min): keyworld 14.93 dB / SSIM 0.612, key frames 16.00; 4000 (16.5 min): 15.38 / 0.636, 16.69
+    # 2000 steps (~6 min) keep the training stages within 15 minutes. 9-pair data, 20 sampling steps: 2000 steps
+    # gave keyworld 14.93 dB / SSIM 0.612 (key frames 16.00), 4000 steps 15.38 / 0.636 (16.69).
+    steps: 2000
+train_gap:
+  loop:
+    steps: 1000  # 1500 took 5.6 minutes
+train_interp:
+  model:
+    # Sized for 64x64 and for cost: fusion and features at 8 filters (the fusion runs once per in-between frame),
+    # flow estimators at 16/32/32 (they run once per key-frame pair). On 40 held-out episodes, true key frames and
+    # gaps: in-between frames 20.34 dB / SSIM 0.820 after 1000 steps (4.2 min), against 19.96 / 0.811 for
+    # filters 16 after 500 steps (7.9 min); 0.20 s of interpolation per episode against 0.47. Filters 8 with flow
+    # filters 8/16/16 (500 steps): 18.60 dB; filters 4: 18.14.
+    filters: 8
+    flow_filters: [16, 32, 32]
+  loop:
+    steps: 1000
