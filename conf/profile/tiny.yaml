@@ -5,9 +5,9 @@ profile: tiny
 simulate:
   backend: robosuite
   # Every one of the 27 (layout, goal) training pairs, 6 demos each, rather than 9 pairs x 18 demos: same number of
-  # demos, and the generator sees each goal in every layout. Same generator (4000 steps), 40 held-out episodes:
-  # key frames 17.46 dB / SSIM 0.692 (1 sampling step) and 15.92 / 0.647 (20 steps), against 16.84 / 0.662 and
-  # 15.79 / 0.636 with 9 pairs.
+  # demos, and the generator sees each goal in every layout. Same generator (4000 steps), 40 held-out episodes,
+  # key frames after the first: 17.46 dB / SSIM 0.692 (1 sampling step) and 15.92 / 0.647 (20 steps), against
+  # 16.84 / 0.662 and 15.79 / 0.636 with 9 pairs (the first frame copied: 16.8 / 0.798).
   train_tasks: 27
   eval_tasks: 2
   demos_per_task: 6
@@ -20,9 +20,9 @@ prepare:
 rollout:
   # One sampling step: from pure noise the x0-predicting generator returns its estimate of the clean clip given the
   # first frame and the instruction, i.e. the conditional mean, the best an uncertain model can do for PSNR and
-  # SSIM. More steps draw sharper samples that are more often wrong. Key frames on 40 held-out episodes (27-pair
-  # data, 4000 steps): 17.46 dB / SSIM 0.692 at 1 step, 15.92 / 0.647 at 20 (9-pair data: 16.84 at 1, 16.43 at
-  # 2, 16.06 at 5, 15.79 at 20).
+  # SSIM. More steps draw sharper samples that are more often wrong. Key frames after the first, 40 held-out
+  # episodes (27-pair data, 4000 steps): 17.46 dB / SSIM 0.692 at 1 step, 15.92 / 0.647 at 20 (9-pair data: 16.84
+  # at 1, 16.43 at 2, 16.06 at 5, 15.79 at 20).
   num_inference_steps: 1
   # No classifier-free guidance: on 8 held-out clips the default run's generator scored 14.65 dB at 1.0, 14.33 at
   # 2.0 and 13.83 at 4.0 (key frames vs truth; 20 steps); prompts of held-out tasks are unseen, and guidance
