@@ -1,10 +1,12 @@
 """The ``kw`` command: library utilities beside the DVC stages.
 
-    kw params [--output params.yaml] [--check] [OVERRIDE ...]   compose params.yaml from conf/ (hydra)
+    kw params [OVERRIDE ...] [--output params.yaml] [--check]   compose params from conf/ (hydra); stdout unless -o
     kw inspect FILE                                             summarise a LIBERO task file or a prepared split
     kw smoke-copy DEST                                          a git + DVC copy of this tree on the smoke profile
-    kw check-metrics --repo DIR [--metrics F] --baseline B --rules R   CI metric regression check
+    kw check-metrics --repo DIR [--metrics F] [--baseline B] [--rules R]   CI metric regression check (ci/ files)
     kw paper [--no-run] [-S OVERRIDE ...]                      run the paper's variants, write reports/paper
+
+Bad input gives one line on stderr naming the file or value, and exit status 2, as the stages do.
 """
 
 from __future__ import annotations
@@ -22,20 +24,42 @@ def _params(args: argparse.Namespace) -> int:
     text = compose_params(args.overrides, args.config_dir)
     validate(text, "composed params")  # every section as its stage will load it
     if args.check:
-        current = Path(args.output).read_text(encoding="utf-8") if Path(args.output).exists() else ""
+        target = Path(args.output or "params.yaml")
+        current = target.read_text(encoding="utf-8") if target.exists() else ""
         if current != text:
-            print(f"{args.output} differs from the composition of conf/ (run `make params`)", file=sys.stderr)
+            print(f"{target} differs from the composition of conf/ (run `make params`)", file=sys.stderr)
             return 1
-        print(f"{args.output} is up to date")
+        print(f"{target} is up to date")
         return 0
-    if args.output == "-":
+    if args.output in (None, "-"):
         sys.stdout.write(text)
-    else:
-        from kw.io import atomic_path
+        return 0
+    from kw.io import atomic_path
 
-        with atomic_path(args.output) as tmp:
-            tmp.write_text(text, encoding="utf-8")
+    refuse_while_dvc_runs(Path(args.output))
+    with atomic_path(args.output) as tmp:
+        tmp.write_text(text, encoding="utf-8")
     return 0
+
+
+def refuse_while_dvc_runs(target: Path) -> None:
+    """Raise if a DVC command holds the lock of the repository that ``target`` is in (``dvc repro`` and
+    ``dvc exp run`` read params.yaml while they run; rewriting it under them mixes two configurations)."""
+    import fcntl
+
+    for folder in [target.resolve().parent, *target.resolve().parents]:
+        lock = folder / ".dvc" / "tmp" / "lock"
+        if (folder / ".dvc").is_dir():
+            if not lock.is_file():
+                return
+            with open(lock, "a") as f:
+                try:
+                    fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except OSError:
+                    raise InputError(f"{target}: not written, a DVC command is running in {folder} (it holds "
+                                     f"{lock}); print the composition with `kw params` (no --output)") from None
+                fcntl.flock(f, fcntl.LOCK_UN)
+            return
 
 
 def _deps(args: argparse.Namespace) -> int:
@@ -57,6 +81,12 @@ def _inspect(args: argparse.Namespace) -> int:
     import h5py
 
     path = Path(args.file)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    try:
+        h5py.File(path, "r").close()
+    except OSError as err:
+        raise InputError(f"{path}: not an HDF5 file ({str(err).splitlines()[0][:120]})") from None
     with h5py.File(path, "r") as f:
         if "frames" in f:
             from kw.data.prepared_split import PreparedDataset
@@ -87,6 +117,11 @@ def _smoke_copy(args: argparse.Namespace) -> int:
 def _check_metrics(args: argparse.Namespace) -> int:
     from kw.tools.metric_check import FAILING, check
 
+    for name in ("baseline", "rules"):
+        if not Path(getattr(args, name)).is_file():
+            raise InputError(f"--{name}={getattr(args, name)}: no such file")
+    if not (Path(args.repo) / args.metrics).is_file():
+        raise InputError(f"--repo={args.repo}: {args.metrics} not found (run `dvc repro` there first)")
     findings = check(args.repo, args.metrics, args.baseline, args.rules)
     bad = [f for f in findings if f.status in FAILING]
     for f in findings:
@@ -101,41 +136,54 @@ def _check_metrics(args: argparse.Namespace) -> int:
 def _paper(args: argparse.Namespace) -> int:
     from kw.report.paper import VARIANTS, run_variants, write_report
 
+    from kw.report.paper import RUNS, load_runs
+
     if not args.no_run:
         chosen = [v for v in VARIANTS if not args.only or v.name in args.only]
         run_variants(".", chosen, args.set)
+    elif not RUNS.is_dir() or not load_runs(RUNS):
+        raise InputError(f"{RUNS}: no variant results yet; run `kw paper` (or `make paper`) without --no-run first")
     print(write_report("."))
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from kw import __version__
+
     parser = argparse.ArgumentParser(prog="kw", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"kw {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("params", help="compose params.yaml from conf/ with hydra")
+
+    def command(name: str, text: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=text, description=text[0].upper() + text[1:] + ".",
+                              formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+
+    p = command("params", "compose params.yaml from conf/ with hydra")
     p.add_argument("overrides", nargs="*", help="hydra overrides, e.g. profile=smoke keyframe_ratio=0.1")
-    p.add_argument("-o", "--output", default="params.yaml", help="file to write ('-' for stdout)")
+    p.add_argument("-o", "--output", default=None,
+                   help="File to write (refused while a DVC command runs). Without it, print to stdout.")
     p.add_argument("--config-dir", default=None, help="hydra config folder (default: the repository's conf/)")
     p.add_argument("--check", action="store_true", help="exit 1 if --output differs from the composition")
     p.set_defaults(func=_params)
-    p = sub.add_parser("deps", help="write each dvc.yaml stage's code deps from its import closure")
+    p = command("deps", "write each dvc.yaml stage's code deps from its import closure")
     p.add_argument("--repo", default=".", help="repository root (default: .)")
     p.add_argument("--check", action="store_true", help="exit 1 if dvc.yaml's code deps are out of date")
     p.set_defaults(func=_deps)
-    p = sub.add_parser("inspect", help="summarise a LIBERO task file or a prepared split")
+    p = command("inspect", "summarise a LIBERO task file or a prepared split")
     p.add_argument("file")
     p.set_defaults(func=_inspect)
-    p = sub.add_parser("smoke-copy", help="a git + DVC copy of this working tree on the smoke profile")
+    p = command("smoke-copy", "a git + DVC copy of this working tree on the smoke profile")
     p.add_argument("dest")
     p.add_argument("--source", default=".")
     p.set_defaults(func=_smoke_copy)
-    p = sub.add_parser("check-metrics", help="compare a run's metrics with a committed baseline (dvc metrics diff)")
+    p = command("check-metrics", "compare a run's metrics with a committed baseline (dvc metrics diff)")
     p.add_argument("--repo", required=True, help="git + DVC working copy holding the new metrics")
     p.add_argument("--metrics", default="metrics/eval.json")
-    p.add_argument("--baseline", required=True)
-    p.add_argument("--rules", required=True)
+    p.add_argument("--baseline", default="ci/smoke_baseline.json", help="baseline metrics file")
+    p.add_argument("--rules", default="ci/metric_rules.yaml", help="tolerance rules")
     p.add_argument("--verbose", action="store_true")
     p.set_defaults(func=_check_metrics)
-    p = sub.add_parser("paper", help="run KeyWorld-10/20/40, Uniform-20, frame-to-frame; write reports/paper")
+    p = command("paper", "run KeyWorld-10/20/40, Uniform-20, frame-to-frame; write reports/paper")
     p.add_argument("--no-run", action="store_true", help="only rebuild the report from reports/paper/runs")
     p.add_argument("--only", nargs="*", help="variant names to run (default: all)")
     p.add_argument("-S", "--set", action="append", default=[], help="extra override for every variant")
@@ -149,6 +197,10 @@ def main(argv: list | None = None) -> int:
         return args.func(args)
     except InputError as err:
         print(f"kw {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError) as err:
+        # a path the user gave (or a file it should hold) is missing or unusable: one line, as for InputError
+        print(f"kw {args.command}: error: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
         return 2
 
 

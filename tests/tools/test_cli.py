@@ -1,0 +1,69 @@
+"""`kw` subcommands on bad input: one line on stderr naming the file or value, exit status 2 (the bad-input table
+of the CLI; the stages' is tests/test_bad_input.py). Also --version, help defaults, stdout params."""
+
+from __future__ import annotations
+
+import fcntl
+import subprocess
+import sys
+
+import pytest
+
+from conftest import REPO
+from kw.tools.cli import main
+
+
+def _write(rel: str, data: bytes):
+    def setup(root):
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_bytes(data)
+    return setup
+
+
+CASES = [
+    ("params bad value", ["params", "rollout.guidance_scale=0.5", "--config-dir", str(REPO / "conf")], None,
+     "rollout.guidance_scale"),
+    ("inspect missing file", ["inspect", "missing.hdf5"], None, "missing.hdf5: no such file"),
+    ("inspect not HDF5", ["inspect", "notes.hdf5"], _write("notes.hdf5", b"just text"), "notes.hdf5: not an HDF5 file"),
+    ("deps without dvc.yaml", ["deps", "--repo", "nowhere"], None, "nowhere"),
+    ("smoke-copy of a non-repository", ["smoke-copy", "dest", "--source", "nowhere"], None, "nowhere"),
+    ("check-metrics default baseline missing", ["check-metrics", "--repo", "."], None,
+     "--baseline=ci/smoke_baseline.json: no such file"),
+    ("check-metrics run without metrics", ["check-metrics", "--repo", ".", "--baseline", "b.json", "--rules", "r.yaml"],
+     lambda root: [_write("b.json", b"{}")(root), _write("r.yaml", b"rules: []")(root)],
+     "metrics/eval.json not found"),
+    ("paper --no-run on a fresh tree", ["paper", "--no-run"], None, "reports/paper/runs: no variant results yet"),
+]
+
+
+@pytest.mark.parametrize("name,argv,setup,message", CASES, ids=[c[0] for c in CASES])
+def test_bad_input_gives_one_line_and_exit_2(name, argv, setup, message, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    if setup:
+        setup(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith(f"kw {argv[0]}: error:"), err
+    assert message in err, err
+
+
+def test_params_prints_unless_told_where_and_refuses_to_write_under_a_running_dvc(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["params", "--config-dir", str(REPO / "conf"), "keyframe_ratio=0.1"]) == 0
+    assert "keyframe_ratio: 0.1" in capsys.readouterr().out and not (tmp_path / "params.yaml").exists()
+    (tmp_path / ".dvc" / "tmp").mkdir(parents=True)
+    with open(tmp_path / ".dvc" / "tmp" / "lock", "w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)  # what `dvc repro` holds while it runs
+        assert main(["params", "--config-dir", str(REPO / "conf"), "--output", "params.yaml"]) == 2
+        assert "a DVC command is running" in capsys.readouterr().err
+    assert not (tmp_path / "params.yaml").exists()
+    assert main(["params", "--config-dir", str(REPO / "conf"), "--output", "params.yaml"]) == 0  # lock released
+    assert "keyframe_ratio: 0.2" in (tmp_path / "params.yaml").read_text()
+
+
+def test_version_and_help_show_defaults():
+    out = subprocess.run([sys.executable, "-m", "kw.tools.cli", "--version"], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip().startswith("kw 0.")
+    out = subprocess.run([sys.executable, "-m", "kw.tools.cli", "check-metrics", "--help"], capture_output=True,
+                         text=True)
+    assert "(default: ci/smoke_baseline.json)" in out.stdout and "(default: ci/metric_rules.yaml)" in out.stdout
