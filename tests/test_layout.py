@@ -48,3 +48,13 @@ def test_no_module_reads_another_modules_private_handle():
     offenders = [str(p.relative_to(SRC)) for p in SRC.rglob("*.py")
                  if p.name != "prepared_split.py" and re.search(r"\._f\b", p.read_text())]
     assert offenders == []
+
+
+def test_local_weights_are_ignored_by_git():
+    """``weights/`` holds tens of GB of checkpoints (params point there); git status and kw smoke-copy skip them."""
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run(["git", "check-ignore", "-q", "weights/CogVideoX1.5-5B-I2V/transformer/x.safetensors"],
+                         cwd=root, capture_output=True)
+    assert out.returncode == 0

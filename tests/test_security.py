@@ -35,13 +35,20 @@ def _findings(path: Path, root: Path = ROOT) -> list:
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
     where = lambda node: f"{path.relative_to(root)}:{node.lineno}"  # noqa: E731
     found = []
+    torch_names = {"torch"}  # local names bound to the torch module (``import torch as th``)
     for node in ast.walk(tree):
         if isinstance(node, (ast.Import, ast.ImportFrom)):
             names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""]
             found += [f"{where(node)}: imports {n}" for n in names if n.split(".")[0] in UNSAFE_MODULES]
+        if isinstance(node, ast.Import):
+            torch_names |= {a.asname for a in node.names if a.name == "torch" and a.asname}
+        if isinstance(node, ast.ImportFrom) and node.module == "torch":
+            # a bare ``load`` cannot be told from any other name at its call sites: refuse the import itself
+            found += [f"{where(node)}: from torch import load (call torch.load(..., weights_only=True))"
+                      for a in node.names if a.name == "load"]
     for node, owner, name in _calls(tree):
         keywords = {k.arg: k.value for k in node.keywords}
-        if owner == "torch" and name == "load":
+        if owner in torch_names and name == "load":
             flag = keywords.get("weights_only")
             if not (isinstance(flag, ast.Constant) and flag.value is True):
                 found.append(f"{where(node)}: torch.load without weights_only=True")
@@ -70,7 +77,10 @@ def test_no_unpickling_shell_strings_or_eval_in_the_project():
 
 
 @pytest.mark.parametrize("bad", [
-    "from torch import load\nimport pickle\n",
+    "import pickle\n",
+    "from torch import load\n",
+    "from torch import load as read\nread('x.pt')\n",
+    "import torch as th\nth.load('x.pt')\n",
     "import torch\ntorch.load('x.pt')\n",
     "import torch\ntorch.load('x.pt', weights_only=False)\n",
     "import subprocess\nsubprocess.run('dvc repro ' + name, shell=True)\n",
@@ -82,6 +92,12 @@ def test_the_scan_catches_each_pattern(tmp_path, bad):
     path = tmp_path / "bad.py"
     path.write_text(bad)
     assert _findings(path, tmp_path), bad
+
+
+def test_the_scan_accepts_a_safe_load_through_an_alias(tmp_path):
+    path = tmp_path / "ok.py"
+    path.write_text("import torch as th\nth.load('x.pt', weights_only=True)\nfrom torch import nn\n")
+    assert _findings(path, tmp_path) == []
 
 
 @pytest.mark.parametrize("value, ok", [
