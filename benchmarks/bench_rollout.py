@@ -137,6 +137,10 @@ def one_rollout(models: Models, k: int, cfg: RolloutConfig, size, interp: str) -
     return {"generate": t1 - t0, "gap": t2 - t1, "interpolate": t3 - t2, "total": t3 - t0}
 
 
+class _Measured(Exception):
+    """Raised by the hook of :func:`sequence_length` once it has read the transformer's input: stops the rollout."""
+
+
 def sequence_length(models: Models, k: int, cfg: RolloutConfig, size) -> int:
     """Tokens the transformer attends over at K key frames (text + video), read from its input once."""
     seen = {}
@@ -147,12 +151,12 @@ def sequence_length(models: Models, k: int, cfg: RolloutConfig, size) -> int:
         frames = -(-x.shape[1] // (gen.patch_size_t or 1))
         seen["L"] = kwargs["encoder_hidden_states"].shape[1] + frames * (x.shape[3] // gen.patch_size) * \
             (x.shape[4] // gen.patch_size)
-        raise StopIteration
+        raise _Measured
 
     handle = models.pipeline.transformer.register_forward_pre_hook(hook, with_kwargs=True)
     try:
         one_rollout(models, k, RolloutConfig(num_inference_steps=1, guidance_scale=1.0), size, "cached")
-    except StopIteration:
+    except _Measured:
         pass
     finally:
         handle.remove()

@@ -16,7 +16,7 @@ Architecture, as in FILM's ``interpolator.py``:
 The model is time-conditioned (``t`` in (0, 1) per sample). Steps 1-2 depend only on each input image and step 3
 only on each pair, so inference splits the forward pass in three (:meth:`FILM.encode`, :meth:`FILM.pair_flows`,
 :meth:`FILM.synthesize`): a sequence of K key frames with many in-between times costs K encodings, K - 1 flow
-pyramids and one warp + fusion per in-between frame (:func:`interpolate_sequence`), where calling ``forward`` per
+pyramids and one warp + fusion per in-between frame (:func:`interpolate_pairs`), where calling ``forward`` per
 frame would recompute features and flows for every frame. ``forward`` (training: one ``t`` per sample) is the
 composition of the three and gives the same numbers.
 Conventions: images ``(B, 3, H, W) float32`` in [-1, 1], upright, any size: ``forward`` and
@@ -319,7 +319,7 @@ def interpolate_pairs(model: FILM, images: torch.Tensor, pairs: torch.Tensor, ti
 def interpolate(model: FILM, first: torch.Tensor, second: torch.Tensor, count: int) -> torch.Tensor:
     """``count`` evenly spaced in-between frames ``(count, 3, H, W)`` for one pair ``(3, H, W)``."""
     t = torch.arange(1, count + 1, device=first.device, dtype=first.dtype) / (count + 1)
-    pairs = torch.tensor([[0, 1]] * max(count, 0), dtype=torch.int64).reshape(-1, 2)
+    pairs = torch.tensor([[0, 1]], dtype=torch.int64).expand(max(count, 0), 2)
     return interpolate_pairs(model, torch.stack([first, second]), pairs, t, chunk=max(count, 1))
 
 

@@ -215,7 +215,7 @@ def select_episodes(suites: List[str], cfg: RolloutConfig) -> List[int]:
 
 
 def run(prepared_dir: str | Path, keyframes_dir: str | Path, model_dirs: Dict[str, str], out_dir: str | Path,
-        videos_dir: str | Path, cfg: RolloutConfig, parts_dir: str | Path = "checkpoints/rollout") -> dict:
+        videos_dir: str | Path, cfg: RolloutConfig, parts_dir: str | Path) -> dict:
     """The rollout stage: every process rolls out its share into ``parts_dir/part-<rank>.h5``; the main one merges
     the parts into ``rollout.h5`` (:mod:`kw.rollout.parts`) and writes it with ``meta.json`` into ``out_dir``,
     and sample MP4s into ``videos_dir``. The merged parts are removed (they are a copy of ``rollout.h5``)."""

@@ -83,10 +83,8 @@ def _inspect(args: argparse.Namespace) -> int:
     path = Path(args.file)
     if not path.is_file():
         raise InputError(f"{path}: no such file")
-    try:
-        h5py.File(path, "r").close()
-    except OSError as err:
-        raise InputError(f"{path}: not an HDF5 file ({str(err).splitlines()[0][:120]})") from None
+    if not h5py.is_hdf5(path):
+        raise InputError(f"{path}: not an HDF5 file (expected a LIBERO task file or a prepared split)")
     with h5py.File(path, "r") as f:
         if "frames" in f:
             from kw.data.prepared_split import PreparedDataset
@@ -134,9 +132,7 @@ def _check_metrics(args: argparse.Namespace) -> int:
 
 
 def _paper(args: argparse.Namespace) -> int:
-    from kw.report.paper import VARIANTS, run_variants, write_report
-
-    from kw.report.paper import RUNS, load_runs
+    from kw.report.paper import RUNS, VARIANTS, load_runs, run_variants, write_report
 
     if not args.no_run:
         chosen = [v for v in VARIANTS if not args.only or v.name in args.only]
@@ -162,11 +158,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", help="hydra overrides, e.g. profile=smoke keyframe_ratio=0.1")
     p.add_argument("-o", "--output", default=None,
                    help="File to write (refused while a DVC command runs). Without it, print to stdout.")
-    p.add_argument("--config-dir", default=None, help="hydra config folder (default: the repository's conf/)")
-    p.add_argument("--check", action="store_true", help="exit 1 if --output differs from the composition")
+    p.add_argument("--config-dir", default=None, help="hydra config folder (None: the repository's conf/)")
+    p.add_argument("--check", action="store_true", help="exit 1 if --output (params.yaml if not given) differs from the composition")
     p.set_defaults(func=_params)
     p = command("deps", "write each dvc.yaml stage's code deps from its import closure")
-    p.add_argument("--repo", default=".", help="repository root (default: .)")
+    p.add_argument("--repo", default=".", help="repository root")
     p.add_argument("--check", action="store_true", help="exit 1 if dvc.yaml's code deps are out of date")
     p.set_defaults(func=_deps)
     p = command("inspect", "summarise a LIBERO task file or a prepared split")
@@ -200,7 +196,8 @@ def main(argv: list | None = None) -> int:
         return 2
     except (FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError) as err:
         # a path the user gave (or a file it should hold) is missing or unusable: one line, as for InputError
-        print(f"kw {args.command}: error: {err.filename or ''}: {err.strerror or err}", file=sys.stderr)
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"kw {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
         return 2
 
 

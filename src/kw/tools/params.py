@@ -7,9 +7,9 @@ registered with hydra's ConfigStore as ``kw_schema``, the first entry of ``conf/
 what a profile changes. ``dvc exp run -S key=value`` composes the same way (DVC's hydra integration, enabled in
 ``.dvc/config``); DVC finds the schema through ``hydra_plugins/kw_schema.py`` (hydra's plugin scan on DVC's
 plugins path, the repository root). Plain ``dvc repro`` reads the committed ``params.yaml`` as it is:
-``kw params --output params.yaml`` (``make params``) rewrites it, refused while a DVC command holds the repository's
-lock; ``kw params key=value`` only prints the composition. A test fails when it differs from the composed default. The text is produced exactly
-as DVC produces it (``OmegaConf.to_yaml`` of the resolved composition), so the two never disagree by formatting.
+``kw params --output params.yaml`` (``make params``) rewrites it, refused while a DVC command holds the
+repository's lock; ``kw params key=value`` only prints the composition. A test fails when it differs from the
+composed default. The text is produced exactly as DVC produces it (``OmegaConf.to_yaml`` of the resolved composition), so the two never disagree by formatting.
 
 Composition checks structure and types (an unknown key or a string for an int fails); :func:`validate` then
 checks every section's values as the stage that reads it will (``rollout.guidance_scale=0.5`` fails here, not an
