@@ -1,10 +1,11 @@
 """Where quality is lost: the key-frame metrics compare generated key frames with the true frames at the true
-key-frame indices, and the first generated frame with the conditioning frame."""
+key-frame indices, and the first generated frame with the conditioning frame. The conditioning frame is never
+scored in a row's PSNR / SSIM."""
 
 import numpy as np
 import pytest
 
-from kw.evaluation.evaluate import ROWS, keyframe_quality
+from kw.evaluation.evaluate import ROWS, keyframe_quality, predicted_quality
 
 
 def test_keyframe_quality_reads_the_true_frames_at_the_key_indices():
@@ -18,11 +19,23 @@ def test_keyframe_quality_reads_the_true_frames_at_the_key_indices():
     generated[1:] += 5  # every later key frame off by 5 grey levels: PSNR 20 log10(255 / 5) = 34.15 dB
     off = keyframe_quality(generated, truth, keys)
     assert off["keyworld/first_frame_psnr"] == 100.0
-    assert off["keyworld/keyframe_psnr"] == pytest.approx((100.0 + 3 * 20 * np.log10(255 / 5)) / 4)
+    assert off["keyworld/keyframe_psnr"] == pytest.approx(20 * np.log10(255 / 5))  # key frames 1..3 only
     late = keyframe_quality(truth[np.minimum(keys + 1, 80)], truth, keys)  # one frame late: not the key frames
     one_off = 20 * np.log10(255)  # frames one grey level apart
-    assert late["keyworld/keyframe_psnr"] == pytest.approx((3 * one_off + 100.0) / 4)  # the last one is frame 80
+    assert late["keyworld/keyframe_psnr"] == pytest.approx((2 * one_off + 100.0) / 3)  # the last one is frame 80
     assert late["keyworld/first_frame_psnr"] == pytest.approx(one_off)
+
+
+def test_the_conditioning_frame_is_not_scored():
+    truth = np.random.default_rng(0).integers(0, 256, (5, 16, 16, 3), dtype=np.uint8)
+    static = np.repeat(truth[:1], 5, axis=0)
+    wrong_first = truth.copy()
+    wrong_first[0] = 255 - truth[0]
+    assert predicted_quality(wrong_first, truth) == {"psnr": 100.0, "ssim": 1.0}  # frame 0 counts for nothing
+    scored = predicted_quality(static, truth)
+    expected = np.mean([10 * np.log10(255.0 ** 2 / np.mean((truth[0].astype(float) - t) ** 2)) for t in truth[1:]])
+    assert scored["psnr"] == pytest.approx(expected)  # the mean over frames 1..4, no 100 dB frame averaged in
+    assert scored["psnr"] < 12
 
 
 def test_the_vae_row_is_reported_between_keyworld_and_the_references():

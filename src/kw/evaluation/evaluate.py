@@ -5,12 +5,19 @@ ceiling of anything that goes through the VAE), ``oracle`` (true key frames + le
 interpolator's ceiling) and ``static`` (the first frame repeated: the floor a world model must beat). Where the
 generator loses quality: ``keyworld/keyframe_psnr`` / ``keyframe_ssim`` (generated key frames against the true
 frames at the true key-frame indices) and ``keyworld/first_frame_psnr`` (the generated first frame against the
-conditioning frame). Per row, per held-out suite
-and overall: PSNR and SSIM over all F frames, object-level accuracy (the right objects moved, ``kw.evaluation.judge``) and
-placement accuracy (and they ended on their destinations). Beside them: the judge's own accuracy on the
-ground-truth videos, the gap estimator's RMSE in frames on true key frames (appendix E), and the mean time per
-component and episode (Table 1). Metrics go to one flat JSON (``<row>/<metric>``, ``<row>/<suite>/<metric>``) for
-``dvc metrics``; one CSV row per episode (with the trajectory complexity of Figure 3) goes to the reports.
+conditioning frame). Per row, per held-out suite and overall: PSNR and SSIM over the predicted frames 1..F-1,
+object-level accuracy (the right objects moved, ``kw.evaluation.judge``) and placement accuracy (and they ended on
+their destinations). Beside them: the judge's own accuracy on the ground-truth videos, the gap estimator's RMSE in
+frames on true key frames (appendix E), and the mean time per component and episode (Table 1). Metrics go to one
+flat JSON (``<row>/<metric>``, ``<row>/<suite>/<metric>``) for ``dvc metrics``; one CSV row per episode (with the
+trajectory complexity of Figure 3) goes to the reports.
+
+**The conditioning frame is not scored.** Frame 0 is the input every row is given (the static row is nothing but
+that frame), so PSNR and SSIM of every row, and ``keyframe_psnr`` / ``keyframe_ssim``, are taken over the frames a
+row predicts: frames 1..F-1 (key frames 1..K-1). Scored in, an identical frame gives infinite PSNR, capped at 100 dB,
+and inflates whichever row copies the input most (the static row by ~1 dB at F = 81). How well the generator
+reproduces the input it was given is its own metric, ``first_frame_psnr``. The oracle row's key frames are the
+true ones by definition: where the gap estimator places one exactly, that frame scores the cap.
 
 The judge needs what the simulator records (``object_positions``, ``cameras``, ``obj_of_interest``); for files
 without them (real LIBERO) the object metrics are left out and the reason logged.
@@ -62,12 +69,18 @@ def _judge_inputs(raw_dir: Path, source: str, demo: str, steps: np.ndarray, size
     return {"cubes": cubes, "start": start, "targets": interest[0::2], "dest": dest}
 
 
+def predicted_quality(video: np.ndarray, truth: np.ndarray) -> Dict[str, float]:
+    """PSNR and SSIM of ``video (F, H, W, 3) uint8`` against ``truth`` over the predicted frames 1..F-1 (frame 0
+    is the conditioning frame: not scored, see the module docstring)."""
+    return {"psnr": video_psnr(video[1:], truth[1:]), "ssim": video_ssim(video[1:], truth[1:])}
+
+
 def keyframe_quality(generated: np.ndarray, truth: np.ndarray, keys: np.ndarray) -> Dict[str, float]:
     """Where the generator loses quality, before gaps and interpolation: ``generated (K, H, W, 3) uint8`` key
-    frames against the true frames at the true key-frame indices ``keys (K,)`` of ``truth (F, H, W, 3)``, and the
-    generated clip's first frame against the conditioning frame it was given (``truth[0]``)."""
-    return {"keyworld/keyframe_psnr": video_psnr(generated, truth[keys]),
-            "keyworld/keyframe_ssim": video_ssim(generated, truth[keys]),
+    frames 1..K-1 against the true frames at the true key-frame indices ``keys[1:]`` of ``truth (F, H, W, 3)``,
+    and the generated clip's first frame against the conditioning frame it was given (``truth[0]``)."""
+    return {"keyworld/keyframe_psnr": video_psnr(generated[1:], truth[keys[1:]]),
+            "keyworld/keyframe_ssim": video_ssim(generated[1:], truth[keys[1:]]),
             "keyworld/first_frame_psnr": min(psnr(generated[0], truth[0]), PSNR_CAP)}
 
 
@@ -100,8 +113,7 @@ def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval
                 gt = judge(truth, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"])
                 row["judge_gt_correct"], row["judge_gt_placed"] = float(gt.correct), float(gt.placed)
             for name, video in videos.items():
-                row[f"{name}/psnr"] = video_psnr(video, truth)
-                row[f"{name}/ssim"] = video_ssim(video, truth)
+                row.update({f"{name}/{k}": v for k, v in predicted_quality(video, truth).items()})
                 if inputs is not None:
                     v = judge(video, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"])
                     row[f"{name}/object_accuracy"] = float(v.correct)
