@@ -33,6 +33,7 @@ keyframes:
   selection: rdp
   state_keys:
   - ee_pos
+  - joint_states
   - gripper_states
   normalise_states: true
   frame_multiple: 8
@@ -84,6 +85,7 @@ train_interp:
     - 32
     - 32
     ssim_weight: 0.2
+    unit_range: false
   loop:
     steps: 1000
     batch_size: 8

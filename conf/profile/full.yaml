@@ -29,7 +29,9 @@ train_gap:
     checkpoint_every: 1000
 train_interp:
   model:
+    # FILM's published Style weights, converted: kw convert-film SRC weights/film/film_net_style.safetensors
     weights: weights/film/film_net_style.safetensors
+    unit_range: true  # they were trained on [0, 1] images
     pyramid_levels: 7
     fusion_pyramid_levels: 5
     specialized_levels: 3

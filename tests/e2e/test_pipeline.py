@@ -101,6 +101,9 @@ def test_exp_run_reruns_only_what_a_param_invalidates(smoke_repo):
     assert "unused" in json.loads((smoke_repo / "models" / "interp" / "meta.json").read_text())
     uniform = _run(["dvc", "exp", "run", "-S", "keyframes.selection=uniform"], smoke_repo)
     assert _ran(uniform) == {"keyframes"} | PER_BUDGET
+    metrics = json.loads((smoke_repo / "metrics" / "eval.json").read_text())
+    assert metrics["time_gap"] == 0 and metrics["gap_rmse"] == 0  # Uniform's gaps are known: no gap estimator
+    assert metrics["time_interpolate"] > 0
     resize = _run(["dvc", "exp", "run", "-S", "prepare.height=16"], smoke_repo)
     assert _ran(resize) == {"prepare", "keyframes"} | TRAINING | DOWNSTREAM
 

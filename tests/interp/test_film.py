@@ -123,3 +123,29 @@ def test_interpolate_pairs_encodes_each_image_once_and_flows_each_pair_once(monk
     pairs = torch.tensor([[0, 1]] * 5 + [[1, 2]] * 3 + [[2, 3]] * 4)  # 3 pairs, 12 in-between frames
     interpolate_pairs(MODEL_TINY, images, pairs, torch.rand(12), chunk=5)
     assert calls == {"encode": 4, "pair_flows": 3}
+
+
+def test_unit_range_runs_the_network_on_0_1_images_and_answers_in_minus_1_1():
+    """What the published checkpoints need (kw.tools.convert_film): the same weights, the network sees (x + 1) / 2
+    and its output y comes back as 2 y - 1; padding with -1 outside is padding with 0 inside, as FILM pads."""
+    import dataclasses
+
+    torch.manual_seed(0)
+    signed = FILM(TINY).eval()
+    unit = FILM(dataclasses.replace(TINY, unit_range=True)).eval()
+    unit.load_state_dict(signed.state_dict())
+    a, b = torch.rand(2, 2, 3, 20, 24) * 2 - 1  # a multiple of the pyramid side (4): no padding; 19 x 22 below is
+    t = torch.tensor([0.25, 0.5])
+    with torch.no_grad():
+        expected = signed((a + 1) / 2, (b + 1) / 2, t) * 2 - 1
+        assert torch.allclose(unit(a, b, t), expected, atol=1e-6)
+        a, b = a[..., :19, :22], b[..., :19, :22]  # padded: with -1 outside = 0 inside
+        inner_a, crop = signed.pad((a + 1) / 2)
+        inner_b, _ = signed.pad((b + 1) / 2)
+        zero_padded_a = torch.where(inner_a == -1, torch.zeros_like(inner_a), inner_a)
+        zero_padded_b = torch.where(inner_b == -1, torch.zeros_like(inner_b), inner_b)
+        enc0, enc1 = signed.encode(zero_padded_a), signed.encode(zero_padded_b)
+        top, left, h, w = crop
+        manual = signed.synthesize(enc0, enc1, signed.pair_flows(enc0, enc1), t)[..., top:top + h, left:left + w]
+        assert torch.allclose(unit(a, b, t), manual * 2 - 1, atol=1e-6)
+        assert not torch.allclose(unit(a, b, t), signed(a, b, t), atol=1e-3)  # the flag does change the network

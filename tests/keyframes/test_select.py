@@ -38,6 +38,9 @@ def test_rdp_differs_from_uniform_and_follows_the_gripper(prepared, tmp_path):
     rdp, uni = (read_keyframes(tmp_path / n / "train.h5") for n in ("rdp", "uni"))
     assert (uni.indices == uni.indices[0]).all() and np.isnan(uni.eps).all()
     assert not (rdp.indices == uni.indices[0]).all(axis=1).any()
+    assert (rdp.method, uni.method) == ("rdp", "uniform")  # read back from the file
+    assert rdp.known_gaps() is None  # RDP's gaps depend on the episode: the rollout predicts them
+    assert uni.known_gaps().tolist() == [5] * 16  # Uniform's are fixed: the rollout needs no gap estimator
     with PreparedDataset(prepared / "train.h5") as ds:
         grip = ds.states("gripper_states")[:, :, 0]
     # The frame where the fingers start to close (a grasp) is a key frame (or next to one) in every episode.
@@ -49,10 +52,12 @@ def test_rdp_differs_from_uniform_and_follows_the_gripper(prepared, tmp_path):
 def test_normalisation_uses_train_statistics(prepared, tmp_path):
     meta = build_keyframes(prepared, tmp_path / "k", KeyframesConfig(), 0.2)
     with PreparedDataset(prepared / "train.h5") as ds:
-        mean, std = normalisation(ds.state_vectors(["ee_pos", "gripper_states"]))
+        mean, std = normalisation(ds.state_vectors(["ee_pos", "joint_states", "gripper_states"]))
     np.testing.assert_allclose(meta["normalisation"]["mean"], mean)
     np.testing.assert_allclose(meta["normalisation"]["std"], std)
-    assert read_json(tmp_path / "k" / "meta.json")["params"]["state_keys"] == ["ee_pos", "gripper_states"]
+    # the paper's state vector (section 3.2) by default: end-effector position and joint angles, plus the gripper
+    assert read_json(tmp_path / "k" / "meta.json")["params"]["state_keys"] == ["ee_pos", "joint_states",
+                                                                              "gripper_states"]
 
 
 def test_deterministic_bytes(prepared, tmp_path):

@@ -60,3 +60,43 @@ def test_table1_speedup_is_relative_to_frame_to_frame(tmp_path):
     t = tables(load_runs(tmp_path / RUNS))["table1_time"]
     assert t.loc["frame-to-frame", "speed-up vs frame-to-frame"] == pytest.approx(1.0)
     assert t.loc["keyworld-20", "speed-up vs frame-to-frame"] == pytest.approx((8.1 + 0.06) / (1.7 + 0.06))
+
+
+def test_the_claims_are_stated_whichever_way_they_fall():
+    from kw.report.paper import verdicts
+
+    def run(ssim, acc, psnr, total, per_suite_ssim):
+        m = {"keyworld/ssim": ssim, "keyworld/object_accuracy": acc, "keyworld/psnr": psnr, "time_total": total,
+             "static/psnr": 15.0, "static/ssim": 0.8}
+        for s, v in zip(SUITES, per_suite_ssim):
+            m.update({f"keyworld/{s}/ssim": v, f"keyworld/{s}/object_accuracy": acc, f"keyworld/{s}/psnr": psnr})
+        return m
+
+    kw20 = run(0.70, 0.25, 16.0, 0.5, [0.72, 0.60])
+    f2f = run(0.65, 0.25, 17.0, 1.0, [0.66, 0.64])
+    uni = run(0.71, 0.50, 15.5, 0.45, [0.70, 0.72])
+    said = verdicts({"keyworld-20": kw20, "frame-to-frame": f2f, "uniform-20": uni})
+    assert said[0].startswith("KeyWorld-20 against frame-to-frame: SSIM 0.700 vs 0.650: higher (higher in 1 of 2 "
+                              "suites); object accuracy 0.250 vs 0.250: equal (higher in 0 of 2 suites); PSNR "
+                              "16.000 vs 17.000: lower")
+    assert "2.00x faster (0.500 s vs 1.000 s per episode)" in said[0]
+    assert said[1] == ("RDP (KeyWorld-20) against Uniform-20: PSNR 16.000 vs 15.500: higher (higher in 2 of 2 "
+                       "suites); SSIM 0.700 vs 0.710: lower (higher in 1 of 2 suites); object accuracy 0.250 vs "
+                       "0.500: lower (higher in 0 of 2 suites).")
+    assert said[2] == "KeyWorld-20 against the first frame repeated (static): PSNR 16.00 vs 15.00 dB, SSIM 0.700 vs 0.800."
+    slow = verdicts({"keyworld-20": kw20, "frame-to-frame": run(0.6, 0.0, 15.0, 0.25, [0.6, 0.6])})
+    assert "0.50x slower" in slow[0] and len(slow) == 2
+
+
+def test_frame_strips_name_their_rows_and_number_frames_within_each_row():
+    from kw.report.paper import labelled_rows
+    from kw.report.sheets import contact_sheet
+
+    first, second = np.zeros((21, 16, 16, 3), np.uint8), np.full((21, 16, 16, 3), 255, np.uint8)
+    strip = labelled_rows([first, second], ["ground truth", "keyworld-20"])
+    alone = contact_sheet(second, [np.arange(0, 21, 10)])  # its own sheet: tiles numbered 0, 10, 20
+    margin = strip.shape[1] - alone.shape[1]
+    assert margin > 0 and strip.shape[0] == 2 * alone.shape[0]
+    np.testing.assert_array_equal(strip[alone.shape[0]:, margin:], alone)  # row 2 reads 0, 10, 20 (not 21, 31, 41)
+    assert (strip[:, :margin] < 128).any()  # the names are written in the margin
+    assert not np.array_equal(strip[:alone.shape[0], :margin], strip[alone.shape[0]:, :margin])  # two names

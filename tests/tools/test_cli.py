@@ -33,6 +33,13 @@ CASES = [
      lambda root: [_write("b.json", b"{}")(root), _write("r.yaml", b"rules: []")(root)],
      "metrics/eval.json not found"),
     ("paper --no-run on a fresh tree", ["paper", "--no-run"], None, "reports/paper/runs: no variant results yet"),
+    ("convert-film missing checkpoint", ["convert-film", "film.npz", "out.safetensors"], None,
+     "film.npz: checkpoint not found"),
+    ("convert-film pickled checkpoint", ["convert-film", "film_net_fp32.pt", "out.safetensors"],
+     _write("film_net_fp32.pt", b"PK"), "film_net_fp32.pt: pickle/TorchScript archives are not opened here"),
+    ("convert-film foreign tensors", ["convert-film", "other.npz", "out.safetensors", "--kind", "tf"],
+     lambda root: __import__("numpy").savez(root / "other.npz", **{"dense/kernel": __import__("numpy").zeros((2, 2))}),
+     "other.npz"),
 ]
 
 

@@ -1,4 +1,8 @@
-"""The shared training loop: deterministic batches, loss goes down, resume equals an uninterrupted run."""
+"""The shared training loop: deterministic batches, loss goes down, resume equals an uninterrupted run, and no
+checkpoint is ever deleted because a setting changed."""
+
+import dataclasses
+import json
 
 import numpy as np
 import torch
@@ -66,3 +70,32 @@ def test_a_checkpoint_of_another_config_is_not_resumed(tmp_path):
     fit(_model(), _loss, Toy(), CFG, tmp_path / "c", "old", stop_after=10)
     again = fit(_model(), _loss, Toy(), CFG, tmp_path / "c", "new")
     assert again.resumed_from == 0
+    assert (tmp_path / "c" / "stale-old" / "step_10" / "loop.json").is_file()  # moved aside, not deleted
+    assert json.loads((tmp_path / "c" / "stale-old" / "step_10" / "loop.json").read_text())["fingerprint"] == "old"
+
+
+def test_raising_steps_continues_a_finished_run_as_if_it_had_been_longer(tmp_path):
+    longer = dataclasses.replace(CFG, steps=60)
+    whole_model = _model()
+    whole = fit(whole_model, _loss, Toy(), longer, tmp_path / "a", "fp")
+    fit(_model(), _loss, Toy(), CFG, tmp_path / "b", "fp")  # 40 steps, finished
+    continued_model = _model()
+    continued = fit(continued_model, _loss, Toy(), longer, tmp_path / "b", "fp")
+    assert continued.resumed_from == 40 and continued.steps == 60
+    assert continued.losses == whole.losses  # the log has the new run's cadence: no row for the old last step
+    for a, b in zip(whole_model.state_dict().values(), continued_model.state_dict().values()):
+        assert torch.equal(a, b)
+
+
+def test_fewer_steps_never_resume_past_the_end_and_keep_the_later_checkpoints(tmp_path):
+    fit(_model(), _loss, Toy(), CFG, tmp_path / "c", "fp")  # keeps step_30 and step_40
+    shorter = fit(_model(), _loss, Toy(), dataclasses.replace(CFG, steps=35), tmp_path / "c", "fp")
+    assert shorter.resumed_from == 30 and shorter.steps == 35
+    assert (tmp_path / "c" / "step_40").is_dir()
+
+
+def test_the_log_cadence_is_a_view_of_every_step(tmp_path):
+    coarse = fit(_model(), _loss, Toy(), dataclasses.replace(CFG, log_every=20), tmp_path / "d", "fp")
+    assert [r["step"] for r in coarse.losses] == [20, 40]
+    fine = fit(_model(), _loss, Toy(), dataclasses.replace(CFG, log_every=5), tmp_path / "d", "fp")
+    assert fine.resumed_from == 40 and [r["step"] for r in fine.losses] == list(range(5, 41, 5))

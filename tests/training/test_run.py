@@ -118,3 +118,17 @@ def test_a_checkpoint_made_by_other_code_is_not_resumed(tmp_path, monkeypatch):
     assert train_and_save("train_gap", make(), *args).resumed_from == 4  # same code: the finished run is reused
     monkeypatch.setattr(tr, "code_digest", lambda: "edited")
     assert train_and_save("train_gap", make(), *args).resumed_from == 0
+
+
+def test_only_settings_that_change_the_trajectory_are_in_the_fingerprint():
+    from dataclasses import replace
+
+    from kw.training.run import fingerprint
+
+    cfg = GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8)
+    base = fingerprint(cfg, LOOP, {})
+    for same in (dict(steps=LOOP.steps * 10), dict(log_every=7), dict(checkpoint_every=3), dict(keep_checkpoints=9)):
+        assert fingerprint(cfg, replace(LOOP, **same), {}) == base, same
+    for other in (dict(lr=LOOP.lr * 2), dict(batch_size=LOOP.batch_size * 2), dict(seed=LOOP.seed + 1)):
+        assert fingerprint(cfg, replace(LOOP, **other), {}) != base, other
+    assert fingerprint(cfg, LOOP, {"data.h5": "x"}) != base

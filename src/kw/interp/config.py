@@ -25,6 +25,10 @@ class FilmConfig:
     flow_convs: List[int] = field(default_factory=lambda: [2, 2, 2])
     flow_filters: List[int] = field(default_factory=lambda: [16, 32, 32])
     ssim_weight: float = 0.2
+    # The network's own image range. The interface is always [-1, 1]; with unit_range the network computes on
+    # (x + 1) / 2 and its output y is returned as 2 y - 1, as the published FILM checkpoints expect ([0, 1], padded
+    # with 0: the same pixels as padding with -1 here). full sets it, so that converted weights see their own range.
+    unit_range: bool = False
 
     def __post_init__(self) -> None:
         check_param_path("model.weights", self.weights)

@@ -19,7 +19,8 @@ only on each pair, so inference splits the forward pass in three (:meth:`FILM.en
 pyramids and one warp + fusion per in-between frame (:func:`interpolate_pairs`), where calling ``forward`` per
 frame would recompute features and flows for every frame. ``forward`` (training: one ``t`` per sample) is the
 composition of the three and gives the same numbers.
-Conventions: images ``(B, 3, H, W) float32`` in [-1, 1], upright, any size: ``forward`` and
+Conventions: images ``(B, 3, H, W) float32`` in [-1, 1] at the interface (inside, [0, 1] with ``unit_range``, as
+the published checkpoints were trained: :mod:`kw.tools.convert_film`), upright, any size: ``forward`` and
 :func:`interpolate_pairs` pad the sides to a multiple of ``2 ** (pyramid_levels - 1)`` as FILM does (centred, black)
 and crop the output back; flow channels are (x, y) displacements in pixels of their level.
 Full size (pyramid 7, fusion 5, specialised 3, sub-levels 4, filters 64, flow filters 32/64/128/256) has
@@ -223,7 +224,7 @@ class FILM(nn.Module):
         if images.shape[-1] % side or images.shape[-2] % side:
             raise ValueError(f"FILM: image size {tuple(images.shape[-2:])} must be divisible by {side} "
                              f"(pyramid_levels={levels})")
-        pyramid = image_pyramid(images, levels)
+        pyramid = image_pyramid((images + 1) / 2 if self.cfg.unit_range else images, levels)
         return Encoded(pyramid, self.features(pyramid))
 
     def pair_flows(self, first: Encoded, second: Encoded) -> PairFlows:
@@ -242,7 +243,8 @@ class FILM(nn.Module):
             warped0 = warp(torch.cat([first.pyramid[i], first.features[i]], dim=1), back)
             warped1 = warp(torch.cat([second.pyramid[i], second.features[i]], dim=1), fwd)
             aligned.append(torch.cat([warped0, warped1, back, fwd], dim=1))
-        return self.fusion(aligned)
+        out = self.fusion(aligned)
+        return out * 2 - 1 if self.cfg.unit_range else out
 
     def pad(self, images: torch.Tensor) -> tuple:
         """``images`` padded to the pyramid's multiple, and the ``(top, left, height, width)`` to crop back.

@@ -17,10 +17,12 @@ class KeyframesConfig:
     """Key-frame selection (section ``keyframes``; the budget is the top-level ``keyframe_ratio``)."""
 
     selection: str = "rdp"  # rdp: turning points of the state trajectory (the paper); uniform: the ablation
-    # State vector for RDP: end-effector position and gripper opening put key frames at reversals of the
-    # hand's motion and at grasps/releases (what a person marks); add ee_ori / joint_states to weigh them too.
-    state_keys: List[str] = field(default_factory=lambda: ["ee_pos", "gripper_states"])
-    normalise_states: bool = True  # z-score each dimension with training-split statistics (units weigh alike)
+    # State vector for RDP, the paper's (section 3.2): end-effector position and joint angles, plus the gripper
+    # opening so that grasps and releases count (LIBERO keeps it beside the joints in robot_states).
+    state_keys: List[str] = field(default_factory=lambda: ["ee_pos", "joint_states", "gripper_states"])
+    # Our addition to the paper: z-score each dimension with training-split statistics, so that metres, radians
+    # and finger openings weigh alike in RDP's distances (the paper does not say how it mixes the units).
+    normalise_states: bool = True
     frame_multiple: int = 8  # K - 1 must be a multiple of this (CogVideoX1.5's VAE: 8); 1 = any K
     plot_episodes: int = 3  # episodes per split drawn in reports/keyframes
 

@@ -32,11 +32,21 @@ class Selection:
     indices: np.ndarray
     eps: np.ndarray
     exact: np.ndarray
+    method: str = "rdp"  # "rdp" | "uniform" (the file's ``selection`` attribute)
 
     @property
     def gaps(self) -> np.ndarray:
         """``(E, K-1)`` frames between consecutive key frames (index differences)."""
         return np.diff(self.indices, axis=1)
+
+    def known_gaps(self) -> np.ndarray | None:
+        """``(K-1,)`` gaps fixed in advance, the same for every episode (Uniform: the rollout needs no gap
+        estimator, paper section 4.4), or None where they depend on the episode (RDP)."""
+        if self.method != "uniform":
+            return None
+        if not (self.indices == self.indices[:1]).all():
+            raise ValueError("uniform key frames differ between episodes")
+        return np.diff(self.indices[0])
 
 
 def write_selection(path: str | Path, sel: Selection, k: int, selection: str, ratio: float) -> None:
@@ -52,4 +62,5 @@ def write_selection(path: str | Path, sel: Selection, k: int, selection: str, ra
 def read_keyframes(path: str | Path) -> Selection:
     """Read one ``<split>.h5`` written by :func:`write_selection`."""
     with open_h5(path, "key-frame selection", keys=("indices", "eps", "exact")) as f:
-        return Selection(indices=f["indices"][()], eps=f["eps"][()], exact=f["exact"][()])
+        return Selection(indices=f["indices"][()], eps=f["eps"][()], exact=f["exact"][()],
+                         method=str(f.attrs.get("selection", "rdp")))

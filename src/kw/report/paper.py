@@ -188,6 +188,39 @@ def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
     return out
 
 
+def _compare(a: dict, b: dict, metric: str, suites: Sequence[str]) -> str:
+    """"0.712 vs 0.698: higher (3 of 4 suites)" for ``<row>/<metric>`` of the keyworld row of two runs."""
+    x, y = a.get(f"keyworld/{metric}"), b.get(f"keyworld/{metric}")
+    if x is None or y is None:
+        return "not measured"
+    word = "higher" if x > y else "lower" if x < y else "equal"
+    wins = sum(a.get(f"keyworld/{s}/{metric}", np.nan) > b.get(f"keyworld/{s}/{metric}", np.nan) for s in suites)
+    return f"{x:.3f} vs {y:.3f}: {word} (higher in {wins} of {len(suites)} suites)"
+
+
+def verdicts(metrics: Dict[str, dict]) -> List[str]:
+    """The paper's claims checked on these runs, in words, whichever way the numbers fall: KeyWorld-20 against
+    frame-to-frame (quality and speed) and RDP against Uniform. ``metrics``: ``{variant: eval.json}``."""
+    out: List[str] = []
+    suites = suites_of(next(iter(metrics.values())))
+    kw20, f2f, uni = (metrics.get(n) for n in ("keyworld-20", "frame-to-frame", "uniform-20"))
+    if kw20 and f2f:
+        ratio = f2f["time_total"] / kw20["time_total"]
+        out.append(f"KeyWorld-20 against frame-to-frame: SSIM {_compare(kw20, f2f, 'ssim', suites)}; object "
+                   f"accuracy {_compare(kw20, f2f, 'object_accuracy', suites)}; PSNR "
+                   f"{_compare(kw20, f2f, 'psnr', suites)}. End to end it is {ratio:.2f}x "
+                   f"{'faster' if ratio >= 1 else 'slower'} ({kw20['time_total']:.3f} s vs "
+                   f"{f2f['time_total']:.3f} s per episode).")
+    if kw20 and uni:
+        out.append(f"RDP (KeyWorld-20) against Uniform-20: PSNR {_compare(kw20, uni, 'psnr', suites)}; SSIM "
+                   f"{_compare(kw20, uni, 'ssim', suites)}; object accuracy "
+                   f"{_compare(kw20, uni, 'object_accuracy', suites)}.")
+    if kw20 and "static/psnr" in kw20:
+        out.append(f"KeyWorld-20 against the first frame repeated (static): PSNR {kw20['keyworld/psnr']:.2f} vs "
+                   f"{kw20['static/psnr']:.2f} dB, SSIM {kw20['keyworld/ssim']:.3f} vs {kw20['static/ssim']:.3f}.")
+    return out
+
+
 def complexity_gain(runs: Dict[str, dict], metric: str = "psnr") -> pd.DataFrame:
     """Per episode: trajectory complexity and the gain of KeyWorld-20 over Uniform-20 in ``metric``."""
     a, b = runs["keyworld-20"]["episodes"], runs["uniform-20"]["episodes"]
@@ -215,6 +248,9 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
     t = tables(runs)
     lines = ["# KeyWorld: the paper's tables, reproduced", "", f"Produced by: {where}. Variants: "
              + ", ".join(runs) + ".", ""]
+    claims = verdicts({name: r["metrics"] for name, r in runs.items()})
+    if claims:
+        lines += ["## The paper's claims at this scale", ""] + [f"- {c}" for c in claims] + [""]
     captions = {"table1_time": "Table 1: inference time per episode by component (warm-up excluded)",
                 "table2_quality": "Table 2: quality per suite (PSNR dB, SSIM, object-level accuracy by the "
                                   "automated judge); reference rows need no generator",
@@ -262,17 +298,35 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
                       f"![Figure 3 {metric}](figure3_{metric}.png)", ""]
     strips = _frame_strips(repo, runs, out_dir)
     if strips:
-        lines += ["## Frame strips (rows: ground truth, then each variant; every 10th frame)", ""]
+        lines += ["## Frame strips (rows: ground truth, then each variant, named on the left; every 10th frame, "
+                  "numbered 0-80)", ""]
         lines += [f"![{p.stem}]({p.name})" for p in strips] + [""]
     (out_dir / "README.md").write_text("\n".join(lines) + "\n")
     return out_dir / "README.md"
+
+
+def labelled_rows(videos: Sequence[np.ndarray], names: Sequence[str], step: int = 10) -> np.ndarray:
+    """One BGR image: row ``r`` shows every ``step``-th frame of ``videos[r]`` (each ``(F, H, W, 3) uint8``), each
+    tile numbered with its frame index in that video (0..F-1), and ``names[r]`` in a margin on the left."""
+    import cv2
+
+    from kw.report.sheets import contact_sheet
+
+    rows = [contact_sheet(v, [np.arange(0, len(v), step)]) for v in videos]
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    margin = 8 + max(cv2.getTextSize(n, font, 0.45, 1)[0][0] for n in names)
+    out = []
+    for name, row in zip(names, rows):
+        band = np.full((row.shape[0], margin, 3), 255, np.uint8)
+        cv2.putText(band, name, (4, row.shape[0] // 2 + 5), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+        out.append(np.concatenate([band, row], axis=1))
+    return np.concatenate(out, axis=0)
 
 
 def _frame_strips(repo: Path, runs: Dict[str, dict], out_dir: Path) -> List[Path]:
     import cv2
 
     from kw.data.prepared_split import PreparedDataset
-    from kw.report.sheets import contact_sheet
 
     order = [n for n in ("keyworld-20", "uniform-20", "frame-to-frame") if (repo / RUNS / n / "videos.npz").is_file()]
     if not order or not (repo / "data" / "prepared" / "eval.h5").is_file():
@@ -281,12 +335,8 @@ def _frame_strips(repo: Path, runs: Dict[str, dict], out_dir: Path) -> List[Path
     paths = []
     with PreparedDataset(repo / "data" / "prepared" / "eval.h5") as ds:
         for i, e in enumerate(videos[order[0]]["episode"]):
-            truth = ds.frames(int(e))
-            rows = [truth] + [videos[n]["keyworld"][i] for n in order]
-            frames = np.concatenate(rows)
-            step = np.arange(0, truth.shape[0], 10)
-            sheet = contact_sheet(frames, [step + r * truth.shape[0] for r in range(len(rows))])
+            rows = [ds.frames(int(e))] + [videos[n]["keyworld"][i] for n in order]
             path = out_dir / f"strip_{i}.png"
-            cv2.imwrite(str(path), sheet)
+            cv2.imwrite(str(path), labelled_rows(rows, ["ground truth", *order]))
             paths.append(path)
     return paths

@@ -7,7 +7,9 @@ For every held-out episode (in ``eval.h5`` order, capped by ``max_episodes``), i
    integers summing to F-1 (``kw.gaps.model.normalise_gaps``);
 3. **interpolation**: FILM fills ``gap - 1`` frames between each pair, time-conditioned at ``k / gap``; each key
    frame is encoded once and each pair's flows computed once (:func:`kw.interp.film.interpolate_pairs`).
-At K = F (``keyframe_ratio=1.0``, frame-to-frame) steps 2 and 3 are skipped, as in the paper.
+At K = F (``keyframe_ratio=1.0``, frame-to-frame) steps 2 and 3 are skipped, as in the paper. Uniform key frames
+(``keyframes.selection=uniform``) skip step 2: their gaps are known in advance ("Uniform omits the gap prediction
+stage", paper section 4.4), so the estimator is not run and ``time_gap`` is 0.
 
 The *oracle key frames* reference row runs steps 2-3 on the ground-truth key frames (the interpolator's ceiling);
 the *vae* row runs them on the ground-truth key frames after a VAE encode + decode (the ceiling of anything the
@@ -153,8 +155,15 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
             episodes: List[int], progress: bool = True) -> Iterator[Dict[str, np.ndarray]]:
     """Roll out ``episodes`` (indices into ``eval.h5``) batch by batch; yields each batch's arrays for the rollout
     file (episodes on axis 0, keys as in :mod:`kw.rollout.parts`), so that no more than one batch is in memory."""
-    truth_keys = read_keyframes(keyframes_eval).indices
+    selection = read_keyframes(keyframes_eval)
+    truth_keys, known = selection.indices, selection.known_gaps()
     k = truth_keys.shape[1]
+
+    def gaps_of(keyframes: torch.Tensor) -> np.ndarray:
+        if known is not None:  # Uniform: no gap estimator
+            return np.broadcast_to(known, (len(keyframes), k - 1)).copy()
+        return predict_gaps(models, keyframes, frames)
+
     with PreparedDataset(prepared_eval) as ds:
         frames = ds.num_frames
         instructions = ds.column("instruction")
@@ -172,9 +181,9 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
             if keyframe_only:  # frame-to-frame: no gap estimation, no interpolation (0 s each)
                 video, gaps, t2, t3 = keyframes, np.ones((len(batch), k - 1), np.int64), t1, t1
             else:
-                gaps = predict_gaps(models, keyframes, frames)
+                gaps = gaps_of(keyframes)
                 _sync(models.device)
-                t2 = time.perf_counter()
+                t2 = time.perf_counter() if known is None else t1  # Uniform: no gap stage to time
                 video = fill(models, keyframes, gaps, cfg.interp_chunk)
                 _sync(models.device)
                 t3 = time.perf_counter()
@@ -189,7 +198,7 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
                 ones = np.ones((len(batch), k - 1), np.int64)
                 out.update(oracle=clips, vae=to_uint8(recon), oracle_gaps=ones, vae_gaps=ones)
             else:
-                oracle_gaps, vae_gaps = predict_gaps(models, truth, frames), predict_gaps(models, recon, frames)
+                oracle_gaps, vae_gaps = gaps_of(truth), gaps_of(recon)
                 out.update(oracle=to_uint8(fill(models, truth, oracle_gaps, cfg.interp_chunk)),
                            vae=to_uint8(fill(models, recon, vae_gaps, cfg.interp_chunk)),
                            oracle_gaps=oracle_gaps, vae_gaps=vae_gaps)

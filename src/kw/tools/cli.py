@@ -143,6 +143,13 @@ def _paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def _convert_film(args: argparse.Namespace) -> int:
+    from kw.tools.convert_film import convert_file
+
+    print(convert_file(Path(args.src), Path(args.dest), args.kind))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from kw import __version__
 
@@ -184,6 +191,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", nargs="*", help="variant names to run (default: all)")
     p.add_argument("-S", "--set", action="append", default=[], help="extra override for every variant")
     p.set_defaults(func=_paper)
+    p = command("convert-film", "map a published FILM checkpoint to kw's FILM (strict), as safetensors")
+    p.add_argument("src", help="the official TF model's variables as .npz, or the PyTorch port's state_dict as "
+                               ".safetensors (how to make either: kw.tools.convert_film's docstring)")
+    p.add_argument("dest", help="output .safetensors, e.g. weights/film/film_net_style.safetensors")
+    p.add_argument("--kind", choices=("tf", "port"), default=None, help="source layout (None: read from the names)")
+    p.set_defaults(func=_convert_film)
     return parser
 
 

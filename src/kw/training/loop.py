@@ -6,8 +6,12 @@ What it guarantees:
   torch's RNG with ``(seed, s, rank)`` before the loss is computed. A run resumed from a checkpoint therefore
   sees exactly the batches and noise an uninterrupted run would have seen.
 - **Resume**: every ``checkpoint_every`` steps, ``accelerator.save_state`` (model, optimizer, scaler) plus the loss
-  log go to ``<checkpoint_dir>/step_<s>`` (written under a temporary name, then renamed); a rerun loads the newest
-  complete one whose ``fingerprint`` (config + data hash, given by the caller) matches, and skips the rest.
+  of every step so far go to ``<checkpoint_dir>/step_<s>`` (written under a temporary name, then renamed); a rerun
+  loads the newest complete one whose ``fingerprint`` (config + data hash, given by the caller) matches and whose
+  step is at most ``steps``, and skips the steps it holds. Raising ``steps`` continues a finished run.
+- **Nothing is deleted that the user did not ask for**: checkpoints of another fingerprint (other config, data or
+  code) are moved aside to ``<checkpoint_dir>/stale-<their fingerprint>/``, not removed; only the
+  ``keep_checkpoints`` rule prunes a run's own older checkpoints.
 - **Scale**: mixed precision, gradient accumulation and multi-process/multi-node come from ``accelerate launch``
   and the config; DeepSpeed is used when the launcher's config asks for it (see ``conf/accelerate/``).
 - A loss log (``step, loss`` per logged step) for a DVC plot, and tqdm progress on the main process.
@@ -38,7 +42,7 @@ log = logging.getLogger(__name__)
 class TrainResult:
     steps: int
     resumed_from: int  # 0 when started from scratch
-    losses: List[Dict[str, float]]  # [{"step": s, "loss": l}, ...]
+    losses: List[Dict[str, float]]  # [{"step": s, "loss": l}, ...] every log_every steps and the last
     seconds: float  # wall time of this invocation (excludes earlier, interrupted ones)
 
 
@@ -73,6 +77,33 @@ def _checkpoints(folder: Path) -> List[Path]:
     return sorted(done, key=lambda p: int(p.name.split("_")[1]))
 
 
+def _move_aside(folder: Path, fingerprint: str) -> None:
+    """Checkpoints of another fingerprint -> ``stale-<theirs>/`` beside them (and incomplete ``.step_*.tmp``
+    writes, which are no checkpoint, removed), so that a changed config never destroys a long run."""
+    for tmp in folder.glob(".step_*.tmp"):
+        shutil.rmtree(tmp)
+    moved: Dict[str, int] = {}
+    for ckpt in _checkpoints(folder):
+        theirs = str(json.loads((ckpt / "loop.json").read_text()).get("fingerprint", "unknown"))
+        if theirs == fingerprint:
+            continue
+        dest = folder / f"stale-{theirs}"
+        dest.mkdir(exist_ok=True)
+        if (dest / ckpt.name).exists():  # the same checkpoint moved before and made again: keep the first
+            dest = dest / f"again-{time.strftime('%Y%m%d-%H%M%S')}"
+            dest.mkdir()
+        ckpt.rename(dest / ckpt.name)
+        moved[str(dest)] = moved.get(str(dest), 0) + 1
+    for dest, n in moved.items():
+        log.warning("moved %d checkpoint(s) of another config, data or code to %s (delete it when no longer "
+                    "needed)", n, dest)
+
+
+def _logged(history: List[Dict[str, float]], cfg: LoopConfig, last: int) -> List[Dict[str, float]]:
+    """The loss log: every ``log_every``-th step and the last one of ``history`` (one row per step)."""
+    return [r for r in history if r["step"] % cfg.log_every == 0 or r["step"] in (cfg.steps, last)]
+
+
 def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, torch.Tensor]], torch.Tensor],
         dataset, cfg: LoopConfig, checkpoint_dir: str | Path, fingerprint: str, desc: str = "train",
         parameters: Optional[Sequence[torch.nn.Parameter]] = None,
@@ -89,19 +120,18 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
     model, optimizer = accelerator.prepare(model, optimizer)
 
     checkpoint_dir = Path(checkpoint_dir)
-    losses: List[Dict[str, float]] = []
+    if checkpoint_dir.exists() and accelerator.is_main_process:  # (other files there, e.g. a latent cache, stay)
+        _move_aside(checkpoint_dir, fingerprint)
+    accelerator.wait_for_everyone()
+    history: List[Dict[str, float]] = []  # the loss of every step
     start_step = 0
     for ckpt in reversed(_checkpoints(checkpoint_dir)):
         meta = json.loads((ckpt / "loop.json").read_text())
-        if meta.get("fingerprint") == fingerprint:
+        if meta.get("fingerprint") == fingerprint and meta["step"] <= cfg.steps:  # later ones wait for more steps
             accelerator.load_state(str(ckpt / "state"))
-            start_step, losses = meta["step"], meta["losses"]
+            start_step, history = meta["step"], meta["losses"]
             log.info("%s: resuming from %s (step %d of %d)", desc, ckpt, start_step, cfg.steps)
             break
-    else:
-        if checkpoint_dir.exists() and accelerator.is_main_process:  # stale: another config or other data
-            for stale in [*checkpoint_dir.glob("step_*"), *checkpoint_dir.glob(".step_*.tmp")]:
-                shutil.rmtree(stale)  # (other files there, e.g. a latent cache, keep their own keys)
     micro = cfg.batch_size // (cfg.grad_accum * accelerator.num_processes)
     if micro * cfg.grad_accum * accelerator.num_processes != cfg.batch_size:
         raise ValueError(f"loop.batch_size={cfg.batch_size} must be divisible by grad_accum x processes "
@@ -132,14 +162,15 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
             total += float(accelerator.gather(loss.detach()[None]).mean()) / cfg.grad_accum
         if not math.isfinite(total):
             raise FloatingPointError(f"{desc}: loss is {total} at step {step}")
+        history.append({"step": step, "loss": total})
         if step % cfg.log_every == 0 or step == cfg.steps:
-            losses.append({"step": step, "loss": total})
             bar.set_postfix(loss=f"{total:.4g}")
         if (cfg.checkpoint_every and step % cfg.checkpoint_every == 0) or step == cfg.steps:
-            _save_checkpoint(accelerator, checkpoint_dir, step, losses, fingerprint, cfg.keep_checkpoints, desc)
+            _save_checkpoint(accelerator, checkpoint_dir, step, history, fingerprint, cfg.keep_checkpoints, desc)
     bar.close()
     accelerator.wait_for_everyone()
-    return TrainResult(steps=last, resumed_from=start_step, losses=losses, seconds=time.perf_counter() - began)
+    return TrainResult(steps=last, resumed_from=start_step, losses=_logged(history, cfg, last),
+                       seconds=time.perf_counter() - began)
 
 
 def _save_checkpoint(accelerator, folder: Path, step: int, losses, fingerprint: str, keep: int,

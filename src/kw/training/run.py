@@ -7,7 +7,8 @@ inputs, so an interrupted-and-resumed run writes the same bytes as an uninterrup
 The loss log also goes to a CSV that ``dvc.yaml`` declares as a plot. The folder is written under a temporary name
 and renamed, so a killed stage leaves the previous model intact; checkpoints live in their own (persistent)
 folder and are resumed only when the fingerprint (model config + loop config + data digests + the ``kw`` source)
-matches: a killed run resumes, a changed one starts over.
+matches: a killed run resumes, a longer one continues, a changed one starts over (its old checkpoints moved aside,
+see :mod:`kw.training.loop`).
 """
 
 from __future__ import annotations
@@ -53,9 +54,16 @@ def code_digest() -> str:
     return digest.hexdigest()
 
 
+# Loop settings that do not change what step s computes: how long to train, and how often to log and checkpoint.
+# (No learning-rate schedule reads ``steps``; one that does must take it out of this list.)
+RESUMABLE_ACROSS = ("steps", "log_every", "checkpoint_every", "keep_checkpoints")
+
+
 def fingerprint(model_config, loop: LoopConfig, data: Dict[str, str]) -> str:
-    """What a checkpoint must match to be resumed: model and loop config, data digests, code."""
-    blob = json.dumps({"model": as_dict(model_config), "loop": as_dict(loop), "data": data, "code": code_digest()},
+    """What a checkpoint must match to be resumed: model and loop config (less ``RESUMABLE_ACROSS``, so that
+    raising ``loop.steps`` continues a run), data digests, code."""
+    trajectory = {k: v for k, v in as_dict(loop).items() if k not in RESUMABLE_ACROSS}
+    blob = json.dumps({"model": as_dict(model_config), "loop": trajectory, "data": data, "code": code_digest()},
                       sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
