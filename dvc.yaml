@@ -191,7 +191,10 @@ stages:
       - src/kw/interp
       - src/kw/io.py
       - src/kw/keyframes/selection.py
-      - src/kw/rollout
+      - src/kw/report/video.py
+      - src/kw/rollout/config.py
+      - src/kw/rollout/parts.py
+      - src/kw/rollout/rollout.py
       - src/kw/training
       - src/kw/weights.py
       - data/prepared

@@ -7,6 +7,8 @@ import fcntl
 import subprocess
 import sys
 
+import cv2
+import numpy as np
 import pytest
 
 from conftest import REPO
@@ -33,12 +35,21 @@ CASES = [
      lambda root: [_write("b.json", b"{}")(root), _write("r.yaml", b"rules: []")(root)],
      "metrics/eval.json not found"),
     ("paper --no-run on a fresh tree", ["paper", "--no-run"], None, "reports/paper/runs: no variant results yet"),
+    ("predict missing image", ["predict", "--image", "first.png", "--instruction", "x", "--out", "o"], None,
+     "first.png: image not found"),
+    ("predict unreadable image", ["predict", "--image", "notes.png", "--instruction", "x", "--out", "o"],
+     _write("notes.png", b"just text"), "notes.png: not an image"),
+    ("predict empty instruction", ["predict", "--image", "first.png", "--instruction", " ", "--out", "o"], None,
+     "--instruction is empty"),
+    ("predict without models", ["predict", "--image", "f.png", "--instruction", "x", "--out", "o", "--models", "nowhere"],
+     lambda root: cv2.imwrite(str(root / "f.png"), np.zeros((8, 8, 3), np.uint8)),
+     "nowhere: no trained models"),
     ("convert-film missing checkpoint", ["convert-film", "film.npz", "out.safetensors"], None,
      "film.npz: checkpoint not found"),
     ("convert-film pickled checkpoint", ["convert-film", "film_net_fp32.pt", "out.safetensors"],
      _write("film_net_fp32.pt", b"PK"), "film_net_fp32.pt: pickle/TorchScript archives are not opened here"),
     ("convert-film foreign tensors", ["convert-film", "other.npz", "out.safetensors", "--kind", "tf"],
-     lambda root: __import__("numpy").savez(root / "other.npz", **{"dense/kernel": __import__("numpy").zeros((2, 2))}),
+     lambda root: np.savez(root / "other.npz", **{"dense/kernel": np.zeros((2, 2))}),
      "other.npz"),
 ]
 

@@ -83,7 +83,8 @@ def load_models(vae_dir: str | Path, generator_dir: str | Path, gap_dir: str | P
     return Models(pipeline, text, gap, film, device)
 
 
-def _sync(device: torch.device) -> None:
+def synchronise(device: torch.device) -> None:
+    """Wait for the device's queued work (CUDA), so that wall-clock times measure it."""
     if device.type == "cuda":
         torch.cuda.synchronize(device)
 
@@ -173,19 +174,19 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
             clips = np.stack([ds.frames(e) for e in batch])  # (B, F, H, W, 3)
             first = to_model(clips[:, 0])
             seeds = [int(np.random.default_rng([cfg.seed, e]).integers(2**62)) for e in batch]
-            _sync(models.device)
+            synchronise(models.device)
             t0 = time.perf_counter()
             keyframes = generate_keyframes(models, first, [instructions[e] for e in batch], k, cfg, seeds).cpu()
-            _sync(models.device)
+            synchronise(models.device)
             t1 = time.perf_counter()
             if keyframe_only:  # frame-to-frame: no gap estimation, no interpolation (0 s each)
                 video, gaps, t2, t3 = keyframes, np.ones((len(batch), k - 1), np.int64), t1, t1
             else:
                 gaps = gaps_of(keyframes)
-                _sync(models.device)
+                synchronise(models.device)
                 t2 = time.perf_counter() if known is None else t1  # Uniform: no gap stage to time
                 video = fill(models, keyframes, gaps, cfg.interp_chunk)
-                _sync(models.device)
+                synchronise(models.device)
                 t3 = time.perf_counter()
             timed = b >= cfg.warmup_batches
             out = {f"time_{name}": np.full(len(batch), dt / len(batch) if timed else np.nan)
@@ -260,20 +261,18 @@ def run(prepared_dir: str | Path, keyframes_dir: str | Path, model_dirs: Dict[st
     with atomic_path(videos_dir, is_dir=True) as tmp, h5py.File(Path(out_dir) / "rollout.h5", "r") as f:
         with PreparedDataset(prepared) as ds:
             for i in range(min(cfg.sample_videos, meta["episodes"])):
-                truth = ds.frames(int(f["episode"][i]))
-                write_mp4(tmp / f"episode_{i}.mp4", [truth, f["keyworld"][i], f["oracle"][i]], ds.fps)
+                write_sample_video(tmp / f"episode_{i}.mp4", ds.frames(int(f["episode"][i])), f["keyworld"][i],
+                                   f["oracle"][i], f["gaps"][i], ds.fps)
     return meta
 
 
-def write_mp4(path: Path, videos: List[np.ndarray], fps: int, scale: int = 2) -> None:
-    """Side-by-side MP4 of ``videos`` (each ``(F, H, W, 3) uint8`` RGB): ground truth, KeyWorld, oracle."""
-    import cv2
+def write_sample_video(path: Path, truth: np.ndarray, keyworld: np.ndarray, oracle: np.ndarray, gaps: np.ndarray,
+                       fps: int) -> None:
+    """H.264 MP4 of three labelled panels (``(F, H, W, 3) uint8`` each): ground truth | KeyWorld | oracle, with
+    KeyWorld's key-frame positions (from its ``gaps (K-1,)``) marked on a timeline under them."""
+    from kw.report.video import labelled_panels, write_h264
 
-    strip = np.concatenate(videos, axis=2)
-    h, w = strip.shape[1] * scale, strip.shape[2] * scale
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-    if not writer.isOpened():
-        raise RuntimeError(f"{path}: OpenCV cannot write MP4 (mp4v) here")
-    for frame in strip:
-        writer.write(cv2.resize(frame, (w, h), interpolation=cv2.INTER_NEAREST)[:, :, ::-1])
-    writer.release()
+    positions = np.concatenate([[0], np.cumsum(gaps)])
+    panels = labelled_panels([truth, keyworld, oracle], ["ground truth", "KeyWorld", "oracle key frames"],
+                             keyframes=positions)
+    write_h264(path, panels, fps)

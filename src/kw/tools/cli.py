@@ -5,6 +5,8 @@
     kw smoke-copy DEST                                          a git + DVC copy of this tree on the smoke profile
     kw check-metrics --repo DIR [--metrics F] [--baseline B] [--rules R]   CI metric regression check (ci/ files)
     kw paper [--no-run] [-S OVERRIDE ...]                      run the paper's variants, write reports/paper
+    kw predict --image PNG --instruction TEXT --out DIR [--models models] [--ratio R]   the world model on one frame
+    kw convert-film SRC DEST.safetensors [--kind tf|port]      the published FILM weights, as kw.interp.film's
 
 Bad input gives one line on stderr naming the file or value, and exit status 2, as the stages do.
 """
@@ -143,6 +145,23 @@ def _paper(args: argparse.Namespace) -> int:
     return 0
 
 
+def _predict(args: argparse.Namespace) -> int:
+    import dataclasses
+    import json
+
+    from kw.config import load_section
+    from kw.rollout.config import RolloutConfig
+    from kw.rollout.predict import run_predict
+
+    cfg = load_section(RolloutConfig, "rollout", args.params) if Path(args.params).is_file() else RolloutConfig()
+    if args.steps is not None:
+        cfg = dataclasses.replace(cfg, num_inference_steps=args.steps)
+    record = run_predict(args.image, args.instruction, args.models, args.out, args.ratio, args.frames, cfg, args.seed)
+    print(json.dumps({k: record[k] for k in ("keyframes", "keyframe_positions", "seconds")}))
+    print(f"wrote {Path(args.out) / 'video.mp4'}, keyframes.png and prediction.json")
+    return 0
+
+
 def _convert_film(args: argparse.Namespace) -> int:
     from kw.tools.convert_film import convert_file
 
@@ -191,6 +210,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--only", nargs="*", help="variant names to run (default: all)")
     p.add_argument("-S", "--set", action="append", default=[], help="extra override for every variant")
     p.set_defaults(func=_paper)
+    p = command("predict", "the trained world model on your own first frame and instruction")
+    p.add_argument("--image", required=True, help="first frame (PNG, JPEG, ...; any size: centre-cropped to the "
+                                                  "model's aspect, then resized)")
+    p.add_argument("--instruction", required=True, help='e.g. "put the red cube on the pink plate"')
+    p.add_argument("--models", default="models", help="folder with vae/ generator/ gap/ interp/ (a run's models/)")
+    p.add_argument("--out", required=True, help="folder for video.mp4, keyframes.png, prediction.json")
+    p.add_argument("--ratio", type=float, default=None,
+                   help="key-frame share of --frames (None: the key-frame count the generator was trained with)")
+    p.add_argument("--frames", type=int, default=81, help="frames of the video (the prepared episodes' length)")
+    p.add_argument("--steps", type=int, default=None, help="sampling steps (None: rollout.num_inference_steps of "
+                                                          "--params, else its default)")
+    p.add_argument("--params", default="params.yaml", help="params file whose rollout section sets sampling")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_predict)
     p = command("convert-film", "map a published FILM checkpoint to kw's FILM (strict), as safetensors")
     p.add_argument("src", help="the official TF model's variables as .npz, or the PyTorch port's state_dict as "
                                ".safetensors (how to make either: kw.tools.convert_film's docstring)")

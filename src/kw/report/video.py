@@ -1,0 +1,72 @@
+"""Videos a person can play: H.264 MP4 (yuv420p, what browsers and editors play) through imageio-ffmpeg's bundled
+ffmpeg, and side-by-side panels with a label over each and the key-frame positions marked on a timeline under them.
+
+Conventions: videos ``(F, H, W, 3) uint8`` RGB, upright; frame ``f`` of ``F`` is shown at ``f / fps`` seconds.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional, Sequence
+
+import cv2
+import numpy as np
+
+from kw.io import atomic_path
+
+LABEL_HEIGHT = 16  # pixels of the caption band over each panel
+TIMELINE_HEIGHT = 10  # pixels of the key-frame timeline under the panels
+
+
+def write_h264(path: str | Path, frames: np.ndarray, fps: float) -> None:
+    """``frames (F, H, W, 3) uint8`` RGB -> an H.264 MP4 at ``fps`` (written to a temporary name, then renamed).
+    H and W are padded to even numbers with black (yuv420p needs them even)."""
+    import imageio_ffmpeg
+
+    frames = np.ascontiguousarray(frames)
+    if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
+        raise ValueError(f"{path}: frames must be (F, H, W, 3) uint8, got {frames.shape} {frames.dtype}")
+    h, w = frames.shape[1:3]
+    frames = np.pad(frames, ((0, 0), (0, h % 2), (0, w % 2), (0, 0)))
+    with atomic_path(path) as tmp:
+        writer = imageio_ffmpeg.write_frames(str(tmp), (frames.shape[2], frames.shape[1]), fps=fps, codec="libx264",
+                                             pix_fmt_in="rgb24", pix_fmt_out="yuv420p", macro_block_size=1,
+                                             output_params=["-f", "mp4", "-movflags", "+faststart"],
+                                             ffmpeg_log_level="error")
+        writer.send(None)  # start ffmpeg
+        for frame in frames:
+            writer.send(frame.tobytes())
+        writer.close()
+
+
+def labelled_panels(videos: Sequence[np.ndarray], labels: Sequence[str], scale: int = 2,
+                    keyframes: Optional[Sequence[int]] = None) -> np.ndarray:
+    """Side by side ``videos`` (each ``(F, H, W, 3) uint8``), each enlarged ``scale`` times (nearest) under its
+    label; with ``keyframes`` (frame indices), a timeline under the panels marks them, and the current frame.
+    Returns ``(F, LABEL_HEIGHT + H * scale [+ TIMELINE_HEIGHT], len(videos) * W * scale, 3) uint8``."""
+    if len(videos) != len(labels):
+        raise ValueError(f"{len(videos)} videos and {len(labels)} labels")
+    f, h, w = videos[0].shape[:3]
+    if any(v.shape != videos[0].shape for v in videos):
+        raise ValueError(f"videos differ in shape: {[v.shape for v in videos]}")
+    panel_w = w * scale
+    strip = np.concatenate([np.repeat(np.repeat(v, scale, axis=1), scale, axis=2) for v in videos], axis=2)
+    font, bands = cv2.FONT_HERSHEY_SIMPLEX, []
+    for label in labels:  # each on its own band: shrunk to fit its panel (down to legible), else clipped there
+        tile = np.full((LABEL_HEIGHT, panel_w, 3), 255, np.uint8)
+        size = max(0.3, 0.4 * min(1.0, (panel_w - 6) / max(cv2.getTextSize(label, font, 0.4, 1)[0][0], 1)))
+        cv2.putText(tile, label, (3, LABEL_HEIGHT - 4), font, size, (0, 0, 0), 1, cv2.LINE_AA)
+        bands.append(tile)
+    band = np.concatenate(bands, axis=1)
+    out = np.concatenate([np.broadcast_to(band, (f, *band.shape)), strip], axis=1)
+    if keyframes is None:
+        return np.ascontiguousarray(out)
+    width = out.shape[2]
+    x = lambda i: int(round(i * (width - 1) / max(f - 1, 1)))  # noqa: E731
+    line = np.full((TIMELINE_HEIGHT, width, 3), 235, np.uint8)
+    for k in keyframes:
+        line[1:-1, max(x(k) - 1, 0):x(k) + 1] = (200, 40, 40)  # key frames: red ticks
+    timeline = np.repeat(line[None], f, axis=0)
+    for i in range(f):
+        timeline[i, :TIMELINE_HEIGHT // 2, max(x(i) - 1, 0):x(i) + 1] = (0, 0, 0)  # the frame on screen: a cursor
+    return np.concatenate([out, timeline], axis=1)

@@ -1,0 +1,154 @@
+"""``kw predict``: the trained world model on one image and one instruction, outside the DAG.
+
+One image (any size) + one instruction -> K key frames (the generator) -> gaps (the gap estimator) -> the F-frame
+video (FILM), with the same functions the ``rollout`` stage uses (:mod:`kw.rollout.rollout`). Written to ``out``:
+
+- ``video.mp4``: the F frames, H.264 (yuv420p) at the prepared frame rate, enlarged 2x;
+- ``keyframes.png``: the generated key frames in a row, each labelled with its frame number (0..F-1);
+- ``prediction.json``: instruction, image, sizes, K, F, the gaps and key-frame positions, the seconds per component.
+
+Image handling: the image is read as RGB (any format OpenCV reads; PNG/JPEG). It is centre-cropped to the model's
+aspect ratio (the largest centred window of height : width = the model's), then resized to the model's size with
+area interpolation (downscaling) or bicubic (upscaling), so nothing is stretched. Conventions: images upright
+``(H, W, 3) uint8``; frame 0 of the video is the generator's reproduction of the (cropped, resized) input, as in
+the rollout stage.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Dict, Optional
+
+import numpy as np
+
+from kw.errors import InputError
+
+
+@dataclass
+class Prediction:
+    video: np.ndarray  # (F, H, W, 3) uint8
+    keyframes: np.ndarray  # (K, H, W, 3) uint8
+    positions: np.ndarray  # (K,) int64, frame index of each key frame
+    seconds: Dict[str, float]  # generate / gap / interpolate / total
+
+
+def fit_image(image: np.ndarray, height: int, width: int) -> np.ndarray:
+    """``(h, w, 3) uint8`` -> ``(height, width, 3) uint8``: centre crop to the target aspect, then resize."""
+    import cv2
+
+    h, w = image.shape[:2]
+    if h * width > w * height:  # too tall: crop rows
+        crop = int(round(w * height / width))
+        top = (h - crop) // 2
+        image = image[top:top + crop]
+    else:  # too wide: crop columns
+        crop = int(round(h * width / height))
+        left = (w - crop) // 2
+        image = image[:, left:left + crop]
+    shrink = image.shape[0] > height
+    return cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_CUBIC)
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """RGB ``(H, W, 3) uint8`` from an image file; one-line errors for a missing or unreadable file."""
+    import cv2
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: image not found")
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise InputError(f"{path}: not an image OpenCV can read (PNG, JPEG, ...)")
+    return bgr[:, :, ::-1].copy()
+
+
+def model_dirs(models: str | Path) -> Dict[str, Path]:
+    """``models/{vae,generator,gap,interp}``, each checked to hold a trained model's config.json."""
+    root = Path(models)
+    dirs = {name: root / name for name in ("vae", "generator", "gap", "interp")}
+    missing = [str(d) for d in dirs.values() if not (d / "config.json").is_file()]
+    if missing:
+        raise InputError(f"{root}: no trained models ({', '.join(missing)} missing); run `dvc repro` (or `make run`) "
+                         "first, or pass --models DIR")
+    return dirs
+
+
+def predict(models, image: np.ndarray, instruction: str, k: int, frames: int, cfg, seed: int = 0) -> Prediction:
+    """``image (H, W, 3) uint8`` at the models' size + ``instruction`` -> :class:`Prediction` of ``frames`` frames
+    with ``k`` key frames. ``models``: :class:`kw.rollout.rollout.Models`; ``cfg``: a ``RolloutConfig`` (sampling
+    steps, guidance, interpolation chunk)."""
+    from kw.rollout.rollout import fill, generate_keyframes, predict_gaps, synchronise
+    from kw.training.samples import to_model, to_uint8
+
+    if not instruction.strip():
+        raise InputError("--instruction is empty: say what the robot should do")
+    first = to_model(image[None])
+    synchronise(models.device)
+    t0 = time.perf_counter()
+    keyframes = generate_keyframes(models, first, [instruction], k, cfg, [seed]).cpu()
+    synchronise(models.device)
+    t1 = time.perf_counter()
+    if k == frames:
+        video, gaps, t2 = keyframes, np.ones((1, k - 1), np.int64), t1
+    else:
+        gaps = predict_gaps(models, keyframes, frames)
+        synchronise(models.device)
+        t2 = time.perf_counter()
+        video = fill(models, keyframes, gaps, cfg.interp_chunk)
+    synchronise(models.device)
+    t3 = time.perf_counter()
+    positions = np.concatenate([[0], np.cumsum(gaps[0])]).astype(np.int64)
+    return Prediction(video=to_uint8(video)[0], keyframes=to_uint8(keyframes)[0], positions=positions,
+                      seconds={"generate": t1 - t0, "gap": t2 - t1, "interpolate": t3 - t2, "total": t3 - t0})
+
+
+def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path, out_dir: str | Path,
+                ratio: Optional[float] = None, frames: int = 81, cfg=None, seed: int = 0) -> Dict[str, object]:
+    """``kw predict``: read, fit, predict, write ``video.mp4``, ``keyframes.png`` and ``prediction.json`` into
+    ``out_dir`` (each file written under a temporary name and renamed; other files there are left alone). ``ratio``
+    None: the key-frame count the generator was trained with. Returns the JSON record."""
+    import cv2
+    import torch
+
+    from kw.data.config import PrepareConfig
+    from kw.io import atomic_path, read_json, write_json
+    from kw.keyframes.rdp import keyframe_count
+    from kw.report.sheets import contact_sheet
+    from kw.report.video import labelled_panels, write_h264
+    from kw.rollout.config import RolloutConfig
+    from kw.rollout.rollout import load_models
+
+    if not instruction.strip():
+        raise InputError("--instruction is empty: say what the robot should do")
+    if frames < 2:
+        raise InputError(f"--frames={frames}: must be >= 2")
+    image = read_image(image_path)
+    dirs = model_dirs(models_dir)
+    meta = read_json(dirs["generator"] / "meta.json")
+    try:
+        k = int(meta["keyframes"]) if ratio is None else keyframe_count(ratio, frames)
+    except ValueError as err:  # a ratio outside (0, 1], or frames - 1 not a multiple of 8
+        raise InputError(f"--ratio={ratio} --frames={frames}: {err}") from None
+    height, width = int(meta["height"]), int(meta["width"])
+    cfg = cfg or RolloutConfig()
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    models = load_models(dirs["vae"], dirs["generator"], dirs["gap"], dirs["interp"], device)
+    fitted = fit_image(image, height, width)
+    result = predict(models, fitted, instruction, k, frames, cfg, seed)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_h264(out / "video.mp4", labelled_panels([result.video], ["KeyWorld"], keyframes=result.positions),
+               fps=PrepareConfig().fps)  # the rate prepared episodes are resampled to (paper: 16 Hz)
+    sheet = contact_sheet(result.video, [result.positions])  # tiles labelled with their frame numbers
+    with atomic_path(out / "keyframes.png") as tmp:
+        tmp.write_bytes(cv2.imencode(".png", sheet)[1].tobytes())
+    record = {"instruction": instruction, "image": str(image_path), "image_size": list(image.shape[:2]),
+              "model_size": [height, width], "keyframes": k, "frames": frames,
+              "trained_keyframes": int(meta["keyframes"]), "keyframe_positions": result.positions.tolist(),
+              "gaps": np.diff(result.positions).tolist(), "seconds": {c: round(s, 4) for c, s in result.seconds.items()},
+              "sampling_steps": cfg.num_inference_steps, "guidance_scale": cfg.guidance_scale, "seed": seed,
+              "models": str(models_dir), "device": str(device)}
+    write_json(out / "prediction.json", record)
+    return record

@@ -1,0 +1,40 @@
+"""`kw predict` on the smoke run's trained models: an H.264 video of F frames, the key frames with their numbers,
+and a JSON record of gaps and times."""
+
+import json
+import subprocess
+
+import cv2
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.e2e
+
+
+def test_predict_writes_video_keyframes_and_record(smoke_repo, tmp_path):
+    import imageio_ffmpeg
+
+    image = np.zeros((90, 120, 3), np.uint8)  # not the model's size or aspect
+    image[30:60, 40:80] = (30, 160, 220)
+    cv2.imwrite(str(tmp_path / "first.png"), image)
+    out = tmp_path / "out"
+    proc = subprocess.run(["kw", "predict", "--image", str(tmp_path / "first.png"), "--instruction",
+                           "pick up the red cube and place it on the pink plate", "--models",
+                           str(smoke_repo / "models"), "--out", str(out), "--params",
+                           str(smoke_repo / "params.yaml")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    record = json.loads((out / "prediction.json").read_text())
+    k = json.loads((smoke_repo / "models" / "generator" / "meta.json").read_text())["keyframes"]
+    positions = record["keyframe_positions"]
+    assert record["keyframes"] == len(positions) == k and positions[0] == 0 and positions[-1] == 80
+    assert sum(record["gaps"]) == 80 and record["image_size"] == [90, 120]
+    assert set(record["seconds"]) == {"generate", "gap", "interpolate", "total"}
+    reader = imageio_ffmpeg.read_frames(str(out / "video.mp4"))
+    meta = next(reader)
+    assert meta["codec"] == "h264" and sum(1 for _ in reader) == 81
+    sheet = cv2.imread(str(out / "keyframes.png"))
+    assert sheet is not None and sheet.shape[1] >= k * 32
+    bad = subprocess.run(["kw", "predict", "--image", str(tmp_path / "first.png"), "--instruction", " ",
+                          "--models", str(smoke_repo / "models"), "--out", str(out)], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.strip() == "kw predict: error: --instruction is empty: say what the " \
+                                                          "robot should do"
