@@ -39,6 +39,8 @@ CASES = [
      "first.png: image not found"),
     ("predict unreadable image", ["predict", "--image", "notes.png", "--instruction", "x", "--out", "o"],
      _write("notes.png", b"just text"), "notes.png: not an image"),
+    ("predict missing params", ["predict", "--image", "f.png", "--instruction", "x", "--out", "o", "--params",
+                                "run.yaml"], None, "--params=run.yaml: no such file"),
     ("predict empty instruction", ["predict", "--image", "first.png", "--instruction", " ", "--out", "o"], None,
      "--instruction is empty"),
     ("predict without models", ["predict", "--image", "f.png", "--instruction", "x", "--out", "o", "--models", "nowhere"],

@@ -16,7 +16,6 @@ the rollout stage.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, Optional
@@ -28,8 +27,7 @@ from kw.errors import InputError
 
 @dataclass
 class Prediction:
-    video: np.ndarray  # (F, H, W, 3) uint8
-    keyframes: np.ndarray  # (K, H, W, 3) uint8
+    video: np.ndarray  # (F, H, W, 3) uint8; the key frames are video[positions]
     positions: np.ndarray  # (K,) int64, frame index of each key frame
     seconds: Dict[str, float]  # generate / gap / interpolate / total
 
@@ -77,31 +75,14 @@ def model_dirs(models: str | Path) -> Dict[str, Path]:
 
 def predict(models, image: np.ndarray, instruction: str, k: int, frames: int, cfg, seed: int = 0) -> Prediction:
     """``image (H, W, 3) uint8`` at the models' size + ``instruction`` -> :class:`Prediction` of ``frames`` frames
-    with ``k`` key frames. ``models``: :class:`kw.rollout.rollout.Models`; ``cfg``: a ``RolloutConfig`` (sampling
-    steps, guidance, interpolation chunk)."""
-    from kw.rollout.rollout import fill, generate_keyframes, predict_gaps, synchronise
+    with ``k`` key frames: the rollout stage's :func:`kw.rollout.rollout.imagine` for one episode. ``models``:
+    :class:`kw.rollout.rollout.Models`; ``cfg``: a ``RolloutConfig`` (sampling steps, guidance, chunk)."""
+    from kw.rollout.rollout import imagine
     from kw.training.samples import to_model, to_uint8
 
-    if not instruction.strip():
-        raise InputError("--instruction is empty: say what the robot should do")
-    first = to_model(image[None])
-    synchronise(models.device)
-    t0 = time.perf_counter()
-    keyframes = generate_keyframes(models, first, [instruction], k, cfg, [seed]).cpu()
-    synchronise(models.device)
-    t1 = time.perf_counter()
-    if k == frames:
-        video, gaps, t2 = keyframes, np.ones((1, k - 1), np.int64), t1
-    else:
-        gaps = predict_gaps(models, keyframes, frames)
-        synchronise(models.device)
-        t2 = time.perf_counter()
-        video = fill(models, keyframes, gaps, cfg.interp_chunk)
-    synchronise(models.device)
-    t3 = time.perf_counter()
-    positions = np.concatenate([[0], np.cumsum(gaps[0])]).astype(np.int64)
-    return Prediction(video=to_uint8(video)[0], keyframes=to_uint8(keyframes)[0], positions=positions,
-                      seconds={"generate": t1 - t0, "gap": t2 - t1, "interpolate": t3 - t2, "total": t3 - t0})
+    answer = imagine(models, to_model(image[None]), [instruction], [seed], k, frames, cfg)
+    positions = np.concatenate([[0], np.cumsum(answer.gaps[0])]).astype(np.int64)
+    return Prediction(video=to_uint8(answer.video)[0], positions=positions, seconds=answer.seconds)
 
 
 def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path, out_dir: str | Path,

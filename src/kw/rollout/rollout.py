@@ -152,6 +152,47 @@ def fill(models: Models, keyframes: torch.Tensor, gaps: np.ndarray, chunk: int =
     return video
 
 
+def gaps_for(models: Models, keyframes: torch.Tensor, frames: int, known: np.ndarray | None) -> np.ndarray:
+    """``(B, K-1)`` gaps of ``keyframes (B, K, 3, H, W)``: the ``known`` ones (Uniform, ``(K-1,)``) for every
+    episode, else the gap estimator's (:func:`predict_gaps`)."""
+    if known is not None:
+        return np.broadcast_to(known, (len(keyframes), len(known))).copy()
+    return predict_gaps(models, keyframes, frames)
+
+
+@dataclass
+class Imagined:
+    """One batch's answer: key frames ``(B, K, 3, H, W)`` and video ``(B, F, 3, H, W)`` in [-1, 1], gaps
+    ``(B, K-1)``, and the seconds each component took for the whole batch (keys of ``COMPONENTS``)."""
+
+    keyframes: torch.Tensor
+    gaps: np.ndarray
+    video: torch.Tensor
+    seconds: Dict[str, float]
+
+
+def imagine(models: Models, first: torch.Tensor, prompts: List[str], seeds: List[int], k: int, frames: int,
+            cfg: RolloutConfig, known_gaps: np.ndarray | None = None) -> Imagined:
+    """Steps 1-3 for a batch of first frames ``(B, 3, H, W)`` in [-1, 1] and their instructions. At K = F
+    (frame-to-frame) gaps and interpolation are skipped (0 s each); with ``known_gaps`` (Uniform) the gap
+    estimator is not run (0 s)."""
+    synchronise(models.device)
+    t0 = time.perf_counter()
+    keyframes = generate_keyframes(models, first, prompts, k, cfg, seeds).cpu()
+    synchronise(models.device)
+    t1 = time.perf_counter()
+    if k == frames:
+        video, gaps, t2, t3 = keyframes, np.ones((len(prompts), k - 1), np.int64), t1, t1
+    else:
+        gaps = gaps_for(models, keyframes, frames, known_gaps)
+        synchronise(models.device)
+        t2 = time.perf_counter() if known_gaps is None else t1
+        video = fill(models, keyframes, gaps, cfg.interp_chunk)
+        synchronise(models.device)
+        t3 = time.perf_counter()
+    return Imagined(keyframes, gaps, video, dict(zip(COMPONENTS, (t1 - t0, t2 - t1, t3 - t2, t3 - t0))))
+
+
 def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Models, cfg: RolloutConfig,
             episodes: List[int], progress: bool = True) -> Iterator[Dict[str, np.ndarray]]:
     """Roll out ``episodes`` (indices into ``eval.h5``) batch by batch; yields each batch's arrays for the rollout
@@ -159,12 +200,6 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
     selection = read_keyframes(keyframes_eval)
     truth_keys, known = selection.indices, selection.known_gaps()
     k = truth_keys.shape[1]
-
-    def gaps_of(keyframes: torch.Tensor) -> np.ndarray:
-        if known is not None:  # Uniform: no gap estimator
-            return np.broadcast_to(known, (len(keyframes), k - 1)).copy()
-        return predict_gaps(models, keyframes, frames)
-
     with PreparedDataset(prepared_eval) as ds:
         frames = ds.num_frames
         instructions = ds.column("instruction")
@@ -172,34 +207,21 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
         batches = [episodes[i:i + cfg.batch_size] for i in range(0, len(episodes), cfg.batch_size)]
         for b, batch in enumerate(tqdm(batches, desc="rollout", unit="batch", disable=not progress)):
             clips = np.stack([ds.frames(e) for e in batch])  # (B, F, H, W, 3)
-            first = to_model(clips[:, 0])
             seeds = [int(np.random.default_rng([cfg.seed, e]).integers(2**62)) for e in batch]
-            synchronise(models.device)
-            t0 = time.perf_counter()
-            keyframes = generate_keyframes(models, first, [instructions[e] for e in batch], k, cfg, seeds).cpu()
-            synchronise(models.device)
-            t1 = time.perf_counter()
-            if keyframe_only:  # frame-to-frame: no gap estimation, no interpolation (0 s each)
-                video, gaps, t2, t3 = keyframes, np.ones((len(batch), k - 1), np.int64), t1, t1
-            else:
-                gaps = gaps_of(keyframes)
-                synchronise(models.device)
-                t2 = time.perf_counter() if known is None else t1  # Uniform: no gap stage to time
-                video = fill(models, keyframes, gaps, cfg.interp_chunk)
-                synchronise(models.device)
-                t3 = time.perf_counter()
+            answer = imagine(models, to_model(clips[:, 0]), [instructions[e] for e in batch], seeds, k, frames, cfg,
+                             known)
             timed = b >= cfg.warmup_batches
             out = {f"time_{name}": np.full(len(batch), dt / len(batch) if timed else np.nan)
-                   for name, dt in zip(COMPONENTS, (t1 - t0, t2 - t1, t3 - t2, t3 - t0))}
-            out.update(episode=np.asarray(batch, np.int64), keyworld=to_uint8(video),
-                       raw_keyframes=to_uint8(keyframes), gaps=gaps)
+                   for name, dt in answer.seconds.items()}
+            out.update(episode=np.asarray(batch, np.int64), keyworld=to_uint8(answer.video),
+                       raw_keyframes=to_uint8(answer.keyframes), gaps=answer.gaps)
             truth = torch.stack([to_model(clips[i, truth_keys[e]]) for i, e in enumerate(batch)])
             recon = reconstruct(models, truth)
             if keyframe_only:  # the oracle of frame-to-frame is the ground truth itself (and its VAE round trip)
                 ones = np.ones((len(batch), k - 1), np.int64)
                 out.update(oracle=clips, vae=to_uint8(recon), oracle_gaps=ones, vae_gaps=ones)
             else:
-                oracle_gaps, vae_gaps = gaps_of(truth), gaps_of(recon)
+                oracle_gaps, vae_gaps = gaps_for(models, truth, frames, known), gaps_for(models, recon, frames, known)
                 out.update(oracle=to_uint8(fill(models, truth, oracle_gaps, cfg.interp_chunk)),
                            vae=to_uint8(fill(models, recon, vae_gaps, cfg.interp_chunk)),
                            oracle_gaps=oracle_gaps, vae_gaps=vae_gaps)

@@ -153,7 +153,10 @@ def _predict(args: argparse.Namespace) -> int:
     from kw.rollout.config import RolloutConfig
     from kw.rollout.predict import run_predict
 
-    cfg = load_section(RolloutConfig, "rollout", args.params) if Path(args.params).is_file() else RolloutConfig()
+    if args.params is not None and not Path(args.params).is_file():
+        raise InputError(f"--params={args.params}: no such file")
+    params = args.params or ("params.yaml" if Path("params.yaml").is_file() else None)
+    cfg = load_section(RolloutConfig, "rollout", params) if params else RolloutConfig()
     if args.steps is not None:
         cfg = dataclasses.replace(cfg, num_inference_steps=args.steps)
     record = run_predict(args.image, args.instruction, args.models, args.out, args.ratio, args.frames, cfg, args.seed)
@@ -220,8 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="key-frame share of --frames (None: the key-frame count the generator was trained with)")
     p.add_argument("--frames", type=int, default=81, help="frames of the video (the prepared episodes' length)")
     p.add_argument("--steps", type=int, default=None, help="sampling steps (None: rollout.num_inference_steps of "
-                                                          "--params, else its default)")
-    p.add_argument("--params", default="params.yaml", help="params file whose rollout section sets sampling")
+                                                          "the params)")
+    p.add_argument("--params", default=None, help="params file whose rollout section sets sampling (None: "
+                                                   "./params.yaml if there is one, else the defaults)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_predict)
     p = command("convert-film", "map a published FILM checkpoint to kw's FILM (strict), as safetensors")
