@@ -11,6 +11,8 @@ TORCH_VERSION ?= 2.13.0
 ROBOSUITE_VERSION ?= 1.5.2
 # Offscreen MuJoCo rendering on the CPU: EGL through Mesa's llvmpipe (Debian packages).
 GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1
+# The report's browser test (tests/report/test_site.py): Debian's headless Chromium and its WebDriver.
+BROWSER_PACKAGES := chromium chromium-driver
 PYTEST_ARGS ?=
 
 .PHONY: install run test params deps paper check-metrics smoke-baseline clean-venv
@@ -41,6 +43,8 @@ run: install
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/dvc repro
 
 test: install
+	@dpkg -s $(BROWSER_PACKAGES) >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq $(BROWSER_PACKAGES); } || \
+		{ echo "could not install $(BROWSER_PACKAGES) (the report page is tested in a real browser)"; exit 1; }
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/python -m pytest $(PYTEST_ARGS)
 
 # The paper's experiments (KeyWorld-10/20/40, Uniform-20, frame-to-frame) and their report in reports/paper.

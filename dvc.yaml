@@ -78,7 +78,7 @@ stages:
           cache: false
 
   train_gap:
-    cmd: python stages/train_gap.py data/prepared data/keyframes models/gap checkpoints/train_gap plots/train_gap.csv
+    cmd: python stages/train_gap.py data/prepared data/keyframes models/gap checkpoints/train_gap dvclive/train_gap
     deps:
       - stages/train_gap.py
       - src/kw/config.py
@@ -96,14 +96,16 @@ stages:
       - train_gap
     outs:
       - models/gap
+    metrics:
+      - dvclive/train_gap/metrics.json:
+          cache: false
     plots:
-      - plots/train_gap.csv:
+      - dvclive/train_gap/plots/metrics:
           cache: false
           x: step
-          y: loss
 
   train_interp:
-    cmd: python stages/train_interp.py data/prepared data/keyframes models/interp checkpoints/train_interp plots/train_interp.csv
+    cmd: python stages/train_interp.py data/prepared data/keyframes models/interp checkpoints/train_interp dvclive/train_interp
     deps:
       - stages/train_interp.py
       - src/kw/config.py
@@ -121,14 +123,16 @@ stages:
       - train_interp
     outs:
       - models/interp
+    metrics:
+      - dvclive/train_interp/metrics.json:
+          cache: false
     plots:
-      - plots/train_interp.csv:
+      - dvclive/train_interp/plots/metrics:
           cache: false
           x: step
-          y: loss
 
   train_vae:
-    cmd: python stages/train_vae.py data/prepared models/vae checkpoints/train_vae plots/train_vae.csv
+    cmd: python stages/train_vae.py data/prepared models/vae checkpoints/train_vae dvclive/train_vae
     deps:
       - stages/train_vae.py
       - src/kw/config.py
@@ -145,14 +149,16 @@ stages:
       - train_vae
     outs:
       - models/vae
+    metrics:
+      - dvclive/train_vae/metrics.json:
+          cache: false
     plots:
-      - plots/train_vae.csv:
+      - dvclive/train_vae/plots/metrics:
           cache: false
           x: step
-          y: loss
 
   train_generator:
-    cmd: python stages/train_generator.py data/prepared data/keyframes models/vae models/generator checkpoints/train_generator plots/train_generator.csv
+    cmd: python stages/train_generator.py data/prepared data/keyframes models/vae models/generator checkpoints/train_generator dvclive/train_generator
     deps:
       - stages/train_generator.py
       - src/kw/config.py
@@ -172,14 +178,16 @@ stages:
       - train_vae.model
     outs:
       - models/generator
+    metrics:
+      - dvclive/train_generator/metrics.json:
+          cache: false
     plots:
-      - plots/train_generator.csv:
+      - dvclive/train_generator/plots/metrics:
           cache: false
           x: step
-          y: loss
 
   rollout:
-    cmd: python stages/rollout.py data/prepared data/keyframes models/vae models/generator models/gap models/interp data/rollout reports/rollout
+    cmd: python stages/rollout.py data/prepared data/keyframes models/vae models/generator models/gap models/interp data/rollout
     deps:
       - stages/rollout.py
       - src/kw/config.py
@@ -191,7 +199,6 @@ stages:
       - src/kw/interp
       - src/kw/io.py
       - src/kw/keyframes/selection.py
-      - src/kw/report/video.py
       - src/kw/rollout/config.py
       - src/kw/rollout/parts.py
       - src/kw/rollout/rollout.py
@@ -207,10 +214,9 @@ stages:
       - rollout
     outs:
       - data/rollout
-      - reports/rollout
 
   evaluate:
-    cmd: python stages/evaluate.py data/raw data/prepared data/keyframes data/rollout metrics/eval.json reports/evaluate
+    cmd: python stages/evaluate.py data/raw data/prepared data/keyframes data/rollout metrics/eval.json metrics/timing.json reports/evaluate
     deps:
       - stages/evaluate.py
       - src/kw/data/cameras.py
@@ -229,3 +235,33 @@ stages:
     metrics:
       - metrics/eval.json:
           cache: false
+      - metrics/timing.json:
+          cache: false
+
+  report:
+    cmd: python stages/report.py metrics/eval.json metrics/timing.json data/prepared data/rollout dvclive reports/keyframes reports/index.html reports/site
+    deps:
+      - stages/report.py
+      - src/kw/config.py
+      - src/kw/data/prepared_split.py
+      - src/kw/errors.py
+      - src/kw/faults.py
+      - src/kw/io.py
+      - src/kw/report/config.py
+      - src/kw/report/site.py
+      - src/kw/report/video.py
+      - metrics/eval.json
+      - metrics/timing.json
+      - data/prepared
+      - data/rollout
+      - dvclive/train_vae/plots/metrics/loss.tsv
+      - dvclive/train_generator/plots/metrics/loss.tsv
+      - dvclive/train_gap/plots/metrics/loss.tsv
+      - dvclive/train_interp/plots/metrics/loss.tsv
+      - reports/keyframes
+    params:
+      - profile
+      - report
+    outs:
+      - reports/index.html
+      - reports/site

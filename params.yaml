@@ -11,6 +11,8 @@ simulate:
   min_steps: 90
   max_steps: 400
   workers: 2
+  cameras:
+  - agentview_rgb
 prepare:
   frames: 81
   fps: 16
@@ -180,5 +182,7 @@ rollout:
   guidance_scale: 1.0
   interp_chunk: 64
   warmup_batches: 1
-  sample_videos: 4
   seed: 0
+report:
+  videos_per_suite: 2
+  scale: 2

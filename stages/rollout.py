@@ -1,7 +1,7 @@
 """DVC stage ``rollout``: text + first frame -> key frames -> gaps -> FILM -> full videos, per held-out episode.
 
 dvc.yaml cmd: ``python stages/rollout.py <prepared_dir> <keyframes_dir> <vae_dir> <generator_dir> <gap_dir>
-<interp_dir> <out_dir> <videos_dir>`` (params section ``rollout``; the models' own config.json say how to rebuild
+<interp_dir> <out_dir>`` (params section ``rollout``; the models' own config.json say how to rebuild
 them). Also runs under ``accelerate launch`` (episodes split across processes, each writing a part file under
 ``checkpoints/rollout/`` that the main process merges).
 """
@@ -15,10 +15,10 @@ from kw.rollout.rollout import run
 
 
 def main(argv: list) -> None:
-    prepared_dir, keyframes_dir, vae_dir, generator_dir, gap_dir, interp_dir, out_dir, videos_dir = argv
+    prepared_dir, keyframes_dir, vae_dir, generator_dir, gap_dir, interp_dir, out_dir = argv
     cfg = load_section(RolloutConfig, "rollout")
     models = {"vae": vae_dir, "generator": generator_dir, "gap": gap_dir, "interp": interp_dir}
-    meta = run(prepared_dir, keyframes_dir, models, out_dir, videos_dir, cfg, parts_dir="checkpoints/rollout")
+    meta = run(prepared_dir, keyframes_dir, models, out_dir, cfg, parts_dir="checkpoints/rollout")
     if meta:
         logging.info("rolled out %d episodes (%d key frames -> %d frames)", meta["episodes"], meta["keyframes"],
                      meta["frames"])

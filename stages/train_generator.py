@@ -2,7 +2,7 @@
 At ``keyframe_ratio=1.0`` the clips are whole 81-frame episodes: the frame-to-frame baseline.
 
 dvc.yaml cmd: ``python stages/train_generator.py <prepared_dir> <keyframes_dir> <vae_dir> <model_dir>
-<checkpoint_dir> <loss.csv>`` (params section ``train_generator`` and ``train_vae.model``, which says where the
+<checkpoint_dir> <live_dir>`` (params section ``train_generator`` and ``train_vae.model``, which says where the
 VAE comes from).
 """
 
@@ -15,10 +15,10 @@ from kw.generator.train import train_generator
 
 
 def main(argv: list) -> None:
-    prepared_dir, keyframes_dir, vae_dir, model_dir, checkpoint_dir, loss_csv = argv
+    prepared_dir, keyframes_dir, vae_dir, model_dir, checkpoint_dir, live_dir = argv
     cfg = load_section(TrainGeneratorConfig, "train_generator")
     vae_cfg = load_section(VaeConfig, "train_vae.model")
-    summary = train_generator(prepared_dir, keyframes_dir, vae_dir, model_dir, checkpoint_dir, loss_csv, cfg,
+    summary = train_generator(prepared_dir, keyframes_dir, vae_dir, model_dir, checkpoint_dir, live_dir, cfg,
                               vae_cfg)
     logging.info("train_generator: %s", summary)
 

@@ -1,8 +1,8 @@
 """DVC stage ``train_interp``: the FILM interpolator on key-frame pairs and their true in-between frames.
 
-dvc.yaml cmd: ``python stages/train_interp.py <prepared_dir> <keyframes_dir> <model_dir> <checkpoint_dir> <loss.csv>``
+dvc.yaml cmd: ``python stages/train_interp.py <prepared_dir> <keyframes_dir> <model_dir> <checkpoint_dir> <live_dir>``
 (params section ``train_interp``). Starts from ``model.weights`` (a converted FILM checkpoint) when given; writes
-the model folder and the loss log; resumes from ``<checkpoint_dir>`` after an interruption.
+the model folder and the DVCLive folder of per-step loss and learning rate; resumes from ``<checkpoint_dir>`` after an interruption.
 """
 
 import functools
@@ -19,7 +19,7 @@ from kw.training.samples import InterpolationTriplets
 
 
 def main(argv: list) -> None:
-    prepared_dir, keyframes_dir, model_dir, checkpoint_dir, loss_csv = argv
+    prepared_dir, keyframes_dir, model_dir, checkpoint_dir, live_dir = argv
     cfg = load_section(TrainInterpConfig, "train_interp")
     prepared, keyframes = Path(prepared_dir) / "train.h5", Path(keyframes_dir) / "train.h5"
     seed_everything(cfg.loop.seed)  # model initialisation
@@ -27,11 +27,11 @@ def main(argv: list) -> None:
     loss = functools.partial(film_loss, ssim_weight=cfg.model.ssim_weight)
     triplets = InterpolationTriplets(prepared, keyframes)
     if len(triplets) == 0:  # keyframe_ratio=1.0: frame-to-frame needs no interpolator (rollout skips it)
-        save_untrained("train_interp", model, cfg.model, model_dir, loss_csv,
+        save_untrained("train_interp", model, cfg.model, model_dir, live_dir,
                        "every frame is a key frame (keyframe_ratio=1.0): nothing to interpolate")
         return
     result = train_and_save("train_interp", model, loss, triplets, cfg.model, cfg.loop, [prepared, keyframes],
-                            model_dir, checkpoint_dir, loss_csv)
+                            model_dir, checkpoint_dir, live_dir)
     logging.info("trained %d steps (resumed from %d) in %.1f s, final loss %.4g", result.steps,
                  result.resumed_from, result.seconds, result.losses[-1]["loss"])
 

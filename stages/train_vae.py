@@ -1,7 +1,7 @@
 """DVC stage ``train_vae``: the small CogVideoX VAE the tiny generator works in (trained once, for every key-frame
 budget; with ``train_vae.model.pretrained`` set, the checkpoint's VAE is used and nothing is trained).
 
-dvc.yaml cmd: ``python stages/train_vae.py <prepared_dir> <model_dir> <checkpoint_dir> <loss.csv>``
+dvc.yaml cmd: ``python stages/train_vae.py <prepared_dir> <model_dir> <checkpoint_dir> <live_dir>``
 (params section ``train_vae``).
 """
 
@@ -14,8 +14,8 @@ from kw.generator.train import train_vae
 
 
 def main(argv: list) -> None:
-    prepared_dir, model_dir, checkpoint_dir, loss_csv = argv
-    summary = train_vae(prepared_dir, model_dir, checkpoint_dir, loss_csv, load_section(TrainVaeConfig, "train_vae"))
+    prepared_dir, model_dir, checkpoint_dir, live_dir = argv
+    summary = train_vae(prepared_dir, model_dir, checkpoint_dir, live_dir, load_section(TrainVaeConfig, "train_vae"))
     logging.info("train_vae: %s", summary)
 
 

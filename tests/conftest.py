@@ -16,6 +16,50 @@ from kw.data.config import SimulateConfig
 from kw.tools.smoke_copy import make_smoke_copy, run
 
 REPO = Path(__file__).resolve().parents[1]
+ARTIFACTS = REPO / "test-artifacts"  # screenshots the browser tests keep (git-ignored)
+
+
+# The page checks in a real browser: Debian's chromium driven through its chromedriver (both installed by `make test`).
+PAGE_STATE_JS = """return {
+  videos: [...document.querySelectorAll('video')].map(v => ({src: v.currentSrc, ready: v.readyState,
+           error: v.error && v.error.code, width: v.videoWidth, duration: v.duration})),
+  images: [...document.images].map(i => ({src: i.currentSrc, complete: i.complete, width: i.naturalWidth}))}"""
+
+
+def open_in_chromium(page: Path, screenshot: Path, timeout: float = 60) -> dict:
+    """Load ``page`` in headless Chromium, wait until every ``<video>`` can play (readyState >= 3,
+    HAVE_FUTURE_DATA) or has failed, and every image has finished; keep a full-page screenshot. Returns the
+    page's ``{"videos": [...], "images": [...]}`` as the browser reports them."""
+    from selenium import webdriver
+    from selenium.common.exceptions import TimeoutException
+    from selenium.webdriver.chrome.service import Service
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    browser, driver_path = shutil.which("chromium"), shutil.which("chromedriver")
+    assert browser and driver_path, "chromium and chromedriver are needed (make test installs them: " \
+                                    "apt-get install chromium chromium-driver)"
+    options = webdriver.ChromeOptions()
+    options.binary_location = browser
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1200,900"):
+        options.add_argument(arg)
+    driver = webdriver.Chrome(service=Service(driver_path), options=options)
+    try:
+        driver.get(page.resolve().as_uri())
+        def settled(d) -> bool:
+            state = d.execute_script(PAGE_STATE_JS)
+            return all(v["ready"] >= 3 or v["error"] for v in state["videos"]) and \
+                all(i["complete"] for i in state["images"])
+        try:
+            WebDriverWait(driver, timeout).until(settled)
+        except TimeoutException:
+            pass  # the caller's assertions say which element never got there
+        state = driver.execute_script(PAGE_STATE_JS)
+        driver.set_window_size(1200, driver.execute_script("return document.documentElement.scrollHeight"))
+        screenshot.parent.mkdir(parents=True, exist_ok=True)
+        driver.save_screenshot(str(screenshot))
+    finally:
+        driver.quit()
+    return state
 
 
 def marked_demo(steps: int = 100, size: int = 64, idle: int = 0) -> Dict[str, np.ndarray]:
@@ -88,7 +132,7 @@ def keyframed(procedural_root, tmp_path_factory) -> Dict[str, Path]:
 
 # ------------------------------------------------------------------------------------------ end to end (tests/e2e)
 TRAINING = {"train_vae", "train_gap", "train_interp", "train_generator"}
-DOWNSTREAM = {"rollout", "evaluate"}
+DOWNSTREAM = {"rollout", "evaluate", "report"}
 ALL_STAGES = {"simulate", "prepare", "keyframes"} | TRAINING | DOWNSTREAM
 SNAPSHOT = ("dvc.lock", "metrics", "data/rollout/rollout.h5", "reports/evaluate/episodes.csv")
 

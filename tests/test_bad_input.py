@@ -30,15 +30,16 @@ ARGV = {  # each stage's positional arguments, relative to the case's folder
     "simulate": ["raw", "sheets", "m.json"],
     "prepare": ["raw", "prepared", "m.json"],
     "keyframes": ["prepared", "keyframes", "kreports", "m.json"],
-    "train_vae": ["prepared", "vae", "ck", "loss.csv"],
-    "train_gap": ["prepared", "keyframes", "gap", "ck", "loss.csv"],
-    "train_interp": ["prepared", "keyframes", "interp", "ck", "loss.csv"],
-    "train_generator": ["prepared", "keyframes", "vae", "gen", "ck", "loss.csv"],
-    "rollout": ["prepared", "keyframes", "vae", "gen", "gap", "interp", "rollout", "videos"],
-    "evaluate": ["raw", "prepared", "keyframes", "rollout", "m.json", "ereports"],
+    "train_vae": ["prepared", "vae", "ck", "live"],
+    "train_gap": ["prepared", "keyframes", "gap", "ck", "live"],
+    "train_interp": ["prepared", "keyframes", "interp", "ck", "live"],
+    "train_generator": ["prepared", "keyframes", "vae", "gen", "ck", "live"],
+    "rollout": ["prepared", "keyframes", "vae", "gen", "gap", "interp", "rollout"],
+    "evaluate": ["raw", "prepared", "keyframes", "rollout", "m.json", "t.json", "ereports"],
+    "report": ["m.json", "t.json", "prepared", "rollout", "live", "kreports", "index.html", "site"],
 }
-OUTPUTS = ("sheets", "prepared", "keyframes", "kreports", "vae", "gap", "interp", "gen", "rollout", "videos",
-           "ereports", "m.json", "loss.csv")
+OUTPUTS = ("sheets", "prepared", "keyframes", "kreports", "vae", "gap", "interp", "gen", "rollout", "ereports",
+           "m.json", "t.json", "live", "index.html", "site")
 
 
 # ----------------------------------------------------------------------------------------------- raw data
@@ -270,6 +271,11 @@ CASES = [
          setup=lambda r: _prepared(r)),
     Case("keyframes meta not JSON", "evaluate", ("keyframes/meta.json: not valid JSON",),
          setup=_write("keyframes/meta.json", "{k: 17")),
+    Case("report videos per suite", "report", ("report.videos_per_suite=-1",), params={"report.videos_per_suite": -1}),
+    Case("report before evaluate", "report", ("m.json: missing", "dvc repro")),
+    Case("report metrics not JSON", "report", ("m.json: not valid JSON",),
+         setup=lambda r: [_write(rel, text)(r) for rel, text in (("m.json", "{psnr"), ("t.json", "{}"),
+                                                                  ("rollout/rollout.h5", b""), ("prepared/eval.h5", b""))]),
 ]
 
 

@@ -19,7 +19,7 @@ STAGES = TESTS.parent / "stages"
 # the subpackage each stage's step lives in (a stage script imports from it; the core is open to all)
 STAGE_PACKAGES = {"simulate": "data", "prepare": "data", "keyframes": "keyframes", "train_vae": "generator",
                   "train_generator": "generator", "train_gap": "gaps", "train_interp": "interp",
-                  "rollout": "rollout", "evaluate": "evaluation"}
+                  "rollout": "rollout", "evaluate": "evaluation", "report": "report"}
 
 
 def test_the_library_is_a_small_core_and_one_subpackage_per_step():

@@ -63,4 +63,5 @@ rollout:
   batch_size: 2
   num_inference_steps: 2
   warmup_batches: 0
-  sample_videos: 1
+report:
+  videos_per_suite: 1

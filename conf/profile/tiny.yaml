@@ -1,6 +1,6 @@
 # @package _global_
 # tiny (the default): small models trained from scratch on the CPU in minutes, on the embedded dataset
-# (robosuite demos: 202 episodes, 16-19 minutes on 2 cores).
+# (robosuite demos: 202 episodes, one camera rendered).
 profile: tiny
 simulate:
   backend: robosuite
@@ -14,6 +14,9 @@ simulate:
   eval_demos_per_task: 5
   min_steps: 90
   max_steps: 400
+  # Only the camera prepare reads (prepare.camera): the wrist camera cost a third of the simulation time (~6 of
+  # 17 minutes) and the agent-view frames are byte-identical without it (tests/data/test_simulate.py).
+  cameras: [agentview_rgb]
 prepare:
   height: 64
   width: 64

@@ -83,27 +83,46 @@ def test_prepared_frames_are_upright_the_camera_projects_onto_the_target(simulat
             assert np.abs(colour - expected).max() < 80, (ep.source, colour, expected)
 
 
-def test_same_seed_same_demo_in_a_fresh_process(simulated, tmp_path):
-    """Demo 0 of task 0 again, alone in a new process: byte-identical to the stage's (made in a worker that
-    may have run other demos first)."""
+def _demo_in_a_fresh_process(simulated, out, overrides: dict) -> dict:
+    """Demo 0 of task 0 made alone in a new process, with ``overrides`` of the stage's simulate params."""
     script = (
-        "import sys, numpy as np, yaml\n"
+        "import numpy as np, yaml\n"
         "from kw.data.config import SimulateConfig\n"
         "from kw.data.sim_tasks import make_sim_tasks\n"
         "from kw.data.simulate import make_demo\n"
-        "cfg = SimulateConfig(**yaml.safe_load(open('params.yaml'))['simulate'])\n"
+        f"cfg = SimulateConfig(**{{**yaml.safe_load(open('params.yaml'))['simulate'], **{overrides!r}}})\n"
         "demo = make_demo(make_sim_tasks(cfg.train_tasks, cfg.eval_tasks)[0], 0, 0, cfg)\n"
-        f"np.savez(r'{tmp_path / 'again.npz'}', **{{k.replace('/', '.'): v for k, v in demo.arrays.items()}})\n")
+        f"np.savez(r'{out}', **{{k.replace('/', '.'): v for k, v in demo.arrays.items()}})\n")
     done = subprocess.run([sys.executable, "-c", script], cwd=simulated, env=ENV, capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
-    again = np.load(tmp_path / "again.npz")
+    return dict(np.load(out))
+
+
+def _stored_demo_0(simulated) -> dict:
     (suite, path), *_ = iter_suites(simulated / "raw", ["libero_90"])
     with h5py.File(path) as f:
         demo = f["data"]["demo_0"]
-        for key in again.files:
-            stored = demo[key.replace(".", "/")][()]
-            assert stored.dtype == again[key].dtype and np.array_equal(stored, again[key]), key
+        return {name.replace("/", "."): demo[name][()] for name in demo if isinstance(demo[name], h5py.Dataset)} | \
+            {f"obs.{name}": demo["obs"][name][()] for name in demo["obs"]}
+
+
+def test_same_seed_same_demo_in_a_fresh_process(simulated, tmp_path):
+    """Demo 0 of task 0 again, alone in a new process: byte-identical to the stage's (made in a worker that
+    may have run other demos first)."""
+    again, stored = _demo_in_a_fresh_process(simulated, tmp_path / "again.npz", {}), _stored_demo_0(simulated)
+    for key, value in again.items():
+        assert stored[key].dtype == value.dtype and np.array_equal(stored[key], value), key
+
+
+def test_one_camera_renders_the_same_frames_of_it(simulated, tmp_path):
+    """``simulate.cameras: [agentview_rgb]`` (the tiny profile) leaves the wrist camera out and changes nothing
+    else: the agent-view frames, what prepare reads, are byte-identical to a two-camera run's."""
+    one = _demo_in_a_fresh_process(simulated, tmp_path / "one.npz", {"cameras": ["agentview_rgb"]})
+    assert "obs.agentview_rgb" in one and "obs.eye_in_hand_rgb" not in one
+    stored = _stored_demo_0(simulated)
+    for key, value in one.items():
+        assert np.array_equal(stored[key], value), key
 
 
 def test_frame_sanity_check_rejects_noise_and_blank_frames(simulated):

@@ -21,7 +21,7 @@ def test_two_processes_roll_out_what_one_does(smoke_repo, tmp_path):
     launch = [sys.executable, "-m", "accelerate.commands.launch", "--config_file",
               str(REPO / "conf" / "accelerate" / "cpu_2proc.yaml")]
     run(launch + ["stages/rollout.py", "data/prepared", "data/keyframes", "models/vae", "models/generator",
-                  "models/gap", "models/interp", str(tmp_path / "rollout"), str(tmp_path / "videos")], smoke_repo)
+                  "models/gap", "models/interp", str(tmp_path / "rollout")], smoke_repo)
     with h5py.File(smoke_repo / "data/rollout/rollout.h5") as one, h5py.File(tmp_path / "rollout/rollout.h5") as two:
         assert one.keys() == two.keys()
         assert np.array_equal(one["episode"][()], two["episode"][()])
@@ -33,6 +33,4 @@ def test_two_processes_roll_out_what_one_does(smoke_repo, tmp_path):
                 assert diff.mean() < 0.05 and diff.max() <= 2, (key, diff.mean(), diff.max())
             else:
                 assert np.array_equal(one[key][()], two[key][()]), key
-    assert sorted(p.name for p in (tmp_path / "videos").iterdir()) == sorted(
-        p.name for p in (smoke_repo / "reports/rollout").iterdir())
     assert list((smoke_repo / "checkpoints/rollout").iterdir()) == []  # merged parts are removed

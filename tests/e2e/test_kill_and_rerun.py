@@ -45,6 +45,7 @@ KILLS = [
     ("train_generator", "train_generator.checkpoint#1"),
     ("rollout", "rollout.batch#1"),
     ("evaluate", "io.rename:eval.json"),
+    ("report", "io.rename:index.html"),  # the videos in place, the page not yet
 ]
 RESUMED_FROM = {"train_vae": 2, "train_gap": 3, "train_interp": 3, "train_generator": 2}  # the smoke loop configs
 TIMING = re.compile(r"time|seconds|_per_|speed")  # measured, not computed: may differ between runs
@@ -84,7 +85,7 @@ def killed_and_rerun(tmp_path_factory):
                                                     proc.stderr[-2000:])
         for out in _outs(target):
             if (repo / out).exists() and not out.startswith("checkpoints/"):
-                if out.startswith("metrics/"):  # measured times inside: complete JSON is all one can ask
+                if out.startswith(("metrics/", "dvclive/")):  # measured times / live values: complete JSON
                     json.loads((repo / out).read_text())
                 else:
                     present[(point, out)] = file_digest(repo / out)
@@ -95,7 +96,7 @@ def killed_and_rerun(tmp_path_factory):
 def test_every_kill_point_was_hit(killed_and_rerun):
     repo, final, _ = killed_and_rerun
     assert {t for t, _ in KILLS} == set(yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"])  # every stage
-    assert ran(final) == {"evaluate"}  # every earlier stage was completed by the next step's repro
+    assert ran(final) == {"report"}  # every earlier stage was completed by the next step's repro
 
 
 def test_training_resumed_from_its_checkpoint(killed_and_rerun):
@@ -119,8 +120,9 @@ def test_artifacts_equal_the_uninterrupted_run(killed_and_rerun, smoke_repo):
     clean = smoke_repo.parent / "snapshot"
     ours, theirs = _lock_hashes(repo / "dvc.lock"), _lock_hashes(clean / "dvc.lock")
     assert ours.keys() == theirs.keys()
-    # rollout.h5, the evaluation tables and the metrics hold measured times beside computed values: compared below
-    measured = ("data/rollout", "reports/evaluate", "metrics/")
+    # rollout.h5, the evaluation tables and the metrics hold measured times beside computed values: compared below;
+    # the report page shows the timing table (its videos and curves in reports/site are compared here)
+    measured = ("data/rollout", "reports/evaluate", "metrics/", "reports/index.html")
     differ = sorted(p for p in ours if ours[p] != theirs[p] and not p.startswith(measured))
     assert differ == [], differ
     a, b = (pd.read_csv(r / "reports/evaluate/episodes.csv") for r in (repo, smoke_repo.parent / "snapshot"))

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from kw.tools.smoke_copy import run
-from conftest import DOWNSTREAM, REPO, TRAINING, ran as _ran
+from conftest import ARTIFACTS, DOWNSTREAM, REPO, TRAINING, open_in_chromium, ran as _ran
 
 pytestmark = pytest.mark.e2e
 
@@ -42,7 +42,9 @@ def test_repro_builds_the_data(smoke_repo):
         meta = yaml.safe_load((folder / "meta.json").read_text())
         run = yaml.safe_load((smoke_repo / "checkpoints" / f"train_{model}" / "run.json").read_text())
         assert meta["steps"] == run["steps"] == params[f"train_{model}"]["loop"]["steps"] and run["resumed_from"] == 0
-        assert (smoke_repo / "plots" / f"train_{model}.csv").read_text().startswith("step,loss")
+        live = smoke_repo / "dvclive" / f"train_{model}"  # DVCLive: every step's loss and learning rate
+        assert len((live / "plots" / "metrics" / "loss.tsv").read_text().splitlines()) == 1 + meta["steps"]
+        assert json.loads((live / "metrics.json").read_text())["step"] == meta["steps"]
     metrics = json.loads((smoke_repo / "metrics" / "eval.json").read_text())
     suites = params["prepare"]["eval_suites"]
     for row in ("keyworld", "vae", "oracle", "static"):
@@ -52,10 +54,29 @@ def test_repro_builds_the_data(smoke_repo):
         assert np.isfinite(metrics[f"keyworld/{key}"]) and all(f"keyworld/{s}/{key}" in metrics for s in suites)
     assert metrics["judge_gt_correct"] == 1.0  # procedural data: the judge reads every true video right
     assert metrics["keyframes"] == 17
-    assert all(metrics[f"time_{c}"] > 0 for c in ("generate", "gap", "interpolate", "total"))
-    assert (smoke_repo / "reports" / "rollout" / "episode_0.mp4").stat().st_size > 0
+    timing = json.loads((smoke_repo / "metrics" / "timing.json").read_text())  # measured: a file of their own
+    assert all(timing[f"time_{c}"] > 0 for c in ("generate", "gap", "interpolate", "total"))
+    assert not [k for k in metrics if "time" in k] and all(k.rpartition("/")[2].startswith("time_") for k in timing)
+
+    # the report a browser opens: every video plays, every image loads (screenshot kept in test-artifacts/)
+    state = open_in_chromium(smoke_repo / "reports" / "index.html", ARTIFACTS / "smoke_index.png")
+    assert len(state["videos"]) == len(suites) and len(state["images"]) >= 2, state
+    assert all(v["error"] is None and v["ready"] >= 3 and v["duration"] > 80 / 16 - 0.1 for v in state["videos"]), state
+    assert all(i["complete"] and i["width"] > 0 for i in state["images"]), state
     inspect = _run(["kw", "inspect", "data/prepared/train.h5"], smoke_repo).stdout
     assert "81 frames at 16 Hz" in inspect and "(9, 81, 32, 32, 3)" in inspect
+
+
+def test_exp_show_has_the_training_losses_from_dvclive(smoke_repo):
+    shown = json.loads(_run(["dvc", "exp", "show", "--json"], smoke_repo).stdout)
+    workspace = next(r for r in shown if r["rev"] == "workspace")
+    metrics = workspace["data"]["metrics"]
+    for stage in ("train_vae", "train_gap", "train_interp", "train_generator"):
+        live = metrics[f"dvclive/{stage}/metrics.json"]["data"]
+        assert np.isfinite(live["loss"]) and live["lr"] > 0 and live["step"] > 0, (stage, live)
+    plots = json.loads(_run(["dvc", "plots", "show", "--json", "--split"], smoke_repo).stdout)
+    assert {f"dvclive/train_{m}/plots/metrics/{c}.tsv" for m in ("vae", "gap", "interp", "generator")
+            for c in ("loss", "lr")} <= set(plots["data"]), list(plots["data"])
 
 
 def test_second_repro_runs_nothing(smoke_repo):
@@ -97,13 +118,15 @@ def test_exp_run_reruns_only_what_a_param_invalidates(smoke_repo):
     f2f = _run(["dvc", "exp", "run", "-S", "keyframe_ratio=1.0"], smoke_repo)  # the frame-to-frame baseline
     assert _ran(f2f) == {"keyframes"} | PER_BUDGET
     metrics = json.loads((smoke_repo / "metrics" / "eval.json").read_text())
-    assert metrics["keyframes"] == 81 and metrics["time_interpolate"] == 0 and metrics["gap_rmse"] == 0
+    timing = json.loads((smoke_repo / "metrics" / "timing.json").read_text())
+    assert metrics["keyframes"] == 81 and timing["time_interpolate"] == 0 and metrics["gap_rmse"] == 0
     assert "unused" in json.loads((smoke_repo / "models" / "interp" / "meta.json").read_text())
     uniform = _run(["dvc", "exp", "run", "-S", "keyframes.selection=uniform"], smoke_repo)
     assert _ran(uniform) == {"keyframes"} | PER_BUDGET
     metrics = json.loads((smoke_repo / "metrics" / "eval.json").read_text())
-    assert metrics["time_gap"] == 0 and metrics["gap_rmse"] == 0  # Uniform's gaps are known: no gap estimator
-    assert metrics["time_interpolate"] > 0
+    timing = json.loads((smoke_repo / "metrics" / "timing.json").read_text())
+    assert timing["time_gap"] == 0 and metrics["gap_rmse"] == 0  # Uniform's gaps are known: no gap estimator
+    assert timing["time_interpolate"] > 0
     resize = _run(["dvc", "exp", "run", "-S", "prepare.height=16"], smoke_repo)
     assert _ran(resize) == {"prepare", "keyframes"} | TRAINING | DOWNSTREAM
 

@@ -5,7 +5,7 @@ scored in a row's PSNR / SSIM."""
 import numpy as np
 import pytest
 
-from kw.evaluation.evaluate import ROWS, keyframe_quality, predicted_quality
+from kw.evaluation.evaluate import ROWS, keyframe_quality, predicted_quality, split_timing
 
 
 def test_keyframe_quality_reads_the_true_frames_at_the_key_indices():
@@ -40,3 +40,11 @@ def test_the_conditioning_frame_is_not_scored():
 
 def test_the_vae_row_is_reported_between_keyworld_and_the_references():
     assert ROWS == ("keyworld", "vae", "oracle", "static")
+
+
+def test_measured_times_go_to_their_own_file():
+    metrics = {"keyworld/psnr": 17.0, "time_total": 0.3, "libero_10/time_gap": 0.01, "time_share_gap_interpolate": 0.8,
+               "libero_10/gap_rmse": 2.0, "keyframes": 17}
+    computed, timing = split_timing(metrics)
+    assert computed == {"keyworld/psnr": 17.0, "libero_10/gap_rmse": 2.0, "keyframes": 17}
+    assert timing == {"time_total": 0.3, "libero_10/time_gap": 0.01, "time_share_gap_interpolate": 0.8}

@@ -100,3 +100,29 @@ def test_frame_strips_name_their_rows_and_number_frames_within_each_row():
     np.testing.assert_array_equal(strip[alone.shape[0]:, margin:], alone)  # row 2 reads 0, 10, 20 (not 21, 31, 41)
     assert (strip[:, :margin] < 128).any()  # the names are written in the margin
     assert not np.array_equal(strip[:alone.shape[0], :margin], strip[alone.shape[0]:, :margin])  # two names
+
+
+def test_the_paper_page_shows_every_variant_side_by_side_in_a_browser(tmp_path):
+    from conftest import ARTIFACTS, open_in_chromium
+    from kw.data.prepared_split import PreparedEpisode, PreparedWriter
+    from kw.report.paper import PAGE_VARIANTS
+
+    rng = np.random.default_rng(2)
+    _fake_runs(tmp_path, rng)
+    (tmp_path / "params.yaml").write_text("profile: tiny\n")
+    truth = rng.integers(0, 255, (2, 9, 16, 16, 3), dtype=np.uint8)
+    (tmp_path / "data" / "prepared").mkdir(parents=True)
+    with PreparedWriter(tmp_path / "data" / "prepared" / "eval.h5", 9, 16, 16, {"ee_pos": 3}, fps=16) as writer:
+        for e in range(2):
+            writer.append(PreparedEpisode(truth[e], {"ee_pos": np.zeros((9, 3))}, np.arange(9), f"task {e}",
+                                          SUITES[e], "t", "x.hdf5", f"demo_{e}", 9, 9))
+    for name in PAGE_VARIANTS:
+        np.savez_compressed(tmp_path / RUNS / name / "videos.npz", keyworld=truth[:, ::-1], oracle=truth,
+                            gaps=np.tile([4, 4], (2, 1)), episode=np.arange(2))
+    write_report(tmp_path)
+    page = (tmp_path / "reports" / "paper" / "index.html").read_text()
+    assert "Rollouts: ground truth | keyworld-20 | oracle key frames | frame-to-frame | uniform-20" in page
+    assert "Table 1" in page and page.count("<video") == 2
+    state = open_in_chromium(tmp_path / "reports" / "paper" / "index.html", ARTIFACTS / "paper_synthetic.png")
+    assert all(v["error"] is None and v["ready"] >= 3 and v["width"] == 5 * 16 * 2 for v in state["videos"]), state
+    assert state["images"] and all(i["complete"] and i["width"] > 0 for i in state["images"]), state

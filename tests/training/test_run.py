@@ -87,19 +87,39 @@ def test_resume_equals_uninterrupted_for_every_model(case, tmp_path):
         assert torch.equal(a, b), name
 
 
+def test_the_live_metrics_of_a_resumed_run_equal_an_uninterrupted_runs(tmp_path):
+    make, loss, data = gap_case()
+    torch.manual_seed(0)
+    fit(make(), loss, data, LOOP, tmp_path / "a", "fp", live_dir=tmp_path / "live_a")
+    torch.manual_seed(0)
+    fit(make(), loss, data, LOOP, tmp_path / "b", "fp", stop_after=3, live_dir=tmp_path / "live_b")
+    killed = (tmp_path / "live_b" / "plots" / "metrics" / "loss.tsv").read_text().splitlines()
+    assert len(killed) == 1 + 3  # live while it ran: three steps logged before the "kill"
+    torch.manual_seed(0)
+    assert fit(make(), loss, data, LOOP, tmp_path / "b", "fp", live_dir=tmp_path / "live_b").resumed_from == 2
+    files = sorted(p.relative_to(tmp_path / "live_a") for p in (tmp_path / "live_a").rglob("*") if p.is_file())
+    assert [str(f) for f in files] == ["metrics.json", "plots/metrics/loss.tsv", "plots/metrics/lr.tsv"]
+    for f in files:
+        assert (tmp_path / "live_a" / f).read_bytes() == (tmp_path / "live_b" / f).read_bytes(), f
+
+
 def test_model_folder_round_trip(tmp_path):
     make, loss, data = gap_case()
     torch.manual_seed(0)
     model = make()
     train_and_save("train_gap", model, loss, data, GapModelConfig(embedding_size=4, hidden_sizes=[4, 8],
                    depths=[1, 1], head_width=8), LOOP, [], tmp_path / "model", tmp_path / "ckpt",
-                   tmp_path / "loss.csv")
+                   tmp_path / "live")
     meta = json.loads((tmp_path / "model" / "meta.json").read_text())
     assert meta["steps"] == 4 and meta["final_loss"] > 0 and "seconds" not in meta
     run = json.loads((tmp_path / "ckpt" / "run.json").read_text())
     assert run["steps"] == 4 and run["resumed_from"] == 0 and run["seconds"] >= 0
     assert (tmp_path / "model" / "loss.png").is_file()
-    assert (tmp_path / "loss.csv").read_text().splitlines()[0] == "step,loss"
+    # DVCLive: every step's loss and learning rate, the last values in metrics.json
+    rows = (tmp_path / "live" / "plots" / "metrics" / "loss.tsv").read_text().splitlines()
+    assert rows[0] == "step\tloss" and [r.split("\t")[0] for r in rows[1:]] == ["1", "2", "3", "4"]
+    live = json.loads((tmp_path / "live" / "metrics.json").read_text())
+    assert live["step"] == 4 and live["lr"] == LOOP.lr and live["loss"] == pytest.approx(meta["final_loss"])
     torch.manual_seed(5)
     again = load_weights(tmp_path / "model", make()).eval()
     model.eval()
@@ -112,7 +132,7 @@ def test_a_checkpoint_made_by_other_code_is_not_resumed(tmp_path, monkeypatch):
 
     make, loss, data = gap_case()
     cfg = GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8)
-    args = (loss, data, cfg, LOOP, [], tmp_path / "model", tmp_path / "ckpt", tmp_path / "loss.csv")
+    args = (loss, data, cfg, LOOP, [], tmp_path / "model", tmp_path / "ckpt", tmp_path / "live")
     first = train_and_save("train_gap", make(), *args)
     assert first.resumed_from == 0
     assert train_and_save("train_gap", make(), *args).resumed_from == 4  # same code: the finished run is reused

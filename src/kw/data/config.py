@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from typing import List
 
 from kw.config import check
+from kw.data.libero import IMAGE_KEYS
 
 
 LIBERO_SUITES = ("libero_90", "libero_10", "libero_goal", "libero_object", "libero_spatial")
@@ -20,6 +21,9 @@ BAD_EPISODE_POLICIES = ("raise", "skip")
 
 
 SIM_BACKENDS = ("robosuite", "procedural")
+
+
+CAMERA_KEYS = IMAGE_KEYS  # LIBERO's image observations (obs/<key>)
 
 
 @dataclass
@@ -40,12 +44,18 @@ class SimulateConfig:
     min_steps: int = 110
     max_steps: int = 160
     workers: int = 2  # robosuite: worker processes, one simulator each (results do not depend on it)
+    # robosuite: the cameras rendered and stored (LIBERO has both; prepare reads one, ``prepare.camera``). Each
+    # costs about a third of the simulation time; the frames of one do not depend on whether the other is rendered.
+    cameras: List[str] = field(default_factory=lambda: list(CAMERA_KEYS))
 
     def __post_init__(self) -> None:
         check(self.backend in SIM_BACKENDS, "simulate.backend", self.backend, f"expected one of {SIM_BACKENDS}")
         for name in ("train_tasks", "eval_tasks", "demos_per_task", "eval_demos_per_task", "workers"):
             check(getattr(self, name) >= 1, f"simulate.{name}", getattr(self, name), "must be >= 1")
         check(self.image_size >= 32, "simulate.image_size", self.image_size, "must be >= 32")
+        check(len(self.cameras) >= 1 and len(set(self.cameras)) == len(self.cameras)
+              and set(self.cameras) <= set(CAMERA_KEYS), "simulate.cameras", self.cameras,
+              f"expected one or both of {list(CAMERA_KEYS)}")
         check(40 <= self.min_steps <= self.max_steps, "simulate.min_steps", self.min_steps,
                f"must satisfy 40 <= min_steps <= max_steps ({self.max_steps})")
 
@@ -75,7 +85,7 @@ class PrepareConfig:
             v = getattr(self, name)
             check(v >= 16 and v % 16 == 0, f"prepare.{name}", v,
                    "must be a positive multiple of 16 (the video VAE downsamples by 8 and patches by 2)")
-        check(self.camera in ("agentview_rgb", "eye_in_hand_rgb"), "prepare.camera", self.camera,
+        check(self.camera in CAMERA_KEYS, "prepare.camera", self.camera,
                "expected agentview_rgb or eye_in_hand_rgb")
         check(self.flip in FLIP_MODES, "prepare.flip", self.flip, f"expected one of {FLIP_MODES}")
         check(0.0 <= self.noop_threshold < 1.0, "prepare.noop_threshold", self.noop_threshold,

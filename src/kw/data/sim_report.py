@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from kw.data.cameras import upright
-from kw.data.libero import demo_keys, iter_suites, open_task_file, read_episode, read_instruction, task_name
+from kw.data.libero import IMAGE_KEYS, demo_keys, iter_suites, open_task_file, read_episode, read_instruction, task_name
 from kw.report.sheets import contact_sheet
 
 SHEET_STEPS = 8
@@ -26,11 +26,11 @@ def write_contact_sheets(raw_root: str | Path, suites: Sequence[str], out_dir: s
         with open_task_file(path) as f:
             demo = demo_keys(f, path)[0]
             instruction = read_instruction(f, path)
-            views = [read_episode(f, path, suite, demo, instruction, camera) for camera in
-                     ("agentview_rgb", "eye_in_hand_rgb")]
+            views = [read_episode(f, path, suite, demo, instruction, camera) for camera in IMAGE_KEYS
+                     if f"obs/{camera}" in f["data"][demo]]  # the cameras simulated (simulate.cameras)
         steps = np.linspace(0, views[0].num_steps - 1, SHEET_STEPS).round().astype(int)
         frames = np.concatenate([upright(v.frames) for v in views])
-        sheet = contact_sheet(frames, [steps, steps + views[0].num_steps])
+        sheet = contact_sheet(frames, [steps + i * views[0].num_steps for i in range(len(views))])
         (out_dir / suite).mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(out_dir / suite / f"{task_name(path)}.png"), sheet)
         count += 1

@@ -4,8 +4,8 @@ One demo is made in two passes. The physics pass runs the scripted policy (``kw.
 of ``kw.data.sim_scene`` and records, per control step (20 Hz), the observation *before* the action as LIBERO
 does, the action and the flattened MuJoCo state. The simulator judges success (``kw.data.sim_tasks``); failed
 attempts are retried with the next seed and never rendered. The render pass restores each recorded state and
-renders both cameras, so only kept demos pay for images (the CPU renderer costs ~20 ms a frame, physics ~9 ms a
-step). Every frame is checked for GL garbage (``frame_is_sane``) before it is written.
+renders the cameras of ``simulate.cameras`` (LIBERO's two by default), so only kept demos pay for images (the CPU
+renderer costs ~20 ms a frame and camera, physics ~9 ms a step). Every frame is checked for GL garbage (``frame_is_sane``) before it is written.
 
 Demos run in worker processes (one simulator and GL context each); results are consumed in job order, so the
 files do not depend on the worker count. Demo ``n`` of task ``i``, attempt ``a``, uses
@@ -24,7 +24,7 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, Iterator, Optional, Tuple
+from typing import Dict, Iterator, Optional, Sequence, Tuple
 
 import numpy as np
 from tqdm import tqdm
@@ -107,10 +107,11 @@ def run_physics(env, task: SimTask, rng: np.random.Generator, min_steps: int) ->
     return {k: np.asarray(v) for k, v in rec.items()}
 
 
-def render_pass(env, states: np.ndarray, size: int, where: str) -> Dict[str, np.ndarray]:
-    """Restore each flattened state ``(T, S)`` and render both cameras: ``{key: (T, size, size, 3) uint8}``
-    upright. Raises :class:`RenderError` on a frame that is not an image."""
-    frames = {key: np.empty((len(states), size, size, 3), np.uint8) for key in sim_scene.CAMERAS}
+def render_pass(env, states: np.ndarray, size: int, where: str,
+                cameras: Sequence[str] = tuple(sim_scene.CAMERAS)) -> Dict[str, np.ndarray]:
+    """Restore each flattened state ``(T, S)`` and render ``cameras`` (LIBERO keys): ``{key: (T, size, size, 3)
+    uint8}`` upright. Raises :class:`RenderError` on a frame that is not an image."""
+    frames = {key: np.empty((len(states), size, size, 3), np.uint8) for key in cameras}
     for t, state in enumerate(states):
         env.sim.set_state_from_flattened(state)
         env.sim.forward()
@@ -151,7 +152,7 @@ def make_demo(task: SimTask, task_index: int, number: int, cfg: SimulateConfig) 
         rng = np.random.default_rng([cfg.seed, task_index, number, attempt])
         rec = run_physics(env, task, rng, cfg.min_steps)
         if rec is not None:
-            frames = render_pass(env, rec["states"], cfg.image_size, f"{task.file_name} demo_{number}")
+            frames = render_pass(env, rec["states"], cfg.image_size, f"{task.file_name} demo_{number}", cfg.cameras)
             return Demo(libero_arrays(rec, frames), attempt + 1)
     return None
 

@@ -8,9 +8,11 @@ frames at the true key-frame indices) and ``keyworld/first_frame_psnr`` (the gen
 conditioning frame). Per row, per held-out suite and overall: PSNR and SSIM over the predicted frames 1..F-1,
 object-level accuracy (the right objects moved, ``kw.evaluation.judge``) and placement accuracy (and they ended on
 their destinations). Beside them: the judge's own accuracy on the ground-truth videos, the gap estimator's RMSE in
-frames on true key frames (appendix E), and the mean time per component and episode (Table 1). Metrics go to one
-flat JSON (``<row>/<metric>``, ``<row>/<suite>/<metric>``) for ``dvc metrics``; one CSV row per episode (with the
-trajectory complexity of Figure 3) goes to the reports.
+frames on true key frames (appendix E), and the mean time per component and episode (Table 1). Metrics go to
+flat JSON (``<row>/<metric>``, ``<row>/<suite>/<metric>``) for ``dvc metrics``, in two files: what is computed
+(quality, accuracy, gap RMSE: a function of the inputs) and what is measured (``time_*`` seconds, which change on
+every run; :func:`split_timing`), so that ``dvc metrics diff`` and ``dvc exp show --only-changed`` between two runs
+show quality first. One CSV row per episode (with the trajectory complexity of Figure 3) goes to the reports.
 
 **The conditioning frame is not scored.** Frame 0 is the input every row is given (the static row is nothing but
 that frame), so PSNR and SSIM of every row, and ``keyframe_psnr`` / ``keyframe_ssim``, are taken over the frames a
@@ -46,7 +48,7 @@ log = logging.getLogger(__name__)
 ROWS = ("keyworld", "vae", "oracle", "static")
 
 
-def _judge_inputs(raw_dir: Path, source: str, demo: str, steps: np.ndarray, size) -> Optional[dict]:
+def judge_inputs(raw_dir: Path, source: str, demo: str, steps: np.ndarray, size) -> Optional[dict]:
     """Cube names and start pixels, targets and destination pixels for one episode, or None if not recorded."""
     path = raw_dir / source
     if not path.is_file():
@@ -107,7 +109,7 @@ def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval
             row.update(keyframe_quality(ro["raw_keyframes"][i], truth, truth_keys[e]))
             for c in ("generate", "gap", "interpolate", "total"):
                 row[f"time_{c}"] = float(ro[f"time_{c}"][i])
-            inputs = _judge_inputs(raw_dir, ep.source, ep.demo, ep.steps, truth.shape[1:3])
+            inputs = judge_inputs(raw_dir, ep.source, ep.demo, ep.steps, truth.shape[1:3])
             judged = judged and inputs is not None
             if inputs is not None:
                 gt = judge(truth, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"])
@@ -142,6 +144,17 @@ def summarise(table: pd.DataFrame) -> Dict[str, float]:
     if total:
         metrics["time_share_gap_interpolate"] = round((metrics["time_gap"] + metrics["time_interpolate"]) / total, 6)
     return metrics
+
+
+def is_timing(key: str) -> bool:
+    """A measured time (``time_*``, ``<suite>/time_*``, ``time_share_*``), not a computed metric."""
+    return key.rpartition("/")[2].startswith("time_")
+
+
+def split_timing(metrics: Dict[str, float]) -> tuple:
+    """``(computed, timing)``: the flat metrics without and with only the measured times."""
+    return ({k: v for k, v in metrics.items() if not is_timing(k)},
+            {k: v for k, v in metrics.items() if is_timing(k)})
 
 
 def per_suite(metrics: Dict[str, float]) -> Dict[str, Dict[str, float]]:

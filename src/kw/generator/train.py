@@ -24,7 +24,7 @@ from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, bui
                                  encode_clip_batches, latent_geometry, make_pipeline)
 from kw.generator.text import TextEncoder
 from kw.generator.vae import build_vae, set_latent_scale, vae_class, vae_loss
-from kw.training.loop import seed_everything
+from kw.training.loop import seed_everything, write_empty_live
 from kw.training.run import code_digest, train_and_save
 from kw.training.samples import EpisodeReader, KeyframeClips, VaeClips, to_model
 from kw.weights import load_pretrained
@@ -64,15 +64,14 @@ def _save_vae(folder: Path, vae, frames: np.ndarray) -> None:
     vae.save_pretrained(folder / "vae")
 
 
-def train_vae(prepared_dir: str | Path, out_dir: str | Path, checkpoint_dir: str | Path, loss_csv: str | Path,
+def train_vae(prepared_dir: str | Path, out_dir: str | Path, checkpoint_dir: str | Path, live_dir: str | Path,
               cfg: TrainVaeConfig) -> dict:
     """Train the small VAE on random clips of the training split (or record the pretrained one)."""
     if cfg.model.pretrained:
         with atomic_path(out_dir, is_dir=True) as tmp:
             write_json(tmp / "config.json", as_dict(cfg.model))
             write_json(tmp / "meta.json", {"stage": "train_vae", "pretrained": cfg.model.pretrained, "steps": 0})
-        with atomic_path(loss_csv) as tmp:
-            Path(tmp).write_text("step,loss\n")
+        write_empty_live(live_dir)
         return {"steps": 0}
     prepared = Path(prepared_dir) / "train.h5"
     seed_everything(cfg.loop.seed)  # model initialisation
@@ -82,7 +81,7 @@ def train_vae(prepared_dir: str | Path, out_dir: str | Path, checkpoint_dir: str
         vae.fit_pca(frames.astype(np.float32) / 127.5 - 1)
     loss = functools.partial(vae_loss, kl_weight=cfg.model.kl_weight, mse_weight=cfg.model.mse_weight)
     result = train_and_save("train_vae", vae, loss, VaeClips(prepared, cfg.model.clip_frames), cfg.model, cfg.loop,
-                            [prepared], out_dir, checkpoint_dir, loss_csv,
+                            [prepared], out_dir, checkpoint_dir, live_dir,
                             save=lambda folder, m: _save_vae(folder, m, frames))
     return {"steps": result.steps, "final_loss": result.losses[-1]["loss"]}
 
@@ -101,7 +100,7 @@ def _latents(vae, clips: KeyframeClips, cfg: TrainGeneratorConfig, vae_cfg: VaeC
 
 
 def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir: str | Path, out_dir: str | Path,
-                    checkpoint_dir: str | Path, loss_csv: str | Path, cfg: TrainGeneratorConfig,
+                    checkpoint_dir: str | Path, live_dir: str | Path, cfg: TrainGeneratorConfig,
                     vae_cfg: VaeConfig) -> dict:
     """Fine-tune (full) or train (tiny) the CogVideoX I2V transformer on the key-frame clips of the training split."""
     prepared, keyframes = Path(prepared_dir) / "train.h5", Path(keyframes_dir) / "train.h5"
@@ -133,7 +132,7 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
                              residual=model.residual)
     loss = GeneratorLoss(pipeline, model, empty, height, width)
     result = train_and_save(
-        "train_generator", transformer, loss, dataset, model, cfg.loop, data, out_dir, checkpoint_dir, loss_csv,
+        "train_generator", transformer, loss, dataset, model, cfg.loop, data, out_dir, checkpoint_dir, live_dir,
         extra_meta={"keyframes": frames, "height": height, "width": width, "text_dim": text_dim},
         save=lambda folder, m: m.save_pretrained(folder / "transformer"))
     return {"steps": result.steps, "final_loss": result.losses[-1]["loss"]}

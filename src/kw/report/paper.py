@@ -50,6 +50,9 @@ VARIANTS = (
 )
 QUALITY = ("psnr", "ssim", "object_accuracy")
 RUNS = Path("reports/paper/runs")
+STRIPS = 3  # episodes shown as frame strips (the first of the rollout)
+VIDEOS_PER_SUITE = 1  # episodes per suite kept as videos for index.html
+PAGE_VARIANTS = ("keyworld-20", "frame-to-frame", "uniform-20")  # the videos' panels after the ground truth
 
 
 def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra: Sequence[str] = (),
@@ -74,9 +77,10 @@ def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra
 
 
 def workspace_files(repo: Path) -> Dict[str, bytes]:
-    """What ``dvc exp run`` rewrites in place and DVC's cache does not keep: params, lock, metrics and plots."""
-    rels = ["params.yaml", "dvc.lock"] + [str(p.relative_to(repo)) for folder in ("metrics", "plots")
-                                          for p in sorted((repo / folder).glob("*")) if p.is_file()]
+    """What ``dvc exp run`` rewrites in place and DVC's cache does not keep: params, lock, metrics and the training
+    stages' DVCLive folders (their metrics and curves)."""
+    rels = ["params.yaml", "dvc.lock"] + [str(p.relative_to(repo)) for folder in ("metrics", "dvclive")
+                                          for p in sorted((repo / folder).rglob("*")) if p.is_file()]
     return {rel: (repo / rel).read_bytes() for rel in rels if (repo / rel).is_file()}
 
 
@@ -93,9 +97,19 @@ def run_variant(repo: Path, v: Variant, extra: Sequence[str] = (), dvc: str = "d
     out = repo / RUNS / v.name
     out.mkdir(parents=True, exist_ok=True)
     shutil.copy2(repo / "metrics" / "eval.json", out / "eval.json")
+    shutil.copy2(repo / "metrics" / "timing.json", out / "timing.json")
     shutil.copy2(repo / "reports" / "evaluate" / "episodes.csv", out / "episodes.csv")
-    with h5py.File(repo / "data" / "rollout" / "rollout.h5", "r") as f:  # a few videos for the strips
-        np.savez_compressed(out / "videos.npz", keyworld=f["keyworld"][:3], episode=f["episode"][:3])
+    from kw.data.prepared_split import PreparedDataset
+    from kw.report.site import episodes_per_suite
+
+    with h5py.File(repo / "data" / "rollout" / "rollout.h5", "r") as f:  # videos for the strips and the page
+        episodes = f["episode"][()]
+        with PreparedDataset(repo / "data" / "prepared" / "eval.h5") as ds:
+            suite_of = ds.column("suite")
+        per_suite = episodes_per_suite([suite_of[int(e)] for e in episodes], VIDEOS_PER_SUITE)
+        keep = sorted(set(range(min(STRIPS, len(episodes)))) | {i for rows in per_suite.values() for i in rows})
+        np.savez_compressed(out / "videos.npz", keyworld=f["keyworld"][keep], oracle=f["oracle"][keep],
+                            gaps=f["gaps"][keep], episode=episodes[keep])
 
 
 def machine(repo: str | Path = ".") -> dict:
@@ -113,7 +127,8 @@ def machine(repo: str | Path = ".") -> dict:
 
 
 def load_runs(runs: Path) -> Dict[str, dict]:
-    return {p.name: {"metrics": json.loads((p / "eval.json").read_text()),
+    return {p.name: {"metrics": {**json.loads((p / "eval.json").read_text()), **(  # times: their own file
+                        json.loads((p / "timing.json").read_text()) if (p / "timing.json").is_file() else {})},
                      "episodes": pd.read_csv(p / "episodes.csv")}
             for p in sorted(runs.iterdir()) if (p / "eval.json").is_file()}
 
@@ -302,7 +317,52 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
                   "numbered 0-80)", ""]
         lines += [f"![{p.stem}]({p.name})" for p in strips] + [""]
     (out_dir / "README.md").write_text("\n".join(lines) + "\n")
+    write_page(repo, out_dir, runs, t, captions, claims, where)
     return out_dir / "README.md"
+
+
+def write_page(repo: Path, out_dir: Path, runs: Dict[str, dict], t: Dict[str, pd.DataFrame],
+               captions: Dict[str, str], claims: Sequence[str], where: str) -> Path:
+    """``out_dir/index.html``: the report's tables, claims and figures, and for the episodes every variant kept,
+    videos of ground truth | KeyWorld-20 | oracle key frames | frame-to-frame | Uniform-20 (``out_dir/videos/``),
+    KeyWorld-20's key frames marked on the timeline."""
+    from kw.data.prepared_split import PreparedDataset
+    from kw.io import atomic_path
+    from kw.report.site import Clip, render
+    from kw.report.video import labelled_panels, write_h264
+
+    names = [n for n in PAGE_VARIANTS if (repo / RUNS / n / "videos.npz").is_file()]
+    clips: List[Clip] = []
+    labels = ["ground truth"]
+    if names and (repo / "data" / "prepared" / "eval.h5").is_file():
+        videos = {n: dict(np.load(repo / RUNS / n / "videos.npz")) for n in names}
+        first = videos[names[0]]
+        labels += names[:1] + (["oracle key frames"] if "oracle" in first else []) + names[1:]
+        shared = [int(e) for e in first["episode"] if all(int(e) in v["episode"] for v in videos.values())]
+        with atomic_path(out_dir / "videos", is_dir=True) as tmp, \
+                PreparedDataset(repo / "data" / "prepared" / "eval.h5") as ds:
+            suite_of, instructions = ds.column("suite"), ds.column("instruction")
+            for e in shared:
+                rows = {n: int(np.flatnonzero(v["episode"] == e)[0]) for n, v in videos.items()}
+                panels = [ds.frames(e)]
+                for n in names:
+                    panels.append(videos[n]["keyworld"][rows[n]])
+                    if n == names[0] and "oracle" in first:
+                        panels.append(first["oracle"][rows[n]])
+                gaps = first.get("gaps")
+                marks = None if gaps is None else np.concatenate([[0], np.cumsum(gaps[rows[names[0]]])])
+                name = f"episode_{e}.mp4"
+                write_h264(tmp / name, labelled_panels(panels, labels, keyframes=marks), ds.fps)
+                clips.append(Clip(f"videos/{name}", suite_of[e], e, instructions[e]))
+    clips.sort(key=lambda c: (c.suite, c.episode))
+    figures = [p.name for p in sorted(out_dir.glob("*.png"))]
+    page = render("KeyWorld: the paper's tables, reproduced", f"Produced by: {where}.",
+                  [(captions[k], df) for k, df in t.items()], None, clips, figures, notes=claims,
+                  clips_heading="Rollouts: " + " | ".join(labels),
+                  figures_heading="Figures and frame strips")
+    with atomic_path(out_dir / "index.html") as tmp:
+        Path(tmp).write_text(page)
+    return out_dir / "index.html"
 
 
 def labelled_rows(videos: Sequence[np.ndarray], names: Sequence[str], step: int = 10) -> np.ndarray:
@@ -334,7 +394,7 @@ def _frame_strips(repo: Path, runs: Dict[str, dict], out_dir: Path) -> List[Path
     videos = {n: np.load(repo / RUNS / n / "videos.npz") for n in order}
     paths = []
     with PreparedDataset(repo / "data" / "prepared" / "eval.h5") as ds:
-        for i, e in enumerate(videos[order[0]]["episode"]):
+        for i, e in enumerate(videos[order[0]]["episode"][:STRIPS]):
             rows = [ds.frames(int(e))] + [videos[n]["keyworld"][i] for n in order]
             path = out_dir / f"strip_{i}.png"
             cv2.imwrite(str(path), labelled_rows(rows, ["ground truth", *order]))

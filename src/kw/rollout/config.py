@@ -20,7 +20,6 @@ class RolloutConfig:
     # activation memory (lower it at full resolution if the GPU runs out)
     interp_chunk: int = 64
     warmup_batches: int = 1  # excluded from timing (paper Table 1: warm-up excluded)
-    sample_videos: int = 4  # MP4s written for a look
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -29,5 +28,5 @@ class RolloutConfig:
         check(self.num_inference_steps >= 1, "rollout.num_inference_steps", self.num_inference_steps, "must be >= 1")
         check(self.interp_chunk >= 1, "rollout.interp_chunk", self.interp_chunk, "must be >= 1")
         check(self.guidance_scale >= 1, "rollout.guidance_scale", self.guidance_scale, "must be >= 1")
-        check(self.warmup_batches >= 0 and self.sample_videos >= 0, "rollout.warmup_batches", self.warmup_batches,
+        check(self.warmup_batches >= 0, "rollout.warmup_batches", self.warmup_batches,
                "must be >= 0")

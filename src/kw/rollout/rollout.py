@@ -247,10 +247,10 @@ def select_episodes(suites: List[str], cfg: RolloutConfig) -> List[int]:
 
 
 def run(prepared_dir: str | Path, keyframes_dir: str | Path, model_dirs: Dict[str, str], out_dir: str | Path,
-        videos_dir: str | Path, cfg: RolloutConfig, parts_dir: str | Path) -> dict:
+        cfg: RolloutConfig, parts_dir: str | Path) -> dict:
     """The rollout stage: every process rolls out its share into ``parts_dir/part-<rank>.h5``; the main one merges
-    the parts into ``rollout.h5`` (:mod:`kw.rollout.parts`) and writes it with ``meta.json`` into ``out_dir``,
-    and sample MP4s into ``videos_dir``. The merged parts are removed (they are a copy of ``rollout.h5``)."""
+    the parts into ``rollout.h5`` (:mod:`kw.rollout.parts`) and writes it with ``meta.json`` into ``out_dir``.
+    The merged parts are removed (they are a copy of ``rollout.h5``). Videos to watch are the ``report`` stage's."""
     import h5py
     from accelerate import PartialState
 
@@ -280,21 +280,4 @@ def run(prepared_dir: str | Path, keyframes_dir: str | Path, model_dirs: Dict[st
         write_json(tmp / "meta.json", meta)
     for part in parts:
         part.unlink()
-    with atomic_path(videos_dir, is_dir=True) as tmp, h5py.File(Path(out_dir) / "rollout.h5", "r") as f:
-        with PreparedDataset(prepared) as ds:
-            for i in range(min(cfg.sample_videos, meta["episodes"])):
-                write_sample_video(tmp / f"episode_{i}.mp4", ds.frames(int(f["episode"][i])), f["keyworld"][i],
-                                   f["oracle"][i], f["gaps"][i], ds.fps)
     return meta
-
-
-def write_sample_video(path: Path, truth: np.ndarray, keyworld: np.ndarray, oracle: np.ndarray, gaps: np.ndarray,
-                       fps: int) -> None:
-    """H.264 MP4 of three labelled panels (``(F, H, W, 3) uint8`` each): ground truth | KeyWorld | oracle, with
-    KeyWorld's key-frame positions (from its ``gaps (K-1,)``) marked on a timeline under them."""
-    from kw.report.video import labelled_panels, write_h264
-
-    positions = np.concatenate([[0], np.cumsum(gaps)])
-    panels = labelled_panels([truth, keyworld, oracle], ["ground truth", "KeyWorld", "oracle key frames"],
-                             keyframes=positions)
-    write_h264(path, panels, fps)

@@ -31,6 +31,7 @@ from kw.gaps.config import TrainGapConfig
 from kw.generator.config import TrainGeneratorConfig, TrainVaeConfig
 from kw.interp.config import TrainInterpConfig
 from kw.keyframes.config import KeyframesConfig, check_keyframe_ratio
+from kw.report.config import ReportConfig
 from kw.rollout.config import RolloutConfig
 
 CONFIG_NAME = "config"
@@ -52,6 +53,7 @@ class Params:
     train_vae: TrainVaeConfig = field(default_factory=TrainVaeConfig)
     train_generator: TrainGeneratorConfig = field(default_factory=TrainGeneratorConfig)
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
+    report: ReportConfig = field(default_factory=ReportConfig)
 
 
 def register_schema() -> None:

@@ -14,7 +14,11 @@ What it guarantees:
   ``keep_checkpoints`` rule prunes a run's own older checkpoints.
 - **Scale**: mixed precision, gradient accumulation and multi-process/multi-node come from ``accelerate launch``
   and the config; DeepSpeed is used when the launcher's config asks for it (see ``conf/accelerate/``).
-- A loss log (``step, loss`` per logged step) for a DVC plot, and tqdm progress on the main process.
+- **Live metrics**: with ``live_dir``, every step's loss and learning rate go to a DVCLive folder through
+  accelerate's DVCLive tracker as the run goes (``<live_dir>/metrics.json``: the latest values, which ``dvc exp
+  show`` reads; ``<live_dir>/plots/metrics/{loss,lr}.tsv``: the curves ``dvc plots show`` draws). A resumed run
+  first replays the steps its checkpoint holds, so the folder ends byte-identical to an uninterrupted run's.
+- tqdm progress on the main process.
 """
 
 from __future__ import annotations
@@ -104,16 +108,39 @@ def _logged(history: List[Dict[str, float]], cfg: LoopConfig, last: int) -> List
     return [r for r in history if r["step"] % cfg.log_every == 0 or r["step"] in (cfg.steps, last)]
 
 
+LIVE_METRICS = ("loss", "lr")  # what the DVCLive folder records per step
+
+
+def live_kwargs(live_dir: str | Path) -> dict:
+    """``dvclive.Live`` arguments for a stage's folder: DVC runs the stage, so DVCLive neither saves an experiment
+    nor writes a ``dvc.yaml`` of its own (``dvc.yaml`` declares the folder's metrics and plots)."""
+    return {"dir": str(live_dir), "save_dvc_exp": False, "dvcyaml": None}
+
+
+def write_empty_live(live_dir: str | Path) -> None:
+    """The DVCLive folder of a stage that trains nothing (a pretrained or unused model): ``metrics.json`` without
+    values and header-only curves, so that the outputs ``dvc.yaml`` declares exist."""
+    from dvclive import Live
+
+    Live(**live_kwargs(live_dir)).end()
+    plots = Path(live_dir) / "plots" / "metrics"
+    plots.mkdir(parents=True, exist_ok=True)
+    for name in LIVE_METRICS:
+        (plots / f"{name}.tsv").write_text(f"step\t{name}\n")
+
+
 def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, torch.Tensor]], torch.Tensor],
         dataset, cfg: LoopConfig, checkpoint_dir: str | Path, fingerprint: str, desc: str = "train",
         parameters: Optional[Sequence[torch.nn.Parameter]] = None,
-        stop_after: Optional[int] = None) -> TrainResult:
+        stop_after: Optional[int] = None, live_dir: Optional[str | Path] = None) -> TrainResult:
     """Train ``model`` for ``cfg.steps`` updates of ``loss_fn(model, batch)`` on ``dataset`` (a sequence of dicts
     of arrays); returns the loss log. ``parameters`` (default: all trainable ones) are optimised.
-    ``stop_after`` ends early after that step (tests use it to simulate an interrupted run)."""
+    ``stop_after`` ends early after that step (tests use it to simulate an interrupted run); ``live_dir``: the
+    DVCLive folder of per-step metrics (none without it)."""
     from accelerate import Accelerator
 
-    accelerator = Accelerator(mixed_precision=cfg.mixed_precision, gradient_accumulation_steps=cfg.grad_accum)
+    accelerator = Accelerator(mixed_precision=cfg.mixed_precision, gradient_accumulation_steps=cfg.grad_accum,
+                              log_with="dvclive" if live_dir is not None else None)
     params = list(parameters) if parameters is not None else [p for p in model.parameters() if p.requires_grad]
     opt_cls = torch.optim.AdamW if cfg.optimizer == "adamw" else torch.optim.Adam
     optimizer = opt_cls(params, lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
@@ -137,6 +164,10 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
         raise ValueError(f"loop.batch_size={cfg.batch_size} must be divisible by grad_accum x processes "
                          f"({cfg.grad_accum} x {accelerator.num_processes})")
 
+    if live_dir is not None:
+        accelerator.init_trackers(desc, init_kwargs={"dvclive": live_kwargs(live_dir)})
+        for row in history:  # the checkpoint's steps first: the same files as a run never interrupted
+            accelerator.log({"loss": row["loss"], "lr": row.get("lr", cfg.lr)}, step=row["step"])
     began = time.perf_counter()
     last = min(cfg.steps, stop_after or cfg.steps)
     model.train()
@@ -162,12 +193,17 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
             total += float(accelerator.gather(loss.detach()[None]).mean()) / cfg.grad_accum
         if not math.isfinite(total):
             raise FloatingPointError(f"{desc}: loss is {total} at step {step}")
-        history.append({"step": step, "loss": total})
+        lr = float(optimizer.param_groups[0]["lr"])
+        history.append({"step": step, "loss": total, "lr": lr})
+        if live_dir is not None:
+            accelerator.log({"loss": total, "lr": lr}, step=step)
         if step % cfg.log_every == 0 or step == cfg.steps:
             bar.set_postfix(loss=f"{total:.4g}")
         if (cfg.checkpoint_every and step % cfg.checkpoint_every == 0) or step == cfg.steps:
             _save_checkpoint(accelerator, checkpoint_dir, step, history, fingerprint, cfg.keep_checkpoints, desc)
     bar.close()
+    if live_dir is not None:
+        accelerator.end_training()
     accelerator.wait_for_everyone()
     return TrainResult(steps=last, resumed_from=start_step, losses=_logged(history, cfg, last),
                        seconds=time.perf_counter() - began)

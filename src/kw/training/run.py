@@ -4,7 +4,8 @@ A model folder holds ``model.safetensors`` (weights), ``config.json`` (the model
 module) and ``meta.json`` (fingerprint, data digests, steps, final loss), plus ``loss.png``: all functions of the
 inputs, so an interrupted-and-resumed run writes the same bytes as an uninterrupted one. How the run went
 (``resumed_from``, ``seconds``) is recorded in ``<checkpoint_dir>/run.json``.
-The loss log also goes to a CSV that ``dvc.yaml`` declares as a plot. The folder is written under a temporary name
+Every step's loss and learning rate go to the stage's DVCLive folder as the run goes (``dvc.yaml`` declares its
+``metrics.json`` a metric and its ``plots/metrics`` curves a plot; see :func:`kw.training.loop.fit`). The folder is written under a temporary name
 and renamed, so a killed stage leaves the previous model intact; checkpoints live in their own (persistent)
 folder and are resumed only when the fingerprint (model config + loop config + data digests + the ``kw`` source)
 matches: a killed run resumes, a longer one continues, a changed one starts over (its old checkpoints moved aside,
@@ -13,7 +14,6 @@ see :mod:`kw.training.loop`).
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import logging
@@ -30,7 +30,7 @@ from safetensors.torch import load_file, save_file  # noqa: E402
 from kw.config import as_dict  # noqa: E402
 from kw.io import atomic_path, file_digest, write_json  # noqa: E402
 from kw.training.config import LoopConfig  # noqa: E402
-from kw.training.loop import TrainResult, fit  # noqa: E402
+from kw.training.loop import TrainResult, fit, write_empty_live  # noqa: E402
 
 RUN_RECORD = "run.json"  # in the checkpoint folder: steps, resumed_from, seconds of the last run
 
@@ -94,24 +94,18 @@ def plot_losses(path: Path, losses, title: str) -> None:
     plt.close(fig)
 
 
-def write_loss_csv(path: str | Path, losses) -> None:
-    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=["step", "loss"])
-        writer.writeheader()
-        writer.writerows({"step": r["step"], "loss": f"{r['loss']:.6g}"} for r in losses)
-
-
 def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset, model_config, loop: LoopConfig,
                    data_paths: Sequence[str | Path], out_dir: str | Path, checkpoint_dir: str | Path,
-                   loss_csv: str | Path, parameters=None, extra_meta: dict | None = None,
+                   live_dir: str | Path, parameters=None, extra_meta: dict | None = None,
                    save: Callable[[Path, torch.nn.Module], None] | None = None) -> TrainResult:
-    """Fit, then write the model folder and the loss CSV. ``data_paths`` are hashed into the fingerprint.
+    """Fit (live metrics into ``live_dir``), then write the model folder. ``data_paths`` are hashed into the fingerprint.
     ``save(folder, model)`` writes the weights (default: ``model.safetensors``; diffusers models pass their own
     ``save_pretrained``); config.json, meta.json and loss.png are always written."""
     data = {str(p): file_digest(p) for p in data_paths}
     fp = fingerprint(model_config, loop, data)
     log.info("%s: %d samples, %d steps, batch %d, fingerprint %s", name, len(dataset), loop.steps, loop.batch_size, fp)
-    result = fit(model, loss_fn, dataset, loop, checkpoint_dir, fp, desc=name, parameters=parameters)
+    result = fit(model, loss_fn, dataset, loop, checkpoint_dir, fp, desc=name, parameters=parameters,
+                 live_dir=live_dir)
     # meta.json is a function of the inputs (a resumed run writes the same bytes as an uninterrupted one); how this
     # run went (resumed from which step, how long) is run bookkeeping, kept beside the checkpoints.
     meta = {"stage": name, "fingerprint": fp, "data": data, "samples": len(dataset), "steps": result.steps,
@@ -128,17 +122,16 @@ def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset
             write_json(tmp / "config.json", as_dict(model_config))
             write_json(tmp / "meta.json", meta)
         plot_losses(tmp / "loss.png", result.losses, f"{name}: {meta['parameters']:,} parameters")
-    write_loss_csv(loss_csv, result.losses)
     return result
 
 
-def save_untrained(name: str, model: torch.nn.Module, model_config, out_dir: str | Path, loss_csv: str | Path,
+def save_untrained(name: str, model: torch.nn.Module, model_config, out_dir: str | Path, live_dir: str | Path,
                    reason: str) -> None:
     """A model folder for a model the run does not use (e.g. FILM at ``keyframe_ratio=1.0``, where every frame
-    is a key frame): initial weights, ``steps`` 0 and the reason in meta.json, an empty loss log."""
+    is a key frame): initial weights, ``steps`` 0 and the reason in meta.json, an empty DVCLive folder."""
     meta = {"stage": name, "steps": 0, "final_loss": None, "unused": reason,
             "parameters": sum(p.numel() for p in model.parameters())}
     with atomic_path(out_dir, is_dir=True) as tmp:
         save_model(tmp, model, model_config, meta)
-    write_loss_csv(loss_csv, [])
+    write_empty_live(live_dir)
     log.warning("%s: not trained: %s", name, reason)
