@@ -35,8 +35,8 @@ $(STAMP): pyproject.toml Makefile
 	@$(PY) -c "import importlib.metadata as m; print('torch==' + m.version('torch'))" > $(VENV)/kw-constraints.txt
 	$(PY) -m pip install --quiet -c $(VENV)/kw-constraints.txt -e ".[test,sim]"
 	$(PY) -m pip install --quiet --no-deps "robosuite==$(ROBOSUITE_VERSION)"
-	@! $(PY) -c "import importlib.util as u, sys; sys.exit(u.find_spec('torchvision') is None)" || \
-		{ echo "torchvision is installed in $(VENV); it breaks beside this torch build: pip uninstall torchvision"; exit 1; }
+	@# A torchvision that matches the torch is kept; one that does not import beside it is refused, with the reason.
+	@$(PY) -m kw.tools.env_check
 	@touch $(STAMP)
 
 run: install

@@ -38,3 +38,23 @@ def test_predict_writes_video_keyframes_and_record(smoke_repo, tmp_path):
                           "--models", str(smoke_repo / "models"), "--out", str(out)], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.strip() == "kw predict: error: --instruction is empty: say what the " \
                                                           "robot should do"
+
+
+def test_predict_runs_a_named_experiments_models_without_touching_the_workspace(smoke_repo, tmp_path):
+    import sys
+    from pathlib import Path
+
+    from kw.report.paper import Variant, run_variants
+
+    run_variants(smoke_repo, [Variant("predict-k9", ("keyframe_ratio=0.1",))],
+                 dvc=str(Path(sys.executable).parent / "dvc"))  # an experiment; the workspace is put back
+    workspace_k = json.loads((smoke_repo / "models" / "generator" / "meta.json").read_text())["keyframes"]
+    cv2.imwrite(str(tmp_path / "first.png"), np.full((32, 32, 3), 128, np.uint8))
+    proc = subprocess.run(["kw", "predict", "--image", str(tmp_path / "first.png"), "--instruction",
+                           "stack the red cube on the blue cube", "--exp", "predict-k9", "--out", str(tmp_path / "o")],
+                          cwd=smoke_repo, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    record = json.loads((tmp_path / "o" / "prediction.json").read_text())
+    assert record["experiment"] == "predict-k9" and len(record["experiment_commit"]) == 40
+    assert record["keyframes"] == 9 != workspace_k == 17  # the experiment's generator (10%), not the workspace's
+    assert json.loads((smoke_repo / "models" / "generator" / "meta.json").read_text())["keyframes"] == workspace_k

@@ -5,7 +5,7 @@
     kw smoke-copy DEST                                          a git + DVC copy of this tree on the smoke profile
     kw check-metrics --repo DIR [--metrics F] [--baseline B] [--rules R]   CI metric regression check (ci/ files)
     kw paper [--no-run] [-S OVERRIDE ...]                      run the paper's variants, write reports/paper
-    kw predict --image PNG --instruction TEXT --out DIR [--models models] [--ratio R]   the world model on one frame
+    kw predict --image PNG --instruction TEXT --out DIR [--models DIR | --exp NAME] [--ratio R]   one frame
     kw convert-film SRC DEST.safetensors [--kind tf|port]      the published FILM weights, as kw.interp.film's
 
 Bad input gives one line on stderr naming the file or value, and exit status 2, as the stages do.
@@ -153,13 +153,29 @@ def _predict(args: argparse.Namespace) -> int:
     from kw.rollout.config import RolloutConfig
     from kw.rollout.predict import run_predict
 
+    import tempfile
+
+    from kw.io import write_json
+
     if args.params is not None and not Path(args.params).is_file():
         raise InputError(f"--params={args.params}: no such file")
-    params = args.params or ("params.yaml" if Path("params.yaml").is_file() else None)
-    cfg = load_section(RolloutConfig, "rollout", params) if params else RolloutConfig()
-    if args.steps is not None:
-        cfg = dataclasses.replace(cfg, num_inference_steps=args.steps)
-    record = run_predict(args.image, args.instruction, args.models, args.out, args.ratio, args.frames, cfg, args.seed)
+    if args.exp is not None and args.models is not None:
+        raise InputError("--exp and --models both given: the experiment's models or a folder, not both")
+    with tempfile.TemporaryDirectory(prefix="kw-exp-") as scratch:
+        models, params, commit = args.models or "models", args.params, None
+        if args.exp is not None:  # that run's models and params, from DVC's cache; the workspace is not touched
+            from kw.tools.experiments import fetch_experiment
+
+            models, exp_params, commit = fetch_experiment(".", args.exp, scratch)
+            params = params or exp_params
+        params = params or ("params.yaml" if Path("params.yaml").is_file() else None)
+        cfg = load_section(RolloutConfig, "rollout", params) if params else RolloutConfig()
+        if args.steps is not None:
+            cfg = dataclasses.replace(cfg, num_inference_steps=args.steps)
+        record = run_predict(args.image, args.instruction, models, args.out, args.ratio, args.frames, cfg, args.seed)
+    if commit is not None:
+        record.update(experiment=args.exp, experiment_commit=commit)
+        write_json(Path(args.out) / "prediction.json", record)
     print(json.dumps({k: record[k] for k in ("keyframes", "keyframe_positions", "seconds")}))
     print(f"wrote {Path(args.out) / 'video.mp4'}, keyframes.png and prediction.json")
     return 0
@@ -217,7 +233,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--image", required=True, help="first frame (PNG, JPEG, ...; any size: centre-cropped to the "
                                                   "model's aspect, then resized)")
     p.add_argument("--instruction", required=True, help='e.g. "put the red cube on the pink plate"')
-    p.add_argument("--models", default="models", help="folder with vae/ generator/ gap/ interp/ (a run's models/)")
+    p.add_argument("--models", default=None, help="folder with vae/ generator/ gap/ interp/ (None: the "
+                                                  "workspace's models/)")
+    p.add_argument("--exp", default=None, help="a DVC experiment's name (dvc exp run -n NAME): its models and "
+                                               "params, from the cache, instead of --models")
     p.add_argument("--out", required=True, help="folder for video.mp4, keyframes.png, prediction.json")
     p.add_argument("--ratio", type=float, default=None,
                    help="key-frame share of --frames (None: the key-frame count the generator was trained with)")
