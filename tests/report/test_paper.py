@@ -126,3 +126,17 @@ def test_the_paper_page_shows_every_variant_side_by_side_in_a_browser(tmp_path):
     state = open_in_chromium(tmp_path / "reports" / "paper" / "index.html", ARTIFACTS / "paper_synthetic.png")
     assert all(v["error"] is None and v["ready"] >= 3 and v["width"] == 5 * 16 * 2 for v in state["videos"]), state
     assert state["images"] and all(i["complete"] and i["width"] > 0 for i in state["images"]), state
+
+
+def test_figure4_has_one_quality_index_per_test_set(tmp_path):
+    """The paper draws Figure 4 per suite: each suite's index is computed from that suite's columns alone."""
+    from kw.report.paper import load_runs
+
+    _fake_runs(tmp_path, np.random.default_rng(3))
+    t = tables(load_runs(tmp_path / RUNS))
+    fig4, raw = t["figure4_density"], t["figure4_raw"]
+    for s in SUITES:
+        expected = quality_index(raw[[c for c in raw.columns if c.endswith(f" {s}")]])
+        assert list(fig4[f"quality index {s}"]) == pytest.approx(list(expected))
+    assert list(fig4["quality index"]) == pytest.approx(list(quality_index(raw)))
+    assert list(fig4.index) == ["keyworld-10", "keyworld-20", "keyworld-40", "frame-to-frame"]

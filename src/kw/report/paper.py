@@ -195,6 +195,10 @@ def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
         raw = raw.dropna(axis=1, how="all").fillna(0.0)
         fig4 = pd.DataFrame({"total time (s)": [m[n]["time_total"] for n in density],
                              "quality index": quality_index(raw).values}, index=density)
+        for s in suites:  # the paper's Figure 4 has one panel per test set: the index over that suite's columns
+            cols = [c for c in raw.columns if c.endswith(f" {s}")]
+            if cols:
+                fig4[f"quality index {s}"] = quality_index(raw[cols]).values
         out["figure4_density"] = fig4
         out["figure4_raw"] = raw
     out["appendixE_gap_rmse"] = pd.DataFrame(
@@ -270,7 +274,8 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
                 "table2_quality": "Table 2: quality per suite (PSNR dB, SSIM, object-level accuracy by the "
                                   "automated judge); reference rows need no generator",
                 "table3_rdp_vs_uniform": "Table 3: motion-aware (RDP) vs Uniform key frames at 20%",
-                "figure4_density": "Figure 4: cost and CV-weighted normalised quality index per key-frame density",
+                "figure4_density": "Figure 4: cost and CV-weighted normalised quality index per key-frame density "
+                                   "(overall and per test set, as the paper draws it)",
                 "figure4_raw": "Figure 4 raw data (KeyWorld rows)",
                 "appendixE_gap_rmse": "Appendix E: gap estimator RMSE (frames) on true key frames"}
     for key, df in t.items():
@@ -280,14 +285,22 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
         lines += [f"Judge accuracy on ground-truth videos: {judge:.3f} (the object-level accuracy above is read "
                   "by this judge).", ""]
     if "figure4_density" in t:
-        fig, ax = plt.subplots(figsize=(6, 3.5))
         d = t["figure4_density"]
-        ax.bar(d.index, d["total time (s)"], color="#9db4d6")
-        ax.set_ylabel("time per episode (s)")
-        ax2 = ax.twinx()
-        ax2.plot(d.index, d["quality index"], "o-", color="#c0392b")
-        ax2.set_ylabel("quality index")
-        ax.set_title(f"cost and quality ({info['profile']})", fontsize=9)
+        panels = [c for c in d.columns if c.startswith("quality index ")] or ["quality index"]
+        fig, axes = plt.subplots(1, len(panels), figsize=(3.4 * len(panels), 3.2), squeeze=False)
+        ticks = [n.replace("keyworld-", "").replace("frame-to-frame", "f2f") + ("%" if n.startswith("keyworld") else "")
+                 for n in d.index]  # key-frame share of the 81 frames
+        for ax, col in zip(axes[0], panels):
+            ax.bar(ticks, d["total time (s)"], color="#9db4d6")
+            ax.set_ylabel("time per episode (s)", fontsize=8)
+            ax.tick_params(labelsize=7)
+            twin = ax.twinx()
+            twin.plot(ticks, d[col], "o-", color="#c0392b")
+            twin.set_ylim(-0.05, 1.05)
+            twin.tick_params(labelsize=7)
+            ax.set_title(col.replace("quality index ", "") if col != "quality index" else "all suites", fontsize=9)
+        fig.suptitle(f"cost (bars) and quality index (line) per density, one panel per test set ({info['profile']})",
+                     fontsize=9)
         fig.tight_layout()
         fig.savefig(out_dir / "figure4_density.png", dpi=100, metadata={"Software": None})
         plt.close(fig)
