@@ -54,6 +54,8 @@ train_gap:
     - 1
     layer_type: basic
     head_width: 128
+    input_size: 0
+    normalise: none
   loop:
     steps: 1000
     batch_size: 32

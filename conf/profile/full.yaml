@@ -22,6 +22,8 @@ train_gap:
     embedding_size: 64
     layer_type: bottleneck
     head_width: 512
+    input_size: 224  # short side, as ResNet-50 was pretrained (768x1360 -> 224x397), with ImageNet's mean/std
+    normalise: imagenet
   loop:
     steps: 20000
     batch_size: 8

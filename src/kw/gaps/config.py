@@ -22,6 +22,11 @@ class GapModelConfig:
     depths: List[int] = field(default_factory=lambda: [1, 1, 1])
     layer_type: str = "basic"  # basic (ResNet-18/34 blocks) | bottleneck (ResNet-50)
     head_width: int = 128
+    # What the encoder sees. input_size: the frames' short side is resized to it (bilinear, antialiased; the aspect
+    # kept, the ResNet pools any size); 0 = the frames as prepared. normalise: imagenet = [-1, 1] -> [0, 1] -> ImageNet
+    # mean/std, the input statistics a pretrained ResNet-50 was trained on; none = [-1, 1] as prepared.
+    input_size: int = 0
+    normalise: str = "none"
 
     def __post_init__(self) -> None:
         check_param_path("model.weights", self.weights)
@@ -30,6 +35,9 @@ class GapModelConfig:
         check(len(self.hidden_sizes) == len(self.depths) > 0, "model.hidden_sizes", self.hidden_sizes,
                f"needs one entry per stage of depths {self.depths}")
         check(self.head_width >= 1, "model.head_width", self.head_width, "must be >= 1")
+        check(self.input_size == 0 or self.input_size >= 32, "model.input_size", self.input_size,
+               "must be 0 (as prepared) or >= 32")
+        check(self.normalise in ("none", "imagenet"), "model.normalise", self.normalise, "expected none or imagenet")
 
 
 @dataclass

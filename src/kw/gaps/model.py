@@ -4,7 +4,10 @@ A CNN encoder embeds both key frames, ``e_i = E(x_i)``, ``e_j = E(x_j)``; an MLP
 to the gap ``j - i`` (frames, a positive real; MSE loss). The encoder is transformers' ``ResNetModel``: ResNet-50
 from a local weights folder in ``full``, a small ResNet of the same code in ``tiny`` (random init).
 
-Conventions: images ``(B, 3, H, W) float32`` in [-1, 1], upright; gaps in frames of the 81-frame clip.
+Conventions: images ``(B, 3, H, W) float32`` in [-1, 1], upright; gaps in frames of the 81-frame clip. The encoder's
+input is the profile's choice (``input_size``, ``normalise``): ``full`` resizes the short side to 224 and applies
+ImageNet's mean/std, as ResNet-50 was pretrained (768x1360 -> 224x397: ~12x less compute than full resolution);
+``tiny`` feeds its 64x64 frames as they are.
 At rollout the K-1 predicted gaps of a trajectory are turned into integers that add up to exactly ``F - 1``
 (:func:`normalise_gaps`), so key frames plus in-between frames make exactly ``F`` frames.
 """
@@ -20,6 +23,10 @@ from kw.gaps.config import GapModelConfig
 from kw.weights import load_pretrained
 
 
+IMAGENET_MEAN = (0.485, 0.456, 0.406)  # what torchvision's / transformers' ResNet-50 was pretrained on
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
 class GapEstimator(nn.Module):
     def __init__(self, cfg: GapModelConfig):
         super().__init__()
@@ -31,13 +38,30 @@ class GapEstimator(nn.Module):
             self.encoder = ResNetModel(ResNetConfig(
                 embedding_size=cfg.embedding_size, hidden_sizes=list(cfg.hidden_sizes), depths=list(cfg.depths),
                 layer_type=cfg.layer_type, num_channels=3))
+        self.input_size, self.normalise = cfg.input_size, cfg.normalise
         width = self.encoder.config.hidden_sizes[-1]
         self.head = nn.Sequential(nn.Linear(3 * width, cfg.head_width), nn.GELU(),
                                   nn.Linear(cfg.head_width, cfg.head_width), nn.GELU(), nn.Linear(cfg.head_width, 1))
 
+    def encoder_input(self, images: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, H, W)`` in [-1, 1] -> what the encoder sees: short side resized to ``input_size`` (if set),
+        ImageNet-normalised (if ``normalise == "imagenet"``)."""
+        if self.input_size:
+            h, w = images.shape[-2:]
+            scale = self.input_size / min(h, w)
+            size = (max(1, round(h * scale)), max(1, round(w * scale)))
+            if size != (h, w):
+                images = nn.functional.interpolate(images, size=size, mode="bilinear", align_corners=False,
+                                                   antialias=scale < 1)
+        if self.normalise == "imagenet":
+            mean = images.new_tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
+            std = images.new_tensor(IMAGENET_STD).view(1, 3, 1, 1)
+            images = ((images + 1) / 2 - mean) / std
+        return images
+
     def embed(self, images: torch.Tensor) -> torch.Tensor:
-        """``(B, 3, H, W)`` -> ``(B, C)`` pooled features."""
-        return self.encoder(pixel_values=images).pooler_output.flatten(1)
+        """``(B, 3, H, W)`` in [-1, 1] -> ``(B, C)`` pooled features."""
+        return self.encoder(pixel_values=self.encoder_input(images)).pooler_output.flatten(1)
 
     def forward(self, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
         """Predicted gap ``(B,)`` frames between key frames ``first`` and ``second`` (both ``(B, 3, H, W)``)."""
