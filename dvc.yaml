@@ -243,10 +243,13 @@ stages:
     deps:
       - stages/report.py
       - src/kw/config.py
+      - src/kw/data/cameras.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py
+      - src/kw/evaluation
       - src/kw/faults.py
       - src/kw/io.py
+      - src/kw/keyframes/selection.py
       - src/kw/report/config.py
       - src/kw/report/site.py
       - src/kw/report/video.py

@@ -25,6 +25,7 @@ import logging
 import time
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pandas as pd
 import torch
@@ -54,8 +55,6 @@ def write_subset(prepared: Path, keyframes: Path, demos: int, out: Path) -> None
             for i in chosen:
                 writer.append(ds[i])
     sel = read_keyframes(keyframes)
-    import h5py
-
     with h5py.File(keyframes, "r") as f:
         attrs = dict(f.attrs)
     (out / "keyframes").mkdir(parents=True, exist_ok=True)

@@ -21,11 +21,12 @@ LOSS_CURVE = Path("plots") / "metrics" / "loss.tsv"  # in each stage's DVCLive f
 def main(argv: list) -> None:
     metrics, timing, prepared_dir, rollout_dir, live_dir, figures_dir, index_path, media_dir = argv
     cfg = load_section(ReportConfig, "report")
-    curves = {s: Path(live_dir) / s / LOSS_CURVE for s in TRAINING_STAGES if (Path(live_dir) / s / LOSS_CURVE).is_file()}
-    for path in (Path(metrics), Path(timing), Path(rollout_dir) / "rollout.h5", Path(prepared_dir) / "eval.h5"):
+    curves = {s: Path(live_dir) / s / LOSS_CURVE for s in TRAINING_STAGES}
+    for path in (Path(metrics), Path(timing), Path(rollout_dir) / "rollout.h5", Path(prepared_dir) / "eval.h5",
+                 *curves.values()):
         if not path.is_file():
             raise InputError(f"{path}: missing (run the stages before report: dvc repro)")
-    stamp = f"profile {read_params().get('profile')}; made by `dvc repro` (stage report) from {metrics}"
+    stamp = f"profile {read_params().get('profile')}; made by `dvc repro` (stage report) from {metrics} and {timing}"
     summary = write_index([metrics, timing], Path(prepared_dir) / "eval.h5", Path(rollout_dir) / "rollout.h5", curves,
                           figures_dir, index_path, media_dir, cfg.videos_per_suite, cfg.scale, stamp)
     logging.info("report: %s (%d videos, %d figures)", index_path, summary["videos"], summary["figures"])

@@ -275,7 +275,11 @@ CASES = [
     Case("report before evaluate", "report", ("m.json: missing", "dvc repro")),
     Case("report metrics not JSON", "report", ("m.json: not valid JSON",),
          setup=lambda r: [_write(rel, text)(r) for rel, text in (("m.json", "{psnr"), ("t.json", "{}"),
-                                                                  ("rollout/rollout.h5", b""), ("prepared/eval.h5", b""))]),
+                                                                  ("rollout/rollout.h5", b""), ("prepared/eval.h5", b""),
+                                                                  *((f"live/train_{m}/plots/metrics/loss.tsv", "step\tloss\n")
+                                                                    for m in ("vae", "generator", "gap", "interp")))]),
+    Case("report without a training curve", "report", ("live/train_vae/plots/metrics/loss.tsv: missing",),
+         setup=lambda r: [_write(rel, "{}")(r) for rel in ("m.json", "t.json", "rollout/rollout.h5", "prepared/eval.h5")]),
 ]
 
 

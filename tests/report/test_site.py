@@ -60,8 +60,8 @@ def _run_files(tmp_path, frames=9, size=16):
         f["gaps"] = np.tile([4, 4], (4, 1))
     curves = {}
     for stage in ("train_vae", "train_gap"):
-        curves[stage] = tmp_path / f"{stage}.csv"
-        pd.DataFrame({"step": [1, 2, 3], "loss": [1.0, 0.5, 0.25]}).to_csv(curves[stage], index=False)
+        curves[stage] = tmp_path / f"{stage}.tsv"  # DVCLive's layout
+        pd.DataFrame({"step": [1, 2, 3], "loss": [1.0, 0.5, 0.25]}).to_csv(curves[stage], index=False, sep="\t")
     site = tmp_path / "reports"
     (site / "keyframes").mkdir(parents=True)
     cv2.imwrite(str(site / "keyframes" / "eval_0_frames.png"), np.zeros((8, 8, 3), np.uint8))

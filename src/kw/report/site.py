@@ -15,6 +15,7 @@ fetched from the network. Videos and frames: ``(F, H, W, 3) uint8`` RGB, upright
 from __future__ import annotations
 
 import html
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, List, Mapping, Sequence
@@ -22,7 +23,8 @@ from typing import Dict, List, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-ROWS = ("keyworld", "vae", "oracle", "static")  # kw.evaluation.evaluate.ROWS, in the order shown
+from kw.evaluation.evaluate import ROWS, per_suite
+
 QUALITY = ("psnr", "ssim", "object_accuracy", "placement_accuracy")
 DIAGNOSTICS = ("keyworld/keyframe_psnr", "keyworld/keyframe_ssim", "keyworld/first_frame_psnr", "gap_rmse",
                "judge_gt_correct")
@@ -36,7 +38,7 @@ figcaption{font-size:0.85em;max-width:420px}img.figure{max-width:100%}"""
 
 def suites(metrics: Mapping[str, float]) -> List[str]:
     """The held-out suites the flat metrics cover (``<row>/<suite>/<metric>`` keys), sorted."""
-    return sorted({k.split("/")[1] for k in metrics if k.count("/") == 2 and k.split("/")[0] in ROWS})
+    return sorted(per_suite(dict(metrics)))
 
 
 def _key(row: str, suite: str, metric: str) -> str:
@@ -156,9 +158,9 @@ def write_index(metrics_paths: Sequence[str | Path], prepared_eval: str | Path, 
                 curves: Mapping[str, str | Path], figures_dir: str | Path, index_path: str | Path,
                 media_dir: str | Path, videos_per_suite: int = 2, scale: int = 2, stamp: str = "") -> dict:
     """The ``report`` stage: read the run's metrics (flat JSON files, merged), rollout file, loss tables (``{stage: file}``,
-    comma- or tab-separated with ``step`` and ``loss`` columns: DVCLive's ``loss.tsv``) and
+    tab-separated with ``step`` and ``loss`` columns: DVCLive's ``loss.tsv``) and
     key-frame figures; write ``media_dir`` (videos, curves) and then ``index_path``, each to a temporary name
-    first. ``media_dir`` must sit beside ``index_path`` (the page links into it by its name)."""
+    first. The page links its files by paths relative to its own folder."""
     import h5py
 
     from kw.data.prepared_split import PreparedDataset
@@ -166,12 +168,11 @@ def write_index(metrics_paths: Sequence[str | Path], prepared_eval: str | Path, 
     from kw.report.video import labelled_panels, write_h264
 
     index_path, media_dir, figures_dir = Path(index_path), Path(media_dir), Path(figures_dir)
-    if media_dir.parent.resolve() != index_path.parent.resolve():
-        raise ValueError(f"{media_dir}: the media folder must sit beside {index_path}")
+    media = os.path.relpath(media_dir, index_path.parent)  # what the page's links start with
     metrics = {k: v for path in metrics_paths for k, v in read_json(path).items()}
     clips: List[Clip] = []
     with atomic_path(media_dir, is_dir=True) as tmp:
-        tables = {name: pd.read_csv(path, sep=None, engine="python") for name, path in curves.items()}
+        tables = {name: pd.read_csv(path, sep="\t") for name, path in curves.items()}
         training_curves(tables, tmp / "training_curves.png")
         with h5py.File(rollout_file, "r") as ro, PreparedDataset(prepared_eval) as ds:
             episodes = [int(e) for e in ro["episode"][()]]
@@ -185,9 +186,8 @@ def write_index(metrics_paths: Sequence[str | Path], prepared_eval: str | Path, 
                                              keyframes=positions)
                     name = f"{suite}_{n}.mp4"
                     write_h264(tmp / name, panels, ds.fps)
-                    clips.append(Clip(f"{media_dir.name}/{name}", suite, e, instructions[e]))
-    figures = [f"{figures_dir.name}/{p.name}" for p in sorted(figures_dir.glob("*.png"))] \
-        if figures_dir.parent.resolve() == index_path.parent.resolve() else []
+                    clips.append(Clip(f"{media}/{name}", suite, e, instructions[e]))
+    figures = [os.path.relpath(p, index_path.parent) for p in sorted(figures_dir.glob("*.png"))]
     k, count = metrics.get("keyframes"), metrics.get("episodes")
     sections = [("Quality per held-out suite (PSNR dB and SSIM over frames 1-80; accuracies by the judge)",
                  quality_table(metrics)),
@@ -197,7 +197,7 @@ def write_index(metrics_paths: Sequence[str | Path], prepared_eval: str | Path, 
              "of anything decoded by the VAE), oracle (true key frames + learned gaps + FILM), static (the first "
              "frame repeated: the floor a world model must beat)."]
     page = render(f"keyworld: K = {k}, {count} held-out episodes", stamp, sections,
-                  f"{media_dir.name}/training_curves.png", clips, figures, notes)
+                  f"{media}/training_curves.png", clips, figures, notes)
     with atomic_path(index_path) as tmp:
         Path(tmp).write_text(page)
     return {"videos": len(clips), "figures": len(figures)}

@@ -19,7 +19,7 @@ from kw.errors import InputError
 def _git(repo: Path, *args: str) -> str:
     done = subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True)
     if done.returncode:
-        raise InputError(f"{repo}: git {' '.join(args)} failed: {done.stderr.strip().splitlines()[-1:]}")
+        raise InputError(f"{repo}: git {' '.join(args)} failed: {' '.join(done.stderr.split())[:200]}")
     return done.stdout
 
 
