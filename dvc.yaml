@@ -3,35 +3,41 @@
 # checkpoints/<stage> (a training stage's resume state, argument 4 or 5) is deliberately not an output: DVC
 # leaves it alone between runs (a killed run resumes from it) and it is not pushed to or pulled from remotes.
 stages:
+  # One stage (simulate@raw) when data.source=simulate, none when data.source=libero: `data.simulate_stages` is
+  # derived from data.source (kw.data.config), and DVC has no conditional stages.
   simulate:
-    cmd: python stages/simulate.py data/raw reports/simulate metrics/simulate.json
-    deps:
-      - stages/simulate.py
-      - src/kw/config.py
-      - src/kw/data/cameras.py
-      - src/kw/data/config.py
-      - src/kw/data/libero.py
-      - src/kw/data/procedural.py
-      - src/kw/data/sim_policy.py
-      - src/kw/data/sim_report.py
-      - src/kw/data/sim_scene.py
-      - src/kw/data/sim_tasks.py
-      - src/kw/data/simulate.py
-      - src/kw/errors.py
-      - src/kw/faults.py
-      - src/kw/io.py
-      - src/kw/report/sheets.py
-    params:
-      - simulate
-    outs:
-      - data/raw
-      - reports/simulate
-    metrics:
-      - metrics/simulate.json:
-          cache: false
+    foreach: ${data.simulate_stages}
+    do:
+      cmd: python stages/simulate.py ${item} reports/simulate metrics/simulate.json
+      deps:
+        - stages/simulate.py
+        - src/kw/config.py
+        - src/kw/data/cameras.py
+        - src/kw/data/config.py
+        - src/kw/data/libero.py
+        - src/kw/data/procedural.py
+        - src/kw/data/sim_policy.py
+        - src/kw/data/sim_report.py
+        - src/kw/data/sim_scene.py
+        - src/kw/data/sim_tasks.py
+        - src/kw/data/simulate.py
+        - src/kw/errors.py
+        - src/kw/faults.py
+        - src/kw/io.py
+        - src/kw/report/sheets.py
+      params:
+        - simulate
+      outs:
+        - ${item}
+        - reports/simulate
+      metrics:
+        - metrics/simulate.json:
+            cache: false
 
+  # data.raw_root: data/raw (simulate's output) or, with data.source=libero, data.libero_root, an absolute path
+  # outside the repository that DVC tracks as an external dependency (hashed in place, no copy).
   prepare:
-    cmd: python stages/prepare.py data/raw data/prepared metrics/prepare.json
+    cmd: python stages/prepare.py ${data.raw_root} data/prepared metrics/prepare.json
     deps:
       - stages/prepare.py
       - src/kw/config.py
@@ -44,7 +50,7 @@ stages:
       - src/kw/errors.py
       - src/kw/faults.py
       - src/kw/io.py
-      - data/raw
+      - ${data.raw_root}
     params:
       - prepare
     outs:
@@ -216,7 +222,7 @@ stages:
       - data/rollout
 
   evaluate:
-    cmd: python stages/evaluate.py data/raw data/prepared data/keyframes data/rollout metrics/eval.json metrics/timing.json reports/evaluate
+    cmd: python stages/evaluate.py ${data.raw_root} data/prepared data/keyframes data/rollout metrics/eval.json metrics/timing.json reports/evaluate
     deps:
       - stages/evaluate.py
       - src/kw/data/cameras.py
@@ -226,7 +232,7 @@ stages:
       - src/kw/faults.py
       - src/kw/io.py
       - src/kw/keyframes/selection.py
-      - data/raw
+      - ${data.raw_root}
       - data/prepared
       - data/keyframes
       - data/rollout

@@ -1,5 +1,11 @@
 profile: tiny
 keyframe_ratio: 0.2
+data:
+  source: simulate
+  libero_root: ''
+  raw_root: data/raw
+  simulate_stages:
+    raw: data/raw
 simulate:
   backend: robosuite
   seed: 0
@@ -58,6 +64,7 @@ train_gap:
     normalise: none
   loop:
     steps: 1000
+    epochs: 0.0
     batch_size: 32
     grad_accum: 1
     optimizer: adam
@@ -92,6 +99,7 @@ train_interp:
     unit_range: false
   loop:
     steps: 1000
+    epochs: 0.0
     batch_size: 8
     grad_accum: 1
     optimizer: adam
@@ -127,6 +135,7 @@ train_vae:
     pca_frames: 512
   loop:
     steps: 400
+    epochs: 0.0
     batch_size: 16
     grad_accum: 1
     optimizer: adamw
@@ -162,6 +171,7 @@ train_generator:
     gradient_checkpointing: false
   loop:
     steps: 2000
+    epochs: 0.0
     batch_size: 8
     grad_accum: 1
     optimizer: adamw

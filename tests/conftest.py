@@ -133,7 +133,8 @@ def keyframed(procedural_root, tmp_path_factory) -> Dict[str, Path]:
 # ------------------------------------------------------------------------------------------ end to end (tests/e2e)
 TRAINING = {"train_vae", "train_gap", "train_interp", "train_generator"}
 DOWNSTREAM = {"rollout", "evaluate", "report"}
-ALL_STAGES = {"simulate", "prepare", "keyframes"} | TRAINING | DOWNSTREAM
+SIMULATE = "simulate@raw"  # dvc.yaml's simulate foreach with data.source=simulate (kw.data.config)
+ALL_STAGES = {SIMULATE, "prepare", "keyframes"} | TRAINING | DOWNSTREAM
 SNAPSHOT = ("dvc.lock", "metrics", "data/rollout/rollout.h5", "reports/evaluate/episodes.csv")
 
 

@@ -10,6 +10,7 @@ its size is the number reported in issue 7.
 from __future__ import annotations
 
 import importlib.util
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Dict, Optional, Tuple
@@ -208,8 +209,18 @@ CASES = [
          raw=lambda r: write_libero(r / TASK, {"demo_0": {k: v[:0] for k, v in _demo().items()}})),
     Case("one-frame episode", "prepare", ("no train episode (libero_90) survived", "prepare.min_steps=81", f"{T} demo_0 (1 steps)"),
          raw=lambda r: write_libero(r / TASK, {"demo_0": {k: v[:1] for k, v in _demo().items()}})),
-    Case("missing suite folder", "prepare", ("suite folder 'libero_90' not found",),
+    Case("missing suite folder", "prepare", ("raw: suite 'libero_90' of prepare.train_suites not found",
+                                             "this root holds libero_10"),
          raw=lambda r: write_libero(r / "raw/libero_10/E_demo.hdf5", {"demo_0": _demo()})),
+    Case("held-out suite missing", "prepare", ("raw: suite 'libero_goal' of prepare.eval_suites not found",),
+         params={"prepare.eval_suites": ["libero_10", "libero_goal"]}, raw=task_file()),
+    Case("LIBERO root missing", "prepare", ("raw: LIBERO root not found", "data.libero_root"),
+         setup=lambda r: shutil.rmtree(r / "raw")),
+    Case("root without LIBERO suites", "prepare", ("raw: no LIBERO suite folder in it", "libero_90"),
+         setup=lambda r: (shutil.rmtree(r / "raw"), write_libero(r / "raw/datasets/libero_90/E_demo.hdf5",
+                                                                 {"demo_0": _demo()}))),
+    Case("suite without task files", "prepare", ("libero_90: no *.hdf5 task files", "prepare.train_suites"),
+         raw=lambda r: (r / "raw/libero_90").mkdir(parents=True)),
     _odd_instruction("put the café's 红色 cube on the plate 🍽", "put the café's 红色 cube on the plate 🍽"),
     _odd_instruction('"pick up\tthe\nred   cube"\x07', "pick up the red cube"),
     _odd_instruction("\x00\x1b   ", "T"),  # nothing printable left: the task name, as LIBERO's file names give

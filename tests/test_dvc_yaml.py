@@ -7,11 +7,11 @@ from pathlib import Path
 import pytest
 import yaml
 
-from kw.tools.deps import closure, code_deps, rewrite_dvc_yaml, sync_dvc_yaml
+from kw.tools.deps import closure, code_deps, rewrite_dvc_yaml, stage_definition, sync_dvc_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
-STAGES = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+STAGES = {name: stage_definition(spec) for name, spec in yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"].items()}
 
 
 def test_package_init_files_hold_no_code():

@@ -24,8 +24,9 @@ train_gap:
     head_width: 512
     input_size: 224  # short side, as ResNet-50 was pretrained (768x1360 -> 224x397), with ImageNet's mean/std
     normalise: imagenet
-  loop:
-    steps: 20000
+  loop:  # the paper's appendix: 100 epochs of key-frame pairs
+    steps: 0
+    epochs: 100
     batch_size: 8
     mixed_precision: bf16
     checkpoint_every: 1000
@@ -41,8 +42,9 @@ train_interp:
     filters: 64
     flow_convs: [3, 3, 3, 3]
     flow_filters: [32, 64, 128, 256]
-  loop:
-    steps: 20000
+  loop:  # the paper's appendix: 1 epoch of key-frame pairs (FILM diverged past one)
+    steps: 0
+    epochs: 1
     batch_size: 4
     lr: 0.00005
     mixed_precision: bf16
@@ -58,8 +60,9 @@ train_generator:
     patch_size_t: 2
     ofs_embedding: true
     gradient_checkpointing: true
-  loop:
-    steps: 40000  # ~10 epochs of LIBERO-90 at batch 1 per GPU x 8 (paper)
+  loop:  # the paper's appendix: 10 epochs of LIBERO-90's key-frame clips, batch 1 per GPU x 8
+    steps: 0
+    epochs: 10
     batch_size: 8
     lr: 0.00002
     betas: [0.9, 0.95]

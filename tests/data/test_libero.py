@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from conftest import marked_demo, write_libero
+from kw.errors import InputError
 from kw.data.libero import (LiberoFormatError, demo_keys, instruction_from_filename, iter_suites,
                             iter_task_episodes, read_instruction, task_name)
 
@@ -84,3 +85,24 @@ def test_problem_info_json_attrs(procedural_root):
         assert ", then put the" in info["language_instruction"]
         assert json.loads(f["data"].attrs["env_args"])["env_name"] == "procedural"
         assert f["data"].attrs["bddl_file_name"].endswith(".bddl")
+
+
+def test_check_root_names_what_is_missing(tmp_path):
+    from kw.data.libero import check_root
+
+    with pytest.raises(InputError, match="LIBERO root not found"):
+        check_root(tmp_path / "nowhere", {})
+    (tmp_path / "downloads").mkdir()
+    with pytest.raises(InputError, match="no LIBERO suite folder in it"):
+        check_root(tmp_path, {})
+    write_libero(tmp_path / "libero_90" / "A_demo.hdf5", {"demo_0": marked_demo(5)})
+    (tmp_path / "libero_object").mkdir()
+    splits = {"prepare.train_suites": ["libero_90"], "prepare.eval_suites": ["libero_object"]}
+    with pytest.raises(InputError, match=r"libero_object: no \*.hdf5 task files \(suite 'libero_object' of "
+                                         r"prepare.eval_suites\)"):
+        check_root(tmp_path, splits)
+    with pytest.raises(InputError, match="suite 'libero_10' of prepare.eval_suites not found "
+                                         r"\(this root holds libero_90, libero_object\)"):
+        check_root(tmp_path, {**splits, "prepare.eval_suites": ["libero_10"]})
+    write_libero(tmp_path / "libero_object" / "B_demo.hdf5", {"demo_0": marked_demo(5)})
+    check_root(tmp_path, splits)  # a root with only some of the five suites is fine

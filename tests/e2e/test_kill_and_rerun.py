@@ -28,6 +28,7 @@ import yaml
 
 from conftest import REPO, ran
 from kw.io import file_digest
+from kw.tools.deps import stage_definition
 from kw.tools.smoke_copy import GIT_ENV, make_smoke_copy, run
 
 pytestmark = pytest.mark.e2e
@@ -60,8 +61,9 @@ def _repro_killed(repo: Path, target: str, point: str) -> subprocess.CompletedPr
 
 
 def _outs(stage: str) -> list:
-    spec = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"][stage]
-    return [next(iter(o)) if isinstance(o, dict) else o for o in spec.get("outs", []) + spec.get("metrics", [])]
+    spec = stage_definition(yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"][stage])
+    outs = [next(iter(o)) if isinstance(o, dict) else o for o in spec.get("outs", []) + spec.get("metrics", [])]
+    return [o.replace("${item}", "data/raw") for o in outs]  # simulate's foreach item (data.simulate_stages)
 
 
 def _debris(repo: Path) -> list:

@@ -12,7 +12,7 @@ import pytest
 import yaml
 
 from kw.tools.smoke_copy import run
-from conftest import ARTIFACTS, DOWNSTREAM, REPO, TRAINING, open_in_chromium, ran as _ran
+from conftest import ARTIFACTS, DOWNSTREAM, REPO, SIMULATE, TRAINING, open_in_chromium, ran as _ran
 
 pytestmark = pytest.mark.e2e
 
@@ -145,8 +145,8 @@ def test_bad_param_fails_in_one_line(smoke_repo, tmp_path):
 
 
 @pytest.mark.parametrize("edit, changed, untouched", [
-    ("src/kw/rollout/config.py", {"rollout"}, {"simulate", "prepare", "keyframes"} | TRAINING),
-    ("src/kw/keyframes/rdp.py", {"keyframes"}, {"simulate", "prepare"} | TRAINING | DOWNSTREAM),
+    ("src/kw/rollout/config.py", {"rollout"}, {SIMULATE, "prepare", "keyframes"} | TRAINING),
+    ("src/kw/keyframes/rdp.py", {"keyframes"}, {SIMULATE, "prepare"} | TRAINING | DOWNSTREAM),
 ])
 def test_a_code_edit_invalidates_only_the_stages_that_import_it(smoke_repo, edit, changed, untouched):
     path = smoke_repo / edit

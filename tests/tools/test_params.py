@@ -1,11 +1,13 @@
 """params.yaml is hydra's composition of conf/: plain `dvc repro` reads it as committed, so it must match."""
 
+import re
 import subprocess
 import sys
 
+import pytest
 import yaml
 
-from kw.tools.params import compose_params
+from kw.tools.params import compose_params, validate
 from conftest import REPO
 
 
@@ -37,3 +39,33 @@ def test_cli_check_detects_a_stale_file(tmp_path):
     assert subprocess.run(kw + ["--check"], capture_output=True).returncode == 1
     assert subprocess.run(kw, capture_output=True).returncode == 0
     assert subprocess.run(kw + ["--check"], capture_output=True).returncode == 0
+
+
+def test_the_data_source_switch_derives_what_dvc_yaml_reads(tmp_path):
+    default = yaml.safe_load(compose_params(config_dir=REPO / "conf"))["data"]
+    assert default == {"source": "simulate", "libero_root": "", "raw_root": "data/raw",
+                       "simulate_stages": {"raw": "data/raw"}}
+    real = yaml.safe_load(compose_params(["data.source=libero", f"data.libero_root={tmp_path}"],
+                                         REPO / "conf"))["data"]
+    assert real["raw_root"] == str(tmp_path) and real["simulate_stages"] == {}  # no simulate stage
+
+
+@pytest.mark.parametrize("overrides, text", [
+    (["data.source=libero"], "data.libero_root='': data.source=libero needs the absolute path"),
+    (["data.source=libero", "data.libero_root=LIBERO/datasets"], "data.libero_root='LIBERO/datasets'"),
+    (["data.source=hub"], "data.source='hub': expected one of ('simulate', 'libero')"),
+    (["data.source=libero", "data.libero_root=/nowhere/LIBERO"], "data.libero_root='/nowhere/LIBERO': no such folder"),
+])
+def test_a_bad_data_source_fails_at_composition(overrides, text):
+    from kw.config import ConfigError
+
+    with pytest.raises(ConfigError, match=re.escape(text)):
+        compose_params(overrides, REPO / "conf")
+
+
+def test_derived_data_keys_cannot_be_set_by_hand():
+    from kw.config import ConfigError
+
+    text = compose_params(["data.raw_root=/elsewhere"], REPO / "conf")
+    with pytest.raises(ConfigError, match="data.raw_root='/elsewhere': is derived from data.source"):
+        validate(text)

@@ -2,6 +2,7 @@
 ends with the same weights and losses as an uninterrupted one; the model folder round-trips."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -152,3 +153,35 @@ def test_only_settings_that_change_the_trajectory_are_in_the_fingerprint():
     for other in (dict(lr=LOOP.lr * 2), dict(batch_size=LOOP.batch_size * 2), dict(seed=LOOP.seed + 1)):
         assert fingerprint(cfg, replace(LOOP, **other), {}) != base, other
     assert fingerprint(cfg, LOOP, {"data.h5": "x"}) != base
+
+
+def test_epochs_give_the_steps_of_the_dataset(tmp_path):
+    from dataclasses import replace
+
+    make, loss, data = gap_case()  # 4 samples
+    cfg = GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8)
+    by_epochs = replace(LOOP, steps=0, epochs=1.5)  # 1.5 x 4 samples / batch 2 = 3 steps
+    assert by_epochs.steps_for(len(data)).steps == 3 and by_epochs.steps_for(5).steps == 4  # ceil(3.75)
+    assert LOOP.steps_for(1000).steps == LOOP.steps  # steps as given
+    result = train_and_save("train_gap", make(), loss, data, cfg, by_epochs, [], tmp_path / "m", tmp_path / "c",
+                            tmp_path / "live")
+    meta = json.loads((tmp_path / "m" / "meta.json").read_text())
+    assert result.steps == 3 and (meta["steps"], meta["epochs"]) == (3, 1.5)
+    # more epochs continue the run (epochs, like steps, are not in the fingerprint)
+    again = train_and_save("train_gap", make(), loss, data, cfg, replace(by_epochs, epochs=2.0), [], tmp_path / "m",
+                           tmp_path / "c", tmp_path / "live")
+    assert again.resumed_from == 3 and again.steps == 4  # from the first run's last checkpoint
+    with pytest.raises(ValueError, match="dataset is empty"):
+        by_epochs.steps_for(0)
+
+
+@pytest.mark.parametrize("values, text", [
+    (dict(steps=10, epochs=2.0), "loop.epochs=2.0: and loop.steps=10 both given"),
+    (dict(steps=0, epochs=0.0), "loop.steps=0: with loop.epochs=0: give one of the two > 0"),
+    (dict(steps=0, epochs=-1.0), "loop.epochs=-1.0: must be >= 0"),
+])
+def test_steps_or_epochs_one_of_the_two(values, text):
+    from kw.config import ConfigError
+
+    with pytest.raises(ConfigError, match=re.escape(text)):
+        LoopConfig(**values)

@@ -1,29 +1,87 @@
-"""Configs of the data stages: ``simulate`` (the embedded LIBERO-schema source) and ``prepare``
-(LIBERO demos -> fixed-length episodes). Read with :func:`kw.config.load_section`.
+"""Configs of the data stages: ``data`` (where the demonstrations come from), ``simulate`` (the embedded
+LIBERO-schema source) and ``prepare`` (LIBERO demos -> fixed-length episodes). Read with
+:func:`kw.config.load_section`.
+
+``data.source`` switches the DAG between the two sources with one override. ``dvc.yaml`` reads two keys derived
+from it by OmegaConf resolvers registered here (so both ``kw params`` and ``dvc exp run``'s hydra composition
+compute them; they are never set by hand):
+
+- ``data.raw_root``: the folder ``prepare`` and ``evaluate`` read, ``data/raw`` (simulate's output) or
+  ``data.libero_root``. An absolute path outside the repository is a DVC *external dependency*: DVC hashes its
+  files in place (no copy into the cache, unlike ``dvc import-url``) and a changed file makes ``prepare`` out of
+  date at the next ``dvc status``, with no ``dvc update`` step (which an import would need).
+- ``data.simulate_stages``: what ``dvc.yaml``'s ``simulate`` ``foreach`` iterates, ``{raw: data/raw}`` (one stage,
+  ``simulate@raw``) or ``{}`` (no simulate stage at all: DVC has no conditional stages, and a frozen one would
+  still demand its outputs).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import List
+from pathlib import Path, PurePosixPath
+from typing import Dict, List
 
-from kw.config import check
-from kw.data.libero import IMAGE_KEYS
+from omegaconf import OmegaConf
 
-
-LIBERO_SUITES = ("libero_90", "libero_10", "libero_goal", "libero_object", "libero_spatial")
-
+from kw.config import ConfigError, check
+from kw.data.libero import IMAGE_KEYS, LIBERO_SUITES  # noqa: F401  (LIBERO_SUITES: re-exported)
 
 FLIP_MODES = ("rot180", "vflip", "none")
-
-
 BAD_EPISODE_POLICIES = ("raise", "skip")
-
-
 SIM_BACKENDS = ("robosuite", "procedural")
-
-
 CAMERA_KEYS = IMAGE_KEYS  # LIBERO's image observations (obs/<key>)
+DATA_SOURCES = ("simulate", "libero")
+SIMULATED_RAW = "data/raw"  # the simulate stage's output (dvc.yaml)
+
+
+def raw_root(source: str, libero_root: str) -> str:
+    """The folder ``prepare`` reads for ``data.source``; a bad source or LIBERO root raises ConfigError."""
+    if source not in DATA_SOURCES:
+        raise ConfigError(f"data.source={source!r}: expected one of {DATA_SOURCES}")
+    if source == "simulate":
+        return SIMULATED_RAW
+    if not libero_root or not PurePosixPath(libero_root).is_absolute():
+        raise ConfigError(f"data.libero_root={libero_root!r}: data.source=libero needs the absolute path of "
+                          "LIBERO's datasets folder (the one holding libero_90/, libero_10/, ...)")
+    if not Path(libero_root).is_dir():
+        raise ConfigError(f"data.libero_root={libero_root!r}: no such folder")
+    return str(libero_root)
+
+
+def simulate_stages(source: str) -> Dict[str, str]:
+    """What dvc.yaml's ``simulate`` foreach builds: one stage writing ``data/raw``, or none."""
+    return {"raw": SIMULATED_RAW} if source == "simulate" else {}
+
+
+for _name, _fn in (("kw.raw_root", raw_root), ("kw.simulate_stages", simulate_stages)):
+    if not OmegaConf.has_resolver(_name):
+        OmegaConf.register_new_resolver(_name, _fn)
+
+
+def _unresolved(value) -> bool:
+    return isinstance(value, str) and value.startswith("${")
+
+
+@dataclass
+class DataConfig:
+    """Where the demonstrations come from (section ``data``; read by dvc.yaml's templating and by ``prepare``)."""
+
+    source: str = "simulate"  # simulate: the embedded source (stage simulate); libero: a downloaded LIBERO
+    libero_root: str = ""  # absolute path of LIBERO's datasets folder (libero_90/, libero_10/, ...); source=libero
+    # Derived from the two above when params are composed (see the module docstring); never set by hand.
+    raw_root: str = "${kw.raw_root:${.source},${.libero_root}}"
+    simulate_stages: Dict[str, str] = "${kw.simulate_stages:${.source}}"  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        expected = raw_root(self.source, self.libero_root)  # checks source and root
+        # Left as interpolations when the schema is built (hydra resolves them after the overrides); checked once
+        # resolved, so that a hand-set value cannot disagree with the source.
+        derived = "is derived from data.source and data.libero_root: set those instead"
+        if not _unresolved(self.raw_root):
+            check(self.raw_root == expected, "data.raw_root", self.raw_root, derived)
+        if not _unresolved(self.simulate_stages):
+            check(dict(self.simulate_stages) == simulate_stages(self.source), "data.simulate_stages",
+                  self.simulate_stages, derived)
 
 
 @dataclass

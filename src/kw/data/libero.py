@@ -29,6 +29,7 @@ import numpy as np
 
 from kw.errors import InputError
 
+LIBERO_SUITES = ("libero_90", "libero_10", "libero_goal", "libero_object", "libero_spatial")
 ACTION_DIM = 7
 IMAGE_KEYS = ("agentview_rgb", "eye_in_hand_rgb")
 # Low-dimensional per-step arrays: name -> (location inside the demo group, width).
@@ -208,6 +209,28 @@ def suite_files(root: str | Path, suite: str) -> list:
     if not folder.is_dir():
         raise LiberoFormatError(folder, None, None, f"suite folder {suite!r} not found under {root}")
     return sorted(p for p in folder.iterdir() if p.suffix == FILE_SUFFIX)
+
+
+def check_root(root: str | Path, splits: Dict[str, Sequence[str]]) -> None:
+    """One clear error unless ``root`` is a LIBERO datasets folder holding every suite ``splits`` names.
+
+    ``splits`` maps a split's param (``prepare.train_suites``) to its suites. The layout, as downloaded:
+    ``<root>/libero_90/*_demo.hdf5``, ``<root>/libero_10/...``; a root may hold only some of the five suites.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError(f"{root}: LIBERO root not found (data.libero_root: the folder holding libero_90/, ...)")
+    present = [s for s in LIBERO_SUITES if (root / s).is_dir()]
+    if not present:
+        raise InputError(f"{root}: no LIBERO suite folder in it (expected some of {', '.join(LIBERO_SUITES)}: "
+                         "point data.libero_root at LIBERO's datasets folder)")
+    for param, suites in splits.items():
+        for suite in suites:
+            if suite not in present:
+                raise InputError(f"{root}: suite {suite!r} of {param} not found (this root holds "
+                                 f"{', '.join(present)})")
+            if not suite_files(root, suite):
+                raise InputError(f"{root / suite}: no *{FILE_SUFFIX} task files (suite {suite!r} of {param})")
 
 
 def iter_suites(root: str | Path, suites: Sequence[str]) -> Iterator[Tuple[str, Path]]:

@@ -21,8 +21,8 @@ from kw.config import as_dict
 from kw.data.config import PrepareConfig
 from kw.data.cameras import upright
 from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames
-from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, read_instruction, demo_keys, iter_suites,
-                            open_task_file, read_episode)
+from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, check_root, read_instruction, demo_keys,
+                            iter_suites, open_task_file, read_episode)
 from kw.data.prepared_split import SPLITS, PreparedEpisode, PreparedWriter
 from kw.errors import InputError
 from kw.faults import fault_point
@@ -120,6 +120,7 @@ def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig
     per_suite: Dict[str, Counter] = {s: Counter(episodes_in=0, episodes_out=0)
                                      for s in list(cfg.train_suites) + list(cfg.eval_suites)}
     splits = dict(zip(SPLITS, (cfg.train_suites, cfg.eval_suites)))
+    check_root(raw_dir, {f"prepare.{split}_suites": suites for split, suites in splits.items()})
     short: Dict[str, str] = {}  # the first episode dropped as too short, for the error message
     with atomic_path(out_dir, is_dir=True) as tmp:
         for split, suites in splits.items():

@@ -22,7 +22,8 @@ reproduces the input it was given is its own metric, ``first_frame_psnr``. The o
 true ones by definition: where the gap estimator places one exactly, that frame scores the cap.
 
 The judge needs what the simulator records (``object_positions``, ``cameras``, ``obj_of_interest``); for files
-without them (real LIBERO) the object metrics are left out and the reason logged.
+without them (real LIBERO) the object metrics are left out, and the reason is logged and written into
+``summary.md`` (:data:`NOT_JUDGED`), with the manual check that replaces them (``kw.report.manual_check``).
 """
 
 from __future__ import annotations
@@ -46,6 +47,10 @@ from kw.keyframes.selection import read_keyframes
 
 log = logging.getLogger(__name__)
 ROWS = ("keyworld", "vae", "oracle", "static")
+NOT_JUDGED = ("Object-level and placement accuracy: not available. The raw files hold no object tracks "
+              "(object_positions, cameras, obj_of_interest), as real LIBERO's do not, so the judge cannot run. "
+              "Check them by hand: `kw manual-check export --out manual_check`, fill manual_check/labels.csv, then "
+              "`kw manual-check score manual_check/labels.csv` (writes metrics/manual_check.json).")
 
 
 def judge_inputs(raw_dir: Path, source: str, demo: str, steps: np.ndarray, size) -> Optional[dict]:
@@ -122,7 +127,7 @@ def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval
                     row[f"{name}/placement_accuracy"] = float(v.placed)
             rows.append(row)
     if not judged:
-        log.warning("object-level accuracy left out: the raw files lack object_positions/cameras/obj_of_interest")
+        log.warning(NOT_JUDGED)
     table = pd.DataFrame(rows)
     return summarise(table), table
 
@@ -181,4 +186,6 @@ def summary_table(metrics: Dict[str, float]) -> str:
             lines.append(f"| {row} | " + " | ".join("-" if c is None else f"{c:.4g}" for c in cells) + " |")
         extra = [(k, metrics.get(f"{prefix}{k}")) for k in ("judge_gt_correct", "gap_rmse", "time_total")]
         lines += ["", ", ".join(f"{k} = {v:.4g}" for k, v in extra if v is not None), ""]
+    if "keyworld/object_accuracy" not in metrics:
+        lines += [NOT_JUDGED, ""]
     return "\n".join(lines) + "\n"

@@ -7,6 +7,8 @@
     kw paper [--no-run] [-S OVERRIDE ...]                      run the paper's variants, write reports/paper
     kw predict --image PNG --instruction TEXT --out DIR [--models DIR | --exp NAME] [--ratio R]   one frame
     kw convert-film SRC DEST.safetensors [--kind tf|port]      the published FILM weights, as kw.interp.film's
+    kw manual-check export [--per-suite N] [--out DIR]         videos + labels.csv to judge object accuracy by hand
+    kw manual-check score LABELS.csv [--output JSON]           the filled labels.csv -> metrics/manual_check.json
 
 Bad input gives one line on stderr naming the file or value, and exit status 2, as the stages do.
 """
@@ -188,6 +190,23 @@ def _convert_film(args: argparse.Namespace) -> int:
     return 0
 
 
+def _manual_check(args: argparse.Namespace) -> int:
+    from kw.report import manual_check
+
+    if args.action == "export":
+        table = manual_check.export(Path(args.prepared) / "eval.h5", Path(args.rollout) / "rollout.h5", args.out,
+                                    args.per_suite, args.scale)
+        print(f"wrote {len(table)} videos and {Path(args.out) / manual_check.LABELS}: fill its "
+              f"{manual_check.ANSWER} column with yes or no, then `kw manual-check score`")
+        return 0
+    if not args.labels:
+        raise InputError("score needs the filled labels.csv, e.g. kw manual-check score manual_check/labels.csv")
+    metrics = manual_check.write_scores(args.labels, args.output)
+    print(f"{args.output}: object accuracy {metrics['keyworld/object_accuracy']:.3f} over {metrics['episodes']} "
+          "episodes (by hand)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from kw import __version__
 
@@ -253,6 +272,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("dest", help="output .safetensors, e.g. weights/film/film_net_style.safetensors")
     p.add_argument("--kind", choices=("tf", "port"), default=None, help="source layout (None: read from the names)")
     p.set_defaults(func=_convert_film)
+    p = command("manual-check", "object accuracy by hand (real LIBERO): export videos + labels.csv, then score it")
+    p.add_argument("action", choices=("export", "score"))
+    p.add_argument("labels", nargs="?", default=None, help="score: the filled labels.csv")
+    p.add_argument("--out", default="manual_check", help="export: new folder for the videos and labels.csv")
+    p.add_argument("--per-suite", type=int, default=5, help="export: episodes per held-out suite")
+    p.add_argument("--scale", type=int, default=3, help="export: video enlargement (nearest)")
+    p.add_argument("--prepared", default="data/prepared", help="export: the prepared data (eval.h5)")
+    p.add_argument("--rollout", default="data/rollout", help="export: the rollout (rollout.h5)")
+    p.add_argument("--output", default="metrics/manual_check.json", help="score: metrics file to write")
+    p.set_defaults(func=_manual_check)
     return parser
 
 

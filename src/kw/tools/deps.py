@@ -65,10 +65,15 @@ def code_deps(script: Path, root: Path) -> List[str]:
     return [str(script.relative_to(root))] + sorted(str(d.relative_to(root)) for d in collapsed)
 
 
+def stage_definition(spec: dict) -> dict:
+    """A ``dvc.yaml`` stage's own fields (``cmd``, ``deps``, ...): those under ``do`` for a ``foreach`` stage."""
+    return spec.get("do", spec)
+
+
 def expected_deps(root: Path) -> Dict[str, List[str]]:
     """Per stage of ``root/dvc.yaml``: its code deps, as :func:`code_deps` computes them."""
     stages = yaml.safe_load((root / "dvc.yaml").read_text(encoding="utf-8"))["stages"]
-    return {name: code_deps(root / spec["cmd"].split()[1], root) for name, spec in stages.items()}
+    return {name: code_deps(root / stage_definition(spec)["cmd"].split()[1], root) for name, spec in stages.items()}
 
 
 def rewrite_dvc_yaml(text: str, deps: Dict[str, List[str]]) -> str:

@@ -1,8 +1,16 @@
 """The optimisation settings every training stage shares (its ``loop`` sub-section).
+
+How long to train is ``steps`` (optimizer updates) or ``epochs`` (passes over the stage's training samples, as the
+paper's appendix gives them), one of the two, the other 0. With epochs, the steps follow from the dataset of the
+run: ``ceil(epochs * samples / batch_size)`` (:meth:`LoopConfig.steps_for`), so they change with the data and the
+key-frame budget. What a sample is belongs to each stage: a key-frame clip per episode for the generator and the
+VAE, a key-frame pair for the gap estimator and FILM.
 """
 
 from __future__ import annotations
 
+import copy
+import math
 from dataclasses import dataclass, field
 from typing import List
 
@@ -19,7 +27,8 @@ PRECISIONS = ("no", "fp16", "bf16")
 class LoopConfig:
     """Optimisation settings shared by every training stage (each stage's ``loop`` sub-section)."""
 
-    steps: int = 100  # optimizer updates
+    steps: int = 100  # optimizer updates; 0: derived from epochs
+    epochs: float = 0.0  # passes over the training samples (> 0 needs steps: 0); 0: steps as given
     batch_size: int = 8  # global batch per update (all processes, before accumulation)
     grad_accum: int = 1  # micro-batches per update
     optimizer: str = "adamw"
@@ -34,8 +43,14 @@ class LoopConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("steps", "batch_size", "grad_accum", "log_every"):
+        for name in ("batch_size", "grad_accum", "log_every"):
             check(getattr(self, name) >= 1, f"loop.{name}", getattr(self, name), "must be >= 1")
+        check(self.steps >= 0, "loop.steps", self.steps, "must be >= 0 (0: derived from loop.epochs)")
+        check(self.epochs >= 0, "loop.epochs", self.epochs, "must be >= 0")
+        check(self.steps > 0 or self.epochs > 0, "loop.steps", self.steps,
+              "with loop.epochs=0: give one of the two > 0")
+        check(not (self.steps > 0 and self.epochs > 0), "loop.epochs", self.epochs,
+              f"and loop.steps={self.steps} both given: set one, the other 0")
         check(self.optimizer in OPTIMIZERS, "loop.optimizer", self.optimizer, f"expected one of {OPTIMIZERS}")
         check(self.lr > 0, "loop.lr", self.lr, "must be > 0")
         check(len(self.betas) == 2 and all(0 <= b < 1 for b in self.betas), "loop.betas", self.betas,
@@ -44,3 +59,13 @@ class LoopConfig:
                f"expected one of {PRECISIONS}")
         check(self.checkpoint_every >= 0 and self.keep_checkpoints >= 1, "loop.checkpoint_every",
                self.checkpoint_every, "must be >= 0 (with keep_checkpoints >= 1)")
+
+    def steps_for(self, samples: int) -> "LoopConfig":
+        """This config with ``steps`` set: as given, or ``ceil(epochs * samples / batch_size)`` (at least 1)."""
+        if self.steps:
+            return self
+        if samples < 1:
+            raise ValueError(f"loop.epochs={self.epochs}: the dataset is empty, so no step count follows")
+        resolved = copy.copy(self)  # not dataclasses.replace: steps and epochs both set is what __post_init__ refuses
+        resolved.steps = max(1, math.ceil(self.epochs * samples / self.batch_size))
+        return resolved

@@ -56,7 +56,7 @@ def code_digest() -> str:
 
 # Loop settings that do not change what step s computes: how long to train, and how often to log and checkpoint.
 # (No learning-rate schedule reads ``steps``; one that does must take it out of this list.)
-RESUMABLE_ACROSS = ("steps", "log_every", "checkpoint_every", "keep_checkpoints")
+RESUMABLE_ACROSS = ("steps", "epochs", "log_every", "checkpoint_every", "keep_checkpoints")
 
 
 def fingerprint(model_config, loop: LoopConfig, data: Dict[str, str]) -> str:
@@ -102,13 +102,17 @@ def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset
     ``save(folder, model)`` writes the weights (default: ``model.safetensors``; diffusers models pass their own
     ``save_pretrained``); config.json, meta.json and loss.png are always written."""
     data = {str(p): file_digest(p) for p in data_paths}
+    loop = loop.steps_for(len(dataset))  # epochs -> steps for this dataset
     fp = fingerprint(model_config, loop, data)
-    log.info("%s: %d samples, %d steps, batch %d, fingerprint %s", name, len(dataset), loop.steps, loop.batch_size, fp)
+    per = f" ({loop.epochs:g} epochs)" if loop.epochs else ""
+    log.info("%s: %d samples, %d steps%s, batch %d, fingerprint %s", name, len(dataset), loop.steps, per,
+             loop.batch_size, fp)
     result = fit(model, loss_fn, dataset, loop, checkpoint_dir, fp, desc=name, parameters=parameters,
                  live_dir=live_dir)
     # meta.json is a function of the inputs (a resumed run writes the same bytes as an uninterrupted one); how this
     # run went (resumed from which step, how long) is run bookkeeping, kept beside the checkpoints.
     meta = {"stage": name, "fingerprint": fp, "data": data, "samples": len(dataset), "steps": result.steps,
+            "epochs": round(result.steps * loop.batch_size / max(len(dataset), 1), 4),
             "final_loss": result.losses[-1]["loss"] if result.losses else None,
             "parameters": sum(p.numel() for p in model.parameters()), **(extra_meta or {})}
     write_json(Path(checkpoint_dir) / RUN_RECORD, {"steps": result.steps, "resumed_from": result.resumed_from,

@@ -1,0 +1,116 @@
+"""Object-level accuracy by hand, as the paper measures it on real videos: export labelled videos and a CSV to fill,
+then read the filled CSV back as metrics.
+
+Real LIBERO files hold no object tracks, so ``kw.evaluation.judge`` cannot say whether the right object moved; the
+evaluate stage then leaves the object rows out (``summary.md`` says why). The workflow instead:
+
+1. ``kw manual-check export --per-suite 5 --out manual_check`` writes, for the first ``per_suite`` rolled-out
+   episodes of each held-out suite, ``<suite>_<n>.mp4`` (ground truth | KeyWorld, labelled, the key frames marked
+   on a timeline) and ``labels.csv``: one row per video, column ``correct_object`` empty.
+2. A person watches each video and writes ``yes`` or ``no`` in ``correct_object`` (did KeyWorld move the object
+   the instruction names?).
+3. ``kw manual-check score manual_check/labels.csv`` writes ``metrics/manual_check.json``:
+   ``keyworld/object_accuracy`` overall and ``keyworld/<suite>/object_accuracy`` per suite (the share of ``yes``),
+   and ``episodes``; ``dvc metrics show metrics/manual_check.json`` shows it, and committing it puts it beside
+   the run's other metrics.
+
+Conventions: episode numbers are rows of ``data/prepared/eval.h5``; videos ``(F, H, W, 3) uint8`` RGB, upright.
+An existing export is never overwritten (it may hold a person's answers).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Dict
+
+import numpy as np
+import pandas as pd
+
+from kw.errors import InputError
+
+LABELS = "labels.csv"
+ANSWER = "correct_object"
+COLUMNS = ("video", "episode", "suite", "task", "demo", "instruction", ANSWER)
+YES, NO = ("yes", "y", "1", "true"), ("no", "n", "0", "false")
+
+
+def export(prepared_eval: str | Path, rollout_file: str | Path, out_dir: str | Path, per_suite: int = 5,
+           scale: int = 3) -> pd.DataFrame:
+    """Write the videos and ``labels.csv`` (answers empty) into ``out_dir`` (a new folder); return the table."""
+    import h5py
+
+    from kw.data.prepared_split import PreparedDataset
+    from kw.io import atomic_path
+    from kw.report.site import episodes_per_suite
+    from kw.report.video import labelled_panels, write_h264
+
+    out_dir = Path(out_dir)
+    if out_dir.exists():
+        raise InputError(f"{out_dir}: already exists (it may hold filled answers); choose another --out or move it")
+    if per_suite < 1:
+        raise InputError(f"--per-suite={per_suite}: must be >= 1")
+    for path, what in ((prepared_eval, "prepared eval split"), (rollout_file, "rollout file")):
+        if not Path(path).is_file():
+            raise InputError(f"{path}: {what} not found (run `dvc repro rollout` first)")
+    rows = []
+    with atomic_path(out_dir, is_dir=True) as tmp, h5py.File(rollout_file, "r") as ro, \
+            PreparedDataset(prepared_eval) as ds:
+        episodes = [int(e) for e in ro["episode"][()]]
+        columns = {name: ds.column(name) for name in ("suite", "task", "demo", "instruction")}
+        for suite, picks in episodes_per_suite([columns["suite"][e] for e in episodes], per_suite).items():
+            for n, i in enumerate(picks):
+                e = episodes[i]
+                positions = np.concatenate([[0], np.cumsum(ro["gaps"][i])])
+                video = labelled_panels([ds.frames(e), ro["keyworld"][i]], ["ground truth", "KeyWorld"],
+                                        scale=scale, keyframes=positions)
+                name = f"{suite}_{n}.mp4"
+                write_h264(tmp / name, video, ds.fps)
+                rows.append({"video": name, "episode": e, **{k: v[e] for k, v in columns.items()}, ANSWER: ""})
+        table = pd.DataFrame(rows, columns=list(COLUMNS))
+        table.to_csv(tmp / LABELS, index=False)
+    return table
+
+
+def _answer(value, path: Path, line: int, row: pd.Series) -> float:
+    text = "" if pd.isna(value) else str(value).strip().lower()
+    if text in YES:
+        return 1.0
+    if text in NO:
+        return 0.0
+    where = f"{path}: line {line} (episode {row['episode']}, {row['suite']}, {row['video']})"
+    if not text:
+        raise InputError(f"{where}: {ANSWER} is empty; write yes or no")
+    raise InputError(f"{where}: {ANSWER}={value!r}; expected yes or no")
+
+
+def score(labels_csv: str | Path) -> Dict[str, float]:
+    """The filled ``labels.csv`` -> flat metrics: ``episodes``, ``keyworld/object_accuracy`` and
+    ``keyworld/<suite>/object_accuracy`` (share of ``yes``). Any row left empty or not yes/no is an error."""
+    path = Path(labels_csv)
+    if not path.is_file():
+        raise InputError(f"{path}: not found (write it with `kw manual-check export`)")
+    try:
+        table = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
+        raise InputError(f"{path}: not a readable CSV ({' '.join(str(err).split())})") from None
+    missing = [c for c in ("episode", "suite", "video", ANSWER) if c not in table.columns]
+    if missing:
+        raise InputError(f"{path}: column {missing[0]!r} missing (expected {', '.join(COLUMNS)})")
+    if table.empty:
+        raise InputError(f"{path}: no rows")
+    correct = [_answer(row[ANSWER], path, i + 2, row) for i, row in table.iterrows()]  # line 1 is the header
+    table = table.assign(correct=correct)
+    metrics: Dict[str, float] = {"episodes": int(len(table)),
+                                 "keyworld/object_accuracy": round(float(np.mean(correct)), 6)}
+    for suite, part in table.groupby("suite", sort=True):
+        metrics[f"keyworld/{suite}/object_accuracy"] = round(float(part["correct"].mean()), 6)
+    return metrics
+
+
+def write_scores(labels_csv: str | Path, output: str | Path) -> Dict[str, float]:
+    """:func:`score`, written to ``output`` (JSON, atomically); returns the metrics."""
+    from kw.io import write_json
+
+    metrics = score(labels_csv)
+    write_json(output, metrics)
+    return metrics
