@@ -67,6 +67,8 @@ train_gap:
     epochs: 0.0
     batch_size: 32
     grad_accum: 1
+    workers: 0
+    prefetch: 2
     optimizer: adam
     lr: 0.0003
     weight_decay: 0.0
@@ -102,6 +104,8 @@ train_interp:
     epochs: 0.0
     batch_size: 8
     grad_accum: 1
+    workers: 0
+    prefetch: 2
     optimizer: adam
     lr: 0.0005
     weight_decay: 0.0
@@ -138,6 +142,8 @@ train_vae:
     epochs: 0.0
     batch_size: 16
     grad_accum: 1
+    workers: 0
+    prefetch: 2
     optimizer: adamw
     lr: 0.001
     weight_decay: 0.0
@@ -174,6 +180,8 @@ train_generator:
     epochs: 0.0
     batch_size: 8
     grad_accum: 1
+    workers: 0
+    prefetch: 2
     optimizer: adamw
     lr: 0.0005
     weight_decay: 0.0001

@@ -1,6 +1,9 @@
 # accelerate launch --config_file conf/accelerate/deepspeed_zero2.yaml stages/train_generator.py ...
 # DeepSpeed ZeRO-2 for fine-tuning CogVideoX1.5-5B-I2V (as CogVideoX's SFT recipe): optimizer states and gradients
-# sharded across GPUs, bf16. 8 GPUs x 1 clip each (paper: 8x A800 40GB, batch 1 per GPU). `pip install deepspeed`.
+# sharded across GPUs, bf16. 8 GPUs x 1 clip each (paper: 8x A800 40GB, batch 1 per GPU). `pip install -e .[distributed]`.
+# The micro-batch, accumulation, global batch and clipping DeepSpeed uses are filled from the stage's loop config
+# (kw.training.loop.configure_deepspeed: micro = loop.batch_size / (loop.grad_accum x processes)); a different
+# value here is overridden with a warning.
 compute_environment: LOCAL_MACHINE
 distributed_type: DEEPSPEED
 deepspeed_config:

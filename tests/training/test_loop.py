@@ -8,7 +8,8 @@ import numpy as np
 import torch
 from hypothesis import given, settings, strategies as st
 
-from kw.training.loop import LoopConfig, batch_indices, fit
+from kw.training.batches import batch_indices
+from kw.training.loop import LoopConfig, fit
 
 
 @given(size=st.integers(1, 30), batch=st.integers(1, 40), seed=st.integers(0, 5))

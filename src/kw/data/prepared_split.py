@@ -2,7 +2,9 @@
 
 Layout of ``<split>.h5`` (N episodes of F frames, upright images)::
 
-    frames          (N, F, H, W, 3) uint8   chunked one episode per chunk, gzip
+    frames          (N, F, H, W, 3) uint8   gzip chunks of (1, C, H, W, 3): C frames of one episode, as many as
+                                            fit in CHUNK_BYTES (the whole episode at 64x64, one frame at
+                                            768x1360, so a training pair does not decompress an episode)
     states/<name>   (N, F, D) float64       robot states sampled at the frames' instants (ee_pos, joint_states, ...)
     steps           (N, F) int64            index of each frame in the raw demo (before no-op removal)
     instruction, suite, task, source, demo   (N,) UTF-8 strings; source is relative to the raw data root
@@ -30,6 +32,12 @@ STRING_FIELDS = ("instruction", "suite", "task", "source", "demo")
 INT_FIELDS = ("raw_steps", "kept_steps")
 _STR = h5py.string_dtype("utf-8")
 BLOCK = 64  # episodes per chunk of the per-episode fields (states, steps, strings)
+CHUNK_BYTES = 1 << 20  # target size of one frames chunk (uncompressed)
+
+
+def frames_per_chunk(frames: int, height: int, width: int) -> int:
+    """Frames of one episode in one chunk: as many as fit in :data:`CHUNK_BYTES`, at least 1, at most ``frames``."""
+    return int(min(frames, max(1, CHUNK_BYTES // (height * width * 3))))
 
 
 @dataclass
@@ -59,7 +67,8 @@ class PreparedWriter:
         gz = dict(compression="gzip", compression_opts=compression) if compression else {}
         self._frames = self._f.create_dataset("frames", (0, frames, height, width, 3), np.uint8,
                                               maxshape=(None, frames, height, width, 3),
-                                              chunks=(1, frames, height, width, 3), **gz)
+                                              chunks=(1, frames_per_chunk(frames, height, width), height, width,
+                                                      3), **gz)
         self._states = {n: self._f.create_dataset(f"states/{n}", (0, frames, d), np.float64,
                                                   maxshape=(None, frames, d), chunks=(BLOCK, frames, d), **gz)
                         for n, d in state_dims.items()}
@@ -132,6 +141,19 @@ class PreparedDataset:
     def frames(self, episode: int) -> np.ndarray:
         """``(F, H, W, 3) uint8`` frames of one episode (no states or strings read)."""
         return self._f["frames"][episode]
+
+    @property
+    def whole_episode_chunks(self) -> bool:
+        """Whether one chunk holds a whole episode (then reading it whole costs the same as reading one frame)."""
+        chunks = self._f["frames"].chunks
+        return chunks is None or chunks[1] >= self.num_frames
+
+    def frames_at(self, episode: int, indices) -> np.ndarray:
+        """``(len(indices), H, W, 3) uint8``: the frames ``indices`` of one episode, reading only their chunks
+        (one read per frame: h5py's point selection is far slower)."""
+        data = self._f["frames"]
+        return np.stack([data[episode, int(i)] for i in indices]) if len(indices) else \
+            np.zeros((0, *data.shape[2:]), np.uint8)
 
     def states(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Episodes ``[start, stop)``' ``(E, F, D)`` array of one state (default: all; no images)."""

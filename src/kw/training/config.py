@@ -31,6 +31,8 @@ class LoopConfig:
     epochs: float = 0.0  # passes over the training samples (> 0 needs steps: 0); 0: steps as given
     batch_size: int = 8  # global batch per update (all processes, before accumulation)
     grad_accum: int = 1  # micro-batches per update
+    workers: int = 0  # DataLoader worker processes building samples (0: the main process); results do not change
+    prefetch: int = 2  # micro-batches each worker prepares ahead
     optimizer: str = "adamw"
     lr: float = 1e-4
     weight_decay: float = 0.0
@@ -43,7 +45,8 @@ class LoopConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("batch_size", "grad_accum", "log_every"):
+        check(self.workers >= 0, "loop.workers", self.workers, "must be >= 0")
+        for name in ("batch_size", "grad_accum", "log_every", "prefetch"):
             check(getattr(self, name) >= 1, f"loop.{name}", getattr(self, name), "must be >= 1")
         check(self.steps >= 0, "loop.steps", self.steps, "must be >= 0 (0: derived from loop.epochs)")
         check(self.epochs >= 0, "loop.epochs", self.epochs, "must be >= 0")

@@ -2,9 +2,12 @@
 
 What it guarantees:
 - **Deterministic data order and noise**: step ``s`` (1-based, counted in optimizer updates) draws its global
-  batch from a per-epoch permutation seeded by ``(seed, epoch)``, split across processes by rank, and seeds
-  torch's RNG with ``(seed, s, rank)`` before the loss is computed. A run resumed from a checkpoint therefore
-  sees exactly the batches and noise an uninterrupted run would have seen.
+  batch from a per-epoch permutation seeded by ``(seed, epoch)``, split across processes by rank; each sample is
+  built under its own seed and torch's RNG is seeded with ``(seed, s, rank, k)`` before the loss of micro-batch
+  ``k`` (``kw.training.batches``). A run resumed from a checkpoint therefore sees exactly the batches and noise an
+  uninterrupted run would have seen, whatever ``loop.workers``.
+- **Input pipeline**: a ``DataLoader`` with ``loop.workers`` worker processes, ``loop.prefetch`` micro-batches
+  ahead per worker and pinned memory on CUDA, whose batch sampler is the step schedule.
 - **Resume**: every ``checkpoint_every`` steps, ``accelerator.save_state`` (model, optimizer, scaler) plus the loss
   of every step so far go to ``<checkpoint_dir>/step_<s>`` (written under a temporary name, then renamed); a rerun
   loads the newest complete one whose ``fingerprint`` (config + data hash, given by the caller) matches and whose
@@ -13,7 +16,8 @@ What it guarantees:
   code) are moved aside to ``<checkpoint_dir>/stale-<their fingerprint>/``, not removed; only the
   ``keep_checkpoints`` rule prunes a run's own older checkpoints.
 - **Scale**: mixed precision, gradient accumulation and multi-process/multi-node come from ``accelerate launch``
-  and the config; DeepSpeed is used when the launcher's config asks for it (see ``conf/accelerate/``).
+  and the config; DeepSpeed is used when the launcher's config asks for it (see ``conf/accelerate/``), with its
+  micro-batch, accumulation, batch and clipping filled from the loop config (:func:`configure_deepspeed`).
 - **Live metrics**: with ``live_dir``, every step's loss and learning rate go to a DVCLive folder through
   accelerate's DVCLive tracker as the run goes (``<live_dir>/metrics.json``: the latest values, which ``dvc exp
   show`` reads; ``<live_dir>/plots/metrics/{loss,lr}.tsv``: the curves ``dvc plots show`` draws). A resumed run
@@ -37,6 +41,7 @@ import torch
 from tqdm import tqdm
 
 from kw.faults import fault_point
+from kw.training.batches import StepBatchSampler, make_loader, step_seed
 from kw.training.config import LoopConfig
 
 log = logging.getLogger(__name__)
@@ -55,25 +60,6 @@ def seed_everything(seed: int) -> None:
     initialisation is part of "same params and seed, same artifacts"."""
     torch.manual_seed(seed)
     np.random.seed(seed % 2**32)
-
-
-def batch_indices(step: int, size: int, batch: int, seed: int) -> np.ndarray:
-    """Global batch of update ``step`` (1-based): ``batch`` dataset indices ``(batch,) int64`` taken in order from
-    an endless sequence of epoch permutations, each ``default_rng([seed, epoch])``. Pure: resume recomputes it."""
-    start = (step - 1) * batch
-    out = np.empty(batch, np.int64)
-    filled = 0
-    while filled < batch:
-        epoch, offset = divmod(start + filled, size)
-        perm = np.random.default_rng([seed, epoch]).permutation(size)
-        take = min(batch - filled, size - offset)
-        out[filled:filled + take] = perm[offset:offset + take]
-        filled += take
-    return out
-
-
-def _collate(items: Sequence[Dict[str, torch.Tensor]]) -> Dict[str, torch.Tensor]:
-    return {k: torch.stack([torch.as_tensor(it[k]) for it in items]) for k in items[0]}
 
 
 def _checkpoints(folder: Path) -> List[Path]:
@@ -129,6 +115,24 @@ def write_empty_live(live_dir: str | Path) -> None:
         (plots / f"{name}.tsv").write_text(f"step\t{name}\n")
 
 
+def configure_deepspeed(accelerator, cfg: LoopConfig, micro: int) -> None:
+    """Fill the launcher's DeepSpeed config from the loop config, so no ``auto`` is left that needs a DataLoader
+    handed to ``accelerator.prepare`` (the loop shards its own batches). A value the launcher's file set
+    differently is overridden, with a warning: the loop config is the one source of these numbers."""
+    plugin = getattr(accelerator.state, "deepspeed_plugin", None)
+    if plugin is None:
+        return
+    wanted = {"train_micro_batch_size_per_gpu": micro, "gradient_accumulation_steps": cfg.grad_accum,
+              "train_batch_size": cfg.batch_size, "gradient_clipping": cfg.max_grad_norm}
+    for key, value in wanted.items():
+        given = plugin.deepspeed_config.get(key, "auto")
+        if given not in ("auto", value):
+            log.warning("DeepSpeed %s=%s in the launcher's config; using the loop config's %s", key, given, value)
+        plugin.deepspeed_config[key] = value
+    accelerator.gradient_accumulation_steps = cfg.grad_accum
+    log.info("DeepSpeed ZeRO-%s: %s", plugin.zero_stage, {k: plugin.deepspeed_config[k] for k in wanted})
+
+
 def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, torch.Tensor]], torch.Tensor],
         dataset, cfg: LoopConfig, checkpoint_dir: str | Path, fingerprint: str, desc: str = "train",
         parameters: Optional[Sequence[torch.nn.Parameter]] = None,
@@ -141,6 +145,11 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
 
     accelerator = Accelerator(mixed_precision=cfg.mixed_precision, gradient_accumulation_steps=cfg.grad_accum,
                               log_with="dvclive" if live_dir is not None else None)
+    micro = cfg.batch_size // (cfg.grad_accum * accelerator.num_processes)
+    if micro * cfg.grad_accum * accelerator.num_processes != cfg.batch_size:
+        raise ValueError(f"loop.batch_size={cfg.batch_size} must be divisible by grad_accum x processes "
+                         f"({cfg.grad_accum} x {accelerator.num_processes})")
+    configure_deepspeed(accelerator, cfg, micro)
     params = list(parameters) if parameters is not None else [p for p in model.parameters() if p.requires_grad]
     opt_cls = torch.optim.AdamW if cfg.optimizer == "adamw" else torch.optim.Adam
     optimizer = opt_cls(params, lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
@@ -159,10 +168,6 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
             start_step, history = meta["step"], meta["losses"]
             log.info("%s: resuming from %s (step %d of %d)", desc, ckpt, start_step, cfg.steps)
             break
-    micro = cfg.batch_size // (cfg.grad_accum * accelerator.num_processes)
-    if micro * cfg.grad_accum * accelerator.num_processes != cfg.batch_size:
-        raise ValueError(f"loop.batch_size={cfg.batch_size} must be divisible by grad_accum x processes "
-                         f"({cfg.grad_accum} x {accelerator.num_processes})")
 
     if live_dir is not None:
         accelerator.init_trackers(desc, init_kwargs={"dvclive": live_kwargs(live_dir)})
@@ -173,15 +178,16 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
     model.train()
     bar = tqdm(range(start_step + 1, last + 1), desc=desc, unit="step", mininterval=5,
                disable=not accelerator.is_local_main_process)
+    sampler = StepBatchSampler(len(dataset), cfg.batch_size, cfg.grad_accum, cfg.seed, accelerator.num_processes,
+                               accelerator.process_index, start_step + 1, last)
+    batches = iter(make_loader(dataset, sampler, cfg.workers, cfg.prefetch,
+                               pin_memory=accelerator.device.type == "cuda"))
     for step in bar:
-        indices = batch_indices(step, len(dataset), cfg.batch_size, cfg.seed)
-        mine = indices.reshape(accelerator.num_processes, -1)[accelerator.process_index]
         total = 0.0
         for k in range(cfg.grad_accum):
-            torch.manual_seed(int(np.random.default_rng([cfg.seed, step, accelerator.process_index, k])
-                                  .integers(2**62)))
-            batch = _collate([dataset[int(i)] for i in mine[k * micro:(k + 1) * micro]])
-            batch = {key: v.to(accelerator.device) for key, v in batch.items()}
+            batch = next(batches)
+            torch.manual_seed(step_seed(cfg.seed, step, accelerator.process_index, k))
+            batch = {key: v.to(accelerator.device, non_blocking=True) for key, v in batch.items()}
             with accelerator.accumulate(model):
                 with accelerator.autocast():
                     loss = loss_fn(model, batch)

@@ -54,9 +54,10 @@ def code_digest() -> str:
     return digest.hexdigest()
 
 
-# Loop settings that do not change what step s computes: how long to train, and how often to log and checkpoint.
+# Loop settings that do not change what step s computes: how long to train, how often to log and checkpoint, and
+# how many processes build the batches.
 # (No learning-rate schedule reads ``steps``; one that does must take it out of this list.)
-RESUMABLE_ACROSS = ("steps", "epochs", "log_every", "checkpoint_every", "keep_checkpoints")
+RESUMABLE_ACROSS = ("steps", "epochs", "log_every", "checkpoint_every", "keep_checkpoints", "workers", "prefetch")
 
 
 def fingerprint(model_config, loop: LoopConfig, data: Dict[str, str]) -> str:

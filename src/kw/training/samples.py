@@ -4,10 +4,11 @@ Conventions: frames come from ``data/prepared/<split>.h5`` (upright, ``(F, H, W,
 indices from ``data/keyframes/<split>.h5`` (``(N, K)`` sorted frame indices, first 0, last F-1). Images become
 ``(3, H, W) float32`` in [-1, 1] (:func:`to_model`). Samples are dicts of arrays, as ``kw.training.loop.fit`` expects;
 any randomness inside a sample (the in-between frame of a FILM triplet) uses torch's generator, which the loop
-seeds per step, so samples are reproducible and resumable.
+seeds per sample (``kw.training.batches``), so samples are reproducible and resumable, in any worker process.
 
-Episodes are read lazily, one whole episode per access (the prepared file has one chunk per episode), with a
-cache of recently read episodes (512 MiB by default): memory stays bounded by the cache, not by the split.
+Frames are read lazily. Where the prepared file holds a whole episode per chunk (small frames), whole episodes
+are read and cached (512 MiB by default); where it holds a frame per chunk (full resolution), only the frames a
+sample needs are read, uncached. Memory stays bounded by the cache, not by the split.
 """
 
 from __future__ import annotations
@@ -51,6 +52,14 @@ class EpisodeReader:
         # a tiny split fits whole (no re-reading); a full-resolution one keeps a couple of episodes
         self._size = max(2, cache_bytes // max(1, episode_bytes))
 
+    def frames_at(self, episode: int, indices) -> np.ndarray:
+        """``(len(indices), H, W, 3) uint8``: some frames of one episode (see the module docstring for caching)."""
+        if self._ds is None:
+            self._ds = PreparedDataset(self.path)
+        if self._ds.whole_episode_chunks:
+            return self.frames(episode)[np.asarray(indices, dtype=np.int64)]
+        return self._ds.frames_at(episode, indices)
+
     def frames(self, episode: int) -> np.ndarray:
         """``(F, H, W, 3) uint8`` of one episode."""
         if episode in self._cache:
@@ -87,7 +96,7 @@ class KeyframeClips:
         return len(self.indices)
 
     def __getitem__(self, i: int) -> np.ndarray:
-        return self.reader.frames(int(i))[self.indices[i]]
+        return self.reader.frames_at(int(i), self.indices[i])
 
 
 class GapPairs(torch.utils.data.Dataset):
@@ -105,9 +114,8 @@ class GapPairs(torch.utils.data.Dataset):
     def __getitem__(self, item: int) -> Dict[str, torch.Tensor]:
         episode, p = self.pairs[item]
         i, j = self.indices[episode, p], self.indices[episode, p + 1]
-        frames = self.reader.frames(int(episode))
-        return {"first": to_model(frames[i]), "second": to_model(frames[j]),
-                "gap": torch.tensor(float(j - i))}
+        first, second = self.reader.frames_at(int(episode), [i, j])
+        return {"first": to_model(first), "second": to_model(second), "gap": torch.tensor(float(j - i))}
 
 
 class InterpolationTriplets(torch.utils.data.Dataset):
@@ -128,8 +136,8 @@ class InterpolationTriplets(torch.utils.data.Dataset):
         episode, p = self.pairs[item]
         i, j = int(self.indices[episode, p]), int(self.indices[episode, p + 1])
         m = int(torch.randint(i + 1, j, ()).item())
-        frames = self.reader.frames(int(episode))
-        return {"first": to_model(frames[i]), "second": to_model(frames[j]), "middle": to_model(frames[m]),
+        first, middle, second = self.reader.frames_at(int(episode), [i, m, j])
+        return {"first": to_model(first), "second": to_model(second), "middle": to_model(middle),
                 "t": torch.tensor((m - i) / (j - i), dtype=torch.float32)}
 
 
@@ -151,5 +159,5 @@ class VaeClips(torch.utils.data.Dataset):
         widest = span // max(1, self.frames - 1)
         stride = int(torch.randint(1, widest + 1, ()).item()) if self.frames > 1 else 1
         start = int(torch.randint(0, span - stride * (self.frames - 1) + 1, ()).item())
-        clip = self.reader.frames(item)[start:start + stride * (self.frames - 1) + 1:stride]
+        clip = self.reader.frames_at(item, range(start, start + stride * (self.frames - 1) + 1, stride))
         return {"video": to_model(clip).movedim(0, 1)}  # (T, 3, H, W) -> (3, T, H, W)
