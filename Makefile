@@ -15,8 +15,9 @@ GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1
 BROWSER_PACKAGES := chromium chromium-driver
 PYTEST_ARGS ?=
 
-.PHONY: install run test params deps paper check-metrics smoke-baseline clean-venv
+.PHONY: install run test params deps paper check-metrics smoke-baseline full-dry-run clean-venv
 SMOKE_DIR ?= /tmp/kw-smoke-$(shell id -u)
+DRY_DIR ?= /tmp/kw-full-dry-$(shell id -u)
 ENVPATH = PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl
 
 install: $(STAMP)
@@ -65,6 +66,15 @@ smoke-baseline: install
 	$(ENVPATH) $(VENV)/bin/kw smoke-copy $(SMOKE_DIR)
 	cd $(SMOKE_DIR) && $(ENVPATH) $(abspath $(VENV))/bin/dvc repro --quiet
 	cp $(SMOKE_DIR)/metrics/eval.json ci/smoke_baseline.json
+
+# The full profile's code path at toy widths, 144x256 frames, random weights in the real layouts, every stage once
+# (a couple of minutes on 2 CPU cores; on a GPU machine the same stages run on CUDA). tests/e2e/test_full_dry_run.py
+# runs the same in `make test`.
+full-dry-run: install
+	rm -rf $(DRY_DIR)
+	$(ENVPATH) $(VENV)/bin/kw smoke-copy --profile full_dry $(DRY_DIR)
+	cd $(DRY_DIR) && $(ENVPATH) $(abspath $(VENV))/bin/kw dry-weights && \
+		$(ENVPATH) $(abspath $(VENV))/bin/dvc repro && $(ENVPATH) $(abspath $(VENV))/bin/dvc status
 
 # Recompose params.yaml from conf/ (hydra); `dvc exp run -S ...` does this itself.
 params: install

@@ -1,5 +1,7 @@
 # The keyworld pipeline. Params come from params.yaml (composed from conf/ by hydra: `make params`).
 # Each stage lists its script, the library modules it runs and only the params sections it reads.
+# ${weight_deps.*}: the pretrained weights a stage reads (derived from the model params; src/kw/weights.py when a
+# profile uses none), content-hashed like any dep, so replacing a file under weights/ reruns what uses it.
 # checkpoints/<stage> (a training stage's resume state, argument 4 or 5) is deliberately not an output: DVC
 # leaves it alone between runs (a killed run resumes from it) and it is not pushed to or pulled from remotes.
 stages:
@@ -98,6 +100,7 @@ stages:
       - src/kw/weights.py
       - data/prepared
       - data/keyframes
+      - ${weight_deps.gap}
     params:
       - train_gap
     outs:
@@ -125,6 +128,7 @@ stages:
       - src/kw/weights.py
       - data/prepared
       - data/keyframes
+      - ${weight_deps.interp}
     params:
       - train_interp
     outs:
@@ -151,6 +155,7 @@ stages:
       - src/kw/training
       - src/kw/weights.py
       - data/prepared
+      - ${weight_deps.vae}
     params:
       - train_vae
     outs:
@@ -179,6 +184,8 @@ stages:
       - data/prepared
       - data/keyframes
       - models/vae
+      - ${weight_deps.vae}
+      - ${weight_deps.generator}
     params:
       - train_generator
       - train_vae.model
@@ -216,6 +223,8 @@ stages:
       - models/generator
       - models/gap
       - models/interp
+      - ${weight_deps.vae}
+      - ${weight_deps.generator}
     params:
       - rollout
     outs:

@@ -175,6 +175,14 @@ train_generator:
     image_noise_mean: -3.0
     image_noise_std: 0.5
     gradient_checkpointing: false
+    lora_rank: 0
+    lora_alpha: 0.0
+    lora_targets:
+    - to_q
+    - to_k
+    - to_v
+    - to_out.0
+    lora_base_dtype: float32
   loop:
     steps: 2000
     epochs: 0.0
@@ -206,3 +214,8 @@ rollout:
 report:
   videos_per_suite: 2
   scale: 2
+weight_deps:
+  gap: src/kw/weights.py
+  interp: src/kw/weights.py
+  vae: src/kw/weights.py
+  generator: src/kw/weights.py

@@ -60,6 +60,8 @@ train_generator:
     patch_size_t: 2
     ofs_embedding: true
     gradient_checkpointing: true
+    lora_rank: 0  # > 0: LoRA adapters instead of full fine-tuning (one GPU fits; README, Memory)
+    lora_base_dtype: bfloat16  # the frozen base under LoRA
   loop:  # the paper's appendix: 10 epochs of LIBERO-90's key-frame clips, batch 1 per GPU x 8
     steps: 0
     epochs: 10

@@ -76,9 +76,21 @@ def check_local_paths(cfg: Any, section: str, source: str = "params") -> None:
                               "nothing is downloaded)")
 
 
-def load_section(cls: Type[T], section: str, path: str | Path = "params.yaml") -> T:
+def weight_paths(cfg: Any) -> list:
+    """The set ``weights``/``pretrained`` paths of ``cfg`` (nested too), in field order."""
+    out = []
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            out += weight_paths(value)
+        elif f.name in WEIGHT_PATH_FIELDS and value:
+            out.append(value)
+    return out
+
+
+def load_section(cls: Type[T], section: str, path: str | Path = "params.yaml", check_paths: bool = True) -> T:
     """Read section ``section`` (dotted for a sub-section, e.g. ``train_vae.model``) of the params file into
-    ``cls``, strictly, and check that the weights it names exist."""
+    ``cls``, strictly, and (unless ``check_paths`` is false) check that the weights it names exist."""
     values: Any = read_params(path)
     for depth, name in enumerate(section.split(".")):
         where = ".".join(section.split(".")[: depth + 1])
@@ -88,7 +100,8 @@ def load_section(cls: Type[T], section: str, path: str | Path = "params.yaml") -
     if not isinstance(values, Mapping):
         raise ConfigError(f"{path}: section {section!r} must be a mapping, got {values!r}")
     cfg = structured(cls, values, section, str(path))
-    check_local_paths(cfg, section, str(path))
+    if check_paths:
+        check_local_paths(cfg, section, str(path))
     return cfg
 
 

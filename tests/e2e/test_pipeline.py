@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import torch
 import pytest
 import yaml
 
@@ -175,4 +176,33 @@ def test_paper_variants_leave_the_workspace_as_they_found_it(smoke_repo):
     ran_k = json.loads((smoke_repo / "reports" / "paper" / "runs" / "keyworld-10" / "eval.json").read_text())
     assert ran_k["keyframes"] == 9
     assert {rel: (smoke_repo / rel).read_bytes() for rel in before} == before
+    assert json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout) == {}
+
+
+def test_replacing_pretrained_weights_makes_the_stages_that_use_them_out_of_date(smoke_repo):
+    """weight_deps: a weights folder named by params is a content-hashed dep of the stages that read it."""
+    from transformers import ResNetConfig, ResNetModel
+
+    params = yaml.safe_load((smoke_repo / "params.yaml").read_text())["train_gap"]["model"]
+    resnet = ResNetConfig(num_channels=3, embedding_size=params["embedding_size"], hidden_sizes=params["hidden_sizes"],
+                          depths=params["depths"], layer_type=params["layer_type"])
+    folder = smoke_repo / "weights" / "resnet-toy"
+    saved = {rel: (smoke_repo / rel).read_bytes() for rel in ("params.yaml", "dvc.lock")}
+    try:
+        ResNetModel(resnet).save_pretrained(folder)
+        _run(["kw", "params", "profile=smoke", "train_gap.model.weights=weights/resnet-toy", "--output",
+              "params.yaml"], smoke_repo)
+        assert yaml.safe_load((smoke_repo / "params.yaml").read_text())["weight_deps"]["gap"] == "weights/resnet-toy"
+        _run(["dvc", "commit", "--force", "train_gap"], smoke_repo)  # record the weights' hash as if trained on them
+        assert "train_gap" not in json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout)
+        torch.manual_seed(1)
+        ResNetModel(resnet).save_pretrained(folder)  # new weights, same path
+        status = json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout)
+        changed = {stage for stage, entries in status.items()
+                   if any(isinstance(e, dict) and "weights/resnet-toy" in e.get("changed deps", {}) for e in entries)}
+        assert changed == {"train_gap"}, status
+    finally:
+        shutil.rmtree(smoke_repo / "weights", ignore_errors=True)
+        for rel, data in saved.items():
+            (smoke_repo / rel).write_bytes(data)
     assert json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout) == {}

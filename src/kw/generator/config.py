@@ -105,9 +105,22 @@ class GeneratorConfig:
     image_noise_mean: float = -3.0  # log-sigma of the noise added to the conditioning frame (CogVideoX I2V SFT)
     image_noise_std: float = 0.5
     gradient_checkpointing: bool = False
+    # LoRA (kw.generator.lora): > 0 freezes the pretrained transformer and trains rank-r adapters on lora_targets
+    # (0: full fine-tuning); lora_alpha 0 means alpha = rank (scale 1).
+    lora_rank: int = 0
+    lora_alpha: float = 0.0
+    lora_targets: List[str] = field(default_factory=lambda: ["to_q", "to_k", "to_v", "to_out.0"])
+    lora_base_dtype: str = "float32"  # the frozen base's weights under LoRA: bfloat16 halves them (full sets it)
 
     def __post_init__(self) -> None:
         check_param_path("model.pretrained", self.pretrained)
+        check(self.lora_rank >= 0, "model.lora_rank", self.lora_rank, "must be >= 0 (0: full fine-tuning)")
+        check(not self.lora_rank or self.pretrained, "model.lora_rank", self.lora_rank,
+              "LoRA adapts a pretrained transformer: set model.pretrained, or lora_rank 0")
+        check(self.lora_base_dtype in ("float32", "bfloat16", "float16"), "model.lora_base_dtype",
+              self.lora_base_dtype, "expected float32, bfloat16 or float16")
+        check(self.lora_alpha >= 0 and len(self.lora_targets) > 0, "model.lora_alpha", self.lora_alpha,
+              "must be >= 0, with at least one lora_targets module")
         check(self.text_encoder in ("minilm", "t5"), "model.text_encoder", self.text_encoder,
                "expected minilm or t5")
         check(self.patch_size_t in (0, 1, 2), "model.patch_size_t", self.patch_size_t, "expected 0 (none), 1 or 2")
@@ -136,3 +149,6 @@ class TrainGeneratorConfig:
 
     def __post_init__(self) -> None:
         check(self.latent_cache in ("memory", "disk"), "latent_cache", self.latent_cache, "expected memory or disk")
+        check(not self.model.lora_rank or self.model.lora_base_dtype == "float32" or self.loop.mixed_precision != "no",
+              "model.lora_base_dtype", self.model.lora_base_dtype,
+              "a half-precision frozen base needs loop.mixed_precision bf16 or fp16 (autocast), or float32")

@@ -58,6 +58,10 @@ def build_transformer(cfg: GeneratorConfig, latent_channels: int, text_dim: int,
             patch_size=cfg.patch_size, patch_size_t=cfg.patch_size_t or None,
             max_text_seq_length=cfg.max_text_tokens, use_rotary_positional_embeddings=True,
             use_learned_positional_embeddings=False)
+    if cfg.lora_rank:
+        from kw.generator.lora import add_lora
+
+        add_lora(model, cfg)
     if cfg.gradient_checkpointing:
         model.enable_gradient_checkpointing()
     return model

@@ -4,7 +4,8 @@
 Model folders (diffusers' own format inside, so ``from_pretrained`` reads them):
 ``models/vae/vae/`` (``AutoencoderKLCogVideoX`` or ``PatchVAE``, per ``train_vae.model.kind``; absent when
 ``train_vae.model.pretrained`` points at a CogVideoX checkpoint, whose VAE is then used frozen) and ``models/generator/transformer/``
-(``CogVideoXTransformer3DModel``), each beside ``config.json`` / ``meta.json`` / ``loss.png``.
+(``CogVideoXTransformer3DModel``; with LoRA ``models/generator/transformer_lora/``, the adapter alone:
+``kw.generator.lora``), each beside ``config.json`` / ``meta.json`` / ``loss.png``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from kw.io import atomic_path, file_digest, write_json
 from kw.generator.latent_cache import cache_key, disk_cache
 from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
                                  encode_clip_batches, latent_geometry, make_pipeline)
+from kw.generator.lora import load_generator, save_generator, trainable_parameters  # noqa: F401 (load_generator: API)
 from kw.generator.text import TextEncoder
 from kw.generator.vae import build_vae, set_latent_scale, vae_class, vae_loss
 from kw.training.loop import seed_everything, write_empty_live
@@ -93,7 +95,9 @@ def _latents(vae, clips: KeyframeClips, cfg: TrainGeneratorConfig, vae_cfg: VaeC
     if cfg.latent_cache == "memory":
         return cache_clips(vae, clips, model, cfg.loop.seed, patch_size_t=model.patch_size_t)
     batches = encode_clip_batches(vae, clips, model, cfg.loop.seed, patch_size_t=model.patch_size_t)
-    key = cache_key({"data": {str(p): file_digest(p) for p in data}, "vae": vae_cfg.pretrained,
+    # keyed by content: ``data`` holds the VAE's weights (the pretrained checkpoint's vae/ or train_vae's folder),
+    # not their path, so a checkpoint replaced in place never reuses stale latents
+    key = cache_key({"data": {str(p): file_digest(p) for p in data},
                      "noise": [model.image_noise_mean, model.image_noise_std], "patch_size_t": model.patch_size_t,
                      "seed": cfg.loop.seed, "code": code_digest()})
     return disk_cache(checkpoint_dir, key, batches, len(clips))
@@ -120,7 +124,10 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
              height, width, len(prompts))
     seed_everything(cfg.loop.seed)  # model initialisation
     transformer = build_transformer(model, vae.config.latent_channels, text_dim, height, width, frames, spatial)
-    data = [prepared, keyframes] + ([] if vae_cfg.pretrained else [Path(vae_dir)])
+    if model.lora_rank:
+        log.info("train_generator: LoRA rank %d on %s: %d trainable parameters of %d", model.lora_rank,
+                 model.lora_targets, trainable_parameters(transformer), sum(p.numel() for p in transformer.parameters()))
+    data = [prepared, keyframes] + ([Path(vae_cfg.pretrained) / "vae"] if vae_cfg.pretrained else [Path(vae_dir)])
     if vae_cfg.pretrained:
         vae.enable_tiling()  # 17 frames at 768x1360 in one pass would not fit; diffusers' SFT scripts do the same
     vae.to(state.device)
@@ -134,14 +141,5 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
     result = train_and_save(
         "train_generator", transformer, loss, dataset, model, cfg.loop, data, out_dir, checkpoint_dir, live_dir,
         extra_meta={"keyframes": frames, "height": height, "width": width, "text_dim": text_dim},
-        save=lambda folder, m: m.save_pretrained(folder / "transformer"))
+        save=lambda folder, m: save_generator(folder, m, model))
     return {"steps": result.steps, "final_loss": result.losses[-1]["loss"]}
-
-
-def load_generator(generator_dir: str | Path):
-    """The trained transformer (frozen, eval mode)."""
-    from diffusers import CogVideoXTransformer3DModel
-
-    return load_pretrained(CogVideoXTransformer3DModel, "generator model folder (train_generator's output)",
-                           generator_dir, "transformer").requires_grad_(False).eval()
-

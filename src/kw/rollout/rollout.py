@@ -68,7 +68,8 @@ def load_models(vae_dir: str | Path, generator_dir: str | Path, gap_dir: str | P
     """Every trained part, from its model folder (each folder's config.json says how to rebuild it)."""
     from kw.generator.model import build_scheduler, make_pipeline
     from kw.generator.text import TextEncoder
-    from kw.generator.train import load_generator, load_vae
+    from kw.generator.lora import load_generator
+    from kw.generator.train import load_vae
     from kw.training.run import load_weights
 
     gen_cfg = _config(Path(generator_dir), GeneratorConfig)

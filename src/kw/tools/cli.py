@@ -2,7 +2,8 @@
 
     kw params [OVERRIDE ...] [--output params.yaml] [--check]   compose params from conf/ (hydra); stdout unless -o
     kw inspect FILE                                             summarise a LIBERO task file or a prepared split
-    kw smoke-copy DEST                                          a git + DVC copy of this tree on the smoke profile
+    kw smoke-copy DEST [--profile P]                            a git + DVC copy of this tree on the smoke profile
+    kw dry-weights [--params F]                                 random weights in the real layouts (full_dry profile)
     kw check-metrics --repo DIR [--metrics F] [--baseline B] [--rules R]   CI metric regression check (ci/ files)
     kw paper [--no-run] [-S OVERRIDE ...]                      run the paper's variants, write reports/paper
     kw predict --image PNG --instruction TEXT --out DIR [--models DIR | --exp NAME] [--ratio R]   one frame
@@ -112,7 +113,15 @@ def _inspect(args: argparse.Namespace) -> int:
 def _smoke_copy(args: argparse.Namespace) -> int:
     from kw.tools.smoke_copy import make_smoke_copy
 
-    print(make_smoke_copy(args.source, args.dest))
+    print(make_smoke_copy(args.source, args.dest, args.profile))
+    return 0
+
+
+def _dry_weights(args: argparse.Namespace) -> int:
+    from kw.tools.dry_weights import write_dry_weights
+
+    for path in write_dry_weights(args.params):
+        print(f"wrote {path}")
     return 0
 
 
@@ -235,7 +244,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("smoke-copy", "a git + DVC copy of this working tree on the smoke profile")
     p.add_argument("dest")
     p.add_argument("--source", default=".")
+    p.add_argument("--profile", default="smoke", help="the copy's default profile (full_dry: the full-shape dry run)")
     p.set_defaults(func=_smoke_copy)
+    p = command("dry-weights", "random weights in the real layouts for the full_dry profile (make full-dry-run)")
+    p.add_argument("--params", default="params.yaml", help="params composed with profile=full_dry")
+    p.set_defaults(func=_dry_weights)
     p = command("check-metrics", "compare a run's metrics with a committed baseline (dvc metrics diff)")
     p.add_argument("--repo", required=True, help="git + DVC working copy holding the new metrics")
     p.add_argument("--metrics", default="metrics/eval.json")

@@ -38,6 +38,40 @@ CONFIG_NAME = "config"
 SCHEMA_NAME = "kw_schema"
 
 
+NO_WEIGHTS = "src/kw/weights.py"  # the dep of a model with no pretrained weights: its loader, already a dep
+
+
+def weights_dep(path: str) -> str:
+    """What ``dvc.yaml`` lists for a weights param: the weights (file or folder), or :data:`NO_WEIGHTS`."""
+    return str(path) if path else NO_WEIGHTS
+
+
+def _register_resolvers() -> None:
+    from omegaconf import OmegaConf
+
+    if not OmegaConf.has_resolver("kw.weights_dep"):
+        OmegaConf.register_new_resolver("kw.weights_dep", weights_dep)
+
+
+_register_resolvers()
+
+
+@dataclass
+class WeightDeps:
+    """The pretrained weights each stage reads, as ``dvc.yaml`` deps (section ``weight_deps``, derived when params
+    are composed; never set by hand). DVC hashes them by content, so replacing a weights file in place makes the
+    stages that use it out of date, and a path outside the repository is an external dependency."""
+
+    gap: str = "${kw.weights_dep:${train_gap.model.weights}}"  # train_gap
+    interp: str = "${kw.weights_dep:${train_interp.model.weights}}"  # train_interp
+    vae: str = "${kw.weights_dep:${train_vae.model.pretrained}}"  # train_vae, train_generator, rollout
+    generator: str = "${kw.weights_dep:${train_generator.model.pretrained}}"  # train_generator, rollout
+
+
+WEIGHT_SOURCES = {"gap": ("train_gap", "weights"), "interp": ("train_interp", "weights"),
+                  "vae": ("train_vae", "pretrained"), "generator": ("train_generator", "pretrained")}
+
+
 @dataclass
 class Params:
     """Everything ``params.yaml`` holds; each stage reads only its own section(s) (see ``dvc.yaml``)."""
@@ -55,6 +89,7 @@ class Params:
     train_generator: TrainGeneratorConfig = field(default_factory=TrainGeneratorConfig)
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
+    weight_deps: WeightDeps = field(default_factory=WeightDeps)  # derived: what dvc.yaml lists as weights deps
 
 
 def register_schema() -> None:
@@ -115,4 +150,9 @@ def validate(text: str, source: str = "params") -> Params:
         if not isinstance(values.get(f.name), dict):
             raise ConfigError(f"{source}: section {f.name!r} is missing")
         sections[f.name] = structured(f.default_factory, values[f.name], f.name, source)
+    for name, (section, key) in WEIGHT_SOURCES.items():
+        expected = weights_dep(getattr(getattr(sections[section], "model"), key))
+        if getattr(sections["weight_deps"], name) != expected:
+            raise ConfigError(f"{source}: weight_deps.{name}={getattr(sections['weight_deps'], name)!r}: is derived "
+                              f"from {section}.model.{key} ({expected!r}); set that instead")
     return Params(profile=str(values.get("profile")), keyframe_ratio=float(values["keyframe_ratio"]), **sections)

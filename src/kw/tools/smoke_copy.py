@@ -1,5 +1,6 @@
 """A throw-away git + DVC copy of this working tree whose default profile is ``smoke`` (for the end-to-end tests
-and CI's metric check): every tracked or untracked, not ignored file is copied, ``params.yaml`` recomposed."""
+and CI's metric check) or another (``full_dry`` for the full-shape dry run): every tracked or untracked, not ignored
+file is copied, ``params.yaml`` recomposed."""
 
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ def run(args, cwd, check: bool = True) -> subprocess.CompletedProcess:
     return proc
 
 
-def make_smoke_copy(source: str | Path, dest: str | Path) -> Path:
+def make_smoke_copy(source: str | Path, dest: str | Path, profile: str = "smoke") -> Path:
     source, dest = Path(source), Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     listed = run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], source).stdout.split()
@@ -32,7 +33,7 @@ def make_smoke_copy(source: str | Path, dest: str | Path) -> Path:
             (dest / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(src, dest / rel)
     config = dest / "conf" / "config.yaml"
-    config.write_text(config.read_text().replace("- profile: tiny", "- profile: smoke"))
+    config.write_text(config.read_text().replace("- profile: tiny", f"- profile: {profile}"))
     run([sys.executable, "-m", "kw.tools.cli", "params", "--config-dir", str(dest / "conf"), "--output", "params.yaml"],
         dest)
     run(["git", "init", "-q"], dest)

@@ -7,7 +7,8 @@ inputs, so an interrupted-and-resumed run writes the same bytes as an uninterrup
 Every step's loss and learning rate go to the stage's DVCLive folder as the run goes (``dvc.yaml`` declares its
 ``metrics.json`` a metric and its ``plots/metrics`` curves a plot; see :func:`kw.training.loop.fit`). The folder is written under a temporary name
 and renamed, so a killed stage leaves the previous model intact; checkpoints live in their own (persistent)
-folder and are resumed only when the fingerprint (model config + loop config + data digests + the ``kw`` source)
+folder and are resumed only when the fingerprint (model config + loop config + data and pretrained-weights digests +
+the ``kw`` source)
 matches: a killed run resumes, a longer one continues, a changed one starts over (its old checkpoints moved aside,
 see :mod:`kw.training.loop`).
 """
@@ -27,7 +28,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 from safetensors.torch import load_file, save_file  # noqa: E402
 
-from kw.config import as_dict  # noqa: E402
+from kw.config import as_dict, weight_paths  # noqa: E402
 from kw.io import atomic_path, file_digest, write_json  # noqa: E402
 from kw.training.config import LoopConfig  # noqa: E402
 from kw.training.loop import TrainResult, fit, write_empty_live  # noqa: E402
@@ -103,6 +104,8 @@ def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset
     ``save(folder, model)`` writes the weights (default: ``model.safetensors``; diffusers models pass their own
     ``save_pretrained``); config.json, meta.json and loss.png are always written."""
     data = {str(p): file_digest(p) for p in data_paths}
+    # pretrained weights the model starts from: replaced in place, they must not resume the old run's checkpoints
+    data.update({f"weights:{p}": file_digest(p) for p in weight_paths(model_config)})
     loop = loop.steps_for(len(dataset))  # epochs -> steps for this dataset
     fp = fingerprint(model_config, loop, data)
     per = f" ({loop.epochs:g} epochs)" if loop.epochs else ""
