@@ -15,7 +15,7 @@ GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1
 BROWSER_PACKAGES := chromium chromium-driver
 PYTEST_ARGS ?=
 
-.PHONY: install run test params deps paper check-metrics smoke-baseline full-dry-run clean-venv
+.PHONY: install gl run test params deps paper check-metrics smoke-baseline full-dry-run clean-venv
 SMOKE_DIR ?= /tmp/kw-smoke-$(shell id -u)
 DRY_DIR ?= /tmp/kw-full-dry-$(shell id -u)
 ENVPATH = PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl
@@ -23,8 +23,6 @@ ENVPATH = PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl
 install: $(STAMP)
 
 $(STAMP): pyproject.toml Makefile
-	@dpkg -s $(GL_PACKAGES) >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq $(GL_PACKAGES); } || \
-		{ echo "could not install $(GL_PACKAGES) (needed to render the simulator offscreen)"; exit 1; }
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	@# Keep a torch the environment already has (a GPU user's own build); else the CPU build.
 	@if $(PY) -c "import torch" 2>/dev/null; then \
@@ -40,16 +38,25 @@ $(STAMP): pyproject.toml Makefile
 	@$(PY) -m kw.tools.env_check
 	@touch $(STAMP)
 
+# The Mesa/EGL packages the robosuite simulator renders with; only runs that simulate with it need them.
+gl:
+	@dpkg -s $(GL_PACKAGES) >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq $(GL_PACKAGES); } || \
+		{ echo "could not install $(GL_PACKAGES) (needed to render the simulator offscreen)"; exit 1; }
+
+# GL packages only when params.yaml simulates with robosuite (not for data.source=libero or the procedural backend).
 run: install
+	@if $(PY) -c "import sys, yaml; p = yaml.safe_load(open('params.yaml')); \
+		sys.exit(0 if p['data']['source'] == 'simulate' and p['simulate']['backend'] == 'robosuite' else 1)"; \
+		then $(MAKE) --no-print-directory gl; fi
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/dvc repro
 
-test: install
+test: install gl
 	@dpkg -s $(BROWSER_PACKAGES) >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq $(BROWSER_PACKAGES); } || \
 		{ echo "could not install $(BROWSER_PACKAGES) (the report page is tested in a real browser)"; exit 1; }
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/python -m pytest $(PYTEST_ARGS)
 
 # The paper's experiments (KeyWorld-10/20/40, Uniform-20, frame-to-frame) and their report in reports/paper.
-paper: install
+paper: install gl
 	$(ENVPATH) $(VENV)/bin/kw paper
 
 # CI: the smoke profile's metrics against ci/smoke_baseline.json (rules in ci/metric_rules.yaml).
