@@ -45,9 +45,9 @@ gl:
 
 # GL packages only when params.yaml simulates with robosuite (not for data.source=libero or the procedural backend).
 run: install
-	@if $(PY) -c "import sys, yaml; p = yaml.safe_load(open('params.yaml')); \
-		sys.exit(0 if p['data']['source'] == 'simulate' and p['simulate']['backend'] == 'robosuite' else 1)"; \
-		then $(MAKE) --no-print-directory gl; fi
+	@if $(PY) -c "import sys, yaml; p = yaml.safe_load(open('params.yaml')) or {}; \
+		sys.exit(1 if p.get('data', {}).get('source') == 'libero' or \
+		p.get('simulate', {}).get('backend') == 'procedural' else 0)"; then $(MAKE) --no-print-directory gl; fi
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/dvc repro
 
 test: install gl
@@ -78,9 +78,9 @@ smoke-baseline: install
 # (a couple of minutes on 2 CPU cores; on a GPU machine the same stages run on CUDA). tests/e2e/test_full_dry_run.py
 # runs the same in `make test`.
 full-dry-run: install
-	rm -rf $(DRY_DIR)
-	$(ENVPATH) $(VENV)/bin/kw smoke-copy --profile full_dry $(DRY_DIR)
-	cd $(DRY_DIR) && $(ENVPATH) $(abspath $(VENV))/bin/kw dry-weights && \
+	rm -rf "$(DRY_DIR)"
+	$(ENVPATH) $(VENV)/bin/kw smoke-copy --profile full_dry "$(DRY_DIR)"
+	cd "$(DRY_DIR)" && $(ENVPATH) $(abspath $(VENV))/bin/kw dry-weights && \
 		$(ENVPATH) $(abspath $(VENV))/bin/dvc repro && $(ENVPATH) $(abspath $(VENV))/bin/dvc status
 
 # Recompose params.yaml from conf/ (hydra); `dvc exp run -S ...` does this itself.

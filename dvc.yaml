@@ -39,7 +39,7 @@ stages:
   # data.raw_root: data/raw (simulate's output) or, with data.source=libero, data.libero_root, an absolute path
   # outside the repository that DVC tracks as an external dependency (hashed in place, no copy).
   prepare:
-    cmd: python stages/prepare.py ${data.raw_root} data/prepared metrics/prepare.json
+    cmd: python stages/prepare.py "${data.raw_root}" data/prepared metrics/prepare.json
     deps:
       - stages/prepare.py
       - src/kw/config.py
@@ -231,7 +231,7 @@ stages:
       - data/rollout
 
   evaluate:
-    cmd: python stages/evaluate.py ${data.raw_root} data/prepared data/keyframes data/rollout metrics/eval.json metrics/timing.json reports/evaluate
+    cmd: python stages/evaluate.py "${data.raw_root}" data/prepared data/keyframes data/rollout metrics/eval.json metrics/timing.json reports/evaluate
     deps:
       - stages/evaluate.py
       - src/kw/data/cameras.py

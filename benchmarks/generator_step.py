@@ -39,6 +39,8 @@ LATENT_CHANNELS = 16  # CogVideoX's
 
 
 class RandomClips(torch.utils.data.Dataset):
+    """``count`` samples of random latents and prompt token states of the given shapes (seeded by index)."""
+
     def __init__(self, count: int, latent_shape: tuple, text_shape: tuple):
         self.count, self.latent_shape, self.text_shape = count, latent_shape, text_shape
 
@@ -55,7 +57,7 @@ def main() -> None:
     parser.add_argument("--shape", choices=sorted(SHAPES), default="tiny")
     parser.add_argument("--lora-rank", type=int, default=0, help="0: full fine-tuning")
     parser.add_argument("--dtype", choices=["no", "bf16", "fp16"], default="no", help="mixed precision")
-    parser.add_argument("--steps", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=3, help="steps run (the first is not timed)")
     parser.add_argument("--batch-size", type=int, default=0, help="global batch (0: one clip per process)")
     args = parser.parse_args()
 
@@ -76,7 +78,10 @@ def main() -> None:
     latent_shape = (latent_frames, 2 * LATENT_CHANNELS, height // 8, width // 8)
     rotary = pipe._prepare_rotary_positional_embeddings(height, width, latent_frames, state.device)
 
+    calls = []  # when each step's forward starts: the first step (set-up, compilation) is not timed
+
     def loss_fn(model, batch):
+        calls.append(time.perf_counter())
         x = batch["latents"]
         timestep = torch.full((x.shape[0],), 500, device=x.device)
         out = model(hidden_states=x, encoder_hidden_states=batch["text"], timestep=timestep,
@@ -85,22 +90,26 @@ def main() -> None:
         return out.float().pow(2).mean()
 
     batch = args.batch_size or state.num_processes
-    loop = LoopConfig(steps=args.steps, batch_size=batch, lr=1e-5, checkpoint_every=0, log_every=1,
+    # one step more than run, so that the loop's final checkpoint (77 GB for ZeRO-2 at 5B) is never written
+    loop = LoopConfig(steps=args.steps + 1, batch_size=batch, lr=1e-5, checkpoint_every=0, log_every=1,
                       mixed_precision=args.dtype, keep_checkpoints=1)
-    data = RandomClips(batch * args.steps, latent_shape, (cfg.max_text_tokens, text_dim))
+    data = RandomClips(batch * (args.steps + 1), latent_shape, (cfg.max_text_tokens, text_dim))
     if state.device.type == "cuda":
         torch.cuda.reset_peak_memory_stats()
-    start = time.perf_counter()
     with tempfile.TemporaryDirectory() as ckpt:
-        result = fit(transformer, loss_fn, data, loop, ckpt, "generator-step", desc="generator step")
-    seconds = (time.perf_counter() - start) / args.steps
+        result = fit(transformer, loss_fn, data, loop, ckpt, "generator-step", desc="generator step",
+                     stop_after=args.steps)
+    if state.device.type == "cuda":
+        torch.cuda.synchronize()
+    calls.append(time.perf_counter())
+    seconds = (calls[-1] - calls[1]) / max(1, len(calls) - 2) if len(calls) > 2 else float("nan")
     peak = torch.cuda.max_memory_allocated() / 2**30 if state.device.type == "cuda" else float("nan")
     if state.is_main_process:
         total = sum(p.numel() for p in transformer.parameters())
         print(f"shape {args.shape} {height}x{width} K={k} latents {latent_shape}, {state.num_processes} process(es), "
               f"{'LoRA rank ' + str(args.lora_rank) if args.lora_rank else 'full fine-tuning'}, mixed {args.dtype}: "
               f"{total / 1e9:.2f} B parameters ({trainable_parameters(transformer) / 1e6:.1f} M trainable), "
-              f"{seconds:.2f} s/step (first steps included), peak memory {peak:.1f} GiB, "
+              f"{seconds:.2f} s/step (after the first), peak memory {peak:.1f} GiB, "
               f"last loss {result.losses[-1]['loss']:.4g}")
 
 

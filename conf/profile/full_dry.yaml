@@ -28,9 +28,9 @@ train_gap:
     hidden_sizes: [8, 8, 16, 16]
     embedding_size: 8
     head_width: 16
-  loop:
-    steps: 2
-    epochs: 0
+  loop:  # epochs, as full gives them: 0.05 x 64 key-frame pairs / batch 2 = 2 steps
+    steps: 0
+    epochs: 0.05
     batch_size: 2
     checkpoint_every: 1
     mixed_precision: "no"
@@ -45,7 +45,8 @@ train_interp:
     epochs: 0
     batch_size: 2
     checkpoint_every: 1
-    mixed_precision: "no"
+    mixed_precision: "no"  # bf16 autocast is the GPU check's (benchmarks/gpu_check.sh)
+    workers: 1  # a spawned DataLoader worker builds the samples
 train_vae:
   model:
     pretrained: weights/dry/CogVideoX1.5-5B-I2V

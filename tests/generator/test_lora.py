@@ -82,6 +82,16 @@ def test_an_interrupted_lora_run_resumes_exactly(base, tmp_path):
         assert torch.equal(a, b), name
 
 
+def test_a_half_precision_base_trains_a_float32_adapter(base):
+    root, _, _ = base
+    cfg = GeneratorConfig(pretrained=str(root), lora_rank=4, lora_base_dtype="bfloat16", **TOY)
+    transformer = build_transformer(cfg, 4, TEXT_DIM, 16, 16, 9, 4)
+    trainable = [p for p in transformer.parameters() if p.requires_grad]
+    frozen = [p for p in transformer.parameters() if not p.requires_grad]
+    assert trainable and all(p.dtype == torch.float32 for p in trainable)  # updates that do not round away
+    assert all(p.dtype == torch.bfloat16 for p in frozen)
+
+
 def test_lora_needs_a_pretrained_transformer():
     with pytest.raises(ConfigError, match="LoRA adapts a pretrained transformer"):
         GeneratorConfig(lora_rank=8)

@@ -171,8 +171,11 @@ def test_epochs_give_the_steps_of_the_dataset(tmp_path):
     again = train_and_save("train_gap", make(), loss, data, cfg, replace(by_epochs, epochs=2.0), [], tmp_path / "m",
                            tmp_path / "c", tmp_path / "live")
     assert again.resumed_from == 3 and again.steps == 4  # from the first run's last checkpoint
-    with pytest.raises(ValueError, match="dataset is empty"):
+    from kw.errors import InputError
+
+    with pytest.raises(InputError, match="loop.epochs=1.5: the training set is empty"):
         by_epochs.steps_for(0)
+    assert replace(by_epochs, epochs=0.7, batch_size=1).steps_for(10).steps == 7  # exact, not ceil(7.000000001)
 
 
 @pytest.mark.parametrize("values, text", [

@@ -9,7 +9,8 @@ generator as the base transformer from ``model.pretrained`` with the adapter loa
 weights (inference then costs what the base does).
 
 The frozen base may be held in ``lora_base_dtype`` (bfloat16 in ``full``: half the memory of fp32); the adapter's
-own weights stay fp32, and PEFT casts activations between the two.
+own weights are cast to fp32 after PEFT adds them in the base's dtype (diffusers' LoRA scripts do the same), and
+PEFT casts activations between the two.
 
 Conventions: adapter scale ``lora_alpha / lora_rank`` (``lora_alpha`` 0 means equal to the rank: scale 1); the
 adapter's B matrices start at zero (PEFT's default), so step 0 is the base model exactly.
@@ -38,10 +39,15 @@ def add_lora(transformer: torch.nn.Module, cfg: GeneratorConfig) -> torch.nn.Mod
     transformer.requires_grad_(False).to(getattr(torch, cfg.lora_base_dtype))  # frozen: needs no fp32 master copy
     transformer.add_adapter(LoraConfig(r=cfg.lora_rank, lora_alpha=cfg.lora_alpha or cfg.lora_rank,
                                        init_lora_weights=True, target_modules=list(cfg.lora_targets)))
+    # PEFT gives the adapter its base layer's dtype: in bf16, AdamW's small updates would round away
+    from diffusers.training_utils import cast_training_params
+
+    cast_training_params(transformer, torch.float32)
     return transformer
 
 
 def trainable_parameters(model: torch.nn.Module) -> int:
+    """How many parameters the optimizer updates."""
     return sum(p.numel() for p in model.parameters() if p.requires_grad)
 
 

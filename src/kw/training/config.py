@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import copy
 import math
+from fractions import Fraction
 from dataclasses import dataclass, field
 from typing import List
 
 from kw.config import check
+from kw.errors import InputError
 
 
 OPTIMIZERS = ("adamw", "adam")
@@ -68,7 +70,8 @@ class LoopConfig:
         if self.steps:
             return self
         if samples < 1:
-            raise ValueError(f"loop.epochs={self.epochs}: the dataset is empty, so no step count follows")
+            raise InputError(f"loop.epochs={self.epochs}: the training set is empty, so no step count follows")
         resolved = copy.copy(self)  # not dataclasses.replace: steps and epochs both set is what __post_init__ refuses
-        resolved.steps = max(1, math.ceil(self.epochs * samples / self.batch_size))
+        # exact arithmetic: ceil(0.7 * 10 / 1) is 7, where floats give 8
+        resolved.steps = max(1, math.ceil(Fraction(str(self.epochs)) * samples / self.batch_size))
         return resolved

@@ -150,6 +150,10 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
         raise ValueError(f"loop.batch_size={cfg.batch_size} must be divisible by grad_accum x processes "
                          f"({cfg.grad_accum} x {accelerator.num_processes})")
     configure_deepspeed(accelerator, cfg, micro)
+    if accelerator.num_processes > 1 or accelerator.distributed_type.value != "NO":
+        # each process's share of a batch and its sample seeds depend on the process count, and a DeepSpeed
+        # checkpoint is not a plain one: a checkpoint of another set-up is moved aside, not resumed
+        fingerprint = f"{fingerprint}-{accelerator.num_processes}x{accelerator.distributed_type.value.lower()}"
     params = list(parameters) if parameters is not None else [p for p in model.parameters() if p.requires_grad]
     opt_cls = torch.optim.AdamW if cfg.optimizer == "adamw" else torch.optim.Adam
     optimizer = opt_cls(params, lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)

@@ -119,6 +119,10 @@ def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset
             "epochs": round(result.steps * loop.batch_size / max(len(dataset), 1), 4),
             "final_loss": result.losses[-1]["loss"] if result.losses else None,
             "parameters": sum(p.numel() for p in model.parameters()), **(extra_meta or {})}
+    from accelerate import PartialState
+
+    if not PartialState().is_main_process:  # one writer: the weights are the same on every process
+        return result
     write_json(Path(checkpoint_dir) / RUN_RECORD, {"steps": result.steps, "resumed_from": result.resumed_from,
                                                   "seconds": round(result.seconds, 1)})
     with atomic_path(out_dir, is_dir=True) as tmp:
