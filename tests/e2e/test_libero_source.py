@@ -97,7 +97,7 @@ def test_object_accuracy_by_hand(libero_run, tmp_path):
     run(["kw", "manual-check", "export", "--per-suite", "2", "--out", str(out)], repo)
     labels = pd.read_csv(out / "labels.csv", keep_default_na=False)
     assert list(labels["suite"]) == ["libero_object"] * 2 and set(labels["correct_object"]) == {""}
-    assert all((out / name).is_file() for name in labels["video"])
+    assert all((out / name).is_file() for name in labels["video"]) and (out / "export.json").is_file()
     empty = run(["kw", "manual-check", "score", str(out / "labels.csv")], repo, check=False)
     assert empty.returncode == 2 and "line 2 (episode" in empty.stderr and "correct_object is empty" in empty.stderr
     labels["correct_object"] = ["yes", "no"]

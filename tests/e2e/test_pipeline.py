@@ -128,8 +128,18 @@ def test_exp_run_reruns_only_what_a_param_invalidates(smoke_repo):
     timing = json.loads((smoke_repo / "metrics" / "timing.json").read_text())
     assert timing["time_gap"] == 0 and metrics["gap_rmse"] == 0  # Uniform's gaps are known: no gap estimator
     assert timing["time_interpolate"] > 0
-    resize = _run(["dvc", "exp", "run", "-S", "prepare.height=16"], smoke_repo)
-    assert _ran(resize) == {"prepare", "keyframes"} | TRAINING | DOWNSTREAM
+    # an upstream param: prepare is out of date (and with it everything after it; running it all again would only
+    # repeat the smoke run, so the status is asked, not the pipeline run)
+    saved = (smoke_repo / "params.yaml").read_bytes()
+    try:
+        params = yaml.safe_load(saved)
+        params["prepare"]["height"] = 16
+        (smoke_repo / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+        status = json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout)
+        assert status == {"prepare": [{"changed deps": {"params.yaml": {"prepare": "modified"}}}]}, status
+    finally:
+        (smoke_repo / "params.yaml").write_bytes(saved)
+    assert json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout) == {}
 
 
 def test_bad_param_fails_in_one_line(smoke_repo, tmp_path):

@@ -4,7 +4,7 @@ tests/e2e/test_libero_source.py)."""
 import pytest
 
 from kw.errors import InputError
-from kw.report.manual_check import score
+from kw.report.manual_check import EXPORT, check_rollout, score
 
 HEADER = "video,episode,suite,task,demo,instruction,correct_object\n"
 
@@ -39,3 +39,18 @@ def test_a_bad_sheet_names_the_line_and_column(tmp_path, rows, header, text):
 def test_a_missing_sheet(tmp_path):
     with pytest.raises(InputError, match="not found"):
         score(tmp_path / "labels.csv")
+
+
+def test_answers_for_another_rollout_are_refused(tmp_path):
+    import json
+
+    from kw.io import file_digest
+
+    labels = _sheet(tmp_path, "a_0.mp4,3,libero_10,t,demo_1,x,yes\n")
+    rollout = tmp_path / "rollout.h5"
+    rollout.write_bytes(b"the rollout the videos came from")
+    (tmp_path / EXPORT).write_text(json.dumps({"rollout": str(rollout), "rollout_md5": file_digest(rollout)}))
+    check_rollout(labels, rollout)  # the same: fine
+    rollout.write_bytes(b"a rerun")
+    with pytest.raises(InputError, match="exported from another rollout"):
+        check_rollout(labels, rollout)

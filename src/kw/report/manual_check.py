@@ -9,7 +9,8 @@ evaluate stage then leaves the object rows out (``summary.md`` says why). The wo
    on a timeline) and ``labels.csv``: one row per video, column ``correct_object`` empty.
 2. A person watches each video and writes ``yes`` or ``no`` in ``correct_object`` (did KeyWorld move the object
    the instruction names?).
-3. ``kw manual-check score manual_check/labels.csv`` writes ``metrics/manual_check.json``:
+3. ``kw manual-check score manual_check/labels.csv`` checks that ``data/rollout/rollout.h5`` is still the rollout
+   the videos came from (``export.json`` holds its MD5), then writes ``metrics/manual_check.json``:
    ``keyworld/object_accuracy`` overall and ``keyworld/<suite>/object_accuracy`` per suite (the share of ``yes``),
    and ``episodes``; ``dvc metrics show metrics/manual_check.json`` shows it, and committing it puts it beside
    the run's other metrics.
@@ -29,6 +30,7 @@ import pandas as pd
 from kw.errors import InputError
 
 LABELS = "labels.csv"
+EXPORT = "export.json"  # beside labels.csv: the rollout file the videos came from, and its MD5
 ANSWER = "correct_object"
 COLUMNS = ("video", "episode", "suite", "task", "demo", "instruction", ANSWER)
 YES, NO = ("yes", "y", "1", "true"), ("no", "n", "0", "false")
@@ -40,7 +42,7 @@ def export(prepared_eval: str | Path, rollout_file: str | Path, out_dir: str | P
     import h5py
 
     from kw.data.prepared_split import PreparedDataset
-    from kw.io import atomic_path
+    from kw.io import atomic_path, file_digest, write_json
     from kw.report.site import episodes_per_suite
     from kw.report.video import labelled_panels, write_h264
 
@@ -68,6 +70,7 @@ def export(prepared_eval: str | Path, rollout_file: str | Path, out_dir: str | P
                 rows.append({"video": name, "episode": e, **{k: v[e] for k, v in columns.items()}, ANSWER: ""})
         table = pd.DataFrame(rows, columns=list(COLUMNS))
         table.to_csv(tmp / LABELS, index=False)
+        write_json(tmp / EXPORT, {"rollout": str(rollout_file), "rollout_md5": file_digest(rollout_file)})
     return table
 
 
@@ -81,6 +84,22 @@ def _answer(value, path: Path, line: int, row: pd.Series) -> float:
     if not text:
         raise InputError(f"{where}: {ANSWER} is empty; write yes or no")
     raise InputError(f"{where}: {ANSWER}={value!r}; expected yes or no")
+
+
+def check_rollout(labels_csv: str | Path, rollout_file: str | Path) -> None:
+    """An error if the videos beside ``labels_csv`` were exported from another rollout than ``rollout_file`` (the
+    answers would score a model that no longer exists). Nothing is checked without the export record or the file."""
+    import json
+
+    from kw.io import file_digest
+
+    record = Path(labels_csv).parent / EXPORT
+    if not record.is_file() or not Path(rollout_file).is_file():
+        return
+    made_from = json.loads(record.read_text())
+    if made_from.get("rollout_md5") != file_digest(rollout_file):
+        raise InputError(f"{labels_csv}: its videos were exported from another rollout than {rollout_file} (rerun "
+                         "since?): export again, or pass the rollout they came from")
 
 
 def score(labels_csv: str | Path) -> Dict[str, float]:
@@ -107,10 +126,13 @@ def score(labels_csv: str | Path) -> Dict[str, float]:
     return metrics
 
 
-def write_scores(labels_csv: str | Path, output: str | Path) -> Dict[str, float]:
-    """:func:`score`, written to ``output`` (JSON, atomically); returns the metrics."""
+def write_scores(labels_csv: str | Path, output: str | Path, rollout_file: str | Path | None = None) -> Dict[str, float]:
+    """:func:`score` (after :func:`check_rollout` when ``rollout_file`` is given), written to ``output`` (JSON,
+    atomically); returns the metrics."""
     from kw.io import write_json
 
+    if rollout_file is not None:
+        check_rollout(labels_csv, rollout_file)
     metrics = score(labels_csv)
     write_json(output, metrics)
     return metrics

@@ -210,7 +210,7 @@ def _manual_check(args: argparse.Namespace) -> int:
         return 0
     if not args.labels:
         raise InputError("score needs the filled labels.csv, e.g. kw manual-check score manual_check/labels.csv")
-    metrics = manual_check.write_scores(args.labels, args.output)
+    metrics = manual_check.write_scores(args.labels, args.output, Path(args.rollout) / "rollout.h5")
     print(f"{args.output}: object accuracy {metrics['keyworld/object_accuracy']:.3f} over {metrics['episodes']} "
           "episodes (by hand)")
     return 0
@@ -292,7 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--per-suite", type=int, default=5, help="export: episodes per held-out suite")
     p.add_argument("--scale", type=int, default=3, help="export: video enlargement (nearest)")
     p.add_argument("--prepared", default="data/prepared", help="export: the prepared data (eval.h5)")
-    p.add_argument("--rollout", default="data/rollout", help="export: the rollout (rollout.h5)")
+    p.add_argument("--rollout", default="data/rollout", help="the rollout (rollout.h5): export reads it, score checks "
+                                                            "the answers were made for it")
     p.add_argument("--output", default="metrics/manual_check.json", help="score: metrics file to write")
     p.set_defaults(func=_manual_check)
     return parser
