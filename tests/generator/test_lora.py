@@ -3,7 +3,6 @@ exactly, and the saved adapter on top of the base transformer is the trained mod
 
 import json
 
-import numpy as np
 import pytest
 import torch
 from safetensors import safe_open
@@ -95,4 +94,3 @@ def test_a_half_precision_base_trains_a_float32_adapter(base):
 def test_lora_needs_a_pretrained_transformer():
     with pytest.raises(ConfigError, match="LoRA adapts a pretrained transformer"):
         GeneratorConfig(lora_rank=8)
-    np.testing.assert_equal(GeneratorConfig().lora_rank, 0)

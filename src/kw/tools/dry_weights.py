@@ -28,15 +28,14 @@ log = logging.getLogger(__name__)
 T5_WIDTH = 32  # d_model of the toy T5 encoder (= the transformer's text_embed_dim)
 
 
-def _cogvideox_folder(root: Path, params: str) -> None:
+def _cogvideox_folder(root: Path, params: str, gen, vae_cfg) -> None:
+    """A CogVideoX1.5-I2V checkpoint folder for the ``gen`` / ``vae_cfg`` model configs at ``params``' frame size."""
     from transformers import AutoTokenizer, T5Config, T5EncoderModel
 
     from kw.generator.model import build_scheduler, build_transformer, latent_geometry
     from kw.generator.text import minilm_folder
     from kw.generator.vae import build_vae
 
-    gen = load_section(TrainGeneratorConfig, "train_generator", params, check_paths=False).model
-    vae_cfg = load_section(TrainVaeConfig, "train_vae", params, check_paths=False).model
     prep = load_section(PrepareConfig, "prepare", params)
     frames = keyframe_count(float(read_params(params)["keyframe_ratio"]), prep.frames)
     vae = build_vae(dataclasses.replace(vae_cfg, pretrained="", kind="cogvideox"))
@@ -80,7 +79,7 @@ def write_dry_weights(params: str | Path = "params.yaml") -> list:
         save_file({k: v.contiguous() for k, v in model.state_dict().items()}, film.weights)
         written.append(film.weights)
     for folder in sorted({p for p in (vae.pretrained, gen.pretrained) if p}):
-        _cogvideox_folder(Path(folder), str(params))
+        _cogvideox_folder(Path(folder), str(params), gen, vae)
         written.append(folder)
     for path in written:
         log.info("dry weights: %s", path)
