@@ -36,8 +36,9 @@ stages:
         - metrics/simulate.json:
             cache: false
 
-  # data.raw_root: data/raw (simulate's output) or, with data.source=libero, data.libero_root, an absolute path
-  # outside the repository that DVC tracks as an external dependency (hashed in place, no copy).
+  # data.raw_root: data/raw (simulate's output) or, with data.source=libero / lerobot, data.libero_root /
+  # data.lerobot_root, an absolute path outside the repository that DVC tracks as an external dependency (hashed in
+  # place, no copy). data.source picks the reader (LIBERO task files or LeRobot datasets), data.lerobot its columns.
   prepare:
     cmd: python stages/prepare.py "${data.raw_root}" data/prepared metrics/prepare.json
     deps:
@@ -46,6 +47,7 @@ stages:
       - src/kw/data/cameras.py
       - src/kw/data/config.py
       - src/kw/data/episodes.py
+      - src/kw/data/lerobot.py
       - src/kw/data/libero.py
       - src/kw/data/prepare.py
       - src/kw/data/prepared_split.py
@@ -55,6 +57,8 @@ stages:
       - ${data.raw_root}
     params:
       - prepare
+      - data.source
+      - data.lerobot
     outs:
       - data/prepared
     metrics:

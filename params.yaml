@@ -3,6 +3,16 @@ keyframe_ratio: 0.2
 data:
   source: simulate
   libero_root: ''
+  lerobot_root: ''
+  lerobot:
+    cameras:
+      agentview_rgb: observation.images.image
+      eye_in_hand_rgb: observation.images.wrist_image
+    states:
+      ee_pos: observation.state[0:3]
+      ee_ori: observation.state[3:6]
+      gripper_states: observation.state[6:8]
+    action: action
   raw_root: data/raw
   simulate_stages:
     raw: data/raw
@@ -170,6 +180,9 @@ train_generator:
     image_conditioning: repeat
     residual: true
     prediction_type: sample
+    train_timesteps:
+    - 0
+    - 1000
     ofs_embedding: false
     text_dropout: 0.1
     image_noise_mean: -3.0

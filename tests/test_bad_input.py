@@ -154,6 +154,27 @@ def _write(rel: str, content: bytes | str) -> Callable[[Path], None]:
 
 
 T = "libero_90/T_demo.hdf5"
+LEROBOT = {"data.source": "lerobot", "data.lerobot_root": "/", "data.raw_root": "/",  # the root comes as argv
+           "data.simulate_stages": {}}
+
+
+def _as_lerobot(edit: Optional[Callable[[Path], None]] = None) -> Callable[[Path], None]:
+    """Raw data: the case's LIBERO suites converted to LeRobot v2.1 datasets (``raw/<suite>/``), then ``edit(raw)``."""
+    def setup(root: Path) -> None:
+        from lerobot_writer import write_v21_images
+
+        (root / "raw").rename(root / "libero_src")
+        for suite in ("libero_90", "libero_10"):
+            write_v21_images(root / "libero_src", suite, root / "raw" / suite)
+        shutil.rmtree(root / "libero_src")
+        if edit:
+            edit(root / "raw")
+    return setup
+
+
+def _lerobot_version(raw: Path, version: str) -> None:
+    info = raw / "libero_90" / "meta" / "info.json"
+    info.write_text(info.read_text().replace('"v2.1"', f'"{version}"'))
 CASES = [
     # --- the LIBERO reader, through prepare
     Case("truncated file", "prepare", (T, "not a readable HDF5 file"), raw=with_file(_truncate)),
@@ -219,6 +240,14 @@ CASES = [
     Case("root without LIBERO suites", "prepare", ("raw: no LIBERO suite folder in it", "libero_90"),
          setup=lambda r: (shutil.rmtree(r / "raw"), write_libero(r / "raw/datasets/libero_90/E_demo.hdf5",
                                                                  {"demo_0": _demo()}))),
+    Case("LeRobot column the mapping names is missing", "prepare",
+         ("libero_90/data/chunk-000/episode_000000.parquet: episode_0/actions: missing column",),
+         params={**LEROBOT, "data.lerobot.action": "actions"}, raw=task_file(), setup=_as_lerobot()),
+    Case("LeRobot dataset of an unsupported version", "prepare",
+         ("libero_90/meta/info.json: codebase_version: 'v1.6' is not supported",),
+         params=LEROBOT, raw=task_file(), setup=_as_lerobot(lambda r: _lerobot_version(r, "v1.6"))),
+    Case("LeRobot source on a LIBERO root", "prepare", ("raw: no LeRobot dataset in it", "<suite>/meta/info.json"),
+         params=LEROBOT, raw=task_file()),
     Case("suite without task files", "prepare", ("libero_90: no *.hdf5 task files", "prepare.train_suites"),
          raw=lambda r: (r / "raw/libero_90").mkdir(parents=True)),
     _odd_instruction("put the café's 红色 cube on the plate 🍽", "put the café's 红色 cube on the plate 🍽"),

@@ -74,6 +74,30 @@ def test_a_few_steps_reduce_the_loss_on_a_fixed_batch(patch_size_t):
     assert evaluate() < 0.8 * before
 
 
+@pytest.mark.parametrize("train_timesteps, expected", [([999, 1000], {999}), ([250, 260], set(range(250, 260)))])
+def test_training_draws_timesteps_from_the_configured_range(train_timesteps, expected):
+    """``model.train_timesteps``: the range the loss draws t from (the tiny profile trains only what one sampling
+    step from pure noise evaluates); the default [0, 1000) draws exactly what CogVideoX's SFT draws."""
+    cfg, _, transformer, pipe, data = _setup()
+    seen = []
+    forward = transformer.forward
+    transformer.forward = lambda *a, **k: (seen.extend(k["timestep"].tolist()), forward(*a, **k))[1]
+    loss = GeneratorLoss(pipe, GeneratorConfig(**{**TOY, "train_timesteps": train_timesteps}), torch.zeros(8, TEXT_DIM),
+                         16, 16)
+    for step in range(40):
+        loss(transformer, _batch(data))
+    assert set(seen) == expected  # 160 draws: every value of the range, nothing outside it
+    seen.clear()
+    batch = _batch(data)
+    torch.manual_seed(5)
+    GeneratorLoss(pipe, cfg, torch.zeros(8, TEXT_DIM), 16, 16)(transformer, batch)
+    torch.manual_seed(5)
+    torch.randn_like(batch["latent_std"]), torch.rand(len(data))  # the posterior and text-dropout draws come first
+    assert seen == torch.randint(0, 1000, (len(data),)).tolist()
+    with pytest.raises(Exception, match=r"model.train_timesteps=\[5, 5\]: expected \[lo, hi\]"):
+        GeneratorConfig(train_timesteps=[5, 5])
+
+
 def test_pipeline_generates_k_frames_from_text_and_first_frame():
     cfg, _, transformer, pipe, _ = _setup(2)
     out = pipe(image=torch.rand(1, 3, 16, 16), prompt_embeds=torch.randn(1, 8, TEXT_DIM),

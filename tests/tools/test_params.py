@@ -43,17 +43,26 @@ def test_cli_check_detects_a_stale_file(tmp_path):
 
 def test_the_data_source_switch_derives_what_dvc_yaml_reads(tmp_path):
     default = yaml.safe_load(compose_params(config_dir=REPO / "conf"))["data"]
-    assert default == {"source": "simulate", "libero_root": "", "raw_root": "data/raw",
+    lerobot = default.pop("lerobot")
+    assert default == {"source": "simulate", "libero_root": "", "lerobot_root": "", "raw_root": "data/raw",
                        "simulate_stages": {"raw": "data/raw"}}
+    assert lerobot["states"]["ee_pos"] == "observation.state[0:3]" and lerobot["action"] == "action"
     real = yaml.safe_load(compose_params(["data.source=libero", f"data.libero_root={tmp_path}"],
                                          REPO / "conf"))["data"]
     assert real["raw_root"] == str(tmp_path) and real["simulate_stages"] == {}  # no simulate stage
+    other = yaml.safe_load(compose_params(["data.source=lerobot", f"data.lerobot_root={tmp_path}",
+                                           "+data.lerobot.states.joint_states=observation.joint_state"],
+                                          REPO / "conf"))["data"]
+    assert other["raw_root"] == str(tmp_path) and other["simulate_stages"] == {}
+    assert other["lerobot"]["states"]["joint_states"] == "observation.joint_state"  # one entry overridden
+    assert other["lerobot"]["states"]["ee_pos"] == "observation.state[0:3]"
 
 
 @pytest.mark.parametrize("overrides, text", [
     (["data.source=libero"], "data.libero_root='': data.source=libero needs the absolute path"),
     (["data.source=libero", "data.libero_root=LIBERO/datasets"], "data.libero_root='LIBERO/datasets'"),
-    (["data.source=hub"], "data.source='hub': expected one of ('simulate', 'libero')"),
+    (["data.source=hub"], "data.source='hub': expected one of ('simulate', 'libero', 'lerobot')"),
+    (["data.source=lerobot"], "data.lerobot_root='': data.source=lerobot needs the absolute path"),
     (["data.source=libero", "data.libero_root=/nowhere/LIBERO"], "data.libero_root='/nowhere/LIBERO': no such folder"),
 ])
 def test_a_bad_data_source_fails_at_composition(overrides, text):

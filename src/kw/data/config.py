@@ -6,8 +6,8 @@ LIBERO-schema source) and ``prepare`` (LIBERO demos -> fixed-length episodes). R
 from it by OmegaConf resolvers registered here (so both ``kw params`` and ``dvc exp run``'s hydra composition
 compute them; they are never set by hand):
 
-- ``data.raw_root``: the folder ``prepare`` and ``evaluate`` read, ``data/raw`` (simulate's output) or
-  ``data.libero_root``. An absolute path outside the repository is a DVC *external dependency*: DVC hashes its
+- ``data.raw_root``: the folder ``prepare`` and ``evaluate`` read, ``data/raw`` (simulate's output),
+  ``data.libero_root`` or ``data.lerobot_root``. An absolute path outside the repository is a DVC *external dependency*: DVC hashes its
   files in place (no copy into the cache, unlike ``dvc import-url``) and a changed file makes ``prepare`` out of
   date at the next ``dvc status``, with no ``dvc update`` step (which an import would need).
 - ``data.simulate_stages``: what ``dvc.yaml``'s ``simulate`` ``foreach`` iterates, ``{raw: data/raw}`` (one stage,
@@ -17,35 +17,38 @@ compute them; they are never set by hand):
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
-from pathlib import Path, PurePosixPath
-from typing import Dict, List
+from pathlib import Path
+from typing import Dict, List, Optional, Tuple
 
 from omegaconf import OmegaConf
 
 from kw.config import ConfigError, check
-from kw.data.libero import IMAGE_KEYS, LIBERO_SUITES  # noqa: F401  (LIBERO_SUITES: re-exported)
+from kw.data.libero import IMAGE_KEYS, LIBERO_SUITES, STATE_KEYS  # noqa: F401  (LIBERO_SUITES: re-exported)
 
 FLIP_MODES = ("rot180", "vflip", "none")
 BAD_EPISODE_POLICIES = ("raise", "skip")
 SIM_BACKENDS = ("robosuite", "procedural")
 CAMERA_KEYS = IMAGE_KEYS  # LIBERO's image observations (obs/<key>)
-DATA_SOURCES = ("simulate", "libero")
+DATA_SOURCES = ("simulate", "libero", "lerobot")
 SIMULATED_RAW = "data/raw"  # the simulate stage's output (dvc.yaml)
 
 
-def raw_root(source: str, libero_root: str) -> str:
-    """The folder ``prepare`` reads for ``data.source``; a bad source or LIBERO root raises ConfigError."""
+def raw_root(source: str, libero_root: str, lerobot_root: str = "") -> str:
+    """The folder ``prepare`` reads for ``data.source``; a bad source or root raises ConfigError."""
     if source not in DATA_SOURCES:
         raise ConfigError(f"data.source={source!r}: expected one of {DATA_SOURCES}")
     if source == "simulate":
         return SIMULATED_RAW
-    if not libero_root or not PurePosixPath(libero_root).is_absolute():
-        raise ConfigError(f"data.libero_root={libero_root!r}: data.source=libero needs the absolute path of "
-                          "LIBERO's datasets folder (the one holding libero_90/, libero_10/, ...)")
-    if not Path(libero_root).is_dir():
-        raise ConfigError(f"data.libero_root={libero_root!r}: no such folder")
-    return str(libero_root)
+    key, root, what = (("data.libero_root", libero_root, "LIBERO's datasets folder") if source == "libero" else
+                       ("data.lerobot_root", lerobot_root, "the folder holding one LeRobot dataset per suite"))
+    if not root or not Path(root).is_absolute():
+        raise ConfigError(f"{key}={root!r}: data.source={source} needs the absolute path of {what} "
+                          "(libero_90/, libero_10/, ...)")
+    if not Path(root).is_dir():
+        raise ConfigError(f"{key}={root!r}: no such folder")
+    return str(root)
 
 
 def simulate_stages(source: str) -> Dict[str, str]:
@@ -62,21 +65,74 @@ def _unresolved(value) -> bool:
     return isinstance(value, str) and value.startswith("${")
 
 
+def raw_format(source: str) -> str:
+    """The file format under ``data.raw_root``: ``libero`` (HDF5 task files: simulate's and LIBERO's) or ``lerobot``."""
+    return "lerobot" if source == "lerobot" else "libero"
+
+
+_COLUMN_RE = re.compile(r"^(?P<column>[^\[\]]+?)(\[(?P<start>\d*):(?P<stop>\d*)\])?$")
+
+
+def parse_column(spec: str) -> Tuple[str, Optional[slice]]:
+    """``"observation.state[0:3]"`` -> ``("observation.state", slice(0, 3))``; ``"action"`` -> ``("action", None)``."""
+    m = _COLUMN_RE.match(spec.strip())
+    if not m:
+        raise ValueError(f"{spec!r}: expected a column name, optionally with a slice, e.g. observation.state[0:3]")
+    if m.group(2) is None:
+        return m.group("column"), None
+    start, stop = m.group("start"), m.group("stop")
+    return m.group("column"), slice(int(start) if start else None, int(stop) if stop else None)
+
+
+@dataclass
+class LerobotKeys:
+    """Which LeRobot columns become our episode fields (section ``data.lerobot``; read by ``prepare`` when
+    ``data.source=lerobot``). The defaults fit LeRobot's LIBERO conversions (``observation.images.image`` and
+    ``wrist_image``, an 8-d ``observation.state`` = end-effector position 3, axis-angle 3, gripper 2, a 7-d
+    ``action``). They hold no joint angles: map ``joint_states`` to a column that has them, or set
+    ``keyframes.state_keys=[ee_pos,gripper_states]``."""
+
+    # LIBERO camera name (prepare.camera) -> image feature
+    cameras: Dict[str, str] = field(default_factory=lambda: {"agentview_rgb": "observation.images.image",
+                                                             "eye_in_hand_rgb": "observation.images.wrist_image"})
+    # our state name -> "column" or "column[a:b]"
+    states: Dict[str, str] = field(default_factory=lambda: {"ee_pos": "observation.state[0:3]",
+                                                            "ee_ori": "observation.state[3:6]",
+                                                            "gripper_states": "observation.state[6:8]"})
+    action: str = "action"
+
+    def __post_init__(self) -> None:
+        unknown = [c for c in self.cameras if c not in CAMERA_KEYS]
+        check(not unknown, "data.lerobot.cameras", dict(self.cameras), f"unknown {unknown}; expected {CAMERA_KEYS}")
+        unknown = [n for n in self.states if n not in STATE_KEYS]
+        check(not unknown, "data.lerobot.states", dict(self.states),
+              f"unknown {unknown}; expected names from {list(STATE_KEYS)}")
+        check(len(self.states) > 0, "data.lerobot.states", dict(self.states), "must not be empty")
+        for name, spec in self.states.items():
+            try:
+                parse_column(spec)
+            except ValueError as err:
+                raise ConfigError(f"data.lerobot.states.{name}={spec!r}: {err}") from None
+        check(bool(self.action.strip()), "data.lerobot.action", self.action, "must not be empty")
+
+
 @dataclass
 class DataConfig:
     """Where the demonstrations come from (section ``data``; read by dvc.yaml's templating and by ``prepare``)."""
 
     source: str = "simulate"  # simulate: the embedded source (stage simulate); libero: a downloaded LIBERO
     libero_root: str = ""  # absolute path of LIBERO's datasets folder (libero_90/, libero_10/, ...); source=libero
-    # Derived from the two above when params are composed (see the module docstring); never set by hand.
-    raw_root: str = "${kw.raw_root:${.source},${.libero_root}}"
+    lerobot_root: str = ""  # absolute path of a folder with one LeRobot dataset per suite; source=lerobot
+    lerobot: LerobotKeys = field(default_factory=LerobotKeys)
+    # Derived from the roots above when params are composed (see the module docstring); never set by hand.
+    raw_root: str = "${kw.raw_root:${.source},${.libero_root},${.lerobot_root}}"
     simulate_stages: Dict[str, str] = "${kw.simulate_stages:${.source}}"  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
-        expected = raw_root(self.source, self.libero_root)  # checks source and root
+        expected = raw_root(self.source, self.libero_root, self.lerobot_root)  # checks source and root
         # Left as interpolations when the schema is built (hydra resolves them after the overrides); checked once
         # resolved, so that a hand-set value cannot disagree with the source.
-        derived = "is derived from data.source and data.libero_root: set those instead"
+        derived = "is derived from data.source and its root: set those instead"
         if not _unresolved(self.raw_root):
             check(self.raw_root == expected, "data.raw_root", self.raw_root, derived)
         if not _unresolved(self.simulate_stages):

@@ -1,4 +1,5 @@
-"""The prepare stage's logic: LIBERO task files -> fixed-length, upright, resized episodes per split.
+"""The prepare stage's logic: LIBERO task files (or LeRobot datasets) -> fixed-length, upright, resized episodes
+per split.
 
 Per demo, in order: validate (``kw.data.libero``), drop no-op steps, drop the episode if fewer than
 ``min_steps`` steps remain, pick ``frames`` instants spread uniformly over the kept steps, turn those images
@@ -11,16 +12,20 @@ from __future__ import annotations
 import logging
 import time
 from collections import Counter
+from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
-from typing import Dict, Optional, Sequence
+from typing import Callable, Dict, Iterator, List, Optional, Sequence, Tuple
 
 import numpy as np
 from tqdm import tqdm
 
 from kw.config import as_dict
-from kw.data.config import PrepareConfig
+from kw.data.config import LerobotKeys, PrepareConfig
 from kw.data.cameras import upright
 from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames
+from kw.data.lerobot import LerobotDataset, LerobotFormatError
+from kw.data.lerobot import check_root as lerobot_check_root
 from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, check_root, read_instruction, demo_keys,
                             iter_suites, open_task_file, read_episode)
 from kw.data.prepared_split import SPLITS, PreparedEpisode, PreparedWriter
@@ -29,6 +34,7 @@ from kw.faults import fault_point
 from kw.io import atomic_path, write_json
 
 log = logging.getLogger(__name__)
+EpisodeReader = Callable[..., RawEpisode]  # reader(select_frames=...) -> one validated raw episode
 
 
 def frame_steps(actions: np.ndarray, cfg: PrepareConfig) -> np.ndarray:
@@ -60,33 +66,72 @@ def prepare_episode(ep: RawEpisode, cfg: PrepareConfig, source: str) -> Optional
                            raw_steps=ep.num_steps, kept_steps=int(kept))
 
 
+@contextmanager
+def _libero_file(path: Path, suite: str, cfg: PrepareConfig) -> Iterator[List[Tuple[str, EpisodeReader]]]:
+    """The demos of one LIBERO task file, each with its reader (the file stays open inside the ``with``)."""
+    with open_task_file(path) as f:
+        instruction = read_instruction(f, path)
+        demos = demo_keys(f, path)
+        if not demos:
+            raise LiberoFormatError(path, None, "data", "no demo_<i> groups (an empty task file)")
+        yield [(demo, partial(read_episode, f, path, suite, demo, instruction, cfg.camera)) for demo in demos]
+
+
+@contextmanager
+def _lerobot_dataset(folder: Path, suite: str, cfg: PrepareConfig,
+                     keys: LerobotKeys) -> Iterator[List[Tuple[str, EpisodeReader]]]:
+    """The episodes of one suite's LeRobot dataset, each with its reader."""
+    ds = LerobotDataset(folder)
+    if not ds.episodes:
+        raise LerobotFormatError(folder, None, None, "no episodes")
+    yield [(f"episode_{e.index}", partial(ds.read_episode, e, suite, keys.cameras, cfg.camera, keys.states,
+                                          keys.action)) for e in ds.episodes]
+
+
+def _units(raw_dir: Path, suites: Sequence[str], cfg: PrepareConfig, raw_format: str, keys: LerobotKeys):
+    """``(suite, unit path, open)``: LIBERO task files, or one LeRobot dataset per suite; ``open()`` is a context
+    manager giving the unit's ``(demo, reader)`` pairs (a format error there concerns the whole unit)."""
+    if raw_format == "lerobot":
+        for suite in suites:
+            yield suite, raw_dir / suite, partial(_lerobot_dataset, raw_dir / suite, suite, cfg, keys)
+    else:
+        for suite, path in iter_suites(raw_dir, suites):
+            yield suite, path, partial(_libero_file, path, suite, cfg)
+
+
+def state_widths(raw_dir: Path, suites: Sequence[str], raw_format: str, keys: LerobotKeys) -> Dict[str, int]:
+    """The prepared split's state names and widths: LIBERO's schema, or the LeRobot mapping's columns."""
+    if raw_format == "lerobot":
+        return LerobotDataset(raw_dir / suites[0]).state_widths(keys.states)
+    return {n: w for n, (_, w) in STATE_KEYS.items()}
+
+
 def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: PrepareConfig,
-                   counts: Counter, per_suite: Dict[str, Counter], short: Dict[str, str]) -> int:
-    files = list(iter_suites(raw_dir, suites))
-    dims = {n: w for n, (_, w) in STATE_KEYS.items()}
+                   counts: Counter, per_suite: Dict[str, Counter], short: Dict[str, str], raw_format: str,
+                   keys: LerobotKeys) -> int:
+    units = list(_units(raw_dir, suites, cfg, raw_format, keys))
+    dims = state_widths(raw_dir, suites, raw_format, keys)
     with PreparedWriter(out_file, cfg.frames, cfg.height, cfg.width, dims, cfg.fps, cfg.compression) as writer, \
-            tqdm(files, desc=f"prepare {out_file.stem}", unit="file", leave=False) as bar:
-        for suite, path in bar:
-            source = path.relative_to(raw_dir).as_posix()
+            tqdm(units, desc=f"prepare {out_file.stem}", unit="file", leave=False) as bar:
+        for suite, unit, open_unit in bar:
             try:
-                f = open_task_file(path)
-                with f:
-                    instruction = read_instruction(f, path)
-                    demos = demo_keys(f, path)
-                    if not demos:
-                        raise LiberoFormatError(path, None, "data", "no demo_<i> groups (an empty task file)")
-                    for demo in demos:
+                with open_unit() as demos:
+                    for demo, read in demos:
                         counts["episodes_in"] += 1
                         per_suite[suite]["episodes_in"] += 1
                         try:
-                            raw = read_episode(f, path, suite, demo, instruction, cfg.camera,
-                                               select_frames=lambda a: frame_steps(a, cfg))
+                            raw = read(select_frames=lambda a: frame_steps(a, cfg))
+                            widths = {n: a.shape[1] for n, a in raw.states.items()}
+                            if widths != dims:
+                                raise LiberoFormatError(unit, demo, None, f"state widths {widths}, but the split's "
+                                                        f"first dataset has {dims}")
                         except LiberoFormatError as err:
                             if cfg.on_bad_episode == "raise":
                                 raise
                             log.warning("skipping bad episode: %s", err)
                             counts["dropped_bad_episode"] += 1
                             continue
+                        source = Path(raw.source).relative_to(raw_dir).as_posix()
                         ep = prepare_episode(raw, cfg, source)
                         if ep is None:
                             counts["dropped_too_short"] += 1
@@ -107,8 +152,12 @@ def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: Pr
     return writer.count
 
 
-def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig) -> dict:
+def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig, raw_format: str = "libero",
+                    lerobot: Optional[LerobotKeys] = None) -> dict:
     """Write ``out_dir/{train,eval}.h5`` and ``out_dir/meta.json`` atomically; return the meta dict.
+
+    ``raw_format`` is ``libero`` (task files, :mod:`kw.data.libero`) or ``lerobot`` (one LeRobot dataset per suite,
+    :mod:`kw.data.lerobot`, its columns mapped by ``lerobot``).
 
     ``meta.json`` holds only what is a function of the inputs (params, counts), so the artifact is
     reproducible byte for byte; the throughput is returned under ``timing`` for the caller to report.
@@ -120,20 +169,24 @@ def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig
     per_suite: Dict[str, Counter] = {s: Counter(episodes_in=0, episodes_out=0)
                                      for s in list(cfg.train_suites) + list(cfg.eval_suites)}
     splits = dict(zip(SPLITS, (cfg.train_suites, cfg.eval_suites)))
-    check_root(raw_dir, {f"prepare.{split}_suites": suites for split, suites in splits.items()})
+    keys = lerobot or LerobotKeys()
+    check = lerobot_check_root if raw_format == "lerobot" else check_root
+    check(raw_dir, {f"prepare.{split}_suites": suites for split, suites in splits.items()})
     short: Dict[str, str] = {}  # the first episode dropped as too short, for the error message
     with atomic_path(out_dir, is_dir=True) as tmp:
         for split, suites in splits.items():
             if not suites:
                 continue
             short.clear()
-            if _prepare_split(raw_dir, suites, tmp / f"{split}.h5", cfg, counts, per_suite, short) > 0:
+            if _prepare_split(raw_dir, suites, tmp / f"{split}.h5", cfg, counts, per_suite, short, raw_format,
+                              keys) > 0:
                 continue
             example = f"; too short (< prepare.min_steps={cfg.min_steps} steps without no-ops): e.g. " \
                 f"{short['first']}" if short else ""
             raise InputError(f"{raw_dir}: no {split} episode ({', '.join(suites)}) survived preparation "
                              f"({dict(counts)}){example}")
-        meta = {"stage": "prepare", "params": as_dict(cfg), "counts": dict(counts),
+        params = as_dict(cfg) if raw_format == "libero" else {**as_dict(cfg), "lerobot": as_dict(keys)}
+        meta = {"stage": "prepare", "params": params, "counts": dict(counts),
                 "suites": {s: dict(c) for s, c in per_suite.items()},
                 "splits": {k: list(v) for k, v in splits.items()}}
         write_json(tmp / "meta.json", meta)

@@ -100,6 +100,11 @@ class GeneratorConfig:
     # (patch_size**2 x patch_size_t x latent channels > heads x head_dim) v cannot be carried through it, and x0 can
     # (Li & He 2025, "Back to Basics: Let Denoising Generative Models Denoise").
     prediction_type: str = "v_prediction"
+    # The diffusion timesteps training draws from, uniformly in [lo, hi) (CogVideoX's SFT: all 1000). One sampling
+    # step from pure noise evaluates the model at t = 999 only; [999, 1000) trains exactly that (the conditional-mean
+    # regression), where over all t the loss weight 1 / (1 - alpha_bar) favours nearly clean inputs. Measured on the
+    # tiny profile (see its comment): it fits the training episodes better and generalises worse.
+    train_timesteps: List[int] = field(default_factory=lambda: [0, 1000])
     ofs_embedding: bool = False  # CogVideoX1.5-I2V's offset embedding (width time_embed_dim; the pipeline passes 2)
     text_dropout: float = 0.1  # prompts replaced by the empty prompt (enables classifier-free guidance)
     image_noise_mean: float = -3.0  # log-sigma of the noise added to the conditioning frame (CogVideoX I2V SFT)
@@ -130,6 +135,8 @@ class GeneratorConfig:
                "expected v_prediction or sample")
         check(not self.residual or self.image_conditioning == "repeat", "model.residual", self.residual,
                "needs model.image_conditioning=repeat (the residual is taken from the repeated image latent)")
+        check(len(self.train_timesteps) == 2 and 0 <= self.train_timesteps[0] < self.train_timesteps[1] <= 1000,
+              "model.train_timesteps", self.train_timesteps, "expected [lo, hi] with 0 <= lo < hi <= 1000 (half-open)")
         check(0 <= self.text_dropout < 1, "model.text_dropout", self.text_dropout, "must be in [0, 1)")
         check(self.attention_head_dim % 16 == 0, "model.attention_head_dim", self.attention_head_dim,
                "must be a multiple of 16 (3D rotary embeddings split it 2:3:3 into even parts)")

@@ -207,7 +207,8 @@ class GeneratorLoss:
         prompts = batch["prompt_embeds"]
         drop = torch.rand(b, device=device) < self.cfg.text_dropout
         prompts = torch.where(drop[:, None, None], self.empty.to(device, prompts.dtype), prompts)
-        t = torch.randint(0, scheduler.config.num_train_timesteps, (b,), device=device).long()
+        lo, hi = self.cfg.train_timesteps  # within CogVideoX's 1000 training steps (GeneratorConfig checks it)
+        t = torch.randint(lo, hi, (b,), device=device).long()
         noise = torch.randn_like(latents)
         noisy = scheduler.add_noise(latents, noise, t)
         inputs = torch.cat([noisy, batch["image_latents"]], dim=2)

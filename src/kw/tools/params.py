@@ -79,7 +79,7 @@ class Params:
     profile: str = "base"  # the profile composed in (conf/profile/<name>.yaml); informational
     # Share of each 81-frame episode generated as key frames (paper: 0.1 / 0.2 / 0.4; 1.0 = frame-to-frame).
     keyframe_ratio: float = 0.2
-    data: DataConfig = field(default_factory=DataConfig)  # where the demonstrations come from (simulate | libero)
+    data: DataConfig = field(default_factory=DataConfig)  # where the demonstrations come from (simulate | libero | lerobot)
     simulate: SimulateConfig = field(default_factory=SimulateConfig)
     prepare: PrepareConfig = field(default_factory=PrepareConfig)
     keyframes: KeyframesConfig = field(default_factory=KeyframesConfig)
