@@ -49,6 +49,7 @@ stages:
       - src/kw/data/episodes.py
       - src/kw/data/lerobot.py
       - src/kw/data/libero.py
+      - src/kw/data/media.py
       - src/kw/data/prepare.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py

@@ -1,6 +1,7 @@
-"""The LeRobot reader: a dataset the project writes in LeRobot's layout (v2.1 with PNG images in the parquet rows,
-v3.0 with multi-episode parquet files and AV1 videos) prepares to the same episodes as the LIBERO files it came
-from, and every malformed part is one error naming the file, episode and key."""
+"""The LeRobot reader: datasets the project writes in LeRobot's layouts (v2.1: one parquet and mp4 per episode;
+v3.0: several episodes per parquet and, independently, per mp4; PNG images in the rows, AV1 or H.264 videos) prepare
+to the same episodes as the LIBERO files they came from, and every malformed part is one error naming the file,
+episode and key."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
@@ -21,7 +23,7 @@ from kw.data.prepared_split import PreparedDataset
 from kw.config import ConfigError
 from kw.data.config import SimulateConfig
 from kw.errors import InputError
-from lerobot_writer import IMAGE, write_av1, write_v21_images, write_v30_video
+from lerobot_writer import IMAGE, write_av1, write_dataset, write_v21_images, write_v30_video
 
 CFG = dict(frames=17, min_steps=17, height=32, width=32, train_suites=["libero_90"], eval_suites=["libero_object"])
 SUITES = ("libero_90", "libero_object")
@@ -87,20 +89,21 @@ def _assert_same_episodes(lerobot_dir: Path, libero_dir: Path, lossless: bool) -
                 assert x.source == f"{x.suite}/episode_{int(x.demo.split('_')[1]):06d}"
 
 
-def test_v21_image_dataset_prepares_to_the_libero_files_episodes(images_root, libero_prepared, tmp_path):
-    meta = _prepare_lerobot(images_root, tmp_path / "out")
+@pytest.mark.parametrize("version, images", [("v2.1", "png"), ("v2.1", "h264"), ("v3.0", "png"), ("v3.0", "av1")])
+def test_every_layout_prepares_to_the_libero_files_episodes(version, images, raw, libero_prepared, tmp_path):
+    root = tmp_path / "lerobot"
+    for suite in SUITES:
+        write_dataset(raw, suite, root / suite, version, images, episodes_per_file=2, episodes_per_video=3)
+    ds = LerobotDataset(root / "libero_90")
+    assert ds.version == version and ds.video_keys == ([] if images == "png" else [IMAGE])
+    if version == "v3.0":  # 4 episodes: data files split 2 + 2, videos 3 + 1
+        assert [e.data_file.name for e in ds.episodes] == ["file-000.parquet"] * 2 + ["file-001.parquet"] * 2
+        if images != "png":
+            assert [e.videos[IMAGE][0].name for e in ds.episodes] == ["file-000.mp4"] * 3 + ["file-001.mp4"]
+            assert ds.episodes[1].videos[IMAGE][1] > 0 and ds.episodes[3].videos[IMAGE][1] == 0
+    meta = _prepare_lerobot(root, tmp_path / "out")
     assert meta["counts"]["episodes_out"] == meta["counts"]["episodes_in"] == 6
-    assert meta["params"]["lerobot"]["action"] == "action"
-    _assert_same_episodes(tmp_path / "out", libero_prepared, lossless=True)  # PNG
-
-
-def test_v30_av1_video_dataset_prepares_to_the_libero_files_episodes(video_root, libero_prepared, tmp_path):
-    ds = LerobotDataset(video_root / "libero_90")
-    assert ds.version == "v3.0" and ds.video_keys == [IMAGE]
-    assert {e.data_file.name for e in ds.episodes} == {"file-000.parquet", "file-001.parquet"}
-    assert ds.episodes[1].videos[IMAGE][1] > 0  # the second episode of a file starts later in its video
-    _prepare_lerobot(video_root, tmp_path / "out")
-    _assert_same_episodes(tmp_path / "out", libero_prepared, lossless=False)  # AV1
+    _assert_same_episodes(tmp_path / "out", libero_prepared, lossless=images == "png")
 
 
 def test_video_frames_are_the_ones_at_the_requested_times(tmp_path):
@@ -110,14 +113,20 @@ def test_video_frames_are_the_ones_at_the_requested_times(tmp_path):
               for v in range(0, 240, 8)]  # 30 frames, each a distinct grey level
     write_av1(frames, tmp_path / "v.mp4", 64, 64)
     wanted = np.array([0, 3, 4, 17, 29])
-    got = decode_video_frames(tmp_path / "v.mp4", wanted / 20.0, 20.0, "episode_0", IMAGE)
+    error = lambda path, problem: LerobotFormatError(path, "episode_0", IMAGE, problem)  # noqa: E731
+    got = decode_video_frames(tmp_path / "v.mp4", wanted / 20.0, error)
     levels = np.array([f.mean() for f in frames])
     assert [int(np.abs(levels - g.mean()).argmin()) for g in got] == wanted.tolist()
-    with pytest.raises(LerobotFormatError, match=r"v.mp4: episode_0/observation.images.image: no frame at 2.0000 s"):
-        decode_video_frames(tmp_path / "v.mp4", np.array([1.0, 2.0]), 20.0, "episode_0", IMAGE)
+    assert decode_video_frames(tmp_path / "v.mp4", np.zeros(0), error).shape == (0, 0, 0, 3)
+    with pytest.raises(LerobotFormatError, match=r"v.mp4: episode_0/observation.images.image: no frame at 2.0000 s "
+                                                 r"\(the nearest frame is 0.5500 s away"):
+        decode_video_frames(tmp_path / "v.mp4", np.array([1.0, 2.0]), error)
+    with pytest.raises(LerobotFormatError, match=r"no frame at 0.1250 s \(the nearest frame is 0.0250 s away"):
+        decode_video_frames(tmp_path / "v.mp4", np.array([0.125]), error)  # between two frames: not guessed
 
 
 def test_parse_column_and_state_widths(images_root):
+    """Slices of a vector feature: widths from info.json; one outside the feature or empty is an error."""
     assert parse_column("observation.state[0:3]") == ("observation.state", slice(0, 3))
     assert parse_column(" action ") == ("action", None)
     assert parse_column("observation.state[6:]") == ("observation.state", slice(6, None))
@@ -127,6 +136,10 @@ def test_parse_column_and_state_widths(images_root):
     assert ds.state_widths({"ee_pos": "observation.state[0:3]", "gripper_states": "observation.state[6:]",
                             "robot_states": "observation.state"}) == {"ee_pos": 3, "gripper_states": 2,
                                                                       "robot_states": 8}
+    for bad in ("observation.state[8:]", "observation.state[6:12]", "observation.state[5:3]"):
+        with pytest.raises(LerobotFormatError, match=r"info.json: observation.state: data.lerobot.states.ee_pos=.*"
+                                                     r"must select 1..8 of its 8 values"):
+            ds.state_widths({"ee_pos": bad})
 
 
 def test_the_mapping_is_validated_on_load():
@@ -176,7 +189,8 @@ def test_bad_datasets_are_one_error_naming_file_episode_and_key(images_root, vid
     assert counts["dropped_bad_episode"] == 1 and counts["episodes_out"] == 5
 
     # a slice past the column's width, an image feature the dataset lacks
-    with pytest.raises(LerobotFormatError, match=r"observation.state: slice \[6:12\] is past its width 8"):
+    with pytest.raises(LerobotFormatError, match=r"observation.state: data.lerobot.states.ee_pos='observation.state"
+                                                 r"\[6:12\]': the slice must select 1..8"):
         _prepare_lerobot(images_root, tmp_path / "d", LerobotKeys(states={"ee_pos": "observation.state[6:12]"}))
     with pytest.raises(LerobotFormatError, match=r"info.json: observation.images.top: no such feature"):
         _prepare_lerobot(images_root, tmp_path / "e", LerobotKeys(cameras={"agentview_rgb": "observation.images.top"}))
@@ -188,6 +202,33 @@ def test_bad_datasets_are_one_error_naming_file_episode_and_key(images_root, vid
                                                  r"found"):
         _prepare_lerobot(root, tmp_path / "f")
     assert not (tmp_path / "f").exists()  # nothing half-written
+
+    # a null in a vector column; task strings lost (tasks.parquet written without pandas' index metadata)
+    root = _copy(images_root, tmp_path / "n")
+    data = root / "libero_90" / "data" / "chunk-000" / "episode_000000.parquet"
+    table = pq.read_table(data)
+    actions = table.column("action").to_pylist()
+    actions[3] = None
+    pq.write_table(table.set_column(table.schema.get_field_index("action"), "action",
+                                    pa.array(actions, table.schema.field("action").type)), data)
+    with pytest.raises(LerobotFormatError, match=r"episode_000000.parquet: episode_0/action: null at step 3"):
+        _prepare_lerobot(root, tmp_path / "g")
+    root = _copy(video_root, tmp_path / "t")
+    tasks = root / "libero_90" / "meta" / "tasks.parquet"
+    pq.write_table(pa.table({"task_index": pq.read_table(tasks).column("task_index")}), tasks)
+    with pytest.raises(LerobotFormatError, match=r"tasks.parquet: task: no task strings"):
+        _prepare_lerobot(root, tmp_path / "h")
+
+
+def test_video_start_times_that_miss_the_frames_are_an_error(raw, tmp_path):
+    """A recorded from_timestamp 0.6 frame periods off (frames would silently be their neighbours') fails, naming
+    the video and episode."""
+    root = tmp_path / "lerobot"
+    for suite in SUITES:
+        write_dataset(raw, suite, root / suite, "v3.0", "av1", video_offset=0.6 / 20)
+    with pytest.raises(LerobotFormatError, match=r"file-000.mp4: episode_0/observation.images.image: no frame at "
+                                                 r"[0-9.]+ s \(the nearest frame is 0.0200 s away; 17 of 17"):
+        _prepare_lerobot(root, tmp_path / "out")
 
 
 def test_missing_joint_states_are_named_when_key_frames_ask_for_them(images_root, tmp_path):
@@ -201,7 +242,7 @@ def test_missing_joint_states_are_named_when_key_frames_ask_for_them(images_root
 
 
 def test_each_prepared_video_frame_is_its_own_steps_frame(make_libero, tmp_path):
-    """Frame alignment inside multi-episode AV1 videos: each step's frame carries a block of grey level
+    """Frame alignment inside multi-episode AV1 videos (and a too-short episode counted, not decoded): each step's frame carries a block of grey level
     ``7 * step % 250 + 1`` (neighbouring steps 7 levels apart), and the prepared frames read back the steps
     prepare chose, for the second episode of a file as for the first."""
     def demo(steps: int) -> dict:
@@ -212,12 +253,14 @@ def test_each_prepared_video_frame_is_its_own_steps_frame(make_libero, tmp_path)
         d["obs/agentview_rgb"] = up[:, ::-1, ::-1].copy()
         return d
 
-    make_libero("libero_90", "KITCHEN_SCENE1_lift_the_cube", {"demo_0": demo(120), "demo_1": demo(150)})
+    make_libero("libero_90", "KITCHEN_SCENE1_lift_the_cube", {"demo_0": demo(120), "demo_1": demo(150),
+                                                               "demo_2": demo(12)})  # too short: dropped
     make_libero("libero_object", "LIVING_ROOM_SCENE1_pick_the_cube", {"demo_0": demo(100)})
     root = tmp_path / "lerobot"
     for suite in SUITES:
         write_v30_video(tmp_path / "raw", suite, root / suite, episodes_per_file=2)
-    _prepare_lerobot(root, tmp_path / "out")
+    counts = _prepare_lerobot(root, tmp_path / "out")["counts"]
+    assert (counts["episodes_in"], counts["dropped_too_short"]) == (4, 1)
     with PreparedDataset(tmp_path / "out" / "train.h5") as ds:
         assert len(ds) == 2
         for i in range(2):

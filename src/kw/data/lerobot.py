@@ -23,12 +23,13 @@ One dataset, by version (``meta/info.json`` ``codebase_version``; paths are ``in
 Per data row (one step): ``timestamp`` (s, from the episode's start), ``frame_index``, ``episode_index``, ``index``,
 ``task_index``, and the features. Images are either ``dtype: image`` (encoded PNG/JPEG bytes in the parquet
 row, a ``{bytes, path}`` struct) or ``dtype: video`` (frames of an mp4, any codec PyAV's FFmpeg decodes: AV1 is
-LeRobot's default, H.264 common). Step ``i``'s frame is the video frame at ``from_timestamp + timestamp[i]``.
+LeRobot's default, H.264 common). Step ``i``'s frame is the video frame nearest to ``from_timestamp +
+timestamp[i]``; further than LeRobot's tolerance (1e-4 s) is an error.
 
 Which columns become our episode fields is the documented, overridable mapping ``data.lerobot``
 (:class:`kw.data.config.LerobotKeys`): LIBERO's camera names -> image features, our state names ->
-``column`` or ``column[a:b]`` (a slice of a vector feature), and the action column. The instruction is the
-step's task string (``task_index`` through the tasks table). Images are returned as stored: LeRobot's LIBERO
+``column`` or ``column[a:b]`` (a slice of a vector feature), and the action column (a slice too). The
+instruction is the first step's task string (``task_index`` through the tasks table). Images are returned as stored: LeRobot's LIBERO
 conversions are usually upright already, so set ``prepare.flip=none`` for them (LIBERO's own files are upside
 down, hence the default ``rot180``).
 """
@@ -41,15 +42,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Dict, Iterator, List, Mapping, Optional, Sequence, Tuple
 
-import cv2
 import numpy as np
 
 from kw.data.config import parse_column
 from kw.data.libero import ACTION_DIM, LIBERO_SUITES, LiberoFormatError, RawEpisode
+from kw.data.media import decode_images, decode_video_frames
 from kw.errors import InputError
 
 VERSIONS = ("v2.0", "v2.1", "v3.0")
 INFO = Path("meta") / "info.json"
+# Per-row columns every LeRobot dataset has (lerobot.datasets.utils.DEFAULT_FEATURES)
+TIMESTAMP, INDEX, TASK_INDEX = "timestamp", "index", "task_index"
+# v3.0 episode-table columns
+EPISODE_INDEX, LENGTH, FROM_INDEX, TO_INDEX = "episode_index", "length", "dataset_from_index", "dataset_to_index"
+DATA_CHUNK, DATA_FILE = "data/chunk_index", "data/file_index"
+VIDEO_FIELDS = ("chunk_index", "file_index", "from_timestamp")  # as videos/<key>/<field>
 
 
 class LerobotFormatError(LiberoFormatError):
@@ -74,12 +81,7 @@ class LerobotDataset:
     def __init__(self, root: str | Path):
         self.root = Path(root)
         info_path = self.root / INFO
-        if not info_path.is_file():
-            raise LerobotFormatError(self.root, None, None, f"not a LeRobot dataset ({INFO} not found)")
-        try:
-            self.info = json.loads(info_path.read_text())
-        except (OSError, ValueError) as err:
-            raise LerobotFormatError(info_path, None, None, f"unreadable JSON ({err})") from None
+        self.info = read_info(self.root)
         for key in ("codebase_version", "fps", "features", "data_path"):
             if key not in self.info:
                 raise LerobotFormatError(info_path, None, key, "missing")
@@ -102,25 +104,29 @@ class LerobotDataset:
 
     def _read_tasks(self) -> Dict[int, str]:
         if self.version == "v3.0":
-            import pandas as pd
-
             path = self.root / "meta" / "tasks.parquet"
-            table = _read_parquet_frame(path)
-            if "task_index" not in table.columns:
-                raise LerobotFormatError(path, None, "task_index", "missing")
-            names = table["task"] if "task" in table.columns else pd.Series(table.index, index=table.index)
-            return {int(i): str(t) for i, t in zip(table["task_index"], names)}
+            table = _read_parquet_table(path, None).to_pandas()
+            if TASK_INDEX not in table.columns:
+                raise LerobotFormatError(path, None, TASK_INDEX, "missing")
+            # LeRobot writes the task strings as the frame's index (restored from pandas' metadata); without that
+            # metadata the index comes back as __index_level_0__ or as a plain range (no strings: an error)
+            names = table["task"] if "task" in table.columns else table["__index_level_0__"] \
+                if "__index_level_0__" in table.columns else table.index.to_series()
+            if not all(isinstance(t, str) for t in names):
+                raise LerobotFormatError(path, None, "task", "no task strings (expected them as the index or a "
+                                         "'task' column)")
+            return {int(i): t for i, t in zip(table[TASK_INDEX], names)}
         path = self.root / "meta" / "tasks.jsonl"
-        return {int(row["task_index"]): str(row["task"]) for row in _jsonl(path, ("task_index", "task"))}
+        return {int(row[TASK_INDEX]): str(row["task"]) for row in _jsonl(path, (TASK_INDEX, "task"))}
 
     def _read_v2_episodes(self) -> List[EpisodeEntry]:
         chunk = int(self.info.get("chunks_size", 1000))
         entries = []
-        for row in _jsonl(self.root / "meta" / "episodes.jsonl", ("episode_index", "length")):
-            i = int(row["episode_index"])
+        for row in _jsonl(self.root / "meta" / "episodes.jsonl", (EPISODE_INDEX, LENGTH)):
+            i = int(row[EPISODE_INDEX])
             fields = {"episode_chunk": i // chunk, "episode_index": i}
             videos = {k: (self._template("video_path", video_key=k, **fields), 0.0) for k in self.video_keys}
-            entries.append(EpisodeEntry(i, int(row["length"]), self._template("data_path", **fields), None, videos))
+            entries.append(EpisodeEntry(i, int(row[LENGTH]), self._template("data_path", **fields), None, videos))
         return sorted(entries, key=lambda e: e.index)
 
     def _read_v3_episodes(self) -> List[EpisodeEntry]:
@@ -128,38 +134,28 @@ class LerobotDataset:
         files = sorted(folder.glob("chunk-*/file-*.parquet"))
         if not files:
             raise LerobotFormatError(folder, None, None, "no chunk-*/file-*.parquet episode tables")
+        needed = [EPISODE_INDEX, LENGTH, DATA_CHUNK, DATA_FILE, FROM_INDEX, TO_INDEX]
+        needed += [f"videos/{k}/{f}" for k in self.video_keys for f in VIDEO_FIELDS]
         entries = []
         for path in files:
-            table = _read_parquet_frame(path)
-            needed = ["episode_index", "length", "data/chunk_index", "data/file_index", "dataset_from_index",
-                      "dataset_to_index"]
-            needed += [f"videos/{k}/{f}" for k in self.video_keys for f in ("chunk_index", "file_index",
-                                                                             "from_timestamp")]
+            names = _read_parquet_schema(path, None).names
             for key in needed:
-                if key not in table.columns:
+                if key not in names:
                     raise LerobotFormatError(path, None, key, "missing")
+            table = _read_parquet_table(path, None, needed).to_pandas()  # not the stats/* columns
             for row in table.to_dict("records"):
-                data = self._template("data_path", chunk_index=int(row["data/chunk_index"]),
-                                      file_index=int(row["data/file_index"]))
+                data = self._template("data_path", chunk_index=int(row[DATA_CHUNK]), file_index=int(row[DATA_FILE]))
                 videos = {k: (self._template("video_path", video_key=k, chunk_index=int(row[f"videos/{k}/chunk_index"]),
                                              file_index=int(row[f"videos/{k}/file_index"])),
                               float(row[f"videos/{k}/from_timestamp"])) for k in self.video_keys}
-                entries.append(EpisodeEntry(int(row["episode_index"]), int(row["length"]), data,
-                                            (int(row["dataset_from_index"]), int(row["dataset_to_index"])), videos))
+                entries.append(EpisodeEntry(int(row[EPISODE_INDEX]), int(row[LENGTH]), data,
+                                            (int(row[FROM_INDEX]), int(row[TO_INDEX])), videos))
         return sorted(entries, key=lambda e: e.index)
 
     def state_widths(self, states: Mapping[str, str]) -> Dict[str, int]:
-        """Our state name -> its width, from the features' shapes and the mapping's slices (``data.lerobot.states``)."""
-        widths = {}
-        for name, spec in states.items():
-            column, part = parse_column(spec)
-            if column not in self.features:
-                raise LerobotFormatError(self.root / INFO, None, column,
-                                         f"no such feature (data.lerobot.states.{name}; the dataset has "
-                                         f"{', '.join(self.features)})")
-            width = int(np.prod(self.features[column].get("shape", [1])))
-            widths[name] = len(range(width)[part]) if part is not None else width
-        return widths
+        """Our state name -> its width, from the features' shapes and the mapping's slices (``data.lerobot.states``);
+        a slice outside the feature, or an empty one, is an error naming the mapping's entry."""
+        return state_widths(self.info, states, self.root / INFO)
 
     @property
     def video_keys(self) -> List[str]:
@@ -185,11 +181,11 @@ class LerobotDataset:
             raise LerobotFormatError(self.root / INFO, None, image,
                                      f"no such feature (data.lerobot.cameras.{camera}; the dataset has "
                                      f"{', '.join(self.features)})")
-        columns = [action, "task_index", "timestamp", *(parse_column(spec)[0] for spec in states.values())]
-        if self.features[image].get("dtype") != "video":
-            columns.append(image)
-        table = self._rows(entry, demo, columns)
-        actions = _vectors(table, action, None, where, demo)
+        is_video = self.features[image].get("dtype") == "video"
+        action_column, action_part = parse_column(action)
+        columns = [action_column, TASK_INDEX, TIMESTAMP, *(parse_column(spec)[0] for spec in states.values())]
+        table = self._rows(entry, demo, columns + ([] if is_video else [image]))
+        actions = _vectors(table, action_column, action_part, where, demo)
         if len(actions) == 0:
             raise LerobotFormatError(where, demo, action, "empty episode (0 steps)")
         if actions.shape[1] != ACTION_DIM:
@@ -198,16 +194,19 @@ class LerobotDataset:
         for name, spec in states.items():
             column, part = parse_column(spec)
             state_arrays[name] = _vectors(table, column, part, where, demo)
-        task = _column(table, "task_index", where, demo)[0].as_py()
+        task = _column(table, TASK_INDEX, where, demo)[0].as_py()  # the first step's task names the episode
         if task not in self.tasks:
-            raise LerobotFormatError(where, demo, "task_index", f"{task} is not in the tasks table")
+            raise LerobotFormatError(where, demo, TASK_INDEX, f"{task} is not in the tasks table")
         rows = np.arange(len(actions)) if select_frames is None else np.asarray(select_frames(actions), np.int64)
-        if self.features[image].get("dtype") == "video":
-            times = _vectors(table, "timestamp", None, where, demo)[:, 0]
+        if is_video:
+            times = _vectors(table, TIMESTAMP, None, where, demo)[:, 0]
             path, start = entry.videos[image]
-            frames = decode_video_frames(path, start + times[rows], self.fps, demo, image)
+            frames = decode_video_frames(path, start + times[rows],
+                                         lambda file, problem: LerobotFormatError(file, demo, image, problem))
         else:
-            frames = _decode_images(_column(table, image, where, demo), rows, where, demo, image)
+            cells = _column(table, image, where, demo)
+            encoded = [_image_bytes(cells[int(i)].as_py()) for i in rows]
+            frames = decode_images(encoded, lambda problem: LerobotFormatError(where, demo, image, problem))
         instruction = self.tasks[task]
         return RawEpisode(source=str(self.root / f"episode_{entry.index:06d}"), demo=demo, suite=suite,
                           task=re.sub(r"[^0-9a-z]+", "_", instruction.lower()).strip("_"), instruction=instruction,
@@ -218,75 +217,60 @@ class LerobotDataset:
         many episodes, read in order: the last file read is kept, so each is read once."""
         import pyarrow.compute as pc
 
-        wanted = tuple(dict.fromkeys([*columns, "index"]))
+        wanted = tuple(dict.fromkeys([*columns, INDEX]))
         if self._cached[:2] != (entry.data_file, wanted):
             schema = _read_parquet_schema(entry.data_file, demo)
             present = [c for c in wanted if c in schema.names]
             self._cached = (entry.data_file, wanted, _read_parquet_table(entry.data_file, demo, present))
         table = self._cached[2]
-        if entry.rows is not None:
-            index = _column(table, "index", entry.data_file, demo)
-            mask = pc.and_(pc.greater_equal(index, entry.rows[0]), pc.less(index, entry.rows[1]))
-            table = table.filter(mask)
+        if entry.rows is not None:  # an episode's rows are contiguous in its file, in index order
+            index = _column(table, INDEX, entry.data_file, demo)
+            first = pc.index(index, entry.rows[0]).as_py()
+            table = table.slice(first, entry.rows[1] - entry.rows[0]) if first >= 0 else table.slice(0, 0)
+            got = _column(table, INDEX, entry.data_file, demo).to_numpy()
+            if first < 0 or not np.array_equal(got, np.arange(*entry.rows)):
+                raise LerobotFormatError(entry.data_file, demo, INDEX, f"rows {entry.rows[0]}..{entry.rows[1] - 1} "
+                                         "(the episode table's dataset_from/to_index) are not contiguous in the file")
         if table.num_rows != entry.length:
             raise LerobotFormatError(entry.data_file, demo, None,
                                      f"{table.num_rows} rows, but the episode table says {entry.length} steps")
         return table
 
 
-def decode_video_frames(path: Path, times: np.ndarray, fps: float, demo: str, key: str) -> np.ndarray:
-    """Frames of the mp4 at ``path`` at ``times`` (s, sorted) -> ``(len(times), H, W, 3) uint8`` RGB.
+def _image_bytes(cell) -> Optional[bytes]:
+    """The encoded image of one ``dtype: image`` cell: HF datasets' ``{bytes, path}`` struct, or raw bytes."""
+    return cell.get("bytes") if isinstance(cell, dict) else cell
 
-    Decodes forward from the keyframe before the first time and takes, for each time, the frame whose
-    presentation time is within half a frame period of it (PyAV; any codec its FFmpeg decodes, AV1 included)."""
-    import av
 
+def state_widths(info: dict, states: Mapping[str, str], where: Path) -> Dict[str, int]:
+    """Widths of the mapped states from ``info.json``'s ``features`` (see :meth:`LerobotDataset.state_widths`)."""
+    features = info.get("features", {})
+    widths = {}
+    for name, spec in states.items():
+        column, part = parse_column(spec)
+        if column not in features:
+            raise LerobotFormatError(where, None, column, f"no such feature (data.lerobot.states.{name}; the dataset "
+                                     f"has {', '.join(features)})")
+        width = int(np.prod(features[column].get("shape", [1])))
+        if part is not None:
+            start, stop = part.start or 0, width if part.stop is None else part.stop
+            if not 0 <= start < stop <= width:
+                raise LerobotFormatError(where, None, column, f"data.lerobot.states.{name}={spec!r}: the slice "
+                                         f"must select 1..{width} of its {width} values")
+            width = stop - start
+        widths[name] = width
+    return widths
+
+
+def read_info(root: Path) -> dict:
+    """A dataset's ``meta/info.json`` as a dict (the one file :func:`state_widths` needs)."""
+    path = Path(root) / INFO
     if not path.is_file():
-        raise LerobotFormatError(path, demo, key, "video file not found")
-    tolerance = 0.5 / fps
-    out: List[Optional[np.ndarray]] = [None] * len(times)
+        raise LerobotFormatError(root, None, None, f"not a LeRobot dataset ({INFO} not found)")
     try:
-        with av.open(str(path)) as container:
-            stream = container.streams.video[0]
-            if len(times):
-                container.seek(max(int(float(times[0] - tolerance) / stream.time_base), 0), stream=stream,
-                               backward=True, any_frame=False)
-            want = 0
-            for frame in container.decode(stream):
-                if want == len(times):
-                    break
-                t = float(frame.pts * stream.time_base)
-                while want < len(times) and t > times[want] + tolerance:
-                    want += 1  # a time no frame matched: reported below
-                if want < len(times) and abs(t - times[want]) <= tolerance:
-                    image = frame.to_ndarray(format="rgb24")
-                    while want < len(times) and abs(t - times[want]) <= tolerance:
-                        out[want] = image
-                        want += 1
-    except av.FFmpegError as err:
-        raise LerobotFormatError(path, demo, key, f"undecodable video ({err})") from None
-    missing = [i for i, f in enumerate(out) if f is None]
-    if missing:
-        raise LerobotFormatError(path, demo, key, f"no frame at {float(times[missing[0]]):.4f} s "
-                                 f"({len(missing)} of {len(times)} requested frames missing)")
-    return np.stack(out)
-
-
-def _decode_images(column, rows: np.ndarray, path: Path, demo: str, key: str) -> np.ndarray:
-    frames = []
-    for i in rows:
-        value = column[int(i)].as_py()
-        data = value.get("bytes") if isinstance(value, dict) else value
-        if not data:
-            raise LerobotFormatError(path, demo, key, f"step {int(i)}: no image bytes (images stored by path are "
-                                     "not supported)")
-        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-        if image is None:
-            raise LerobotFormatError(path, demo, key, f"step {int(i)}: undecodable image bytes")
-        frames.append(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
-    if len({f.shape for f in frames}) > 1:
-        raise LerobotFormatError(path, demo, key, "images of different sizes in one episode")
-    return np.stack(frames) if frames else np.zeros((0, 0, 0, 3), np.uint8)
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise LerobotFormatError(path, None, None, f"unreadable JSON ({err})") from None
 
 
 def _vectors(table, column: str, part: Optional[slice], path: Path, demo: str) -> np.ndarray:
@@ -294,6 +278,9 @@ def _vectors(table, column: str, part: Optional[slice], path: Path, demo: str) -
     import pyarrow as pa
 
     values = _column(table, column, path, demo).combine_chunks()
+    if values.null_count:
+        step = int(np.flatnonzero(values.is_null().to_numpy(zero_copy_only=False))[0])
+        raise LerobotFormatError(path, demo, column, f"null at step {step}")
     if pa.types.is_list(values.type) or pa.types.is_fixed_size_list(values.type) \
             or pa.types.is_large_list(values.type):
         lengths = set(values.value_lengths().to_pylist()) if not pa.types.is_fixed_size_list(values.type) else \
@@ -307,9 +294,10 @@ def _vectors(table, column: str, part: Optional[slice], path: Path, demo: str) -
     else:
         raise LerobotFormatError(path, demo, column, f"type {values.type}, expected numbers or a list of numbers")
     if part is not None:
-        if (part.stop or 0) > data.shape[1]:
-            raise LerobotFormatError(path, demo, column, f"slice [{part.start or ''}:{part.stop or ''}] is past its "
-                                     f"width {data.shape[1]} (data.lerobot.states)")
+        start, stop = part.start or 0, data.shape[1] if part.stop is None else part.stop
+        if not 0 <= start < stop <= data.shape[1]:
+            raise LerobotFormatError(path, demo, column, f"slice [{part.start or ''}:{part.stop or ''}] does not fit "
+                                     f"its width {data.shape[1]} (data.lerobot)")
         data = data[:, part]
     bad = ~np.isfinite(data)
     if bad.any():
@@ -346,10 +334,6 @@ def _read_parquet_schema(path: Path, demo: Optional[str]):
         return pq.read_schema(path)
     except (OSError, pa.ArrowException) as err:
         raise LerobotFormatError(path, demo, None, f"not a readable parquet file ({err})") from None
-
-
-def _read_parquet_frame(path: Path):
-    return _read_parquet_table(path, None).to_pandas()
 
 
 def _jsonl(path: Path, keys: Sequence[str]) -> Iterator[dict]:

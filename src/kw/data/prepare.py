@@ -24,8 +24,9 @@ from kw.config import as_dict
 from kw.data.config import LerobotKeys, PrepareConfig
 from kw.data.cameras import upright
 from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames
-from kw.data.lerobot import LerobotDataset, LerobotFormatError
+from kw.data.lerobot import INFO, LerobotDataset, LerobotFormatError, read_info
 from kw.data.lerobot import check_root as lerobot_check_root
+from kw.data.lerobot import state_widths as lerobot_state_widths
 from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, check_root, read_instruction, demo_keys,
                             iter_suites, open_task_file, read_episode)
 from kw.data.prepared_split import SPLITS, PreparedEpisode, PreparedWriter
@@ -101,8 +102,8 @@ def _units(raw_dir: Path, suites: Sequence[str], cfg: PrepareConfig, raw_format:
 
 def state_widths(raw_dir: Path, suites: Sequence[str], raw_format: str, keys: LerobotKeys) -> Dict[str, int]:
     """The prepared split's state names and widths: LIBERO's schema, or the LeRobot mapping's columns."""
-    if raw_format == "lerobot":
-        return LerobotDataset(raw_dir / suites[0]).state_widths(keys.states)
+    if raw_format == "lerobot":  # from the first dataset's info.json (each episode is checked against it)
+        return lerobot_state_widths(read_info(raw_dir / suites[0]), keys.states, raw_dir / suites[0] / INFO)
     return {n: w for n, (_, w) in STATE_KEYS.items()}
 
 
@@ -170,6 +171,9 @@ def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig
                                      for s in list(cfg.train_suites) + list(cfg.eval_suites)}
     splits = dict(zip(SPLITS, (cfg.train_suites, cfg.eval_suites)))
     keys = lerobot or LerobotKeys()
+    if raw_format == "lerobot" and cfg.flip == "rot180":
+        log.warning("data.source=lerobot with prepare.flip=rot180: LeRobot's LIBERO conversions store images "
+                    "upright; set prepare.flip=none unless yours kept LIBERO's upside-down images")
     check = lerobot_check_root if raw_format == "lerobot" else check_root
     check(raw_dir, {f"prepare.{split}_suites": suites for split, suites in splits.items()})
     short: Dict[str, str] = {}  # the first episode dropped as too short, for the error message
