@@ -58,8 +58,9 @@ train_generator:
     # train_timesteps stays [0, 1000]. Training only t = 999, what one sampling step evaluates, fits the training
     # episodes far better and generalises worse (2000 steps, benchmarks/learning_curve.py's scoring; key-frame PSNR,
     # overall PSNR / SSIM, object accuracy): 6 demos per task, held in 21.88 dB, 19.52 / 0.758, 0.025 (all t: 19.53,
-    # 18.35 / 0.725, 0), held out 16.83 dB, 16.08 / 0.673, 0.025 (all t: 17.37, 16.64 / 0.691, 0). Denoising every
-    # noise level regularises a model that has 162 clips to learn from.
+    # 18.35 / 0.725, 0), held out 16.83 dB, 16.08 / 0.673, 0.025 (all t: 17.37, 16.64 / 0.691, 0); [500, 1000): held in
+    # 20.96, 19.22 / 0.747, held out 17.06, 16.21 / 0.673. Denoising every noise level regularises a model that has
+    # 162 clips to learn from.
   loop:
     # 2000 steps (~6 min) keep the training stages within 15 minutes. 9-pair data, 20 sampling steps: 2000 steps
     # gave keyworld 14.93 dB / SSIM 0.612 (key frames 16.00), 4000 steps 15.38 / 0.636 (16.69).
