@@ -175,6 +175,8 @@ def _as_lerobot(edit: Optional[Callable[[Path], None]] = None) -> Callable[[Path
 def _lerobot_version(raw: Path, version: str) -> None:
     info = raw / "libero_90" / "meta" / "info.json"
     info.write_text(info.read_text().replace('"v2.1"', f'"{version}"'))
+
+
 CASES = [
     # --- the LIBERO reader, through prepare
     Case("truncated file", "prepare", (T, "not a readable HDF5 file"), raw=with_file(_truncate)),

@@ -17,7 +17,8 @@ import pytest
 from conftest import marked_demo
 from kw.data import procedural
 from kw.data.config import DataConfig, LerobotKeys, PrepareConfig, parse_column
-from kw.data.lerobot import LerobotDataset, LerobotFormatError, check_root, decode_video_frames
+from kw.data.lerobot import LerobotDataset, LerobotFormatError, check_root, state_widths
+from kw.data.media import decode_video_frames
 from kw.data.prepare import prepare_dataset
 from kw.data.prepared_split import PreparedDataset
 from kw.config import ConfigError
@@ -133,13 +134,14 @@ def test_parse_column_and_state_widths(images_root):
     with pytest.raises(ValueError, match="expected a column name"):
         parse_column("observation.state[0:3")
     ds = LerobotDataset(images_root / "libero_90")
-    assert ds.state_widths({"ee_pos": "observation.state[0:3]", "gripper_states": "observation.state[6:]",
-                            "robot_states": "observation.state"}) == {"ee_pos": 3, "gripper_states": 2,
-                                                                      "robot_states": 8}
+    where = images_root / "libero_90" / "meta" / "info.json"
+    mapping = {"ee_pos": "observation.state[0:3]", "gripper_states": "observation.state[6:]",
+               "robot_states": "observation.state"}
+    assert state_widths(ds.info, mapping, where) == {"ee_pos": 3, "gripper_states": 2, "robot_states": 8}
     for bad in ("observation.state[8:]", "observation.state[6:12]", "observation.state[5:3]"):
         with pytest.raises(LerobotFormatError, match=r"info.json: observation.state: data.lerobot.states.ee_pos=.*"
                                                      r"must select 1..8 of its 8 values"):
-            ds.state_widths({"ee_pos": bad})
+            state_widths(ds.info, {"ee_pos": bad}, where)
 
 
 def test_the_mapping_is_validated_on_load():
@@ -240,11 +242,10 @@ def test_missing_joint_states_are_named_when_key_frames_ask_for_them(images_root
         assert ds.state_vectors(["ee_pos", "gripper_states"]).shape == (len(ds), 17, 5)
 
 
-
 def test_each_prepared_video_frame_is_its_own_steps_frame(make_libero, tmp_path):
-    """Frame alignment inside multi-episode AV1 videos (and a too-short episode counted, not decoded): each step's frame carries a block of grey level
-    ``7 * step % 250 + 1`` (neighbouring steps 7 levels apart), and the prepared frames read back the steps
-    prepare chose, for the second episode of a file as for the first."""
+    """Frame alignment inside multi-episode AV1 videos (and a too-short episode counted, not decoded): each step's
+    frame carries a block of grey level ``7 * step % 250 + 1`` (neighbouring steps 7 levels apart), and the prepared
+    frames read back the steps prepare chose, for the second episode of a file as for the first."""
     def demo(steps: int) -> dict:
         d = marked_demo(steps)
         level = (7 * np.arange(steps)) % 250 + 1

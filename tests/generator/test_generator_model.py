@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from conftest import REPO
+from kw.config import ConfigError
 from kw.errors import InputError
 from kw.generator.config import GeneratorConfig, VaeConfig
 from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
@@ -76,8 +77,8 @@ def test_a_few_steps_reduce_the_loss_on_a_fixed_batch(patch_size_t):
 
 @pytest.mark.parametrize("train_timesteps, expected", [([999, 1000], {999}), ([250, 260], set(range(250, 260)))])
 def test_training_draws_timesteps_from_the_configured_range(train_timesteps, expected):
-    """``model.train_timesteps``: the range the loss draws t from (the tiny profile trains only what one sampling
-    step from pure noise evaluates); the default [0, 1000) draws exactly what CogVideoX's SFT draws."""
+    """``model.train_timesteps``: the range the loss draws t from ([999, 1000) is what one sampling step from pure
+    noise evaluates); the default [0, 1000) draws exactly what CogVideoX's SFT draws."""
     cfg, _, transformer, pipe, data = _setup()
     seen = []
     forward = transformer.forward
@@ -94,7 +95,7 @@ def test_training_draws_timesteps_from_the_configured_range(train_timesteps, exp
     torch.manual_seed(5)
     torch.randn_like(batch["latent_std"]), torch.rand(len(data))  # the posterior and text-dropout draws come first
     assert seen == torch.randint(0, 1000, (len(data),)).tolist()
-    with pytest.raises(Exception, match=r"model.train_timesteps=\[5, 5\]: expected \[lo, hi\]"):
+    with pytest.raises(ConfigError, match=r"model.train_timesteps=\[5, 5\]: expected \[lo, hi\]"):
         GeneratorConfig(train_timesteps=[5, 5])
 
 

@@ -54,8 +54,8 @@ def test_the_data_source_switch_derives_what_dvc_yaml_reads(tmp_path):
                                            "+data.lerobot.states.joint_states=observation.joint_state"],
                                           REPO / "conf"))["data"]
     assert other["raw_root"] == str(tmp_path) and other["simulate_stages"] == {}
-    assert other["lerobot"]["states"]["joint_states"] == "observation.joint_state"  # one entry overridden
-    assert other["lerobot"]["states"]["ee_pos"] == "observation.state[0:3]"
+    assert other["lerobot"]["states"]["joint_states"] == "observation.joint_state"  # one entry added
+    assert other["lerobot"]["states"]["ee_pos"] == "observation.state[0:3]"  # the defaults kept beside it
 
 
 @pytest.mark.parametrize("overrides, text", [

@@ -7,9 +7,10 @@ from it by OmegaConf resolvers registered here (so both ``kw params`` and ``dvc 
 compute them; they are never set by hand):
 
 - ``data.raw_root``: the folder ``prepare`` and ``evaluate`` read, ``data/raw`` (simulate's output),
-  ``data.libero_root`` or ``data.lerobot_root``. An absolute path outside the repository is a DVC *external dependency*: DVC hashes its
-  files in place (no copy into the cache, unlike ``dvc import-url``) and a changed file makes ``prepare`` out of
-  date at the next ``dvc status``, with no ``dvc update`` step (which an import would need).
+  ``data.libero_root`` or ``data.lerobot_root``. An absolute path outside the repository is a DVC *external
+  dependency*: DVC hashes its files in place (no copy into the cache, unlike ``dvc import-url``) and a changed
+  file makes ``prepare`` out of date at the next ``dvc status``, with no ``dvc update`` step (which an import
+  would need).
 - ``data.simulate_stages``: what ``dvc.yaml``'s ``simulate`` ``foreach`` iterates, ``{raw: data/raw}`` (one stage,
   ``simulate@raw``) or ``{}`` (no simulate stage at all: DVC has no conditional stages, and a frozen one would
   still demand its outputs).

@@ -29,9 +29,9 @@ timestamp[i]``; further than LeRobot's tolerance (1e-4 s) is an error.
 Which columns become our episode fields is the documented, overridable mapping ``data.lerobot``
 (:class:`kw.data.config.LerobotKeys`): LIBERO's camera names -> image features, our state names ->
 ``column`` or ``column[a:b]`` (a slice of a vector feature), and the action column (a slice too). The
-instruction is the first step's task string (``task_index`` through the tasks table). Images are returned as stored: LeRobot's LIBERO
-conversions are usually upright already, so set ``prepare.flip=none`` for them (LIBERO's own files are upside
-down, hence the default ``rot180``).
+instruction is the first step's task string (``task_index`` through the tasks table). Images are returned as
+stored: LeRobot's LIBERO conversions are usually upright already, so set ``prepare.flip=none`` for them (LIBERO's
+own files are upside down, hence the default ``rot180``).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from typing import Callable, Dict, Iterator, List, Mapping, Optional, Sequence, 
 import numpy as np
 
 from kw.data.config import parse_column
-from kw.data.libero import ACTION_DIM, LIBERO_SUITES, LiberoFormatError, RawEpisode
+from kw.data.libero import ACTION_DIM, LIBERO_SUITES, RawEpisode, RawFormatError
 from kw.data.media import decode_images, decode_video_frames
 from kw.errors import InputError
 
@@ -59,9 +59,8 @@ DATA_CHUNK, DATA_FILE = "data/chunk_index", "data/file_index"
 VIDEO_FIELDS = ("chunk_index", "file_index", "from_timestamp")  # as videos/<key>/<field>
 
 
-class LerobotFormatError(LiberoFormatError):
-    """A LeRobot dataset or episode that does not follow the layout: names the file, episode and key (handled by
-    ``prepare`` as a LIBERO format error: fatal, or skipped with ``prepare.on_bad_episode=skip``)."""
+class LerobotFormatError(RawFormatError):
+    """A LeRobot dataset or episode that does not follow the layout: names the file, episode and key."""
 
 
 @dataclass(frozen=True)
@@ -152,11 +151,6 @@ class LerobotDataset:
                                             (int(row[FROM_INDEX]), int(row[TO_INDEX])), videos))
         return sorted(entries, key=lambda e: e.index)
 
-    def state_widths(self, states: Mapping[str, str]) -> Dict[str, int]:
-        """Our state name -> its width, from the features' shapes and the mapping's slices (``data.lerobot.states``);
-        a slice outside the feature, or an empty one, is an error naming the mapping's entry."""
-        return state_widths(self.info, states, self.root / INFO)
-
     @property
     def video_keys(self) -> List[str]:
         return [k for k, f in self.features.items() if f.get("dtype") == "video"]
@@ -243,7 +237,8 @@ def _image_bytes(cell) -> Optional[bytes]:
 
 
 def state_widths(info: dict, states: Mapping[str, str], where: Path) -> Dict[str, int]:
-    """Widths of the mapped states from ``info.json``'s ``features`` (see :meth:`LerobotDataset.state_widths`)."""
+    """Our state name -> its width, from ``info.json``'s feature shapes and the mapping's slices
+    (``data.lerobot.states``); a slice outside the feature, or an empty one, is an error naming the mapping's entry."""
     features = info.get("features", {})
     widths = {}
     for name, spec in states.items():
@@ -312,28 +307,28 @@ def _column(table, name: str, path: Path, demo: str):
     return table.column(name)
 
 
-def _read_parquet_table(path: Path, demo: Optional[str], columns: Optional[Sequence[str]] = None):
+def _parquet(path: Path, demo: Optional[str], read: Callable):
+    """``read(path)`` with pyarrow (a table or a schema); a missing or unreadable file is a format error."""
     import pyarrow as pa
-    import pyarrow.parquet as pq
 
     if not path.is_file():
         raise LerobotFormatError(path, demo, None, "parquet file not found")
     try:
-        return pq.read_table(path, columns=None if columns is None else list(columns))
+        return read(path)
     except (OSError, pa.ArrowException) as err:
         raise LerobotFormatError(path, demo, None, f"not a readable parquet file ({err})") from None
+
+
+def _read_parquet_table(path: Path, demo: Optional[str], columns: Optional[Sequence[str]] = None):
+    import pyarrow.parquet as pq
+
+    return _parquet(path, demo, lambda p: pq.read_table(p, columns=None if columns is None else list(columns)))
 
 
 def _read_parquet_schema(path: Path, demo: Optional[str]):
-    import pyarrow as pa
     import pyarrow.parquet as pq
 
-    if not path.is_file():
-        raise LerobotFormatError(path, demo, None, "parquet file not found")
-    try:
-        return pq.read_schema(path)
-    except (OSError, pa.ArrowException) as err:
-        raise LerobotFormatError(path, demo, None, f"not a readable parquet file ({err})") from None
+    return _parquet(path, demo, pq.read_schema)
 
 
 def _jsonl(path: Path, keys: Sequence[str]) -> Iterator[dict]:

@@ -45,8 +45,9 @@ FILE_SUFFIX = ".hdf5"
 _DEMO_RE = re.compile(r"^demo_(\d+)$")
 
 
-class LiberoFormatError(InputError):
-    """A LIBERO file or episode does not follow the schema; names the file, demo and key."""
+class RawFormatError(InputError):
+    """A raw file or episode (any source format) does not follow its layout; names the file, demo and key.
+    ``prepare`` handles every subclass alike: fatal, or skipped with ``prepare.on_bad_episode=skip``."""
 
     def __init__(self, file: str | Path, demo: Optional[str], key: Optional[str], problem: str):
         self.file, self.demo, self.key, self.problem = str(file), demo, key, problem
@@ -54,17 +55,22 @@ class LiberoFormatError(InputError):
         super().__init__(f"{where}: {problem}")
 
 
+class LiberoFormatError(RawFormatError):
+    """A LIBERO task file or demo does not follow the schema."""
+
+
 @dataclass
 class RawEpisode:
-    """One demonstration as stored. ``frames`` (T, H, W, 3) uint8 upside down; ``states[name]`` (T, D) float64."""
+    """One demonstration as stored, from any source format. ``frames`` (T, H, W, 3) uint8 in the stored orientation
+    (upside down in LIBERO's files); ``states[name]`` (T, D) float64."""
 
-    source: str  # file path
-    demo: str  # demo key, e.g. "demo_7"
+    source: str  # under the raw root: a LIBERO task file, or <LeRobot dataset folder>/episode_<index:06d>
+    demo: str  # demo key, e.g. "demo_7" (LeRobot: "episode_7")
     suite: str
     task: str
     instruction: str
     actions: np.ndarray  # (T, 7) float64
-    frames: np.ndarray  # (len(frame_steps), H, W, 3) uint8, upside down as stored
+    frames: np.ndarray  # (len(frame_steps), H, W, 3) uint8, as stored
     states: Dict[str, np.ndarray]  # name -> (T, D) float64
     frame_steps: np.ndarray  # (len(frames),) int64: the steps whose frames were read (all, unless selected)
 

@@ -1,7 +1,7 @@
 """Decoding stored images and videos into frames (the LeRobot reader's image features).
 
 Conventions: frames are ``(N, H, W, 3) uint8`` RGB in the orientation they were stored in; times are seconds
-from the start of the video file; errors are :class:`kw.data.libero.LiberoFormatError` subclasses naming the file,
+from the start of the video file; errors are :class:`kw.data.libero.RawFormatError` subclasses naming the file,
 episode and feature (``error(path, problem)`` is supplied by the caller).
 """
 
@@ -16,6 +16,7 @@ import numpy as np
 # LeRobot's own default (lerobot.datasets.video_utils: tolerance_s): a requested time must match a frame's
 # presentation time this closely, or the dataset's timestamps and its video disagree.
 TIME_TOLERANCE_S = 1e-4
+SEEK_MARGIN_S = 1.0  # seek this far before the first time: a keyframe at or before it, whatever the pts rounding
 
 ErrorFactory = Callable[[Path, str], Exception]
 
@@ -41,7 +42,7 @@ def decode_video_frames(path: Path, times: np.ndarray, error: ErrorFactory,
             if not container.streams.video:
                 raise error(path, "no video stream")
             stream = container.streams.video[0]
-            container.seek(max(int((times[0] - 1.0) / stream.time_base), 0), stream=stream, backward=True,
+            container.seek(max(int((times[0] - SEEK_MARGIN_S) / stream.time_base), 0), stream=stream, backward=True,
                            any_frame=False)
             for frame in container.decode(stream):
                 if frame.pts is None:

@@ -27,8 +27,8 @@ from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames
 from kw.data.lerobot import INFO, LerobotDataset, LerobotFormatError, read_info
 from kw.data.lerobot import check_root as lerobot_check_root
 from kw.data.lerobot import state_widths as lerobot_state_widths
-from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, check_root, read_instruction, demo_keys,
-                            iter_suites, open_task_file, read_episode)
+from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, RawFormatError, check_root, read_instruction,
+                            demo_keys, iter_suites, open_task_file, read_episode)
 from kw.data.prepared_split import SPLITS, PreparedEpisode, PreparedWriter
 from kw.errors import InputError
 from kw.faults import fault_point
@@ -124,9 +124,9 @@ def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: Pr
                             raw = read(select_frames=lambda a: frame_steps(a, cfg))
                             widths = {n: a.shape[1] for n, a in raw.states.items()}
                             if widths != dims:
-                                raise LiberoFormatError(unit, demo, None, f"state widths {widths}, but the split's "
+                                raise RawFormatError(unit, demo, None, f"state widths {widths}, but the split's "
                                                         f"first dataset has {dims}")
-                        except LiberoFormatError as err:
+                        except RawFormatError as err:
                             if cfg.on_bad_episode == "raise":
                                 raise
                             log.warning("skipping bad episode: %s", err)
@@ -144,7 +144,7 @@ def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: Pr
                         fault_point("prepare.episode")
                         counts["episodes_out"] += 1
                         per_suite[suite]["episodes_out"] += 1
-            except LiberoFormatError as err:
+            except RawFormatError as err:
                 if cfg.on_bad_episode == "raise" or err.demo is not None:
                     raise
                 log.warning("skipping bad file: %s", err)
