@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from kw.tools.deps import closure, code_deps, rewrite_dvc_yaml, stage_definition, sync_dvc_yaml
+from kw.training.sources import closure
+from kw.tools.deps import code_deps, rewrite_dvc_yaml, stage_definition, sync_dvc_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"

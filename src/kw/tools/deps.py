@@ -9,47 +9,15 @@ Package ``__init__.py`` files hold only docstrings (tested), so they are not dep
 
 from __future__ import annotations
 
-import ast
 from pathlib import Path
-from typing import Dict, List, Set
+from typing import Dict, List
 
 import yaml
 
 from kw.errors import InputError
+from kw.training.sources import closure
 
 CODE_PREFIXES = ("stages/", "src/kw/")
-
-
-def _module_file(src: Path, name: str) -> Path | None:
-    base = src.joinpath(*name.split("."))
-    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
-        if candidate.is_file():
-            return candidate
-    return None
-
-
-def imported_modules(path: Path) -> Set[str]:
-    """Dotted ``kw`` names a Python file imports (``from kw.a import b`` yields ``kw.a`` and ``kw.a.b``)."""
-    names = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-        if isinstance(node, ast.Import):
-            names |= {a.name for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module)
-            names |= {f"{node.module}.{a.name}" for a in node.names}
-    return {n for n in names if n == "kw" or n.startswith("kw.")}
-
-
-def closure(script: Path, src: Path) -> Set[Path]:
-    """The ``kw`` source files under ``src`` that ``script`` imports, directly or transitively."""
-    seen, todo = set(), [script]
-    while todo:
-        for name in imported_modules(todo.pop()):
-            path = _module_file(src, name)
-            if path and path not in seen:
-                seen.add(path)
-                todo.append(path)
-    return seen
 
 
 def code_deps(script: Path, root: Path) -> List[str]:

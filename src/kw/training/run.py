@@ -5,12 +5,12 @@ module) and ``meta.json`` (fingerprint, data digests, steps, final loss), plus `
 inputs, so an interrupted-and-resumed run writes the same bytes as an uninterrupted one. How the run went
 (``resumed_from``, ``seconds``) is recorded in ``<checkpoint_dir>/run.json``.
 Every step's loss and learning rate go to the stage's DVCLive folder as the run goes (``dvc.yaml`` declares its
-``metrics.json`` a metric and its ``plots/metrics`` curves a plot; see :func:`kw.training.loop.fit`). The folder is written under a temporary name
-and renamed, so a killed stage leaves the previous model intact; checkpoints live in their own (persistent)
-folder and are resumed only when the fingerprint (model config + loop config + data and pretrained-weights digests +
-the ``kw`` source)
-matches: a killed run resumes, a longer one continues, a changed one starts over (its old checkpoints moved aside,
-see :mod:`kw.training.loop`).
+``metrics.json`` a metric and its ``plots/metrics`` curves a plot; see :func:`kw.training.loop.fit`). The folder
+is written under a temporary name and renamed, so a killed stage leaves the previous model intact; checkpoints live
+in their own (persistent) folder and are resumed only when the fingerprint matches: model config, loop config, data
+and pretrained-weights digests, and the stage's code (its script and the ``kw`` sources it imports, the same files
+as its DVC code deps). A killed run resumes, a longer one continues, a changed one starts over (its old checkpoints
+moved aside, see :mod:`kw.training.loop`).
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ from safetensors.torch import load_file, save_file  # noqa: E402
 
 from kw.config import as_dict, weight_paths  # noqa: E402
 from kw.io import atomic_path, file_digest, write_json  # noqa: E402
+from kw.training.sources import script_code_digest  # noqa: E402
 from kw.training.config import LoopConfig  # noqa: E402
 from kw.training.loop import TrainResult, fit, write_empty_live  # noqa: E402
 
@@ -39,20 +40,15 @@ log = logging.getLogger(__name__)
 
 
 def code_digest() -> str:
-    """MD5 of the ``kw`` package's Python sources and the running script: a checkpoint made by other code is not
-    resumed (DVC would rerun the stage from scratch for a code change; so does the loop)."""
+    """Digest of the code this process trains with: the running script and the ``kw`` sources it imports (for a
+    stage, its DVC code deps, :func:`kw.training.sources.script_code_digest`). A checkpoint made by other code is not
+    resumed, and an edit elsewhere in ``kw`` (a metric, the report) does not discard an interrupted run."""
     import sys
 
     import kw
 
-    digest = hashlib.md5()
-    files = sorted(Path(kw.__file__).parent.rglob("*.py"))
-    if sys.argv and Path(sys.argv[0]).is_file():
-        files.append(Path(sys.argv[0]))
-    for path in files:
-        digest.update(path.name.encode())
-        digest.update(path.read_bytes())
-    return digest.hexdigest()
+    script = Path(sys.argv[0]) if sys.argv and sys.argv[0] else None
+    return script_code_digest(script, Path(kw.__file__).resolve().parent.parent)
 
 
 # Loop settings that do not change what step s computes: how long to train, how often to log and checkpoint, and
@@ -100,8 +96,8 @@ def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset
                    data_paths: Sequence[str | Path], out_dir: str | Path, checkpoint_dir: str | Path,
                    live_dir: str | Path, parameters=None, extra_meta: dict | None = None,
                    save: Callable[[Path, torch.nn.Module], None] | None = None) -> TrainResult:
-    """Fit (live metrics into ``live_dir``), then write the model folder. ``data_paths`` are hashed into the fingerprint.
-    ``save(folder, model)`` writes the weights (default: ``model.safetensors``; diffusers models pass their own
+    """Fit (live metrics into ``live_dir``), then write the model folder. ``data_paths`` are hashed into the
+    fingerprint. ``save(folder, model)`` writes the weights (default: ``model.safetensors``; diffusers models pass their own
     ``save_pretrained``); config.json, meta.json and loss.png are always written."""
     data = {str(p): file_digest(p) for p in data_paths}
     # pretrained weights the model starts from: replaced in place, they must not resume the old run's checkpoints
