@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from kw.training.batches import SeededSamples, StepBatchSampler, batch_indices, sample_seed
+from kw.training.batches import SeededSamples, StepBatchSampler, batch_indices, micro_batch_size, sample_seed
 from kw.training.config import LoopConfig
 from kw.training.loop import fit
 
@@ -36,6 +36,21 @@ def test_the_sampler_is_the_step_schedule():
         assert [s for _, s in batch] == [sample_seed(3, step, 1, k, p) for p in range(2)]
     with pytest.raises(ValueError, match="divisible by grad_accum x processes"):
         StepBatchSampler(size=10, batch=6, grad_accum=2, seed=0, num_processes=2, rank=0, first=1, last=1)
+
+
+def test_the_micro_batch_is_the_batch_split_over_accumulation_and_processes(tmp_path):
+    assert micro_batch_size(32, 1, 1) == 32
+    assert micro_batch_size(32, 2, 4) == 4
+    assert micro_batch_size(8, 8, 1) == 1
+    for batch, accum, processes in ((6, 4, 1), (8, 3, 1), (4, 1, 8)):
+        with pytest.raises(ValueError, match=rf"loop.batch_size={batch} must be divisible by grad_accum x processes "
+                                             rf"\({accum} x {processes}\)"):
+            micro_batch_size(batch, accum, processes)
+    model = torch.nn.Linear(4, 1)
+    loop = LoopConfig(steps=2, batch_size=6, grad_accum=4, checkpoint_every=1, log_every=1)
+    with pytest.raises(ValueError, match="loop.batch_size=6 must be divisible"):  # before any checkpoint is touched
+        fit(model, lambda m, b: m(b["x"]).sum(), NoisyToy(), loop, tmp_path / "ckpt", "fp")
+    assert not (tmp_path / "ckpt").exists()
 
 
 def test_a_sample_depends_on_its_seed_only():

@@ -45,6 +45,16 @@ def step_seed(seed: int, step: int, rank: int, micro_batch: int) -> int:
     return int(np.random.default_rng([seed, step, rank, micro_batch]).integers(2**62))
 
 
+def micro_batch_size(batch: int, grad_accum: int, num_processes: int) -> int:
+    """Samples per micro-batch of one process: ``batch`` split over ``grad_accum`` micro-batches on each of
+    ``num_processes`` processes; an error when it does not divide evenly."""
+    micro = batch // (grad_accum * num_processes)
+    if micro * grad_accum * num_processes != batch:
+        raise ValueError(f"loop.batch_size={batch} must be divisible by grad_accum x processes "
+                         f"({grad_accum} x {num_processes})")
+    return micro
+
+
 class StepBatchSampler(torch.utils.data.Sampler):
     """Yields, for steps ``first..last`` and micro-batches ``k = 0..grad_accum-1``, this process's micro-batch as a
     list of ``(dataset index, sample seed)``."""
@@ -55,10 +65,7 @@ class StepBatchSampler(torch.utils.data.Sampler):
             raise ValueError("the training set is empty")
         self.size, self.batch, self.grad_accum, self.seed = size, batch, grad_accum, seed
         self.num_processes, self.rank, self.first, self.last = num_processes, rank, first, last
-        self.micro = batch // (grad_accum * num_processes)
-        if self.micro * grad_accum * num_processes != batch:
-            raise ValueError(f"loop.batch_size={batch} must be divisible by grad_accum x processes "
-                             f"({grad_accum} x {num_processes})")
+        self.micro = micro_batch_size(batch, grad_accum, num_processes)
 
     def __len__(self) -> int:
         return max(0, self.last - self.first + 1) * self.grad_accum

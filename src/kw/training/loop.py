@@ -41,7 +41,7 @@ import torch
 from tqdm import tqdm
 
 from kw.faults import fault_point
-from kw.training.batches import StepBatchSampler, make_loader, step_seed
+from kw.training.batches import StepBatchSampler, make_loader, micro_batch_size, step_seed
 from kw.training.config import LoopConfig
 
 log = logging.getLogger(__name__)
@@ -145,10 +145,7 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
 
     accelerator = Accelerator(mixed_precision=cfg.mixed_precision, gradient_accumulation_steps=cfg.grad_accum,
                               log_with="dvclive" if live_dir is not None else None)
-    micro = cfg.batch_size // (cfg.grad_accum * accelerator.num_processes)
-    if micro * cfg.grad_accum * accelerator.num_processes != cfg.batch_size:
-        raise ValueError(f"loop.batch_size={cfg.batch_size} must be divisible by grad_accum x processes "
-                         f"({cfg.grad_accum} x {accelerator.num_processes})")
+    micro = micro_batch_size(cfg.batch_size, cfg.grad_accum, accelerator.num_processes)
     configure_deepspeed(accelerator, cfg, micro)
     if accelerator.num_processes > 1 or accelerator.distributed_type.value != "NO":
         # each process's share of a batch and its sample seeds depend on the process count, and a DeepSpeed

@@ -97,8 +97,8 @@ def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset
                    live_dir: str | Path, parameters=None, extra_meta: dict | None = None,
                    save: Callable[[Path, torch.nn.Module], None] | None = None) -> TrainResult:
     """Fit (live metrics into ``live_dir``), then write the model folder. ``data_paths`` are hashed into the
-    fingerprint. ``save(folder, model)`` writes the weights (default: ``model.safetensors``; diffusers models pass their own
-    ``save_pretrained``); config.json, meta.json and loss.png are always written."""
+    fingerprint. ``save(folder, model)`` writes the weights (default: ``model.safetensors``; diffusers models pass
+    their own ``save_pretrained``); config.json, meta.json and loss.png are always written."""
     data = {str(p): file_digest(p) for p in data_paths}
     # pretrained weights the model starts from: replaced in place, they must not resume the old run's checkpoints
     data.update({f"weights:{p}": file_digest(p) for p in weight_paths(model_config)})

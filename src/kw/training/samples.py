@@ -8,7 +8,8 @@ seeds per sample (``kw.training.batches``), so samples are reproducible and resu
 
 Frames are read lazily. Where the prepared file holds a whole episode per chunk (small frames), whole episodes
 are read and cached (512 MiB by default); otherwise (a chunk of a few frames at 128x128 or 144x256, one frame at
-768x1360) only the frames a sample needs are read, one by one, uncached. Memory stays bounded by the cache, not by the split.
+768x1360) only the frames a sample needs are read, one by one, uncached. Memory stays bounded by the cache, not by
+the split.
 """
 
 from __future__ import annotations

@@ -62,7 +62,9 @@ def script_sources(script: Path, src: Path) -> Set[Path]:
     hold docstrings only, tested, and are not DVC deps): the files of the stage's code deps. Empty when ``script``
     is not a file or imports no ``kw`` module."""
     traced = closure(script, src) if script.is_file() else set()
-    return {script.resolve()} | {p for p in traced if p.name != "__init__.py"} if traced else set()
+    if not traced:
+        return set()
+    return {script.resolve()} | {p for p in traced if p.name != "__init__.py"}
 
 
 def script_code_digest(script: Path | None, src: Path) -> str:
