@@ -31,6 +31,7 @@ from safetensors.torch import load_file, save_file  # noqa: E402
 from kw.config import as_dict, weight_paths  # noqa: E402
 from kw.io import atomic_path, file_digest, write_json  # noqa: E402
 from kw.training.sources import script_code_digest  # noqa: E402
+from kw.training.weight_digests import WeightDigests  # noqa: E402
 from kw.training.config import LoopConfig  # noqa: E402
 from kw.training.loop import TrainResult, fit, write_empty_live  # noqa: E402
 
@@ -99,9 +100,15 @@ def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset
     """Fit (live metrics into ``live_dir``), then write the model folder. ``data_paths`` are hashed into the
     fingerprint. ``save(folder, model)`` writes the weights (default: ``model.safetensors``; diffusers models pass
     their own ``save_pretrained``); config.json, meta.json and loss.png are always written."""
+    from accelerate import PartialState
+
     data = {str(p): file_digest(p) for p in data_paths}
     # pretrained weights the model starts from: replaced in place, they must not resume the old run's checkpoints
-    data.update({f"weights:{p}": file_digest(p) for p in weight_paths(model_config)})
+    # (their digests are recorded beside the checkpoints, so tens of GB are not read again at every start)
+    digests = WeightDigests(checkpoint_dir)
+    data.update({f"weights:{p}": digests[p] for p in weight_paths(model_config)})
+    if PartialState().is_main_process:
+        digests.save()
     loop = loop.steps_for(len(dataset))  # epochs -> steps for this dataset
     fp = fingerprint(model_config, loop, data)
     per = f" ({loop.epochs:g} epochs)" if loop.epochs else ""
@@ -115,8 +122,6 @@ def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset
             "epochs": round(result.steps * loop.batch_size / max(len(dataset), 1), 4),
             "final_loss": result.losses[-1]["loss"] if result.losses else None,
             "parameters": sum(p.numel() for p in model.parameters()), **(extra_meta or {})}
-    from accelerate import PartialState
-
     if not PartialState().is_main_process:  # one writer: the weights are the same on every process
         return result
     write_json(Path(checkpoint_dir) / RUN_RECORD, {"steps": result.steps, "resumed_from": result.resumed_from,
