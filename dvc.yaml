@@ -16,6 +16,7 @@ stages:
         - src/kw/config.py
         - src/kw/data/cameras.py
         - src/kw/data/config.py
+        - src/kw/data/guarded.py
         - src/kw/data/libero.py
         - src/kw/data/procedural.py
         - src/kw/data/sim_policy.py
@@ -47,6 +48,7 @@ stages:
       - src/kw/data/cameras.py
       - src/kw/data/config.py
       - src/kw/data/episodes.py
+      - src/kw/data/guarded.py
       - src/kw/data/lerobot.py
       - src/kw/data/libero.py
       - src/kw/data/media.py
@@ -72,6 +74,7 @@ stages:
       - stages/keyframes.py
       - src/kw/config.py
       - src/kw/data/episodes.py
+      - src/kw/data/guarded.py
       - src/kw/data/libero.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py

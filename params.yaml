@@ -47,6 +47,7 @@ prepare:
   - libero_spatial
   on_bad_episode: raise
   compression: 4
+  read_timeout_s: 120.0
 keyframes:
   selection: rdp
   state_keys:

@@ -158,3 +158,21 @@ def smoke_repo(tmp_path_factory) -> Path:
         copy = shutil.copytree if (repo / rel).is_dir() else shutil.copy2
         copy(repo / rel, snapshot / rel)
     return repo
+
+
+def corrupt_global_heap(path: Path) -> Path:
+    """8 bytes of a task file from :func:`write_libero` changed so that libhdf5 2.0 loops forever (SIGINT
+    ignored) reading ``data.attrs["problem_info"]``: the last object of the attributes' global heap collection
+    (``GCOL``; object header = index u16, refcount u16, reserved u32, size u64) gets index 3, refcount 1 and
+    size 80, past its 11 bytes. Found by flipping 8 random bytes in the heap (issue 29)."""
+    import struct
+
+    data = bytearray(path.read_bytes())
+    pos = data.find(b"GCOL") + 16  # signature, version, reserved, collection size
+    last = None
+    while struct.unpack_from("<H", data, pos)[0] != 0:  # index 0: the free space after the last object
+        last = pos
+        pos += 16 + (struct.unpack_from("<Q", data, pos + 8)[0] + 7) // 8 * 8
+    struct.pack_into("<HHIQ", data, last, 3, 1, 0, 80)
+    path.write_bytes(data)
+    return path

@@ -23,7 +23,7 @@ import yaml
 from kw.data.prepared_split import PreparedDataset
 from kw.errors import run_stage
 from kw.tools.params import compose_params
-from conftest import marked_demo, write_libero
+from conftest import corrupt_global_heap, marked_demo, write_libero
 
 REPO = Path(__file__).resolve().parents[1]
 TASK = "raw/libero_90/T_demo.hdf5"
@@ -117,6 +117,11 @@ def _replace(f: h5py.File, key: str, obj) -> None:
         f.create_dataset(key, data=obj)
 
 
+def _link(f: h5py.File, key: str, link) -> None:
+    del f[key]
+    f[key] = link
+
+
 # --------------------------------------------------------------------------------------------------- cases
 @dataclass
 class Case:
@@ -194,6 +199,19 @@ CASES = [
          raw=with_file(_h5_edit(lambda f: f["data"].move("demo_0", "trajectory_0")))),
     Case("problem_info not JSON", "prepare", (T, "data.attrs[problem_info]: not valid JSON"),
          raw=with_file(_h5_edit(lambda f: f["data"].attrs.__setitem__("problem_info", "{oops")))),
+    Case("global heap corrupted so that libhdf5 loops", "prepare",
+         (T, "reading did not finish within 3 s", "the reader was stopped"), params={"prepare.read_timeout_s": 3},
+         raw=with_file(corrupt_global_heap)),
+    Case("demo is a dangling soft link", "prepare", (T, "demo_7: a soft link to /nowhere that points nowhere"),
+         raw=with_file(_h5_edit(lambda f: f["data"].__setitem__("demo_7", h5py.SoftLink("/nowhere"))))),
+    Case("actions is a dangling soft link", "prepare", (T, "demo_0/actions: a soft link to /gone that points nowhere"),
+         raw=with_file(_h5_edit(lambda f: _link(f, "data/demo_0/actions", h5py.SoftLink("/gone"))))),
+    Case("image is an external link", "prepare",
+         (T, "demo_0/obs/agentview_rgb: an external link to frames.h5:/rgb; external links are not followed"),
+         raw=with_file(_h5_edit(lambda f: _link(f, "data/demo_0/obs/agentview_rgb",
+                                                h5py.ExternalLink("frames.h5", "/rgb"))))),
+    Case("data is an external link", "prepare", (T, "data: an external link to other.hdf5:/data"),
+         raw=with_file(_h5_edit(lambda f: _link(f, "data", h5py.ExternalLink("other.hdf5", "/data"))))),
     Case("demo is a dataset", "prepare", (T, "demo_0: expected a group"),
          raw=with_file(_h5_edit(lambda f: _replace(f, "data/demo_0", np.zeros(3))))),
     Case("missing actions", "prepare", (T, "demo_3/actions: missing"), raw=task_file(actions=None)),

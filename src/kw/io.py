@@ -5,6 +5,10 @@ complete, so a killed or failed stage never leaves a half-written output behind;
 destination is replaced only at that final rename. A process killed outright (SIGKILL, a lost node) cannot
 delete its temporary sibling: the next write of the same artifact removes every ``<name>.tmp-<pid>`` /
 ``<name>.old-<pid>`` sibling whose process is gone, so reruns do not pile up debris beside the outputs.
+
+Only an artifact of the same kind is replaced: a file by a file, a folder (a stage's own output) by a folder.
+Writing a file where a folder is, or a folder where a file is, is an :class:`InputError` before anything is
+written, so no write ever deletes what its caller did not make (``kw ... --output some_folder``).
 """
 
 from __future__ import annotations
@@ -65,6 +69,26 @@ def remove_stale_siblings(path: str | Path) -> list:
     return stale
 
 
+def _is_real_dir(path: Path) -> bool:
+    return path.is_dir() and not path.is_symlink()
+
+
+def check_writable(path: str | Path, is_dir: bool = False) -> None:
+    """An :class:`InputError` naming ``path`` unless a file (``is_dir`` False) or a folder can be written there
+    by :func:`atomic_path`: nothing there yet, or something of the same kind, inside a folder (or a path where
+    one can be made). Callers with slow work ahead call it first, so a bad output path fails in a second."""
+    path = Path(path)
+    if not is_dir and _is_real_dir(path):
+        raise InputError(f"{path}: is a folder, not a file: name the file to write (the folder is left as it is)")
+    if is_dir and path.exists() and not path.is_dir():
+        raise InputError(f"{path}: is a file, not a folder: name a folder to write (the file is left as it is)")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(f"{path}: cannot be written, {parent} is a file, not a folder")
+            break
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path, is_dir: bool = False) -> Iterator[Path]:
     """Yield a temporary path to write ``path`` into; rename it into place on success, delete it on error.
@@ -72,6 +96,7 @@ def atomic_path(path: str | Path, is_dir: bool = False) -> Iterator[Path]:
     With ``is_dir`` the temporary path is created as an empty directory first.
     """
     path = Path(path)
+    check_writable(path, is_dir)
     path.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_siblings(path)
     tmp = _tmp_sibling(path)
@@ -84,7 +109,12 @@ def atomic_path(path: str | Path, is_dir: bool = False) -> Iterator[Path]:
         _remove(tmp)
         raise
     fault_point(f"io.rename:{path.name}")
-    if path.is_dir() and not path.is_symlink():
+    try:
+        check_writable(path, is_dir)  # again: something may have appeared there while the artifact was written
+    except InputError:
+        _remove(tmp)
+        raise
+    if _is_real_dir(path):
         # os.replace cannot replace a non-empty directory: move the old one aside, then drop it.
         old = path.with_name(f"{path.name}.old-{os.getpid()}")
         os.replace(path, old)

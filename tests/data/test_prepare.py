@@ -1,4 +1,6 @@
 import hashlib
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -111,3 +113,57 @@ def test_prepare_is_byte_deterministic(procedural_root, tmp_path):
     assert _digest(tmp_path / "a") == _digest(tmp_path / "b")
     with PreparedDataset(tmp_path / "a" / "eval.h5") as ds:
         assert sorted(set(ds.column("suite"))) == ["libero_10", "libero_goal", "libero_object", "libero_spatial"]
+
+
+def _hanging_train_file(make_libero):
+    from conftest import corrupt_global_heap
+
+    _two_suites(make_libero, {"demo_0": marked_demo(120)})
+    make_libero("libero_90", "KITCHEN_SCENE2_open_the_drawer", {"demo_0": marked_demo(110)})
+    return corrupt_global_heap(make_libero("libero_90", "T", {"demo_0": marked_demo(120)}))
+
+
+def test_a_task_file_that_hangs_libhdf5_ends_in_one_error_within_the_limit(tmp_path, make_libero):
+    bad = _hanging_train_file(make_libero)
+    start = time.monotonic()
+    with pytest.raises(LiberoFormatError) as info:
+        prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL, read_timeout_s=2))
+    assert time.monotonic() - start < 30
+    assert str(info.value) == f"{bad}: reading did not finish within 2 s (a corrupt file can make libhdf5 loop); " \
+                              "the reader was stopped"
+    assert not (tmp_path / "out").exists()
+    meta = prepare_dataset(tmp_path / "raw", tmp_path / "out",
+                           PrepareConfig(**SMALL, read_timeout_s=2, on_bad_episode="skip"))
+    assert meta["counts"] == {"episodes_in": 3, "episodes_out": 3, "dropped_too_short": 0,
+                              "dropped_bad_episode": 0, "dropped_bad_file": 1}
+    assert "read_timeout_s" not in meta["params"]  # how it ran, not what it wrote
+
+
+def test_ctrl_c_stops_prepare_stuck_in_a_corrupt_file(tmp_path, make_libero):
+    """libhdf5's loop ignores SIGINT in the process that reads; the reader is a child, so the stage still stops."""
+    import signal
+    import subprocess
+    import sys
+
+    _hanging_train_file(make_libero)
+    code = ("import sys; from kw.data.config import PrepareConfig; from kw.data.prepare import prepare_dataset; "
+            f"prepare_dataset(sys.argv[1], sys.argv[2], PrepareConfig(**{SMALL!r}, read_timeout_s=600))")
+    proc = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "raw"), str(tmp_path / "out")],
+                            stderr=subprocess.PIPE, text=True)
+    time.sleep(8)  # the two good files are read, the third hangs
+    assert proc.poll() is None
+    children = [int(p) for p in Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()]
+    assert children  # the reader (and multiprocessing's resource tracker)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=20)
+    assert proc.returncode != 0 and "KeyboardInterrupt" in err
+    time.sleep(1)
+    assert not [pid for pid in children if Path(f"/proc/{pid}").exists() and "Z" not in _state(pid)]
+    assert not (tmp_path / "out").exists()
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, IndexError):
+        return "X"

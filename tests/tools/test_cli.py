@@ -94,3 +94,25 @@ def test_version_and_help_show_defaults():
     out = subprocess.run([sys.executable, "-m", "kw.tools.cli", "check-metrics", "--help"], capture_output=True,
                          text=True)
     assert "(default: ci/smoke_baseline.json)" in out.stdout and "(default: ci/metric_rules.yaml)" in out.stdout
+
+
+def _tree(folder):
+    return {p.relative_to(folder): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("argv", [
+    ["manual-check", "score", "mc/labels.csv", "--output", "mc", "--rollout", "nowhere"],
+    ["params", "--config-dir", str(REPO / "conf"), "--output", "mc"],
+], ids=["manual-check score", "params"])
+def test_a_file_output_naming_a_folder_deletes_nothing(argv, tmp_path, monkeypatch, capsys):
+    """Issue 29's reproduction: `--output <an export folder>` wrote a file in its place and deleted the folder."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "mc").mkdir()
+    (tmp_path / "mc" / "libero_10_0.mp4").write_bytes(b"\x00\x00\x00 ftyp")
+    (tmp_path / "mc" / "labels.csv").write_text("video,episode,suite,correct_object\nlibero_10_0.mp4,0,libero_10,yes\n")
+    before = _tree(tmp_path / "mc")
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "mc: is a folder, not a file" in err, err
+    assert _tree(tmp_path / "mc") == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["mc"]  # no temporary sibling left either

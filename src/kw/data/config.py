@@ -192,6 +192,9 @@ class PrepareConfig:
                                                             "libero_spatial"])
     on_bad_episode: str = "raise"  # raise: stop with the file/demo/key; skip: count it in meta.json
     compression: int = 4  # gzip level of the prepared HDF5 frames
+    # Longest a read of one task file's header or one demo may take (a corrupt file can hang libhdf5): past it
+    # the file is an error (or, with on_bad_episode=skip, skipped). Reads take well under a second.
+    read_timeout_s: float = 120.0
 
     def __post_init__(self) -> None:
         check(self.frames >= 2, "prepare.frames", self.frames, "must be >= 2")
@@ -213,3 +216,4 @@ class PrepareConfig:
         check(self.on_bad_episode in BAD_EPISODE_POLICIES, "prepare.on_bad_episode", self.on_bad_episode,
                f"expected one of {BAD_EPISODE_POLICIES}")
         check(0 <= self.compression <= 9, "prepare.compression", self.compression, "gzip level must be 0..9")
+        check(self.read_timeout_s > 0, "prepare.read_timeout_s", self.read_timeout_s, "must be > 0")

@@ -27,6 +27,7 @@ from typing import Callable, Dict, Iterable, Iterator, Optional, Sequence, Tuple
 import h5py
 import numpy as np
 
+from kw.data import guarded
 from kw.errors import InputError
 
 LIBERO_SUITES = ("libero_90", "libero_10", "libero_goal", "libero_object", "libero_spatial")
@@ -53,6 +54,9 @@ class RawFormatError(InputError):
         self.file, self.demo, self.key, self.problem = str(file), demo, key, problem
         where = self.file + (f": {demo}" if demo else "") + ((f"/{key}" if demo else f": {key}") if key else "")
         super().__init__(f"{where}: {problem}")
+
+    def __reduce__(self):  # rebuilt from its parts when raised in a reader process (kw.data.guarded)
+        return type(self), (self.file, self.demo, self.key, self.problem)
 
 
 class LiberoFormatError(RawFormatError):
@@ -93,10 +97,34 @@ def instruction_from_filename(path: str | Path) -> str:
     return " ".join(words).strip()
 
 
+def _node(group: h5py.Group, key: str, path: Path, demo: Optional[str]):
+    """``group[key]`` (``key`` may hold ``/``), or None when there is no such name. A name that is a dangling
+    soft link, or an external link (data from a file DVC does not track), is a :class:`LiberoFormatError`:
+    h5py would raise a bare KeyError for the first and follow the second."""
+    node = group
+    parts = key.split("/")
+    for i, part in enumerate(parts):
+        where = "/".join(parts[: i + 1]) if demo else key
+        link = node.get(part, getlink=True)
+        if link is None:
+            return None
+        if isinstance(link, h5py.ExternalLink):
+            raise LiberoFormatError(path, demo, where, f"an external link to {link.filename}:{link.path}; external "
+                                    "links are not followed (copy the data into the task file)")
+        try:
+            node = node[part]
+        except (KeyError, OSError, RuntimeError) as err:
+            target = f"a soft link to {link.path} that points nowhere" if isinstance(link, h5py.SoftLink) else \
+                f"unreadable ({err})"
+            raise LiberoFormatError(path, demo, where, target) from None
+    return node
+
+
 def _data_group(f: h5py.File, path: Path) -> h5py.Group:
-    if "data" not in f or not isinstance(f["data"], h5py.Group):
+    data = _node(f, "data", path, None)
+    if not isinstance(data, h5py.Group):
         raise LiberoFormatError(path, None, "data", "missing group")
-    return f["data"]
+    return data
 
 
 def read_instruction(f: h5py.File, path: Path) -> str:
@@ -131,9 +159,9 @@ def demo_keys(f: h5py.File, path: Path) -> list:
 
 def _read(group: h5py.Group, key: str, path: Path, demo: str, shape_tail: Tuple[int, ...], kind: str,
           rows: Optional[np.ndarray] = None) -> np.ndarray:
-    if key not in group:
+    node = _node(group, key, path, demo)
+    if node is None:
         raise LiberoFormatError(path, demo, key, "missing")
-    node = group[key]
     if not isinstance(node, h5py.Dataset):
         raise LiberoFormatError(path, demo, key, "expected a dataset, found a group")
     if node.ndim != 1 + len(shape_tail) or any(t is not None and s != t for s, t in zip(node.shape[1:], shape_tail)):
@@ -161,6 +189,25 @@ def _read(group: h5py.Group, key: str, path: Path, demo: str, shape_tail: Tuple[
     return data
 
 
+def _demo_group(f: h5py.File, path: Path, demo: str) -> h5py.Group:
+    data = _data_group(f, path)
+    try:
+        g = _node(data, demo, path, None)
+    except LiberoFormatError as err:  # about this demo, not the file
+        raise LiberoFormatError(path, demo, None, err.problem) from None
+    if not isinstance(g, h5py.Group):
+        raise LiberoFormatError(path, demo, None, "missing" if g is None else "expected a group")
+    return g
+
+
+def demo_steps(f: h5py.File, path: Path, demo: str) -> int:
+    """The step count of one demo (its ``actions`` rows), read from the metadata alone."""
+    node = _node(_demo_group(f, path, demo), "actions", path, demo)
+    if not isinstance(node, h5py.Dataset) or node.ndim < 1:
+        raise LiberoFormatError(path, demo, "actions", "missing" if node is None else "expected a (T, 7) dataset")
+    return int(node.shape[0])
+
+
 def read_episode(f: h5py.File, path: Path, suite: str, demo: str, instruction: str,
                  camera: str = "agentview_rgb",
                  select_frames: Optional[Callable[[np.ndarray], np.ndarray]] = None) -> RawEpisode:
@@ -171,9 +218,7 @@ def read_episode(f: h5py.File, path: Path, suite: str, demo: str, instruction: s
     """
     if camera not in IMAGE_KEYS:
         raise ValueError(f"camera {camera!r}: expected one of {IMAGE_KEYS}")
-    g = f["data"][demo]
-    if not isinstance(g, h5py.Group):
-        raise LiberoFormatError(path, demo, None, "expected a group")
+    g = _demo_group(f, path, demo)
     actions = _read(g, "actions", path, demo, (ACTION_DIM,), "float")
     steps = actions.shape[0]
     if steps == 0:
@@ -183,8 +228,9 @@ def read_episode(f: h5py.File, path: Path, suite: str, demo: str, instruction: s
         if arr.shape[0] != steps:
             raise LiberoFormatError(path, demo, STATE_KEYS[name][0], f"{arr.shape[0]} steps, but actions has {steps}")
     image_key = f"obs/{camera}"
-    if image_key in g and isinstance(g[image_key], h5py.Dataset) and g[image_key].shape[:1] != (steps,):
-        raise LiberoFormatError(path, demo, image_key, f"{g[image_key].shape[0]} steps, but actions has {steps}")
+    image = _node(g, image_key, path, demo)
+    if isinstance(image, h5py.Dataset) and image.shape[:1] != (steps,):
+        raise LiberoFormatError(path, demo, image_key, f"{image.shape[0]} steps, but actions has {steps}")
     rows = np.arange(steps) if select_frames is None else np.asarray(select_frames(actions), dtype=np.int64)
     frames = _read(g, image_key, path, demo, (None, None, 3), "uint8", None if select_frames is None else rows)
     return RawEpisode(source=str(path), demo=demo, suite=suite, task=task_name(path), instruction=instruction,
@@ -198,6 +244,41 @@ def open_task_file(path: str | Path) -> h5py.File:
         return h5py.File(path, "r")
     except (OSError, ValueError) as err:
         raise LiberoFormatError(path, None, None, f"not a readable HDF5 file (truncated or corrupt?): {err}") from None
+
+
+def _cached_task_file(path: Path) -> h5py.File:
+    return guarded.cached(("libero", str(path)), lambda: open_task_file(path))
+
+
+def task_file_contents(path: str | Path) -> Tuple[str, list]:
+    """``(instruction, demo keys)`` of a task file, which stays open in this process for
+    :func:`read_task_episode` (:func:`kw.data.guarded.cached`) until :func:`close_task_file`. With the next two,
+    the calls a :class:`kw.data.guarded.GuardedWorker` makes for ``prepare``."""
+    path = Path(path)
+    f = _cached_task_file(path)
+    return read_instruction(f, path), demo_keys(f, path)
+
+
+def read_task_episode(path: str | Path, suite: str, demo: str, instruction: str, camera: str = "agentview_rgb",
+                      select_frames: Optional[Callable[[np.ndarray], np.ndarray]] = None) -> RawEpisode:
+    """:func:`read_episode` on the task file :func:`task_file_contents` opened (reopened if this process is new)."""
+    path = Path(path)
+    return read_episode(_cached_task_file(path), path, suite, demo, instruction, camera, select_frames)
+
+
+def task_file_steps(path: str | Path) -> Tuple[str, list, list]:
+    """``(instruction, demo keys, step count of each demo)`` of a task file (``kw inspect``)."""
+    path = Path(path)
+    instruction, demos = task_file_contents(path)
+    f = _cached_task_file(path)
+    try:
+        return instruction, demos, [demo_steps(f, path, d) for d in demos]
+    finally:
+        close_task_file(path)
+
+
+def close_task_file(path: str | Path) -> None:
+    guarded.forget(("libero", str(Path(path))))
 
 
 def iter_task_episodes(path: str | Path, suite: str, camera: str = "agentview_rgb") -> Iterator[RawEpisode]:

@@ -27,14 +27,17 @@ from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames
 from kw.data.lerobot import INFO, LerobotDataset, LerobotFormatError, read_info
 from kw.data.lerobot import check_root as lerobot_check_root
 from kw.data.lerobot import state_widths as lerobot_state_widths
-from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, RawFormatError, check_root, read_instruction,
-                            demo_keys, iter_suites, open_task_file, read_episode)
+from kw.data.guarded import GuardedWorker, ReadAborted
+from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, RawFormatError, check_root, close_task_file,
+                            iter_suites, read_task_episode, task_file_contents)
 from kw.data.prepared_split import SPLITS, PreparedEpisode, PreparedWriter
 from kw.errors import InputError
 from kw.faults import fault_point
 from kw.io import atomic_path, write_json
 
 log = logging.getLogger(__name__)
+# How prepare runs, not what it writes: left out of meta.json, which stays a function of the inputs alone.
+RUN_ONLY_PARAMS = ("read_timeout_s",)
 EpisodeReader = Callable[..., RawEpisode]  # reader(select_frames=...) -> one validated raw episode
 
 
@@ -67,15 +70,29 @@ def prepare_episode(ep: RawEpisode, cfg: PrepareConfig, source: str) -> Optional
                            raw_steps=ep.num_steps, kept_steps=int(kept))
 
 
+def _guarded(worker: GuardedWorker, path: Path, demo: Optional[str], fn: Callable, *args, **kwargs):
+    """``fn`` in the reader process; a read that hangs or kills it is an error about the whole file (its other
+    demos would likely hang too), raised or, with ``on_bad_episode=skip``, skipped as a bad file."""
+    try:
+        return worker.call(fn, *args, **kwargs)
+    except ReadAborted as err:
+        raise LiberoFormatError(path, None, None, f"{demo}: {err.problem}" if demo else err.problem) from None
+
+
 @contextmanager
-def _libero_file(path: Path, suite: str, cfg: PrepareConfig) -> Iterator[List[Tuple[str, EpisodeReader]]]:
-    """The demos of one LIBERO task file, each with its reader (the file stays open inside the ``with``)."""
-    with open_task_file(path) as f:
-        instruction = read_instruction(f, path)
-        demos = demo_keys(f, path)
-        if not demos:
-            raise LiberoFormatError(path, None, "data", "no demo_<i> groups (an empty task file)")
-        yield [(demo, partial(read_episode, f, path, suite, demo, instruction, cfg.camera)) for demo in demos]
+def _libero_file(path: Path, suite: str, cfg: PrepareConfig,
+                 worker: GuardedWorker) -> Iterator[List[Tuple[str, EpisodeReader]]]:
+    """The demos of one LIBERO task file, each with its reader; the file is read in ``worker`` (a user's file
+    may be corrupt in ways that hang libhdf5) and stays open there inside the ``with``."""
+    instruction, demos = _guarded(worker, path, None, task_file_contents, path)
+    if not demos:
+        raise LiberoFormatError(path, None, "data", "no demo_<i> groups (an empty task file)")
+    try:
+        yield [(demo, partial(_guarded, worker, path, demo, read_task_episode, path, suite, demo, instruction,
+                              cfg.camera)) for demo in demos]
+    finally:
+        if worker.running:  # not after an aborted read: that process is gone, and the file with it
+            _guarded(worker, path, None, close_task_file, path)
 
 
 @contextmanager
@@ -89,7 +106,8 @@ def _lerobot_dataset(folder: Path, suite: str, cfg: PrepareConfig,
                                           keys.action)) for e in ds.episodes]
 
 
-def _units(raw_dir: Path, suites: Sequence[str], cfg: PrepareConfig, raw_format: str, keys: LerobotKeys):
+def _units(raw_dir: Path, suites: Sequence[str], cfg: PrepareConfig, raw_format: str, keys: LerobotKeys,
+           worker: GuardedWorker):
     """``(suite, unit path, open)``: LIBERO task files, or one LeRobot dataset per suite; ``open()`` is a context
     manager giving the unit's ``(demo, reader)`` pairs (a format error there concerns the whole unit)."""
     if raw_format == "lerobot":
@@ -97,7 +115,7 @@ def _units(raw_dir: Path, suites: Sequence[str], cfg: PrepareConfig, raw_format:
             yield suite, raw_dir / suite, partial(_lerobot_dataset, raw_dir / suite, suite, cfg, keys)
     else:
         for suite, path in iter_suites(raw_dir, suites):
-            yield suite, path, partial(_libero_file, path, suite, cfg)
+            yield suite, path, partial(_libero_file, path, suite, cfg, worker)
 
 
 def state_widths(raw_dir: Path, suites: Sequence[str], raw_format: str, keys: LerobotKeys) -> Dict[str, int]:
@@ -110,10 +128,11 @@ def state_widths(raw_dir: Path, suites: Sequence[str], raw_format: str, keys: Le
 def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: PrepareConfig,
                    counts: Counter, per_suite: Dict[str, Counter], short: Dict[str, str], raw_format: str,
                    keys: LerobotKeys) -> int:
-    units = list(_units(raw_dir, suites, cfg, raw_format, keys))
     dims = state_widths(raw_dir, suites, raw_format, keys)
     with PreparedWriter(out_file, cfg.frames, cfg.height, cfg.width, dims, cfg.fps, cfg.compression) as writer, \
-            tqdm(units, desc=f"prepare {out_file.stem}", unit="file", leave=False) as bar:
+            GuardedWorker(cfg.read_timeout_s) as worker, \
+            tqdm(list(_units(raw_dir, suites, cfg, raw_format, keys, worker)), desc=f"prepare {out_file.stem}",
+                 unit="file", leave=False) as bar:
         for suite, unit, open_unit in bar:
             try:
                 with open_unit() as demos:
@@ -121,13 +140,13 @@ def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: Pr
                         counts["episodes_in"] += 1
                         per_suite[suite]["episodes_in"] += 1
                         try:
-                            raw = read(select_frames=lambda a: frame_steps(a, cfg))
+                            raw = read(select_frames=partial(frame_steps, cfg=cfg))
                             widths = {n: a.shape[1] for n, a in raw.states.items()}
                             if widths != dims:
                                 raise RawFormatError(unit, demo, None, f"state widths {widths}, but the split's "
                                                         f"first dataset has {dims}")
                         except RawFormatError as err:
-                            if cfg.on_bad_episode == "raise":
+                            if cfg.on_bad_episode == "raise" or err.demo is None:  # None: the whole file is bad
                                 raise
                             log.warning("skipping bad episode: %s", err)
                             counts["dropped_bad_episode"] += 1
@@ -189,7 +208,8 @@ def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig
                 f"{short['first']}" if short else ""
             raise InputError(f"{raw_dir}: no {split} episode ({', '.join(suites)}) survived preparation "
                              f"({dict(counts)}){example}")
-        params = as_dict(cfg) if raw_format == "libero" else {**as_dict(cfg), "lerobot": as_dict(keys)}
+        params = {k: v for k, v in as_dict(cfg).items() if k not in RUN_ONLY_PARAMS}
+        params = params if raw_format == "libero" else {**params, "lerobot": as_dict(keys)}
         meta = {"stage": "prepare", "params": params, "counts": dict(counts),
                 "suites": {s: dict(c) for s, c in per_suite.items()},
                 "splits": {k: list(v) for k, v in splits.items()}}

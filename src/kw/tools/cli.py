@@ -100,13 +100,17 @@ def _inspect(args: argparse.Namespace) -> int:
                 for suite in sorted(set(ds.column("suite"))):
                     print(f"  {suite}: {ds.column('suite').count(suite)} episodes")
             return 0
-    from kw.data.libero import demo_keys, open_task_file, read_instruction
+    from kw.data.config import PrepareConfig
+    from kw.data.guarded import GuardedWorker, ReadAborted
+    from kw.data.libero import LiberoFormatError, task_file_steps
 
-    with open_task_file(path) as f:
-        demos = demo_keys(f, path)
-        lengths = [f["data"][d]["actions"].shape[0] for d in demos]
-        print(f"{path}: LIBERO task file, instruction {read_instruction(f, path)!r}, {len(demos)} demos, "
-              f"steps min/max {min(lengths, default=0)}/{max(lengths, default=0)}")
+    with GuardedWorker(PrepareConfig().read_timeout_s) as worker:  # a corrupt file can hang libhdf5
+        try:
+            instruction, demos, lengths = worker.call(task_file_steps, path)
+        except ReadAborted as err:
+            raise LiberoFormatError(path, None, None, err.problem) from None
+    print(f"{path}: LIBERO task file, instruction {instruction!r}, {len(demos)} demos, "
+          f"steps min/max {min(lengths, default=0)}/{max(lengths, default=0)}")
     return 0
 
 
