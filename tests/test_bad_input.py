@@ -10,6 +10,7 @@ its size is the number reported in issue 7.
 from __future__ import annotations
 
 import importlib.util
+import os
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -236,6 +237,14 @@ CASES = [
          raw=task_file(obs__agentview_rgb=lambda a: np.concatenate([a, a[..., :1]], -1))),
     Case("string states", "prepare", (T, "demo_3/obs/joint_states: dtype |S2, expected a real number type"),
          raw=task_file(obs__joint_states=np.full((100, 7), b"ab"))),
+    Case("finite but absurd state", "prepare", (T, "demo_3/obs/ee_pos: value 1e+306 at step 7 is beyond +-1e+06"),
+         raw=task_file(obs__ee_pos=_set((7, 1), 1e306))),
+    Case("finite but absurd action", "prepare", (T, "demo_3/actions: value -3e+200 at step 0 is beyond +-1e+06"),
+         raw=task_file(actions=_set((0, 0), -3e200))),
+    Case("zero-size images", "prepare", (T, "demo_3/obs/agentview_rgb: shape (100, 0, 0, 3): images of zero size"),
+         raw=task_file(obs__agentview_rgb=np.zeros((100, 0, 0, 3), np.uint8))),
+    Case("file name not valid UTF-8", "prepare", ("T\\udcff_demo.hdf5: the file name is not valid UTF-8",),
+         raw=with_file(lambda path: os.rename(path, os.fsencode(path.parent) + b"/T\xff_demo.hdf5"))),
     Case("NaN state", "prepare", (T, "demo_3/obs/ee_pos: non-finite value nan at step 41"),
          raw=task_file(obs__ee_pos=_set((41, 2), np.nan))),
     Case("inf state", "prepare", (T, "demo_3/robot_states: non-finite value inf at step 0"),

@@ -27,6 +27,10 @@ def test_wrong_type_is_named():
     ({"eval_suites": ["libero_90"]}, "prepare.eval_suites"),
     ({"on_bad_episode": "ignore"}, "prepare.on_bad_episode='ignore'"),
     ({"compression": 11}, "prepare.compression=11"),
+    ({"train_suites": ["libero_90", "libero_90"]}, "prepare.train_suites=['libero_90', 'libero_90']: names "
+                                                   "['libero_90'] more than once"),
+    ({"eval_suites": ["libero_10", "libero_goal", "libero_10"]}, "prepare.eval_suites"),
+    ({"read_timeout_s": 0}, "prepare.read_timeout_s=0"),
 ])
 def test_out_of_range_prepare_values(values, key):
     with pytest.raises(ConfigError) as err:

@@ -54,3 +54,52 @@ def test_answers_for_another_rollout_are_refused(tmp_path):
     rollout.write_bytes(b"a rerun")
     with pytest.raises(InputError, match="exported from another rollout"):
         check_rollout(labels, rollout)
+
+
+def _exported(tmp_path, rows: str):
+    import json
+
+    videos = [{"video": "a_0.mp4", "episode": 3, "suite": "libero_10"},
+              {"video": "a_1.mp4", "episode": 4, "suite": "libero_10"},
+              {"video": "b_0.mp4", "episode": 9, "suite": "libero_goal"}]
+    (tmp_path / EXPORT).write_text(json.dumps({"rollout": "r.h5", "rollout_md5": "0" * 32, "videos": videos}))
+    return _sheet(tmp_path, rows)
+
+
+ALL = "a_0.mp4,3,libero_10,t,d,x,yes\na_1.mp4,4,libero_10,t,d,x,no\nb_0.mp4,9,libero_goal,t,d,x,yes\n"
+
+
+@pytest.mark.parametrize("rows, text", [
+    (ALL.splitlines(keepends=True)[0], "2 of the 3 exported videos have no row (first: a_1.mp4)"),
+    (ALL + "a_0.mp4,3,libero_10,t,d,x,no\n", "line 5: video 'a_0.mp4' again (first on line 2); one row per video"),
+    (ALL + "c_0.mp4,12,libero_object,t,d,x,yes\n", "line 5: video 'c_0.mp4' was not exported (export.json lists 3)"),
+    (ALL.replace("a_1.mp4,4,", "a_1.mp4,5,"), "line 3: a_1.mp4 was exported as episode 4 of libero_10, not episode 5"),
+])
+def test_only_the_exported_videos_once_each_are_scored(tmp_path, rows, text):
+    with pytest.raises(InputError, match=text.replace("(", r"\(").replace(")", r"\)")):
+        score(_exported(tmp_path, rows))
+
+
+def test_the_whole_exported_sheet_scores(tmp_path):
+    assert score(_exported(tmp_path, ALL))["episodes"] == 3
+
+
+def test_a_duplicate_is_refused_without_an_export_record(tmp_path):
+    with pytest.raises(InputError, match="line 3: video 'a_0.mp4' again"):
+        score(_sheet(tmp_path, "a_0.mp4,3,libero_10,t,d,x,yes\na_0.mp4,3,libero_10,t,d,x,yes\n"))
+
+
+@pytest.mark.parametrize("record", ["{oops", "[]", '{"rollout": "r.h5"}', '{"rollout_md5": "x", "videos": [1]}'])
+def test_a_corrupt_export_record_is_one_error(tmp_path, record):
+    (tmp_path / EXPORT).write_text(record)
+    with pytest.raises(InputError, match=f"{EXPORT}: (not valid JSON|not an export record)"):
+        score(_sheet(tmp_path, "a_0.mp4,3,libero_10,t,d,x,yes\n"))
+
+
+def test_scores_are_not_written_over_the_labels(tmp_path):
+    from kw.report.manual_check import write_scores
+
+    labels = _sheet(tmp_path, "a_0.mp4,3,libero_10,t,d,x,yes\n")
+    with pytest.raises(InputError, match="is the labels file itself"):
+        write_scores(labels, labels)
+    assert labels.read_text().endswith(",yes\n")

@@ -22,6 +22,14 @@ def _write(rel: str, data: bytes):
     return setup
 
 
+def _fake_models(root):
+    """An image and model folders whose configs are not models: an argument error must come before loading."""
+    cv2.imwrite(str(root / "f.png"), np.zeros((8, 8, 3), np.uint8))
+    for name in ("vae", "generator", "gap", "interp"):
+        _write(f"models/{name}/config.json", b"{}")(root)
+    _write("models/generator/meta.json", b'{"keyframes": 17, "height": 64, "width": 64}')(root)
+
+
 CASES = [
     ("params bad value", ["params", "rollout.guidance_scale=0.5", "--config-dir", str(REPO / "conf")], None,
      "rollout.guidance_scale"),
@@ -53,6 +61,16 @@ CASES = [
                                            "--exp", "nosuch"], None, "is not a git repository"),
     ("predict experiment and models", ["predict", "--image", "f.png", "--instruction", "x", "--out", "o", "--exp",
                                        "e", "--models", "m"], None, "--exp and --models both given"),
+    ("predict --out is a file", ["predict", "--image", "f.png", "--instruction", "x", "--out", "o"],
+     lambda root: [_write("o", b"mine")(root), _fake_models(root)], "o: is a file, not a folder"),
+    ("predict --frames below the key frames", ["predict", "--image", "f.png", "--instruction", "x", "--out", "o",
+                                               "--frames", "3"], _fake_models,
+     "--frames=3: fewer frames than the 17 key frames to generate; pass --frames >= 17 or a --ratio"),
+    ("manual-check export --scale 0", ["manual-check", "export", "--scale", "0"], None,
+     "--scale=0: must be >= 1"),
+    ("manual-check score corrupt export record", ["manual-check", "score", "mc/labels.csv", "--rollout", "r"],
+     lambda root: [_write("mc/labels.csv", b"video,episode,suite,correct_object\na.mp4,0,libero_10,yes\n")(root),
+                   _write("mc/export.json", b'{"rollout_md5": ')(root)], "mc/export.json: not valid JSON"),
     ("convert-film missing checkpoint", ["convert-film", "film.npz", "out.safetensors"], None,
      "film.npz: checkpoint not found"),
     ("convert-film pickled checkpoint", ["convert-film", "film_net_fp32.pt", "out.safetensors"],

@@ -100,3 +100,26 @@ def test_the_log_cadence_is_a_view_of_every_step(tmp_path):
     assert [r["step"] for r in coarse.losses] == [20, 40]
     fine = fit(_model(), _loss, Toy(), dataclasses.replace(CFG, log_every=5), tmp_path / "d", "fp")
     assert fine.resumed_from == 40 and [r["step"] for r in fine.losses] == list(range(5, 41, 5))
+
+
+def test_a_damaged_checkpoint_falls_back_to_the_one_before_with_a_warning(tmp_path, caplog):
+    whole_model = _model()
+    whole = fit(whole_model, _loss, Toy(), CFG, tmp_path / "a", "fp")
+    fit(_model(), _loss, Toy(), CFG, tmp_path / "b", "fp", stop_after=33)  # keeps step_20 and step_30
+    optimizer = tmp_path / "b" / "step_30" / "state" / "optimizer.bin"
+    optimizer.write_bytes(optimizer.read_bytes()[: optimizer.stat().st_size // 2])  # cut in half
+    resumed_model = _model()
+    with caplog.at_level("WARNING"):
+        resumed = fit(resumed_model, _loss, Toy(), CFG, tmp_path / "b", "fp")
+    assert resumed.resumed_from == 20 and resumed.losses == whole.losses
+    for a, b in zip(whole_model.state_dict().values(), resumed_model.state_dict().values()):
+        assert torch.equal(a, b)
+    assert "step_30 is damaged (state/optimizer.bin has" in caplog.text and "trying the checkpoint before" in caplog.text
+
+
+def test_an_unreadable_loop_record_is_not_resumed(tmp_path, caplog):
+    fit(_model(), _loss, Toy(), CFG, tmp_path / "b", "fp", stop_after=23)
+    (tmp_path / "b" / "step_20" / "loop.json").write_text('{"step": 20, "loss')
+    with caplog.at_level("WARNING"):
+        resumed = fit(_model(), _loss, Toy(), CFG, tmp_path / "b", "fp")
+    assert resumed.resumed_from == 10 and "step_20: loop.json is unreadable" in caplog.text

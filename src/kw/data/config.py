@@ -211,6 +211,10 @@ class PrepareConfig:
         check(self.min_steps >= self.frames, "prepare.min_steps", self.min_steps,
                f"must be >= prepare.frames ({self.frames}) so that no frame is repeated")
         check(len(self.train_suites) > 0, "prepare.train_suites", self.train_suites, "must not be empty")
+        for name in ("train_suites", "eval_suites"):  # a suite named twice would be prepared twice
+            suites = list(getattr(self, name))
+            twice = sorted({s for s in suites if suites.count(s) > 1})
+            check(not twice, f"prepare.{name}", suites, f"names {twice} more than once")
         overlap = set(self.train_suites) & set(self.eval_suites)
         check(not overlap, "prepare.eval_suites", self.eval_suites, f"overlaps train_suites in {sorted(overlap)}")
         check(self.on_bad_episode in BAD_EPISODE_POLICIES, "prepare.on_bad_episode", self.on_bad_episode,

@@ -43,6 +43,9 @@ STATE_KEYS: Dict[str, Tuple[str, int]] = {
     "robot_states": ("robot_states", 9),
 }
 FILE_SUFFIX = ".hdf5"
+# No action or robot state (metres, radians, gripper widths, normalised commands) comes near this; 1e306 is finite
+# yet squares to inf in the key-frame distances.
+MAX_ABS_VALUE = 1e6
 _DEMO_RE = re.compile(r"^demo_(\d+)$")
 
 
@@ -182,11 +185,24 @@ def _read(group: h5py.Group, key: str, path: Path, demo: str, shape_tail: Tuple[
         raise LiberoFormatError(path, demo, key, f"unreadable data ({err})") from None
     if kind == "float":
         data = data.astype(np.float64, copy=False)
-        bad = ~np.isfinite(data)
-        if bad.any():
-            step = int(np.argwhere(bad)[0][0])
-            raise LiberoFormatError(path, demo, key, f"non-finite value {data[bad][0]} at step {step}")
+        problem = value_problem(data)
+        if problem:
+            raise LiberoFormatError(path, demo, key, problem)
+    if kind == "uint8" and 0 in node.shape[1:]:
+        raise LiberoFormatError(path, demo, key, f"shape {node.shape}: images of zero size")
     return data
+
+
+def value_problem(data: np.ndarray) -> Optional[str]:
+    """What is wrong with a ``(T, D)`` float64 action or state array, or None: a non-finite value, or one beyond
+    :data:`MAX_ABS_VALUE` (finite, but no robot quantity, and it would overflow the key-frame distances)."""
+    bad = ~np.isfinite(data)
+    if bad.any():
+        return f"non-finite value {data[bad][0]} at step {int(np.argwhere(bad)[0][0])}"
+    bad = np.abs(data) > MAX_ABS_VALUE
+    if bad.any():
+        return f"value {data[bad][0]:g} at step {int(np.argwhere(bad)[0][0])} is beyond +-{MAX_ABS_VALUE:g}"
+    return None
 
 
 def _demo_group(f: h5py.File, path: Path, demo: str) -> h5py.Group:
@@ -255,6 +271,11 @@ def task_file_contents(path: str | Path) -> Tuple[str, list]:
     :func:`read_task_episode` (:func:`kw.data.guarded.cached`) until :func:`close_task_file`. With the next two,
     the calls a :class:`kw.data.guarded.GuardedWorker` makes for ``prepare``."""
     path = Path(path)
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        raise LiberoFormatError(path, None, None, "the file name is not valid UTF-8 (the prepared split records it "
+                                "as text); rename the file") from None
     f = _cached_task_file(path)
     return read_instruction(f, path), demo_keys(f, path)
 

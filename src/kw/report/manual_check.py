@@ -16,13 +16,14 @@ evaluate stage then leaves the object rows out (``summary.md`` says why). The wo
    the run's other metrics.
 
 Conventions: episode numbers are rows of ``data/prepared/eval.h5``; videos ``(F, H, W, 3) uint8`` RGB, upright.
-An existing export is never overwritten (it may hold a person's answers).
+An existing export is never overwritten (it may hold a person's answers). ``score`` takes only the exported
+videos, once each and as exported (``export.json`` lists them): a sheet of one answered row is not a result.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Dict
+from typing import Dict, Optional
 
 import numpy as np
 import pandas as pd
@@ -34,6 +35,7 @@ EXPORT = "export.json"  # beside labels.csv: the rollout file the videos came fr
 ANSWER = "correct_object"
 COLUMNS = ("video", "episode", "suite", "task", "demo", "instruction", ANSWER)
 YES, NO = ("yes", "y", "1", "true"), ("no", "n", "0", "false")
+EXPORTED = ("video", "episode", "suite")  # what export.json records of each row, to check the filled sheet against
 
 
 def export(prepared_eval: str | Path, rollout_file: str | Path, out_dir: str | Path, per_suite: int = 5,
@@ -51,6 +53,8 @@ def export(prepared_eval: str | Path, rollout_file: str | Path, out_dir: str | P
         raise InputError(f"{out_dir}: already exists (it may hold filled answers); choose another --out or move it")
     if per_suite < 1:
         raise InputError(f"--per-suite={per_suite}: must be >= 1")
+    if scale < 1:
+        raise InputError(f"--scale={scale}: must be >= 1 (the videos' enlargement)")
     for path, what in ((prepared_eval, "prepared eval split"), (rollout_file, "rollout file")):
         if not Path(path).is_file():
             raise InputError(f"{path}: {what} not found (run `dvc repro rollout` first)")
@@ -70,7 +74,8 @@ def export(prepared_eval: str | Path, rollout_file: str | Path, out_dir: str | P
                 rows.append({"video": name, "episode": e, **{k: v[e] for k, v in columns.items()}, ANSWER: ""})
         table = pd.DataFrame(rows, columns=list(COLUMNS))
         table.to_csv(tmp / LABELS, index=False)
-        write_json(tmp / EXPORT, {"rollout": str(rollout_file), "rollout_md5": file_digest(rollout_file)})
+        write_json(tmp / EXPORT, {"rollout": str(rollout_file), "rollout_md5": file_digest(rollout_file),
+                                  "videos": [{k: r[k] for k in EXPORTED} for r in rows]})
     return table
 
 
@@ -86,20 +91,61 @@ def _answer(value, path: Path, line: int, row: pd.Series) -> float:
     raise InputError(f"{where}: {ANSWER}={value!r}; expected yes or no")
 
 
+def read_export(labels_csv: str | Path) -> Optional[dict]:
+    """The export record beside ``labels_csv`` (None when there is none); a corrupt one is an error naming it.
+    ``videos`` (the exported rows) is absent from records written before it was kept."""
+    from kw.io import read_json
+
+    record = Path(labels_csv).parent / EXPORT
+    if not record.is_file():
+        return None
+    made = read_json(record)
+    videos = made.get("videos", []) if isinstance(made, dict) else None
+    if not isinstance(made, dict) or not isinstance(made.get("rollout_md5"), str) or not isinstance(videos, list) \
+            or not all(isinstance(v, dict) and set(EXPORTED) <= set(v) for v in videos):
+        raise InputError(f"{record}: not an export record (expected rollout_md5 and videos with "
+                         f"{', '.join(EXPORTED)}); it was edited or cut: export again into a new folder")
+    return made
+
+
 def check_rollout(labels_csv: str | Path, rollout_file: str | Path) -> None:
     """An error if the videos beside ``labels_csv`` were exported from another rollout than ``rollout_file`` (the
     answers would score a model that no longer exists). Nothing is checked without the export record or the file."""
-    import json
-
     from kw.io import file_digest
 
-    record = Path(labels_csv).parent / EXPORT
-    if not record.is_file() or not Path(rollout_file).is_file():
+    made_from = read_export(labels_csv)
+    if made_from is None or not Path(rollout_file).is_file():
         return
-    made_from = json.loads(record.read_text())
-    if made_from.get("rollout_md5") != file_digest(rollout_file):
+    if made_from["rollout_md5"] != file_digest(rollout_file):
         raise InputError(f"{labels_csv}: its videos were exported from another rollout than {rollout_file} (rerun "
                          "since?): export again, or pass the rollout they came from")
+
+
+def check_rows(table: pd.DataFrame, path: Path, made: Optional[dict]) -> None:
+    """One row per exported video, each as exported: a duplicated, foreign, changed or missing row is an error
+    naming its line (an accuracy over the wrong episodes would look like a result). Without the export's list of
+    videos (an older export) only duplicates are found."""
+    first_line: Dict[str, int] = {}
+    exported = {v["video"]: v for v in (made or {}).get("videos", [])}
+    for i, row in table.iterrows():
+        line, video = i + 2, row["video"]  # line 1 is the header
+        if video in first_line:
+            raise InputError(f"{path}: line {line}: video {video!r} again (first on line {first_line[video]}); "
+                             "one row per video")
+        first_line[video] = line
+        if not exported:
+            continue
+        if video not in exported:
+            raise InputError(f"{path}: line {line}: video {video!r} was not exported ({EXPORT} lists "
+                             f"{len(exported)}); remove the row")
+        want = exported[video]
+        if (str(row["episode"]), row["suite"]) != (str(want["episode"]), want["suite"]):
+            raise InputError(f"{path}: line {line}: {video} was exported as episode {want['episode']} of "
+                             f"{want['suite']}, not episode {row['episode']} of {row['suite']}")
+    missing = [v for v in exported if v not in first_line]
+    if missing:
+        raise InputError(f"{path}: {len(missing)} of the {len(exported)} exported videos have no row (first: "
+                         f"{missing[0]}); restore them from the export and answer them")
 
 
 def score(labels_csv: str | Path) -> Dict[str, float]:
@@ -117,6 +163,7 @@ def score(labels_csv: str | Path) -> Dict[str, float]:
         raise InputError(f"{path}: column {missing[0]!r} missing (expected {', '.join(COLUMNS)})")
     if table.empty:
         raise InputError(f"{path}: no rows")
+    check_rows(table, path, read_export(path))
     correct = [_answer(row[ANSWER], path, i + 2, row) for i, row in table.iterrows()]  # line 1 is the header
     table = table.assign(correct=correct)
     metrics: Dict[str, float] = {"episodes": int(len(table)),
@@ -131,6 +178,8 @@ def write_scores(labels_csv: str | Path, output: str | Path, rollout_file: str |
     atomically); returns the metrics."""
     from kw.io import write_json
 
+    if Path(output).resolve() == Path(labels_csv).resolve():
+        raise InputError(f"--output={output}: is the labels file itself; name the metrics file to write")
     if rollout_file is not None:
         check_rollout(labels_csv, rollout_file)
     metrics = score(labels_csv)

@@ -25,6 +25,9 @@ import numpy as np
 from kw.errors import InputError
 
 
+OUTPUTS = ("video.mp4", "keyframes.png", "prediction.json")  # what run_predict writes into its folder
+
+
 @dataclass
 class Prediction:
     video: np.ndarray  # (F, H, W, 3) uint8; the key frames are video[positions]
@@ -94,7 +97,7 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
     import torch
 
     from kw.data.config import PrepareConfig
-    from kw.io import atomic_path, read_json, write_json
+    from kw.io import atomic_path, check_writable, read_json, write_json
     from kw.keyframes.rdp import keyframe_count
     from kw.report.sheets import contact_sheet
     from kw.report.video import labelled_panels, write_h264
@@ -105,6 +108,10 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
         raise InputError("--instruction is empty: say what the robot should do")
     if frames < 2:
         raise InputError(f"--frames={frames}: must be >= 2")
+    out = Path(out_dir)  # every argument is checked before the models load (tens of seconds at full size)
+    check_writable(out, is_dir=True)
+    for name in OUTPUTS:
+        check_writable(out / name)
     image = read_image(image_path)
     dirs = model_dirs(models_dir)
     meta = read_json(dirs["generator"] / "meta.json")
@@ -112,13 +119,15 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
         k = int(meta["keyframes"]) if ratio is None else keyframe_count(ratio, frames)
     except ValueError as err:  # a ratio outside (0, 1], or frames - 1 not a multiple of 8
         raise InputError(f"--ratio={ratio} --frames={frames}: {err}") from None
+    if k > frames:
+        raise InputError(f"--frames={frames}: fewer frames than the {k} key frames to generate; pass --frames >= {k}"
+                         + (" or a --ratio" if ratio is None else ""))
     height, width = int(meta["height"]), int(meta["width"])
     cfg = cfg or RolloutConfig()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     models = load_models(dirs["vae"], dirs["generator"], dirs["gap"], dirs["interp"], device)
     fitted = fit_image(image, height, width)
     result = predict(models, fitted, instruction, k, frames, cfg, seed)
-    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_h264(out / "video.mp4", labelled_panels([result.video], ["KeyWorld"], keyframes=result.positions),
                fps=PrepareConfig().fps)  # the rate prepared episodes are resampled to (paper: 16 Hz)

@@ -20,7 +20,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from kw.errors import InputError
+from kw.errors import InputError, one_line
 
 
 def _params(args: argparse.Namespace) -> int:
@@ -308,12 +308,12 @@ def main(argv: list | None = None) -> int:
     try:
         return args.func(args)
     except InputError as err:
-        print(f"kw {args.command}: error: {err}", file=sys.stderr)
+        print(f"kw {args.command}: error: {one_line(err)}", file=sys.stderr)
         return 2
     except (FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError) as err:
         # a path the user gave (or a file it should hold) is missing or unusable: one line, as for InputError
         where = f"{err.filename}: " if err.filename else ""
-        print(f"kw {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
+        print(f"kw {args.command}: error: {one_line(where + str(err.strerror or err))}", file=sys.stderr)
         return 2
 
 

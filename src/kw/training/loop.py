@@ -67,6 +67,40 @@ def _checkpoints(folder: Path) -> List[Path]:
     return sorted(done, key=lambda p: int(p.name.split("_")[1]))
 
 
+def state_files(checkpoint: Path) -> Dict[str, int]:
+    """``{path under the checkpoint: size in bytes}`` of its saved state, recorded in ``loop.json`` so that a file
+    cut short later (a full disk, a copy that stopped) is found before it is loaded (sizes: hashing a 5B model's
+    optimizer state at every checkpoint would cost minutes)."""
+    return {p.relative_to(checkpoint).as_posix(): p.stat().st_size
+            for p in sorted((checkpoint / "state").rglob("*")) if p.is_file()}
+
+
+def _loop_record(ckpt: Path) -> Optional[dict]:
+    try:
+        meta = json.loads((ckpt / "loop.json").read_text())
+        if isinstance(meta, dict) and isinstance(meta.get("step"), int):
+            return meta
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        pass
+    log.warning("%s: loop.json is unreadable; that checkpoint is not resumed (left where it is)", ckpt)
+    return None
+
+
+def checkpoint_problem(ckpt: Path, meta: dict) -> Optional[str]:
+    """Why checkpoint ``ckpt`` cannot be resumed as recorded in its ``meta`` (``loop.json``), or None. Checkpoints
+    written before sizes were recorded are taken as they are."""
+    recorded = meta.get("files")
+    if recorded is None:
+        return None
+    found = state_files(ckpt)
+    for name, size in recorded.items():
+        if name not in found:
+            return f"{name} is missing"
+        if found[name] != size:
+            return f"{name} has {found[name]} bytes, {size} were saved"
+    return None
+
+
 def _move_aside(folder: Path, fingerprint: str) -> None:
     """Checkpoints of another fingerprint -> ``stale-<theirs>/`` beside them (and incomplete ``.step_*.tmp``
     writes, which are no checkpoint, removed), so that a changed config never destroys a long run."""
@@ -74,7 +108,8 @@ def _move_aside(folder: Path, fingerprint: str) -> None:
         shutil.rmtree(tmp)
     moved: Dict[str, int] = {}
     for ckpt in _checkpoints(folder):
-        theirs = str(json.loads((ckpt / "loop.json").read_text()).get("fingerprint", "unknown"))
+        meta = _loop_record(ckpt)
+        theirs = str(meta.get("fingerprint", "unknown")) if meta else "unreadable"
         if theirs == fingerprint:
             continue
         dest = folder / f"stale-{theirs}"
@@ -163,12 +198,18 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
     history: List[Dict[str, float]] = []  # the loss of every step
     start_step = 0
     for ckpt in reversed(_checkpoints(checkpoint_dir)):
-        meta = json.loads((ckpt / "loop.json").read_text())
-        if meta.get("fingerprint") == fingerprint and meta["step"] <= cfg.steps:  # later ones wait for more steps
-            accelerator.load_state(str(ckpt / "state"))
-            start_step, history = meta["step"], meta["losses"]
-            log.info("%s: resuming from %s (step %d of %d)", desc, ckpt, start_step, cfg.steps)
-            break
+        meta = _loop_record(ckpt)
+        if meta is None or meta.get("fingerprint") != fingerprint or meta["step"] > cfg.steps:
+            continue  # later ones wait for more steps
+        problem = checkpoint_problem(ckpt, meta)
+        if problem:
+            log.warning("%s: %s is damaged (%s); trying the checkpoint before it (the damaged one is left "
+                        "where it is)", desc, ckpt, problem)
+            continue
+        accelerator.load_state(str(ckpt / "state"))
+        start_step, history = meta["step"], meta["losses"]
+        log.info("%s: resuming from %s (step %d of %d)", desc, ckpt, start_step, cfg.steps)
+        break
 
     if live_dir is not None:
         accelerator.init_trackers(desc, init_kwargs={"dvclive": live_kwargs(live_dir)})
@@ -226,8 +267,10 @@ def _save_checkpoint(accelerator, folder: Path, step: int, losses, fingerprint: 
         tmp.mkdir(parents=True)
     accelerator.wait_for_everyone()
     accelerator.save_state(str(tmp / "state"))
+    accelerator.wait_for_everyone()  # every rank's files are written before their sizes are recorded
     if accelerator.is_main_process:
-        (tmp / "loop.json").write_text(json.dumps({"step": step, "losses": losses, "fingerprint": fingerprint}))
+        (tmp / "loop.json").write_text(json.dumps({"step": step, "losses": losses, "fingerprint": fingerprint,
+                                                   "files": state_files(tmp)}))
         fault_point(f"{name}.checkpoint_rename")
         shutil.rmtree(final, ignore_errors=True)
         tmp.rename(final)
