@@ -15,7 +15,7 @@ GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1
 BROWSER_PACKAGES := chromium chromium-driver
 PYTEST_ARGS ?=
 
-.PHONY: install gl run test params deps paper check-metrics smoke-baseline full-dry-run clean-venv
+.PHONY: install gl run test fuzz params deps paper check-metrics smoke-baseline full-dry-run clean-venv
 SMOKE_DIR ?= /tmp/kw-smoke-$(shell id -u)
 DRY_DIR ?= /tmp/kw-full-dry-$(shell id -u)
 ENVPATH = PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl
@@ -54,6 +54,11 @@ test: install gl
 	@dpkg -s $(BROWSER_PACKAGES) >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq $(BROWSER_PACKAGES); } || \
 		{ echo "could not install $(BROWSER_PACKAGES) (the report page is tested in a real browser)"; exit 1; }
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/python -m pytest $(PYTEST_ARGS)
+
+# The raw readers' seeded fuzz at length (make test runs 40 cases): counts of each outcome per mutation, as JSON.
+FUZZ_CASES ?= 1000
+fuzz: install
+	$(ENVPATH) $(VENV)/bin/python tests/data/fuzz_readers.py --cases $(FUZZ_CASES) --seed 1
 
 # The paper's experiments (KeyWorld-10/20/40, Uniform-20, frame-to-frame) and their report in reports/paper.
 paper: install gl

@@ -50,6 +50,7 @@ stages:
       - src/kw/data/episodes.py
       - src/kw/data/guarded.py
       - src/kw/data/lerobot.py
+      - src/kw/data/lerobot_info.py
       - src/kw/data/libero.py
       - src/kw/data/media.py
       - src/kw/data/prepare.py

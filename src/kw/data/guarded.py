@@ -7,9 +7,10 @@ from inside the process that reads, so the readers of users' files run in a chil
 says what happened, for the caller to turn into a one-line error naming the file, demo and key. The next call
 starts a fresh child. A child that dies on its own (a segfault) raises the same.
 
-Calls are module-level functions; arguments, results and the errors they raise are pickled. The child starts
-with ``spawn`` (nothing of the parent's open HDF5 files or threads is inherited). Objects a sequence of calls
-shares (an open file) live in the child's :func:`cached` store.
+Calls are module-level functions; arguments, results and the errors they raise are pickled. Children are forked
+from multiprocessing's fork server, a clean process that has imported the readers (:data:`PRELOAD`) and opened
+nothing: no open HDF5 file or thread of the caller is inherited, and a fresh child costs milliseconds, not the
+second a ``spawn`` takes. Objects a sequence of calls shares (an open file) live in the child's :func:`cached` store.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typing import Any, Callable, Dict, Optional
 
 log = logging.getLogger(__name__)
 _store: Dict[Any, Any] = {}  # the child's shared objects (open files), by key
+PRELOAD = ["kw.data.libero"]  # imported once by the fork server, so each child starts with them
 
 
 class ReadAborted(Exception):
@@ -80,7 +82,8 @@ class GuardedWorker:
         self._conn = None
 
     def _start(self) -> None:
-        ctx = mp.get_context("spawn")
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(PRELOAD)  # takes effect when the server starts (once per process)
         self._conn, child = ctx.Pipe()
         self._process = ctx.Process(target=_serve, args=(child,), daemon=True, name="kw-guarded-reader")
         self._process.start()

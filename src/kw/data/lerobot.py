@@ -26,6 +26,12 @@ row, a ``{bytes, path}`` struct) or ``dtype: video`` (frames of an mp4, any code
 LeRobot's default, H.264 common). Step ``i``'s frame is the video frame nearest to ``from_timestamp +
 timestamp[i]``; further than LeRobot's tolerance (1e-4 s) is an error.
 
+Checked before any episode is read, each a :class:`LerobotFormatError` naming the file and key: ``info.json``'s schema
+(types, ranges, path templates and their placeholders, paths inside the dataset folder: :mod:`kw.data.lerobot_info`);
+the tasks table (each ``task_index`` a non-negative integer, listed once, each task a non-empty string, so a null
+task does not become the instruction "None"); the episode table (indices, lengths and row ranges non-negative
+integers, each episode listed once, so none is prepared twice).
+
 Which columns become our episode fields is the documented, overridable mapping ``data.lerobot``
 (:class:`kw.data.config.LerobotKeys`): LIBERO's camera names -> image features, our state names ->
 ``column`` or ``column[a:b]`` (a slice of a vector feature), and the action column (a slice too). The
@@ -37,6 +43,7 @@ own files are upside down, hence the default ``rot180``).
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,22 +52,16 @@ from typing import Callable, Dict, Iterator, List, Mapping, Optional, Sequence, 
 import numpy as np
 
 from kw.data.config import parse_column
-from kw.data.libero import ACTION_DIM, LIBERO_SUITES, RawEpisode, RawFormatError
+from kw.data.libero import ACTION_DIM, LIBERO_SUITES, RawEpisode, value_problem
+from kw.data.lerobot_info import DEFAULT_CHUNKS_SIZE, INFO, LerobotFormatError, format_path, read_info, video_keys
 from kw.data.media import decode_images, decode_video_frames
 from kw.errors import InputError
-
-VERSIONS = ("v2.0", "v2.1", "v3.0")
-INFO = Path("meta") / "info.json"
 # Per-row columns every LeRobot dataset has (lerobot.datasets.utils.DEFAULT_FEATURES)
 TIMESTAMP, INDEX, TASK_INDEX = "timestamp", "index", "task_index"
 # v3.0 episode-table columns
 EPISODE_INDEX, LENGTH, FROM_INDEX, TO_INDEX = "episode_index", "length", "dataset_from_index", "dataset_to_index"
 DATA_CHUNK, DATA_FILE = "data/chunk_index", "data/file_index"
 VIDEO_FIELDS = ("chunk_index", "file_index", "from_timestamp")  # as videos/<key>/<field>
-
-
-class LerobotFormatError(RawFormatError):
-    """A LeRobot dataset or episode that does not follow the layout: names the file, episode and key."""
 
 
 @dataclass(frozen=True)
@@ -79,29 +80,22 @@ class LerobotDataset:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
-        info_path = self.root / INFO
-        self.info = read_info(self.root)
-        for key in ("codebase_version", "fps", "features", "data_path"):
-            if key not in self.info:
-                raise LerobotFormatError(info_path, None, key, "missing")
-        self.version = str(self.info["codebase_version"])
-        if self.version not in VERSIONS:
-            raise LerobotFormatError(info_path, None, "codebase_version",
-                                     f"{self.version!r} is not supported (expected one of {', '.join(VERSIONS)})")
+        self.info = read_info(self.root)  # its schema checked (kw.data.lerobot_info)
+        self.version: str = self.info["codebase_version"]
         self.fps = float(self.info["fps"])
         self.features: Dict[str, dict] = self.info["features"]
+        self.video_keys: List[str] = video_keys(self.info)
         self.tasks = self._read_tasks()
         self.episodes = self._read_v3_episodes() if self.version == "v3.0" else self._read_v2_episodes()
         self._cached: tuple = (None, None, None)  # (data file, columns, table): the last one read
 
     # -- metadata -------------------------------------------------------------------------------------------------
     def _template(self, key: str, **fields) -> Path:
-        template = self.info.get(key)
-        if not template:
-            raise LerobotFormatError(self.root / INFO, None, key, "missing (the dataset has video features)")
-        return self.root / template.format(**fields)
+        return format_path(self.root, self.root / INFO, key, self.info[key], fields)
 
     def _read_tasks(self) -> Dict[int, str]:
+        """task_index -> task: each index once, each task a non-empty string (a null one would become the
+        instruction "None")."""
         if self.version == "v3.0":
             path = self.root / "meta" / "tasks.parquet"
             table = _read_parquet_table(path, None).to_pandas()
@@ -111,21 +105,50 @@ class LerobotDataset:
             # metadata the index comes back as __index_level_0__ or as a plain range (no strings: an error)
             names = table["task"] if "task" in table.columns else table["__index_level_0__"] \
                 if "__index_level_0__" in table.columns else table.index.to_series()
-            if not all(isinstance(t, str) for t in names):
+            if not any(isinstance(t, str) for t in names):
                 raise LerobotFormatError(path, None, "task", "no task strings (expected them as the index or a "
                                          "'task' column)")
-            return {int(i): t for i, t in zip(table[TASK_INDEX], names)}
-        path = self.root / "meta" / "tasks.jsonl"
-        return {int(row[TASK_INDEX]): str(row["task"]) for row in _jsonl(path, (TASK_INDEX, "task"))}
+            if table[TASK_INDEX].dtype.kind not in "iu":  # a nullable Int64 is "i": its nulls are checked below
+                raise LerobotFormatError(path, None, TASK_INDEX, f"type {table[TASK_INDEX].dtype}, expected integers")
+            names = [None if isinstance(t, float) and math.isnan(t) else t for t in names]  # pandas' null string
+            rows = [(f"row {n}", i, t) for n, (i, t) in enumerate(zip(table[TASK_INDEX].tolist(), names))]
+        else:
+            path = self.root / "meta" / "tasks.jsonl"
+            rows = [(f"line {n}", row[TASK_INDEX], row["task"]) for n, row in _jsonl(path, (TASK_INDEX, "task"))]
+        tasks: Dict[int, str] = {}
+        where: Dict[int, str] = {}
+        for at, index, task in rows:
+            if not _is_count(index):
+                raise LerobotFormatError(path, None, at, f"task_index {_shown(index)}, expected a non-negative "
+                                         "integer")
+            if not isinstance(task, str) or not task.strip():
+                raise LerobotFormatError(path, None, at, f"task {_shown(task)} (task_index {index}), expected the "
+                                         "task's instruction (a non-empty string)")
+            if index in tasks:
+                raise LerobotFormatError(path, None, at, f"task_index {index} is listed twice (also {where[index]})")
+            tasks[index], where[index] = task, at
+        return tasks
 
     def _read_v2_episodes(self) -> List[EpisodeEntry]:
-        chunk = int(self.info.get("chunks_size", 1000))
-        entries = []
-        for row in _jsonl(self.root / "meta" / "episodes.jsonl", (EPISODE_INDEX, LENGTH)):
-            i = int(row[EPISODE_INDEX])
+        path = self.root / "meta" / "episodes.jsonl"
+        chunk = self.info.get("chunks_size", DEFAULT_CHUNKS_SIZE)
+        entries, seen = [], {}
+        for number, row in _jsonl(path, (EPISODE_INDEX, LENGTH)):
+            at = f"line {number}"
+            for key in (EPISODE_INDEX, LENGTH):
+                if not _is_count(row[key]):
+                    raise LerobotFormatError(path, None, at, f"{key} {_shown(row[key])}, expected a non-negative "
+                                             "integer")
+            tasks = row.get("tasks", [])
+            if not isinstance(tasks, list) or not all(isinstance(t, str) and t.strip() for t in tasks):
+                raise LerobotFormatError(path, None, at, f"tasks {tasks!r}, expected a list of task strings")
+            i = row[EPISODE_INDEX]
+            if i in seen:
+                raise LerobotFormatError(path, None, at, _twice(i, seen[i]))
+            seen[i] = at
             fields = {"episode_chunk": i // chunk, "episode_index": i}
             videos = {k: (self._template("video_path", video_key=k, **fields), 0.0) for k in self.video_keys}
-            entries.append(EpisodeEntry(i, int(row[LENGTH]), self._template("data_path", **fields), None, videos))
+            entries.append(EpisodeEntry(i, row[LENGTH], self._template("data_path", **fields), None, videos))
         return sorted(entries, key=lambda e: e.index)
 
     def _read_v3_episodes(self) -> List[EpisodeEntry]:
@@ -135,25 +158,30 @@ class LerobotDataset:
             raise LerobotFormatError(folder, None, None, "no chunk-*/file-*.parquet episode tables")
         needed = [EPISODE_INDEX, LENGTH, DATA_CHUNK, DATA_FILE, FROM_INDEX, TO_INDEX]
         needed += [f"videos/{k}/{f}" for k in self.video_keys for f in VIDEO_FIELDS]
-        entries = []
+        entries, seen = [], {}
         for path in files:
             names = _read_parquet_schema(path, None).names
             for key in needed:
                 if key not in names:
                     raise LerobotFormatError(path, None, key, "missing")
-            table = _read_parquet_table(path, None, needed).to_pandas()  # not the stats/* columns
-            for row in table.to_dict("records"):
-                data = self._template("data_path", chunk_index=int(row[DATA_CHUNK]), file_index=int(row[DATA_FILE]))
-                videos = {k: (self._template("video_path", video_key=k, chunk_index=int(row[f"videos/{k}/chunk_index"]),
-                                             file_index=int(row[f"videos/{k}/file_index"])),
-                              float(row[f"videos/{k}/from_timestamp"])) for k in self.video_keys}
-                entries.append(EpisodeEntry(int(row[EPISODE_INDEX]), int(row[LENGTH]), data,
-                                            (int(row[FROM_INDEX]), int(row[TO_INDEX])), videos))
+            table = _read_parquet_table(path, None, needed)  # not the stats/* columns
+            values = {k: _counts(table, k, path, integers=not k.endswith("/from_timestamp")) for k in needed}
+            for row in range(table.num_rows):
+                at = f"row {row}"
+                i, first, last = (values[k][row] for k in (EPISODE_INDEX, FROM_INDEX, TO_INDEX))
+                if i in seen:
+                    raise LerobotFormatError(path, None, EPISODE_INDEX, f"{at}: {_twice(i, seen[i])}")
+                seen[i] = f"{path.relative_to(self.root).as_posix()} {at}"
+                if last < first:
+                    raise LerobotFormatError(path, None, TO_INDEX, f"{at}: {last} < {FROM_INDEX} {first}")
+                data = self._template("data_path", chunk_index=values[DATA_CHUNK][row],
+                                      file_index=values[DATA_FILE][row])
+                videos = {k: (self._template("video_path", video_key=k,
+                                             chunk_index=values[f"videos/{k}/chunk_index"][row],
+                                             file_index=values[f"videos/{k}/file_index"][row]),
+                              float(values[f"videos/{k}/from_timestamp"][row])) for k in self.video_keys}
+                entries.append(EpisodeEntry(i, values[LENGTH][row], data, (first, last), videos))
         return sorted(entries, key=lambda e: e.index)
-
-    @property
-    def video_keys(self) -> List[str]:
-        return [k for k, f in self.features.items() if f.get("dtype") == "video"]
 
     # -- one episode ------------------------------------------------------------------------------------------------
     def read_episode(self, entry: EpisodeEntry, suite: str, cameras: Mapping[str, str], camera: str,
@@ -220,9 +248,10 @@ class LerobotDataset:
         if entry.rows is not None:  # an episode's rows are contiguous in its file, in index order
             index = _column(table, INDEX, entry.data_file, demo)
             first = pc.index(index, entry.rows[0]).as_py()
-            table = table.slice(first, entry.rows[1] - entry.rows[0]) if first >= 0 else table.slice(0, 0)
+            count = entry.rows[1] - entry.rows[0]  # compared first below: a range of 10**12 rows is not built
+            table = table.slice(first, count) if first >= 0 else table.slice(0, 0)
             got = _column(table, INDEX, entry.data_file, demo).to_numpy()
-            if first < 0 or not np.array_equal(got, np.arange(*entry.rows)):
+            if first < 0 or len(got) != count or not np.array_equal(got, np.arange(*entry.rows)):
                 raise LerobotFormatError(entry.data_file, demo, INDEX, f"rows {entry.rows[0]}..{entry.rows[1] - 1} "
                                          "(the episode table's dataset_from/to_index) are not contiguous in the file")
         if table.num_rows != entry.length:
@@ -246,7 +275,7 @@ def state_widths(info: dict, states: Mapping[str, str], where: Path) -> Dict[str
         if column not in features:
             raise LerobotFormatError(where, None, column, f"no such feature (data.lerobot.states.{name}; the dataset "
                                      f"has {', '.join(features)})")
-        width = int(np.prod(features[column].get("shape", [1])))
+        width = math.prod(features[column].get("shape", [1]))  # info.json's schema: a list of integers
         if part is not None:
             start, stop = part.start or 0, width if part.stop is None else part.stop
             if not 0 <= start < stop <= width:
@@ -257,19 +286,9 @@ def state_widths(info: dict, states: Mapping[str, str], where: Path) -> Dict[str
     return widths
 
 
-def read_info(root: Path) -> dict:
-    """A dataset's ``meta/info.json`` as a dict (the one file :func:`state_widths` needs)."""
-    path = Path(root) / INFO
-    if not path.is_file():
-        raise LerobotFormatError(root, None, None, f"not a LeRobot dataset ({INFO} not found)")
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        raise LerobotFormatError(path, None, None, f"unreadable JSON ({err})") from None
-
-
 def _vectors(table, column: str, part: Optional[slice], path: Path, demo: str) -> np.ndarray:
-    """``(T, D) float64`` from a scalar or fixed-width list column, sliced by ``part``; non-finite is an error."""
+    """``(T, D) float64`` from a scalar or fixed-width list column, sliced by ``part``; a non-finite or absurd value
+    is an error."""
     import pyarrow as pa
 
     values = _column(table, column, path, demo).combine_chunks()
@@ -294,10 +313,9 @@ def _vectors(table, column: str, part: Optional[slice], path: Path, demo: str) -
             raise LerobotFormatError(path, demo, column, f"slice [{part.start or ''}:{part.stop or ''}] does not fit "
                                      f"its width {data.shape[1]} (data.lerobot)")
         data = data[:, part]
-    bad = ~np.isfinite(data)
-    if bad.any():
-        raise LerobotFormatError(path, demo, column, f"non-finite value {data[bad][0]} at step "
-                                 f"{int(np.argwhere(bad)[0][0])}")
+    problem = value_problem(data)  # non-finite, or beyond any robot quantity: the LIBERO reader's rule
+    if problem:
+        raise LerobotFormatError(path, demo, column, problem)
     return data
 
 
@@ -331,20 +349,58 @@ def _read_parquet_schema(path: Path, demo: Optional[str]):
     return _parquet(path, demo, pq.read_schema)
 
 
-def _jsonl(path: Path, keys: Sequence[str]) -> Iterator[dict]:
+def _jsonl(path: Path, keys: Sequence[str]) -> Iterator[Tuple[int, dict]]:
+    """``(line number, row)`` of a JSON-lines file whose rows are objects with ``keys``."""
     if not path.is_file():
         raise LerobotFormatError(path, None, None, "not found")
-    for number, line in enumerate(path.read_text().splitlines(), 1):
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, ValueError) as err:  # ValueError: not UTF-8
+        raise LerobotFormatError(path, None, None, f"unreadable ({err})") from None
+    for number, line in enumerate(lines, 1):
         if not line.strip():
             continue
         try:
             row = json.loads(line)
-        except ValueError as err:
+        except (ValueError, RecursionError) as err:
             raise LerobotFormatError(path, None, f"line {number}", f"not JSON ({err})") from None
+        if not isinstance(row, dict):
+            raise LerobotFormatError(path, None, f"line {number}", f"expected a JSON object, got {line.strip()[:40]}")
         for key in keys:
             if key not in row:
                 raise LerobotFormatError(path, None, f"line {number}", f"{key} missing")
-        yield row
+        yield number, row
+
+
+def _is_count(value) -> bool:
+    """A non-negative integer (not a bool, not 1.0)."""
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
+
+
+def _counts(table, key: str, path: Path, integers: bool = True) -> list:
+    """The non-negative values of an episode-table column: integers below 2**63 (or any numbers), none null, NaN or
+    infinite."""
+    import pyarrow as pa
+
+    column = table.column(key)
+    if not (pa.types.is_integer(column.type) or (not integers and pa.types.is_floating(column.type))):
+        kind = "integers" if integers else "numbers"
+        raise LerobotFormatError(path, None, key, f"type {column.type}, expected {kind}")
+    values = column.to_pylist()
+    for row, value in enumerate(values):
+        if value is None or not 0 <= value < (2 ** 63 if integers else math.inf):  # 2**63: a uint64 past int64
+            raise LerobotFormatError(path, None, key, f"row {row}: {_shown(value)}, expected a non-negative "
+                                     f"{'integer' if integers else 'number'}")
+    return values
+
+
+def _shown(value) -> str:
+    """A value as an error shows it: null for None and pandas' NA."""
+    return "null" if value is None or type(value).__name__ == "NAType" else repr(value)
+
+
+def _twice(index: int, before: str) -> str:
+    return f"episode {index} is listed twice (also {before}): it would be prepared twice"
 
 
 def check_root(root: str | Path, splits: Dict[str, Sequence[str]]) -> None:

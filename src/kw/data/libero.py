@@ -277,14 +277,20 @@ def task_file_contents(path: str | Path) -> Tuple[str, list]:
         raise LiberoFormatError(path, None, None, "the file name is not valid UTF-8 (the prepared split records it "
                                 "as text); rename the file") from None
     f = _cached_task_file(path)
-    return read_instruction(f, path), demo_keys(f, path)
+    try:
+        return read_instruction(f, path), demo_keys(f, path)
+    except (OSError, RuntimeError) as err:  # h5py's word for corrupt metadata (a heap, a B-tree)
+        raise LiberoFormatError(path, None, None, f"unreadable metadata ({err})") from None
 
 
 def read_task_episode(path: str | Path, suite: str, demo: str, instruction: str, camera: str = "agentview_rgb",
                       select_frames: Optional[Callable[[np.ndarray], np.ndarray]] = None) -> RawEpisode:
     """:func:`read_episode` on the task file :func:`task_file_contents` opened (reopened if this process is new)."""
     path = Path(path)
-    return read_episode(_cached_task_file(path), path, suite, demo, instruction, camera, select_frames)
+    try:
+        return read_episode(_cached_task_file(path), path, suite, demo, instruction, camera, select_frames)
+    except (OSError, RuntimeError) as err:
+        raise LiberoFormatError(path, demo, None, f"unreadable metadata ({err})") from None
 
 
 def task_file_steps(path: str | Path) -> Tuple[str, list, list]:
