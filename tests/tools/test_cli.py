@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import REPO
+from conftest import REPO, corrupt_global_heap, marked_demo, write_libero
 from kw.tools.cli import main
 
 
@@ -20,6 +20,13 @@ def _write(rel: str, data: bytes):
         (root / rel).parent.mkdir(parents=True, exist_ok=True)
         (root / rel).write_bytes(data)
     return setup
+
+
+def _dangling_demo(root):
+    import h5py
+
+    with h5py.File(write_libero(root / "T_demo.hdf5", {"demo_0": marked_demo(90, size=16)}), "a") as f:
+        f["data/demo_4"] = h5py.SoftLink("/gone")
 
 
 def _fake_models(root):
@@ -35,6 +42,11 @@ CASES = [
      "rollout.guidance_scale"),
     ("inspect missing file", ["inspect", "missing.hdf5"], None, "missing.hdf5: no such file"),
     ("inspect not HDF5", ["inspect", "notes.hdf5"], _write("notes.hdf5", b"just text"), "notes.hdf5: not an HDF5 file"),
+    ("inspect a file that hangs libhdf5", ["inspect", "T_demo.hdf5", "--timeout", "2"],
+     lambda root: corrupt_global_heap(write_libero(root / "T_demo.hdf5", {"demo_0": marked_demo(90, size=16)})),
+     "T_demo.hdf5: reading did not finish within 2 s"),
+    ("inspect a dangling demo link", ["inspect", "T_demo.hdf5"], _dangling_demo,
+     "T_demo.hdf5: demo_4: a soft link to /gone that points nowhere"),
     ("deps without dvc.yaml", ["deps", "--repo", "nowhere"], None, "nowhere"),
     ("smoke-copy of a non-repository", ["smoke-copy", "dest", "--source", "nowhere"], None, "nowhere"),
     ("check-metrics default baseline missing", ["check-metrics", "--repo", "."], None,

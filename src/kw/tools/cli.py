@@ -104,7 +104,10 @@ def _inspect(args: argparse.Namespace) -> int:
     from kw.data.guarded import GuardedWorker, ReadAborted
     from kw.data.libero import LiberoFormatError, task_file_steps
 
-    with GuardedWorker(PrepareConfig().read_timeout_s) as worker:  # a corrupt file can hang libhdf5
+    timeout = PrepareConfig().read_timeout_s if args.timeout is None else args.timeout
+    if not timeout > 0:
+        raise InputError(f"--timeout={args.timeout}: must be > 0")
+    with GuardedWorker(timeout) as worker:  # a corrupt file can hang libhdf5
         try:
             instruction, demos, lengths = worker.call(task_file_steps, path)
         except ReadAborted as err:
@@ -244,6 +247,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_deps)
     p = command("inspect", "summarise a LIBERO task file or a prepared split")
     p.add_argument("file")
+    p.add_argument("--timeout", type=float, default=None, help="seconds a read may take before the file is called "
+                                                               "corrupt (None: prepare.read_timeout_s's default)")
     p.set_defaults(func=_inspect)
     p = command("smoke-copy", "a git + DVC copy of this working tree on the smoke profile")
     p.add_argument("dest")
