@@ -130,7 +130,8 @@ stages:
       - src/kw/data/prepared_split.py
       - src/kw/errors.py
       - src/kw/faults.py
-      - src/kw/interp
+      - src/kw/interp/config.py
+      - src/kw/interp/film.py
       - src/kw/io.py
       - src/kw/keyframes/selection.py
       - src/kw/training
@@ -224,6 +225,7 @@ stages:
       - src/kw/rollout/config.py
       - src/kw/rollout/parts.py
       - src/kw/rollout/rollout.py
+      - src/kw/tools/counting.py
       - src/kw/training
       - src/kw/weights.py
       - data/prepared

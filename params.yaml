@@ -223,6 +223,9 @@ rollout:
   num_inference_steps: 1
   guidance_scale: 1.0
   interp_chunk: 64
+  memory_gb: 0.0
+  dtype: float32
+  vae_tiling: false
   warmup_batches: 1
   seed: 0
 report:

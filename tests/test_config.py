@@ -1,3 +1,5 @@
+import re
+
 import pytest
 
 from kw.config import ConfigError, load_section, structured
@@ -64,3 +66,12 @@ def test_load_section_errors(tmp_path):
     p.write_text("prepare: {height: 48, width: 32}\n")
     cfg = load_section(PrepareConfig, "prepare", p)
     assert (cfg.height, cfg.width, cfg.frames) == (48, 32, 81)
+
+
+@pytest.mark.parametrize("values, key", [({"dtype": "float8"}, "rollout.dtype='float8'"),
+                                         ({"memory_gb": -1.0}, "rollout.memory_gb=-1.0")])
+def test_out_of_range_rollout_values(values, key):
+    from kw.rollout.config import RolloutConfig
+
+    with pytest.raises(ConfigError, match=re.escape(key)):
+        structured(RolloutConfig, values, "rollout")

@@ -76,3 +76,6 @@ rollout:
   batch_size: 1
   num_inference_steps: 50
   guidance_scale: 6.0
+  dtype: bfloat16  # as CogVideoX1.5 runs
+  vae_tiling: true  # untiled, the 768x1360 decode alone needs ~48 GB (benchmarks/results/paper_scale.md)
+  memory_gb: 40  # FILM's chunk sized for the paper's 40 GB A800

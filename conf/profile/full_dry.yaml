@@ -69,6 +69,7 @@ train_generator:
 rollout:
   max_episodes: 2
   num_inference_steps: 2
+  dtype: float32  # bf16 on a CPU without bf16 units is ~30x slower; tiling and memory_gb stay as full sets them
 report:
   videos_per_suite: 1
   scale: 1

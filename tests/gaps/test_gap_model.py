@@ -91,3 +91,17 @@ def test_the_encoder_sees_the_short_side_resized_and_imagenet_statistics():
     assert model(x, x).shape == (2,)
     plain = GapEstimator(GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8))
     assert plain.encoder_input(x) is x  # tiny: the frames as prepared
+
+
+def test_consecutive_gaps_embed_each_key_frame_once_and_equal_the_pairwise_ones():
+    torch.manual_seed(0)
+    model = GapEstimator(TINY).eval()
+    keyframes = torch.rand(2, 5, 3, 32, 32, generator=torch.Generator().manual_seed(1)) * 2 - 1
+    calls = []
+    model.encoder.register_forward_hook(lambda module, args, kwargs, out: calls.append(len(kwargs["pixel_values"])),
+                                        with_kwargs=True)
+    with torch.no_grad():
+        once = model.consecutive(keyframes)
+        pairs = model(keyframes[:, :-1].reshape(-1, 3, 32, 32), keyframes[:, 1:].reshape(-1, 3, 32, 32))
+    assert once.shape == (2, 4) and calls == [10, 16]  # 2 x 5 frames, against 2 x (2 x 4) for the pairs
+    torch.testing.assert_close(once, pairs.reshape(2, 4), rtol=1e-5, atol=1e-5)

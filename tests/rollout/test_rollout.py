@@ -2,6 +2,7 @@
 capped runs cover every suite."""
 
 import numpy as np
+import pytest
 import torch
 from hypothesis import given, settings, strategies as st
 
@@ -35,3 +36,23 @@ def test_capped_rollouts_take_episodes_from_every_suite_in_turn():
     assert select_episodes(suites, RolloutConfig(max_episodes=4)) == [0, 1, 5, 7]
     assert select_episodes(suites, RolloutConfig(max_episodes=0)) == list(range(12))
     assert select_episodes(suites, RolloutConfig(max_episodes=7)) == [0, 1, 2, 5, 6, 7, 8]
+
+
+def test_film_chunk_is_the_configured_one_or_the_largest_that_fits_memory_gb():
+    import torch
+
+    from kw.errors import InputError
+    from kw.interp.config import FilmConfig
+    from kw.interp.memory import count_film
+    from kw.rollout.config import RolloutConfig
+    from kw.rollout.rollout import Models, film_chunk
+
+    film_cfg = FilmConfig(pyramid_levels=3, fusion_pyramid_levels=2, specialized_levels=1, sub_levels=2, filters=8,
+                          flow_convs=[2, 2], flow_filters=[8, 16])
+    models = Models(None, None, None, None, torch.device("cpu"), film_cfg)
+    assert film_chunk(models, RolloutConfig(interp_chunk=12), 17, 64, 96) == 12  # no budget: as configured
+    cost = count_film(film_cfg, 64, 96)
+    budget_gb = (cost.peak(17, 4) + cost.peak(17, 8)) / 2 / 1e9  # fits 4 at a time, not 8
+    assert film_chunk(models, RolloutConfig(memory_gb=budget_gb), 17, 64, 96) == 4
+    with pytest.raises(InputError, match=r"rollout.memory_gb=1e-06: FILM needs .* GB for K=17 at 64x96"):
+        film_chunk(models, RolloutConfig(memory_gb=1e-6), 17, 64, 96)

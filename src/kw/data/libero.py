@@ -245,8 +245,8 @@ def read_episode(f: h5py.File, path: Path, suite: str, demo: str, instruction: s
             raise LiberoFormatError(path, demo, STATE_KEYS[name][0], f"{arr.shape[0]} steps, but actions has {steps}")
     image_key = f"obs/{camera}"
     image = _node(g, image_key, path, demo)
-    if isinstance(image, h5py.Dataset) and image.shape[:1] != (steps,):
-        raise LiberoFormatError(path, demo, image_key, f"{image.shape[0]} steps, but actions has {steps}")
+    if isinstance(image, h5py.Dataset) and image.shape[:1] != (steps,):  # a scalar has no steps at all
+        raise LiberoFormatError(path, demo, image_key, f"shape {image.shape}, but actions has {steps} steps")
     rows = np.arange(steps) if select_frames is None else np.asarray(select_frames(actions), dtype=np.int64)
     frames = _read(g, image_key, path, demo, (None, None, 3), "uint8", None if select_frames is None else rows)
     return RawEpisode(source=str(path), demo=demo, suite=suite, task=task_name(path), instruction=instruction,

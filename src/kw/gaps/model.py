@@ -70,6 +70,15 @@ class GapEstimator(nn.Module):
         return self.head(torch.cat([e_i, e_j, e_j - e_i], dim=1)).squeeze(1)
 
 
+    def consecutive(self, keyframes: torch.Tensor) -> torch.Tensor:
+        """Predicted gaps ``(B, K-1)`` between consecutive key frames of ``keyframes (B, K, 3, H, W)``: each key
+        frame embedded once (K embeddings, not the 2 (K - 1) of calling :meth:`forward` on the pairs)."""
+        b, k = keyframes.shape[:2]
+        e = self.embed(keyframes.reshape(b * k, *keyframes.shape[2:])).reshape(b, k, -1)
+        e_i, e_j = e[:, :-1], e[:, 1:]
+        return self.head(torch.cat([e_i, e_j, e_j - e_i], dim=2)).squeeze(2)
+
+
 def gap_loss(model: GapEstimator, batch) -> torch.Tensor:
     """MSE between predicted and true gaps (frames)."""
     return nn.functional.mse_loss(model(batch["first"], batch["second"]), batch["gap"].float())

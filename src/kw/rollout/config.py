@@ -8,6 +8,9 @@ from dataclasses import dataclass
 from kw.config import check
 
 
+DTYPES = ("float32", "bfloat16", "float16")
+
+
 @dataclass
 class RolloutConfig:
     """Rollout of the held-out episodes (section ``rollout``)."""
@@ -19,6 +22,11 @@ class RolloutConfig:
     # in-between frames FILM warps and fuses at once (and key frames / pairs it encodes / flows at once): bounds its
     # activation memory (lower it at full resolution if the GPU runs out)
     interp_chunk: int = 64
+    # GPU memory FILM may use, in GB (0: interp_chunk as set): the chunk is then the largest power of 2 up to
+    # interp_chunk whose counted peak fits (kw.interp.memory); the full profile sizes it for a 40 GB A800
+    memory_gb: float = 0.0
+    dtype: str = "float32"  # the models' dtype at rollout; bfloat16 for CogVideoX1.5 (fp32 doubles weights and time)
+    vae_tiling: bool = False  # tiled + sliced VAE decode (CogVideoX's VAE): untiled, 768x1360 needs ~48 GB
     warmup_batches: int = 1  # excluded from timing (paper Table 1: warm-up excluded)
     seed: int = 0
 
@@ -27,6 +35,14 @@ class RolloutConfig:
         check(self.batch_size >= 1, "rollout.batch_size", self.batch_size, "must be >= 1")
         check(self.num_inference_steps >= 1, "rollout.num_inference_steps", self.num_inference_steps, "must be >= 1")
         check(self.interp_chunk >= 1, "rollout.interp_chunk", self.interp_chunk, "must be >= 1")
+        check(self.memory_gb >= 0, "rollout.memory_gb", self.memory_gb, "must be >= 0 (0: interp_chunk as set)")
+        check(self.dtype in DTYPES, "rollout.dtype", self.dtype, f"expected one of {DTYPES}")
         check(self.guidance_scale >= 1, "rollout.guidance_scale", self.guidance_scale, "must be >= 1")
         check(self.warmup_batches >= 0, "rollout.warmup_batches", self.warmup_batches,
                "must be >= 0")
+
+    @property
+    def torch_dtype(self):
+        import torch
+
+        return getattr(torch, self.dtype)

@@ -125,7 +125,7 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
     height, width = int(meta["height"]), int(meta["width"])
     cfg = cfg or RolloutConfig()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    models = load_models(dirs["vae"], dirs["generator"], dirs["gap"], dirs["interp"], device)
+    models = load_models(dirs["vae"], dirs["generator"], dirs["gap"], dirs["interp"], device, cfg)
     fitted = fit_image(image, height, width)
     result = predict(models, fitted, instruction, k, frames, cfg, seed)
     out.mkdir(parents=True, exist_ok=True)

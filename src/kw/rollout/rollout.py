@@ -35,6 +35,7 @@ import torch
 from tqdm import tqdm
 
 from kw.config import structured
+from kw.errors import InputError
 from kw.data.prepared_split import PreparedDataset
 from kw.faults import fault_point
 from kw.gaps.config import GapModelConfig
@@ -57,6 +58,7 @@ class Models:
     gap: GapEstimator
     film: FILM
     device: torch.device
+    film_cfg: FilmConfig | None = None  # for counting FILM's memory (rollout.memory_gb)
 
 
 def _config(folder: Path, cls):
@@ -64,8 +66,11 @@ def _config(folder: Path, cls):
 
 
 def load_models(vae_dir: str | Path, generator_dir: str | Path, gap_dir: str | Path, interp_dir: str | Path,
-                device: torch.device) -> Models:
-    """Every trained part, from its model folder (each folder's config.json says how to rebuild it)."""
+                device: torch.device, cfg: RolloutConfig | None = None) -> Models:
+    """Every trained part, from its model folder (each folder's config.json says how to rebuild it), in
+    ``cfg.dtype``, the VAE tiled with ``cfg.vae_tiling``."""
+    cfg = cfg or RolloutConfig()
+    dtype = cfg.torch_dtype
     from kw.generator.model import build_scheduler, make_pipeline
     from kw.generator.text import TextEncoder
     from kw.generator.lora import load_generator
@@ -73,15 +78,23 @@ def load_models(vae_dir: str | Path, generator_dir: str | Path, gap_dir: str | P
     from kw.training.run import load_weights
 
     gen_cfg = _config(Path(generator_dir), GeneratorConfig)
-    vae = load_vae(vae_dir, _config(Path(vae_dir), VaeConfig)).to(device)
-    transformer = load_generator(generator_dir).to(device)
+    vae = load_vae(vae_dir, _config(Path(vae_dir), VaeConfig)).to(device, dtype)
+    if cfg.vae_tiling:
+        if not hasattr(vae, "enable_tiling"):
+            raise InputError(f"rollout.vae_tiling=true: the VAE in {vae_dir} ({type(vae).__name__}) decodes frame by "
+                             "frame and has no tiled decode; set rollout.vae_tiling=false")
+        vae.enable_tiling()
+        vae.enable_slicing()
+    transformer = load_generator(generator_dir).to(device, dtype)
     text = TextEncoder(gen_cfg.text_encoder, gen_cfg.max_text_tokens, gen_cfg.pretrained, device)
+    text.model.to(dtype)
     pipeline = make_pipeline(vae, transformer, build_scheduler(gen_cfg), text, gen_cfg.image_conditioning,
                              gen_cfg.residual)
     pipeline.set_progress_bar_config(disable=True)
-    gap = load_weights(gap_dir, GapEstimator(_config(Path(gap_dir), GapModelConfig))).to(device).eval()
-    film = load_weights(interp_dir, FILM(_config(Path(interp_dir), FilmConfig))).to(device).eval()
-    return Models(pipeline, text, gap, film, device)
+    gap = load_weights(gap_dir, GapEstimator(_config(Path(gap_dir), GapModelConfig))).to(device, dtype).eval()
+    film_cfg = _config(Path(interp_dir), FilmConfig)
+    film = load_weights(interp_dir, FILM(film_cfg)).to(device, dtype).eval()
+    return Models(pipeline, text, gap, film, device, film_cfg)
 
 
 def synchronise(device: torch.device) -> None:
@@ -118,11 +131,8 @@ def reconstruct(models: Models, clips: torch.Tensor) -> torch.Tensor:
 @torch.no_grad()
 def predict_gaps(models: Models, keyframes: torch.Tensor, frames: int) -> np.ndarray:
     """``(B, K, 3, H, W)`` -> integer gaps ``(B, K-1)`` summing to ``frames - 1`` per episode."""
-    b, k = keyframes.shape[:2]
     dtype = next(models.gap.parameters()).dtype
-    first = keyframes[:, :-1].reshape(-1, *keyframes.shape[2:]).to(models.device, dtype)
-    second = keyframes[:, 1:].reshape(-1, *keyframes.shape[2:]).to(models.device, dtype)
-    raw = models.gap(first, second).float().cpu().numpy().reshape(b, k - 1)
+    raw = models.gap.consecutive(keyframes.to(models.device, dtype)).float().cpu().numpy()
     return np.stack([normalise_gaps(r, frames - 1) for r in raw])
 
 
@@ -151,6 +161,30 @@ def fill(models: Models, keyframes: torch.Tensor, gaps: np.ndarray, chunk: int =
         for (e, f), frame in zip(slots, out):
             video[e, f] = frame
     return video
+
+
+def film_chunk(models: Models, cfg: RolloutConfig, k: int, height: int, width: int) -> int:
+    """FILM's chunk for K key frames of ``height x width``: ``cfg.interp_chunk``, or with ``cfg.memory_gb`` the
+    largest power of 2 up to it whose counted peak fits (:mod:`kw.interp.memory`; counted once per shape)."""
+    if not cfg.memory_gb or models.film_cfg is None:
+        return cfg.interp_chunk
+    key = (k, height, width, cfg.memory_gb, cfg.interp_chunk, cfg.dtype)
+    if key not in _chunks:
+        from kw.interp.memory import count_film
+
+        cost = count_film(models.film_cfg, height, width, cfg.torch_dtype)
+        budget = int(cfg.memory_gb * 1e9)
+        chunk = cost.chunk_for(k, budget, cfg.interp_chunk)
+        if cost.peak(k, chunk) > budget:
+            raise InputError(f"rollout.memory_gb={cfg.memory_gb:g}: FILM needs {cost.peak(k, 1) / 1e9:.1f} GB for "
+                             f"K={k} at {height}x{width} even one frame at a time; raise it")
+        log.info("FILM chunk %d for K=%d at %dx%d: counted peak %.1f GB of rollout.memory_gb=%g", chunk, k, height,
+                 width, cost.peak(k, chunk) / 1e9, cfg.memory_gb)
+        _chunks[key] = chunk
+    return _chunks[key]
+
+
+_chunks: Dict[tuple, int] = {}
 
 
 def gaps_for(models: Models, keyframes: torch.Tensor, frames: int, known: np.ndarray | None) -> np.ndarray:
@@ -188,7 +222,7 @@ def imagine(models: Models, first: torch.Tensor, prompts: List[str], seeds: List
         gaps = gaps_for(models, keyframes, frames, known_gaps)
         synchronise(models.device)
         t2 = time.perf_counter() if known_gaps is None else t1
-        video = fill(models, keyframes, gaps, cfg.interp_chunk)
+        video = fill(models, keyframes, gaps, film_chunk(models, cfg, k, *keyframes.shape[-2:]))
         synchronise(models.device)
         t3 = time.perf_counter()
     return Imagined(keyframes, gaps, video, dict(zip(COMPONENTS, (t1 - t0, t2 - t1, t3 - t2, t3 - t0))))
@@ -223,8 +257,9 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
                 out.update(oracle=clips, vae=to_uint8(recon), oracle_gaps=ones, vae_gaps=ones)
             else:
                 oracle_gaps, vae_gaps = gaps_for(models, truth, frames, known), gaps_for(models, recon, frames, known)
-                out.update(oracle=to_uint8(fill(models, truth, oracle_gaps, cfg.interp_chunk)),
-                           vae=to_uint8(fill(models, recon, vae_gaps, cfg.interp_chunk)),
+                chunk = film_chunk(models, cfg, truth.shape[1], *truth.shape[-2:])
+                out.update(oracle=to_uint8(fill(models, truth, oracle_gaps, chunk)),
+                           vae=to_uint8(fill(models, recon, vae_gaps, chunk)),
                            oracle_gaps=oracle_gaps, vae_gaps=vae_gaps)
             yield out
             fault_point("rollout.batch")
@@ -263,7 +298,7 @@ def run(prepared_dir: str | Path, keyframes_dir: str | Path, model_dirs: Dict[st
     with PreparedDataset(prepared) as ds:
         episodes = select_episodes(ds.column("suite"), cfg)
     models = load_models(model_dirs["vae"], model_dirs["generator"], model_dirs["gap"], model_dirs["interp"],
-                         state.device)
+                         state.device, cfg)
     parts = [Path(parts_dir) / f"part-{rank}.h5" for rank in range(state.num_processes)]
     with state.split_between_processes(episodes) as mine:
         with atomic_path(parts[state.process_index]) as tmp, PartWriter(tmp) as writer:
