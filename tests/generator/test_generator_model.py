@@ -138,8 +138,12 @@ def test_full_path_loads_a_checkpoint_folder_with_a_t5_encoder(tmp_path):
     inputs = dict(hidden_states=torch.randn(1, 4, 8, 4, 4), encoder_hidden_states=torch.randn(1, 8, TEXT_DIM),
                   timestep=torch.tensor([10]), ofs=torch.tensor([2.0]),
                   image_rotary_emb=pipe._prepare_rotary_positional_embeddings(16, 16, 4, "cpu"), return_dict=False)
-    with torch.no_grad():  # save -> load round trip: identical outputs
-        assert torch.equal(transformer.eval()(**inputs)[0], loaded.eval()(**inputs)[0])
+    # save -> load round trip: the same weights, bit for bit, and the same outputs up to float rounding (on some
+    # CPUs oneDNN picks other kernels for the loaded tensors' memory layout, which moves the last bits)
+    expected = transformer.state_dict()
+    assert all(torch.equal(expected[name], value) for name, value in loaded.state_dict().items())
+    with torch.no_grad():
+        torch.testing.assert_close(transformer.eval()(**inputs)[0], loaded.eval()(**inputs)[0], rtol=1e-5, atol=1e-6)
     vae_loaded = build_vae(VaeConfig(pretrained=str(root))).eval()
     text = TextEncoder("t5", 8, str(root))
     embeds = text.encode(["pick up the red cube"])
