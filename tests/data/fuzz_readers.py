@@ -172,9 +172,9 @@ def mutate_lerobot(raw: Path, kind: str, rng: random.Random) -> str:
 
 
 # ------------------------------------------------------------------------------------------------ driver
-def run_case(raw: Path, out: Path, source: str) -> tuple:
-    """``(outcome, detail)`` of one prepare over ``raw``."""
-    cfg = PrepareConfig(**CFG, on_bad_episode="skip" if random.Random(str(raw)).random() < 0.3 else "raise")
+def run_case(raw: Path, out: Path, source: str, skip: bool) -> tuple:
+    """``(outcome, detail)`` of one prepare over ``raw``, with ``on_bad_episode=skip`` or ``raise``."""
+    cfg = PrepareConfig(**CFG, on_bad_episode="skip" if skip else "raise")
     try:
         prepare_dataset(raw, out, cfg, raw_format=source, lerobot=LerobotKeys() if source == "lerobot" else None)
     except InputError as err:
@@ -204,7 +204,7 @@ def fuzz(cases: int, seed: int, work: Path) -> dict:
         done = (mutate_lerobot if source == "lerobot" else mutate_libero)(case / "raw", kind, random.Random(rng.random()))
         print(f"case {n} {source}/{kind}: {done}", file=sys.stderr, flush=True)
         start = time.monotonic()
-        outcome, detail = run_case(case / "raw", case / "out", source)
+        outcome, detail = run_case(case / "raw", case / "out", source, skip=rng.random() < 0.3)
         slowest = max(slowest, time.monotonic() - start)
         counts[f"{source}/{kind}"][outcome] += 1
         if outcome not in ("read", "error"):
