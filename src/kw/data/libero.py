@@ -156,7 +156,11 @@ def normalise_instruction(text: str) -> str:
 
 def demo_keys(f: h5py.File, path: Path) -> list:
     """Demo group names sorted by their number (``demo_2`` before ``demo_10``); gaps are allowed."""
-    keys = [k for k in _data_group(f, path).keys() if _DEMO_RE.match(k)]
+    names = list(_data_group(f, path).keys())
+    odd = [k for k in names if not isinstance(k, str)]  # h5py gives bytes for a name that is not UTF-8
+    if odd:
+        raise LiberoFormatError(path, None, "data", f"a member name that is not UTF-8 ({odd[0]!r}): a corrupt file?")
+    keys = [k for k in names if _DEMO_RE.match(k)]
     return sorted(keys, key=lambda k: int(_DEMO_RE.match(k).group(1)))
 
 
