@@ -42,13 +42,12 @@ from kw.interp.config import FilmConfig
 from kw.interp.film import FILM
 from kw.rollout.config import RolloutConfig
 from kw.rollout.rollout import Models, fill, generate_keyframes, predict_gaps
+from kw.tools.paper_scale import COGVIDEOX_5B
+from kw.tools.paper_scale import COGVIDEOX_VAE as COGVIDEOX_VAE_SHAPE
 from kw.tools.params import compose_params, validate
 
 FRAMES = 81
-COGVIDEOX_5B = dict(num_attention_heads=48, attention_head_dim=64, num_layers=42, time_embed_dim=512,
-                    patch_size=2, patch_size_t=2, ofs_embedding=True, max_text_tokens=226)
-COGVIDEOX_VAE = VaeConfig(block_out_channels=[128, 256, 256, 512], latent_channels=16, layers_per_block=3,
-                          norm_num_groups=32)
+COGVIDEOX_VAE = VaeConfig(**COGVIDEOX_VAE_SHAPE)
 FILM_FULL = FilmConfig(pyramid_levels=7, fusion_pyramid_levels=5, specialized_levels=3, sub_levels=4, filters=64,
                        flow_convs=[3, 3, 3, 3], flow_filters=[32, 64, 128, 256])
 RESNET50 = GapModelConfig(hidden_sizes=[256, 512, 1024, 2048], depths=[3, 4, 6, 3], embedding_size=64,

@@ -83,7 +83,7 @@ def transformer_step(k: int, shape: PaperShape = PaperShape()) -> Counted:
                    one.activations)
 
 
-def _vae(shape: PaperShape, tiled: bool):
+def _vae(tiled: bool):
     from kw.generator.config import VaeConfig
     from kw.generator.vae import build_vae
 
@@ -97,7 +97,7 @@ def _vae(shape: PaperShape, tiled: bool):
 def vae_decode(k: int, shape: PaperShape = PaperShape(), tiled: bool = True) -> Counted:
     """Decoding the K-frame clip's latents to frames (the rollout's last sampling step)."""
     with fake_tensors(shape.dtype):
-        vae = _vae(shape, tiled)
+        vae = _vae(tiled)
         z = torch.randn(1, 16, latent_frames(k), shape.height // 8, shape.width // 8)
         return count(lambda: vae.decode(z), [vae])
 
@@ -105,7 +105,7 @@ def vae_decode(k: int, shape: PaperShape = PaperShape(), tiled: bool = True) -> 
 def vae_encode(shape: PaperShape = PaperShape(), tiled: bool = True) -> Counted:
     """Encoding the conditioning first frame (once per episode)."""
     with fake_tensors(shape.dtype):
-        vae = _vae(shape, tiled)
+        vae = _vae(tiled)
         image = torch.randn(1, 3, 1, shape.height, shape.width)
         return count(lambda: vae.encode(image), [vae])
 
