@@ -224,6 +224,7 @@ stages:
       - src/kw/keyframes/selection.py
       - src/kw/rollout/config.py
       - src/kw/rollout/parts.py
+      - src/kw/rollout/references.py
       - src/kw/rollout/rollout.py
       - src/kw/tools/counting.py
       - src/kw/training

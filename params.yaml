@@ -21,7 +21,7 @@ simulate:
   seed: 0
   train_tasks: 27
   eval_tasks: 2
-  demos_per_task: 6
+  demos_per_task: 7
   eval_demos_per_task: 5
   image_size: 128
   min_steps: 90
@@ -45,6 +45,7 @@ prepare:
   - libero_goal
   - libero_object
   - libero_spatial
+  heldin_demos: 1
   on_bad_episode: raise
   compression: 4
   read_timeout_s: 120.0
@@ -184,6 +185,10 @@ train_generator:
     train_timesteps:
     - 0
     - 1000
+    pure_noise_share: 0.0
+    head_channels: 0
+    head_kind: conv
+    head_layers: 3
     ofs_embedding: false
     text_dropout: 0.1
     image_noise_mean: -3.0

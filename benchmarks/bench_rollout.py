@@ -41,7 +41,8 @@ from kw.generator.vae import build_vae, spatial_factor
 from kw.interp.config import FilmConfig
 from kw.interp.film import FILM
 from kw.rollout.config import RolloutConfig
-from kw.rollout.rollout import Models, fill, generate_keyframes, predict_gaps
+from kw.rollout.rollout import Models, film_chunk, fill, generate_keyframes, predict_gaps
+from kw.tools.counting import count
 from kw.tools.paper_scale import COGVIDEOX_5B
 from kw.tools.paper_scale import COGVIDEOX_VAE as COGVIDEOX_VAE_SHAPE
 from kw.tools.params import compose_params, validate
@@ -67,8 +68,10 @@ class RandomText:
 
 def configs(args):
     """(generator, vae, film, gap, text dim, rollout) configs of the chosen shape."""
-    if args.shape == "cogvideox-5b":
-        return GeneratorConfig(**COGVIDEOX_5B), COGVIDEOX_VAE, FILM_FULL, RESNET50, 4096, RolloutConfig()
+    if args.shape == "cogvideox-5b":  # the full profile's rollout section: its steps, guidance, dtype, FILM budget
+        overrides = ["profile=full", *args.override]
+        full = validate(compose_params(overrides), " ".join(overrides))
+        return GeneratorConfig(**COGVIDEOX_5B), COGVIDEOX_VAE, FILM_FULL, RESNET50, 4096, full.rollout
     overrides = [f"profile={args.profile}", *args.override]
     p = validate(compose_params(overrides), " ".join(overrides))
     gen = p.train_generator.model
@@ -81,9 +84,10 @@ def configs(args):
 
 def build(args) -> tuple:
     device = torch.device(args.device)
-    dtype = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}[args.dtype]
     torch.manual_seed(0)
     gen, vae_cfg, film_cfg, gap_cfg, text_dim, rollout_cfg = configs(args)
+    args.dtype = args.dtype or {"float32": "fp32", "bfloat16": "bf16", "float16": "fp16"}[rollout_cfg.dtype]
+    dtype = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}[args.dtype]
     vae = build_vae(vae_cfg).to(device, dtype).eval()
     transformer = build_transformer(gen, vae_cfg.latent_channels, text_dim, args.height, args.width, FRAMES,
                                     spatial_factor(vae))
@@ -93,7 +97,7 @@ def build(args) -> tuple:
     pipeline.set_progress_bar_config(disable=True)
     gap = GapEstimator(gap_cfg).to(device, dtype).eval()
     film = FILM(film_cfg).to(device, dtype).eval()
-    return Models(pipeline, RandomText(gen.max_text_tokens, text_dim), gap, film, device), rollout_cfg
+    return Models(pipeline, RandomText(gen.max_text_tokens, text_dim), gap, film, device, film_cfg), rollout_cfg
 
 
 def per_frame_fill(models: Models, keyframes: torch.Tensor, gaps: np.ndarray, chunk: int) -> torch.Tensor:
@@ -128,7 +132,8 @@ def one_rollout(models: Models, k: int, cfg: RolloutConfig, size, interp: str) -
             gaps = predict_gaps(models, keyframes, FRAMES)
             sync()
             t2 = time.perf_counter()
-            (fill if interp == "cached" else per_frame_fill)(models, keyframes, gaps, cfg.interp_chunk)
+            (fill if interp == "cached" else per_frame_fill)(models, keyframes, gaps,
+                                                             film_chunk(models, cfg, k, *size))
         else:
             t2 = t1
         sync()
@@ -178,7 +183,11 @@ def main() -> None:
     parser.add_argument("--interp", choices=["cached", "per-frame"], default="cached")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--dtype", choices=["fp32", "bf16", "fp16"], default="fp32")
+    parser.add_argument("--dtype", choices=["fp32", "bf16", "fp16"], default=None,
+                        help="default: the profile's rollout.dtype")
+    parser.add_argument("--clock-check", action="store_true",
+                        help="also count each rollout's FLOPs (kw.tools.counting) and compare the speed-up they "
+                             "predict with the measured one")
     args = parser.parse_args()
     args.height = args.height or (768 if args.shape == "cogvideox-5b" else args.size)
     args.width = args.width or (1360 if args.shape == "cogvideox-5b" else args.size)
@@ -186,9 +195,11 @@ def main() -> None:
     cfg.num_inference_steps = args.steps or cfg.num_inference_steps
     size = (args.height, args.width)
     ks = (9, 17, 33, FRAMES)
-    results, tokens = {}, {}
+    results, tokens, flops = {}, {}, {}
     for k in ks:
         tokens[k] = sequence_length(models, k, cfg, size)
+        if args.clock_check:  # on the real tensors: FlopCounterMode counts what the timed run computes
+            flops[k] = count(lambda: one_rollout(models, k, cfg, size, args.interp)).flops
         one_rollout(models, k, cfg, size, args.interp)  # warm-up (excluded, as in the paper)
         runs = [one_rollout(models, k, cfg, size, args.interp) for _ in range(args.repeats)]
         results[k] = {c: float(np.mean([r[c] for r in runs])) for c in runs[0]}
@@ -207,7 +218,7 @@ def main() -> None:
     print(f"\n{args.shape} ({' '.join([args.profile, *args.override]) if args.shape == 'tiny' else 'full'}) "
           f"{args.height}x{args.width}, "
           f"{cfg.num_inference_steps} steps, {args.device} {args.dtype}, interpolation {args.interp}, "
-          f"interp_chunk {cfg.interp_chunk}; frame-to-frame {base:.3f} s per episode")
+          f"FILM chunk {film_chunk(models, cfg, 17, *size)} at K=17; frame-to-frame {base:.3f} s per episode")
     print(f"cost model: generate = {a:.3g} + {b:.3g} L + {c:.3g} L^2 s; interpolate = {d:.3g} (K-1) + "
           f"{e:.3g} (81-K) s; gaps {gap:.3g} s per pair")
     print("| variant | K | tokens | generate s | gaps + interpolation s | share | speed-up measured | "
@@ -218,6 +229,17 @@ def main() -> None:
         share = (r["gap"] + r["interpolate"]) / r["total"]
         print(f"| {name} | {k} | {tokens[k]} | {r['generate']:.3f} | {r['gap'] + r['interpolate']:.3f} | "
               f"{100 * share:.1f}% | {base / r['total']:.2f}x | {model[FRAMES] / model[k]:.2f}x |")
+    if args.clock_check:
+        print("\nclock check: the speed-up over frame-to-frame that the counted FLOPs predict (equal throughput "
+              "for every op), against the measured one")
+        print("| variant | K | counted GFLOP | measured s | GFLOP/s | predicted speed-up | measured speed-up | "
+              "measured / predicted |")
+        print("|---|---|---|---|---|---|---|---|")
+        for k, name in ((9, "KeyWorld-10"), (17, "KeyWorld-20"), (33, "KeyWorld-40"), (FRAMES, "frame-to-frame")):
+            predicted, measured = flops[FRAMES] / flops[k], base / results[k]["total"]
+            print(f"| {name} | {k} | {flops[k] / 1e9:.2f} | {results[k]['total']:.3f} | "
+                  f"{flops[k] / 1e9 / results[k]['total']:.1f} | {predicted:.2f}x | {measured:.2f}x | "
+                  f"{measured / predicted:.2f} |")
 
 
 if __name__ == "__main__":

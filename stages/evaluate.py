@@ -3,14 +3,15 @@
 dvc.yaml cmd: ``python stages/evaluate.py <raw_dir> <prepared_dir> <keyframes_dir> <rollout_dir> <metrics.json>
 <timing.json> <reports_dir>`` (no params: what it measures is fixed; what it measures follows from upstream
 params). Writes the flat metrics file (quality), the timing file (seconds per component) and
-``<reports_dir>/episodes.csv`` (one row per episode) and ``summary.md`` (a table per suite).
+``<reports_dir>/episodes.csv`` (one row per episode), ``comparisons.csv`` (the run's claims with paired bootstrap
+intervals) and ``summary.md`` (a table per suite, then the claims).
 """
 
 import logging
 from pathlib import Path
 
 from kw.errors import run_stage
-from kw.evaluation.evaluate import evaluate, split_timing, summary_table
+from kw.evaluation.evaluate import comparison_table, comparisons, evaluate, split_timing, summary_table
 from kw.io import atomic_path, read_json, write_json
 
 
@@ -22,7 +23,9 @@ def main(argv: list) -> None:
     metrics = {"keyframes": keyframes_meta["k"], **metrics}
     with atomic_path(reports_dir, is_dir=True) as tmp:
         episodes.to_csv(tmp / "episodes.csv", index=False, float_format="%.6g")
-        (tmp / "summary.md").write_text(summary_table(metrics))
+        claims = comparisons(episodes)
+        claims.to_csv(tmp / "comparisons.csv", index=False, float_format="%.6g")
+        (tmp / "summary.md").write_text(summary_table(metrics) + "\n" + comparison_table(claims))
     computed, timing = split_timing(metrics)
     write_json(timing_path, timing)
     write_json(metrics_path, computed)

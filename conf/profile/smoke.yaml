@@ -11,6 +11,7 @@ simulate:
 prepare:
   height: 32
   width: 32
+  heldin_demos: 1
 train_gap:
   model:
     hidden_sizes: [8, 16]
@@ -59,7 +60,7 @@ train_generator:
     log_every: 1
   latent_cache: disk  # the full profile's streaming path, at toy size
 rollout:
-  max_episodes: 4
+  max_episodes: 5  # one per suite: the four held-out ones and the seen-task suite
   batch_size: 2
   num_inference_steps: 2
   warmup_batches: 0

@@ -167,3 +167,26 @@ def _state(pid: int) -> str:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
     except (FileNotFoundError, IndexError):
         return "X"
+
+
+def test_heldin_demos_move_the_first_demos_of_each_training_task_to_eval(tmp_path, make_libero):
+    _two_suites(make_libero, {f"demo_{i}": marked_demo(100 + 10 * i) for i in range(3)})
+    make_libero("libero_90", "KITCHEN_SCENE2_open_the_drawer", {f"demo_{i}": marked_demo(95) for i in (0, 2)},
+                instruction="open the drawer")
+    meta = prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL, heldin_demos=1))
+    with PreparedDataset(tmp_path / "out" / "train.h5") as ds:
+        assert [(e.task, e.demo) for e in (ds[i] for i in range(len(ds)))] == [
+            ("KITCHEN_SCENE1_lift_the_cube", "demo_1"), ("KITCHEN_SCENE1_lift_the_cube", "demo_2"),
+            ("KITCHEN_SCENE2_open_the_drawer", "demo_2")]
+    with PreparedDataset(tmp_path / "out" / "eval.h5") as ds:  # the held-out suites first, then the seen tasks
+        assert [(e.suite, e.demo, e.raw_steps) for e in (ds[i] for i in range(len(ds)))] == [
+            ("libero_10", "demo_0", 90), ("libero_90_heldin", "demo_0", 100), ("libero_90_heldin", "demo_0", 95)]
+    assert not (tmp_path / "out" / "heldin.h5").exists()
+    assert meta["suites"]["libero_90"] == {"episodes_in": 5, "episodes_out": 5, "heldin_out": 2}
+
+
+def test_a_suite_named_heldin_is_refused():
+    from kw.config import ConfigError
+
+    with pytest.raises(ConfigError, match="_heldin"):
+        PrepareConfig(eval_suites=["libero_90_heldin"])

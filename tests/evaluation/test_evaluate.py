@@ -5,7 +5,9 @@ scored in a row's PSNR / SSIM."""
 import numpy as np
 import pytest
 
-from kw.evaluation.evaluate import ROWS, keyframe_quality, predicted_quality, split_timing
+import pandas as pd
+
+from kw.evaluation.evaluate import ROWS, comparisons, keyframe_quality, predicted_quality, split_timing, summarise
 
 
 def test_keyframe_quality_reads_the_true_frames_at_the_key_indices():
@@ -39,7 +41,19 @@ def test_the_conditioning_frame_is_not_scored():
 
 
 def test_the_vae_row_is_reported_between_keyworld_and_the_references():
-    assert ROWS == ("keyworld", "vae", "oracle", "static")
+    assert ROWS == ("keyworld", "vae", "oracle", "retrieval", "task_mean", "static")
+
+
+def test_overall_means_leave_the_seen_task_suite_out():
+    table = pd.DataFrame({"episode": [0, 1, 2], "suite": ["libero_10", "libero_goal", "libero_90_heldin"],
+                          "instruction": ["a", "b", "c"], "keyworld/psnr": [10.0, 20.0, 40.0],
+                          "task_mean/psnr": [np.nan, np.nan, 30.0]})
+    metrics = summarise(table)
+    assert metrics["episodes"] == 2 and metrics["keyworld/psnr"] == 15.0
+    assert metrics["keyworld/libero_90_heldin/psnr"] == 40.0 and metrics["task_mean/libero_90_heldin/psnr"] == 30.0
+    assert "task_mean/psnr" not in metrics  # no held-out episode has a task mean
+    claims = comparisons(table)
+    assert claims[["group", "b", "difference"]].values.tolist() == [["libero_90_heldin", "task_mean", 10.0]]
 
 
 def test_measured_times_go_to_their_own_file():

@@ -140,3 +140,27 @@ def test_figure4_has_one_quality_index_per_test_set(tmp_path):
         assert list(fig4[f"quality index {s}"]) == pytest.approx(list(expected))
     assert list(fig4["quality index"]) == pytest.approx(list(quality_index(raw)))
     assert list(fig4.index) == ["keyworld-10", "keyworld-20", "keyworld-40", "frame-to-frame"]
+
+
+def test_claims_carry_paired_intervals_and_say_when_they_are_not_significant():
+    from kw.report.paper import claims_table
+
+    episodes = np.arange(20)
+    suite = ["libero_10"] * 10 + ["libero_90_heldin"] * 10
+    base = np.random.default_rng(2).normal(16, 1, 20)
+
+    def run(psnr, **rows):
+        return {"episodes": pd.DataFrame({"episode": episodes, "suite": suite, "keyworld/psnr": psnr, **rows})}
+
+    noise = np.random.default_rng(3).normal(0, 1, 20)
+    runs = {"keyworld-20": run(base + 1.0, **{"static/psnr": base}),  # +1 dB on every episode: significant
+            "frame-to-frame": run(base + noise)}  # noise around KeyWorld-20 - 1: the pairing sees through it
+    claims = claims_table(runs)
+    text = claims["difference [95% interval]"]
+    assert text["held-out suites: keyworld-20 - static, psnr"] == "+1.00 [1.00, 1.00]"
+    assert "libero_90_heldin: keyworld-20 - static, psnr" in text  # the seen-task suite is its own group
+    assert claims.loc["held-out suites: keyworld-20 - static, psnr", "episodes"] == 10
+    f2f = text["held-out suites: keyworld-20 - frame-to-frame, psnr"]
+    assert f2f.startswith(f"{1.0 - noise[:10].mean():+.2f} [")
+    tie = claims_table({"keyworld-20": run(base), "frame-to-frame": run(base + noise)})
+    assert tie["difference [95% interval]"]["held-out suites: keyworld-20 - frame-to-frame, psnr"].endswith("not significant")

@@ -12,6 +12,7 @@ import pytest
 
 from conftest import ARTIFACTS, open_in_chromium
 from kw.data.prepared_split import PreparedEpisode, PreparedWriter
+from kw.evaluation.evaluate import ROWS
 from kw.report.site import (ALL, Clip, episodes_per_suite, quality_table, render, suites, timing_table,
                             write_index)
 
@@ -27,10 +28,15 @@ def test_tables_read_the_flat_metrics():
     assert quality.loc[(ALL, "keyworld"), "psnr"] == 16.5
     assert quality.loc[("libero_10", "static"), "psnr"] == 14.0
     assert np.isnan(quality.loc[("libero_goal", "static"), "psnr"])  # not in the metrics: shown as n/a
-    assert list(quality.index.get_level_values(0))[:4] == [ALL] * 4
+    assert list(quality.index.get_level_values(0))[:len(ROWS)] == [ALL] * len(ROWS)
     timing = timing_table(METRICS)
     assert timing.loc[ALL, "gap + interpolation share"] == pytest.approx(0.2 / 0.3)
     assert timing.loc["libero_goal", "total (s)"] == 0.35
+
+
+def test_the_seen_task_suite_comes_after_the_held_out_ones():
+    assert suites({"keyworld/libero_90_heldin/psnr": 1, "keyworld/libero_goal/psnr": 2,
+                   "keyworld/libero_10/psnr": 3}) == ["libero_10", "libero_goal", "libero_90_heldin"]
 
 
 def test_episodes_per_suite_takes_the_first_of_each_in_order():

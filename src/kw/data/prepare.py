@@ -4,11 +4,14 @@ per split.
 Per demo, in order: validate (``kw.data.libero``), drop no-op steps, drop the episode if fewer than
 ``min_steps`` steps remain, pick ``frames`` instants spread uniformly over the kept steps, turn those images
 upright and resize them, and sample every robot state at the same instants. The clip's rate is recorded as
-``fps`` (16 Hz in the paper). Suites listed in ``train_suites`` go to ``train.h5``, ``eval_suites`` to ``eval.h5``.
+``fps`` (16 Hz in the paper). Suites listed in ``train_suites`` go to ``train.h5``, ``eval_suites`` to ``eval.h5``;
+with ``heldin_demos`` the first demos of each training task go to ``eval.h5`` instead, after the held-out suites, as
+suite ``<suite>_heldin`` (``kw.data.prepared_split.HELDIN_SUFFIX``).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections import Counter
@@ -30,7 +33,7 @@ from kw.data.lerobot import state_widths as lerobot_state_widths
 from kw.data.guarded import GuardedWorker, ReadAborted
 from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, RawFormatError, check_root, close_task_file,
                             iter_suites, read_task_episode, task_file_contents)
-from kw.data.prepared_split import SPLITS, PreparedEpisode, PreparedWriter
+from kw.data.prepared_split import HELDIN_SUFFIX, SPLITS, PreparedDataset, PreparedEpisode, PreparedWriter
 from kw.errors import InputError
 from kw.faults import fault_point
 from kw.io import atomic_path, write_json
@@ -127,8 +130,16 @@ def state_widths(raw_dir: Path, suites: Sequence[str], raw_format: str, keys: Le
 
 def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: PrepareConfig,
                    counts: Counter, per_suite: Dict[str, Counter], short: Dict[str, str], raw_format: str,
-                   keys: LerobotKeys) -> int:
-    dims = state_widths(raw_dir, suites, raw_format, keys)
+                   keys: LerobotKeys, heldin: Optional[PreparedWriter] = None,
+                   append: Optional[Path] = None) -> int:
+    """One split file. ``heldin``: where the first ``cfg.heldin_demos`` episodes of each task go instead (the
+    training split); ``append``: a prepared file whose episodes are copied in after the suites' (the eval split)."""
+    if suites:
+        dims = state_widths(raw_dir, suites, raw_format, keys)
+    else:  # an eval split of held-in episodes alone
+        with PreparedDataset(append) as extra:
+            dims = {n: v.shape[1] for n, v in extra[0].states.items()}
+    taken: Counter = Counter()  # held-in episodes per task so far
     with PreparedWriter(out_file, cfg.frames, cfg.height, cfg.width, dims, cfg.fps, cfg.compression) as writer, \
             GuardedWorker(cfg.read_timeout_s) as worker, \
             tqdm(list(_units(raw_dir, suites, cfg, raw_format, keys, worker)), desc=f"prepare {out_file.stem}",
@@ -159,7 +170,12 @@ def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: Pr
                                      int(noop_keep_mask(raw.actions, cfg.noop_threshold).sum()), cfg.min_steps)
                             short.setdefault("first", f"{source} {demo} ({raw.num_steps} steps)")
                             continue
-                        writer.append(ep)
+                        if heldin is not None and taken[ep.task] < cfg.heldin_demos:
+                            taken[ep.task] += 1
+                            heldin.append(dataclasses.replace(ep, suite=suite + HELDIN_SUFFIX))
+                            per_suite[suite]["heldin_out"] += 1
+                        else:
+                            writer.append(ep)
                         fault_point("prepare.episode")
                         counts["episodes_out"] += 1
                         per_suite[suite]["episodes_out"] += 1
@@ -168,8 +184,22 @@ def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: Pr
                     raise
                 log.warning("skipping bad file: %s", err)
                 counts["dropped_bad_file"] += 1
+        if append is not None:
+            with PreparedDataset(append) as extra:
+                for i in range(len(extra)):
+                    writer.append(extra[i])
     log.info("%s: %d episodes", out_file.name, writer.count)
     return writer.count
+
+
+@contextmanager
+def _heldin_writer(path: Optional[Path], cfg: PrepareConfig, dims: Dict[str, int]):
+    """A writer for the held-in episodes at ``path``, or None when there is none to write."""
+    if path is None:
+        yield None
+        return
+    with PreparedWriter(path, cfg.frames, cfg.height, cfg.width, dims, cfg.fps, cfg.compression) as writer:
+        yield writer
 
 
 def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig, raw_format: str = "libero",
@@ -197,17 +227,23 @@ def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig
     check(raw_dir, {f"prepare.{split}_suites": suites for split, suites in splits.items()})
     short: Dict[str, str] = {}  # the first episode dropped as too short, for the error message
     with atomic_path(out_dir, is_dir=True) as tmp:
+        heldin_file = tmp / "heldin.h5"  # the training tasks' held-in episodes, until eval.h5 takes them
         for split, suites in splits.items():
-            if not suites:
+            if not suites and not (split == "eval" and cfg.heldin_demos):
                 continue
             short.clear()
-            if _prepare_split(raw_dir, suites, tmp / f"{split}.h5", cfg, counts, per_suite, short, raw_format,
-                              keys) > 0:
+            with _heldin_writer(heldin_file if split == "train" and cfg.heldin_demos else None, cfg,
+                                state_widths(raw_dir, suites, raw_format, keys) if suites else {}) as heldin:
+                written = _prepare_split(raw_dir, suites, tmp / f"{split}.h5", cfg, counts, per_suite, short,
+                                         raw_format, keys, heldin,
+                                         heldin_file if split == "eval" and cfg.heldin_demos else None)
+            if written > 0:
                 continue
             example = f"; too short (< prepare.min_steps={cfg.min_steps} steps without no-ops): e.g. " \
                 f"{short['first']}" if short else ""
             raise InputError(f"{raw_dir}: no {split} episode ({', '.join(suites)}) survived preparation "
                              f"({dict(counts)}){example}")
+        heldin_file.unlink(missing_ok=True)
         params = {k: v for k, v in as_dict(cfg).items() if k not in RUN_ONLY_PARAMS}
         params = params if raw_format == "libero" else {**params, "lerobot": as_dict(keys)}
         meta = {"stage": "prepare", "params": params, "counts": dict(counts),

@@ -28,6 +28,14 @@ from kw.io import create_h5, open_h5
 
 FORMAT_VERSION = 1
 SPLITS = ("train", "eval")  # file stems: <split>.h5
+# Suffix of the seen-task suite in eval.h5: demos of a training suite's tasks held out of training
+# (prepare.heldin_demos), scored apart from the held-out suites (new initial states of tasks the model has seen).
+HELDIN_SUFFIX = "_heldin"
+
+
+def is_heldin(suite: str) -> bool:
+    """Whether ``suite`` (an eval.h5 suite name) holds seen tasks (``<training suite>_heldin``)."""
+    return suite.endswith(HELDIN_SUFFIX)
 STRING_FIELDS = ("instruction", "suite", "task", "source", "demo")
 INT_FIELDS = ("raw_steps", "kept_steps")
 _STR = h5py.string_dtype("utf-8")

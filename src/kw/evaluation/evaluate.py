@@ -2,7 +2,10 @@
 
 Rows: ``keyworld`` (the pipeline's answer), ``vae`` (true key frames through the VAE, then learned gaps + FILM: the
 ceiling of anything that goes through the VAE), ``oracle`` (true key frames + learned gaps + FILM: the
-interpolator's ceiling) and ``static`` (the first frame repeated: the floor a world model must beat). Where the
+interpolator's ceiling), ``retrieval`` and ``task_mean`` (the training set as a lookup table, no generator:
+``kw.rollout.references``; task_mean only on seen tasks) and ``static`` (the first frame repeated: the floor a world
+model must beat). Overall means are over the held-out suites; the seen-task suite (``<suite>_heldin``: new initial
+states of training tasks) is reported on its own. Where the
 generator loses quality: ``keyworld/keyframe_psnr`` / ``keyframe_ssim`` (generated key frames against the true
 frames at the true key-frame indices) and ``keyworld/first_frame_psnr`` (the generated first frame against the
 conditioning frame). Per row, per held-out suite and overall: PSNR and SSIM over the predicted frames 1..F-1,
@@ -39,14 +42,15 @@ import numpy as np
 import pandas as pd
 
 from kw.data.cameras import project
-from kw.data.prepared_split import PreparedDataset
+from kw.data.prepared_split import PreparedDataset, is_heldin
+from kw.evaluation.intervals import Comparison, compare_rows
 from kw.evaluation.judge import judge
 from kw.evaluation.quality import PSNR_CAP, psnr, video_psnr, video_ssim
 from kw.io import open_h5
 from kw.keyframes.selection import read_keyframes
 
 log = logging.getLogger(__name__)
-ROWS = ("keyworld", "vae", "oracle", "static")
+ROWS = ("keyworld", "vae", "oracle", "retrieval", "task_mean", "static")
 NOT_JUDGED = ("Object-level and placement accuracy: not available. The raw files hold no object tracks "
               "(object_positions, cameras, obj_of_interest), as real LIBERO's do not, so the judge cannot run. "
               "Check them by hand: `kw manual-check export --out manual_check`, fill manual_check/labels.csv, then "
@@ -107,6 +111,10 @@ def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval
             truth = ep.frames
             videos = {"keyworld": ro["keyworld"][i], "vae": ro["vae"][i], "oracle": ro["oracle"][i],
                       "static": np.repeat(truth[:1], len(truth), axis=0)}
+            if "retrieval" in ro:  # the reference rows (absent when the rollout had no training split)
+                videos["retrieval"] = ro["retrieval"][i]
+                if ro["task_mean_valid"][i]:
+                    videos["task_mean"] = ro["task_mean"][i]
             z = (states[e] - mean) / std
             row = {"episode": int(e), "suite": ep.suite, "instruction": ep.instruction,
                    "state_change": float(np.abs(np.diff(z, axis=0)).sum()),
@@ -133,10 +141,12 @@ def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval
 
 
 def summarise(table: pd.DataFrame) -> Dict[str, float]:
-    """Means per suite and overall of every numeric column, as flat ``<row>/[<suite>/]<metric>`` keys."""
-    metrics: Dict[str, float] = {"episodes": int(len(table))}
+    """Means per suite and overall of every numeric column, as flat ``<row>/[<suite>/]<metric>`` keys. Overall
+    means are over the held-out suites alone: a seen-task suite (``<suite>_heldin``) is reported only as itself."""
+    held_out = table[~table["suite"].map(is_heldin)]
+    metrics: Dict[str, float] = {"episodes": int(len(held_out))}
     numeric = [c for c in table.columns if c not in ("episode", "suite", "instruction")]
-    groups = [("", table)] + [(f"{suite}/", part) for suite, part in table.groupby("suite", sort=True)]
+    groups = [("", held_out)] + [(f"{suite}/", part) for suite, part in table.groupby("suite", sort=True)]
     for prefix, part in groups:
         for col in numeric:
             values = part[col].dropna()
@@ -149,6 +159,30 @@ def summarise(table: pd.DataFrame) -> Dict[str, float]:
     if total:
         metrics["time_share_gap_interpolate"] = round((metrics["time_gap"] + metrics["time_interpolate"]) / total, 6)
     return metrics
+
+
+IN_RUN_CLAIMS = (("keyworld", "static"), ("keyworld", "retrieval"), ("keyworld", "task_mean"))
+HELD_OUT = "held-out suites"
+
+
+def comparisons(table: pd.DataFrame) -> pd.DataFrame:
+    """The run's claims with their paired bootstrap intervals (:mod:`kw.evaluation.intervals`): keyworld against
+    static, retrieval and task_mean, per metric, over the held-out suites together and per suite."""
+    groups = {HELD_OUT: ~table["suite"].map(is_heldin)}
+    groups.update({suite: table["suite"] == suite for suite in sorted(table["suite"].unique())})
+    return compare_rows(table, IN_RUN_CLAIMS, groups)
+
+
+def comparison_table(claims: pd.DataFrame) -> str:
+    """Markdown: each claim as ``difference [low, high]`` (``not significant`` where the interval holds 0)."""
+    if claims.empty:
+        return ""
+    lines = ["## Claims, with paired bootstrap 95% intervals over episodes", "",
+             "| group | comparison | metric | difference [95% interval] | episodes |", "|---|---|---|---|---|"]
+    for c in claims.itertuples():
+        text = Comparison(c.difference, c.low, c.high, c.episodes).describe(3 if c.metric != "psnr" else 2)
+        lines.append(f"| {c.group} | {c.a} - {c.b} | {c.metric} | {text} | {c.episodes} |")
+    return "\n".join(lines) + "\n"
 
 
 def is_timing(key: str) -> bool:

@@ -105,6 +105,14 @@ class GeneratorConfig:
     # regression), where over all t the loss weight 1 / (1 - alpha_bar) favours nearly clean inputs. Measured on the
     # tiny profile (see its comment): it fits the training episodes better and generalises worse.
     train_timesteps: List[int] = field(default_factory=lambda: [0, 1000])
+    # Share of training samples drawn at t = 999 instead (pure noise under zero-SNR: what the first sampling step,
+    # and one-step sampling alone, evaluates), so that the level the sampler uses is trained more than 1/1000 of the time.
+    pure_noise_share: float = 0.0
+    # A convolutional output head at latent resolution (kw.generator.latent_head): 0 keeps diffusers' linear
+    # proj_out alone; > 0 adds a head of that many channels, for tokens that carry more numbers than the width.
+    head_channels: int = 0
+    head_kind: str = "conv"  # conv: 3x3 convolutions per latent frame; token: an MLP per token beside proj_out
+    head_layers: int = 3
     ofs_embedding: bool = False  # CogVideoX1.5-I2V's offset embedding (width time_embed_dim; the pipeline passes 2)
     text_dropout: float = 0.1  # prompts replaced by the empty prompt (enables classifier-free guidance)
     image_noise_mean: float = -3.0  # log-sigma of the noise added to the conditioning frame (CogVideoX I2V SFT)
@@ -137,6 +145,12 @@ class GeneratorConfig:
                "needs model.image_conditioning=repeat (the residual is taken from the repeated image latent)")
         check(len(self.train_timesteps) == 2 and 0 <= self.train_timesteps[0] < self.train_timesteps[1] <= 1000,
               "model.train_timesteps", self.train_timesteps, "expected [lo, hi] with 0 <= lo < hi <= 1000 (half-open)")
+        check(0 <= self.pure_noise_share <= 1, "model.pure_noise_share", self.pure_noise_share, "must be in [0, 1]")
+        check(self.head_channels >= 0 and self.head_layers >= 2, "model.head_channels", self.head_channels,
+              "must be >= 0, with model.head_layers >= 2")
+        check(self.head_kind in ("conv", "token"), "model.head_kind", self.head_kind, "expected conv or token")
+        check(not self.head_channels or not self.pretrained, "model.head_channels", self.head_channels,
+              "a pretrained CogVideoX transformer has no latent head: set model.head_channels=0")
         check(0 <= self.text_dropout < 1, "model.text_dropout", self.text_dropout, "must be in [0, 1)")
         check(self.attention_head_dim % 16 == 0, "model.attention_head_dim", self.attention_head_dim,
                "must be a multiple of 16 (3D rotary embeddings split it 2:3:3 into even parts)")

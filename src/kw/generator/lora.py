@@ -59,6 +59,18 @@ def save_generator(folder: Path, transformer: torch.nn.Module, cfg: GeneratorCon
         transformer.save_pretrained(folder / TRANSFORMER)
 
 
+def saved_class(folder: Path):
+    """The model class a saved transformer folder names (``config.json``'s ``_class_name``): diffusers'
+    ``CogVideoXTransformer3DModel``, or ``kw.generator.latent_head.KeyframeTransformer``."""
+    from kw.generator.latent_head import transformer_class
+
+    try:
+        config = json.loads((folder / "config.json").read_text())
+    except (OSError, ValueError):
+        config = {}  # load_pretrained names what is missing or broken
+    return transformer_class(config if isinstance(config, dict) else {})
+
+
 def load_generator(generator_dir: str | Path) -> torch.nn.Module:
     """The trained generator of a model folder (frozen, eval mode): its transformer, or its base transformer
     (``config.json``'s ``pretrained``) with its LoRA adapter merged in."""
@@ -67,7 +79,7 @@ def load_generator(generator_dir: str | Path) -> torch.nn.Module:
     folder = Path(generator_dir)
     what = "generator model folder (train_generator's output)"
     if not (folder / ADAPTER).is_dir():
-        return load_pretrained(CogVideoXTransformer3DModel, what, folder, TRANSFORMER).requires_grad_(False).eval()
+        return load_pretrained(saved_class(folder / TRANSFORMER), what, folder, TRANSFORMER).requires_grad_(False).eval()
     config_file = folder / "config.json"
     if not config_file.is_file():
         raise InputError(f"{folder}: {ADAPTER}/ without config.json (which names the base transformer)")

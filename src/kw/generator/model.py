@@ -49,7 +49,11 @@ def build_transformer(cfg: GeneratorConfig, latent_channels: int, text_dim: int,
         model = load_pretrained(CogVideoXTransformer3DModel, "train_generator.model.pretrained", cfg.pretrained,
                                 "transformer")
     else:
-        model = CogVideoXTransformer3DModel(
+        from kw.generator.latent_head import KeyframeTransformer
+
+        head = {"head_kind": cfg.head_kind, "head_channels": cfg.head_channels,
+                "head_layers": cfg.head_layers} if cfg.head_channels else {}
+        model = (KeyframeTransformer if cfg.head_channels else CogVideoXTransformer3DModel)(
             num_attention_heads=cfg.num_attention_heads, attention_head_dim=cfg.attention_head_dim,
             in_channels=2 * latent_channels, out_channels=latent_channels, time_embed_dim=cfg.time_embed_dim,
             ofs_embed_dim=cfg.time_embed_dim if cfg.ofs_embedding else None, text_embed_dim=text_dim,
@@ -57,7 +61,7 @@ def build_transformer(cfg: GeneratorConfig, latent_channels: int, text_dim: int,
             sample_width=width // spatial, sample_height=height // spatial, sample_frames=num_frames,
             patch_size=cfg.patch_size, patch_size_t=cfg.patch_size_t or None,
             max_text_seq_length=cfg.max_text_tokens, use_rotary_positional_embeddings=True,
-            use_learned_positional_embeddings=False)
+            use_learned_positional_embeddings=False, **head)
     if cfg.lora_rank:
         from kw.generator.lora import add_lora
 
@@ -209,6 +213,9 @@ class GeneratorLoss:
         prompts = torch.where(drop[:, None, None], self.empty.to(device, prompts.dtype), prompts)
         lo, hi = self.cfg.train_timesteps  # within CogVideoX's 1000 training steps (GeneratorConfig checks it)
         t = torch.randint(lo, hi, (b,), device=device).long()
+        if self.cfg.pure_noise_share:
+            top = scheduler.config.num_train_timesteps - 1
+            t = torch.where(torch.rand(b, device=device) < self.cfg.pure_noise_share, top, t)
         noise = torch.randn_like(latents)
         noisy = scheduler.add_noise(latents, noise, t)
         inputs = torch.cat([noisy, batch["image_latents"]], dim=2)

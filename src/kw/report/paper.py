@@ -34,6 +34,8 @@ from typing import Dict, List, Sequence
 import numpy as np
 import pandas as pd
 
+from kw.data.prepared_split import is_heldin
+
 
 @dataclass(frozen=True)
 class Variant:
@@ -134,7 +136,9 @@ def load_runs(runs: Path) -> Dict[str, dict]:
 
 
 def suites_of(metrics: dict) -> List[str]:
-    return sorted({k.split("/")[1] for k in metrics if k.startswith("keyworld/") and k.count("/") == 2})
+    """The paper's held-out suites in a run's metrics (a seen-task suite, ``<suite>_heldin``, is not the paper's)."""
+    return sorted({k.split("/")[1] for k in metrics if k.startswith("keyworld/") and k.count("/") == 2
+                   and not is_heldin(k.split("/")[1])})
 
 
 def quality_index(table: pd.DataFrame) -> pd.Series:
@@ -186,7 +190,7 @@ def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
     for title, names in (("table2_quality", ["frame-to-frame", "keyworld-20"]),
                          ("table3_rdp_vs_uniform", ["uniform-20", "keyworld-20"])):
         data = {name: row(m[name], "keyworld") for name in names if name in m}
-        data.update({f"{r} (reference)": row(ref, r) for r in ("static", "vae", "oracle")})
+        data.update({f"{r} (reference)": row(ref, r) for r in ("static", "retrieval", "vae", "oracle")})
         out[title] = pd.DataFrame(data).T
     density = [n for n in ("keyworld-10", "keyworld-20", "keyworld-40", "frame-to-frame") if n in m]
     if density:
@@ -204,7 +208,46 @@ def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
     out["appendixE_gap_rmse"] = pd.DataFrame(
         {n: {s: mm.get(f"{s}/gap_rmse") for s in suites + ["all"]} for n, mm in m.items()}).T
     out["appendixE_gap_rmse"]["all"] = [mm.get("gap_rmse") for mm in m.values()]
+    claims = claims_table(runs)
+    if not claims.empty:
+        out["claims_intervals"] = claims
     return out
+
+
+PAPER_CLAIMS = (("keyworld-20", "frame-to-frame"), ("keyworld-20", "uniform-20"), ("keyworld-20", "static"),
+                ("keyworld-20", "retrieval"))
+
+
+def claims_table(runs: Dict[str, dict]) -> pd.DataFrame:
+    """The report's comparisons with paired bootstrap 95% intervals over episodes (:mod:`kw.evaluation.intervals`):
+    KeyWorld-20 against frame-to-frame and Uniform-20 (its keyworld row in each run, paired by episode) and against
+    the static and retrieval rows of its own run; over the held-out suites, per held-out suite, and on the seen-task
+    suite where there is one. Empty without a keyworld-20 run."""
+    from kw.evaluation.intervals import METRICS, compare_rows
+
+    if "keyworld-20" not in runs:
+        return pd.DataFrame()
+    base = runs["keyworld-20"]["episodes"]
+    table = base[["episode", "suite"]].copy()
+    for row in ("static", "retrieval"):
+        for metric in METRICS:
+            if f"{row}/{metric}" in base:
+                table[f"{row}/{metric}"] = base[f"{row}/{metric}"].values
+    for name, run in runs.items():
+        cols = {f"keyworld/{m}": f"{name}/{m}" for m in METRICS if f"keyworld/{m}" in run["episodes"]}
+        other = run["episodes"][["episode", *cols]].rename(columns=cols)
+        table = table.merge(other, on="episode", how="left")
+    groups = {"held-out suites": ~table["suite"].map(is_heldin)}
+    groups.update({suite: table["suite"] == suite for suite in sorted(table["suite"].unique())})
+    claims = compare_rows(table, [p for p in PAPER_CLAIMS if f"{p[1]}/psnr" in table], groups)
+    if claims.empty:
+        return claims
+    from kw.evaluation.intervals import Comparison
+
+    text = [Comparison(c.difference, c.low, c.high, c.episodes).describe(2 if c.metric == "psnr" else 3)
+            for c in claims.itertuples()]
+    return pd.DataFrame({"difference [95% interval]": text, "episodes": claims["episodes"].astype(float).values},
+                        index=[f"{c.group}: {c.a} - {c.b}, {c.metric}" for c in claims.itertuples()])
 
 
 def _compare(a: dict, b: dict, metric: str, suites: Sequence[str]) -> str:
@@ -277,7 +320,9 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
                 "figure4_density": "Figure 4: cost and CV-weighted normalised quality index per key-frame density "
                                    "(overall and per test set, as the paper draws it)",
                 "figure4_raw": "Figure 4 raw data (KeyWorld rows)",
-                "appendixE_gap_rmse": "Appendix E: gap estimator RMSE (frames) on true key frames"}
+                "appendixE_gap_rmse": "Appendix E: gap estimator RMSE (frames) on true key frames",
+                "claims_intervals": "The comparisons above with paired bootstrap 95% intervals over episodes "
+                                    "(\"not significant\" where the interval holds 0)"}
     for key, df in t.items():
         lines += [f"## {captions[key]}", "", f"_{where}_", "", _md(df), ""]
     judge = next(iter(runs.values()))["metrics"].get("judge_gt_correct")

@@ -1,7 +1,7 @@
 """The report a person opens in a browser: ``reports/index.html`` for one run (the ``report`` stage).
 
-The page holds, in order: the quality table per held-out suite with the reference rows (``kw.evaluation.evaluate``'s
-rows: keyworld, vae, oracle, static), where the generator loses quality (key frames, first frame, gap RMSE, the
+The page holds, in order: the quality table per suite with the reference rows (``kw.evaluation.evaluate``'s
+rows: keyworld, vae, oracle, retrieval, task_mean, static; the held-out suites first, then the seen-task suite), where the generator loses quality (key frames, first frame, gap RMSE, the
 judge's accuracy on true videos), inference time per episode by component, the training curves of the four training
 stages, side-by-side videos (ground truth | KeyWorld | oracle key frames, labelled, KeyWorld's key frames marked on
 a timeline under them) for a few episodes of each suite, and the key-frame figures.
@@ -23,13 +23,14 @@ from typing import Dict, List, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from kw.data.prepared_split import is_heldin
 from kw.evaluation.evaluate import ROWS, per_suite
 
 QUALITY = ("psnr", "ssim", "object_accuracy", "placement_accuracy")
 DIAGNOSTICS = ("keyworld/keyframe_psnr", "keyworld/keyframe_ssim", "keyworld/first_frame_psnr", "gap_rmse",
                "judge_gt_correct")
 COMPONENTS = ("generate", "gap", "interpolate", "total")
-ALL = "all suites"
+ALL = "held-out suites"  # the overall means: the paper's four suites, not the seen-task one
 STYLE = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:0.5em 0 1.5em}td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}
 th{background:#f3f3f3}figure{display:inline-block;margin:0 1em 1em 0;vertical-align:top}
@@ -37,8 +38,9 @@ figcaption{font-size:0.85em;max-width:420px}img.figure{max-width:100%}"""
 
 
 def suites(metrics: Mapping[str, float]) -> List[str]:
-    """The held-out suites the flat metrics cover (``<row>/<suite>/<metric>`` keys), sorted."""
-    return sorted(per_suite(dict(metrics)))
+    """The suites the flat metrics cover (``<row>/<suite>/<metric>`` keys): the held-out ones sorted, then the
+    seen-task suite (``<suite>_heldin``), which the overall means leave out."""
+    return sorted(per_suite(dict(metrics)), key=lambda s: (is_heldin(s), s))
 
 
 def _key(row: str, suite: str, metric: str) -> str:

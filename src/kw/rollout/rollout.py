@@ -11,7 +11,9 @@ At K = F (``keyframe_ratio=1.0``, frame-to-frame) steps 2 and 3 are skipped, as 
 (``keyframes.selection=uniform``) skip step 2: their gaps are known in advance ("Uniform omits the gap prediction
 stage", paper section 4.4), so the estimator is not run and ``time_gap`` is 0.
 
-The *oracle key frames* reference row runs steps 2-3 on the ground-truth key frames (the interpolator's ceiling);
+Reference rows that need no generator (:mod:`kw.rollout.references`): ``retrieval`` (the nearest training
+episode's own key frames and positions, filled by FILM) and ``task_mean`` (the mean key frames of the task's training
+episodes, where the task is seen). The *oracle key frames* reference row runs steps 2-3 on the ground-truth key frames (the interpolator's ceiling);
 the *vae* row runs them on the ground-truth key frames after a VAE encode + decode (the ceiling of anything the
 generator makes, since its frames come out of the same decoder).
 Times per component are per episode (a batch's time divided by its size), measured after ``warmup_batches``
@@ -45,6 +47,7 @@ from kw.interp.config import FilmConfig
 from kw.interp.film import FILM, interpolate_pairs
 from kw.keyframes.selection import read_keyframes
 from kw.rollout.config import RolloutConfig
+from kw.rollout.references import TrainingMemory
 from kw.training.samples import to_model, to_uint8
 
 log = logging.getLogger(__name__)
@@ -228,10 +231,40 @@ def imagine(models: Models, first: torch.Tensor, prompts: List[str], seeds: List
     return Imagined(keyframes, gaps, video, dict(zip(COMPONENTS, (t1 - t0, t2 - t1, t3 - t2, t3 - t0))))
 
 
+def reference_rows(models: Models, memory: TrainingMemory, instructions: List[str], first: np.ndarray,
+                   frames: int, chunk: int) -> Dict[str, np.ndarray]:
+    """The ``retrieval`` and ``task_mean`` rows (:mod:`kw.rollout.references`) of a batch of queries (first frames
+    ``(B, H, W, 3) uint8``): videos ``(B, F, H, W, 3) uint8`` filled by FILM between the references' key frames,
+    the retrieved training episode, and ``task_mean_valid`` (False where the task is unseen: that row's video is
+    then the retrieval's and is not scored)."""
+    retrieved = [memory.retrieval(s, f) for s, f in zip(instructions, first)]
+    means = [memory.task_mean(s, frames) for s in instructions]
+    out: Dict[str, np.ndarray] = {"retrieval_episode": np.array([j for j, _ in retrieved], np.int64),
+                                  "task_mean_valid": np.array([m is not None for m in means])}
+    for name, refs in (("retrieval", [r for _, r in retrieved]),
+                       ("task_mean", [m or r for m, (_, r) in zip(means, retrieved)])):
+        keys = torch.stack([to_model(r.keyframes) for r in refs])
+        gaps = np.stack([np.diff(r.positions) for r in refs])
+        out[name] = to_uint8(fill(models, keys, gaps, chunk))
+    return out
+
+
+def training_memory(models: Models, prepared_eval: Path, keyframes_eval: Path) -> TrainingMemory | None:
+    """The training split beside ``eval.h5`` (``train.h5`` in the same folders) as a lookup table, or None when
+    there is none (a folder with the eval split alone): then the reference rows are left out."""
+    prepared, keys = Path(prepared_eval).with_name("train.h5"), Path(keyframes_eval).with_name("train.h5")
+    if not (prepared.is_file() and keys.is_file()):
+        log.warning("no %s beside %s: the retrieval and task_mean rows are left out", prepared.name, prepared_eval)
+        return None
+    return TrainingMemory(PreparedDataset(prepared), read_keyframes(keys).indices,
+                          lambda prompts: models.text.encode(prompts).numpy())
+
+
 def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Models, cfg: RolloutConfig,
             episodes: List[int], progress: bool = True) -> Iterator[Dict[str, np.ndarray]]:
     """Roll out ``episodes`` (indices into ``eval.h5``) batch by batch; yields each batch's arrays for the rollout
     file (episodes on axis 0, keys as in :mod:`kw.rollout.parts`), so that no more than one batch is in memory."""
+    memory = training_memory(models, Path(prepared_eval), Path(keyframes_eval))
     selection = read_keyframes(keyframes_eval)
     truth_keys, known = selection.indices, selection.known_gaps()
     k = truth_keys.shape[1]
@@ -261,6 +294,9 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
                 out.update(oracle=to_uint8(fill(models, truth, oracle_gaps, chunk)),
                            vae=to_uint8(fill(models, recon, vae_gaps, chunk)),
                            oracle_gaps=oracle_gaps, vae_gaps=vae_gaps)
+            if memory is not None:
+                out.update(reference_rows(models, memory, [instructions[e] for e in batch], clips[:, 0], frames,
+                                          film_chunk(models, cfg, k, *clips.shape[2:4])))
             yield out
             fault_point("rollout.batch")
 

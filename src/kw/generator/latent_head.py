@@ -1,0 +1,144 @@
+"""A CogVideoX transformer with a convolutional output head at latent resolution (the tiny profile's generator).
+
+Why: diffusers' ``CogVideoXTransformer3DModel`` ends in ``proj_out``, one linear map from each token's hidden state
+(``heads x head_dim`` wide) to its ``patch_size**2 x patch_size_t x C`` latent numbers. When a token carries more
+numbers than the width (tiny: 4 x 4 x 2 x 16 = 512 from 128), every output patch lies in a fixed rank-``width``
+subspace: fine detail the subspace misses (the small cubes of the tiny dataset) cannot be generated at all. The
+full profile's 3072-wide transformer has 2 x 2 x 2 x 16 = 128 numbers per token and no such cap, and keeps the
+plain diffusers model.
+
+:class:`KeyframeTransformer` keeps the diffusers transformer unchanged (its output is the coarse estimate) and adds
+:class:`LatentHead`: a few 3x3 convolutions per latent frame over ``[coarse, transformer input]``, i.e. the coarse
+estimate beside the noisy latents and the conditioning latents, at full latent resolution, whose output is added to
+the coarse estimate. It is nonlinear and sees the conditioning frame's latent at every pixel, so what it outputs is
+not confined to a subspace. Its last convolution starts at zero: at initialisation the model is the plain
+transformer exactly.
+
+The class is a diffusers ``ModelMixin`` with the transformer's config fields (the I2V pipeline reads
+``patch_size``, ``patch_size_t``, ``in_channels``, ``sample_*``, ``ofs_embed_dim`` ... from ``config``), so
+``save_pretrained`` / ``from_pretrained`` and ``CogVideoXImageToVideoPipeline`` take it as they take the original.
+Conventions: latents ``(B, T', C, h, w)``, ``T'`` a multiple of ``patch_size_t``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Optional
+
+import torch
+from diffusers import CogVideoXTransformer3DModel
+from diffusers.configuration_utils import ConfigMixin, register_to_config
+from diffusers.models.modeling_outputs import Transformer2DModelOutput
+from diffusers.models.modeling_utils import ModelMixin
+from torch import nn
+
+
+class LatentHead(nn.Module):
+    """``layers`` 3x3 convolutions (SiLU between), ``in_channels -> channels -> ... -> out_channels``, on
+    ``(N, in_channels, h, w)``; the last one is zero-initialised (the head starts as the zero function)."""
+
+    def __init__(self, in_channels: int, channels: int, out_channels: int, layers: int):
+        super().__init__()
+        widths = [in_channels] + [channels] * (layers - 1) + [out_channels]
+        convs = []
+        for i, (a, b) in enumerate(zip(widths[:-1], widths[1:])):
+            convs.append(nn.Conv2d(a, b, 3, padding=1))
+            if i < layers - 1:
+                convs.append(nn.SiLU())
+        nn.init.zeros_(convs[-1].weight)
+        nn.init.zeros_(convs[-1].bias)
+        self.net = nn.Sequential(*convs)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.net(x)
+
+
+def patchify(latents: torch.Tensor, p: int, p_t: int) -> torch.Tensor:
+    """``(B, T', C, h, w)`` -> ``(B, N, C * p_t * p * p)`` in the order of CogVideoX 1.5's tokens (t, row, column)
+    and of the numbers its ``proj_out`` emits per token (channel, frame, row, column): the inverse of its
+    unpatchify."""
+    b, t, c, h, w = latents.shape
+    x = latents.reshape(b, t // p_t, p_t, c, h // p, p, w // p, p).permute(0, 1, 4, 6, 3, 2, 5, 7)
+    return x.reshape(b, (t // p_t) * (h // p) * (w // p), c * p_t * p * p)
+
+
+class TokenHead(nn.Module):
+    """In place of diffusers' ``proj_out``: its linear map (kept) plus a two-layer MLP of each token's hidden state
+    and its patch of the transformer's input (``context``, set per call by :class:`KeyframeTransformer`), whose
+    last layer starts at zero. ``(B, N, width) -> (B, N, numbers)``."""
+
+    def __init__(self, width: int, numbers: int, context: int, hidden: int):
+        super().__init__()
+        self.linear = nn.Linear(width, numbers)
+        self.mlp = nn.Sequential(nn.Linear(width + context, hidden), nn.SiLU(), nn.Linear(hidden, numbers))
+        nn.init.zeros_(self.mlp[-1].weight)
+        nn.init.zeros_(self.mlp[-1].bias)
+        self.context: Optional[torch.Tensor] = None
+
+    def forward(self, hidden: torch.Tensor) -> torch.Tensor:
+        return self.linear(hidden) + self.mlp(torch.cat([hidden, self.context.to(hidden.dtype)], dim=-1))
+
+
+HEAD_KINDS = ("conv", "token")
+
+
+class KeyframeTransformer(ModelMixin, ConfigMixin):
+    """``CogVideoXTransformer3DModel`` (the fields it is built with) plus :class:`LatentHead` of ``head_channels``
+    channels and ``head_layers`` convolutions; called exactly as the diffusers model is."""
+
+    _supports_gradient_checkpointing = True
+
+    @register_to_config
+    def __init__(self, num_attention_heads: int = 4, attention_head_dim: int = 32, in_channels: int = 32,
+                 out_channels: int = 16, time_embed_dim: int = 64, ofs_embed_dim: Optional[int] = None,
+                 text_embed_dim: int = 384, num_layers: int = 4, sample_width: int = 16, sample_height: int = 16,
+                 sample_frames: int = 17, patch_size: int = 4, patch_size_t: Optional[int] = 2,
+                 max_text_seq_length: int = 32, use_rotary_positional_embeddings: bool = True,
+                 use_learned_positional_embeddings: bool = False, head_kind: str = "conv", head_channels: int = 64,
+                 head_layers: int = 3):
+        super().__init__()
+        self.transformer = CogVideoXTransformer3DModel(
+            num_attention_heads=num_attention_heads, attention_head_dim=attention_head_dim, in_channels=in_channels,
+            out_channels=out_channels, time_embed_dim=time_embed_dim, ofs_embed_dim=ofs_embed_dim,
+            text_embed_dim=text_embed_dim, num_layers=num_layers, sample_width=sample_width,
+            sample_height=sample_height, sample_frames=sample_frames, patch_size=patch_size,
+            patch_size_t=patch_size_t, max_text_seq_length=max_text_seq_length,
+            use_rotary_positional_embeddings=use_rotary_positional_embeddings,
+            use_learned_positional_embeddings=use_learned_positional_embeddings)
+        if head_kind == "token":
+            per_token = patch_size * patch_size * (patch_size_t or 1)
+            self.transformer.proj_out = TokenHead(num_attention_heads * attention_head_dim, per_token * out_channels,
+                                                  per_token * in_channels, head_channels)
+            self.head = None
+        else:
+            self.head = LatentHead(in_channels + out_channels, head_channels, out_channels, head_layers)
+
+    def cache_context(self, name: str):
+        """The pipeline wraps each denoising call in the transformer's cache context; it has none to keep here."""
+        return contextlib.nullcontext()
+
+    def forward(self, hidden_states: torch.Tensor, encoder_hidden_states: torch.Tensor, timestep,
+                timestep_cond: Optional[torch.Tensor] = None, ofs=None, image_rotary_emb=None,
+                attention_kwargs: Optional[dict] = None, return_dict: bool = True):
+        """``hidden_states (B, T', 2C, h, w)`` (noisy latents, then conditioning latents, on channels) ->
+        ``(B, T', C, h, w)``: the transformer's estimate plus the head's correction."""
+        if self.head is None:  # the token head reads each token's patch of the input
+            self.transformer.proj_out.context = patchify(hidden_states, self.config.patch_size,
+                                                         self.config.patch_size_t or 1)
+        coarse = self.transformer(hidden_states=hidden_states, encoder_hidden_states=encoder_hidden_states,
+                                  timestep=timestep, timestep_cond=timestep_cond, ofs=ofs,
+                                  image_rotary_emb=image_rotary_emb, attention_kwargs=attention_kwargs,
+                                  return_dict=False)[0]
+        if self.head is None:
+            self.transformer.proj_out.context = None
+            return Transformer2DModelOutput(sample=coarse) if return_dict else (coarse,)
+        b, t = coarse.shape[:2]
+        features = torch.cat([coarse, hidden_states.to(coarse.dtype)], dim=2).flatten(0, 1)
+        out = coarse + self.head(features).unflatten(0, (b, t))
+        return Transformer2DModelOutput(sample=out) if return_dict else (out,)
+
+
+def transformer_class(config: dict):
+    """The class a saved transformer folder's ``config.json`` (``_class_name``) names: ours or diffusers'."""
+    return KeyframeTransformer if config.get("_class_name") == KeyframeTransformer.__name__ \
+        else CogVideoXTransformer3DModel

@@ -1,0 +1,108 @@
+"""The latent head lifts the linear output cap: a toy transformer whose tokens carry 4x more numbers than its width
+fits a clip that diffusers' linear ``proj_out`` provably cannot (its best fit is bounded below by the energy beyond
+the top-``width`` singular values of the target's tokens), and the head's model saves, loads and samples as the
+plain one does."""
+
+import numpy as np
+import pytest
+import torch
+
+from kw.generator.config import GeneratorConfig
+from kw.generator.latent_head import KeyframeTransformer, patchify
+from kw.generator.lora import load_generator, save_generator
+from kw.generator.model import build_transformer
+
+WIDTH, P, PT, C = 32, 2, 2, 16  # 2 x 2 x 2 x 16 = 128 numbers per token from 32
+LATENT = (1, 8, C, 8, 8)  # 4 x 4 x 4 = 64 tokens
+TEXT_DIM = 24
+
+
+def toy(head_kind: str = "", head_channels: int = 0) -> torch.nn.Module:
+    cfg = GeneratorConfig(num_attention_heads=2, attention_head_dim=16, num_layers=2, time_embed_dim=32,
+                          patch_size=P, patch_size_t=PT, max_text_tokens=4, head_kind=head_kind or "conv",
+                          head_channels=head_channels)
+    torch.manual_seed(0)
+    return build_transformer(cfg, C, TEXT_DIM, 8 * 4, 8 * 4, 16, 4)
+
+
+def linear_floor(target: torch.Tensor) -> float:
+    """Lowest mean squared error any affine map from a ``WIDTH``-wide state per token can reach on ``target``:
+    the centred token matrix's energy beyond its top ``WIDTH`` singular values."""
+    tokens = patchify(target, P, PT)[0].double()
+    s = torch.linalg.svdvals(tokens - tokens.mean(0))
+    return float((s[WIDTH:] ** 2).sum() / target.numel())
+
+
+def fit(model, inputs, text, target, steps: int) -> float:
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    t = torch.tensor([999])
+    for _ in range(steps):
+        out = model(hidden_states=inputs, encoder_hidden_states=text, timestep=t, return_dict=False)[0]
+        loss = (out - target).square().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        return float((model(hidden_states=inputs, encoder_hidden_states=text, timestep=t,
+                            return_dict=False)[0] - target).square().mean())
+
+
+@pytest.fixture(scope="module")
+def problem():
+    g = torch.Generator().manual_seed(1)
+    target = torch.randn(*LATENT, generator=g)
+    inputs = torch.randn(LATENT[0], LATENT[1], 2 * C, *LATENT[3:], generator=g)  # noisy + conditioning latents
+    text = torch.randn(1, 4, TEXT_DIM, generator=g)
+    return inputs, text, target
+
+
+def test_the_linear_head_stays_above_its_rank_floor(problem):
+    inputs, text, target = problem
+    floor = linear_floor(target)
+    assert floor > 0.15  # the cap is real: a fifth of the energy of 64 random 128-number tokens is beyond rank 32
+    assert fit(toy(), inputs, text, target, 300) >= 0.99 * floor
+
+
+@pytest.mark.parametrize("kind, channels", [("token", 256), ("conv", 32)])
+def test_a_latent_head_fits_below_the_linear_floor(problem, kind, channels):
+    inputs, text, target = problem
+    assert fit(toy(kind, channels), inputs, text, target, 300) < 0.25 * linear_floor(target)
+
+
+def test_patchify_inverts_the_transformers_unpatchify():
+    z = torch.randn(2, 6, C, 8, 8)
+    tokens = patchify(z, P, PT)  # (2, 3 * 4 * 4, 128)
+    back = tokens.reshape(2, 3, 4, 4, C, PT, P, P).permute(0, 1, 5, 4, 2, 6, 3, 7).flatten(6, 7).flatten(4, 5)
+    torch.testing.assert_close(back.flatten(1, 2), z, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("kind", ["token", "conv"])
+def test_the_head_starts_as_the_plain_transformer_and_round_trips(tmp_path, kind):
+    model = toy(kind, 16)
+    assert isinstance(model, KeyframeTransformer)
+    plain = toy()
+    plain.load_state_dict({k.removeprefix("transformer."): v for k, v in model.state_dict().items()
+                           if k.startswith("transformer.") and ".mlp." not in k and "proj_out.linear" not in k}
+                          | ({"proj_out.weight": model.transformer.proj_out.linear.weight,
+                              "proj_out.bias": model.transformer.proj_out.linear.bias} if kind == "token" else {}))
+    x, text = torch.randn(1, 4, 2 * C, 8, 8), torch.randn(1, 4, TEXT_DIM)
+    call = dict(hidden_states=x, encoder_hidden_states=text, timestep=torch.tensor([500]), return_dict=False)
+    with torch.no_grad():
+        torch.testing.assert_close(model(**call)[0], plain(**call)[0])
+        for p in model.parameters():  # leave the zero start, so the round trip carries the head's weights too
+            p.add_(0.01 * torch.randn_like(p))
+        save_generator(tmp_path, model, GeneratorConfig(head_channels=16, head_kind=kind))
+        loaded = load_generator(tmp_path)
+        assert type(loaded) is KeyframeTransformer and loaded.config.head_kind == kind
+        saved = model.state_dict()
+        assert all(torch.equal(v, saved[k]) for k, v in loaded.state_dict().items()) and \
+            loaded.state_dict().keys() == saved.keys()
+        # oneDNN may pick other kernels for the loaded tensors (last bits): equal weights, outputs to rounding
+        torch.testing.assert_close(loaded(**call)[0], model.eval()(**call)[0])
+
+
+def test_a_pretrained_transformer_takes_no_head():
+    from kw.config import ConfigError
+
+    with pytest.raises(ConfigError, match="head_channels"):
+        GeneratorConfig(pretrained="/nonexistent", head_channels=32)
