@@ -188,6 +188,7 @@ train_generator:
     pure_noise_share: 0.0
     head_channels: 0
     head_kind: conv
+    pooled_text: false
     head_layers: 3
     ofs_embedding: false
     text_dropout: 0.1

@@ -17,10 +17,10 @@ LATENT = (1, 8, C, 8, 8)  # 4 x 4 x 4 = 64 tokens
 TEXT_DIM = 24
 
 
-def toy(head_kind: str = "", head_channels: int = 0) -> torch.nn.Module:
+def toy(head_kind: str = "", head_channels: int = 0, pooled_text: bool = False) -> torch.nn.Module:
     cfg = GeneratorConfig(num_attention_heads=2, attention_head_dim=16, num_layers=2, time_embed_dim=32,
                           patch_size=P, patch_size_t=PT, max_text_tokens=4, head_kind=head_kind or "conv",
-                          head_channels=head_channels)
+                          head_channels=head_channels, pooled_text=pooled_text)
     torch.manual_seed(0)
     return build_transformer(cfg, C, TEXT_DIM, 8 * 4, 8 * 4, 16, 4)
 
@@ -76,13 +76,14 @@ def test_patchify_inverts_the_transformers_unpatchify():
     torch.testing.assert_close(back.flatten(1, 2), z, rtol=0, atol=0)
 
 
-@pytest.mark.parametrize("kind", ["token", "conv"])
-def test_the_head_starts_as_the_plain_transformer_and_round_trips(tmp_path, kind):
-    model = toy(kind, 16)
+@pytest.mark.parametrize("kind, pooled", [("token", True), ("conv", False)])
+def test_the_head_starts_as_the_plain_transformer_and_round_trips(tmp_path, kind, pooled):
+    model = toy(kind, 16, pooled)
     assert isinstance(model, KeyframeTransformer)
     plain = toy()
     plain.load_state_dict({k.removeprefix("transformer."): v for k, v in model.state_dict().items()
-                           if k.startswith("transformer.") and ".mlp." not in k and "proj_out.linear" not in k}
+                           if k.startswith("transformer.") and ".mlp." not in k and "proj_out.linear" not in k
+                           and "cond_proj" not in k}
                           | ({"proj_out.weight": model.transformer.proj_out.linear.weight,
                               "proj_out.bias": model.transformer.proj_out.linear.bias} if kind == "token" else {}))
     x, text = torch.randn(1, 4, 2 * C, 8, 8), torch.randn(1, 4, TEXT_DIM)
@@ -91,9 +92,10 @@ def test_the_head_starts_as_the_plain_transformer_and_round_trips(tmp_path, kind
         torch.testing.assert_close(model(**call)[0], plain(**call)[0])
         for p in model.parameters():  # leave the zero start, so the round trip carries the head's weights too
             p.add_(0.01 * torch.randn_like(p))
-        save_generator(tmp_path, model, GeneratorConfig(head_channels=16, head_kind=kind))
+        save_generator(tmp_path, model, GeneratorConfig(head_channels=16, head_kind=kind, pooled_text=pooled))
         loaded = load_generator(tmp_path)
         assert type(loaded) is KeyframeTransformer and loaded.config.head_kind == kind
+        assert loaded.config.pooled_text == pooled
         saved = model.state_dict()
         assert all(torch.equal(v, saved[k]) for k, v in loaded.state_dict().items()) and \
             loaded.state_dict().keys() == saved.keys()
@@ -101,8 +103,22 @@ def test_the_head_starts_as_the_plain_transformer_and_round_trips(tmp_path, kind
         torch.testing.assert_close(loaded(**call)[0], model.eval()(**call)[0])
 
 
+def test_the_pooled_prompt_enters_the_timestep_embedding():
+    model = toy(pooled_text=True)
+    call = dict(hidden_states=torch.randn(1, 4, 2 * C, 8, 8), encoder_hidden_states=torch.randn(1, 4, TEXT_DIM),
+                timestep=torch.tensor([999]), return_dict=False)
+    with torch.no_grad():
+        before = model(**call)[0]  # cond_proj starts at zero: the plain model
+        torch.nn.init.normal_(model.transformer.time_embedding.cond_proj.weight)
+        after = model(**call)[0]
+    assert not torch.allclose(before, after)
+    assert model.transformer.time_embedding.cond_proj.in_features == TEXT_DIM
+
+
 def test_a_pretrained_transformer_takes_no_head():
     from kw.config import ConfigError
 
     with pytest.raises(ConfigError, match="head_channels"):
         GeneratorConfig(pretrained="/nonexistent", head_channels=32)
+    with pytest.raises(ConfigError, match="pooled_text"):
+        GeneratorConfig(pretrained="/nonexistent", pooled_text=True)

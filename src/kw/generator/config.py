@@ -112,6 +112,9 @@ class GeneratorConfig:
     # proj_out alone; > 0 adds a head of that many channels, for tokens that carry more numbers than the width.
     head_channels: int = 0
     head_kind: str = "conv"  # conv: 3x3 convolutions per latent frame; token: an MLP per token beside proj_out
+    # The prompt's mean token state added to the timestep embedding (kw.generator.latent_head), so that every block's
+    # adaptive norms see the instruction (SD3's pooled text), not only the attention over its tokens.
+    pooled_text: bool = False
     head_layers: int = 3
     ofs_embedding: bool = False  # CogVideoX1.5-I2V's offset embedding (width time_embed_dim; the pipeline passes 2)
     text_dropout: float = 0.1  # prompts replaced by the empty prompt (enables classifier-free guidance)
@@ -151,6 +154,8 @@ class GeneratorConfig:
         check(self.head_kind in ("conv", "token"), "model.head_kind", self.head_kind, "expected conv or token")
         check(not self.head_channels or not self.pretrained, "model.head_channels", self.head_channels,
               "a pretrained CogVideoX transformer has no latent head: set model.head_channels=0")
+        check(not self.pooled_text or not self.pretrained, "model.pooled_text", self.pooled_text,
+              "a pretrained CogVideoX transformer has no pooled-text input: set model.pooled_text=false")
         check(0 <= self.text_dropout < 1, "model.text_dropout", self.text_dropout, "must be in [0, 1)")
         check(self.attention_head_dim % 16 == 0, "model.attention_head_dim", self.attention_head_dim,
                "must be a multiple of 16 (3D rotary embeddings split it 2:3:3 into even parts)")

@@ -95,7 +95,7 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
                  sample_frames: int = 17, patch_size: int = 4, patch_size_t: Optional[int] = 2,
                  max_text_seq_length: int = 32, use_rotary_positional_embeddings: bool = True,
                  use_learned_positional_embeddings: bool = False, head_kind: str = "conv", head_channels: int = 64,
-                 head_layers: int = 3):
+                 head_layers: int = 3, pooled_text: bool = False):
         super().__init__()
         self.transformer = CogVideoXTransformer3DModel(
             num_attention_heads=num_attention_heads, attention_head_dim=attention_head_dim, in_channels=in_channels,
@@ -105,7 +105,14 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
             patch_size_t=patch_size_t, max_text_seq_length=max_text_seq_length,
             use_rotary_positional_embeddings=use_rotary_positional_embeddings,
             use_learned_positional_embeddings=use_learned_positional_embeddings)
-        if head_kind == "token":
+        if pooled_text:  # diffusers' TimestepEmbedding adds cond_proj(timestep_cond) to its input when it has one
+            self.transformer.time_embedding.cond_proj = nn.Linear(text_embed_dim, num_attention_heads *
+                                                                  attention_head_dim, bias=False)
+            nn.init.zeros_(self.transformer.time_embedding.cond_proj.weight)
+        self.token_head = head_kind == "token" and head_channels > 0
+        if not head_channels:
+            self.head = None
+        elif head_kind == "token":
             per_token = patch_size * patch_size * (patch_size_t or 1)
             self.transformer.proj_out = TokenHead(num_attention_heads * attention_head_dim, per_token * out_channels,
                                                   per_token * in_channels, head_channels)
@@ -122,15 +129,18 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
                 attention_kwargs: Optional[dict] = None, return_dict: bool = True):
         """``hidden_states (B, T', 2C, h, w)`` (noisy latents, then conditioning latents, on channels) ->
         ``(B, T', C, h, w)``: the transformer's estimate plus the head's correction."""
-        if self.head is None:  # the token head reads each token's patch of the input
+        if self.token_head:  # the token head reads each token's patch of the input
             self.transformer.proj_out.context = patchify(hidden_states, self.config.patch_size,
                                                          self.config.patch_size_t or 1)
+        if self.config.pooled_text:
+            timestep_cond = encoder_hidden_states.mean(dim=1)
         coarse = self.transformer(hidden_states=hidden_states, encoder_hidden_states=encoder_hidden_states,
                                   timestep=timestep, timestep_cond=timestep_cond, ofs=ofs,
                                   image_rotary_emb=image_rotary_emb, attention_kwargs=attention_kwargs,
                                   return_dict=False)[0]
-        if self.head is None:
+        if self.token_head:
             self.transformer.proj_out.context = None
+        if self.head is None or self.token_head:
             return Transformer2DModelOutput(sample=coarse) if return_dict else (coarse,)
         b, t = coarse.shape[:2]
         features = torch.cat([coarse, hidden_states.to(coarse.dtype)], dim=2).flatten(0, 1)

@@ -51,9 +51,10 @@ def build_transformer(cfg: GeneratorConfig, latent_channels: int, text_dim: int,
     else:
         from kw.generator.latent_head import KeyframeTransformer
 
-        head = {"head_kind": cfg.head_kind, "head_channels": cfg.head_channels,
-                "head_layers": cfg.head_layers} if cfg.head_channels else {}
-        model = (KeyframeTransformer if cfg.head_channels else CogVideoXTransformer3DModel)(
+        ours = bool(cfg.head_channels or cfg.pooled_text)
+        head = {"head_kind": cfg.head_kind, "head_channels": cfg.head_channels, "head_layers": cfg.head_layers,
+                "pooled_text": cfg.pooled_text} if ours else {}
+        model = (KeyframeTransformer if ours else CogVideoXTransformer3DModel)(
             num_attention_heads=cfg.num_attention_heads, attention_head_dim=cfg.attention_head_dim,
             in_channels=2 * latent_channels, out_channels=latent_channels, time_embed_dim=cfg.time_embed_dim,
             ofs_embed_dim=cfg.time_embed_dim if cfg.ofs_embedding else None, text_embed_dim=text_dim,
