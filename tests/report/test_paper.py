@@ -1,6 +1,7 @@
 """The paper report from per-variant metrics: table shapes, the quality index, the complexity fit."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -164,3 +165,18 @@ def test_claims_carry_paired_intervals_and_say_when_they_are_not_significant():
     assert f2f.startswith(f"{1.0 - noise[:10].mean():+.2f} [")
     tie = claims_table({"keyworld-20": run(base), "frame-to-frame": run(base + noise)})
     assert tie["difference [95% interval]"]["held-out suites: keyworld-20 - frame-to-frame, psnr"].endswith("not significant")
+
+
+def test_the_report_shows_the_counted_table1_beside_the_measured_one(tmp_path):
+    import shutil
+
+    from kw.report.paper import PAPER_SCALE
+
+    _fake_runs(tmp_path, np.random.default_rng(4))
+    (tmp_path / "params.yaml").write_text("profile: tiny\n")
+    (tmp_path / PAPER_SCALE).parent.mkdir(parents=True)
+    shutil.copy(Path(__file__).resolve().parents[2] / PAPER_SCALE, tmp_path / PAPER_SCALE)
+    readme = write_report(tmp_path).read_text()
+    assert "Table 1 at paper shape, counted (not timed)" in readme
+    row = next(line for line in readme.splitlines() if line.startswith("| KeyWorld-20 |"))
+    assert "| 5.680 |" in row  # the paper's measured speed-up beside the counted one

@@ -250,6 +250,21 @@ def claims_table(runs: Dict[str, dict]) -> pd.DataFrame:
                         index=[f"{c.group}: {c.a} - {c.b}, {c.metric}" for c in claims.itertuples()])
 
 
+PAPER_SCALE = Path("benchmarks/results/paper_scale.csv")
+
+
+def counted_table1(repo: Path) -> pd.DataFrame | None:
+    """Table 1 at paper shape as ``benchmarks/paper_scale.py`` counted it (FLOPs, not seconds), or None when the
+    repository holds no count."""
+    path = Path(repo) / PAPER_SCALE
+    if not path.is_file():
+        return None
+    counted = pd.read_csv(path).set_index("variant")
+    return counted[["K", "generate TFLOP", "gap TFLOP", "interpolate TFLOP", "total TFLOP", "speed-up",
+                    "paper speed-up", "gaps+interp share"]].rename(
+        columns={"speed-up": "speed-up (counted)", "paper speed-up": "speed-up (paper, timed)"})
+
+
 def _compare(a: dict, b: dict, metric: str, suites: Sequence[str]) -> str:
     """"0.712 vs 0.698: higher (3 of 4 suites)" for ``<row>/<metric>`` of the keyworld row of two runs."""
     x, y = a.get(f"keyworld/{metric}"), b.get(f"keyworld/{metric}")
@@ -308,6 +323,9 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
         else machine(repo)
     where = f"profile `{info['profile']}`, {info['machine']}, device {info['device']}"
     t = tables(runs)
+    counted = counted_table1(repo)
+    if counted is not None:
+        t["table1_counted"] = counted
     lines = ["# KeyWorld: the paper's tables, reproduced", "", f"Produced by: {where}. Variants: "
              + ", ".join(runs) + ".", ""]
     claims = verdicts({name: r["metrics"] for name, r in runs.items()})
@@ -321,10 +339,14 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
                                    "(overall and per test set, as the paper draws it)",
                 "figure4_raw": "Figure 4 raw data (KeyWorld rows)",
                 "appendixE_gap_rmse": "Appendix E: gap estimator RMSE (frames) on true key frames",
+                "table1_counted": "Table 1 at paper shape, counted (not timed): FLOPs per episode of the full "
+                                  "profile's models on fake tensors (benchmarks/paper_scale.py), beside the paper's "
+                                  "measured speed-ups",
                 "claims_intervals": "The comparisons above with paired bootstrap 95% intervals over episodes "
                                     "(\"not significant\" where the interval holds 0)"}
     for key, df in t.items():
-        lines += [f"## {captions[key]}", "", f"_{where}_", "", _md(df), ""]
+        stamp = [] if key == "table1_counted" else [f"_{where}_", ""]  # counted, not run on this machine
+        lines += [f"## {captions[key]}", "", *stamp, _md(df), ""]
     judge = next(iter(runs.values()))["metrics"].get("judge_gt_correct")
     if judge is not None:
         lines += [f"Judge accuracy on ground-truth videos: {judge:.3f} (the object-level accuracy above is read "
