@@ -34,16 +34,17 @@ def test_mean_positions_are_valid_key_frame_positions(k, m, seed):
 
 
 class FakeSplit:
-    """Four training episodes: two tasks, episode i's frames all equal to 10 * (i + 1) (first frame 0 + i)."""
+    """Five training episodes, episode i's frames all equal to 10 * (i + 1) (first frame i): two tasks, and the
+    second task's instruction again in another layout (episode 4)."""
 
-    instructions = ["lift red", "lift red", "stack blue", "stack blue"]
+    columns = {"instruction": ["lift red", "lift red", "stack blue", "stack blue", "stack blue"],
+               "task": ["S0_lift_red", "S0_lift_red", "S0_stack_blue", "S0_stack_blue", "S1_stack_blue"]}
 
     def __len__(self):
-        return 4
+        return 5
 
     def column(self, name):
-        assert name == "instruction"
-        return self.instructions
+        return self.columns[name]
 
     def frames(self, i):
         video = np.full((9, 8, 8, 3), 10 * (i + 1), np.uint8)
@@ -58,7 +59,7 @@ def embed(prompts):
 
 @pytest.fixture
 def memory():
-    keys = np.array([[0, 2, 8], [0, 4, 8], [0, 6, 8], [0, 2, 8]])
+    keys = np.array([[0, 2, 8], [0, 4, 8], [0, 6, 8], [0, 2, 8], [0, 3, 8]])
     return TrainingMemory(FakeSplit(), keys, embed)
 
 
@@ -72,10 +73,10 @@ def test_retrieval_returns_the_episodes_own_key_frames(memory):
 
 
 def test_task_mean_is_the_mean_of_the_task_and_none_when_unseen(memory):
-    ref = memory.task_mean("stack blue", 9)
+    ref = memory.task_mean("S0_stack_blue", 9)  # not episode 4: the same instruction in another layout
     assert ref.positions.tolist() == [0, 4, 8]
     assert (ref.keyframes[1:] == 35).all() and (ref.keyframes[0] == 2).all()  # (30 + 40) / 2; (2 + 3) / 2 rounds to even
-    assert memory.task_mean("lift blue", 9) is None
+    assert memory.task_mean("S2_stack_blue", 9) is None
 
 
 def test_thumbnail_shape_and_range():

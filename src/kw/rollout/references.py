@@ -5,9 +5,10 @@
   finds its own instruction); then, among their episodes, the first frame nearest to the query's (mean squared
   difference of 32x32 thumbnails). Its video is that episode's own key frames at its own key-frame positions, the
   frames between them filled by FILM.
-- ``task_mean``: where the query's instruction is a training instruction (a seen task), the per-pixel mean of the
-  key frames of that task's training episodes, at the mean of their key-frame positions (rounded as the gap
-  estimator's gaps are, ``kw.gaps.model.normalise_gaps``), filled by FILM. Not defined for unseen instructions.
+- ``task_mean``: where the query's task is a training task (a seen task: the same task file, so the same scene
+  layout and instruction; an instruction alone recurs across layouts), the per-pixel mean of the key frames of that
+  task's training episodes, at the mean of their key-frame positions (rounded as the gap estimator's gaps are,
+  ``kw.gaps.model.normalise_gaps``), filled by FILM. Not defined for unseen tasks.
 
 A world model that does not beat these on seen tasks has learned less than a lookup table. Conventions: frames
 ``(..., H, W, 3) uint8`` upright; key-frame positions ``(K,) int64`` frame indices from 0 to F - 1.
@@ -66,13 +67,14 @@ class Reference:
 
 
 class TrainingMemory:
-    """The training split seen as a lookup table: per episode its instruction, first-frame thumbnail and key-frame
-    positions (``train_keys (N, K)``); key frames are read from ``prepared`` when asked for."""
+    """The training split seen as a lookup table: per episode its instruction, task, first-frame thumbnail and
+    key-frame positions (``train_keys (N, K)``); key frames are read from ``prepared`` when asked for."""
 
     def __init__(self, prepared: PreparedDataset, train_keys: np.ndarray, embed):
         """``embed(list of str) -> (n, L, D)`` token states (the generator's text encoder)."""
         self.ds, self.keys = prepared, np.asarray(train_keys)
         self.instructions: List[str] = list(prepared.column("instruction"))
+        self.tasks: List[str] = list(prepared.column("task"))
         self.prompts = sorted(set(self.instructions))
         text = pooled(np.asarray(embed(self.prompts)))
         self.text = text[[self.prompts.index(s) for s in self.instructions]]
@@ -86,13 +88,14 @@ class TrainingMemory:
         j = nearest_episode(query, thumbnail(first), self.text, self.first)
         return j, Reference(self.ds.frames(j)[self.keys[j]], self.keys[j].astype(np.int64))
 
-    def task_mean(self, instruction: str, frames: int) -> Optional[Reference]:
-        """The mean key frames of the training episodes with exactly this instruction, or None (unseen task)."""
-        if instruction not in self._means:
-            episodes = [i for i, s in enumerate(self.instructions) if s == instruction]
+    def task_mean(self, task: str, frames: int) -> Optional[Reference]:
+        """The mean key frames of the training episodes of this task (the prepared ``task`` field: its task
+        file), or None (an unseen task)."""
+        if task not in self._means:
+            episodes = [i for i, s in enumerate(self.tasks) if s == task]
             if not episodes:
                 return None
             total = sum(self.ds.frames(i)[self.keys[i]].astype(np.float64) for i in episodes)
             mean = np.round(total / len(episodes)).clip(0, 255).astype(np.uint8)
-            self._means[instruction] = Reference(mean, mean_positions(self.keys[episodes], frames))
-        return self._means[instruction]
+            self._means[task] = Reference(mean, mean_positions(self.keys[episodes], frames))
+        return self._means[task]

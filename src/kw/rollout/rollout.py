@@ -231,14 +231,14 @@ def imagine(models: Models, first: torch.Tensor, prompts: List[str], seeds: List
     return Imagined(keyframes, gaps, video, dict(zip(COMPONENTS, (t1 - t0, t2 - t1, t3 - t2, t3 - t0))))
 
 
-def reference_rows(models: Models, memory: TrainingMemory, instructions: List[str], first: np.ndarray,
-                   frames: int, chunk: int) -> Dict[str, np.ndarray]:
-    """The ``retrieval`` and ``task_mean`` rows (:mod:`kw.rollout.references`) of a batch of queries (first frames
-    ``(B, H, W, 3) uint8``): videos ``(B, F, H, W, 3) uint8`` filled by FILM between the references' key frames,
-    the retrieved training episode, and ``task_mean_valid`` (False where the task is unseen: that row's video is
-    then the retrieval's and is not scored)."""
+def reference_rows(models: Models, memory: TrainingMemory, instructions: List[str], tasks: List[str],
+                   first: np.ndarray, frames: int, chunk: int) -> Dict[str, np.ndarray]:
+    """The ``retrieval`` and ``task_mean`` rows (:mod:`kw.rollout.references`) of a batch of queries (instructions,
+    task names, first frames ``(B, H, W, 3) uint8``): videos ``(B, F, H, W, 3) uint8`` filled by FILM between the
+    references' key frames, the retrieved training episode, and ``task_mean_valid`` (False where the task is
+    unseen: that row's video is then the retrieval's and is not scored)."""
     retrieved = [memory.retrieval(s, f) for s, f in zip(instructions, first)]
-    means = [memory.task_mean(s, frames) for s in instructions]
+    means = [memory.task_mean(t, frames) for t in tasks]
     out: Dict[str, np.ndarray] = {"retrieval_episode": np.array([j for j, _ in retrieved], np.int64),
                                   "task_mean_valid": np.array([m is not None for m in means])}
     for name, refs in (("retrieval", [r for _, r in retrieved]),
@@ -270,7 +270,7 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
     k = truth_keys.shape[1]
     with PreparedDataset(prepared_eval) as ds:
         frames = ds.num_frames
-        instructions = ds.column("instruction")
+        instructions, tasks = ds.column("instruction"), ds.column("task")
         keyframe_only = k == frames
         batches = [episodes[i:i + cfg.batch_size] for i in range(0, len(episodes), cfg.batch_size)]
         for b, batch in enumerate(tqdm(batches, desc="rollout", unit="batch", disable=not progress)):
@@ -295,8 +295,8 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
                            vae=to_uint8(fill(models, recon, vae_gaps, chunk)),
                            oracle_gaps=oracle_gaps, vae_gaps=vae_gaps)
             if memory is not None:
-                out.update(reference_rows(models, memory, [instructions[e] for e in batch], clips[:, 0], frames,
-                                          film_chunk(models, cfg, k, *clips.shape[2:4])))
+                out.update(reference_rows(models, memory, [instructions[e] for e in batch], [tasks[e] for e in batch],
+                                          clips[:, 0], frames, film_chunk(models, cfg, k, *clips.shape[2:4])))
             yield out
             fault_point("rollout.batch")
 
