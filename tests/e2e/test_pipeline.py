@@ -61,11 +61,14 @@ def test_repro_builds_the_data(smoke_repo):
 
     # the report a browser opens: every video plays, every image loads (screenshot kept in test-artifacts/)
     state = open_in_chromium(smoke_repo / "reports" / "index.html", ARTIFACTS / "smoke_index.png")
-    assert len(state["videos"]) == len(suites) and len(state["images"]) >= 2, state
+    shown = len(suites) + (1 if params["prepare"]["heldin_demos"] else 0)  # the seen-task suite has its own videos
+    assert len(state["videos"]) == shown and len(state["images"]) >= 2, state
     assert all(v["error"] is None and v["ready"] >= 3 and v["duration"] > 80 / 16 - 0.1 for v in state["videos"]), state
     assert all(i["complete"] and i["width"] > 0 for i in state["images"]), state
     inspect = _run(["kw", "inspect", "data/prepared/train.h5"], smoke_repo).stdout
-    assert "81 frames at 16 Hz" in inspect and "(9, 81, 32, 32, 3)" in inspect
+    sim, held = params["simulate"], params["prepare"]["heldin_demos"]
+    train = sim["train_tasks"] * (sim["demos_per_task"] - held)  # the held-in demos went to eval.h5
+    assert "81 frames at 16 Hz" in inspect and f"({train}, 81, 32, 32, 3)" in inspect
 
 
 def test_exp_show_has_the_training_losses_from_dvclive(smoke_repo):
