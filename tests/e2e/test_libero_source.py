@@ -96,14 +96,16 @@ def test_object_accuracy_by_hand(libero_run, tmp_path):
     out = tmp_path / "manual_check"
     run(["kw", "manual-check", "export", "--per-suite", "2", "--out", str(out)], repo)
     labels = pd.read_csv(out / "labels.csv", keep_default_na=False)
-    assert list(labels["suite"]) == ["libero_object"] * 2 and set(labels["correct_object"]) == {""}
+    assert list(labels["suite"]) == ["libero_90_heldin"] * 2 + ["libero_object"] * 2  # seen tasks, then held out
+    assert set(labels["correct_object"]) == {""}
     assert all((out / name).is_file() for name in labels["video"]) and (out / "export.json").is_file()
     empty = run(["kw", "manual-check", "score", str(out / "labels.csv")], repo, check=False)
     assert empty.returncode == 2 and "line 2 (episode" in empty.stderr and "correct_object is empty" in empty.stderr
-    labels["correct_object"] = ["yes", "no"]
+    labels["correct_object"] = ["yes", "yes", "yes", "no"]
     labels.to_csv(out / "labels.csv", index=False)
     run(["kw", "manual-check", "score", str(out / "labels.csv")], repo)
     scores = json.loads((repo / "metrics" / "manual_check.json").read_text())
-    assert scores == {"episodes": 2, "keyworld/object_accuracy": 0.5, "keyworld/libero_object/object_accuracy": 0.5}
+    assert scores == {"episodes": 2, "keyworld/object_accuracy": 0.5, "keyworld/libero_object/object_accuracy": 0.5,
+                      "keyworld/libero_90_heldin/object_accuracy": 1.0}  # overall: the held-out suite alone
     again = run(["kw", "manual-check", "export", "--out", str(out)], repo, check=False)
     assert again.returncode == 2 and "already exists" in again.stderr  # a filled sheet is never overwritten
