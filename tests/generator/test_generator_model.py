@@ -196,3 +196,21 @@ def test_x0_prediction_of_the_residual_is_what_the_loss_and_the_sampler_use():
     assert float(loss(transformer, batch)) == 0.0
     transformer.forward = lambda **kw: (batch["latent_mean"],)  # the clip itself is not the residual target
     assert float(loss(transformer, batch)) > 0.0
+
+
+def test_pure_noise_share_draws_that_share_at_t_999():
+    """``model.pure_noise_share``: that share of the draws is t = 999 (what one sampling step evaluates), the rest
+    comes from ``train_timesteps`` as before."""
+    _, _, transformer, pipe, data = _setup()
+    seen = []
+    forward = transformer.forward
+    transformer.forward = lambda *a, **k: (seen.extend(k["timestep"].tolist()), forward(*a, **k))[1]
+    cfg = GeneratorConfig(**{**TOY, "train_timesteps": [100, 200], "pure_noise_share": 0.5})
+    loss = GeneratorLoss(pipe, cfg, torch.zeros(8, TEXT_DIM), 16, 16)
+    torch.manual_seed(0)
+    for _ in range(40):
+        loss(transformer, _batch(data))
+    top = sum(t == 999 for t in seen)
+    assert set(seen) - {999} <= set(range(100, 200)) and 0.35 < top / len(seen) < 0.65, (top, len(seen))
+    with pytest.raises(ConfigError, match="pure_noise_share"):
+        GeneratorConfig(pure_noise_share=1.5)
