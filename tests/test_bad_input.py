@@ -148,7 +148,8 @@ def _prepared_instruction(expected: str) -> Callable[[Path], None]:
 def _odd_instruction(text: str, expected: str) -> Case:
     def build(root: Path) -> None:
         write_libero(root / TASK, {"demo_0": _demo()}, instruction=text)
-    return Case(f"instruction {text!r}", "prepare", (), raw=build, check=_prepared_instruction(expected))
+    return Case(f"instruction {text!r}", "prepare", (), {"prepare.heldin_demos": 0}, raw=build,
+                check=_prepared_instruction(expected))
 
 
 def _write(rel: str, content: bytes | str) -> Callable[[Path], None]:
@@ -283,6 +284,8 @@ CASES = [
          params=LEROBOT, raw=task_file()),
     Case("suite without task files", "prepare", ("libero_90: no *.hdf5 task files", "prepare.train_suites"),
          raw=lambda r: (r / "raw/libero_90").mkdir(parents=True)),
+    Case("held-in demos take every training episode", "prepare", ("heldin_demos=1 held in all 1",),
+         raw=lambda root: write_libero(root / TASK, {"demo_0": _demo()})),
     _odd_instruction("put the café's 红色 cube on the plate 🍽", "put the café's 红色 cube on the plate 🍽"),
     _odd_instruction('"pick up\tthe\nred   cube"\x07', "pick up the red cube"),
     _odd_instruction("\x00\x1b   ", "T"),  # nothing printable left: the task name, as LIBERO's file names give

@@ -241,6 +241,9 @@ def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig
                 continue
             example = f"; too short (< prepare.min_steps={cfg.min_steps} steps without no-ops): e.g. " \
                 f"{short['first']}" if short else ""
+            held = sum(c["heldin_out"] for c in per_suite.values())
+            if split == "train" and held:
+                example += f"; prepare.heldin_demos={cfg.heldin_demos} held in all {held} (lower it)"
             raise InputError(f"{raw_dir}: no {split} episode ({', '.join(suites)}) survived preparation "
                              f"({dict(counts)}){example}")
         heldin_file.unlink(missing_ok=True)
