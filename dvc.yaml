@@ -243,7 +243,7 @@ stages:
       - data/rollout
 
   evaluate:
-    cmd: python stages/evaluate.py "${data.raw_root}" data/prepared data/keyframes data/rollout metrics/eval.json metrics/timing.json reports/evaluate
+    cmd: python stages/evaluate.py "${data.raw_root}" data/prepared data/keyframes data/rollout metrics/eval.json metrics/timing.json metrics/claims.json reports/evaluate
     deps:
       - stages/evaluate.py
       - src/kw/data/cameras.py
@@ -263,6 +263,8 @@ stages:
       - metrics/eval.json:
           cache: false
       - metrics/timing.json:
+          cache: false
+      - metrics/claims.json:
           cache: false
 
   report:

@@ -37,11 +37,11 @@ ARGV = {  # each stage's positional arguments, relative to the case's folder
     "train_interp": ["prepared", "keyframes", "interp", "ck", "live"],
     "train_generator": ["prepared", "keyframes", "vae", "gen", "ck", "live"],
     "rollout": ["prepared", "keyframes", "vae", "gen", "gap", "interp", "rollout"],
-    "evaluate": ["raw", "prepared", "keyframes", "rollout", "m.json", "t.json", "ereports"],
+    "evaluate": ["raw", "prepared", "keyframes", "rollout", "m.json", "t.json", "c.json", "ereports"],
     "report": ["m.json", "t.json", "prepared", "rollout", "live", "kreports", "index.html", "site"],
 }
 OUTPUTS = ("sheets", "prepared", "keyframes", "kreports", "vae", "gap", "interp", "gen", "rollout", "ereports",
-           "m.json", "t.json", "live", "index.html", "site")
+           "m.json", "t.json", "c.json", "live", "index.html", "site")
 
 
 # ----------------------------------------------------------------------------------------------- raw data

@@ -7,7 +7,8 @@ import pytest
 
 import pandas as pd
 
-from kw.evaluation.evaluate import ROWS, comparisons, keyframe_quality, predicted_quality, split_timing, summarise
+from kw.evaluation.evaluate import (ROWS, claims_metrics, comparisons, keyframe_quality, predicted_quality, split_timing,
+                                   summarise)
 
 
 def test_keyframe_quality_reads_the_true_frames_at_the_key_indices():
@@ -54,6 +55,16 @@ def test_overall_means_leave_the_seen_task_suite_out():
     assert "task_mean/psnr" not in metrics  # no held-out episode has a task mean
     claims = comparisons(table)
     assert claims[["group", "b", "difference"]].values.tolist() == [["libero_90_heldin", "task_mean", 10.0]]
+    flat = claims_metrics(claims)  # one episode: the interval is the difference itself
+    assert flat == {f"libero_90_heldin/keyworld-task_mean/psnr/{part}": 10.0 for part in ("difference", "low", "high")}
+
+
+def test_claims_over_the_held_out_suites_have_no_suite_prefix():
+    table = pd.DataFrame({"episode": range(4), "suite": ["libero_10"] * 4, "instruction": list("abcd"),
+                          "keyworld/psnr": [11.0, 12.0, 13.0, 14.0], "static/psnr": [10.0, 10.0, 10.0, 10.0]})
+    flat = claims_metrics(comparisons(table))
+    assert flat["keyworld-static/psnr/difference"] == 2.5 and flat["libero_10/keyworld-static/psnr/difference"] == 2.5
+    assert 1.0 <= flat["keyworld-static/psnr/low"] < 2.5 < flat["keyworld-static/psnr/high"] <= 4.0
 
 
 def test_measured_times_go_to_their_own_file():

@@ -173,6 +173,17 @@ def comparisons(table: pd.DataFrame) -> pd.DataFrame:
     return compare_rows(table, IN_RUN_CLAIMS, groups)
 
 
+def claims_metrics(claims: pd.DataFrame) -> Dict[str, float]:
+    """The claims as flat metrics (``metrics/claims.json``, so ``dvc metrics diff`` and the docs' number test see
+    them): ``[<suite>/]<a>-<b>/<metric>/{difference,low,high}``, no suite prefix for the held-out suites together."""
+    out: Dict[str, float] = {}
+    for c in claims.itertuples():
+        prefix = "" if c.group == HELD_OUT else f"{c.group}/"
+        for part in ("difference", "low", "high"):
+            out[f"{prefix}{c.a}-{c.b}/{c.metric}/{part}"] = round(float(getattr(c, part)), 6)
+    return out
+
+
 def comparison_table(claims: pd.DataFrame) -> str:
     """Markdown: each claim as ``difference [low, high]`` (``not significant`` where the interval holds 0)."""
     if claims.empty:
