@@ -268,7 +268,7 @@ stages:
           cache: false
 
   report:
-    cmd: python stages/report.py metrics/eval.json metrics/timing.json data/prepared data/rollout dvclive reports/keyframes reports/index.html reports/site
+    cmd: python stages/report.py metrics/eval.json metrics/timing.json metrics/claims.json data/prepared data/keyframes data/rollout dvclive reports/keyframes reports/index.html reports/site
     deps:
       - stages/report.py
       - src/kw/config.py
@@ -280,11 +280,14 @@ stages:
       - src/kw/io.py
       - src/kw/keyframes/selection.py
       - src/kw/report/config.py
+      - src/kw/report/run_summary.py
       - src/kw/report/site.py
       - src/kw/report/video.py
       - metrics/eval.json
       - metrics/timing.json
+      - metrics/claims.json
       - data/prepared
+      - data/keyframes
       - data/rollout
       - dvclive/train_vae/plots/metrics/loss.tsv
       - dvclive/train_generator/plots/metrics/loss.tsv

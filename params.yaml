@@ -236,7 +236,7 @@ rollout:
   seed: 0
 report:
   videos_per_suite: 2
-  scale: 2
+  scale: 4
 weight_deps:
   gap: src/kw/weights.py
   interp: src/kw/weights.py

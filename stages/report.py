@@ -1,9 +1,10 @@
 """DVC stage ``report``: ``reports/index.html``, the run's results in one page a browser opens (kw.report.site).
 
-dvc.yaml cmd: ``python stages/report.py <metrics.json> <timing.json> <prepared_dir> <rollout_dir> <dvclive_dir> <keyframe_figures_dir>
-<index.html> <media_dir>`` (params section ``report``). The page shows the quality, diagnostic and timing tables
-of ``metrics/eval.json``, the training curves (``<dvclive_dir>/train_*/plots/metrics/loss.tsv``, DVCLive's), labelled videos of a few held-out
-episodes per suite from the rollout file, and the key-frame figures.
+dvc.yaml cmd: ``python stages/report.py <metrics.json> <timing.json> <claims.json> <prepared_dir> <keyframes_dir>
+<rollout_dir> <dvclive_dir> <keyframe_figures_dir> <index.html> <media_dir>`` (params section ``report``). The page
+gives the verdict and the comparison of methods, labelled videos of a few episodes per suite from the rollout
+file, the timing table, the training curves (``<dvclive_dir>/train_*/plots/metrics/loss.tsv``, DVCLive's), the
+detailed tables and the key-frame figures.
 """
 
 import logging
@@ -19,16 +20,17 @@ LOSS_CURVE = Path("plots") / "metrics" / "loss.tsv"  # in each stage's DVCLive f
 
 
 def main(argv: list) -> None:
-    metrics, timing, prepared_dir, rollout_dir, live_dir, figures_dir, index_path, media_dir = argv
+    metrics, timing, claims, prepared_dir, keyframes_dir, rollout_dir, live_dir, figures_dir, index_path, media_dir = argv
     cfg = load_section(ReportConfig, "report")
     curves = {s: Path(live_dir) / s / LOSS_CURVE for s in TRAINING_STAGES}
-    for path in (Path(metrics), Path(timing), Path(rollout_dir) / "rollout.h5", Path(prepared_dir) / "eval.h5",
-                 *curves.values()):
+    for path in (Path(metrics), Path(timing), Path(claims), Path(rollout_dir) / "rollout.h5",
+                 Path(prepared_dir) / "eval.h5", Path(keyframes_dir) / "eval.h5", *curves.values()):
         if not path.is_file():
             raise InputError(f"{path}: missing (run the stages before report: dvc repro)")
     stamp = f"profile {read_params().get('profile')}; made by `dvc repro` (stage report) from {metrics} and {timing}"
-    summary = write_index([metrics, timing], Path(prepared_dir) / "eval.h5", Path(rollout_dir) / "rollout.h5", curves,
-                          figures_dir, index_path, media_dir, cfg.videos_per_suite, cfg.scale, stamp)
+    summary = write_index([metrics, timing], claims, Path(prepared_dir) / "eval.h5", Path(keyframes_dir) / "eval.h5",
+                          Path(rollout_dir) / "rollout.h5", curves, figures_dir, index_path, media_dir,
+                          cfg.videos_per_suite, cfg.scale, stamp)
     logging.info("report: %s (%d videos, %d figures)", index_path, summary["videos"], summary["figures"])
 
 

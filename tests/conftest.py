@@ -22,14 +22,16 @@ ARTIFACTS = REPO / "test-artifacts"  # screenshots the browser tests keep (git-i
 # The page checks in a real browser: Debian's chromium driven through its chromedriver (both installed by `make test`).
 PAGE_STATE_JS = """return {
   videos: [...document.querySelectorAll('video')].map(v => ({src: v.currentSrc, ready: v.readyState,
-           error: v.error && v.error.code, width: v.videoWidth, duration: v.duration})),
-  images: [...document.images].map(i => ({src: i.currentSrc, complete: i.complete, width: i.naturalWidth}))}"""
+           error: v.error && v.error.code, width: v.videoWidth, duration: v.duration, current: v.currentTime})),
+  images: [...document.images].map(i => ({src: i.currentSrc, complete: i.complete, width: i.naturalWidth})),
+  page_width: document.documentElement.scrollWidth, window_width: document.documentElement.clientWidth}"""
 
 
-def open_in_chromium(page: Path, screenshot: Path, timeout: float = 60) -> dict:
-    """Load ``page`` in headless Chromium, wait until every ``<video>`` can play (readyState >= 3,
-    HAVE_FUTURE_DATA) or has failed, and every image has finished; keep a full-page screenshot. Returns the
-    page's ``{"videos": [...], "images": [...]}`` as the browser reports them."""
+def open_in_chromium(page: Path, screenshot: Path, timeout: float = 60, width: int = 1400) -> dict:
+    """Load ``page`` in headless Chromium ``width`` pixels wide, wait until every ``<video>`` can play (readyState
+    >= 3, HAVE_FUTURE_DATA) or has failed, and every image has finished; keep a full-page screenshot. Returns the
+    page's ``{"videos": [...], "images": [...], "page_width", "window_width"}`` as the browser reports them (a page
+    wider than its window scrolls sideways)."""
     from selenium import webdriver
     from selenium.common.exceptions import TimeoutException
     from selenium.webdriver.chrome.service import Service
@@ -40,7 +42,7 @@ def open_in_chromium(page: Path, screenshot: Path, timeout: float = 60) -> dict:
                                     "apt-get install chromium chromium-driver)"
     options = webdriver.ChromeOptions()
     options.binary_location = browser
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--window-size=1200,900"):
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", f"--window-size={width},900"):
         options.add_argument(arg)
     driver = webdriver.Chrome(service=Service(driver_path), options=options)
     try:
@@ -54,7 +56,7 @@ def open_in_chromium(page: Path, screenshot: Path, timeout: float = 60) -> dict:
         except TimeoutException:
             pass  # the caller's assertions say which element never got there
         state = driver.execute_script(PAGE_STATE_JS)
-        driver.set_window_size(1200, driver.execute_script("return document.documentElement.scrollHeight"))
+        driver.set_window_size(width, driver.execute_script("return document.documentElement.scrollHeight"))
         screenshot.parent.mkdir(parents=True, exist_ok=True)
         driver.save_screenshot(str(screenshot))
     finally:

@@ -38,7 +38,8 @@ ARGV = {  # each stage's positional arguments, relative to the case's folder
     "train_generator": ["prepared", "keyframes", "vae", "gen", "ck", "live"],
     "rollout": ["prepared", "keyframes", "vae", "gen", "gap", "interp", "rollout"],
     "evaluate": ["raw", "prepared", "keyframes", "rollout", "m.json", "t.json", "c.json", "ereports"],
-    "report": ["m.json", "t.json", "prepared", "rollout", "live", "kreports", "index.html", "site"],
+    "report": ["m.json", "t.json", "c.json", "prepared", "keyframes", "rollout", "live", "kreports", "index.html",
+               "site"],
 }
 OUTPUTS = ("sheets", "prepared", "keyframes", "kreports", "vae", "gap", "interp", "gen", "rollout", "ereports",
            "m.json", "t.json", "c.json", "live", "index.html", "site")
@@ -350,12 +351,14 @@ CASES = [
     Case("report videos per suite", "report", ("report.videos_per_suite=-1",), params={"report.videos_per_suite": -1}),
     Case("report before evaluate", "report", ("m.json: missing", "dvc repro")),
     Case("report metrics not JSON", "report", ("m.json: not valid JSON",),
-         setup=lambda r: [_write(rel, text)(r) for rel, text in (("m.json", "{psnr"), ("t.json", "{}"),
+         setup=lambda r: [_write(rel, text)(r) for rel, text in (("m.json", "{psnr"), ("t.json", "{}"), ("c.json", "{}"),
                                                                   ("rollout/rollout.h5", b""), ("prepared/eval.h5", b""),
+                                                                  ("keyframes/eval.h5", b""),
                                                                   *((f"live/train_{m}/plots/metrics/loss.tsv", "step\tloss\n")
                                                                     for m in ("vae", "generator", "gap", "interp")))]),
     Case("report without a training curve", "report", ("live/train_vae/plots/metrics/loss.tsv: missing",),
-         setup=lambda r: [_write(rel, "{}")(r) for rel in ("m.json", "t.json", "rollout/rollout.h5", "prepared/eval.h5")]),
+         setup=lambda r: [_write(rel, "{}")(r) for rel in ("m.json", "t.json", "c.json", "rollout/rollout.h5",
+                                                           "prepared/eval.h5", "keyframes/eval.h5")]),
 ]
 
 

@@ -65,6 +65,10 @@ def test_repro_builds_the_data(smoke_repo):
     assert len(state["videos"]) == shown and len(state["images"]) >= 2, state
     assert all(v["error"] is None and v["ready"] >= 3 and v["duration"] > 80 / 16 - 0.1 for v in state["videos"]), state
     assert all(i["complete"] and i["width"] > 0 for i in state["images"]), state
+    assert state["page_width"] <= state["window_width"], state  # no sideways scrolling at 1400 px
+    assert (smoke_repo / "reports" / "site" / "teaser.gif").stat().st_size > 0
+    claims = json.loads((smoke_repo / "metrics" / "claims.json").read_text())  # each with its interval
+    assert {f"keyworld-static/psnr/{p}" for p in ("difference", "low", "high")} <= set(claims)
     inspect = _run(["kw", "inspect", "data/prepared/train.h5"], smoke_repo).stdout
     sim, held = params["simulate"], params["prepare"]["heldin_demos"]
     train = sim["train_tasks"] * (sim["demos_per_task"] - held)  # the held-in demos went to eval.h5

@@ -12,9 +12,9 @@ from kw.config import check
 class ReportConfig:
     """What ``reports/index.html`` shows (section ``report``)."""
 
-    # held-out episodes per suite shown as side-by-side videos (ground truth | KeyWorld | oracle key frames)
+    # episodes per suite shown as side-by-side videos (ground truth | KeyWorld | oracle key frames)
     videos_per_suite: int = 2
-    scale: int = 2  # each video panel enlarged this many times (nearest neighbour)
+    scale: int = 4  # each video panel enlarged this many times (nearest neighbour): 64 px frames at 256
 
     def __post_init__(self) -> None:
         check(self.videos_per_suite >= 0, "report.videos_per_suite", self.videos_per_suite, "must be >= 0")

@@ -1,5 +1,5 @@
 """Videos a person can play: H.264 MP4 (yuv420p, what browsers and editors play) through imageio-ffmpeg's bundled
-ffmpeg, and side-by-side panels with a label over each and the key-frame positions marked on a timeline under them.
+ffmpeg, animated GIFs (Pillow) for pages that cannot embed a video, and side-by-side panels with a label over each and the key-frame positions marked on a timeline under them.
 
 Conventions: videos ``(F, H, W, 3) uint8`` RGB, upright; frame ``f`` of ``F`` is shown at ``f / fps`` seconds.
 """
@@ -39,13 +39,32 @@ def write_h264(path: str | Path, frames: np.ndarray, fps: float) -> None:
         writer.close()
 
 
+def write_gif(path: str | Path, frames: np.ndarray, fps: float) -> None:
+    """``frames (F, H, W, 3) uint8`` RGB -> an endlessly looping animated GIF at ``fps`` (Pillow; one adaptive
+    palette of 255 colours for the whole clip, so flat regions do not flicker; written to a temporary name). GIF
+    delays are whole centiseconds, so 16 fps plays at 1/0.06 s."""
+    from PIL import Image
+
+    frames = np.ascontiguousarray(frames)
+    if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
+        raise ValueError(f"{path}: frames must be (F, H, W, 3) uint8, got {frames.shape} {frames.dtype}")
+    palette = Image.fromarray(frames.reshape(-1, frames.shape[2], 3)[:: max(1, len(frames) // 8)]).quantize(255)
+    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
+    with atomic_path(path) as tmp:
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], loop=0,
+                       duration=int(round(1000 / fps)), optimize=False)
+
+
 def labelled_panels(videos: Sequence[np.ndarray], labels: Sequence[str], scale: int = 2,
-                    keyframes: Optional[Sequence[int]] = None) -> np.ndarray:
+                    keyframes: Optional[Sequence[Optional[Sequence[int]]]] = None) -> np.ndarray:
     """Side by side ``videos`` (each ``(F, H, W, 3) uint8``), each enlarged ``scale`` times (nearest) under its
-    label; with ``keyframes`` (frame indices), a timeline under the panels marks them, and the current frame.
+    label. ``keyframes``: one list of frame indices per panel (or None for a panel without); each panel then has a
+    timeline of its own under it, its key frames as red ticks and the frame on screen as a black cursor.
     Returns ``(F, LABEL_HEIGHT + H * scale [+ TIMELINE_HEIGHT], len(videos) * W * scale, 3) uint8``."""
     if len(videos) != len(labels):
         raise ValueError(f"{len(videos)} videos and {len(labels)} labels")
+    if keyframes is not None and len(keyframes) != len(videos):
+        raise ValueError(f"{len(videos)} videos and {len(keyframes)} key-frame lists")
     f, h, w = videos[0].shape[:3]
     if any(v.shape != videos[0].shape for v in videos):
         raise ValueError(f"videos differ in shape: {[v.shape for v in videos]}")
@@ -61,12 +80,18 @@ def labelled_panels(videos: Sequence[np.ndarray], labels: Sequence[str], scale: 
     out = np.concatenate([np.broadcast_to(band, (f, *band.shape)), strip], axis=1)
     if keyframes is None:
         return np.ascontiguousarray(out)
-    width = out.shape[2]
-    x = lambda i: int(round(i * (width - 1) / max(f - 1, 1)))  # noqa: E731
+    return np.concatenate([out, np.concatenate([timeline(f, panel_w, k) for k in keyframes], axis=2)], axis=1)
+
+
+def timeline(frames: int, width: int, keyframes: Optional[Sequence[int]]) -> np.ndarray:
+    """``(frames, TIMELINE_HEIGHT, width, 3) uint8``: key frames as red ticks in the lower half (none if
+    ``keyframes`` is None), the frame on screen as a black cursor in the upper half, a light margin at each end."""
+    x = lambda i: 2 + int(round(i * (width - 5) / max(frames - 1, 1)))  # noqa: E731
     line = np.full((TIMELINE_HEIGHT, width, 3), 235, np.uint8)
-    for k in keyframes:
-        line[1:-1, max(x(k) - 1, 0):x(k) + 1] = (200, 40, 40)  # key frames: red ticks
-    timeline = np.repeat(line[None], f, axis=0)
-    for i in range(f):
-        timeline[i, :TIMELINE_HEIGHT // 2, max(x(i) - 1, 0):x(i) + 1] = (0, 0, 0)  # the frame on screen: a cursor
-    return np.concatenate([out, timeline], axis=1)
+    line[:, :1] = line[:, -1:] = 255  # a white seam between panels
+    for k in keyframes if keyframes is not None else ():
+        line[TIMELINE_HEIGHT // 2:-1, x(k) - 1:x(k) + 1] = (200, 40, 40)
+    out = np.repeat(line[None], frames, axis=0)
+    for i in range(frames):
+        out[i, 1:TIMELINE_HEIGHT // 2, x(i) - 1:x(i) + 1] = (0, 0, 0)
+    return out

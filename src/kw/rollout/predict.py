@@ -129,7 +129,7 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
     fitted = fit_image(image, height, width)
     result = predict(models, fitted, instruction, k, frames, cfg, seed)
     out.mkdir(parents=True, exist_ok=True)
-    write_h264(out / "video.mp4", labelled_panels([result.video], ["KeyWorld"], keyframes=result.positions),
+    write_h264(out / "video.mp4", labelled_panels([result.video], ["KeyWorld"], keyframes=[result.positions]),
                fps=PrepareConfig().fps)  # the rate prepared episodes are resampled to (paper: 16 Hz)
     sheet = contact_sheet(result.video, [result.positions])  # tiles labelled with their frame numbers
     with atomic_path(out / "keyframes.png") as tmp:

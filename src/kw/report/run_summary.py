@@ -1,0 +1,137 @@
+"""One run's results in words and tables, for ``reports/index.html``: the verdict, the comparison of methods across
+suites, and the detailed quality, diagnostic and timing tables.
+
+Inputs are the flat metrics of ``metrics/eval.json`` + ``metrics/timing.json`` (``<row>/[<suite>/]<metric>`` keys,
+``kw.evaluation.evaluate``) and the claims of ``metrics/claims.json`` (``[<suite>/]<a>-<b>/<metric>/{difference,
+low,high}``). Overall keys (no suite) cover the held-out suites only; the seen-task suite is reported as itself.
+"""
+
+from __future__ import annotations
+
+from typing import List, Mapping
+
+import numpy as np
+import pandas as pd
+
+from kw.data.prepared_split import is_heldin
+from kw.evaluation.evaluate import ROWS, per_suite
+
+QUALITY = ("psnr", "ssim", "object_accuracy", "placement_accuracy")
+DIAGNOSTICS = ("keyworld/keyframe_psnr", "keyworld/keyframe_ssim", "keyworld/first_frame_psnr", "gap_rmse",
+               "judge_gt_correct")
+COMPONENTS = ("generate", "gap", "interpolate", "total")
+ALL = "held-out suites"  # the overall means: the paper's four suites, not the seen-task one
+METHODS = {"keyworld": "KeyWorld", "vae": "VAE ceiling (true key frames through the VAE)",
+           "oracle": "oracle key frames (true key frames, learned gaps, FILM)",
+           "retrieval": "retrieval (nearest training episode)", "task_mean": "task mean (seen tasks only)",
+           "static": "static (first frame repeated)"}
+SUITES = {"libero_10": "two steps chained", "libero_goal": "new goals", "libero_object": "new target object",
+          "libero_spatial": "new layouts"}
+
+
+def suites(metrics: Mapping[str, float]) -> List[str]:
+    """The suites the flat metrics cover: the held-out ones sorted, then the seen-task suite (``<suite>_heldin``)."""
+    return sorted(per_suite(dict(metrics)), key=lambda s: (is_heldin(s), s))
+
+
+def suite_label(suite: str) -> str:
+    """A header a reader understands: ``libero_goal: new goals``, ``libero_90_heldin: seen tasks, new initial
+    states``."""
+    if suite == ALL:
+        return "all held-out suites"
+    what = "seen tasks, new initial states" if is_heldin(suite) else SUITES.get(suite)
+    return f"{suite}: {what}" if what else suite
+
+
+def key(row: str, suite: str, metric: str) -> str:
+    """The flat key of ``row``'s ``metric`` in ``suite`` (``ALL``: overall); ``row`` may be empty."""
+    return "/".join(p for p in (row, None if suite == ALL else suite, metric) if p)
+
+
+def comparison_table(metrics: Mapping[str, float]) -> pd.DataFrame:
+    """Rows = methods, columns = suites (all held-out first); each cell ``PSNR / SSIM / object accuracy`` (the
+    accuracy left out where the run has none: real LIBERO), ``-`` where the method does not apply."""
+    columns = [ALL, *suites(metrics)]
+    cells = {}
+    for row in ROWS:
+        line = []
+        for suite in columns:
+            values = [metrics.get(key(row, suite, m)) for m in ("psnr", "ssim", "object_accuracy")]
+            parts = [f"{v:.{d}f}" for v, d in zip(values, (2, 3, 2)) if v is not None]
+            line.append(" / ".join(parts) if values[0] is not None else "-")
+        cells[METHODS.get(row, row)] = line
+    table = pd.DataFrame.from_dict(cells, orient="index", columns=[suite_label(s) for s in columns])
+    table.index.name = "PSNR dB / SSIM / object accuracy"
+    return table[[c for c in table.columns if (table[c] != "-").any()]]
+
+
+def _claim(claims: Mapping[str, float], name: str, digits: int, unit: str = "") -> str:
+    """``better by 0.57 dB [0.43, 0.70]`` from the ``<name>/{difference,low,high}`` claim (``a`` against ``b``)."""
+    d, lo, hi = (claims[f"{name}/{p}"] for p in ("difference", "low", "high"))
+    word = "not significantly different" if lo <= 0 <= hi else ("higher" if d > 0 else "lower")
+    return f"{word} ({d:+.{digits}f}{unit}, 95% interval [{lo:.{digits}f}, {hi:.{digits}f}])"
+
+
+def verdict(metrics: Mapping[str, float], claims: Mapping[str, float]) -> List[str]:
+    """The run's result in a few sentences, each stating a measured comparison (with its bootstrap interval where
+    the claims have one). Sentences whose metrics the run lacks are left out."""
+    m, out = metrics, []
+    if all(f"{r}/{q}" in m for r in ("keyworld", "static") for q in ("psnr", "ssim")):
+        text = (f"On the held-out suites KeyWorld scores {m['keyworld/psnr']:.2f} dB PSNR and "
+                f"{m['keyworld/ssim']:.3f} SSIM; copying the first frame scores {m['static/psnr']:.2f} dB and "
+                f"{m['static/ssim']:.3f}.")
+        if "keyworld-static/psnr/difference" in claims and "keyworld-static/ssim/difference" in claims:
+            text += (f" KeyWorld's PSNR is {_claim(claims, 'keyworld-static/psnr', 2, ' dB')}, its SSIM "
+                     f"{_claim(claims, 'keyworld-static/ssim', 3)}.")
+        out.append(text)
+    seen = next((s for s in suites(m) if is_heldin(s)), None)
+    if "keyworld/object_accuracy" in m:
+        text = f"KeyWorld moves the right object in {m['keyworld/object_accuracy']:.0%} of held-out episodes"
+        if seen and f"keyworld/{seen}/object_accuracy" in m:
+            text += f" and {m[f'keyworld/{seen}/object_accuracy']:.0%} of seen-task episodes"
+        if seen and f"retrieval/{seen}/object_accuracy" in m:
+            text += (f"; the nearest training episode moves it in {m['retrieval/object_accuracy']:.0%} and "
+                     f"{m[f'retrieval/{seen}/object_accuracy']:.0%}")
+        out.append(text + ".")
+    if seen and f"{seen}/keyworld-retrieval/psnr/difference" in claims:
+        out.append(f"On seen tasks KeyWorld's PSNR is {_claim(claims, f'{seen}/keyworld-retrieval/psnr', 2, ' dB')} "
+                   f"against that lookup's.")
+    if "oracle/psnr" in m and "keyworld/psnr" in m:
+        text = (f"With the true key frames (the oracle row) the same gaps and FILM reach {m['oracle/psnr']:.2f} dB")
+        if "oracle/object_accuracy" in m:
+            text += f" and {m['oracle/object_accuracy']:.0%} object accuracy"
+        out.append(text + f"; generating the key frames costs {m['oracle/psnr'] - m['keyworld/psnr']:.2f} dB of that.")
+    if "time_total" in m:
+        out.append(f"An episode takes {m['time_total']:.3f} s, {m.get('time_share_gap_interpolate', np.nan):.0%} of "
+                   f"it in gap estimation and interpolation.")
+    return out
+
+
+def quality_table(metrics: Mapping[str, float]) -> pd.DataFrame:
+    """PSNR (dB), SSIM, object and placement accuracy: one row per (suite, method), overall first; NaN where a
+    metric is not available (no object tracks: real LIBERO)."""
+    index, rows = [], []
+    for suite in [ALL, *suites(metrics)]:
+        for row in ROWS:
+            index.append((suite, row))
+            rows.append([metrics.get(key(row, suite, m), np.nan) for m in QUALITY])
+    return pd.DataFrame(rows, index=pd.MultiIndex.from_tuples(index, names=["suite", "method"]), columns=QUALITY)
+
+
+def diagnostics_table(metrics: Mapping[str, float]) -> pd.DataFrame:
+    """Where quality is lost, per suite (overall first): generated key frames against the true ones, the first
+    generated frame against the conditioning frame, the gap estimator's RMSE (frames), the judge on true videos."""
+    data = {}
+    for name in DIAGNOSTICS:
+        row, _, metric = name.rpartition("/")
+        data[name] = [metrics.get(key(row, s, metric), np.nan) for s in [ALL, *suites(metrics)]]
+    return pd.DataFrame(data, index=pd.Index([ALL, *suites(metrics)], name="suite"))
+
+
+def timing_table(metrics: Mapping[str, float]) -> pd.DataFrame:
+    """Seconds per episode by component (warm-up excluded), per suite and overall, and the share of gaps +
+    interpolation in the total."""
+    table = pd.DataFrame({f"{c} (s)": [metrics.get(key("", s, f"time_{c}"), np.nan) for s in [ALL, *suites(metrics)]]
+                          for c in COMPONENTS}, index=pd.Index([ALL, *suites(metrics)], name="suite"))
+    table["gap + interpolation share"] = (table["gap (s)"] + table["interpolate (s)"]) / table["total (s)"]
+    return table
