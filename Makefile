@@ -58,7 +58,7 @@ test: install gl
 # The raw readers' seeded fuzz at length (make test runs 40 cases): counts of each outcome per mutation, as JSON.
 FUZZ_CASES ?= 1000
 fuzz: install
-	$(ENVPATH) $(VENV)/bin/python tests/data/fuzz_readers.py --cases $(FUZZ_CASES) --seed 1
+	$(ENVPATH) $(VENV)/bin/python tests/readers/fuzz_readers.py --cases $(FUZZ_CASES) --seed 1
 
 # The paper's experiments (KeyWorld-10/20/40, Uniform-20, frame-to-frame) and their report in reports/paper.
 paper: install gl

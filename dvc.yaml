@@ -15,19 +15,13 @@ stages:
         - stages/simulate.py
         - src/kw/config.py
         - src/kw/data/cameras.py
-        - src/kw/data/config.py
-        - src/kw/data/guarded.py
-        - src/kw/data/libero.py
-        - src/kw/data/procedural.py
-        - src/kw/data/sim_policy.py
-        - src/kw/data/sim_report.py
-        - src/kw/data/sim_scene.py
-        - src/kw/data/sim_tasks.py
-        - src/kw/data/simulate.py
         - src/kw/errors.py
         - src/kw/faults.py
         - src/kw/io.py
-        - src/kw/report/sheets.py
+        - src/kw/readers/guarded.py
+        - src/kw/readers/libero.py
+        - src/kw/simulation
+        - src/kw/visual/sheets.py
       params:
         - simulate
       outs:
@@ -45,19 +39,11 @@ stages:
     deps:
       - stages/prepare.py
       - src/kw/config.py
-      - src/kw/data/cameras.py
-      - src/kw/data/config.py
-      - src/kw/data/episodes.py
-      - src/kw/data/guarded.py
-      - src/kw/data/lerobot.py
-      - src/kw/data/lerobot_info.py
-      - src/kw/data/libero.py
-      - src/kw/data/media.py
-      - src/kw/data/prepare.py
-      - src/kw/data/prepared_split.py
+      - src/kw/data
       - src/kw/errors.py
       - src/kw/faults.py
       - src/kw/io.py
+      - src/kw/readers
       - ${data.raw_root}
     params:
       - prepare
@@ -75,14 +61,14 @@ stages:
       - stages/keyframes.py
       - src/kw/config.py
       - src/kw/data/episodes.py
-      - src/kw/data/guarded.py
-      - src/kw/data/libero.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py
       - src/kw/faults.py
       - src/kw/io.py
       - src/kw/keyframes
-      - src/kw/report/sheets.py
+      - src/kw/readers/guarded.py
+      - src/kw/readers/libero.py
+      - src/kw/visual/sheets.py
       - data/prepared
     params:
       - keyframe_ratio
@@ -214,6 +200,7 @@ stages:
     deps:
       - stages/rollout.py
       - src/kw/config.py
+      - src/kw/counting.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py
       - src/kw/faults.py
@@ -226,7 +213,6 @@ stages:
       - src/kw/rollout/parts.py
       - src/kw/rollout/references.py
       - src/kw/rollout/rollout.py
-      - src/kw/tools/counting.py
       - src/kw/training
       - src/kw/weights.py
       - data/prepared
@@ -282,7 +268,7 @@ stages:
       - src/kw/report/config.py
       - src/kw/report/run_summary.py
       - src/kw/report/site.py
-      - src/kw/report/video.py
+      - src/kw/visual/video.py
       - metrics/eval.json
       - metrics/timing.json
       - metrics/claims.json

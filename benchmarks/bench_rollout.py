@@ -42,7 +42,7 @@ from kw.interp.config import FilmConfig
 from kw.interp.film import FILM
 from kw.rollout.config import RolloutConfig
 from kw.rollout.rollout import Models, film_chunk, fill, generate_keyframes, predict_gaps
-from kw.tools.counting import count
+from kw.counting import count
 from kw.tools.paper_scale import COGVIDEOX_5B
 from kw.tools.paper_scale import COGVIDEOX_VAE as COGVIDEOX_VAE_SHAPE
 from kw.tools.params import compose_params, validate
@@ -186,7 +186,7 @@ def main() -> None:
     parser.add_argument("--dtype", choices=["fp32", "bf16", "fp16"], default=None,
                         help="default: the profile's rollout.dtype")
     parser.add_argument("--clock-check", action="store_true",
-                        help="also count each rollout's FLOPs (kw.tools.counting) and compare the speed-up they "
+                        help="also count each rollout's FLOPs (kw.counting) and compare the speed-up they "
                              "predict with the measured one")
     args = parser.parse_args()
     args.height = args.height or (768 if args.shape == "cogvideox-5b" else args.size)

@@ -8,7 +8,7 @@ For K in {81, 33, 17, 9} (frame-to-frame, KeyWorld-40/20/10): FLOPs per episode 
 memory (weights + activations, bf16, FILM in the chunk that fits the budget); the speed-up over frame-to-frame at
 equal hardware efficiency, beside the paper's measured Table 1; and one generator training step per GPU for full
 fine-tuning, LoRA r64 and ZeRO-2 on 8 and 4 GPUs. Writes ``benchmarks/results/paper_scale.md`` and ``.csv``.
-How everything is counted: :mod:`kw.tools.counting`, :mod:`kw.tools.paper_scale`.
+How everything is counted: :mod:`kw.counting`, :mod:`kw.tools.paper_scale`.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ def main() -> None:
         writer.writeheader()
         writer.writerows(rows)
     lines = ["# Table 1 at paper shape, counted (not timed)", "",
-             "Counted on fake tensors by `python benchmarks/paper_scale.py` (kw.tools.counting): CogVideoX1.5-5B-I2V, "
+             "Counted on fake tensors by `python benchmarks/paper_scale.py` (kw.counting): CogVideoX1.5-5B-I2V, "
              f"T5-XXL, ResNet-50 and FILM at {shape.height}x{shape.width}, {shape.frames} frames, "
              f"{shape.steps} sampling steps, guidance {shape.guidance} (batch 2 a step), bf16. FLOPs assume equal "
              "hardware efficiency for every component; peaks are lower bounds (no CUDA context, workspace or "

@@ -10,17 +10,18 @@ import logging
 import time
 
 from kw.config import as_dict, load_section
-from kw.data import procedural
-from kw.data.config import LIBERO_SUITES, SimulateConfig
-from kw.data.sim_report import write_contact_sheets
 from kw.errors import run_stage
 from kw.io import atomic_path, tree_size, write_json
+from kw.readers.libero import LIBERO_SUITES
+from kw.simulation import procedural
+from kw.simulation.config import SimulateConfig
+from kw.simulation.task_sheets import write_contact_sheets
 
 
 def generate(out_dir, cfg: SimulateConfig) -> dict:
     if cfg.backend == "procedural":
         return procedural.generate(out_dir, cfg)
-    from kw.data import simulate  # the robosuite backend needs the optional `sim` extra
+    from kw.simulation import simulate  # the robosuite backend needs the optional `sim` extra
 
     return simulate.generate(out_dir, cfg)
 

@@ -11,8 +11,8 @@ import h5py
 import numpy as np
 import pytest
 
-from kw.data import procedural
-from kw.data.config import SimulateConfig
+from kw.simulation import procedural
+from kw.simulation.config import SimulateConfig
 from kw.tools.smoke_copy import make_smoke_copy, run
 
 REPO = Path(__file__).resolve().parents[1]

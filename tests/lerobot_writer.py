@@ -19,7 +19,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from kw.data.libero import RawEpisode, iter_suites, iter_task_episodes
+from kw.readers.libero import RawEpisode, iter_suites, iter_task_episodes
 
 IMAGE = "observation.images.image"
 FPS = 20  # LIBERO's control rate

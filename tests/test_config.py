@@ -3,7 +3,8 @@ import re
 import pytest
 
 from kw.config import ConfigError, load_section, structured
-from kw.data.config import PrepareConfig, SimulateConfig
+from kw.data.config import PrepareConfig
+from kw.simulation.config import SimulateConfig
 from kw.keyframes.config import KeyframesConfig, check_keyframe_ratio
 
 

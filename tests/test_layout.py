@@ -17,17 +17,17 @@ def test_test_modules_have_distinct_basenames_and_there_is_one_conftest():
 SRC = TESTS.parent / "src" / "kw"
 STAGES = TESTS.parent / "stages"
 # the subpackage each stage's step lives in (a stage script imports from it; the core is open to all)
-STAGE_PACKAGES = {"simulate": "data", "prepare": "data", "keyframes": "keyframes", "train_vae": "generator",
+STAGE_PACKAGES = {"simulate": "simulation", "prepare": "data", "keyframes": "keyframes", "train_vae": "generator",
                   "train_generator": "generator", "train_gap": "gaps", "train_interp": "interp",
                   "rollout": "rollout", "evaluate": "evaluation", "report": "report"}
 
 
 def test_the_library_is_a_small_core_and_one_subpackage_per_step():
     top = sorted(p.name for p in SRC.glob("*.py"))
-    assert len(top) <= 6, top
+    assert len(top) <= 7, top
     packages = sorted(p.name for p in SRC.iterdir() if (p / "__init__.py").is_file())
-    assert packages == ["data", "evaluation", "gaps", "generator", "interp", "keyframes", "report", "rollout",
-                        "tools", "training"]
+    assert packages == ["data", "evaluation", "gaps", "generator", "interp", "keyframes", "readers", "report",
+                        "rollout", "simulation", "tools", "training", "visual"]
 
 
 def test_tests_mirror_the_library():

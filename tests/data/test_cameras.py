@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings, strategies as st
 
 from kw.data.cameras import camera_record, project, upright
-from kw.data.procedural import camera_parameters
+from kw.simulation.procedural import camera_parameters
 
 
 def test_projection_rescales_to_the_video_size():

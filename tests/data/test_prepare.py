@@ -7,7 +7,7 @@ import pytest
 
 from conftest import marked_demo
 from kw.data.config import PrepareConfig
-from kw.data.libero import LiberoFormatError
+from kw.readers.libero import LiberoFormatError
 from kw.data.prepare import frame_steps, prepare_dataset
 from kw.data.prepared_split import PreparedDataset
 from kw.errors import InputError

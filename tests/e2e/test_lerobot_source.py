@@ -10,8 +10,8 @@ import pytest
 import yaml
 
 from conftest import REPO, ran
-from kw.data import procedural
-from kw.data.config import SimulateConfig
+from kw.simulation import procedural
+from kw.simulation.config import SimulateConfig
 from kw.tools.smoke_copy import make_smoke_copy, run
 from lerobot_writer import write_v30_video
 

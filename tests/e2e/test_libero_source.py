@@ -14,8 +14,8 @@ import pytest
 import yaml
 
 from conftest import ALL_STAGES, REPO, SIMULATE, ran
-from kw.data import procedural
-from kw.data.config import SimulateConfig
+from kw.simulation import procedural
+from kw.simulation.config import SimulateConfig
 from kw.tools.smoke_copy import make_smoke_copy, run
 
 pytestmark = pytest.mark.e2e

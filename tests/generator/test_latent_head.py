@@ -3,7 +3,6 @@ fits a clip that diffusers' linear ``proj_out`` provably cannot (its best fit is
 the top-``width`` singular values of the target's tokens), and the head's model saves, loads and samples as the
 plain one does."""
 
-import numpy as np
 import pytest
 import torch
 

@@ -91,7 +91,7 @@ def test_the_claims_are_stated_whichever_way_they_fall():
 
 def test_frame_strips_name_their_rows_and_number_frames_within_each_row():
     from kw.report.paper import labelled_rows
-    from kw.report.sheets import contact_sheet
+    from kw.visual.sheets import contact_sheet
 
     first, second = np.zeros((21, 16, 16, 3), np.uint8), np.full((21, 16, 16, 3), 255, np.uint8)
     strip = labelled_rows([first, second], ["ground truth", "keyworld-20"])

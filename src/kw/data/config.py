@@ -1,6 +1,6 @@
-"""Configs of the data stages: ``data`` (where the demonstrations come from), ``simulate`` (the embedded
-LIBERO-schema source) and ``prepare`` (LIBERO demos -> fixed-length episodes). Read with
-:func:`kw.config.load_section`.
+"""Configs of ``data`` (where the demonstrations come from) and ``prepare`` (LIBERO demos -> fixed-length
+episodes); ``simulate``'s is :mod:`kw.simulation.config`, the LeRobot column mapping :mod:`kw.readers.lerobot_keys`.
+Read with :func:`kw.config.load_section`.
 
 ``data.source`` switches the DAG between the two sources with one override. ``dvc.yaml`` reads two keys derived
 from it by OmegaConf resolvers registered here (so both ``kw params`` and ``dvc exp run``'s hydra composition
@@ -18,19 +18,18 @@ compute them; they are never set by hand):
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List
 
 from omegaconf import OmegaConf
 
 from kw.config import ConfigError, check
-from kw.data.libero import IMAGE_KEYS, LIBERO_SUITES, STATE_KEYS  # noqa: F401  (LIBERO_SUITES: re-exported)
+from kw.readers.lerobot_keys import LerobotKeys
+from kw.readers.libero import IMAGE_KEYS
 
 FLIP_MODES = ("rot180", "vflip", "none")
 BAD_EPISODE_POLICIES = ("raise", "skip")
-SIM_BACKENDS = ("robosuite", "procedural")
 CAMERA_KEYS = IMAGE_KEYS  # LIBERO's image observations (obs/<key>)
 DATA_SOURCES = ("simulate", "libero", "lerobot")
 SIMULATED_RAW = "data/raw"  # the simulate stage's output (dvc.yaml)
@@ -71,52 +70,6 @@ def raw_format(source: str) -> str:
     return "lerobot" if source == "lerobot" else "libero"
 
 
-_COLUMN_RE = re.compile(r"^(?P<column>[^\[\]]+?)(\[(?P<start>\d*):(?P<stop>\d*)\])?$")
-
-
-def parse_column(spec: str) -> Tuple[str, Optional[slice]]:
-    """``"observation.state[0:3]"`` -> ``("observation.state", slice(0, 3))``; ``"action"`` -> ``("action", None)``."""
-    m = _COLUMN_RE.match(spec.strip())
-    if not m:
-        raise ValueError(f"{spec!r}: expected a column name, optionally with a slice, e.g. observation.state[0:3]")
-    if m.group(2) is None:
-        return m.group("column"), None
-    start, stop = m.group("start"), m.group("stop")
-    return m.group("column"), slice(int(start) if start else None, int(stop) if stop else None)
-
-
-@dataclass
-class LerobotKeys:
-    """Which LeRobot columns become our episode fields (section ``data.lerobot``; read by ``prepare`` when
-    ``data.source=lerobot``). The defaults fit LeRobot's LIBERO conversions (``observation.images.image`` and
-    ``wrist_image``, an 8-d ``observation.state`` = end-effector position 3, axis-angle 3, gripper 2, a 7-d
-    ``action``). They hold no joint angles: map ``joint_states`` to a column that has them, or set
-    ``keyframes.state_keys=[ee_pos,gripper_states]``."""
-
-    # LIBERO camera name (prepare.camera) -> image feature
-    cameras: Dict[str, str] = field(default_factory=lambda: {"agentview_rgb": "observation.images.image",
-                                                             "eye_in_hand_rgb": "observation.images.wrist_image"})
-    # our state name -> "column" or "column[a:b]"
-    states: Dict[str, str] = field(default_factory=lambda: {"ee_pos": "observation.state[0:3]",
-                                                            "ee_ori": "observation.state[3:6]",
-                                                            "gripper_states": "observation.state[6:8]"})
-    action: str = "action"
-
-    def __post_init__(self) -> None:
-        unknown = [c for c in self.cameras if c not in CAMERA_KEYS]
-        check(not unknown, "data.lerobot.cameras", dict(self.cameras), f"unknown {unknown}; expected {CAMERA_KEYS}")
-        unknown = [n for n in self.states if n not in STATE_KEYS]
-        check(not unknown, "data.lerobot.states", dict(self.states),
-              f"unknown {unknown}; expected names from {list(STATE_KEYS)}")
-        check(len(self.states) > 0, "data.lerobot.states", dict(self.states), "must not be empty")
-        for name, spec in self.states.items():
-            try:
-                parse_column(spec)
-            except ValueError as err:
-                raise ConfigError(f"data.lerobot.states.{name}={spec!r}: {err}") from None
-        check(bool(self.action.strip()), "data.lerobot.action", self.action, "must not be empty")
-
-
 @dataclass
 class DataConfig:
     """Where the demonstrations come from (section ``data``; read by dvc.yaml's templating and by ``prepare``)."""
@@ -139,40 +92,6 @@ class DataConfig:
         if not _unresolved(self.simulate_stages):
             check(dict(self.simulate_stages) == simulate_stages(self.source), "data.simulate_stages",
                   self.simulate_stages, derived)
-
-
-@dataclass
-class SimulateConfig:
-    """Embedded data source written in the LIBERO HDF5 schema (section ``simulate``)."""
-
-    # robosuite: physically simulated Panda demos (the ``sim`` extra), minutes; procedural: numpy/OpenCV
-    # drawings, seconds, for tests and smoke runs. Both write the same LIBERO schema.
-    backend: str = "robosuite"
-    seed: int = 0
-    train_tasks: int = 6  # task files in the training suite (libero_90)
-    eval_tasks: int = 2  # task files in each of the four held-out suites
-    demos_per_task: int = 10  # demos per training task file
-    eval_demos_per_task: int = 10  # demos per held-out task file
-    image_size: int = 128  # LIBERO stores 128x128 renders
-    # Demo length in control steps. procedural: the raw length range; robosuite: attempts shorter than
-    # min_steps are rejected (their no-op-free part could be under prepare's 81 frames), max_steps is unused.
-    min_steps: int = 110
-    max_steps: int = 160
-    workers: int = 2  # robosuite: worker processes, one simulator each (results do not depend on it)
-    # robosuite: the cameras rendered and stored (LIBERO has both; prepare reads one, ``prepare.camera``). Each
-    # costs about a third of the simulation time; the frames of one do not depend on whether the other is rendered.
-    cameras: List[str] = field(default_factory=lambda: list(CAMERA_KEYS))
-
-    def __post_init__(self) -> None:
-        check(self.backend in SIM_BACKENDS, "simulate.backend", self.backend, f"expected one of {SIM_BACKENDS}")
-        for name in ("train_tasks", "eval_tasks", "demos_per_task", "eval_demos_per_task", "workers"):
-            check(getattr(self, name) >= 1, f"simulate.{name}", getattr(self, name), "must be >= 1")
-        check(self.image_size >= 32, "simulate.image_size", self.image_size, "must be >= 32")
-        check(len(self.cameras) >= 1 and len(set(self.cameras)) == len(self.cameras)
-              and set(self.cameras) <= set(CAMERA_KEYS), "simulate.cameras", self.cameras,
-              f"expected one or both of {list(CAMERA_KEYS)}")
-        check(40 <= self.min_steps <= self.max_steps, "simulate.min_steps", self.min_steps,
-               f"must satisfy 40 <= min_steps <= max_steps ({self.max_steps})")
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """The prepare stage's logic: LIBERO task files (or LeRobot datasets) -> fixed-length, upright, resized episodes
 per split.
 
-Per demo, in order: validate (``kw.data.libero``), drop no-op steps, drop the episode if fewer than
+Per demo, in order: validate (``kw.readers.libero``), drop no-op steps, drop the episode if fewer than
 ``min_steps`` steps remain, pick ``frames`` instants spread uniformly over the kept steps, turn those images
 upright and resize them, and sample every robot state at the same instants. The clip's rate is recorded as
 ``fps`` (16 Hz in the paper). Suites listed in ``train_suites`` go to ``train.h5``, ``eval_suites`` to ``eval.h5``;
@@ -24,14 +24,15 @@ import numpy as np
 from tqdm import tqdm
 
 from kw.config import as_dict
-from kw.data.config import LerobotKeys, PrepareConfig
+from kw.data.config import PrepareConfig
+from kw.readers.lerobot_keys import LerobotKeys
 from kw.data.cameras import upright
 from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames
-from kw.data.lerobot import INFO, LerobotDataset, LerobotFormatError, read_info
-from kw.data.lerobot import check_root as lerobot_check_root
-from kw.data.lerobot import state_widths as lerobot_state_widths
-from kw.data.guarded import GuardedWorker, ReadAborted
-from kw.data.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, RawFormatError, check_root, close_task_file,
+from kw.readers.lerobot import INFO, LerobotDataset, LerobotFormatError, read_info
+from kw.readers.lerobot import check_root as lerobot_check_root
+from kw.readers.lerobot import state_widths as lerobot_state_widths
+from kw.readers.guarded import GuardedWorker, ReadAborted
+from kw.readers.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, RawFormatError, check_root, close_task_file,
                             iter_suites, read_task_episode, task_file_contents)
 from kw.data.prepared_split import HELDIN_SUFFIX, SPLITS, PreparedDataset, PreparedEpisode, PreparedWriter
 from kw.errors import InputError
@@ -206,8 +207,8 @@ def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig
                     lerobot: Optional[LerobotKeys] = None) -> dict:
     """Write ``out_dir/{train,eval}.h5`` and ``out_dir/meta.json`` atomically; return the meta dict.
 
-    ``raw_format`` is ``libero`` (task files, :mod:`kw.data.libero`) or ``lerobot`` (one LeRobot dataset per suite,
-    :mod:`kw.data.lerobot`, its columns mapped by ``lerobot``).
+    ``raw_format`` is ``libero`` (task files, :mod:`kw.readers.libero`) or ``lerobot`` (one LeRobot dataset per suite,
+    :mod:`kw.readers.lerobot`, its columns mapped by ``lerobot``).
 
     ``meta.json`` holds only what is a function of the inputs (params, counts), so the artifact is
     reproducible byte for byte; the throughput is returned under ``timing`` for the caller to report.

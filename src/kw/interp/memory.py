@@ -1,4 +1,4 @@
-"""FILM's memory when it fills an episode, counted on fake tensors (:mod:`kw.tools.counting`), and the largest
+"""FILM's memory when it fills an episode, counted on fake tensors (:mod:`kw.counting`), and the largest
 chunk that fits a budget: what ``rollout.memory_gb`` turns into ``interp_chunk``.
 
 :func:`kw.interp.film.interpolate_pairs` encodes every key frame once (``encode``), computes each consecutive pair's
@@ -17,7 +17,7 @@ from typing import Dict
 import torch
 
 from kw.interp.config import FilmConfig
-from kw.tools.counting import count, fake_tensors
+from kw.counting import count, fake_tensors
 
 PARTS = ("encode", "flows", "synthesize")
 

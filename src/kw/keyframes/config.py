@@ -30,7 +30,7 @@ class KeyframesConfig:
         check(self.selection in SELECTIONS, "keyframes.selection", self.selection, f"expected one of {SELECTIONS}")
         check(len(self.state_keys) > 0 and len(set(self.state_keys)) == len(self.state_keys),
                "keyframes.state_keys", self.state_keys, "must be a non-empty list without repeats")
-        from kw.data.libero import STATE_KEYS
+        from kw.readers.libero import STATE_KEYS
 
         unknown = [k for k in self.state_keys if k not in STATE_KEYS]
         check(not unknown, "keyframes.state_keys", self.state_keys, f"unknown {unknown}; expected names from "

@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from kw.keyframes.rdp import select_rdp, select_uniform  # noqa: E402
-from kw.report.sheets import contact_sheet  # noqa: E402
+from kw.visual.sheets import contact_sheet  # noqa: E402
 
 _PNG_META = {"Software": None}  # no version string: same figure, same bytes
 

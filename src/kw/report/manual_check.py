@@ -47,7 +47,7 @@ def export(prepared_eval: str | Path, rollout_file: str | Path, out_dir: str | P
     from kw.data.prepared_split import PreparedDataset
     from kw.io import atomic_path, file_digest, write_json
     from kw.report.site import episodes_per_suite
-    from kw.report.video import labelled_panels, write_h264
+    from kw.visual.video import labelled_panels, write_h264
 
     out_dir = Path(out_dir)
     if out_dir.exists():

@@ -409,7 +409,7 @@ def write_page(repo: Path, out_dir: Path, runs: Dict[str, dict], t: Dict[str, pd
     from kw.data.prepared_split import PreparedDataset
     from kw.io import atomic_path
     from kw.report.site import Clip, render
-    from kw.report.video import labelled_panels, write_h264
+    from kw.visual.video import labelled_panels, write_h264
 
     names = [n for n in PAGE_VARIANTS if (repo / RUNS / n / "videos.npz").is_file()]
     clips: List[Clip] = []
@@ -450,7 +450,7 @@ def labelled_rows(videos: Sequence[np.ndarray], names: Sequence[str], step: int 
     tile numbered with its frame index in that video (0..F-1), and ``names[r]`` in a margin on the left."""
     import cv2
 
-    from kw.report.sheets import contact_sheet
+    from kw.visual.sheets import contact_sheet
 
     rows = [contact_sheet(v, [np.arange(0, len(v), step)]) for v in videos]
     font = cv2.FONT_HERSHEY_SIMPLEX

@@ -6,7 +6,7 @@ with a timeline of its own key frames) for a few episodes of each suite, inferen
 curves (smoothed, raw faint behind), the detailed tables folded, and the key-frame figures with captions.
 
 Files, relative to the page's folder (``reports/``): ``index.html``; ``site/<suite>_<n>.mp4`` (H.264 yuv420p, what
-browsers play, ``kw.report.video``), ``site/teaser.gif`` (one episode as an animated GIF, for the README) and
+browsers play, ``kw.visual.video``), ``site/teaser.gif`` (one episode as an animated GIF, for the README) and
 ``site/training_curves.png``, written by this module; the key-frame figures are linked where the ``keyframes``
 stage wrote them (``keyframes/*.png``), not copied. Nothing on the page is fetched from the network. Videos and
 frames: ``(F, H, W, 3) uint8`` RGB, upright.
@@ -174,7 +174,7 @@ def write_index(metrics_paths: Sequence[str | Path], claims_path: str | Path | N
     from kw.data.prepared_split import PreparedDataset
     from kw.io import atomic_path, read_json
     from kw.keyframes.selection import read_keyframes
-    from kw.report.video import labelled_panels, write_gif, write_h264
+    from kw.visual.video import labelled_panels, write_gif, write_h264
 
     index_path, media_dir, figures_dir = Path(index_path), Path(media_dir), Path(figures_dir)
     media = os.path.relpath(media_dir, index_path.parent)  # what the page's links start with

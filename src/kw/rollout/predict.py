@@ -99,8 +99,8 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
     from kw.data.config import PrepareConfig
     from kw.io import atomic_path, check_writable, read_json, write_json
     from kw.keyframes.rdp import keyframe_count
-    from kw.report.sheets import contact_sheet
-    from kw.report.video import labelled_panels, write_h264
+    from kw.visual.sheets import contact_sheet
+    from kw.visual.video import labelled_panels, write_h264
     from kw.rollout.config import RolloutConfig
     from kw.rollout.rollout import load_models
 

@@ -101,8 +101,8 @@ def _inspect(args: argparse.Namespace) -> int:
                     print(f"  {suite}: {ds.column('suite').count(suite)} episodes")
             return 0
     from kw.data.config import PrepareConfig
-    from kw.data.guarded import GuardedWorker, ReadAborted
-    from kw.data.libero import LiberoFormatError, task_file_steps
+    from kw.readers.guarded import GuardedWorker, ReadAborted
+    from kw.readers.libero import LiberoFormatError, task_file_steps
 
     timeout = PrepareConfig().read_timeout_s if args.timeout is None else args.timeout
     if not timeout > 0:

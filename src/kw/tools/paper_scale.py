@@ -1,4 +1,4 @@
-"""The full profile at paper shape, counted on fake tensors (:mod:`kw.tools.counting`): FLOPs and peak memory of each
+"""The full profile at paper shape, counted on fake tensors (:mod:`kw.counting`): FLOPs and peak memory of each
 rollout component for each key-frame count K, so that the speed-up of paper Table 1 and "does it fit a 40 GB GPU"
 are answered without a GPU. ``benchmarks/paper_scale.py`` writes the table; ``tests/tools/test_paper_scale.py``
 asserts that the full profile fits.
@@ -24,7 +24,7 @@ from typing import Dict, List
 import torch
 
 from kw.interp.memory import FilmCost, count_film
-from kw.tools.counting import Counted, count, fake_tensors
+from kw.counting import Counted, count, fake_tensors
 
 FRAMES = 81
 PAPER_KS = (81, 33, 17, 9)  # frame-to-frame and KeyWorld-40 / 20 / 10 (K = 1 + 8 round(r 80 / 8))

@@ -26,7 +26,8 @@ from typing import Sequence
 import yaml
 
 from kw.config import ConfigError, structured
-from kw.data.config import DataConfig, PrepareConfig, SimulateConfig
+from kw.data.config import DataConfig, PrepareConfig
+from kw.simulation.config import SimulateConfig
 from kw.gaps.config import TrainGapConfig
 from kw.generator.config import TrainGeneratorConfig, TrainVaeConfig
 from kw.interp.config import TrainInterpConfig

@@ -23,7 +23,7 @@ from typing import Any, Callable, Dict, Optional
 
 log = logging.getLogger(__name__)
 _store: Dict[Any, Any] = {}  # the child's shared objects (open files), by key
-PRELOAD = ["kw.data.libero"]  # imported once by the fork server, so each child starts with them
+PRELOAD = ["kw.readers.libero"]  # imported once by the fork server, so each child starts with them
 
 
 class ReadAborted(Exception):

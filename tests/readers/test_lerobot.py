@@ -16,14 +16,15 @@ import pyarrow.parquet as pq
 import pytest
 
 from conftest import marked_demo
-from kw.data import procedural
-from kw.data.config import DataConfig, LerobotKeys, PrepareConfig, parse_column
-from kw.data.lerobot import LerobotDataset, LerobotFormatError, check_root, state_widths
-from kw.data.media import decode_video_frames
+from kw.simulation import procedural
+from kw.data.config import DataConfig, PrepareConfig
+from kw.readers.lerobot_keys import LerobotKeys, parse_column
+from kw.readers.lerobot import LerobotDataset, LerobotFormatError, check_root, state_widths
+from kw.readers.media import decode_video_frames
 from kw.data.prepare import prepare_dataset
 from kw.data.prepared_split import PreparedDataset
 from kw.config import ConfigError
-from kw.data.config import SimulateConfig
+from kw.simulation.config import SimulateConfig
 from kw.errors import InputError
 from lerobot_writer import IMAGE, write_av1, write_dataset, write_v21_images, write_v30_video
 

@@ -22,8 +22,8 @@ import numpy as np
 
 from kw.config import ConfigError
 from kw.data.cameras import camera_record, project
-from kw.data.config import SimulateConfig
-from kw.data.libero import gapped_demo_numbers, write_task_file as write_libero_file
+from kw.simulation.config import SimulateConfig
+from kw.readers.libero import gapped_demo_numbers, write_task_file as write_libero_file
 from kw.faults import fault_point
 
 CUBE_COLORS: Dict[str, Tuple[int, int, int]] = {

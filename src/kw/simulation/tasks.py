@@ -1,6 +1,6 @@
 """Tasks, suites and success of the physically simulated dataset (the ``simulate`` stage's robosuite backend).
 
-Every task lives in the one table-top scene of ``kw.data.sim_scene`` (four cubes, two plates) and is a layout
+Every task lives in the one table-top scene of ``kw.simulation.scene`` (four cubes, two plates) and is a layout
 number plus one or two steps, each "move cube A onto B" where B is a plate or another cube. The instruction names
 the target and the destination among several candidates, so text conditioning decides which object moves.
 
@@ -26,7 +26,7 @@ from typing import Dict, List, Tuple
 import numpy as np
 
 from kw.config import ConfigError
-from kw.data.sim_scene import CUBE_HALF, PLATE_COLORS, PLATE_HALF_HEIGHT, PLATE_RADIUS, TABLE_TOP, object_names
+from kw.simulation.scene import CUBE_HALF, PLATE_COLORS, PLATE_HALF_HEIGHT, PLATE_RADIUS, TABLE_TOP, object_names
 
 TRAIN_CUBES = ("red", "green", "blue")
 NOVEL_CUBE = "yellow"

@@ -4,7 +4,7 @@ key-frame timeline."""
 import numpy as np
 import pytest
 
-from kw.report.video import LABEL_HEIGHT, TIMELINE_HEIGHT, labelled_panels, write_h264
+from kw.visual.video import LABEL_HEIGHT, TIMELINE_HEIGHT, labelled_panels, write_h264
 
 
 def _probe(path):
@@ -65,7 +65,7 @@ def test_panels_carry_labels_and_each_a_timeline_of_its_own_key_frames():
 def test_gif_loops_at_the_frame_rate_and_keeps_the_pictures(tmp_path):
     from PIL import Image
 
-    from kw.report.video import write_gif
+    from kw.visual.video import write_gif
 
     frames = np.zeros((10, 24, 32, 3), np.uint8)
     for i in range(10):

@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from kw.data.sim_policy import ACTION_SCALE, CLOSE, OPEN, ScriptedPolicy, plan
-from kw.data.sim_scene import CUBE_HALF, TABLE_TOP
-from kw.data.sim_tasks import SimTask, Step, top_height
+from kw.simulation.policy import ACTION_SCALE, CLOSE, OPEN, ScriptedPolicy, plan
+from kw.simulation.scene import CUBE_HALF, TABLE_TOP
+from kw.simulation.tasks import SimTask, Step, top_height
 
 
 def _run(task, objects, seed=0, lag=0.5):

@@ -27,13 +27,13 @@ LeRobot's default, H.264 common). Step ``i``'s frame is the video frame nearest 
 timestamp[i]``; further than LeRobot's tolerance (1e-4 s) is an error.
 
 Checked before any episode is read, each a :class:`LerobotFormatError` naming the file and key: ``info.json``'s schema
-(types, ranges, path templates and their placeholders, paths inside the dataset folder: :mod:`kw.data.lerobot_info`);
+(types, ranges, path templates and their placeholders, paths inside the dataset folder: :mod:`kw.readers.lerobot_info`);
 the tasks table (each ``task_index`` a non-negative integer, listed once, each task a non-empty string, so a null
 task does not become the instruction "None"); the episode table (indices, lengths and row ranges non-negative
 integers, each episode listed once, so none is prepared twice).
 
 Which columns become our episode fields is the documented, overridable mapping ``data.lerobot``
-(:class:`kw.data.config.LerobotKeys`): LIBERO's camera names -> image features, our state names ->
+(:class:`kw.readers.lerobot_keys.LerobotKeys`): LIBERO's camera names -> image features, our state names ->
 ``column`` or ``column[a:b]`` (a slice of a vector feature), and the action column (a slice too). The
 instruction is the first step's task string (``task_index`` through the tasks table). Images are returned as
 stored: LeRobot's LIBERO conversions are usually upright already, so set ``prepare.flip=none`` for them (LIBERO's
@@ -51,10 +51,10 @@ from typing import Callable, Dict, Iterator, List, Mapping, Optional, Sequence, 
 
 import numpy as np
 
-from kw.data.config import parse_column
-from kw.data.libero import ACTION_DIM, LIBERO_SUITES, RawEpisode, value_problem
-from kw.data.lerobot_info import DEFAULT_CHUNKS_SIZE, INFO, LerobotFormatError, format_path, read_info, video_keys
-from kw.data.media import decode_images, decode_video_frames
+from kw.readers.lerobot_keys import parse_column
+from kw.readers.libero import ACTION_DIM, LIBERO_SUITES, RawEpisode, value_problem
+from kw.readers.lerobot_info import DEFAULT_CHUNKS_SIZE, INFO, LerobotFormatError, format_path, read_info, video_keys
+from kw.readers.media import decode_images, decode_video_frames
 from kw.errors import InputError
 # Per-row columns every LeRobot dataset has (lerobot.datasets.utils.DEFAULT_FEATURES)
 TIMESTAMP, INDEX, TASK_INDEX = "timestamp", "index", "task_index"
@@ -80,7 +80,7 @@ class LerobotDataset:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
-        self.info = read_info(self.root)  # its schema checked (kw.data.lerobot_info)
+        self.info = read_info(self.root)  # its schema checked (kw.readers.lerobot_info)
         self.version: str = self.info["codebase_version"]
         self.fps = float(self.info["fps"])
         self.features: Dict[str, dict] = self.info["features"]

@@ -14,12 +14,13 @@ import yaml
 
 from conftest import REPO
 from kw.data.cameras import project
-from kw.data.config import LIBERO_SUITES, PrepareConfig
-from kw.data.libero import IMAGE_KEYS, iter_suites, iter_task_episodes
+from kw.data.config import PrepareConfig
+from kw.readers.libero import LIBERO_SUITES
+from kw.readers.libero import IMAGE_KEYS, iter_suites, iter_task_episodes
 from kw.data.prepare import prepare_dataset
 from kw.data.prepared_split import PreparedDataset
-from kw.data.sim_scene import CUBE_COLORS, object_names
-from kw.data.simulate import frame_is_sane
+from kw.simulation.scene import CUBE_COLORS, object_names
+from kw.simulation.simulate import frame_is_sane
 from kw.io import read_json
 
 SIM = dict(backend="robosuite", seed=3, train_tasks=3, eval_tasks=1, demos_per_task=1, eval_demos_per_task=1,
@@ -87,9 +88,9 @@ def _demo_in_a_fresh_process(simulated, out, overrides: dict) -> dict:
     """Demo 0 of task 0 made alone in a new process, with ``overrides`` of the stage's simulate params."""
     script = (
         "import numpy as np, yaml\n"
-        "from kw.data.config import SimulateConfig\n"
-        "from kw.data.sim_tasks import make_sim_tasks\n"
-        "from kw.data.simulate import make_demo\n"
+        "from kw.simulation.config import SimulateConfig\n"
+        "from kw.simulation.tasks import make_sim_tasks\n"
+        "from kw.simulation.simulate import make_demo\n"
         f"cfg = SimulateConfig(**{{**yaml.safe_load(open('params.yaml'))['simulate'], **{overrides!r}}})\n"
         "demo = make_demo(make_sim_tasks(cfg.train_tasks, cfg.eval_tasks)[0], 0, 0, cfg)\n"
         f"np.savez(r'{out}', **{{k.replace('/', '.'): v for k, v in demo.arrays.items()}})\n")

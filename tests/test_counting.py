@@ -1,10 +1,10 @@
-"""kw.tools.counting: FLOPs and peak bytes of calls on fake tensors, against values worked out by hand."""
+"""kw.counting: FLOPs and peak bytes of calls on fake tensors, against values worked out by hand."""
 
 from __future__ import annotations
 
 import torch
 
-from kw.tools.counting import count, fake_tensors
+from kw.counting import count, fake_tensors
 
 
 def test_a_linear_layer_counts_its_multiply_adds_and_its_bytes():

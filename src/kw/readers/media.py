@@ -1,7 +1,7 @@
 """Decoding stored images and videos into frames (the LeRobot reader's image features).
 
 Conventions: frames are ``(N, H, W, 3) uint8`` RGB in the orientation they were stored in; times are seconds
-from the start of the video file; errors are :class:`kw.data.libero.RawFormatError` subclasses naming the file,
+from the start of the video file; errors are :class:`kw.readers.libero.RawFormatError` subclasses naming the file,
 episode and feature (``error(path, problem)`` is supplied by the caller).
 """
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from kw.config import ConfigError
-from kw.data.sim_scene import CUBE_HALF, PLATE_HALF_HEIGHT, TABLE_TOP, object_names
-from kw.data.sim_tasks import (MAX_EVAL_TASKS, SLOTS, Step, SimTask, layout_positions, make_sim_tasks,
+from kw.simulation.scene import CUBE_HALF, PLATE_HALF_HEIGHT, TABLE_TOP, object_names
+from kw.simulation.tasks import (MAX_EVAL_TASKS, SLOTS, Step, SimTask, layout_positions, make_sim_tasks,
                                step_done, task_done)
 
 

@@ -3,10 +3,10 @@ import hashlib
 import numpy as np
 import pytest
 
-from kw.data import procedural
-from kw.data.config import SimulateConfig
+from kw.simulation import procedural
+from kw.simulation.config import SimulateConfig
 from kw.data.episodes import noop_keep_mask
-from kw.data.libero import iter_suites, iter_task_episodes
+from kw.readers.libero import iter_suites, iter_task_episodes
 from kw.errors import InputError
 
 
@@ -47,7 +47,7 @@ def test_same_seed_same_bytes(tmp_path):
 
 
 def test_many_tasks_get_distinct_files_and_the_first_twelve_keep_their_layouts():
-    from kw.data.procedural import make_tasks
+    from kw.simulation.procedural import make_tasks
 
     tasks = make_tasks(SimulateConfig(backend="procedural", train_tasks=200, eval_tasks=50))
     assert len({(t.suite, t.file_name) for t in tasks}) == len(tasks) == 200 + 4 * 50

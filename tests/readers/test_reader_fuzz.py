@@ -1,4 +1,4 @@
-"""The seeded fuzz of the raw readers (tests/data/fuzz_readers.py) at CI size: every mutated LIBERO task file and
+"""The seeded fuzz of the raw readers (tests/readers/fuzz_readers.py) at CI size: every mutated LIBERO task file and
 LeRobot dataset is read or refused in one line naming the file; no traceback, hang or silent duplicate.
 ``make fuzz`` runs the same driver with 1,000 cases."""
 

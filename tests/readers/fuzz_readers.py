@@ -9,7 +9,7 @@ process (LIBERO files are read in its guarded reader process, with ``prepare.rea
   the file): failures.
 
 A hang outside the guarded reader stops the whole run; the caller's own time limit catches it, and the last
-``case <n> <kind>`` line on stderr names the case. ``python tests/data/fuzz_readers.py --cases N --seed S`` prints
+``case <n> <kind>`` line on stderr names the case. ``python tests/readers/fuzz_readers.py --cases N --seed S`` prints
 one JSON summary: the count of each outcome per mutation kind, and the failures (``make fuzz`` runs 1,000).
 """
 
@@ -19,7 +19,6 @@ import argparse
 import json
 import random
 import shutil
-import struct
 import sys
 import tempfile
 import time
@@ -33,7 +32,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: conftest's writers
 
 from conftest import marked_demo, write_libero  # noqa: E402
-from kw.data.config import LerobotKeys, PrepareConfig  # noqa: E402
+from kw.data.config import PrepareConfig  # noqa: E402
+from kw.readers.lerobot_keys import LerobotKeys  # noqa: E402
 from kw.data.prepare import prepare_dataset  # noqa: E402
 from kw.data.prepared_split import PreparedDataset  # noqa: E402
 from kw.errors import InputError  # noqa: E402

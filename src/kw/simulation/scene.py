@@ -50,7 +50,7 @@ def make_env(image_size: int):
     from robosuite.models.tasks import ManipulationTask
 
     class TableTopEnv(ManipulationEnv):
-        """Panda, four cubes, two plates; no reward logic (success is judged by ``kw.data.sim_tasks``)."""
+        """Panda, four cubes, two plates; no reward logic (success is judged by ``kw.simulation.tasks``)."""
 
         def __init__(self):
             self.objects = {}

@@ -27,7 +27,7 @@ from typing import Callable, Dict, Iterable, Iterator, Optional, Sequence, Tuple
 import h5py
 import numpy as np
 
-from kw.data import guarded
+from kw.readers import guarded
 from kw.errors import InputError
 
 LIBERO_SUITES = ("libero_90", "libero_10", "libero_goal", "libero_object", "libero_spatial")
@@ -58,7 +58,7 @@ class RawFormatError(InputError):
         where = self.file + (f": {demo}" if demo else "") + ((f"/{key}" if demo else f": {key}") if key else "")
         super().__init__(f"{where}: {problem}")
 
-    def __reduce__(self):  # rebuilt from its parts when raised in a reader process (kw.data.guarded)
+    def __reduce__(self):  # rebuilt from its parts when raised in a reader process (kw.readers.guarded)
         return type(self), (self.file, self.demo, self.key, self.problem)
 
 
@@ -272,8 +272,8 @@ def _cached_task_file(path: Path) -> h5py.File:
 
 def task_file_contents(path: str | Path) -> Tuple[str, list]:
     """``(instruction, demo keys)`` of a task file, which stays open in this process for
-    :func:`read_task_episode` (:func:`kw.data.guarded.cached`) until :func:`close_task_file`. With the next two,
-    the calls a :class:`kw.data.guarded.GuardedWorker` makes for ``prepare``."""
+    :func:`read_task_episode` (:func:`kw.readers.guarded.cached`) until :func:`close_task_file`. With the next two,
+    the calls a :class:`kw.readers.guarded.GuardedWorker` makes for ``prepare``."""
     path = Path(path)
     try:
         str(path).encode("utf-8")

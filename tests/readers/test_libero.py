@@ -6,7 +6,7 @@ import pytest
 
 from conftest import marked_demo, write_libero
 from kw.errors import InputError
-from kw.data.libero import (LiberoFormatError, demo_keys, instruction_from_filename, iter_suites,
+from kw.readers.libero import (LiberoFormatError, demo_keys, instruction_from_filename, iter_suites,
                             iter_task_episodes, read_instruction, task_name)
 
 
@@ -88,7 +88,7 @@ def test_problem_info_json_attrs(procedural_root):
 
 
 def test_check_root_names_what_is_missing(tmp_path):
-    from kw.data.libero import check_root
+    from kw.readers.libero import check_root
 
     with pytest.raises(InputError, match="LIBERO root not found"):
         check_root(tmp_path / "nowhere", {})

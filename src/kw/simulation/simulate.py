@@ -1,8 +1,8 @@
 """The physically simulated default dataset: scripted robosuite demos written as LIBERO task files.
 
-One demo is made in two passes. The physics pass runs the scripted policy (``kw.data.sim_policy``) in the scene
-of ``kw.data.sim_scene`` and records, per control step (20 Hz), the observation *before* the action as LIBERO
-does, the action and the flattened MuJoCo state. The simulator judges success (``kw.data.sim_tasks``); failed
+One demo is made in two passes. The physics pass runs the scripted policy (``kw.simulation.policy``) in the scene
+of ``kw.simulation.scene`` and records, per control step (20 Hz), the observation *before* the action as LIBERO
+does, the action and the flattened MuJoCo state. The simulator judges success (``kw.simulation.tasks``); failed
 attempts are retried with the next seed and never rendered. The render pass restores each recorded state and
 renders the cameras of ``simulate.cameras`` (LIBERO's two by default), so only kept demos pay for images (the CPU
 renderer costs ~20 ms a frame and camera, physics ~9 ms a step). Every frame is checked for GL garbage (``frame_is_sane``) before it is written.
@@ -29,12 +29,12 @@ from typing import Dict, Iterator, Optional, Sequence, Tuple
 import numpy as np
 from tqdm import tqdm
 
-from kw.data import sim_scene
+from kw.simulation import scene as sim_scene
 from kw.data.cameras import upright
-from kw.data.config import SimulateConfig
-from kw.data.libero import gapped_demo_numbers, write_task_file
-from kw.data.sim_policy import ScriptedPolicy, plan
-from kw.data.sim_tasks import SimTask, layout_positions, make_sim_tasks, task_done
+from kw.simulation.config import SimulateConfig
+from kw.readers.libero import gapped_demo_numbers, write_task_file
+from kw.simulation.policy import ScriptedPolicy, plan
+from kw.simulation.tasks import SimTask, layout_positions, make_sim_tasks, task_done
 from kw.faults import fault_point
 
 log = logging.getLogger(__name__)

@@ -18,8 +18,8 @@ from typing import Dict, List, Optional
 
 import numpy as np
 
-from kw.data.sim_scene import CUBE_HALF, TABLE_TOP
-from kw.data.sim_tasks import SimTask, top_height
+from kw.simulation.scene import CUBE_HALF, TABLE_TOP
+from kw.simulation.tasks import SimTask, top_height
 
 OPEN, CLOSE = -1.0, 1.0
 ACTION_SCALE = 0.05  # metres per unit of delta-position action (robosuite OSC_POSE default output_max)

@@ -1,5 +1,5 @@
 """The schema of a LeRobot dataset's ``meta/info.json``, checked once when the file is read: whatever the reader
-(:mod:`kw.data.lerobot`) or ``prepare`` later takes from it has the type and range it expects, so a malformed file is
+(:mod:`kw.readers.lerobot`) or ``prepare`` later takes from it has the type and range it expects, so a malformed file is
 one :class:`LerobotFormatError` naming the file and key, never a ``TypeError`` or ``KeyError`` from deep inside.
 
 Checked (LeRobot's own layout, ``lerobot.datasets.utils``):
@@ -23,7 +23,7 @@ import string
 from pathlib import Path
 from typing import Dict, List, Mapping, Optional, Tuple
 
-from kw.data.libero import RawFormatError
+from kw.readers.libero import RawFormatError
 
 VERSIONS = ("v2.0", "v2.1", "v3.0")
 INFO = Path("meta") / "info.json"

@@ -1,4 +1,4 @@
-"""kw.data.guarded: calls in a reader process that end, one way or another, within their limit."""
+"""kw.readers.guarded: calls in a reader process that end, one way or another, within their limit."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import time
 
 import pytest
 
-from kw.data.guarded import GuardedWorker, ReadAborted, cached, forget
-from kw.data.libero import LiberoFormatError, task_file_contents
+from kw.readers.guarded import GuardedWorker, ReadAborted, cached, forget
+from kw.readers.libero import LiberoFormatError, task_file_contents
 
 
 def test_a_call_past_its_limit_is_stopped_and_the_next_call_gets_a_fresh_reader():
