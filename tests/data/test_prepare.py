@@ -1,4 +1,5 @@
 import hashlib
+import os
 import time
 from pathlib import Path
 
@@ -7,11 +8,11 @@ import pytest
 
 from conftest import marked_demo
 from kw.data.config import PrepareConfig
-from kw.readers.libero import LiberoFormatError
 from kw.data.prepare import frame_steps, prepare_dataset
 from kw.data.prepared_split import PreparedDataset
 from kw.errors import InputError
 from kw.io import read_json
+from kw.readers.libero import LiberoFormatError
 
 SMALL = dict(height=32, width=32, train_suites=["libero_90"], eval_suites=["libero_10"])
 
@@ -148,18 +149,45 @@ def test_ctrl_c_stops_prepare_stuck_in_a_corrupt_file(tmp_path, make_libero):
     _hanging_train_file(make_libero)
     code = ("import sys; from kw.data.config import PrepareConfig; from kw.data.prepare import prepare_dataset; "
             f"prepare_dataset(sys.argv[1], sys.argv[2], PrepareConfig(**{SMALL!r}, read_timeout_s=600))")
+    # As a terminal's foreground job has it: SIGINT not ignored (a shell's background job would inherit SIG_IGN,
+    # and Python then installs no KeyboardInterrupt handler). Its own session, so that nothing outlives the test.
     proc = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "raw"), str(tmp_path / "out")],
-                            stderr=subprocess.PIPE, text=True)
-    time.sleep(8)  # the two good files are read, the third hangs
-    assert proc.poll() is None
-    children = [int(p) for p in Path(f"/proc/{proc.pid}/task/{proc.pid}/children").read_text().split()]
-    assert children  # the reader (and multiprocessing's resource tracker)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=20)
-    assert proc.returncode != 0 and "KeyboardInterrupt" in err
-    time.sleep(1)
-    assert not [pid for pid in children if Path(f"/proc/{pid}").exists() and "Z" not in _state(pid)]
-    assert not (tmp_path / "out").exists()
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        children = _reader_stuck(proc.pid)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+        assert proc.returncode != 0 and "KeyboardInterrupt" in err
+        time.sleep(1)
+        assert not [pid for pid in children if Path(f"/proc/{pid}").exists() and "Z" not in _state(pid)]
+        assert not (tmp_path / "out").exists()
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)  # the stage and any child it left, if the test failed
+        except ProcessLookupError:
+            pass
+        proc.wait()
+
+
+def _reader_stuck(pid: int, limit_s: float = 120) -> list:
+    """Wait until process ``pid`` has a child that has spun for 2 s of CPU (the reader, stuck in the corrupt file,
+    after the good files were read); returns its children. On a loaded machine this takes longer than at rest."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    deadline = time.monotonic() + limit_s
+    while time.monotonic() < deadline:
+        children = [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+        grandchildren = [int(g) for c in children if Path(f"/proc/{c}/task/{c}/children").exists()
+                         for g in Path(f"/proc/{c}/task/{c}/children").read_text().split()]
+        for reader in children + grandchildren:
+            try:
+                fields = Path(f"/proc/{reader}/stat").read_text().rsplit(")", 1)[1].split()
+            except FileNotFoundError:
+                continue
+            if (int(fields[11]) + int(fields[12])) / ticks > 2.0:  # utime + stime
+                return children + grandchildren
+        time.sleep(0.5)
+    raise AssertionError(f"no reader of process {pid} got stuck within {limit_s} s")
 
 
 def _state(pid: int) -> str:
