@@ -94,7 +94,7 @@ def test_a_changed_file_in_the_root_makes_prepare_out_of_date(libero_run, libero
 def test_object_accuracy_by_hand(libero_run, tmp_path):
     repo, _ = libero_run
     out = tmp_path / "manual_check"
-    run(["kw", "manual-check", "export", "--per-suite", "2", "--out", str(out)], repo)
+    run(["kw", "manual-check", "export", "--per-suite", "2", "--output", str(out)], repo)
     labels = pd.read_csv(out / "labels.csv", keep_default_na=False)
     assert list(labels["suite"]) == ["libero_90_heldin"] * 2 + ["libero_object"] * 2  # seen tasks, then held out
     assert set(labels["correct_object"]) == {""}
@@ -107,5 +107,5 @@ def test_object_accuracy_by_hand(libero_run, tmp_path):
     scores = json.loads((repo / "metrics" / "manual_check.json").read_text())
     assert scores == {"episodes": 2, "keyworld/object_accuracy": 0.5, "keyworld/libero_object/object_accuracy": 0.5,
                       "keyworld/libero_90_heldin/object_accuracy": 1.0}  # overall: the held-out suite alone
-    again = run(["kw", "manual-check", "export", "--out", str(out)], repo, check=False)
+    again = run(["kw", "manual-check", "export", "--output", str(out)], repo, check=False)
     assert again.returncode == 2 and "already exists" in again.stderr  # a filled sheet is never overwritten

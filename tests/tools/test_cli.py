@@ -3,6 +3,7 @@ of the CLI; the stages' is tests/test_bad_input.py). Also --version, help defaul
 
 from __future__ import annotations
 
+import argparse
 import fcntl
 import subprocess
 import sys
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO, corrupt_global_heap, marked_demo, write_libero
-from kw.tools.cli import main
+from kw.tools.cli import build_parser, main
 
 
 def _write(rel: str, data: bytes):
@@ -124,6 +125,49 @@ def test_version_and_help_show_defaults():
     out = subprocess.run([sys.executable, "-m", "kw.tools.cli", "check-metrics", "--help"], capture_output=True,
                          text=True)
     assert "(default: ci/smoke_baseline.json)" in out.stdout and "(default: ci/metric_rules.yaml)" in out.stdout
+
+
+def _commands(parser):
+    """``(name, parser)`` of every command and sub-command."""
+    for action in parser._actions:  # argparse keeps its sub-parsers here; there is no public accessor
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield name, sub
+                yield from ((f"{name} {n}", p) for n, p in _commands(sub))
+
+
+def test_every_argument_is_described_and_each_default_shown_once():
+    commands = dict(_commands(build_parser()))
+    assert {"predict", "manual-check export", "manual-check score", "params", "inspect"} <= set(commands)
+    for name, parser in commands.items():
+        text = parser.format_help()
+        assert "``" not in text and "(default: None)" not in text, name
+        for action in parser._actions:
+            if isinstance(action, (argparse._HelpAction, argparse._SubParsersAction)):
+                continue
+            assert action.help, f"kw {name}: {action.dest} has no help"
+            shown = parser._get_formatter()._get_help_string(action)
+            assert shown.count("(default") <= 1, f"kw {name} {action.dest}: {shown}"
+
+
+def test_the_command_list_puts_users_first():
+    text = build_parser().format_help()
+    listed = [line.split()[0] for line in text.split("<command>\n", 1)[1].split("options:")[0].splitlines()
+              if line.startswith("    ") and not line.startswith("     ")]
+    assert listed[:5] == ["predict", "paper", "manual-check", "inspect", "params"], listed
+    assert "``" not in text
+
+
+def test_params_outside_a_repository_is_refused_not_taken_from_another_checkout(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["params"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"kw params: error: {tmp_path}: not in a keyworld repository (no dvc.yaml with conf/config.yaml " \
+                  "here or above); cd into one or pass --repo"
+    assert main(["params", "--repo", str(REPO), "profile=smoke"]) == 0
+    assert "profile: smoke" in capsys.readouterr().out
+    monkeypatch.chdir(REPO / "src")  # inside a repository, from a subfolder: that repository's params.yaml
+    assert main(["params", "--check"]) == 0 and "params.yaml is up to date" in capsys.readouterr().out
 
 
 def _tree(folder):

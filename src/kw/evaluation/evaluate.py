@@ -53,7 +53,7 @@ log = logging.getLogger(__name__)
 ROWS = ("keyworld", "vae", "oracle", "retrieval", "task_mean", "static")
 NOT_JUDGED = ("Object-level and placement accuracy: not available. The raw files hold no object tracks "
               "(object_positions, cameras, obj_of_interest), as real LIBERO's do not, so the judge cannot run. "
-              "Check them by hand: `kw manual-check export --out manual_check`, fill manual_check/labels.csv, then "
+              "Check them by hand: `kw manual-check export --output manual_check`, fill manual_check/labels.csv, then "
               "`kw manual-check score manual_check/labels.csv` (writes metrics/manual_check.json).")
 
 

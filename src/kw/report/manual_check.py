@@ -4,7 +4,7 @@ then read the filled CSV back as metrics.
 Real LIBERO files hold no object tracks, so ``kw.evaluation.judge`` cannot say whether the right object moved; the
 evaluate stage then leaves the object rows out (``summary.md`` says why). The workflow instead:
 
-1. ``kw manual-check export --per-suite 5 --out manual_check`` writes, for the first ``per_suite`` rolled-out
+1. ``kw manual-check export --per-suite 5 --output manual_check`` writes, for the first ``per_suite`` rolled-out
    episodes of each held-out suite, ``<suite>_<n>.mp4`` (ground truth | KeyWorld, labelled, the key frames marked
    on a timeline) and ``labels.csv``: one row per video, column ``correct_object`` empty.
 2. A person watches each video and writes ``yes`` or ``no`` in ``correct_object`` (did KeyWorld move the object

@@ -1,18 +1,8 @@
-"""The ``kw`` command: library utilities beside the DVC stages.
-
-    kw params [OVERRIDE ...] [--output params.yaml] [--check]   compose params from conf/ (hydra); stdout unless -o
-    kw inspect FILE                                             summarise a LIBERO task file or a prepared split
-    kw smoke-copy DEST [--profile P]                            a git + DVC copy of this tree on the smoke profile
-    kw dry-weights [--params F]                                 random weights in the real layouts (full_dry profile)
-    kw check-metrics --repo DIR [--metrics F] [--baseline B] [--rules R]   CI metric regression check (ci/ files)
-    kw paper [--no-run] [-S OVERRIDE ...]                      run the paper's variants, write reports/paper
-    kw predict --image PNG --instruction TEXT --out DIR [--models DIR | --exp NAME] [--ratio R]   one frame
-    kw convert-film SRC DEST.safetensors [--kind tf|port]      the published FILM weights, as kw.interp.film's
-    kw manual-check export [--per-suite N] [--out DIR]         videos + labels.csv to judge object accuracy by hand
-    kw manual-check score LABELS.csv [--output JSON]           the filled labels.csv -> metrics/manual_check.json
-
-Bad input gives one line on stderr naming the file or value, and exit status 2, as the stages do.
-"""
+"""The ``kw`` command: the trained world model, the paper's experiments and the project's tools, beside the DVC
+stages. ``kw --help`` lists the commands, users' first; ``kw <command> --help`` describes each argument once, with
+its default. Bad input gives one line on stderr naming the file or value, and exit status 2, as the stages do.
+Every command works on the repository the working directory is in (or the one ``--repo`` names), never on the
+checkout the package was installed from."""
 
 from __future__ import annotations
 
@@ -26,10 +16,12 @@ from kw.errors import InputError, one_line
 def _params(args: argparse.Namespace) -> int:
     from kw.tools.params import compose_params, validate
 
-    text = compose_params(args.overrides, args.config_dir)
+    from kw.tools.params import find_repo
+
+    text = compose_params(args.overrides, args.config_dir or find_repo(args.repo) / "conf")
     validate(text, "composed params")  # every section as its stage will load it
     if args.check:
-        target = Path(args.output or "params.yaml")
+        target = Path(args.output) if args.output else find_repo(args.repo) / "params.yaml"
         current = target.read_text(encoding="utf-8") if target.exists() else ""
         if current != text:
             print(f"{target} differs from the composition of conf/ (run `make params`)", file=sys.stderr)
@@ -206,105 +198,138 @@ def _convert_film(args: argparse.Namespace) -> int:
     return 0
 
 
-def _manual_check(args: argparse.Namespace) -> int:
+def _manual_export(args: argparse.Namespace) -> int:
     from kw.report import manual_check
 
-    if args.action == "export":
-        table = manual_check.export(Path(args.prepared) / "eval.h5", Path(args.rollout) / "rollout.h5", args.out,
-                                    args.per_suite, args.scale)
-        print(f"wrote {len(table)} videos and {Path(args.out) / manual_check.LABELS}: fill its "
-              f"{manual_check.ANSWER} column with yes or no, then `kw manual-check score`")
-        return 0
-    if not args.labels:
-        raise InputError("score needs the filled labels.csv, e.g. kw manual-check score manual_check/labels.csv")
+    table = manual_check.export(Path(args.prepared) / "eval.h5", Path(args.rollout) / "rollout.h5", args.output,
+                                args.per_suite, args.scale)
+    print(f"wrote {len(table)} videos and {Path(args.output) / manual_check.LABELS}: fill its "
+          f"{manual_check.ANSWER} column with yes or no, then `kw manual-check score`")
+    return 0
+
+
+def _manual_score(args: argparse.Namespace) -> int:
+    from kw.report import manual_check
+
     metrics = manual_check.write_scores(args.labels, args.output, Path(args.rollout) / "rollout.h5")
     print(f"{args.output}: object accuracy {metrics['keyworld/object_accuracy']:.3f} over {metrics['episodes']} "
           "episodes (by hand)")
     return 0
 
 
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Each default shown once: appended as ``(default: X)`` unless the help already says what the default is,
+    and not for flags or unset options."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if "default" in text or "%(default)" in text or action.default in (None, False, [], argparse.SUPPRESS) \
+                or not action.option_strings:
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+USER_COMMANDS = "predict, paper, manual-check, inspect, params"
 def build_parser() -> argparse.ArgumentParser:
     from kw import __version__
 
-    parser = argparse.ArgumentParser(prog="kw", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="kw", formatter_class=HelpFormatter,
+        description="keyworld: key-frame world models for robot manipulation. Run the pipeline with `dvc repro`; "
+                    "these commands use what it made.",
+        epilog=f"For users: {USER_COMMANDS}. For developers and CI: check-metrics, deps, smoke-copy, dry-weights, "
+               "convert-film. `kw <command> --help` describes each.")
     parser.add_argument("--version", action="version", version=f"kw {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="<command>")
 
-    def command(name: str, text: str) -> argparse.ArgumentParser:
-        return sub.add_parser(name, help=text, description=text[0].upper() + text[1:] + ".",
-                              formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    def command(name: str, text: str, parent=sub) -> argparse.ArgumentParser:
+        return parent.add_parser(name, help=text, description=text[0].upper() + text[1:] + ".",
+                                 formatter_class=HelpFormatter)
 
+    # for users, in the order of a first session
+    p = command("predict", "the trained world model on your own first frame and instruction")
+    p.add_argument("--image", required=True, help="first frame (PNG, JPEG, ...; any size: centre-cropped to the "
+                                                  "model's aspect, then resized)")
+    p.add_argument("--instruction", required=True, help='what the robot should do, e.g. "put the red cube on the '
+                                                        'pink plate"')
+    p.add_argument("--output", "--out", dest="out", required=True,
+                   help="folder for video.mp4, keyframes.png and prediction.json")
+    p.add_argument("--models", default=None, help="folder with vae/ generator/ gap/ interp/ (default: the "
+                                                  "workspace's models/)")
+    p.add_argument("--exp", default=None, help="a DVC experiment's name (dvc exp run -n NAME): its models and "
+                                               "params, from the cache, instead of --models")
+    p.add_argument("--ratio", type=float, default=None,
+                   help="key-frame share of --frames (default: the key-frame count the generator was trained with)")
+    p.add_argument("--frames", type=int, default=81, help="frames of the video (the prepared episodes' length)")
+    p.add_argument("--steps", type=int, default=None, help="sampling steps (default: rollout.num_inference_steps of "
+                                                          "the params)")
+    p.add_argument("--params", default=None, help="params file whose rollout section sets sampling (default: "
+                                                   "./params.yaml if there is one, else the built-in defaults)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sampling noise: the same seed, the same video")
+    p.set_defaults(func=_predict)
+    p = command("paper", "run KeyWorld-10/20/40, Uniform-20, frame-to-frame; write reports/paper")
+    p.add_argument("--no-run", action="store_true", help="only rebuild the report from reports/paper/runs")
+    p.add_argument("--only", nargs="*", help="variant names to run (default: all five)")
+    p.add_argument("-S", "--set", action="append", default=[], metavar="OVERRIDE",
+                   help="an extra override for every variant, e.g. -S profile=smoke (repeatable)")
+    p.set_defaults(func=_paper)
+    p = command("manual-check", "object accuracy by hand (real LIBERO): export videos and labels.csv, then score it")
+    actions = p.add_subparsers(dest="action", required=True, metavar="<action>")
+    e = command("export", "videos (ground truth | KeyWorld) and a labels.csv to fill in", actions)
+    e.add_argument("--output", default="manual_check", help="new folder for the videos and labels.csv")
+    e.add_argument("--per-suite", type=int, default=5, help="episodes per held-out suite")
+    e.add_argument("--scale", type=int, default=3, help="video enlargement (nearest neighbour)")
+    e.add_argument("--prepared", default="data/prepared", help="the prepared data (its eval.h5)")
+    e.add_argument("--rollout", default="data/rollout", help="the rollout (its rollout.h5)")
+    e.set_defaults(func=_manual_export)
+    c = command("score", "the filled labels.csv -> object accuracy, overall and per suite", actions)
+    c.add_argument("labels", help="the filled labels.csv of an export")
+    c.add_argument("--output", default="metrics/manual_check.json", help="metrics file to write")
+    c.add_argument("--rollout", default="data/rollout", help="the rollout the export was made from (checked by "
+                                                            "its MD5)")
+    c.set_defaults(func=_manual_score)
+    p = command("inspect", "summarise a LIBERO task file or a prepared split")
+    p.add_argument("file", help="a LIBERO *_demo.hdf5 task file, or data/prepared/{train,eval}.h5")
+    p.add_argument("--timeout", type=float, default=None, help="seconds a read may take before the file is called "
+                                                               "corrupt (default: prepare.read_timeout_s's)")
+    p.set_defaults(func=_inspect)
     p = command("params", "compose params.yaml from conf/ with hydra")
     p.add_argument("overrides", nargs="*", help="hydra overrides, e.g. profile=smoke keyframe_ratio=0.1")
     p.add_argument("-o", "--output", default=None,
-                   help="File to write (refused while a DVC command runs). Without it, print to stdout.")
-    p.add_argument("--config-dir", default=None, help="hydra config folder (None: the repository's conf/)")
-    p.add_argument("--check", action="store_true", help="exit 1 if --output (params.yaml if not given) differs from the composition")
+                   help="file to write (refused while a DVC command runs); without it, print to stdout")
+    p.add_argument("--repo", default=None, help="the repository whose conf/ is composed (default: the one the "
+                                                "working directory is in)")
+    p.add_argument("--config-dir", default=None, help="another hydra config folder instead of the repository's conf/")
+    p.add_argument("--check", action="store_true",
+                   help="exit 1 if --output (the repository's params.yaml if not given) differs from the composition")
     p.set_defaults(func=_params)
+    # for developers and CI
+    p = command("check-metrics", "compare a run's metrics with a committed baseline (dvc metrics diff)")
+    p.add_argument("--repo", required=True, help="git + DVC working copy holding the new metrics")
+    p.add_argument("--metrics", default="metrics/eval.json", help="the metrics file, relative to --repo")
+    p.add_argument("--baseline", default="ci/smoke_baseline.json", help="baseline metrics file")
+    p.add_argument("--rules", default="ci/metric_rules.yaml", help="tolerance rules")
+    p.add_argument("--verbose", action="store_true", help="also list the metrics that passed")
+    p.set_defaults(func=_check_metrics)
     p = command("deps", "write each dvc.yaml stage's code deps from its import closure")
     p.add_argument("--repo", default=".", help="repository root")
     p.add_argument("--check", action="store_true", help="exit 1 if dvc.yaml's code deps are out of date")
     p.set_defaults(func=_deps)
-    p = command("inspect", "summarise a LIBERO task file or a prepared split")
-    p.add_argument("file")
-    p.add_argument("--timeout", type=float, default=None, help="seconds a read may take before the file is called "
-                                                               "corrupt (None: prepare.read_timeout_s's default)")
-    p.set_defaults(func=_inspect)
     p = command("smoke-copy", "a git + DVC copy of this working tree on the smoke profile")
-    p.add_argument("dest")
-    p.add_argument("--source", default=".")
+    p.add_argument("dest", help="new folder for the copy")
+    p.add_argument("--source", default=".", help="the working tree to copy")
     p.add_argument("--profile", default="smoke", help="the copy's default profile (full_dry: the full-shape dry run)")
     p.set_defaults(func=_smoke_copy)
     p = command("dry-weights", "random weights in the real layouts for the full_dry profile (make full-dry-run)")
     p.add_argument("--params", default="params.yaml", help="params composed with profile=full_dry")
     p.set_defaults(func=_dry_weights)
-    p = command("check-metrics", "compare a run's metrics with a committed baseline (dvc metrics diff)")
-    p.add_argument("--repo", required=True, help="git + DVC working copy holding the new metrics")
-    p.add_argument("--metrics", default="metrics/eval.json")
-    p.add_argument("--baseline", default="ci/smoke_baseline.json", help="baseline metrics file")
-    p.add_argument("--rules", default="ci/metric_rules.yaml", help="tolerance rules")
-    p.add_argument("--verbose", action="store_true")
-    p.set_defaults(func=_check_metrics)
-    p = command("paper", "run KeyWorld-10/20/40, Uniform-20, frame-to-frame; write reports/paper")
-    p.add_argument("--no-run", action="store_true", help="only rebuild the report from reports/paper/runs")
-    p.add_argument("--only", nargs="*", help="variant names to run (default: all)")
-    p.add_argument("-S", "--set", action="append", default=[], help="extra override for every variant")
-    p.set_defaults(func=_paper)
-    p = command("predict", "the trained world model on your own first frame and instruction")
-    p.add_argument("--image", required=True, help="first frame (PNG, JPEG, ...; any size: centre-cropped to the "
-                                                  "model's aspect, then resized)")
-    p.add_argument("--instruction", required=True, help='e.g. "put the red cube on the pink plate"')
-    p.add_argument("--models", default=None, help="folder with vae/ generator/ gap/ interp/ (None: the "
-                                                  "workspace's models/)")
-    p.add_argument("--exp", default=None, help="a DVC experiment's name (dvc exp run -n NAME): its models and "
-                                               "params, from the cache, instead of --models")
-    p.add_argument("--out", required=True, help="folder for video.mp4, keyframes.png, prediction.json")
-    p.add_argument("--ratio", type=float, default=None,
-                   help="key-frame share of --frames (None: the key-frame count the generator was trained with)")
-    p.add_argument("--frames", type=int, default=81, help="frames of the video (the prepared episodes' length)")
-    p.add_argument("--steps", type=int, default=None, help="sampling steps (None: rollout.num_inference_steps of "
-                                                          "the params)")
-    p.add_argument("--params", default=None, help="params file whose rollout section sets sampling (None: "
-                                                   "./params.yaml if there is one, else the defaults)")
-    p.add_argument("--seed", type=int, default=0)
-    p.set_defaults(func=_predict)
     p = command("convert-film", "map a published FILM checkpoint to kw's FILM (strict), as safetensors")
     p.add_argument("src", help="the official TF model's variables as .npz, or the PyTorch port's state_dict as "
                                ".safetensors (how to make either: kw.tools.convert_film's docstring)")
     p.add_argument("dest", help="output .safetensors, e.g. weights/film/film_net_style.safetensors")
-    p.add_argument("--kind", choices=("tf", "port"), default=None, help="source layout (None: read from the names)")
+    p.add_argument("--kind", choices=("tf", "port"), default=None,
+                   help="source layout (default: read from the tensor names)")
     p.set_defaults(func=_convert_film)
-    p = command("manual-check", "object accuracy by hand (real LIBERO): export videos + labels.csv, then score it")
-    p.add_argument("action", choices=("export", "score"))
-    p.add_argument("labels", nargs="?", default=None, help="score: the filled labels.csv")
-    p.add_argument("--out", default="manual_check", help="export: new folder for the videos and labels.csv")
-    p.add_argument("--per-suite", type=int, default=5, help="export: episodes per held-out suite")
-    p.add_argument("--scale", type=int, default=3, help="export: video enlargement (nearest)")
-    p.add_argument("--prepared", default="data/prepared", help="export: the prepared data (eval.h5)")
-    p.add_argument("--rollout", default="data/rollout", help="the rollout (rollout.h5): export reads it, score checks "
-                                                            "the answers were made for it")
-    p.add_argument("--output", default="metrics/manual_check.json", help="score: metrics file to write")
-    p.set_defaults(func=_manual_check)
     return parser
 
 

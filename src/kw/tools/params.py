@@ -100,10 +100,23 @@ def register_schema() -> None:
     ConfigStore.instance().store(name=SCHEMA_NAME, node=Params)
 
 
+def find_repo(start: str | Path | None = None) -> Path:
+    """The keyworld repository ``start`` (default: the working directory) is in: the nearest folder at or above it
+    with ``dvc.yaml`` and ``conf/config.yaml``. Never another checkout (such as the one the package was installed
+    from): outside a repository this raises :class:`InputError`."""
+    from kw.errors import InputError
+
+    here = Path(start or Path.cwd()).resolve()
+    for folder in (here, *here.parents):
+        if (folder / "dvc.yaml").is_file() and (folder / "conf" / f"{CONFIG_NAME}.yaml").is_file():
+            return folder
+    raise InputError(f"{here}: not in a keyworld repository (no dvc.yaml with conf/{CONFIG_NAME}.yaml here or "
+                     "above); cd into one or pass --repo")
+
+
 def default_config_dir() -> Path:
-    """``conf/`` of the repository this package is installed from (editable install) or the working directory."""
-    here = Path(__file__).resolve().parents[3] / "conf"
-    return here if here.is_dir() else Path.cwd() / "conf"
+    """``conf/`` of the repository the working directory is in (:func:`find_repo`)."""
+    return find_repo() / "conf"
 
 
 def compose_params(overrides: Sequence[str] = (), config_dir: str | Path | None = None) -> str:
