@@ -147,7 +147,7 @@ def test_every_argument_is_described_and_each_default_shown_once():
                 continue
             assert action.help, f"kw {name}: {action.dest} has no help"
             shown = parser._get_formatter()._get_help_string(action)
-            assert shown.count("(default") <= 1, f"kw {name} {action.dest}: {shown}"
+            assert shown.replace("%(default)s", "X").count("(default") <= 1, f"kw {name} {action.dest}: {shown}"
 
 
 def test_the_command_list_puts_users_first():
