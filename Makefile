@@ -64,20 +64,20 @@ fuzz: install
 paper: install gl
 	$(ENVPATH) $(VENV)/bin/kw paper
 
-# CI: the smoke profile's metrics against ci/smoke_baseline.json (rules in ci/metric_rules.yaml).
+# CI: the smoke profile's metrics against .ci/smoke_baseline.json (rules in .ci/metric_rules.yaml).
 check-metrics: install
 	rm -rf $(SMOKE_DIR)
 	$(ENVPATH) $(VENV)/bin/kw smoke-copy $(SMOKE_DIR)
 	cd $(SMOKE_DIR) && $(ENVPATH) $(abspath $(VENV))/bin/dvc repro --quiet
-	$(ENVPATH) $(VENV)/bin/kw check-metrics --repo $(SMOKE_DIR) --baseline ci/smoke_baseline.json \
-		--rules ci/metric_rules.yaml
+	$(ENVPATH) $(VENV)/bin/kw check-metrics --repo $(SMOKE_DIR) --baseline .ci/smoke_baseline.json \
+		--rules .ci/metric_rules.yaml
 
 # Refresh the committed baseline from a smoke run (after an intended change in results).
 smoke-baseline: install
 	rm -rf $(SMOKE_DIR)
 	$(ENVPATH) $(VENV)/bin/kw smoke-copy $(SMOKE_DIR)
 	cd $(SMOKE_DIR) && $(ENVPATH) $(abspath $(VENV))/bin/dvc repro --quiet
-	cp $(SMOKE_DIR)/metrics/eval.json ci/smoke_baseline.json
+	cp $(SMOKE_DIR)/metrics/eval.json .ci/smoke_baseline.json
 
 # The full profile's code path at toy widths, 144x256 frames, random weights in the real layouts, every stage once
 # (a couple of minutes on 2 CPU cores; on a GPU machine the same stages run on CUDA). tests/e2e/test_full_dry_run.py

@@ -95,7 +95,7 @@ def test_second_repro_runs_nothing(smoke_repo):
 
 def test_metric_check_passes_on_itself_and_fails_on_a_planted_regression(smoke_repo, tmp_path):
     current = json.loads((smoke_repo / "metrics" / "eval.json").read_text())
-    rules = REPO / "ci" / "metric_rules.yaml"
+    rules = REPO / ".ci" / "metric_rules.yaml"
     status = _run(["git", "status", "--porcelain"], smoke_repo).stdout
 
     def check(baseline: dict):
@@ -183,7 +183,7 @@ def test_a_code_edit_invalidates_only_the_stages_that_import_it(smoke_repo, edit
 
 
 def test_paper_variants_leave_the_workspace_as_they_found_it(smoke_repo):
-    from kw.report.paper import Variant, run_variants
+    from kw.report.paper_runs import Variant, run_variants
 
     before = {rel: (smoke_repo / rel).read_bytes() for rel in ("params.yaml", "dvc.lock", "metrics/eval.json")}
     _run(["dvc", "status"], smoke_repo)

@@ -7,7 +7,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from kw.report.paper import RUNS, VARIANTS, quality_index, tables, write_report
+from kw.report.paper import write_report
+from kw.report.paper_runs import RUNS, VARIANTS
+from kw.report.paper_tables import quality_index, tables
 
 SUITES = ("libero_10", "libero_goal")
 
@@ -56,7 +58,7 @@ def test_report_has_every_table(tmp_path):
 
 def test_table1_speedup_is_relative_to_frame_to_frame(tmp_path):
     _fake_runs(tmp_path, np.random.default_rng(1))
-    from kw.report.paper import load_runs
+    from kw.report.paper_runs import load_runs
 
     t = tables(load_runs(tmp_path / RUNS))["table1_time"]
     assert t.loc["frame-to-frame", "speed-up vs frame-to-frame"] == pytest.approx(1.0)
@@ -64,7 +66,7 @@ def test_table1_speedup_is_relative_to_frame_to_frame(tmp_path):
 
 
 def test_the_claims_are_stated_whichever_way_they_fall():
-    from kw.report.paper import verdicts
+    from kw.report.paper_tables import verdicts
 
     def run(ssim, acc, psnr, total, per_suite_ssim):
         m = {"keyworld/ssim": ssim, "keyworld/object_accuracy": acc, "keyworld/psnr": psnr, "time_total": total,
@@ -131,7 +133,7 @@ def test_the_paper_page_shows_every_variant_side_by_side_in_a_browser(tmp_path):
 
 def test_figure4_has_one_quality_index_per_test_set(tmp_path):
     """The paper draws Figure 4 per suite: each suite's index is computed from that suite's columns alone."""
-    from kw.report.paper import load_runs
+    from kw.report.paper_runs import load_runs
 
     _fake_runs(tmp_path, np.random.default_rng(3))
     t = tables(load_runs(tmp_path / RUNS))
@@ -144,7 +146,7 @@ def test_figure4_has_one_quality_index_per_test_set(tmp_path):
 
 
 def test_claims_carry_paired_intervals_and_say_when_they_are_not_significant():
-    from kw.report.paper import claims_table
+    from kw.report.paper_tables import claims_table
 
     episodes = np.arange(20)
     suite = ["libero_10"] * 10 + ["libero_90_heldin"] * 10
@@ -170,7 +172,7 @@ def test_claims_carry_paired_intervals_and_say_when_they_are_not_significant():
 def test_the_report_shows_the_counted_table1_beside_the_measured_one(tmp_path):
     import shutil
 
-    from kw.report.paper import PAPER_SCALE
+    from kw.report.paper_tables import PAPER_SCALE
 
     _fake_runs(tmp_path, np.random.default_rng(4))
     (tmp_path / "params.yaml").write_text("profile: tiny\n")
@@ -178,5 +180,6 @@ def test_the_report_shows_the_counted_table1_beside_the_measured_one(tmp_path):
     shutil.copy(Path(__file__).resolve().parents[2] / PAPER_SCALE, tmp_path / PAPER_SCALE)
     readme = write_report(tmp_path).read_text()
     assert "Table 1 at paper shape, counted (not timed)" in readme
-    row = next(line for line in readme.splitlines() if line.startswith("| KeyWorld-20 |"))
-    assert "| 5.680 |" in row  # the paper's measured speed-up beside the counted one
+    row = next([c.strip() for c in line.strip("|").split("|")] for line in readme.splitlines()
+               if line.split("|")[1:2] and line.split("|")[1].strip() == "KeyWorld-20")
+    assert "5.680" in row  # the paper's measured speed-up beside the counted one

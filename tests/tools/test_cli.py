@@ -51,7 +51,7 @@ CASES = [
     ("deps without dvc.yaml", ["deps", "--repo", "nowhere"], None, "nowhere"),
     ("smoke-copy of a non-repository", ["smoke-copy", "dest", "--source", "nowhere"], None, "nowhere"),
     ("check-metrics default baseline missing", ["check-metrics", "--repo", "."], None,
-     "--baseline=ci/smoke_baseline.json: no such file"),
+     "--baseline=.ci/smoke_baseline.json: no such file"),
     ("check-metrics run without metrics", ["check-metrics", "--repo", ".", "--baseline", "b.json", "--rules", "r.yaml"],
      lambda root: [_write("b.json", b"{}")(root), _write("r.yaml", b"rules: []")(root)],
      "metrics/eval.json not found"),
@@ -124,7 +124,7 @@ def test_version_and_help_show_defaults():
     assert out.returncode == 0 and out.stdout.strip().startswith("kw 0.")
     out = subprocess.run([sys.executable, "-m", "kw.tools.cli", "check-metrics", "--help"], capture_output=True,
                          text=True)
-    assert "(default: ci/smoke_baseline.json)" in out.stdout and "(default: ci/metric_rules.yaml)" in out.stdout
+    assert "(default: .ci/smoke_baseline.json)" in out.stdout and "(default: .ci/metric_rules.yaml)" in out.stdout
 
 
 def _commands(parser):

@@ -37,8 +37,8 @@ def test_every_committed_rule_can_fail_at_the_committed_baseline():
     import json
 
     from conftest import REPO
-    rules, ignore = load_rules(REPO / "ci" / "metric_rules.yaml")
-    baseline = json.loads((REPO / "ci" / "smoke_baseline.json").read_text())
+    rules, ignore = load_rules(REPO / ".ci" / "metric_rules.yaml")
+    baseline = json.loads((REPO / ".ci" / "smoke_baseline.json").read_text())
     diff = {k: {"old": v, "new": v} for k, v in baseline.items()}
     statuses = {f.metric: f.status for f in compare(diff, rules, ignore)}
     assert [m for m, s in statuses.items() if s == "unfailable"] == []
@@ -60,5 +60,5 @@ def test_rules_file_is_validated(tmp_path):
     with pytest.raises(InputError, match="finite tolerance"):
         load_rules(bad)
     from conftest import REPO
-    rules, ignore = load_rules(REPO / "ci" / "metric_rules.yaml")
+    rules, ignore = load_rules(REPO / ".ci" / "metric_rules.yaml")
     assert any(r.pattern == "*psnr" and r.direction == "higher" for r in rules) and "time_*" in ignore

@@ -110,10 +110,13 @@ def _table_html(table: pd.DataFrame, digits: int = 3) -> str:
 def render(title: str, stamp: str, verdict_lines: Sequence[str], comparison: pd.DataFrame | None,
            clips: Sequence[Clip], timing: pd.DataFrame | None, curves: str | None, details: Sequence[tuple],
            figures: Sequence[str], notes: Sequence[str] = (),
-           clips_heading: str = "Rollouts: ground truth | KeyWorld | oracle key frames") -> str:
-    """The page's HTML, in reading order. ``details``: ``(heading, DataFrame)`` tables shown folded; ``curves``: the
-    training-curve image; ``clips``: the videos, grouped by suite in the given order; ``figures``: image paths
-    (relative to the page)."""
+           clips_heading: str = "Rollouts: ground truth | KeyWorld | oracle key frames",
+           tables: Sequence[tuple] = (), figures_heading: str = "Key-frame figures",
+           captions: Mapping[str, str] | None = None) -> str:
+    """The page's HTML, in reading order. ``tables``: ``(heading, DataFrame)`` shown after the comparison;
+    ``details``: the same, shown folded; ``curves``: the training-curve image; ``clips``: the videos, grouped by
+    suite in the given order; ``figures``: image paths (relative to the page), captioned by ``captions[stem]`` or
+    :func:`figure_caption`."""
     e = html.escape
     out = ["<!doctype html>", '<html lang="en"><head><meta charset="utf-8">', f"<title>{e(title)}</title>",
            f"<style>{STYLE}</style></head><body>", f"<h1>{e(title)}</h1>"]
@@ -123,6 +126,8 @@ def render(title: str, stamp: str, verdict_lines: Sequence[str], comparison: pd.
     out += [f"<p>{e(n)}</p>" for n in notes]
     if comparison is not None:
         out += ["<h2>Methods against suites</h2>", comparison.to_html(border=0)]
+    for heading, table in tables:
+        out += [f"<h2>{e(heading)}</h2>", _table_html(table)]
     if clips:
         out += [f"<h2>{e(clips_heading)}</h2>",
                 "<p>Under each panel its key frames are red ticks (ground truth: RDP's choice; KeyWorld: its generated "
@@ -146,9 +151,10 @@ def render(title: str, stamp: str, verdict_lines: Sequence[str], comparison: pd.
         for heading, table in details:
             out += [f"<details><summary>{e(heading)}</summary>", _table_html(table), "</details>"]
     if figures:
-        out.append("<h2>Key-frame figures</h2>")
+        out.append(f"<h2>{e(figures_heading)}</h2>")
+        caption = lambda stem: (captions or {}).get(stem) or figure_caption(stem)  # noqa: E731
         out += [f'<figure><img class="figure" src="{e(f)}" alt="{e(Path(f).stem)}">'
-                f"<figcaption>{e(figure_caption(Path(f).stem))}</figcaption></figure>" for f in figures]
+                f"<figcaption>{e(caption(Path(f).stem))}</figcaption></figure>" for f in figures]
     out.append("</body></html>")
     return "\n".join(out) + "\n"
 

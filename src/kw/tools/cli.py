@@ -144,7 +144,8 @@ def _check_metrics(args: argparse.Namespace) -> int:
 
 
 def _paper(args: argparse.Namespace) -> int:
-    from kw.report.paper import RUNS, VARIANTS, load_runs, run_variants, write_report
+    from kw.report.paper import write_report
+    from kw.report.paper_runs import RUNS, VARIANTS, load_runs, run_variants
 
     if not args.no_run:
         chosen = [v for v in VARIANTS if not args.only or v.name in args.only]
@@ -307,8 +308,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("check-metrics", "compare a run's metrics with a committed baseline (dvc metrics diff)")
     p.add_argument("--repo", required=True, help="git + DVC working copy holding the new metrics")
     p.add_argument("--metrics", default="metrics/eval.json", help="the metrics file, relative to --repo")
-    p.add_argument("--baseline", default="ci/smoke_baseline.json", help="baseline metrics file")
-    p.add_argument("--rules", default="ci/metric_rules.yaml", help="tolerance rules")
+    p.add_argument("--baseline", default=".ci/smoke_baseline.json", help="baseline metrics file")
+    p.add_argument("--rules", default=".ci/metric_rules.yaml", help="tolerance rules")
     p.add_argument("--verbose", action="store_true", help="also list the metrics that passed")
     p.set_defaults(func=_check_metrics)
     p = command("deps", "write each dvc.yaml stage's code deps from its import closure")

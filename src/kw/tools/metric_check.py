@@ -1,6 +1,6 @@
 """CI metric regression check: a run's metrics against a committed baseline, through ``dvc metrics diff --json``.
 
-Rules (``ci/metric_rules.yaml``) give, per metric-name pattern (``fnmatch``; the first match wins), a direction
+Rules (``.ci/metric_rules.yaml``) give, per metric-name pattern (``fnmatch``; the first match wins), a direction
 (``higher`` or ``lower`` is better, or ``equal``), a finite absolute tolerance and optionally the ``range`` the
 metric can take (``[0, 1]`` for an accuracy). A metric regresses when it moves the wrong way by more than its
 tolerance; a metric present in the baseline but missing from the run fails too. Every rule must be able to fail:
