@@ -15,7 +15,7 @@ GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1
 BROWSER_PACKAGES := chromium chromium-driver
 PYTEST_ARGS ?=
 
-.PHONY: install gl run test fuzz params deps paper check-metrics smoke-baseline full-dry-run clean-venv
+.PHONY: install gl run test fuzz params deps paper check-metrics smoke-baseline full-dry-run docs-assets clean-venv
 SMOKE_DIR ?= /tmp/kw-smoke-$(shell id -u)
 DRY_DIR ?= /tmp/kw-full-dry-$(shell id -u)
 ENVPATH = PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl
@@ -59,6 +59,12 @@ test: install gl
 FUZZ_CASES ?= 1000
 fuzz: install
 	$(ENVPATH) $(VENV)/bin/python tests/readers/fuzz_readers.py --cases $(FUZZ_CASES) --seed 1
+
+# The README's pictures (docs/assets/) from the run's report: its teaser GIF and a screenshot in headless Chromium.
+docs-assets: install
+	@dpkg -s chromium >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq chromium; } || \
+		{ echo "could not install chromium (it takes the report's screenshot)"; exit 1; }
+	$(ENVPATH) $(VENV)/bin/kw docs-assets
 
 # The paper's experiments (KeyWorld-10/20/40, Uniform-20, frame-to-frame) and their report in reports/paper.
 paper: install gl

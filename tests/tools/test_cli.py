@@ -124,7 +124,8 @@ def test_version_and_help_show_defaults():
     assert out.returncode == 0 and out.stdout.strip().startswith("kw 0.")
     out = subprocess.run([sys.executable, "-m", "kw.tools.cli", "check-metrics", "--help"], capture_output=True,
                          text=True)
-    assert "(default: .ci/smoke_baseline.json)" in out.stdout and "(default: .ci/metric_rules.yaml)" in out.stdout
+    text = " ".join(out.stdout.split())  # argparse wraps at the terminal's width
+    assert "(default: .ci/smoke_baseline.json)" in text and "(default: .ci/metric_rules.yaml)" in text
 
 
 def _commands(parser):

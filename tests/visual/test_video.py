@@ -42,18 +42,19 @@ def test_bad_frames_are_refused(tmp_path):
 def test_panels_carry_labels_and_each_a_timeline_of_its_own_key_frames():
     videos = [np.zeros((9, 16, 16, 3), np.uint8), np.full((9, 16, 16, 3), 255, np.uint8)]
     out = labelled_panels(videos, ["truth", "KeyWorld"], scale=2, keyframes=[[0, 4, 8], [2]])
-    assert out.shape == (9, LABEL_HEIGHT + 32 + TIMELINE_HEIGHT, 64, 3)
-    np.testing.assert_array_equal(out[:, LABEL_HEIGHT:LABEL_HEIGHT + 32, :32], 0)  # the panels, enlarged
-    np.testing.assert_array_equal(out[:, LABEL_HEIGHT:LABEL_HEIGHT + 32, 32:], 255)
+    assert out.shape == (9, LABEL_HEIGHT + TIMELINE_HEIGHT + 32, 64, 3)
+    np.testing.assert_array_equal(out[:, -32:, :32], 0)  # the panels, enlarged, under their timelines
+    np.testing.assert_array_equal(out[:, -32:, 32:], 255)
     assert (out[0, :LABEL_HEIGHT] < 128).any()  # label text
-    line = out[:, -TIMELINE_HEIGHT:]
+    line = out[:, LABEL_HEIGHT:LABEL_HEIGHT + TIMELINE_HEIGHT]
     red = (line[0, -2, :, 0] > 150) & (line[0, -2, :, 1] < 100)  # lower half: key-frame ticks
     assert list(np.flatnonzero(red)) == [1, 2, 15, 16, 28, 29, 32 + 8, 32 + 9]  # 0, 4, 8 of 0..8; then 2
     for panel in (slice(0, 32), slice(32, 64)):  # each panel's cursor moves along under it
         cursor = [int(np.flatnonzero(line[i, 1, panel].max(axis=1) < 50)[0]) for i in range(9)]
         assert cursor == sorted(cursor) and cursor[0] <= 2 and cursor[-1] >= 27, cursor
     bare = labelled_panels(videos, ["truth", "KeyWorld"], scale=2, keyframes=[None, [2]])
-    assert not ((bare[0, -2, :32, 0] > 150) & (bare[0, -2, :32, 1] < 100)).any()  # no ticks under the first
+    tick_row = bare[0, LABEL_HEIGHT + TIMELINE_HEIGHT - 2]
+    assert not ((tick_row[:32, 0] > 150) & (tick_row[:32, 1] < 100)).any()  # no ticks over the first
     narrow = labelled_panels(videos, ["a long label for a narrow panel", ""], scale=1)
     assert (narrow[0, :LABEL_HEIGHT, :16] < 128).any() and not (narrow[0, :LABEL_HEIGHT, 17:] < 128).any()  # fits
     with pytest.raises(ValueError):

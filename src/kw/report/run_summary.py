@@ -21,10 +21,8 @@ DIAGNOSTICS = ("keyworld/keyframe_psnr", "keyworld/keyframe_ssim", "keyworld/fir
                "judge_gt_correct")
 COMPONENTS = ("generate", "gap", "interpolate", "total")
 ALL = "held-out suites"  # the overall means: the paper's four suites, not the seen-task one
-METHODS = {"keyworld": "KeyWorld", "vae": "VAE ceiling (true key frames through the VAE)",
-           "oracle": "oracle key frames (true key frames, learned gaps, FILM)",
-           "retrieval": "retrieval (nearest training episode)", "task_mean": "task mean (seen tasks only)",
-           "static": "static (first frame repeated)"}
+METHODS = {"keyworld": "KeyWorld", "vae": "VAE ceiling", "oracle": "oracle key frames", "retrieval": "retrieval",
+           "task_mean": "task mean", "static": "static"}  # what each is: the page's note under the table
 SUITES = {"libero_10": "two steps chained", "libero_goal": "new goals", "libero_object": "new target object",
           "libero_spatial": "new layouts"}
 
@@ -61,7 +59,6 @@ def comparison_table(metrics: Mapping[str, float]) -> pd.DataFrame:
             line.append(" / ".join(parts) if values[0] is not None else "-")
         cells[METHODS.get(row, row)] = line
     table = pd.DataFrame.from_dict(cells, orient="index", columns=[suite_label(s) for s in columns])
-    table.index.name = "PSNR dB / SSIM / object accuracy"
     return table[[c for c in table.columns if (table[c] != "-").any()]]
 
 

@@ -30,7 +30,7 @@ from kw.report.run_summary import (comparison_table, diagnostics_table, quality_
 
 STYLE = """body{font-family:sans-serif;max-width:1180px;margin:2em auto;padding:0 1em;color:#222;line-height:1.4}
 table{border-collapse:collapse;margin:0.5em 0 1.5em;display:block;max-width:100%;overflow-x:auto}
-td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}th{background:#f3f3f3}
+td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}th{background:#f3f3f3}td{white-space:nowrap}
 figure{display:inline-block;margin:0 1em 1em 0;vertical-align:top;max-width:100%}
 figcaption{font-size:0.85em;max-width:780px}img.figure,video{max-width:100%}p.verdict{font-size:1.05em}"""
 TEASER = "teaser.gif"
@@ -123,14 +123,17 @@ def render(title: str, stamp: str, verdict_lines: Sequence[str], comparison: pd.
     if verdict_lines:
         out.append(f'<p class="verdict">{e(" ".join(verdict_lines))}</p>')
     out.append(f"<p><small>{e(stamp)}</small></p>")
-    out += [f"<p>{e(n)}</p>" for n in notes]
+    if comparison is None:
+        out += [f"<p>{e(n)}</p>" for n in notes]
     if comparison is not None:
-        out += ["<h2>Methods against suites</h2>", comparison.to_html(border=0)]
+        out += ["<h2>Methods against suites</h2>", "<p>Each cell: PSNR (dB) / SSIM / object accuracy, over frames "
+                "1-80 (frame 0 is given); - where a method does not apply.</p>", comparison.to_html(border=0)]
+        out += [f"<p>{e(n)}</p>" for n in notes]
     for heading, table in tables:
         out += [f"<h2>{e(heading)}</h2>", _table_html(table)]
     if clips:
         out += [f"<h2>{e(clips_heading)}</h2>",
-                "<p>Under each panel its key frames are red ticks (ground truth: RDP's choice; KeyWorld: its generated "
+                "<p>Over each panel its key frames are red ticks (ground truth: RDP's choice; KeyWorld: its generated "
                 "key frames at its predicted gaps; oracle: the true key frames at the predicted gaps); the black "
                 "cursor is the frame on screen. Each video opens mid-episode.</p>"]
         for suite in dict.fromkeys(c.suite for c in clips):

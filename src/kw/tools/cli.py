@@ -192,6 +192,14 @@ def _predict(args: argparse.Namespace) -> int:
     return 0
 
 
+def _docs_assets(args: argparse.Namespace) -> int:
+    from kw.tools.docs_assets import write_docs_assets
+
+    for path in write_docs_assets(args.repo):
+        print(f"wrote {path}")
+    return 0
+
+
 def _convert_film(args: argparse.Namespace) -> int:
     from kw.tools.convert_film import convert_file
 
@@ -239,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="keyworld: key-frame world models for robot manipulation. Run the pipeline with `dvc repro`; "
                     "these commands use what it made.",
         epilog=f"For users: {USER_COMMANDS}. For developers and CI: check-metrics, deps, smoke-copy, dry-weights, "
-               "convert-film. `kw <command> --help` describes each.")
+               "docs-assets, convert-film. `kw <command> --help` describes each.")
     parser.add_argument("--version", action="version", version=f"kw {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="<command>")
 
@@ -324,6 +332,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("dry-weights", "random weights in the real layouts for the full_dry profile (make full-dry-run)")
     p.add_argument("--params", default="params.yaml", help="params composed with profile=full_dry")
     p.set_defaults(func=_dry_weights)
+    p = command("docs-assets", "the README's GIF and report screenshot, from the run's reports/ (make docs-assets)")
+    p.add_argument("--repo", default=".", help="repository root")
+    p.set_defaults(func=_docs_assets)
     p = command("convert-film", "map a published FILM checkpoint to kw's FILM (strict), as safetensors")
     p.add_argument("src", help="the official TF model's variables as .npz, or the PyTorch port's state_dict as "
                                ".safetensors (how to make either: kw.tools.convert_film's docstring)")

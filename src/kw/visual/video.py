@@ -15,7 +15,7 @@ import numpy as np
 from kw.io import atomic_path
 
 LABEL_HEIGHT = 16  # pixels of the caption band over each panel
-TIMELINE_HEIGHT = 10  # pixels of the key-frame timeline under the panels
+TIMELINE_HEIGHT = 10  # pixels of the key-frame timeline over each panel
 
 
 def write_h264(path: str | Path, frames: np.ndarray, fps: float) -> None:
@@ -59,8 +59,9 @@ def labelled_panels(videos: Sequence[np.ndarray], labels: Sequence[str], scale: 
                     keyframes: Optional[Sequence[Optional[Sequence[int]]]] = None) -> np.ndarray:
     """Side by side ``videos`` (each ``(F, H, W, 3) uint8``), each enlarged ``scale`` times (nearest) under its
     label. ``keyframes``: one list of frame indices per panel (or None for a panel without); each panel then has a
-    timeline of its own under it, its key frames as red ticks and the frame on screen as a black cursor.
-    Returns ``(F, LABEL_HEIGHT + H * scale [+ TIMELINE_HEIGHT], len(videos) * W * scale, 3) uint8``."""
+    timeline of its own between its label and its frames (above the frames, where a player's controls do not cover
+    it), its key frames as red ticks and the frame on screen as a black cursor.
+    Returns ``(F, LABEL_HEIGHT [+ TIMELINE_HEIGHT] + H * scale, len(videos) * W * scale, 3) uint8``."""
     if len(videos) != len(labels):
         raise ValueError(f"{len(videos)} videos and {len(labels)} labels")
     if keyframes is not None and len(keyframes) != len(videos):
@@ -80,7 +81,8 @@ def labelled_panels(videos: Sequence[np.ndarray], labels: Sequence[str], scale: 
     out = np.concatenate([np.broadcast_to(band, (f, *band.shape)), strip], axis=1)
     if keyframes is None:
         return np.ascontiguousarray(out)
-    return np.concatenate([out, np.concatenate([timeline(f, panel_w, k) for k in keyframes], axis=2)], axis=1)
+    lines = np.concatenate([timeline(f, panel_w, k) for k in keyframes], axis=2)
+    return np.concatenate([out[:, :LABEL_HEIGHT], lines, out[:, LABEL_HEIGHT:]], axis=1)
 
 
 def timeline(frames: int, width: int, keyframes: Optional[Sequence[int]]) -> np.ndarray:
