@@ -23,8 +23,7 @@ class VaeConfig:
     - ``cogvideox``: CogVideoX's 3D causal VAE (``AutoencoderKLCogVideoX``) with the block sizes below, 4x time
       compression;
     - ``patch``: ``kw.generator.patch_vae.PatchVAE``, a per-frame patch autoencoder started from the training
-      frames' PCA (the tiny profile's: it reaches 31 dB on held-out key frames before any training, where the
-      small 3D VAE reaches 21-23 dB after 4 minutes on a CPU)."""
+      frames' PCA (the tiny profile's: why, in ``docs/tiny-experiments.md``)."""
 
     pretrained: str = ""
     kind: str = "cogvideox"

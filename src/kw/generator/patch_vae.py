@@ -1,9 +1,8 @@
 """A per-frame patch autoencoder: the tiny profile's VAE, built to reach a useful reconstruction on a CPU in minutes.
 
-Why not a small ``AutoencoderKLCogVideoX``: trained from scratch on 2 CPU cores it reconstructs held-out 64x64 key
-frames at 21-23 dB after 300 steps (4 minutes), well under what a linear PCA of 4x4 pixel patches reaches with no
-training at all (16 components: 30.5 dB). Its temporal compression also averages key frames that lie 5 frames
-apart (17 key frames through 4x time compression: 18 dB). So the tiny VAE is this instead:
+Why not a small ``AutoencoderKLCogVideoX``: trained from scratch on a CPU it reconstructs far worse than a linear
+PCA of pixel patches does untrained, and its 4x temporal compression averages key frames that lie several frames
+apart (the measurements: ``docs/tiny-experiments.md``). So the tiny VAE is this instead:
 
 - **encoder**: pixel patches of ``patch_size`` x ``patch_size`` -> ``latent_channels`` numbers each, by a linear map
   (a strided convolution) initialised to the training frames' principal components (:meth:`PatchVAE.fit_pca`),
