@@ -44,7 +44,7 @@ def test_predict_runs_a_named_experiments_models_without_touching_the_workspace(
     import sys
     from pathlib import Path
 
-    from kw.report.paper import Variant, run_variants
+    from kw.report.paper_runs import Variant, run_variants
 
     run_variants(smoke_repo, [Variant("predict-k9", ("keyframe_ratio=0.1",))],
                  dvc=str(Path(sys.executable).parent / "dvc"))  # an experiment; the workspace is put back
