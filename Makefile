@@ -11,8 +11,9 @@ TORCH_VERSION ?= 2.13.0
 ROBOSUITE_VERSION ?= 1.5.2
 # Offscreen MuJoCo rendering on the CPU: EGL through Mesa's llvmpipe (Debian packages).
 GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1
-# The report's browser test (tests/report/test_site.py): Debian's headless Chromium and its WebDriver.
-BROWSER_PACKAGES := chromium chromium-driver
+# The report's browser test (tests/report/test_site.py): Debian's headless Chromium and its WebDriver; the remote
+# test's real SSH server (tests/e2e/test_remote.py): OpenSSH's sshd.
+TEST_PACKAGES := chromium chromium-driver openssh-server
 PYTEST_ARGS ?=
 
 .PHONY: install gl run test fuzz params deps paper check-metrics smoke-baseline full-dry-run docs-assets clean-venv
@@ -51,8 +52,8 @@ run: install
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/dvc repro
 
 test: install gl
-	@dpkg -s $(BROWSER_PACKAGES) >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq $(BROWSER_PACKAGES); } || \
-		{ echo "could not install $(BROWSER_PACKAGES) (the report page is tested in a real browser)"; exit 1; }
+	@dpkg -s $(TEST_PACKAGES) >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq $(TEST_PACKAGES); } || \
+		{ echo "could not install $(TEST_PACKAGES) (the report is tested in a real browser, the remote over real SSH)"; exit 1; }
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/python -m pytest $(PYTEST_ARGS)
 
 # The raw readers' seeded fuzz at length (make test runs 40 cases): counts of each outcome per mutation, as JSON.

@@ -1,30 +1,100 @@
-"""A team shares artifacts through a DVC remote: `dvc push` from one clone, `dvc pull` into another, and
-`dvc repro` there runs nothing (a local folder here; S3/SSH remotes work the same, see the README)."""
+"""Beyond one machine: a team shares artifacts, the run cache and experiments through a DVC remote served by a real
+``sshd`` (``tests/sshd_server.py``, through ``dvc-ssh``) and a git remote (a bare repository).
+
+- ``dvc push --run-cache`` from one clone; a fresh clone pulls, and ``dvc repro`` there runs no stage, even with
+  its ``dvc.lock`` gone: every output is restored from the run cache. ``kw predict`` works on the pulled models.
+- ``dvc exp push`` / ``dvc exp pull`` move a named experiment between two clones, and ``kw predict --exp`` runs it.
+"""
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
 import pytest
 
+from conftest import ran
 from kw.io import file_digest
 from kw.tools.smoke_copy import run
-from conftest import ran
+from sshd_server import start_sshd
 
 pytestmark = pytest.mark.e2e
+SHARED = ("data/prepared", "data/keyframes", "models/generator", "models/interp", "data/rollout", "metrics/eval.json")
 
 
-def test_push_then_pull_into_a_fresh_clone_reproduces_nothing(smoke_repo, tmp_path):
-    repo = smoke_repo
+@pytest.fixture
+def ssh_server(tmp_path, monkeypatch):
+    server = start_sshd(tmp_path / "sshd")
+    monkeypatch.setenv("HOME", str(server.home))  # the client's key and known_hosts, not the user's own
+    yield server
+    server.stop()
+
+
+def _use_remote(repo, server, store) -> None:
+    """The team's remote in the committed config; the key is each machine's own (``.dvc/config.local``)."""
+    run(["dvc", "remote", "add", "-f", "-d", "team", server.url(store)], repo)
+    run(["dvc", "remote", "modify", "--local", "team", "keyfile", str(server.keyfile)], repo)
+
+
+def _predict(cwd, out, *extra) -> dict:
+    cv2.imwrite(str(out.parent / "first.png"), np.full((32, 32, 3), 128, np.uint8))
+    proc = subprocess.run([sys.executable, "-m", "kw.tools.cli", "predict", "--image", str(out.parent / "first.png"),
+                           "--instruction", "put the red cube on the pink plate", "--output", str(out), *extra],
+                          cwd=cwd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "video.mp4").stat().st_size > 0
+    return json.loads((out / "prediction.json").read_text())
+
+
+def test_a_fresh_clone_reproduces_from_the_ssh_remote_without_recomputing(smoke_repo, ssh_server, tmp_path):
+    repo, store = smoke_repo, tmp_path / "store"
     run(["dvc", "repro"], repo)  # whatever earlier tests left, the workspace matches its lock
-    run(["dvc", "remote", "add", "-d", "team", str(tmp_path / "remote")], repo)
+    _use_remote(repo, ssh_server, store)
     run(["git", "add", "-A"], repo)
-    run(["git", "commit", "-qm", "share the pipeline state", "--allow-empty"], repo)
-    run(["dvc", "push"], repo)
+    run(["git", "commit", "-qm", "share the pipeline through the team remote", "--allow-empty"], repo)
+    run(["dvc", "push", "--run-cache"], repo)
+    assert any((store / "runs").rglob("*")), "no run cache on the remote"
+    assert "Accepted publickey" in (tmp_path / "sshd" / "sshd.log").read_text()  # through the real server
 
     clone = tmp_path / "clone"
     run(["git", "clone", "-q", str(repo), str(clone)], tmp_path)
     assert not (clone / "models").exists()  # only git's files: the artifacts come from the remote
-    run(["dvc", "pull"], clone)
-    assert ran(run(["dvc", "repro"], clone)) == set()
+    run(["dvc", "remote", "modify", "--local", "team", "keyfile", str(ssh_server.keyfile)], clone)
+    run(["dvc", "pull", "--run-cache"], clone)
+    (clone / "dvc.lock").unlink()  # no lock to say what ran: only the run cache can spare the stages
+    rerun = run(["dvc", "repro"], clone)
+    assert ran(rerun) == set(), rerun.stdout
+    assert "Stage 'train_generator' is cached - skipping run, checking out outputs" in rerun.stdout, rerun.stdout
     assert run(["dvc", "status"], clone).stdout.strip().endswith("up to date.")
-    for rel in ("data/prepared", "data/keyframes", "models/generator", "data/rollout", "metrics/eval.json"):
+    for rel in SHARED:
         assert file_digest(clone / rel) == file_digest(repo / rel), rel
+    record = _predict(clone, tmp_path / "predicted")  # the pulled models, in the clone's own workspace
+    assert record["keyframes"] == json.loads((repo / "models" / "generator" / "meta.json").read_text())["keyframes"]
+
+
+def test_an_experiment_moves_between_clones_with_exp_push_and_pull(smoke_repo, ssh_server, tmp_path):
+    repo, store, origin = smoke_repo, tmp_path / "store", tmp_path / "origin.git"
+    run(["dvc", "repro"], repo)
+    run(["git", "init", "-q", "--bare", str(origin)], tmp_path)
+    _use_remote(repo, ssh_server, store)
+    run(["git", "add", "-A"], repo)
+    run(["git", "commit", "-qm", "share through the team remote", "--allow-empty"], repo)
+    run(["git", "remote", "add", "origin", str(origin)], repo)
+    run(["git", "push", "-q", "origin", "HEAD:main"], repo)
+    # an experiment that changes sampling only (it reruns rollout, evaluate and report), in a temporary copy
+    exp = run(["dvc", "exp", "run", "--temp", "-n", "two-steps", "-S", "rollout.num_inference_steps=2"], repo)
+    assert ran(exp) == {"rollout", "evaluate", "report"}, exp.stdout
+    run(["dvc", "exp", "push", "origin", "two-steps"], repo)  # the ref to git, its outputs to the DVC remote
+
+    other = tmp_path / "other"
+    run(["git", "clone", "-q", "-b", "main", str(origin), str(other)], tmp_path)
+    run(["dvc", "remote", "modify", "--local", "team", "keyfile", str(ssh_server.keyfile)], other)
+    assert "two-steps" not in run(["dvc", "exp", "list"], other).stdout
+    run(["dvc", "exp", "pull", "origin", "two-steps"], other)
+    assert "two-steps" in run(["dvc", "exp", "list"], other).stdout
+    record = _predict(other, tmp_path / "predicted", "--exp", "two-steps")
+    assert record["experiment"] == "two-steps" and len(record["experiment_commit"]) == 40
+    assert not (other / "models").exists()  # its models came from the experiment, not a workspace
