@@ -1,8 +1,8 @@
 """Beyond one machine: a team shares artifacts, the run cache and experiments through a DVC remote served by a real
 ``sshd`` (``tests/sshd_server.py``, through ``dvc-ssh``) and a git remote (a bare repository).
 
-- ``dvc push --run-cache`` from one clone; a fresh clone pulls, and ``dvc repro`` there runs no stage, even with
-  its ``dvc.lock`` gone: every output is restored from the run cache. ``kw predict`` works on the pulled models.
+- ``dvc push --run-cache`` from one clone; a fresh clone pulls, ``dvc repro`` there runs no stage, and
+  ``kw predict`` works on the pulled models. A variant the first clone ran comes back from the run cache.
 - ``dvc exp push`` / ``dvc exp pull`` move a named experiment between two clones, and ``kw predict --exp`` runs it.
 """
 
@@ -55,8 +55,14 @@ def test_a_fresh_clone_reproduces_from_the_ssh_remote_without_recomputing(smoke_
     _use_remote(repo, ssh_server, store)
     run(["git", "add", "-A"], repo)
     run(["git", "commit", "-qm", "share the pipeline through the team remote", "--allow-empty"], repo)
+    run(["dvc", "push"], repo)
+    # a variant this clone ran: its outputs and its stage runs (the run cache) go to the remote too
+    variant = ["-S", "rollout.num_inference_steps=3"]
+    run(["dvc", "exp", "run", "-n", "sampling-3", *variant], repo)
     run(["dvc", "push", "--run-cache"], repo)
-    assert any((store / "runs").rglob("*")), "no run cache on the remote"
+    run(["git", "reset", "-q", "--hard"], repo)  # the workspace back on the committed pipeline
+    run(["dvc", "checkout", "--force"], repo)
+    assert any(p.is_file() for p in (store / "runs").rglob("*")), "no run cache on the remote"
     assert "Accepted publickey" in (tmp_path / "sshd" / "sshd.log").read_text()  # through the real server
 
     clone = tmp_path / "clone"
@@ -64,15 +70,20 @@ def test_a_fresh_clone_reproduces_from_the_ssh_remote_without_recomputing(smoke_
     assert not (clone / "models").exists()  # only git's files: the artifacts come from the remote
     run(["dvc", "remote", "modify", "--local", "team", "keyfile", str(ssh_server.keyfile)], clone)
     run(["dvc", "pull", "--run-cache"], clone)
-    (clone / "dvc.lock").unlink()  # no lock to say what ran: only the run cache can spare the stages
-    rerun = run(["dvc", "repro"], clone)
-    assert ran(rerun) == set(), rerun.stdout
-    assert "Stage 'train_generator' is cached - skipping run, checking out outputs" in rerun.stdout, rerun.stdout
+    assert ran(run(["dvc", "repro"], clone)) == set()
     assert run(["dvc", "status"], clone).stdout.strip().endswith("up to date.")
     for rel in SHARED:
         assert file_digest(clone / rel) == file_digest(repo / rel), rel
     record = _predict(clone, tmp_path / "predicted")  # the pulled models, in the clone's own workspace
     assert record["keyframes"] == json.loads((repo / "models" / "generator" / "meta.json").read_text())["keyframes"]
+
+    # the colleague asks for the variant the first clone ran: the rollout (and the report) come back from the run
+    # cache instead of being sampled again; only evaluate runs (its metrics are committed to git, uncached, and
+    # DVC's run cache does not restore a stage with uncached outputs)
+    again = run(["dvc", "exp", "run", "--pull", "-n", "sampling-3-again", *variant], clone)
+    for stage in ("rollout", "report"):
+        assert f"Stage '{stage}' is cached - skipping run, checking out outputs" in again.stdout, again.stdout
+    assert ran(again) == {"evaluate"}, again.stdout
 
 
 def test_an_experiment_moves_between_clones_with_exp_push_and_pull(smoke_repo, ssh_server, tmp_path):
@@ -85,16 +96,16 @@ def test_an_experiment_moves_between_clones_with_exp_push_and_pull(smoke_repo, s
     run(["git", "remote", "add", "origin", str(origin)], repo)
     run(["git", "push", "-q", "origin", "HEAD:main"], repo)
     # an experiment that changes sampling only (it reruns rollout, evaluate and report), in a temporary copy
-    exp = run(["dvc", "exp", "run", "--temp", "-n", "two-steps", "-S", "rollout.num_inference_steps=2"], repo)
+    exp = run(["dvc", "exp", "run", "--temp", "-n", "four-steps", "-S", "rollout.num_inference_steps=4"], repo)
     assert ran(exp) == {"rollout", "evaluate", "report"}, exp.stdout
-    run(["dvc", "exp", "push", "origin", "two-steps"], repo)  # the ref to git, its outputs to the DVC remote
+    run(["dvc", "exp", "push", "origin", "four-steps"], repo)  # the ref to git, its outputs to the DVC remote
 
     other = tmp_path / "other"
     run(["git", "clone", "-q", "-b", "main", str(origin), str(other)], tmp_path)
     run(["dvc", "remote", "modify", "--local", "team", "keyfile", str(ssh_server.keyfile)], other)
-    assert "two-steps" not in run(["dvc", "exp", "list"], other).stdout
-    run(["dvc", "exp", "pull", "origin", "two-steps"], other)
-    assert "two-steps" in run(["dvc", "exp", "list"], other).stdout
-    record = _predict(other, tmp_path / "predicted", "--exp", "two-steps")
-    assert record["experiment"] == "two-steps" and len(record["experiment_commit"]) == 40
+    assert "four-steps" not in run(["dvc", "exp", "list"], other).stdout
+    run(["dvc", "exp", "pull", "origin", "four-steps"], other)
+    assert "four-steps" in run(["dvc", "exp", "list"], other).stdout
+    record = _predict(other, tmp_path / "predicted", "--exp", "four-steps")
+    assert record["experiment"] == "four-steps" and len(record["experiment_commit"]) == 40
     assert not (other / "models").exists()  # its models came from the experiment, not a workspace
