@@ -1,5 +1,5 @@
-"""Reading a person's answers back: kw.report.manual_check.score (the export runs end to end in
-tests/e2e/test_libero_source.py)."""
+"""Object accuracy by hand: kw.report.manual_check's export (videos and an empty sheet) and score (reading a
+person's answers back); both run end to end in tests/e2e/test_libero_source.py."""
 
 import pytest
 
@@ -103,3 +103,31 @@ def test_scores_are_not_written_over_the_labels(tmp_path):
     with pytest.raises(InputError, match="is the labels file itself"):
         write_scores(labels, labels)
     assert labels.read_text().endswith(",yes\n")
+
+
+def test_export_writes_a_playable_video_and_an_empty_sheet_per_episode(tmp_path):
+    import h5py
+    import imageio_ffmpeg
+    import numpy as np
+    import pandas as pd
+
+    from kw.data.prepared_split import PreparedEpisode, PreparedWriter
+    from kw.report.manual_check import export
+
+    frames, size = 9, 16
+    videos = np.random.default_rng(0).integers(0, 255, (3, frames, size, size, 3), dtype=np.uint8)
+    suites = ["libero_10", "libero_goal", "libero_10"]
+    with PreparedWriter(tmp_path / "eval.h5", frames, size, size, {"ee_pos": 3}, fps=16) as writer:
+        for e in range(3):
+            writer.append(PreparedEpisode(videos[e], {"ee_pos": np.zeros((frames, 3))}, np.arange(frames),
+                                          f"task {e}", suites[e], f"t{e}", "x.hdf5", f"demo_{e}", frames, frames))
+    with h5py.File(tmp_path / "rollout.h5", "w") as f:
+        f["episode"], f["keyworld"], f["gaps"] = np.arange(3), videos[:, ::-1], np.tile([4, 4], (3, 1))
+    table = export(tmp_path / "eval.h5", tmp_path / "rollout.h5", tmp_path / "mc", per_suite=1, scale=2)
+    assert list(table["video"]) == ["libero_10_0.mp4", "libero_goal_0.mp4"] and set(table["correct_object"]) == {""}
+    sheet = pd.read_csv(tmp_path / "mc" / "labels.csv", keep_default_na=False)
+    assert list(sheet["video"]) == list(table["video"]) and list(sheet["episode"]) == [0, 1]
+    reader = imageio_ffmpeg.read_frames(str(tmp_path / "mc" / "libero_10_0.mp4"))
+    meta = next(reader)
+    assert meta["codec"] == "h264" and sum(1 for _ in reader) == frames
+    assert meta["size"][0] == 2 * size * 2  # ground truth | KeyWorld, each enlarged twice

@@ -69,7 +69,7 @@ def export(prepared_eval: str | Path, rollout_file: str | Path, out_dir: str | P
                 e = episodes[i]
                 positions = np.concatenate([[0], np.cumsum(ro["gaps"][i])])
                 video = labelled_panels([ds.frames(e), ro["keyworld"][i]], ["ground truth", "KeyWorld"],
-                                        scale=scale, keyframes=positions)
+                                        scale=scale, keyframes=[None, positions])  # KeyWorld's key frames
                 name = f"{suite}_{n}.mp4"
                 write_h264(tmp / name, video, ds.fps)
                 rows.append({"video": name, "episode": e, **{k: v[e] for k, v in columns.items()}, ANSWER: ""})
