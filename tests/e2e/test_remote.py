@@ -39,6 +39,13 @@ def _use_remote(repo, server, store) -> None:
     run(["dvc", "remote", "modify", "--local", "team", "keyfile", str(server.keyfile)], repo)
 
 
+def _on_the_profiles_params(repo) -> None:
+    """The workspace on its profile's own params, as ``dvc exp run -S`` composes them (an earlier test may have
+    left a variant applied), and its outputs matching them."""
+    run([sys.executable, "-m", "kw.tools.cli", "params", "--output", "params.yaml"], repo)
+    run(["dvc", "repro"], repo)
+
+
 def _predict(cwd, out, *extra) -> dict:
     cv2.imwrite(str(out.parent / "first.png"), np.full((32, 32, 3), 128, np.uint8))
     proc = subprocess.run([sys.executable, "-m", "kw.tools.cli", "predict", "--image", str(out.parent / "first.png"),
@@ -51,7 +58,7 @@ def _predict(cwd, out, *extra) -> dict:
 
 def test_a_fresh_clone_reproduces_from_the_ssh_remote_without_recomputing(smoke_repo, ssh_server, tmp_path):
     repo, store = smoke_repo, tmp_path / "store"
-    run(["dvc", "repro"], repo)  # whatever earlier tests left, the workspace matches its lock
+    _on_the_profiles_params(repo)
     _use_remote(repo, ssh_server, store)
     run(["git", "add", "-A"], repo)
     run(["git", "commit", "-qm", "share the pipeline through the team remote", "--allow-empty"], repo)
@@ -88,16 +95,17 @@ def test_a_fresh_clone_reproduces_from_the_ssh_remote_without_recomputing(smoke_
 
 def test_an_experiment_moves_between_clones_with_exp_push_and_pull(smoke_repo, ssh_server, tmp_path):
     repo, store, origin = smoke_repo, tmp_path / "store", tmp_path / "origin.git"
-    run(["dvc", "repro"], repo)
+    _on_the_profiles_params(repo)
     run(["git", "init", "-q", "--bare", str(origin)], tmp_path)
     _use_remote(repo, ssh_server, store)
     run(["git", "add", "-A"], repo)
     run(["git", "commit", "-qm", "share through the team remote", "--allow-empty"], repo)
+    run(["git", "remote", "remove", "origin"], repo, check=False)  # the smoke copy has none; a rerun might
     run(["git", "remote", "add", "origin", str(origin)], repo)
     run(["git", "push", "-q", "origin", "HEAD:main"], repo)
-    # an experiment that changes sampling only (it reruns rollout, evaluate and report), in a temporary copy
+    # an experiment that changes sampling only (it reruns at most rollout, evaluate and report), in a temporary copy
     exp = run(["dvc", "exp", "run", "--temp", "-n", "four-steps", "-S", "rollout.num_inference_steps=4"], repo)
-    assert ran(exp) == {"rollout", "evaluate", "report"}, exp.stdout
+    assert ran(exp) <= {"rollout", "evaluate", "report"}, exp.stdout  # (or fewer, restored from the run cache)
     run(["dvc", "exp", "push", "origin", "four-steps"], repo)  # the ref to git, its outputs to the DVC remote
 
     other = tmp_path / "other"
