@@ -105,29 +105,55 @@ def test_scores_are_not_written_over_the_labels(tmp_path):
     assert labels.read_text().endswith(",yes\n")
 
 
-def test_export_writes_a_playable_video_and_an_empty_sheet_per_episode(tmp_path):
+def _real_export(tmp_path, suites):
     import h5py
-    import imageio_ffmpeg
     import numpy as np
-    import pandas as pd
 
     from kw.data.prepared_split import PreparedEpisode, PreparedWriter
     from kw.report.manual_check import export
 
     frames, size = 9, 16
-    videos = np.random.default_rng(0).integers(0, 255, (3, frames, size, size, 3), dtype=np.uint8)
-    suites = ["libero_10", "libero_goal", "libero_10"]
+    videos = np.random.default_rng(0).integers(0, 255, (len(suites), frames, size, size, 3), dtype=np.uint8)
     with PreparedWriter(tmp_path / "eval.h5", frames, size, size, {"ee_pos": 3}, fps=16) as writer:
-        for e in range(3):
+        for e, suite in enumerate(suites):
             writer.append(PreparedEpisode(videos[e], {"ee_pos": np.zeros((frames, 3))}, np.arange(frames),
-                                          f"task {e}", suites[e], f"t{e}", "x.hdf5", f"demo_{e}", frames, frames))
+                                          f"task {e}", suite, f"t{e}", "x.hdf5", f"demo_{e}", frames, frames))
     with h5py.File(tmp_path / "rollout.h5", "w") as f:
-        f["episode"], f["keyworld"], f["gaps"] = np.arange(3), videos[:, ::-1], np.tile([4, 4], (3, 1))
-    table = export(tmp_path / "eval.h5", tmp_path / "rollout.h5", tmp_path / "mc", per_suite=1, scale=2)
+        f["episode"], f["keyworld"] = np.arange(len(suites)), videos[:, ::-1]
+        f["gaps"] = np.tile([4, 4], (len(suites), 1))
+    return export(tmp_path / "eval.h5", tmp_path / "rollout.h5", tmp_path / "mc", per_suite=1, scale=2)
+
+
+def test_export_writes_a_playable_video_and_an_empty_sheet_per_episode(tmp_path):
+    import imageio_ffmpeg
+    import pandas as pd
+
+    table = _real_export(tmp_path, ["libero_10", "libero_goal", "libero_10"])
     assert list(table["video"]) == ["libero_10_0.mp4", "libero_goal_0.mp4"] and set(table["correct_object"]) == {""}
     sheet = pd.read_csv(tmp_path / "mc" / "labels.csv", keep_default_na=False)
     assert list(sheet["video"]) == list(table["video"]) and list(sheet["episode"]) == [0, 1]
     reader = imageio_ffmpeg.read_frames(str(tmp_path / "mc" / "libero_10_0.mp4"))
     meta = next(reader)
-    assert meta["codec"] == "h264" and sum(1 for _ in reader) == frames
-    assert meta["size"][0] == 2 * size * 2  # ground truth | KeyWorld, each enlarged twice
+    assert meta["codec"] == "h264" and sum(1 for _ in reader) == 9
+    assert meta["size"][0] == 2 * 16 * 2  # ground truth | KeyWorld, each enlarged twice
+
+
+@pytest.mark.parametrize("suites, printed", [
+    (["libero_10", "libero_goal"], "object accuracy by hand: held-out suites 0.500 over 2 episodes, libero_10 1.000, "
+                                   "libero_goal 0.000"),
+    (["libero_90_heldin"], "object accuracy by hand: libero_90_heldin 1.000"),  # no held-out suite: no overall
+])
+def test_kw_manual_check_score_prints_what_was_scored(tmp_path, monkeypatch, capsys, suites, printed):
+    import pandas as pd
+
+    from kw.tools.cli import main
+
+    _real_export(tmp_path, suites)
+    sheet = pd.read_csv(tmp_path / "mc" / "labels.csv", keep_default_na=False)
+    sheet["correct_object"] = ["yes", "no"][:len(sheet)]
+    sheet.to_csv(tmp_path / "mc" / "labels.csv", index=False)
+    (tmp_path / "rollout").mkdir()
+    (tmp_path / "rollout.h5").rename(tmp_path / "rollout" / "rollout.h5")
+    monkeypatch.chdir(tmp_path)
+    assert main(["manual-check", "score", "mc/labels.csv", "--rollout", "rollout", "--output", "scores.json"]) == 0
+    assert capsys.readouterr().out.strip() == f"scores.json: {printed}"

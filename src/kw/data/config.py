@@ -30,7 +30,6 @@ from kw.readers.libero import IMAGE_KEYS
 
 FLIP_MODES = ("rot180", "vflip", "none")
 BAD_EPISODE_POLICIES = ("raise", "skip")
-CAMERA_KEYS = IMAGE_KEYS  # LIBERO's image observations (obs/<key>)
 DATA_SOURCES = ("simulate", "libero", "lerobot")
 SIMULATED_RAW = "data/raw"  # the simulate stage's output (dvc.yaml)
 
@@ -125,7 +124,7 @@ class PrepareConfig:
             v = getattr(self, name)
             check(v >= 16 and v % 16 == 0, f"prepare.{name}", v,
                    "must be a positive multiple of 16 (the video VAE downsamples by 8 and patches by 2)")
-        check(self.camera in CAMERA_KEYS, "prepare.camera", self.camera,
+        check(self.camera in IMAGE_KEYS, "prepare.camera", self.camera,
                "expected agentview_rgb or eye_in_hand_rgb")
         check(self.flip in FLIP_MODES, "prepare.flip", self.flip, f"expected one of {FLIP_MODES}")
         check(0.0 <= self.noop_threshold < 1.0, "prepare.noop_threshold", self.noop_threshold,

@@ -24,20 +24,20 @@ import numpy as np
 from tqdm import tqdm
 
 from kw.config import as_dict
-from kw.data.config import PrepareConfig
-from kw.readers.lerobot_keys import LerobotKeys
 from kw.data.cameras import upright
+from kw.data.config import PrepareConfig
 from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames
-from kw.readers.lerobot import INFO, LerobotDataset, LerobotFormatError, read_info
-from kw.readers.lerobot import check_root as lerobot_check_root
-from kw.readers.lerobot import state_widths as lerobot_state_widths
-from kw.readers.guarded import GuardedWorker, ReadAborted
-from kw.readers.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, RawFormatError, check_root, close_task_file,
-                            iter_suites, read_task_episode, task_file_contents)
 from kw.data.prepared_split import HELDIN_SUFFIX, SPLITS, PreparedDataset, PreparedEpisode, PreparedWriter
 from kw.errors import InputError
 from kw.faults import fault_point
 from kw.io import atomic_path, write_json
+from kw.readers.guarded import GuardedWorker, ReadAborted
+from kw.readers.lerobot import INFO, LerobotDataset, LerobotFormatError, read_info
+from kw.readers.lerobot import check_root as lerobot_check_root
+from kw.readers.lerobot import state_widths as lerobot_state_widths
+from kw.readers.lerobot_keys import LerobotKeys
+from kw.readers.libero import (STATE_KEYS, LiberoFormatError, RawEpisode, RawFormatError, check_root, close_task_file,
+                               iter_suites, read_task_episode, task_file_contents)
 
 log = logging.getLogger(__name__)
 # How prepare runs, not what it writes: left out of meta.json, which stays a function of the inputs alone.

@@ -10,7 +10,6 @@ from typing import Dict, Optional, Tuple
 from kw.config import ConfigError, check
 from kw.readers.libero import IMAGE_KEYS, STATE_KEYS
 
-CAMERA_KEYS = IMAGE_KEYS  # LIBERO's image observations (obs/<key>)
 
 
 _COLUMN_RE = re.compile(r"^(?P<column>[^\[\]]+?)(\[(?P<start>\d*):(?P<stop>\d*)\])?$")
@@ -45,8 +44,8 @@ class LerobotKeys:
     action: str = "action"
 
     def __post_init__(self) -> None:
-        unknown = [c for c in self.cameras if c not in CAMERA_KEYS]
-        check(not unknown, "data.lerobot.cameras", dict(self.cameras), f"unknown {unknown}; expected {CAMERA_KEYS}")
+        unknown = [c for c in self.cameras if c not in IMAGE_KEYS]
+        check(not unknown, "data.lerobot.cameras", dict(self.cameras), f"unknown {unknown}; expected {IMAGE_KEYS}")
         unknown = [n for n in self.states if n not in STATE_KEYS]
         check(not unknown, "data.lerobot.states", dict(self.states),
               f"unknown {unknown}; expected names from {list(STATE_KEYS)}")

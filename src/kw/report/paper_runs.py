@@ -36,13 +36,6 @@ VARIANTS = (
     Variant("uniform-20", ("keyframe_ratio=0.2", "keyframes.selection=uniform")),
     Variant("frame-to-frame", ("keyframe_ratio=1.0", "keyframes.selection=rdp")),
 )
-VARIANTS = (
-    Variant("keyworld-20", ("keyframe_ratio=0.2", "keyframes.selection=rdp")),
-    Variant("keyworld-10", ("keyframe_ratio=0.1", "keyframes.selection=rdp")),
-    Variant("keyworld-40", ("keyframe_ratio=0.4", "keyframes.selection=rdp")),
-    Variant("uniform-20", ("keyframe_ratio=0.2", "keyframes.selection=uniform")),
-    Variant("frame-to-frame", ("keyframe_ratio=1.0", "keyframes.selection=rdp")),
-)
 RUNS = Path("reports/paper/runs")
 STRIPS = 3  # episodes shown as frame strips (the first of the rollout)
 VIDEOS_PER_SUITE = 1  # episodes per suite kept as videos for index.html

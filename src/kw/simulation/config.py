@@ -9,7 +9,6 @@ from kw.config import check
 from kw.readers.libero import IMAGE_KEYS
 
 SIM_BACKENDS = ("robosuite", "procedural")
-CAMERA_KEYS = IMAGE_KEYS  # LIBERO's image observations (obs/<key>)
 
 
 @dataclass
@@ -32,7 +31,7 @@ class SimulateConfig:
     workers: int = 2  # robosuite: worker processes, one simulator each (results do not depend on it)
     # robosuite: the cameras rendered and stored (LIBERO has both; prepare reads one, ``prepare.camera``). Each
     # costs about a third of the simulation time; the frames of one do not depend on whether the other is rendered.
-    cameras: List[str] = field(default_factory=lambda: list(CAMERA_KEYS))
+    cameras: List[str] = field(default_factory=lambda: list(IMAGE_KEYS))
 
     def __post_init__(self) -> None:
         check(self.backend in SIM_BACKENDS, "simulate.backend", self.backend, f"expected one of {SIM_BACKENDS}")
@@ -40,7 +39,7 @@ class SimulateConfig:
             check(getattr(self, name) >= 1, f"simulate.{name}", getattr(self, name), "must be >= 1")
         check(self.image_size >= 32, "simulate.image_size", self.image_size, "must be >= 32")
         check(len(self.cameras) >= 1 and len(set(self.cameras)) == len(self.cameras)
-              and set(self.cameras) <= set(CAMERA_KEYS), "simulate.cameras", self.cameras,
-              f"expected one or both of {list(CAMERA_KEYS)}")
+              and set(self.cameras) <= set(IMAGE_KEYS), "simulate.cameras", self.cameras,
+              f"expected one or both of {list(IMAGE_KEYS)}")
         check(40 <= self.min_steps <= self.max_steps, "simulate.min_steps", self.min_steps,
                f"must satisfy 40 <= min_steps <= max_steps ({self.max_steps})")

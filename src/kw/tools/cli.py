@@ -221,8 +221,11 @@ def _manual_score(args: argparse.Namespace) -> int:
     from kw.report import manual_check
 
     metrics = manual_check.write_scores(args.labels, args.output, Path(args.rollout) / "rollout.h5")
-    print(f"{args.output}: object accuracy {metrics['keyworld/object_accuracy']:.3f} over {metrics['episodes']} "
-          "episodes (by hand)")
+    overall = metrics.get("keyworld/object_accuracy")  # held-out suites only: absent if only seen tasks were scored
+    suites = {k.split("/")[1]: v for k, v in metrics.items() if k.count("/") == 2}
+    shown = [f"held-out suites {overall:.3f} over {metrics['episodes']} episodes"] if overall is not None else []
+    shown += [f"{suite} {value:.3f}" for suite, value in sorted(suites.items())]
+    print(f"{args.output}: object accuracy by hand: {', '.join(shown)}")
     return 0
 
 
