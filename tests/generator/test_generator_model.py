@@ -214,3 +214,23 @@ def test_pure_noise_share_draws_that_share_at_t_999():
     assert set(seen) - {999} <= set(range(100, 200)) and 0.35 < top / len(seen) < 0.65, (top, len(seen))
     with pytest.raises(ConfigError, match="pure_noise_share"):
         GeneratorConfig(pure_noise_share=1.5)
+
+
+@pytest.mark.parametrize("weighting", ["v", "x0"])
+def test_loss_weighting_weighs_each_noise_level_as_configured(weighting):
+    """``model.loss_weighting``: ``v`` is x0's squared error times ``1 / (1 - alpha_bar[t])`` (CogVideoX's v-loss);
+    ``x0`` the plain mean squared error at every level."""
+    _, vae, transformer, _, data = _setup()
+    cfg = GeneratorConfig(**{**TOY, "prediction_type": "sample", "train_timesteps": [10, 11],
+                             "loss_weighting": weighting, "text_dropout": 0.0})
+    pipe = make_pipeline(vae, transformer, build_scheduler(cfg))
+    batch = _batch(data)
+    batch["latent_std"] = torch.zeros_like(batch["latent_std"])
+    target = batch["latent_mean"]
+    transformer.forward = lambda **kw: (target + 1.0,)  # x0 off by 1 everywhere: squared error 1
+    loss = GeneratorLoss(pipe, cfg, torch.zeros(8, TEXT_DIM), 16, 16)
+    expected = 1.0 if weighting == "x0" else float(1 / (1 - pipe.scheduler.alphas_cumprod[10]))
+    assert float(loss(transformer, batch)) == pytest.approx(expected, rel=1e-5)
+    assert expected > 10 or weighting == "x0"  # nearly clean levels weigh far more under v
+    with pytest.raises(ConfigError, match="loss_weighting"):
+        GeneratorConfig(loss_weighting="snr")

@@ -121,3 +121,35 @@ def test_a_pretrained_transformer_takes_no_head():
         GeneratorConfig(pretrained="/nonexistent", head_channels=32)
     with pytest.raises(ConfigError, match="pooled_text"):
         GeneratorConfig(pretrained="/nonexistent", pooled_text=True)
+
+
+def test_text_standardise_centres_prompts_on_the_training_set_and_saves_its_statistics(tmp_path):
+    """Two prompts that differ in one token by d: after standardising, every shared token is zero and that token is
+    +-sqrt(7/2) in every channel (+-d/2 over the spread of the 8 centred token states, d/2 sqrt(2/7)), whatever
+    d's size; the statistics travel with the weights."""
+    cfg = GeneratorConfig(num_attention_heads=2, attention_head_dim=16, num_layers=1, time_embed_dim=32,
+                          patch_size=P, patch_size_t=PT, max_text_tokens=4, text_standardise=True)
+    model = build_transformer(cfg, C, TEXT_DIM, 32, 32, 16, 4)
+    shared = torch.randn(4, TEXT_DIM)
+    prompts = shared.repeat(2, 1, 1)
+    prompts[1, 2] += torch.linspace(1, 2, TEXT_DIM)  # the "colour word"
+    model.set_text_statistics(prompts)
+    seen = []
+    inner = model.transformer.forward
+    model.transformer.forward = lambda **kw: (seen.append(kw["encoder_hidden_states"]), inner(**kw))[1]
+    with torch.no_grad():
+        model(hidden_states=torch.randn(2, 4, 2 * C, 8, 8), encoder_hidden_states=prompts, timestep=torch.tensor([9, 9]),
+              return_dict=False)
+    states = seen[0]
+    assert states[:, [0, 1, 3]].abs().max() < 1e-5
+    torch.testing.assert_close(states[1, 2], torch.full((TEXT_DIM,), 3.5 ** 0.5))
+    torch.testing.assert_close(states[0, 2], -states[1, 2])
+    save_generator(tmp_path, model, cfg)
+    loaded = load_generator(tmp_path)
+    assert loaded.config.text_standardise
+    torch.testing.assert_close(loaded.text_mean, model.text_mean, rtol=0, atol=0)
+    torch.testing.assert_close(loaded.text_scale, model.text_scale, rtol=0, atol=0)
+    from kw.config import ConfigError
+
+    with pytest.raises(ConfigError, match="text_standardise"):
+        GeneratorConfig(pretrained="/nonexistent", text_standardise=True)

@@ -67,6 +67,26 @@ def test_resume_after_interruption_matches_an_uninterrupted_run(tmp_path):
         assert torch.equal(a, b)
 
 
+def test_the_moving_average_is_what_is_written_and_resumes_exactly(tmp_path):
+    """``ema_decay``: the model ends as the average (not the last iterate), and a run killed after step 23 and
+    resumed from step_20 (its ``ema.safetensors``) ends with the same average, bit for bit."""
+    raw_model, whole_model, resumed_model = _model(), _model(), _model()
+    raw = fit(raw_model, _loss, Toy(), CFG, tmp_path / "raw", "fp")
+    whole = fit(whole_model, _loss, Toy(), CFG, tmp_path / "a", "fp", ema_decay=0.9)
+    assert whole.losses == raw.losses  # the same optimisation; only what is written differs
+    assert (tmp_path / "a" / "step_40" / "ema.safetensors").is_file()
+    assert "ema.safetensors" in json.loads((tmp_path / "a" / "step_40" / "loop.json").read_text())["files"]
+    assert not all(torch.equal(a, b) for a, b in zip(raw_model.parameters(), whole_model.parameters()))
+    fit(_model(), _loss, Toy(), CFG, tmp_path / "b", "fp", stop_after=23, ema_decay=0.9)
+    resumed = fit(resumed_model, _loss, Toy(), CFG, tmp_path / "b", "fp", ema_decay=0.9)
+    assert resumed.resumed_from == 20
+    for a, b in zip(whole_model.state_dict().values(), resumed_model.state_dict().values()):
+        assert torch.equal(a, b)
+    batch = {"x": Toy().x, "y": Toy().y}
+    with torch.no_grad():
+        assert float(_loss(whole_model.eval(), batch)) < 0.5 * float(_loss(_model().eval(), batch))
+
+
 def test_a_checkpoint_of_another_config_is_not_resumed(tmp_path):
     fit(_model(), _loss, Toy(), CFG, tmp_path / "c", "old", stop_after=10)
     again = fit(_model(), _loss, Toy(), CFG, tmp_path / "c", "new")

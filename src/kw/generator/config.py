@@ -115,7 +115,16 @@ class GeneratorConfig:
     # adaptive norms see the instruction (SD3's pooled text), not only the attention over its tokens.
     pooled_text: bool = False
     head_layers: int = 3
+    # Prompt token states standardised on the training prompts (kw.generator.latent_head), so that one changed word
+    # moves the transformer's input as much as a changed sentence does.
+    text_standardise: bool = False
+    # The loss per noise level: "v" weighs x0's error by 1 / (1 - alpha_bar) (CogVideoX's v-loss, 67% of it on
+    # t < 50); "x0" weighs every level alike, so the noisy levels a few-step sampler starts from are trained too.
+    loss_weighting: str = "v"
     ofs_embedding: bool = False  # CogVideoX1.5-I2V's offset embedding (width time_embed_dim; the pipeline passes 2)
+    # > 0: the model written is the exponential moving average of the trained weights (kw.training.loop), which
+    # smooths out the noise of small batches drawn at random noise levels
+    ema_decay: float = 0.0
     text_dropout: float = 0.1  # prompts replaced by the empty prompt (enables classifier-free guidance)
     image_noise_mean: float = -3.0  # log-sigma of the noise added to the conditioning frame (CogVideoX I2V SFT)
     image_noise_std: float = 0.5
@@ -150,11 +159,15 @@ class GeneratorConfig:
         check(0 <= self.pure_noise_share <= 1, "model.pure_noise_share", self.pure_noise_share, "must be in [0, 1]")
         check(self.head_channels >= 0 and self.head_layers >= 2, "model.head_channels", self.head_channels,
               "must be >= 0, with model.head_layers >= 2")
+        check(self.loss_weighting in ("v", "x0"), "model.loss_weighting", self.loss_weighting, "expected v or x0")
+        check(not self.text_standardise or not self.pretrained, "model.text_standardise", self.text_standardise,
+              "a pretrained CogVideoX transformer reads raw T5 states: set model.text_standardise=false")
         check(self.head_kind in ("conv", "token"), "model.head_kind", self.head_kind, "expected conv or token")
         check(not self.head_channels or not self.pretrained, "model.head_channels", self.head_channels,
               "a pretrained CogVideoX transformer has no latent head: set model.head_channels=0")
         check(not self.pooled_text or not self.pretrained, "model.pooled_text", self.pooled_text,
               "a pretrained CogVideoX transformer has no pooled-text input: set model.pooled_text=false")
+        check(0 <= self.ema_decay < 1, "model.ema_decay", self.ema_decay, "must be in [0, 1) (0: no moving average)")
         check(0 <= self.text_dropout < 1, "model.text_dropout", self.text_dropout, "must be in [0, 1)")
         check(self.attention_head_dim % 16 == 0, "model.attention_head_dim", self.attention_head_dim,
                "must be a multiple of 16 (3D rotary embeddings split it 2:3:3 into even parts)")

@@ -95,8 +95,11 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
                  sample_frames: int = 17, patch_size: int = 4, patch_size_t: Optional[int] = 2,
                  max_text_seq_length: int = 32, use_rotary_positional_embeddings: bool = True,
                  use_learned_positional_embeddings: bool = False, head_kind: str = "conv", head_channels: int = 64,
-                 head_layers: int = 3, pooled_text: bool = False):
+                 head_layers: int = 3, pooled_text: bool = False, text_standardise: bool = False):
         super().__init__()
+        # the prompt statistics of the training set (set_text_statistics), saved with the weights
+        self.register_buffer("text_mean", torch.zeros(max_text_seq_length, text_embed_dim))
+        self.register_buffer("text_scale", torch.ones(text_embed_dim))
         self.transformer = CogVideoXTransformer3DModel(
             num_attention_heads=num_attention_heads, attention_head_dim=attention_head_dim, in_channels=in_channels,
             out_channels=out_channels, time_embed_dim=time_embed_dim, ofs_embed_dim=ofs_embed_dim,
@@ -120,6 +123,16 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
         else:
             self.head = LatentHead(in_channels + out_channels, head_channels, out_channels, head_layers)
 
+    @torch.no_grad()
+    def set_text_statistics(self, prompt_embeds: torch.Tensor) -> None:
+        """Standardise prompts on ``prompt_embeds (P, L, D)`` (the training set's distinct prompts): centred on
+        their mean at each token position, scaled by their per-channel spread. Token states of prompts that differ
+        in one word are otherwise nearly parallel (cosine 0.94 for a colour word, MiniLM): the shared part would
+        dominate every gradient that reads them."""
+        mean = prompt_embeds.mean(dim=0)
+        self.text_mean.copy_(mean)
+        self.text_scale.copy_((prompt_embeds - mean).flatten(0, 1).std(dim=0).clamp_min(1e-3))
+
     def cache_context(self, name: str):
         """The pipeline wraps each denoising call in the transformer's cache context; it has none to keep here."""
         return contextlib.nullcontext()
@@ -132,6 +145,9 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
         if self.token_head:  # the token head reads each token's patch of the input
             self.transformer.proj_out.context = patchify(hidden_states, self.config.patch_size,
                                                          self.config.patch_size_t or 1)
+        if self.config.text_standardise:
+            encoder_hidden_states = (encoder_hidden_states - self.text_mean.to(encoder_hidden_states.dtype)) / \
+                self.text_scale.to(encoder_hidden_states.dtype)
         if self.config.pooled_text:
             timestep_cond = encoder_hidden_states.mean(dim=1)
         coarse = self.transformer(hidden_states=hidden_states, encoder_hidden_states=encoder_hidden_states,

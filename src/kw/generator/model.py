@@ -14,8 +14,9 @@ instruction the prompt. Training follows diffusers' CogVideoX I2V SFT recipe:
 - with ``residual`` the target is each latent frame minus the (repeated) image latent, and the pipeline adds the
   image latent back before decoding;
 - v-prediction: the output is turned into an x0 estimate with ``scheduler.get_velocity(out, noisy, t)`` and
-  compared with the clean latents, weighted by ``1 / (1 - alphas_cumprod[t])`` (or, with ``prediction_type``
-  ``sample``, the output is the x0 estimate);
+  compared with the clean latents, weighted by ``1 / (1 - alphas_cumprod[t])`` (the v-loss; or, with
+  ``prediction_type`` ``sample``, the output is the x0 estimate; ``loss_weighting`` ``x0`` weighs every noise
+  level alike);
 - with ``patch_size_t = 2`` (CogVideoX 1.5) an odd latent length is made even by repeating the first latent frame
   at the front, which is what ``CogVideoXImageToVideoPipeline`` discards after sampling; ``ofs = 2`` as it passes;
 - a share ``text_dropout`` of prompts is replaced by the empty prompt so classifier-free guidance works.
@@ -51,9 +52,9 @@ def build_transformer(cfg: GeneratorConfig, latent_channels: int, text_dim: int,
     else:
         from kw.generator.latent_head import KeyframeTransformer
 
-        ours = bool(cfg.head_channels or cfg.pooled_text)
+        ours = bool(cfg.head_channels or cfg.pooled_text or cfg.text_standardise)
         head = {"head_kind": cfg.head_kind, "head_channels": cfg.head_channels, "head_layers": cfg.head_layers,
-                "pooled_text": cfg.pooled_text} if ours else {}
+                "pooled_text": cfg.pooled_text, "text_standardise": cfg.text_standardise} if ours else {}
         model = (KeyframeTransformer if ours else CogVideoXTransformer3DModel)(
             num_attention_heads=cfg.num_attention_heads, attention_head_dim=cfg.attention_head_dim,
             in_channels=2 * latent_channels, out_channels=latent_channels, time_embed_dim=cfg.time_embed_dim,
@@ -226,8 +227,10 @@ class GeneratorLoss:
                           image_rotary_emb=self.rotary(latents.shape[1], device), return_dict=False)[0]
         # v-prediction -> x0 estimate (get_velocity is its own inverse in this form); x0-prediction is x0
         x0 = out if scheduler.config.prediction_type == "sample" else scheduler.get_velocity(out, noisy, t)
-        alphas = scheduler.alphas_cumprod.to(device)[t]
-        weights = (1 / (1 - alphas)).view(b, 1, 1, 1, 1)
+        if self.cfg.loss_weighting == "v":
+            weights = (1 / (1 - scheduler.alphas_cumprod.to(device)[t])).view(b, 1, 1, 1, 1)
+        else:
+            weights = latents.new_ones(b, 1, 1, 1, 1)
         return (weights * (x0.float() - latents.float()) ** 2).mean()
 
 

@@ -124,6 +124,8 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
              height, width, len(prompts))
     seed_everything(cfg.loop.seed)  # model initialisation
     transformer = build_transformer(model, vae.config.latent_channels, text_dim, height, width, frames, spatial)
+    if model.text_standardise:
+        transformer.set_text_statistics(embeds)
     if model.lora_rank:
         log.info("train_generator: LoRA rank %d on %s: %d trainable parameters of %d", model.lora_rank,
                  model.lora_targets, trainable_parameters(transformer), sum(p.numel() for p in transformer.parameters()))
@@ -141,5 +143,5 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
     result = train_and_save(
         "train_generator", transformer, loss, dataset, model, cfg.loop, data, out_dir, checkpoint_dir, live_dir,
         extra_meta={"keyframes": frames, "height": height, "width": width, "text_dim": text_dim},
-        save=lambda folder, m: save_generator(folder, m, model))
+        save=lambda folder, m: save_generator(folder, m, model), ema_decay=model.ema_decay)
     return {"steps": result.steps, "final_loss": result.losses[-1]["loss"]}

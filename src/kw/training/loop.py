@@ -22,6 +22,10 @@ What it guarantees:
   accelerate's DVCLive tracker as the run goes (``<live_dir>/metrics.json``: the latest values, which ``dvc exp
   show`` reads; ``<live_dir>/plots/metrics/{loss,lr}.tsv``: the curves ``dvc plots show`` draws). A resumed run
   first replays the steps its checkpoint holds, so the folder ends byte-identical to an uninterrupted run's.
+- **EMA** (``ema_decay`` > 0): an exponential moving average of the trained parameters (diffusers' ``EMAModel``,
+  warmed up as ``(1 + s) / (10 + s)``), updated once per optimizer step, saved beside each checkpoint as
+  ``ema.safetensors`` (resumed exactly, no pickle) and copied into the model at the end: the model written is the
+  average, as diffusion training usually ships it.
 - tqdm progress on the main process.
 """
 
@@ -72,7 +76,7 @@ def state_files(checkpoint: Path) -> Dict[str, int]:
     cut short later (a full disk, a copy that stopped) is found before it is loaded (sizes: hashing a 5B model's
     optimizer state at every checkpoint would cost minutes)."""
     return {p.relative_to(checkpoint).as_posix(): p.stat().st_size
-            for p in sorted((checkpoint / "state").rglob("*")) if p.is_file()}
+            for p in sorted(checkpoint.rglob("*")) if p.is_file() and p.name != "loop.json"}
 
 
 def _loop_record(ckpt: Path) -> Optional[dict]:
@@ -171,11 +175,13 @@ def configure_deepspeed(accelerator, cfg: LoopConfig, micro: int) -> None:
 def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, torch.Tensor]], torch.Tensor],
         dataset, cfg: LoopConfig, checkpoint_dir: str | Path, fingerprint: str, desc: str = "train",
         parameters: Optional[Sequence[torch.nn.Parameter]] = None,
-        stop_after: Optional[int] = None, live_dir: Optional[str | Path] = None) -> TrainResult:
+        stop_after: Optional[int] = None, live_dir: Optional[str | Path] = None,
+        ema_decay: float = 0.0) -> TrainResult:
     """Train ``model`` for ``cfg.steps`` updates of ``loss_fn(model, batch)`` on ``dataset`` (a sequence of dicts
     of arrays); returns the loss log. ``parameters`` (default: all trainable ones) are optimised.
     ``stop_after`` ends early after that step (tests use it to simulate an interrupted run); ``live_dir``: the
-    DVCLive folder of per-step metrics (none without it)."""
+    DVCLive folder of per-step metrics (none without it); ``ema_decay`` > 0: the model ends as the moving average of
+    its parameters (see the module docstring)."""
     from accelerate import Accelerator
 
     accelerator = Accelerator(mixed_precision=cfg.mixed_precision, gradient_accumulation_steps=cfg.grad_accum,
@@ -190,6 +196,11 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
     opt_cls = torch.optim.AdamW if cfg.optimizer == "adamw" else torch.optim.Adam
     optimizer = opt_cls(params, lr=cfg.lr, betas=tuple(cfg.betas), weight_decay=cfg.weight_decay)
     model, optimizer = accelerator.prepare(model, optimizer)
+    ema = None
+    if ema_decay:
+        from diffusers.training_utils import EMAModel
+
+        ema = EMAModel(params, decay=ema_decay)
 
     checkpoint_dir = Path(checkpoint_dir)
     if checkpoint_dir.exists() and accelerator.is_main_process:  # (other files there, e.g. a latent cache, stay)
@@ -208,6 +219,8 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
             continue
         accelerator.load_state(str(ckpt / "state"))
         start_step, history = meta["step"], meta["losses"]
+        if ema is not None:
+            load_ema(ema, ckpt / EMA_FILE, start_step)
         log.info("%s: resuming from %s (step %d of %d)", desc, ckpt, start_step, cfg.steps)
         break
 
@@ -239,6 +252,8 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
                 optimizer.step()
                 optimizer.zero_grad(set_to_none=True)
             total += float(accelerator.gather(loss.detach()[None]).mean()) / cfg.grad_accum
+        if ema is not None:
+            ema.step(params)
         if not math.isfinite(total):
             raise FloatingPointError(f"{desc}: loss is {total} at step {step}")
         lr = float(optimizer.param_groups[0]["lr"])
@@ -248,8 +263,11 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
         if step % cfg.log_every == 0 or step == cfg.steps:
             bar.set_postfix(loss=f"{total:.4g}")
         if (cfg.checkpoint_every and step % cfg.checkpoint_every == 0) or step == cfg.steps:
-            _save_checkpoint(accelerator, checkpoint_dir, step, history, fingerprint, cfg.keep_checkpoints, desc)
+            _save_checkpoint(accelerator, checkpoint_dir, step, history, fingerprint, cfg.keep_checkpoints, desc,
+                             ema)
     bar.close()
+    if ema is not None:
+        ema.copy_to(params)
     if live_dir is not None:
         accelerator.end_training()
     accelerator.wait_for_everyone()
@@ -257,8 +275,23 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
                        seconds=time.perf_counter() - began)
 
 
+EMA_FILE = "ema.safetensors"
+
+
+def load_ema(ema, path: Path, step: int) -> None:
+    """Put the moving average saved at ``path`` (tensors ``"0"``, ``"1"``, ... in parameter order) back into
+    ``ema``, ``step`` optimizer steps in."""
+    from safetensors.torch import load_file
+
+    saved = load_file(str(path))
+    if len(saved) != len(ema.shadow_params):
+        raise ValueError(f"{path}: {len(saved)} averaged tensors, the model has {len(ema.shadow_params)}")
+    ema.shadow_params = [saved[str(i)].to(p.device, p.dtype) for i, p in enumerate(ema.shadow_params)]
+    ema.optimization_step = step
+
+
 def _save_checkpoint(accelerator, folder: Path, step: int, losses, fingerprint: str, keep: int,
-                     name: str = "train") -> None:
+                     name: str = "train", ema=None) -> None:
     """``step_<s>/state`` + ``loop.json``, complete or absent (temporary name, then rename)."""
     final = folder / f"step_{step}"
     tmp = folder / f".step_{step}.tmp"
@@ -269,6 +302,11 @@ def _save_checkpoint(accelerator, folder: Path, step: int, losses, fingerprint: 
     accelerator.save_state(str(tmp / "state"))
     accelerator.wait_for_everyone()  # every rank's files are written before their sizes are recorded
     if accelerator.is_main_process:
+        if ema is not None:
+            from safetensors.torch import save_file
+
+            save_file({str(i): t.detach().contiguous().cpu() for i, t in enumerate(ema.shadow_params)},
+                      str(tmp / EMA_FILE))
         (tmp / "loop.json").write_text(json.dumps({"step": step, "losses": losses, "fingerprint": fingerprint,
                                                    "files": state_files(tmp)}))
         fault_point(f"{name}.checkpoint_rename")

@@ -96,10 +96,12 @@ def plot_losses(path: Path, losses, title: str) -> None:
 def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset, model_config, loop: LoopConfig,
                    data_paths: Sequence[str | Path], out_dir: str | Path, checkpoint_dir: str | Path,
                    live_dir: str | Path, parameters=None, extra_meta: dict | None = None,
-                   save: Callable[[Path, torch.nn.Module], None] | None = None) -> TrainResult:
+                   save: Callable[[Path, torch.nn.Module], None] | None = None,
+                   ema_decay: float = 0.0) -> TrainResult:
     """Fit (live metrics into ``live_dir``), then write the model folder. ``data_paths`` are hashed into the
     fingerprint. ``save(folder, model)`` writes the weights (default: ``model.safetensors``; diffusers models pass
-    their own ``save_pretrained``); config.json, meta.json and loss.png are always written."""
+    their own ``save_pretrained``); config.json, meta.json and loss.png are always written. ``ema_decay`` > 0 writes
+the moving average of the weights (``kw.training.loop.fit``)."""
     from accelerate import PartialState
 
     data = {str(p): file_digest(p) for p in data_paths}
@@ -115,7 +117,7 @@ def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset
     log.info("%s: %d samples, %d steps%s, batch %d, fingerprint %s", name, len(dataset), loop.steps, per,
              loop.batch_size, fp)
     result = fit(model, loss_fn, dataset, loop, checkpoint_dir, fp, desc=name, parameters=parameters,
-                 live_dir=live_dir)
+                 live_dir=live_dir, ema_decay=ema_decay)
     # meta.json is a function of the inputs (a resumed run writes the same bytes as an uninterrupted one); how this
     # run went (resumed from which step, how long) is run bookkeeping, kept beside the checkpoints.
     meta = {"stage": name, "fingerprint": fp, "data": data, "samples": len(dataset), "steps": result.steps,
