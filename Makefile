@@ -67,9 +67,11 @@ docs-assets: install
 		{ echo "could not install chromium (it takes the report's screenshot)"; exit 1; }
 	$(ENVPATH) $(VENV)/bin/kw docs-assets
 
-# The paper's experiments (KeyWorld-10/20/40, Uniform-20, frame-to-frame) and their report in reports/paper.
+# The paper's experiments (KeyWorld-10/20/40, Uniform-20, frame-to-frame) on DVC's queue, JOBS at once, and their
+# report in reports/paper.
+JOBS ?= 1
 paper: install gl
-	$(ENVPATH) $(VENV)/bin/kw paper
+	$(ENVPATH) $(VENV)/bin/kw paper --jobs $(JOBS)
 
 # CI: the smoke profile's metrics against .ci/smoke_baseline.json (rules in .ci/metric_rules.yaml).
 check-metrics: install

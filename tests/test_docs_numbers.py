@@ -7,7 +7,8 @@ in the cell (``16.01 / 0.681 / 0.00``). ``{row}`` is the row's own key: its firs
 ``" - "`` -> ``-``, ``", "`` -> ``/``, spaces -> ``_`` (``keyworld - static, object accuracy`` ->
 ``keyworld-static/object_accuracy``). A key ending ``/ci`` is a claim, ``difference [low, high]``, and its cell says
 ``not significant`` exactly when the interval holds 0. A cell is ``-`` exactly when the file has no such metric.
-Each number is compared at the decimals it is written with, at least two.
+Each number is compared at the decimals it is written with, at least two. After a new run, ``kw docs-numbers``
+(``kw.tools.docs_numbers``) rewrites the cells; the check here is independent of that writer.
 """
 
 import json
@@ -16,30 +17,18 @@ from pathlib import Path
 
 import pytest
 
+from kw.tools.docs_numbers import cells, pages, quoted_tables, refresh_cell, refresh_page, row_key
+
 REPO = Path(__file__).resolve().parents[1]
-MARKER = re.compile(r"<!-- quotes (metrics/[\w.]+): (.+?) -->")
 NUMBER = re.compile(r"[+-]?\d+\.\d+")
-PAGES = sorted([REPO / "README.md", *(REPO / "docs").glob("*.md")])
+PAGES = pages(REPO)
 
 
-def row_key(cell: str) -> str:
-    text = cell.strip().strip("`*").split(" (")[0].lower()
-    return text.replace(" - ", "-").replace(", ", "/").replace(" ", "_").replace("`", "")
-
-
-def quoted_tables(page: Path):
+def quoted(page: Path):
     """``(line number, metrics file, column specs, rows)`` for each quoting table of ``page``; rows are cell lists."""
     lines = page.read_text().splitlines()
-    for i, line in enumerate(lines):
-        match = MARKER.search(line)
-        if not match:
-            continue
-        table = []
-        for row in lines[i + 3:]:  # the marker, the header, the |---| line
-            if not row.startswith("|"):
-                break
-            table.append([c.strip() for c in row.strip().strip("|").split("|")])
-        yield i + 1, match.group(1), match.group(2).split(), table
+    for i, source, specs, body in quoted_tables(lines):
+        yield i + 1, source, specs, [cells(lines[j]) for j in body]
 
 
 def check_cell(cell: str, spec: str, row: str, metrics: dict) -> None:
@@ -64,7 +53,7 @@ def check_cell(cell: str, spec: str, row: str, metrics: dict) -> None:
             assert ("not significant" in cell) == holds_zero, f"{key}: {cell!r} with interval {values[1:]}"
 
 
-CASES = [(page, *table) for page in PAGES for table in quoted_tables(page)]
+CASES = [(page, *table) for page in PAGES for table in quoted(page)]
 
 
 def test_the_readme_and_the_results_page_quote_the_metrics():
@@ -78,10 +67,10 @@ def test_the_readme_and_the_results_page_quote_the_metrics():
 def test_a_quoting_table_equals_its_metrics_file(page, line, source, specs, rows):
     metrics = json.loads((REPO / source).read_text())
     assert rows, f"{page.name}:{line}: no table under the marker"
-    for cells in rows:
-        assert len(cells) == len(specs) + 1, f"{page.name}:{line}: {cells} against {len(specs)} quoted columns"
-        for cell, spec in zip(cells[1:], specs):
-            check_cell(cell, spec, row_key(cells[0]), metrics)
+    for row in rows:
+        assert len(row) == len(specs) + 1, f"{page.name}:{line}: {row} against {len(specs)} quoted columns"
+        for cell, spec in zip(row[1:], specs):
+            check_cell(cell, spec, row_key(row[0]), metrics)
 
 
 @pytest.mark.parametrize("cell, spec, ok", [
@@ -107,3 +96,30 @@ def test_row_keys():
     assert row_key("keyworld - static, object accuracy") == "keyworld-static/object_accuracy"
     assert row_key("`task_mean` (mean key frames)") == "task_mean"
     assert row_key("keyworld/keyframe_psnr (dB)") == "keyworld/keyframe_psnr"
+
+
+def test_refreshing_rewrites_each_number_at_its_decimals_and_the_check_then_passes(tmp_path):
+    """``kw docs-numbers``: a page quoting old numbers is rewritten from the metrics; text around them stays."""
+    (tmp_path / "metrics").mkdir()
+    metrics = {"keyworld/psnr": 17.3049, "keyworld/ssim": 0.71234, "keyworld-static/psnr/difference": 0.05,
+               "keyworld-static/psnr/low": -0.02, "keyworld-static/psnr/high": 0.12}
+    (tmp_path / "metrics" / "eval.json").write_text(json.dumps(metrics))
+    with pytest.raises(ValueError, match="numbers"):  # a "-" cell that now has a value is left to the author
+        refresh_cell("-", "keyworld/psnr", "unused", metrics)
+    assert refresh_cell("16.53 / 0.706", "{row}/psnr,{row}/ssim", "keyworld", metrics) == "17.30 / 0.712"
+    assert refresh_cell("-0.40 [-0.70, -0.10]", "{row}/ci", "keyworld-static/psnr", metrics) == \
+        "+0.05 [-0.02, 0.12], not significant"
+    assert refresh_cell("+0.05 [-0.02, 0.12], not significant", "{row}/ci", "keyworld-static/psnr",
+                        {**metrics, "keyworld-static/psnr/low": 0.01}) == "+0.05 [0.01, 0.12]"
+    lines = ["<!-- quotes metrics/eval.json: {row}/psnr,{row}/ssim {row}/ci -->", "| row | a | b |", "|---|---|---|",
+             "| keyworld | 16.53 / 0.706 | - |", "| keyworld - static, PSNR | - | -0.40 [-0.70, -0.10] |"]
+    page = tmp_path / "page.md"
+    page.write_text("\n".join(lines) + "\n")
+    assert refresh_page(page, tmp_path) == 2
+    text = page.read_text()
+    assert "| keyworld | 17.30 / 0.712 | - |" in text
+    assert "| keyworld - static, PSNR | - | +0.05 [-0.02, 0.12], not significant |" in text
+    for line, source, specs, rows in quoted(page):
+        for row in rows:
+            for cell, spec in zip(row[1:], specs):
+                check_cell(cell, spec, row_key(row[0]), metrics)

@@ -16,6 +16,12 @@ from typing import List, Tuple
 from kw.errors import InputError
 
 
+def dvc_command() -> str:
+    """The ``dvc`` installed beside this Python (the project's venv), else ``dvc`` on PATH."""
+    beside = Path(sys.executable).parent / "dvc"
+    return str(beside) if beside.is_file() else "dvc"
+
+
 def _git(repo: Path, *args: str) -> str:
     done = subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True)
     if done.returncode:
@@ -46,8 +52,7 @@ def fetch_experiment(repo: str | Path, name: str, dest: str | Path) -> Tuple[Pat
     dest.mkdir(parents=True, exist_ok=True)
     params = dest / "params.yaml"
     params.write_text(_git(repo, "show", f"{commit}:params.yaml"))
-    dvc = Path(sys.executable).parent / "dvc"
-    got = subprocess.run([str(dvc) if dvc.is_file() else "dvc", "get", str(repo), "models", "--rev", commit, "-o",
+    got = subprocess.run([dvc_command(), "get", str(repo), "models", "--rev", commit, "-o",
                           str(dest / "models")], cwd=repo, capture_output=True, text=True)
     if got.returncode:
         reason = " ".join(got.stderr.split())[:300]

@@ -182,18 +182,51 @@ def test_a_code_edit_invalidates_only_the_stages_that_import_it(smoke_repo, edit
     assert json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout) == {}
 
 
-def test_paper_variants_leave_the_workspace_as_they_found_it(smoke_repo):
+def _workspace(repo: Path) -> dict:
+    """Every file ``dvc exp run`` in the workspace would rewrite: params, lock, metrics, DVCLive folders and the
+    stages' outputs (``reports/paper``, where the variants' results are collected, aside), by content."""
+    import hashlib
+
+    files = [repo / "params.yaml", repo / "dvc.lock"] + [
+        p for top in ("metrics", "dvclive", "data", "models", "reports") for p in sorted((repo / top).rglob("*"))
+        if p.is_file() and "paper" not in p.relative_to(repo).parts]
+    return {str(p.relative_to(repo)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
+
+
+def test_paper_variants_run_on_the_dvc_queue_two_at_once_and_leave_the_workspace_alone(smoke_repo):
     from kw.report.paper_runs import Variant, run_variants
 
-    before = {rel: (smoke_repo / rel).read_bytes() for rel in ("params.yaml", "dvc.lock", "metrics/eval.json")}
     _run(["dvc", "status"], smoke_repo)
-    run_variants(smoke_repo, [Variant("keyworld-10", ("keyframe_ratio=0.1",))],
-                 dvc=str(Path(sys.executable).parent / "dvc"))
-    assert (smoke_repo / "reports" / "paper" / "runs" / "keyworld-10" / "eval.json").is_file()
-    ran_k = json.loads((smoke_repo / "reports" / "paper" / "runs" / "keyworld-10" / "eval.json").read_text())
-    assert ran_k["keyframes"] == 9
-    assert {rel: (smoke_repo / rel).read_bytes() for rel in before} == before
+    before = _workspace(smoke_repo)
+    assert len(before) > 50 and "models/generator/meta.json" in before
+    variants = [Variant("queue-k9", ("keyframe_ratio=0.1",)), Variant("queue-uniform", ("keyframes.selection=uniform",))]
+    assert run_variants(smoke_repo, variants, jobs=2, poll_s=2) == []
+    assert _workspace(smoke_repo) == before  # byte for byte: the queue ran in DVC's temporary copies
     assert json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout) == {}
+    shown = json.loads(_run(["dvc", "exp", "show", "--json"], smoke_repo).stdout)
+    names = {e.get("name") for baseline in shown for e in (baseline.get("experiments") or [])}
+    assert {"queue-k9", "queue-uniform"} <= names, names
+    runs = smoke_repo / "reports" / "paper" / "runs"
+    assert json.loads((runs / "queue-k9" / "eval.json").read_text())["keyframes"] == 9
+    ours = json.loads((smoke_repo / "metrics" / "eval.json").read_text())
+    uniform = json.loads((runs / "queue-uniform" / "eval.json").read_text())
+    assert uniform["keyframes"] == ours["keyframes"] and uniform != ours  # same budget, other key frames
+    with np.load(runs / "queue-k9" / "videos.npz") as videos:
+        assert videos["keyworld"].ndim == 5 and len(videos["episode"]) >= 1
+    assert (runs / "queue-k9" / "episodes.csv").read_text().startswith("episode")
+
+
+def test_a_failed_variant_is_named_with_its_log_and_the_others_finish(smoke_repo, capsys):
+    from kw.report.paper_runs import Variant, run_variants
+
+    variants = [Variant("queue-bad", ("rollout.batch_size=0",)), Variant("queue-k9", ("keyframe_ratio=0.1",))]
+    assert run_variants(smoke_repo, variants, jobs=1, poll_s=2) == ["queue-bad"]
+    err = capsys.readouterr().err
+    line = next(line for line in err.splitlines() if "queue-bad" in line)
+    assert "failed (rollout.batch_size=0)" in line and "failed.log" in line
+    log = (smoke_repo / "reports" / "paper" / "runs" / "queue-bad" / "failed.log").read_text()
+    assert "batch_size" in log
+    assert (smoke_repo / "reports" / "paper" / "runs" / "queue-k9" / "eval.json").is_file()
 
 
 def test_replacing_pretrained_weights_makes_the_stages_that_use_them_out_of_date(smoke_repo):

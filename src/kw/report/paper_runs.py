@@ -1,10 +1,14 @@
 """The paper's experiments as ``dvc exp run`` variants of the one pipeline (paper section 4): KeyWorld-10/20/40
 (RDP key frames at 10/20/40%), Uniform-20 (the ablation) and frame-to-frame (``keyframe_ratio=1.0``).
 
-:func:`run_variants` runs each with ``dvc exp run -n <name> -S ...`` (DVC reruns only what a variant invalidates),
-keeps its metrics, per-episode table and a few rollout videos under ``reports/paper/runs/<name>/`` and leaves the
-workspace on its own (default) variant afterwards. The videos (``videos.npz``) are git-ignored: the page's MP4s are
-made from them, and ``make paper`` remakes them.
+:func:`run_variants` puts each on DVC's experiment queue (``dvc exp run --queue -n <name> -S ...``) and starts
+``jobs`` workers (``dvc queue start --jobs N``). DVC runs every experiment in a temporary copy of the repository and
+reruns only what its params invalidate, so the workspace is never touched; ``dvc queue status`` and
+``dvc exp show`` show progress as for any experiment. Each finished experiment's results are read back from its own
+commit (metrics from git, the per-episode table and a few rollout videos from DVC's cache with
+``dvc get --rev``) into ``reports/paper/runs/<name>/``; a failed one is named in one line, with its log kept there,
+and the others still finish. The videos (``videos.npz``) are git-ignored: the page's MP4s are made from them, and
+``make paper`` remakes them.
 """
 
 from __future__ import annotations
@@ -12,15 +16,20 @@ from __future__ import annotations
 import json
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
+import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, Sequence
+from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 import pandas as pd
+
+from kw.experiments import dvc_command, experiment_commits
 
 
 @dataclass(frozen=True)
@@ -39,63 +48,124 @@ VARIANTS = (
 RUNS = Path("reports/paper/runs")
 STRIPS = 3  # episodes shown as frame strips (the first of the rollout)
 VIDEOS_PER_SUITE = 1  # episodes per suite kept as videos for index.html
+DONE = ("Success", "Failed")  # the end states of `dvc queue status`
 
 
 def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra: Sequence[str] = (),
-                 dvc: str = "dvc") -> None:
-    """``dvc exp run`` each variant in turn; keep its metrics, episode table and rollout videos. The workspace is
-    left as it was found: its params, lock, metrics and plots are put back and ``dvc checkout`` restores the
-    outputs they name (from DVC's cache, where the experiments left them)."""
-    repo = Path(repo)
-    saved = workspace_files(repo)
-    try:
-        for v in variants:
-            run_variant(repo, v, extra, dvc)
-        (repo / RUNS / "machine.json").write_text(json.dumps(machine(repo), indent=2))
-    finally:
-        for rel, data in saved.items():
-            (repo / rel).write_bytes(data)
-        print("$ dvc checkout  (back to the workspace's own params and outputs)", flush=True)
-        restored = subprocess.run([dvc, "checkout", "--quiet"], cwd=repo, capture_output=True, text=True)
-        if restored.returncode:  # said, not raised: an exception here would hide the variant's own failure
-            print(f"make paper: `dvc checkout` failed ({restored.returncode}); the workspace's outputs are not back on "
-                  f"its params: {' '.join(restored.stderr.split())[:300]}", file=sys.stderr, flush=True)
+                 dvc: str = "", jobs: int = 1, poll_s: float = 5.0) -> List[str]:
+    """Queue every variant, run the queue on ``jobs`` workers, and keep each finished variant's metrics, episode
+    table and rollout videos. Returns the names of the variants that failed (each named on stderr with its log)."""
+    repo, dvc = Path(repo), dvc or dvc_command()
+    env = worker_env(jobs, dvc)
+    before = set(queue_tasks(repo, dvc, env))
+    for v in variants:
+        subprocess.run([dvc, "exp", "remove", v.name], cwd=repo, capture_output=True, env=env)  # a rerun replaces it
+        args = [dvc, "exp", "run", "--queue", "-n", v.name]
+        for o in (*v.overrides, *extra):
+            args += ["-S", o]
+        print("$", " ".join(args), flush=True)
+        subprocess.run(args, cwd=repo, check=True, env=env, stdout=subprocess.DEVNULL)
+    print(f"$ {dvc} queue start --jobs {jobs}  (progress: dvc queue status, dvc exp show)", flush=True)
+    subprocess.run([dvc, "queue", "start", "--jobs", str(jobs)], cwd=repo, check=True, env=env,
+                   stdout=subprocess.DEVNULL)
+    states = wait_for(repo, [v.name for v in variants], before, dvc, env, poll_s, jobs)
+    failed = []
+    for v in variants:
+        out = repo / RUNS / v.name
+        if states[v.name] == "Success":
+            collect_variant(repo, v.name, out, dvc, env)
+            continue
+        failed.append(v.name)
+        out.mkdir(parents=True, exist_ok=True)
+        log = subprocess.run([dvc, "queue", "logs", v.name], cwd=repo, capture_output=True, text=True, env=env)
+        (out / "failed.log").write_text(log.stdout + log.stderr)
+        last = next((line for line in reversed(log.stdout.splitlines()) if line.strip()), "")
+        print(f"make paper: variant {v.name} failed ({' '.join(v.overrides)}); log: {out / 'failed.log'} "
+              f"(last line: {last.strip()[:200]})", file=sys.stderr, flush=True)
+    (repo / RUNS).mkdir(parents=True, exist_ok=True)
+    (repo / RUNS / "machine.json").write_text(json.dumps(machine(repo), indent=2))
+    return failed
 
 
-def workspace_files(repo: Path) -> Dict[str, bytes]:
-    """What ``dvc exp run`` rewrites in place and DVC's cache does not keep: params, lock, metrics and the training
-    stages' DVCLive folders (their metrics and curves)."""
-    rels = ["params.yaml", "dvc.lock"] + [str(p.relative_to(repo)) for folder in ("metrics", "dvclive")
-                                          for p in sorted((repo / folder).rglob("*")) if p.is_file()]
-    return {rel: (repo / rel).read_bytes() for rel in rels if (repo / rel).is_file()}
+def worker_env(jobs: int, dvc: str) -> Dict[str, str]:
+    """The environment the queue's workers inherit: ``dvc``'s folder first on PATH (a worker runs ``dvc`` by
+    name), and the CPU's threads shared out between ``jobs`` workers unless OMP_NUM_THREADS is set."""
+    env = dict(os.environ)
+    folder = str(Path(dvc).parent) if os.sep in dvc else str(Path(sys.executable).parent)
+    env["PATH"] = folder + os.pathsep + env.get("PATH", "")
+    if jobs > 1 and "OMP_NUM_THREADS" not in env:
+        env["OMP_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // jobs))
+    return env
 
 
-def run_variant(repo: Path, v: Variant, extra: Sequence[str] = (), dvc: str = "dvc") -> None:
-    """One ``dvc exp run``; its metrics, episode table and three rollout videos go to ``reports/paper/runs/<name>``."""
+def queue_tasks(repo: Path, dvc: str, env: Dict[str, str], workers: Optional[list] = None) -> Dict[tuple, str]:
+    """``{(task, name): status}`` from ``dvc queue status`` (rows: task, name, created, status); the number of
+    workers alive is appended to ``workers`` when given."""
+    out = subprocess.run([dvc, "queue", "status"], cwd=repo, capture_output=True, text=True, env=env).stdout
+    found = re.search(r"Worker status: (\d+) active, (\d+) idle", out)
+    if workers is not None and found:
+        workers.append(int(found.group(1)) + int(found.group(2)))
+    tasks = {}
+    for line in out.splitlines():
+        cells = line.split()
+        if len(cells) >= 3 and cells[-1] in ("Queued", "Running", *DONE) and len(cells[0]) == 7:
+            tasks[(cells[0], cells[1])] = cells[-1]
+    return tasks
+
+
+def wait_for(repo: Path, names: Sequence[str], before: set, dvc: str, env: Dict[str, str],
+             poll_s: float, jobs: int = 1) -> Dict[str, str]:
+    """Poll the queue until the tasks queued since ``before`` for ``names`` are done; print each change of state.
+    Workers that went away with tasks still queued are started again. Returns ``{name: "Success" | "Failed"}``."""
+    shown: Dict[str, str] = {}
+    while True:
+        workers: list = []
+        ours = {name: state for (task, name), state in queue_tasks(repo, dvc, env, workers).items()
+                if name in names and (task, name) not in before}
+        if workers == [0] and "Queued" in ours.values():
+            subprocess.run([dvc, "queue", "start", "--jobs", str(jobs)], cwd=repo, env=env, capture_output=True)
+        for name, state in sorted(ours.items()):
+            if shown.get(name) != state:
+                done = sum(s in DONE for s in ours.values())
+                print(f"make paper: {name} {state.lower()} ({done}/{len(names)} done)", flush=True)
+        shown = ours
+        if len(ours) == len(names) and all(s in DONE for s in ours.values()):
+            return ours
+        time.sleep(poll_s)
+
+
+def collect_variant(repo: Path, name: str, out: Path, dvc: str, env: Dict[str, str]) -> None:
+    """From experiment ``name``'s commit: its metrics (git), episode table and three rollout videos (DVC's cache,
+    ``dvc get --rev``) into ``out``."""
     import h5py
 
-    subprocess.run([dvc, "exp", "remove", v.name], cwd=repo, capture_output=True)  # a rerun replaces it
-    args = [dvc, "exp", "run", "-n", v.name]
-    for o in (*v.overrides, *extra):
-        args += ["-S", o]
-    print("$", " ".join(args), flush=True)
-    subprocess.run(args, cwd=repo, check=True)
-    out = repo / RUNS / v.name
-    out.mkdir(parents=True, exist_ok=True)
-    shutil.copy2(repo / "metrics" / "eval.json", out / "eval.json")
-    shutil.copy2(repo / "metrics" / "timing.json", out / "timing.json")
-    shutil.copy2(repo / "reports" / "evaluate" / "episodes.csv", out / "episodes.csv")
     from kw.data.prepared_split import PreparedDataset
     from kw.report.site import episodes_per_suite
 
-    with h5py.File(repo / "data" / "rollout" / "rollout.h5", "r") as f:  # videos for the strips and the page
-        episodes = f["episode"][()]
-        with PreparedDataset(repo / "data" / "prepared" / "eval.h5") as ds:
-            suite_of = ds.column("suite")
-        per_suite = episodes_per_suite([suite_of[int(e)] for e in episodes], VIDEOS_PER_SUITE)
-        keep = sorted(set(range(min(STRIPS, len(episodes)))) | {i for rows in per_suite.values() for i in rows})
-        np.savez_compressed(out / "videos.npz", keyworld=f["keyworld"][keep], oracle=f["oracle"][keep],
-                            gaps=f["gaps"][keep], episode=episodes[keep])
+    commits = experiment_commits(repo, name)
+    if len(commits) != 1:
+        raise RuntimeError(f"make paper: {len(commits)} experiments named {name} after the queue ran")
+    commit = commits[0]
+    out.mkdir(parents=True, exist_ok=True)
+    for rel in ("metrics/eval.json", "metrics/timing.json"):
+        shown = subprocess.run(["git", "show", f"{commit}:{rel}"], cwd=repo, capture_output=True, check=True)
+        (out / Path(rel).name).write_bytes(shown.stdout)
+    with tempfile.TemporaryDirectory(dir=repo / ".dvc" / "tmp") as tmp:
+        files = {"episodes.csv": "reports/evaluate/episodes.csv", "rollout.h5": "data/rollout/rollout.h5",
+                 "eval.h5": "data/prepared/eval.h5"}
+        for local, rel in files.items():
+            subprocess.run([dvc, "get", ".", rel, "--rev", commit, "-o", str(Path(tmp) / local)], cwd=repo,
+                           check=True, capture_output=True, env=env)
+        shutil.copy2(Path(tmp) / "episodes.csv", out / "episodes.csv")
+        with h5py.File(Path(tmp) / "rollout.h5", "r") as f:  # videos for the strips and the page
+            episodes = f["episode"][()]
+            with PreparedDataset(Path(tmp) / "eval.h5") as ds:
+                suite_of = ds.column("suite")
+            per_suite = episodes_per_suite([suite_of[int(e)] for e in episodes], VIDEOS_PER_SUITE)
+            keep = sorted(set(range(min(STRIPS, len(episodes)))) | {i for rows in per_suite.values() for i in rows})
+            np.savez_compressed(out / "videos.npz", keyworld=f["keyworld"][keep], oracle=f["oracle"][keep],
+                                gaps=f["gaps"][keep], episode=episodes[keep])
+    (out / "failed.log").unlink(missing_ok=True)  # an earlier failure's log, now superseded
 
 
 def machine(repo: str | Path = ".") -> dict:

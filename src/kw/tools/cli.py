@@ -149,7 +149,9 @@ def _paper(args: argparse.Namespace) -> int:
 
     if not args.no_run:
         chosen = [v for v in VARIANTS if not args.only or v.name in args.only]
-        run_variants(".", chosen, args.set)
+        failed = run_variants(".", chosen, args.set, jobs=args.jobs)
+        if failed and len(failed) == len(chosen):
+            raise InputError(f"every variant failed ({', '.join(failed)}): see {RUNS}/<name>/failed.log")
     elif not RUNS.is_dir() or not load_runs(RUNS):
         raise InputError(f"{RUNS}: no variant results yet; run `kw paper` (or `make paper`) without --no-run first")
     print(write_report("."))
@@ -175,7 +177,7 @@ def _predict(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="kw-exp-") as scratch:
         models, params, commit = args.models or "models", args.params, None
         if args.exp is not None:  # that run's models and params, from DVC's cache; the workspace is not touched
-            from kw.tools.experiments import fetch_experiment
+            from kw.experiments import fetch_experiment
 
             models, exp_params, commit = fetch_experiment(".", args.exp, scratch)
             params = params or exp_params
@@ -197,6 +199,17 @@ def _docs_assets(args: argparse.Namespace) -> int:
 
     for path in write_docs_assets(args.repo):
         print(f"wrote {path}")
+    return 0
+
+
+def _docs_numbers(args: argparse.Namespace) -> int:
+    from kw.tools.docs_numbers import pages, refresh_page
+
+    repo = Path(args.repo)
+    for page in pages(repo):
+        changed = refresh_page(page, repo)
+        if changed:
+            print(f"{page.relative_to(repo)}: {changed} cells rewritten from metrics/ (reread the prose beside them)")
     return 0
 
 
@@ -250,7 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="keyworld: key-frame world models for robot manipulation. Run the pipeline with `dvc repro`; "
                     "these commands use what it made.",
         epilog=f"For users: {USER_COMMANDS}. For developers and CI: check-metrics, deps, smoke-copy, dry-weights, "
-               "docs-assets, convert-film. `kw <command> --help` describes each.")
+               "docs-assets, docs-numbers, convert-film. `kw <command> --help` describes each.")
     parser.add_argument("--version", action="version", version=f"kw {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="<command>")
 
@@ -282,6 +295,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("paper", "run KeyWorld-10/20/40, Uniform-20, frame-to-frame; write reports/paper")
     p.add_argument("--no-run", action="store_true", help="only rebuild the report from reports/paper/runs")
     p.add_argument("--only", nargs="*", help="variant names to run (default: all five)")
+    p.add_argument("-j", "--jobs", type=int, default=1,
+                   help="DVC queue workers running variants at once (default 1; each shares the CPU's threads)")
     p.add_argument("-S", "--set", action="append", default=[], metavar="OVERRIDE",
                    help="an extra override for every variant, e.g. -S profile=smoke (repeatable)")
     p.set_defaults(func=_paper)
@@ -338,6 +353,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = command("docs-assets", "the README's GIF and report screenshot, from the run's reports/ (make docs-assets)")
     p.add_argument("--repo", default=".", help="repository root")
     p.set_defaults(func=_docs_assets)
+    p = command("docs-numbers", "rewrite the README's and docs/' tables that quote metrics/ from the committed run")
+    p.add_argument("--repo", default=".", help="repository root")
+    p.set_defaults(func=_docs_numbers)
     p = command("convert-film", "map a published FILM checkpoint to kw's FILM (strict), as safetensors")
     p.add_argument("src", help="the official TF model's variables as .npz, or the PyTorch port's state_dict as "
                                ".safetensors (how to make either: kw.tools.convert_film's docstring)")
