@@ -185,12 +185,15 @@ train_generator:
     train_timesteps:
     - 0
     - 1000
-    pure_noise_share: 0.0
+    pure_noise_share: 0.75
     head_channels: 0
     head_kind: conv
-    pooled_text: false
+    pooled_text: true
     head_layers: 3
+    text_standardise: true
+    loss_weighting: x0
     ofs_embedding: false
+    ema_decay: 0.999
     text_dropout: 0.1
     image_noise_mean: -3.0
     image_noise_std: 0.5
@@ -204,14 +207,14 @@ train_generator:
     - to_out.0
     lora_base_dtype: float32
   loop:
-    steps: 2000
+    steps: 3000
     epochs: 0.0
     batch_size: 8
     grad_accum: 1
     workers: 0
     prefetch: 2
     optimizer: adamw
-    lr: 0.0005
+    lr: 0.001
     weight_decay: 0.0001
     betas:
     - 0.9
