@@ -12,7 +12,9 @@ plain diffusers model.
 estimate beside the noisy latents and the conditioning latents, at full latent resolution, whose output is added to
 the coarse estimate. It is nonlinear and sees the conditioning frame's latent at every pixel, so what it outputs is
 not confined to a subspace. Its last convolution starts at zero: at initialisation the model is the plain
-transformer exactly.
+transformer exactly. Two prompt options live here too: ``pooled_text`` (the mean token state into the timestep
+embedding) and ``text_standardise`` (token states standardised on the training prompts, the statistics saved as
+buffers with the weights).
 
 The class is a diffusers ``ModelMixin`` with the transformer's config fields (the I2V pipeline reads
 ``patch_size``, ``patch_size_t``, ``in_channels``, ``sample_*``, ``ofs_embed_dim`` ... from ``config``), so

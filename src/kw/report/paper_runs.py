@@ -24,11 +24,12 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Dict, List, Optional, Sequence
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 import pandas as pd
 
+from kw.errors import InputError
 from kw.experiments import dvc_command, experiment_commits
 
 
@@ -55,16 +56,21 @@ def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra
                  dvc: str = "", jobs: int = 1, poll_s: float = 5.0) -> List[str]:
     """Queue every variant, run the queue on ``jobs`` workers, and keep each finished variant's metrics, episode
     table and rollout videos. Returns the names of the variants that failed (each named on stderr with its log)."""
+    if jobs < 1:
+        raise InputError(f"--jobs={jobs}: must be >= 1 (queue workers running variants at once)")
     repo, dvc = Path(repo), dvc or dvc_command()
     env = worker_env(jobs, dvc)
-    before = set(queue_tasks(repo, dvc, env))
+    before = set(queue_status(repo, dvc, env)[0])
     for v in variants:
         subprocess.run([dvc, "exp", "remove", v.name], cwd=repo, capture_output=True, env=env)  # a rerun replaces it
         args = [dvc, "exp", "run", "--queue", "-n", v.name]
         for o in (*v.overrides, *extra):
             args += ["-S", o]
         print("$", " ".join(args), flush=True)
-        subprocess.run(args, cwd=repo, check=True, env=env, stdout=subprocess.DEVNULL)
+        queued = subprocess.run(args, cwd=repo, env=env, capture_output=True, text=True)
+        if queued.returncode:
+            raise InputError(f"make paper: variant {v.name} ({' '.join((*v.overrides, *extra))}) could not be queued: "
+                             f"{' '.join(queued.stderr.split())[:300]}")
     print(f"$ {dvc} queue start --jobs {jobs}  (progress: dvc queue status, dvc exp show)", flush=True)
     subprocess.run([dvc, "queue", "start", "--jobs", str(jobs)], cwd=repo, check=True, env=env,
                    stdout=subprocess.DEVNULL)
@@ -98,19 +104,21 @@ def worker_env(jobs: int, dvc: str) -> Dict[str, str]:
     return env
 
 
-def queue_tasks(repo: Path, dvc: str, env: Dict[str, str], workers: Optional[list] = None) -> Dict[tuple, str]:
-    """``{(task, name): status}`` from ``dvc queue status`` (rows: task, name, created, status); the number of
-    workers alive is appended to ``workers`` when given."""
+def queue_status(repo: Path, dvc: str, env: Dict[str, str]) -> Tuple[Dict[tuple, str], Optional[int]]:
+    """``({(task, name): status}, workers alive)`` from ``dvc queue status`` (rows: task, name, created, status;
+    then a ``Worker status: A active, I idle`` line)."""
     out = subprocess.run([dvc, "queue", "status"], cwd=repo, capture_output=True, text=True, env=env).stdout
     found = re.search(r"Worker status: (\d+) active, (\d+) idle", out)
-    if workers is not None and found:
-        workers.append(int(found.group(1)) + int(found.group(2)))
-    tasks = {}
+    workers = int(found.group(1)) + int(found.group(2)) if found else None
+    tasks, columns = {}, None
     for line in out.splitlines():
+        if line.startswith("Task") and "Name" in line and "Created" in line:  # the columns are aligned to it
+            columns = line.index("Name"), line.index("Created")
+            continue
         cells = line.split()
-        if len(cells) >= 3 and cells[-1] in ("Queued", "Running", *DONE) and len(cells[0]) == 7:
-            tasks[(cells[0], cells[1])] = cells[-1]
-    return tasks
+        if columns and len(cells) >= 3 and cells[-1] in ("Queued", "Running", *DONE):
+            tasks[(cells[0], line[columns[0]:columns[1]].strip())] = cells[-1]
+    return tasks, workers
 
 
 def wait_for(repo: Path, names: Sequence[str], before: set, dvc: str, env: Dict[str, str],
@@ -119,10 +127,9 @@ def wait_for(repo: Path, names: Sequence[str], before: set, dvc: str, env: Dict[
     Workers that went away with tasks still queued are started again. Returns ``{name: "Success" | "Failed"}``."""
     shown: Dict[str, str] = {}
     while True:
-        workers: list = []
-        ours = {name: state for (task, name), state in queue_tasks(repo, dvc, env, workers).items()
-                if name in names and (task, name) not in before}
-        if workers == [0] and "Queued" in ours.values():
+        tasks, workers = queue_status(repo, dvc, env)
+        ours = {name: state for (task, name), state in tasks.items() if name in names and (task, name) not in before}
+        if workers == 0 and "Queued" in ours.values():
             subprocess.run([dvc, "queue", "start", "--jobs", str(jobs)], cwd=repo, env=env, capture_output=True)
         for name, state in sorted(ours.items()):
             if shown.get(name) != state:
