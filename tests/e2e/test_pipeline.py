@@ -199,18 +199,21 @@ def test_paper_variants_run_on_the_dvc_queue_two_at_once_and_leave_the_workspace
     _run(["dvc", "status"], smoke_repo)
     before = _workspace(smoke_repo)
     assert len(before) > 50 and "models/generator/meta.json" in before
-    variants = [Variant("queue-k9", ("keyframe_ratio=0.1",)), Variant("queue-uniform", ("keyframes.selection=uniform",))]
+    # the other selection than the workspace's (an earlier test may have left it at uniform with `dvc exp run`)
+    selection = yaml.safe_load((smoke_repo / "params.yaml").read_text())["keyframes"]["selection"]
+    other = {"rdp": "uniform", "uniform": "rdp"}[selection]
+    variants = [Variant("queue-k9", ("keyframe_ratio=0.1",)), Variant("queue-other", (f"keyframes.selection={other}",))]
     assert run_variants(smoke_repo, variants, jobs=2, poll_s=2) == []
     assert _workspace(smoke_repo) == before  # byte for byte: the queue ran in DVC's temporary copies
     assert json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout) == {}
     shown = json.loads(_run(["dvc", "exp", "show", "--json"], smoke_repo).stdout)
     names = {e.get("name") for baseline in shown for e in (baseline.get("experiments") or [])}
-    assert {"queue-k9", "queue-uniform"} <= names, names
+    assert {"queue-k9", "queue-other"} <= names, names
     runs = smoke_repo / "reports" / "paper" / "runs"
     assert json.loads((runs / "queue-k9" / "eval.json").read_text())["keyframes"] == 9
     ours = json.loads((smoke_repo / "metrics" / "eval.json").read_text())
-    uniform = json.loads((runs / "queue-uniform" / "eval.json").read_text())
-    assert uniform["keyframes"] == ours["keyframes"] and uniform != ours  # same budget, other key frames
+    theirs = json.loads((runs / "queue-other" / "eval.json").read_text())
+    assert theirs["keyframes"] == ours["keyframes"] and theirs != ours  # same budget, other key frames
     with np.load(runs / "queue-k9" / "videos.npz") as videos:
         assert videos["keyworld"].ndim == 5 and len(videos["episode"]) >= 1
     assert (runs / "queue-k9" / "episodes.csv").read_text().startswith("episode")

@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from kw.errors import InputError
-from kw.experiments import dvc_command, experiment_commits
+from kw.report.experiments import dvc_command, experiment_commits
 
 
 @dataclass(frozen=True)

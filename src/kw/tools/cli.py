@@ -177,7 +177,7 @@ def _predict(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="kw-exp-") as scratch:
         models, params, commit = args.models or "models", args.params, None
         if args.exp is not None:  # that run's models and params, from DVC's cache; the workspace is not touched
-            from kw.experiments import fetch_experiment
+            from kw.report.experiments import fetch_experiment
 
             models, exp_params, commit = fetch_experiment(".", args.exp, scratch)
             params = params or exp_params
