@@ -192,6 +192,7 @@ train_generator:
     head_layers: 3
     text_standardise: true
     loss_weighting: x0
+    change_weight: 0.0
     ofs_embedding: false
     ema_decay: 0.999
     text_dropout: 0.1
@@ -235,6 +236,7 @@ rollout:
   memory_gb: 0.0
   dtype: float32
   vae_tiling: false
+  text_encoder_on_cpu: false
   warmup_batches: 1
   seed: 0
 report:

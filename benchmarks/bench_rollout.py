@@ -16,8 +16,12 @@ interpolation under 7% of the total); then a least-squares cost model
 - interpolation: ``d (K - 1) + e (81 - K)``: FILM's encoding + flows once per key-frame pair, warp + fusion once per
   in-between frame;
 
-with the speed-up it predicts beside the measured one. ``--interp per-frame`` runs a full FILM forward for every
-in-between frame (the rollout before key-frame encodings and pair flows were reused) for a before/after comparison.
+with the speed-up it predicts beside the measured one (a fit to these very timings, for reading the components).
+``--clock-check`` predicts the speed-ups without fitting: it counts each rollout's ops (:func:`kw.counting.count`)
+and prices them by FLOPs alone and by a roofline whose rates are measured on microbenchmarks
+(:func:`kw.counting.measure_machine`), against the fastest of the repeats. ``--interp per-frame`` runs a full FILM
+forward for every in-between frame (the rollout before key-frame encodings and pair flows were reused) for a
+before/after comparison.
 
     python benchmarks/bench_rollout.py                      # the tiny profile's models, 64x64, CPU
     python benchmarks/bench_rollout.py --size 128
@@ -42,7 +46,7 @@ from kw.interp.config import FilmConfig
 from kw.interp.film import FILM
 from kw.rollout.config import RolloutConfig
 from kw.rollout.rollout import Models, film_chunk, fill, generate_keyframes, predict_gaps
-from kw.counting import count
+from kw.counting import count, measure_machine
 from kw.tools.paper_scale import COGVIDEOX_5B
 from kw.tools.paper_scale import COGVIDEOX_VAE as COGVIDEOX_VAE_SHAPE
 from kw.tools.params import compose_params, validate
@@ -195,14 +199,17 @@ def main() -> None:
     cfg.num_inference_steps = args.steps or cfg.num_inference_steps
     size = (args.height, args.width)
     ks = (9, 17, 33, FRAMES)
-    results, tokens, flops = {}, {}, {}
+    results, fastest, tokens, counted = {}, {}, {}, {}
+    if args.clock_check:  # the roofline's rates, from microbenchmarks in this process (not fitted to the rollouts)
+        machine = measure_machine(args.device, next(models.film.parameters()).dtype)
     for k in ks:
         tokens[k] = sequence_length(models, k, cfg, size)
-        if args.clock_check:  # on the real tensors: FlopCounterMode counts what the timed run computes
-            flops[k] = count(lambda: one_rollout(models, k, cfg, size, args.interp)).flops
+        if args.clock_check:  # on the real tensors: every op the timed run computes, with its FLOPs and bytes
+            counted[k] = count(lambda: one_rollout(models, k, cfg, size, args.interp))
         one_rollout(models, k, cfg, size, args.interp)  # warm-up (excluded, as in the paper)
         runs = [one_rollout(models, k, cfg, size, args.interp) for _ in range(args.repeats)]
         results[k] = {c: float(np.mean([r[c] for r in runs])) for c in runs[0]}
+        fastest[k] = min(r["total"] for r in runs)  # the clock check's: the least disturbed by other work
         r = results[k]
         print(f"K={k:2d}: L={tokens[k]:5d} tokens; total {r['total']:.3f} s (generate {r['generate']:.3f}, "
               f"gaps {r['gap']:.4f}, interpolate {r['interpolate']:.3f}) over {args.repeats} runs", flush=True)
@@ -230,17 +237,24 @@ def main() -> None:
         print(f"| {name} | {k} | {tokens[k]} | {r['generate']:.3f} | {r['gap'] + r['interpolate']:.3f} | "
               f"{100 * share:.1f}% | {base / r['total']:.2f}x | {model[FRAMES] / model[k]:.2f}x |")
     if args.clock_check:
-        print("\nclock check: the speed-up over frame-to-frame that the counted FLOPs predict (equal throughput "
-              "for every op), against the measured one")
-        print("| variant | K | counted GFLOP | measured s | GFLOP/s | predicted speed-up | measured speed-up | "
-              "measured / predicted |")
-        print("|---|---|---|---|---|---|---|---|")
+        rates = ", ".join(f"{kind} {min(r) / 1e9:.0f}-{max(r) / 1e9:.0f}{' GB/s' if kind == 'memory' else ''}"
+                          for kind, (_, r) in machine.curves.items())
+        print(f"\nclock check: the speed-up over frame-to-frame predicted by the counted FLOPs alone (every op at one "
+              f"rate) and by the counted roofline (each op's FLOPs at the rate measured for its kind and size, GFLOP/s: "
+              f"{rates}; or its bytes at the memory rate for its size, whichever is longer; plus "
+              f"{machine.seconds_per_op * 1e6:.2f} us per op; rates from kw.counting.measure_machine's "
+              f"microbenchmarks), against the measured one (the fastest of the repeats)")
+        print("| variant | K | counted GFLOP | GB moved | ops | measured s | roofline s | FLOP speed-up | "
+              "roofline speed-up | measured speed-up | measured / FLOP | measured / roofline |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+        roofline = {k: machine.seconds(counted[k]) for k in ks}
         for k, name in ((9, "KeyWorld-10"), (17, "KeyWorld-20"), (33, "KeyWorld-40"), (FRAMES, "frame-to-frame")):
-            predicted, measured = flops[FRAMES] / flops[k], base / results[k]["total"]
-            print(f"| {name} | {k} | {flops[k] / 1e9:.2f} | {results[k]['total']:.3f} | "
-                  f"{flops[k] / 1e9 / results[k]['total']:.1f} | {predicted:.2f}x | {measured:.2f}x | "
-                  f"{measured / predicted:.2f} |")
-
+            c = counted[k]
+            by_flops, by_roofline = counted[FRAMES].flops / c.flops, roofline[FRAMES] / roofline[k]
+            measured = fastest[FRAMES] / fastest[k]
+            print(f"| {name} | {k} | {c.flops / 1e9:.2f} | {c.bytes_moved / 1e9:.2f} | {c.ops} | "
+                  f"{fastest[k]:.3f} | {roofline[k]:.3f} | {by_flops:.2f}x | {by_roofline:.2f}x | "
+                  f"{measured:.2f}x | {measured / by_flops:.2f} | {measured / by_roofline:.2f} |")
 
 if __name__ == "__main__":
     main()

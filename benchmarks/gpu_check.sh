@@ -6,8 +6,10 @@
 # 1. the full profile's dry run on CUDA (every stage, toy widths, random weights in the real layouts);
 # 2. bench_rollout.py at the CogVideoX1.5-5B shape in bf16: KeyWorld-10/20/40 against frame-to-frame;
 # 3. LoRA steps (one GPU) and, with 2+ GPUs, ZeRO-2 steps of the CogVideoX1.5-5B-shaped generator at 768x1360,
-#    with seconds per step and peak memory (benchmarks/generator_step.py).
-# Each check has its own time limit (about 9 minutes in all), writes its log under OUT_DIR and adds its row to
+#    with seconds per step and peak memory (benchmarks/generator_step.py);
+# 4. the clock check on the GPU: the tiny models at 128x128, counted speed-ups (FLOPs, and the roofline with this
+#    card's measured rates) against the measured ones.
+# Each check has its own time limit (about 10 minutes in all), writes its log under OUT_DIR and adds its row to
 # OUT_DIR/table.md as soon as it ends, so a run cut short still reports what finished.
 set -uo pipefail
 OUT=$(realpath -m "${1:-/tmp/kw-gpu-check}")
@@ -47,6 +49,7 @@ check full-dry-run 180 bash -c "kw smoke-copy --profile full_dry '$DRY' && cd '$
 check bench-rollout-5b 180 "$PY" benchmarks/bench_rollout.py --shape cogvideox-5b --device cuda --dtype bf16 \
     --steps 4 --repeats 1
 check lora-step-5b 90 "$PY" benchmarks/generator_step.py --shape cogvideox-5b --lora-rank 64 --dtype bf16
+check clock-check-128 90 "$PY" benchmarks/bench_rollout.py --device cuda --size 128 --steps 20 --repeats 3 --clock-check
 if [ "${GPUS:-0}" -ge 2 ]; then
     check zero2-step-5b 120 "$PY" -m accelerate.commands.launch --config_file conf/accelerate/deepspeed_zero2.yaml \
         --num_processes "$GPUS" benchmarks/generator_step.py --shape cogvideox-5b --dtype bf16
@@ -54,6 +57,6 @@ fi
 
 echo
 cat "$TABLE"
-for name in bench-rollout-5b lora-step-5b zero2-step-5b; do
+for name in bench-rollout-5b lora-step-5b clock-check-128 zero2-step-5b; do
     [ -f "$OUT/$name.log" ] && { echo; echo "== $name"; grep -v "it/s\|step/s" "$OUT/$name.log" | tail -25; }
 done

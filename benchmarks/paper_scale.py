@@ -5,7 +5,8 @@
 
 For K in {81, 33, 17, 9} (frame-to-frame, KeyWorld-40/20/10): FLOPs per episode of each rollout component
 (T5, key-frame generation = sampling steps x one denoising step + the VAE, gaps, FILM) and each component's peak
-memory (weights + activations, bf16, FILM in the chunk that fits the budget); the speed-up over frame-to-frame at
+GPU memory (every resident model's weights + the component's activations, bf16, FILM in the chunk that fits the
+budget beside them); the speed-up over frame-to-frame at
 equal hardware efficiency, beside the paper's measured Table 1; and one generator training step per GPU for full
 fine-tuning, LoRA r64 and ZeRO-2 on 8 and 4 GPUs. Writes ``benchmarks/results/paper_scale.md`` and ``.csv``.
 How everything is counted: :mod:`kw.counting`, :mod:`kw.tools.paper_scale`.
@@ -31,10 +32,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ks", type=int, nargs="+", default=list(PAPER_KS))
     parser.add_argument("--budget-gb", type=float, default=40.0, help="GPU memory FILM's chunk must fit (A800)")
+    parser.add_argument("--text-on-gpu", action="store_true", help="count T5 on the GPU (the full profile: CPU)")
     args = parser.parse_args()
     shape = PaperShape()
     start = time.perf_counter()
-    costs = {c.k: c for c in rollout_costs(sorted(set(args.ks) | {81}), shape, args.budget_gb)}
+    costs = {c.k: c for c in rollout_costs(sorted(set(args.ks) | {81}), shape, args.budget_gb,
+                                                 text_on_cpu=False if args.text_on_gpu else None)}
     print(f"rollout counted in {time.perf_counter() - start:.0f} s", flush=True)
     f2f = costs[81]
     rows = []
@@ -58,7 +61,7 @@ def main() -> None:
              f"T5-XXL, ResNet-50 and FILM at {shape.height}x{shape.width}, {shape.frames} frames, "
              f"{shape.steps} sampling steps, guidance {shape.guidance} (batch 2 a step), bf16. FLOPs assume equal "
              "hardware efficiency for every component; peaks are lower bounds (no CUDA context, workspace or "
-             f"fragmentation); FILM's chunk is the largest that fits {args.budget_gb:g} GB.", "",
+             f"fragmentation); FILM's chunk is the largest that fits {args.budget_gb:g} GB beside the other models.", "",
              "| variant | K | generate TFLOP | gap TFLOP | interpolate TFLOP | total TFLOP | speed-up (counted) | "
              "speed-up (paper, timed) | gaps + interp. share |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -69,13 +72,17 @@ def main() -> None:
     paper_share = (PAPER_TABLE1["gap"] + PAPER_TABLE1["interpolate"]) / PAPER_TABLE1["total"]
     lines += ["", f"The paper's measured KeyWorld-20 (Table 1, mean of four suites): {PAPER_TABLE1['total']} s against "
               f"{PAPER_TABLE1['frame_to_frame']} s frame-to-frame, gaps + interpolation {100 * paper_share:.1f}% of "
-              "it.", "", "## Peak memory per rollout component (GB, weights + activations, bf16)", "",
-              "| variant | T5 | denoising step | VAE encode | VAE decode (tiled) | gaps | FILM (chunk) |",
-              "|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['variant']} | {r['peak text GB']} | {r['peak denoise step GB']} | {r['peak vae encode GB']} "
-                     f"| {r['peak vae decode GB']} | {r['peak gap GB']} | {r['peak interpolate GB']} "
-                     f"({r['FILM chunk']}) |")
+              "it.", "", "## Peak GPU memory per rollout component (GB, bf16)", "",
+              "The rollout keeps every model on the GPU throughout (T5 "
+              f"{'in host memory: `rollout.text_encoder_on_cpu`' if f2f.text_on_cpu else 'too'}), so each component "
+              "runs beside all of their weights: each cell is those resident weights + the component's activations.",
+              "", "| variant | resident weights | T5 | denoising step | VAE encode | VAE decode (tiled) | gaps | "
+              "FILM (chunk) |", "|---|---|---|---|---|---|---|---|"]
+    for r, c in zip(rows, (costs[r["K"]] for r in rows)):
+        text = "CPU" if c.text_on_cpu else r["peak text GB"]
+        lines.append(f"| {r['variant']} | {c.resident / GB:.1f} | {text} | {r['peak denoise step GB']} | "
+                     f"{r['peak vae encode GB']} | {r['peak vae decode GB']} | {r['peak gap GB']} | "
+                     f"{r['peak interpolate GB'] if c.film_chunk else '-'} ({c.film_chunk}) |")
     lines += ["", "## One generator training step per GPU (K = 17 key frames, batch 1 per GPU, gradient "
               "checkpointing)", "", "| set-up | parameters | trainable | weights + grads + optimizer GB | "
               "activations GB | peak GB |", "|---|---|---|---|---|---|"]

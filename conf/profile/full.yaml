@@ -78,4 +78,5 @@ rollout:
   guidance_scale: 6.0
   dtype: bfloat16  # as CogVideoX1.5 runs
   vae_tiling: true  # untiled, the 768x1360 decode alone needs ~48 GB (benchmarks/results/paper_scale.md)
+  text_encoder_on_cpu: true  # T5-XXL (9.6 GB) stays in host memory: with it on the GPU, FILM gets a smaller chunk
   memory_gb: 40  # FILM's chunk sized for the paper's 40 GB A800

@@ -10,7 +10,7 @@ from kw.config import ConfigError
 from kw.errors import InputError
 from kw.generator.config import GeneratorConfig, VaeConfig
 from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
-                                 make_pipeline, pad_for_patch_t)
+                                 change_weights, make_pipeline, pad_for_patch_t)
 from kw.generator.text import TextEncoder
 from kw.generator.vae import build_vae, decode_latents, encode_video
 
@@ -234,3 +234,33 @@ def test_loss_weighting_weighs_each_noise_level_as_configured(weighting):
     assert expected > 10 or weighting == "x0"  # nearly clean levels weigh far more under v
     with pytest.raises(ConfigError, match="loss_weighting"):
         GeneratorConfig(loss_weighting="snr")
+
+
+def test_change_weights_favour_the_latents_that_move_away_from_the_first_frame():
+    first = torch.zeros(1, 1, 2, 1, 2)
+    latents = torch.zeros(1, 2, 2, 1, 2)
+    latents[0, 1, :, 0, 1] = 3.0  # one latent of four moves (by 3 in both channels); the rest stay put
+    weights = change_weights(latents, first, strength=2.0)
+    # distances 0, 0, 0, 3 (channel mean), their mean 0.75: weights 1 + 2 * d / 0.75
+    assert weights.shape == (1, 2, 1, 1, 2)
+    assert weights.flatten().tolist() == [1.0, 1.0, 1.0, 9.0]
+    assert change_weights(latents, first, strength=0.0).flatten().tolist() == [1.0]
+    with pytest.raises(ConfigError, match="change_weight"):
+        GeneratorConfig(change_weight=-1.0)
+
+
+def test_the_loss_with_change_weights_counts_a_miss_where_the_scene_changes_more():
+    _, vae, transformer, _, data = _setup()
+    batch = _batch(data)
+    batch["latent_std"] = torch.zeros_like(batch["latent_std"])
+    target = batch["latent_mean"]
+    errors = {}
+    for strength in (0.0, 4.0):
+        cfg = GeneratorConfig(**{**TOY, "prediction_type": "sample", "loss_weighting": "x0", "text_dropout": 0.0,
+                                 "change_weight": strength})
+        pipe = make_pipeline(vae, transformer, build_scheduler(cfg))
+        loss = GeneratorLoss(pipe, cfg, torch.zeros(8, TEXT_DIM), 16, 16)
+        moved = change_weights(target, batch["image_latents"][:, :1], 1.0) > 1.0  # above its clip's mean change
+        transformer.forward = lambda **kw: (target + moved.float(),)  # wrong exactly where the scene changes most
+        errors[strength] = float(loss(transformer, batch))
+    assert errors[4.0] > 2 * errors[0.0] > 0

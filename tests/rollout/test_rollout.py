@@ -1,6 +1,8 @@
 """Rollout assembly: any predicted gaps give exactly 81 frames with the key frames where the gaps put them, and
 capped runs cover every suite."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 import torch
@@ -45,7 +47,7 @@ def test_film_chunk_is_the_configured_one_or_the_largest_that_fits_memory_gb():
     from kw.interp.config import FilmConfig
     from kw.interp.memory import count_film
     from kw.rollout.config import RolloutConfig
-    from kw.rollout.rollout import Models, film_chunk
+    from kw.rollout.rollout import Models, film_chunk, resident_weight_bytes
 
     film_cfg = FilmConfig(pyramid_levels=3, fusion_pyramid_levels=2, specialized_levels=1, sub_levels=2, filters=8,
                           flow_convs=[2, 2], flow_filters=[8, 16])
@@ -56,3 +58,11 @@ def test_film_chunk_is_the_configured_one_or_the_largest_that_fits_memory_gb():
     assert film_chunk(models, RolloutConfig(memory_gb=budget_gb), 17, 64, 96) == 4
     with pytest.raises(InputError, match=r"rollout.memory_gb=1e-06: FILM needs .* GB for K=17 at 64x96"):
         film_chunk(models, RolloutConfig(memory_gb=1e-6), 17, 64, 96)
+    # the other models' weights stay on the device while FILM runs: the budget left for FILM shrinks by them
+    budget = cost.peak(17, 8) + 1000
+    assert film_chunk(models, RolloutConfig(memory_gb=budget / 1e9), 17, 64, 96) == 8
+    transformer = torch.nn.Linear(100, 100)  # 40,400 bytes of fp32 weights
+    resident = Models(SimpleNamespace(transformer=transformer, vae=None), None, None, None, torch.device("cpu"),
+                      film_cfg)
+    assert resident_weight_bytes(resident) == 40_400
+    assert film_chunk(resident, RolloutConfig(memory_gb=budget / 1e9), 17, 64, 96) == 4

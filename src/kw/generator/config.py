@@ -121,6 +121,10 @@ class GeneratorConfig:
     # The loss per noise level: "v" weighs x0's error by 1 / (1 - alpha_bar) (CogVideoX's v-loss, 67% of it on
     # t < 50); "x0" weighs every level alike, so the noisy levels a few-step sampler starts from are trained too.
     loss_weighting: str = "v"
+    # > 0: each latent's error also weighs 1 + change_weight x (how far it is from the first frame's latent, over its
+    # clip's mean distance), so that the few latents where the arm and the object move are not outweighed by the
+    # background that stays put (0: every latent alike, as CogVideoX trains)
+    change_weight: float = 0.0
     ofs_embedding: bool = False  # CogVideoX1.5-I2V's offset embedding (width time_embed_dim; the pipeline passes 2)
     # > 0: the model written is the exponential moving average of the trained weights (kw.training.loop), which
     # smooths out the noise of small batches drawn at random noise levels
@@ -160,6 +164,7 @@ class GeneratorConfig:
         check(self.head_channels >= 0 and self.head_layers >= 2, "model.head_channels", self.head_channels,
               "must be >= 0, with model.head_layers >= 2")
         check(self.loss_weighting in ("v", "x0"), "model.loss_weighting", self.loss_weighting, "expected v or x0")
+        check(self.change_weight >= 0, "model.change_weight", self.change_weight, "must be >= 0")
         check(not self.text_standardise or not self.pretrained, "model.text_standardise", self.text_standardise,
               "a pretrained CogVideoX transformer reads raw T5 states: set model.text_standardise=false")
         check(self.head_kind in ("conv", "token"), "model.head_kind", self.head_kind, "expected conv or token")

@@ -207,6 +207,7 @@ class GeneratorLoss:
     def __call__(self, transformer, batch: Dict[str, torch.Tensor]) -> torch.Tensor:
         scheduler = self.pipeline.scheduler
         latents = batch["latent_mean"] + batch["latent_std"] * torch.randn_like(batch["latent_std"])
+        where = change_weights(batch["latent_mean"], batch["image_latents"][:, :1], self.cfg.change_weight)
         if self.cfg.residual:
             latents = latents - batch["image_latents"]
         b, device = latents.shape[0], latents.device
@@ -231,7 +232,18 @@ class GeneratorLoss:
             weights = (1 / (1 - scheduler.alphas_cumprod.to(device)[t])).view(b, 1, 1, 1, 1)
         else:
             weights = latents.new_ones(b, 1, 1, 1, 1)
-        return (weights * (x0.float() - latents.float()) ** 2).mean()
+        return (weights * where * (x0.float() - latents.float()) ** 2).mean()
+
+
+def change_weights(latents: torch.Tensor, first: torch.Tensor, strength: float) -> torch.Tensor:
+    """Per-latent loss weights ``(B, F, 1, h, w)`` of clips ``latents (B, F, C, h, w)`` against their first frame's
+    latent ``first (B, 1, C, h, w)``: ``1 + strength * d / mean(d)``, ``d`` the channel-mean absolute change, its mean
+    over the clip. ``strength`` 0 gives ones (a tensor of shape ``(1, 1, 1, 1, 1)``)."""
+    if not strength:
+        return latents.new_ones(1, 1, 1, 1, 1)
+    distance = (latents.float() - first.float()).abs().mean(dim=2, keepdim=True)
+    scale = distance.mean(dim=(1, 2, 3, 4), keepdim=True).clamp_min(1e-8)
+    return 1 + strength * distance / scale
 
 
 def latent_geometry(vae, height: int, width: int, patch_size: int = 2) -> tuple:

@@ -27,6 +27,9 @@ class RolloutConfig:
     memory_gb: float = 0.0
     dtype: str = "float32"  # the models' dtype at rollout; bfloat16 for CogVideoX1.5 (fp32 doubles weights and time)
     vae_tiling: bool = False  # tiled + sliced VAE decode (CogVideoX's VAE): untiled, 768x1360 needs ~48 GB
+    # keep the text encoder in host memory and run it there: T5-XXL's 9.6 GB (bf16) leave the GPU, at the cost of
+    # encoding each batch's prompts on the CPU (once per batch, not per sampling step)
+    text_encoder_on_cpu: bool = False
     warmup_batches: int = 1  # excluded from timing (paper Table 1: warm-up excluded)
     seed: int = 0
 

@@ -37,6 +37,7 @@ import torch
 from tqdm import tqdm
 
 from kw.config import structured
+from kw.counting import weight_bytes
 from kw.errors import InputError
 from kw.data.prepared_split import PreparedDataset
 from kw.faults import fault_point
@@ -89,10 +90,13 @@ def load_models(vae_dir: str | Path, generator_dir: str | Path, gap_dir: str | P
         vae.enable_tiling()
         vae.enable_slicing()
     transformer = load_generator(generator_dir).to(device, dtype)
-    text = TextEncoder(gen_cfg.text_encoder, gen_cfg.max_text_tokens, gen_cfg.pretrained, device)
+    text_device = torch.device("cpu") if cfg.text_encoder_on_cpu else device
+    text = TextEncoder(gen_cfg.text_encoder, gen_cfg.max_text_tokens, gen_cfg.pretrained, text_device)
     text.model.to(dtype)
-    pipeline = make_pipeline(vae, transformer, build_scheduler(gen_cfg), text, gen_cfg.image_conditioning,
-                             gen_cfg.residual)
+    # the pipeline is always given prompt embeddings; a text encoder on the CPU stays out of it, since diffusers
+    # takes the execution device from its first module
+    pipeline = make_pipeline(vae, transformer, build_scheduler(gen_cfg), None if cfg.text_encoder_on_cpu else text,
+                             gen_cfg.image_conditioning, gen_cfg.residual)
     pipeline.set_progress_bar_config(disable=True)
     gap = load_weights(gap_dir, GapEstimator(_config(Path(gap_dir), GapModelConfig))).to(device, dtype).eval()
     film_cfg = _config(Path(interp_dir), FilmConfig)
@@ -168,26 +172,39 @@ def fill(models: Models, keyframes: torch.Tensor, gaps: np.ndarray, chunk: int =
 
 def film_chunk(models: Models, cfg: RolloutConfig, k: int, height: int, width: int) -> int:
     """FILM's chunk for K key frames of ``height x width``: ``cfg.interp_chunk``, or with ``cfg.memory_gb`` the
-    largest power of 2 up to it whose counted peak fits (:mod:`kw.interp.memory`; counted once per shape)."""
+    largest power of 2 up to it whose counted peak fits beside the other models' resident weights
+    (:mod:`kw.interp.memory`; counted once per shape)."""
     if not cfg.memory_gb or models.film_cfg is None:
         return cfg.interp_chunk
-    key = (k, height, width, cfg.memory_gb, cfg.interp_chunk, cfg.dtype)
+    others = resident_weight_bytes(models, film=False)
+    key = (k, height, width, cfg.memory_gb, cfg.interp_chunk, cfg.dtype, others)
     if key not in _chunks:
         from kw.interp.memory import count_film
 
         cost = count_film(models.film_cfg, height, width, cfg.torch_dtype)
-        budget = int(cfg.memory_gb * 1e9)
+        budget = int(cfg.memory_gb * 1e9) - others  # the other models stay on the device while FILM runs
         chunk = cost.chunk_for(k, budget, cfg.interp_chunk)
         if cost.peak(k, chunk) > budget:
             raise InputError(f"rollout.memory_gb={cfg.memory_gb:g}: FILM needs {cost.peak(k, 1) / 1e9:.1f} GB for "
-                             f"K={k} at {height}x{width} even one frame at a time; raise it")
-        log.info("FILM chunk %d for K=%d at %dx%d: counted peak %.1f GB of rollout.memory_gb=%g", chunk, k, height,
-                 width, cost.peak(k, chunk) / 1e9, cfg.memory_gb)
+                             f"K={k} at {height}x{width} even one frame at a time, beside {others / 1e9:.1f} GB of "
+                             "the other models' weights; raise it (or set rollout.text_encoder_on_cpu=true)")
+        log.info("FILM chunk %d for K=%d at %dx%d: counted peak %.1f GB + %.1f GB of the other models' weights, of "
+                 "rollout.memory_gb=%g", chunk, k, height, width, cost.peak(k, chunk) / 1e9, others / 1e9,
+                 cfg.memory_gb)
         _chunks[key] = chunk
     return _chunks[key]
 
 
 _chunks: Dict[tuple, int] = {}
+
+
+def resident_weight_bytes(models: Models, film: bool = True) -> int:
+    """Bytes of the weights held on the rollout's device for the whole rollout: the transformer, the VAE, the gap
+    estimator, FILM (unless ``film`` is false) and the text encoder unless it runs on the CPU."""
+    modules = [getattr(models.pipeline, "transformer", None), getattr(models.pipeline, "vae", None), models.gap,
+               models.film if film else None, getattr(models.text, "model", None)]
+    return weight_bytes([m for m in modules if isinstance(m, torch.nn.Module) and any(
+        p.device.type == models.device.type for p in m.parameters())])
 
 
 def gaps_for(models: Models, keyframes: torch.Tensor, frames: int, known: np.ndarray | None) -> np.ndarray:

@@ -24,7 +24,7 @@ from typing import Dict, List
 import torch
 
 from kw.interp.memory import FilmCost, count_film
-from kw.counting import Counted, count, fake_tensors
+from kw.counting import Counted, count, fake_tensors, weight_bytes
 
 FRAMES = 81
 PAPER_KS = (81, 33, 17, 9)  # frame-to-frame and KeyWorld-40 / 20 / 10 (K = 1 + 8 round(r 80 / 8))
@@ -143,14 +143,42 @@ def film_cost(shape: PaperShape = PaperShape()) -> FilmCost:
                       shape.dtype)
 
 
+def model_weights(shape: PaperShape = PaperShape()) -> Dict[str, int]:
+    """Bytes of each rollout model's parameters and buffers in the rollout dtype (built on fake tensors, not run):
+    ``transformer``, ``T5``, ``VAE``, ``gaps``, ``FILM``."""
+    from transformers import T5Config, T5EncoderModel
+
+    from kw.gaps.model import GapEstimator
+    from kw.generator.config import GeneratorConfig
+    from kw.generator.model import build_transformer
+    from kw.interp.film import FILM
+
+    profile = _full_profile()
+    with fake_tensors(shape.dtype):
+        models = {"transformer": build_transformer(GeneratorConfig(**COGVIDEOX_5B), 16, T5_XXL["d_model"],
+                                                   shape.height, shape.width, shape.frames, 8),
+                  "T5": T5EncoderModel(T5Config(**T5_XXL)), "VAE": _vae(tiled=True),
+                  "gaps": GapEstimator(replace(profile.train_gap.model, weights="")),
+                  "FILM": FILM(replace(profile.train_interp.model, weights=""))}
+        return {name: weight_bytes([model]) for name, model in models.items()}
+
+
+def resident_weights(weights: Dict[str, int], text_on_cpu: bool) -> int:
+    """Bytes of the weights the rollout keeps on the GPU throughout (every model; T5 unless it runs on the CPU)."""
+    return sum(b for name, b in weights.items() if not (text_on_cpu and name == "T5"))
+
+
 @dataclass(frozen=True)
 class RolloutCost:
-    """One episode at K key frames: FLOPs per component and the peak of each (weights + activations)."""
+    """One episode at K key frames: FLOPs per component and the GPU bytes while each runs (every model's weights
+    held on the GPU for the whole rollout + that component's activations)."""
 
     k: int
     flops: Dict[str, int]  # text, generate (steps x step + VAE encode + decode), gap, interpolate, total
-    peaks: Dict[str, int]  # bytes: text, denoise step, vae decode, vae encode, gap, interpolate
+    peaks: Dict[str, int]  # GPU bytes: text (0 on the CPU), denoise step, vae decode, vae encode, gap, interpolate
     film_chunk: int  # FILM's items per call within the budget (0: no interpolation)
+    resident: int  # bytes of the weights on the GPU throughout: transformer, VAE, gaps, FILM (+ T5 unless on CPU)
+    text_on_cpu: bool
 
     def speedup_over(self, other: "RolloutCost") -> float:
         return other.flops["total"] / self.flops["total"]
@@ -161,24 +189,34 @@ class RolloutCost:
         return (self.flops["gap"] + self.flops["interpolate"]) / self.flops["total"]
 
 
-def rollout_costs(ks=PAPER_KS, shape: PaperShape = PaperShape(), budget_gb: float = 40.0) -> List[RolloutCost]:
-    """:class:`RolloutCost` for each K (frame-to-frame at K = frames: no gaps, no interpolation); FILM's chunk is
-    the largest that fits ``budget_gb``, as the rollout derives it."""
+def rollout_costs(ks=PAPER_KS, shape: PaperShape = PaperShape(), budget_gb: float = 40.0,
+                  text_on_cpu: bool | None = None) -> List[RolloutCost]:
+    """:class:`RolloutCost` for each K (frame-to-frame at K = frames: no gaps, no interpolation). As the rollout
+    loads them, every model stays on the GPU, T5 too unless ``text_on_cpu`` (default: the full profile's
+    ``rollout.text_encoder_on_cpu``); FILM's chunk is the largest that fits ``budget_gb`` beside the other
+    models' weights, as :func:`kw.rollout.rollout.film_chunk` derives it."""
+    text_on_cpu = _full_profile().rollout.text_encoder_on_cpu if text_on_cpu is None else text_on_cpu
     text, encode, film = text_encode(shape), vae_encode(shape), film_cost(shape)
+    weights = model_weights(shape)
+    gap_weights = weights["gaps"]
     costs = []
     for k in ks:
         step, decode = transformer_step(k, shape), vae_decode(k, shape)
         generate = step.flops * shape.steps + encode.flops + decode.flops
         fill = k < shape.frames
-        gap = gap_estimate(k, shape) if fill else Counted(0, 0, 0)
+        gap = gap_estimate(k, shape) if fill else Counted(0, gap_weights, 0)
         interpolate = int(film.flops["encode"] * k + film.flops["flows"] * (k - 1)
                           + film.flops["synthesize"] * (shape.frames - k)) if fill else 0
         flops = {"text": text.flops, "generate": generate, "gap": gap.flops, "interpolate": interpolate}
         flops["total"] = sum(flops.values())
-        chunk = film.chunk_for(k, int(budget_gb * GB))
-        peaks = {"text": text.peak, "denoise step": step.peak, "vae decode": decode.peak,
-                 "vae encode": encode.peak, "gap": gap.peak, "interpolate": film.peak(k, chunk) if fill else 0}
-        costs.append(RolloutCost(k, flops, peaks, chunk if fill else 0))
+        resident = resident_weights(weights, text_on_cpu)
+        others = resident - weights["FILM"]
+        chunk = film.chunk_for(k, int(budget_gb * GB) - others)
+        peaks = {"text": 0 if text_on_cpu else resident + text.activations,
+                 "denoise step": resident + step.activations, "vae decode": resident + decode.activations,
+                 "vae encode": resident + encode.activations, "gap": resident + gap.activations,
+                 "interpolate": others + film.peak(k, chunk) if fill else 0}
+        costs.append(RolloutCost(k, flops, peaks, chunk if fill else 0, resident, text_on_cpu))
     return costs
 
 
