@@ -192,7 +192,7 @@ train_generator:
     head_layers: 3
     text_standardise: true
     loss_weighting: x0
-    change_weight: 0.0
+    change_weight: 3.0
     ofs_embedding: false
     ema_decay: 0.999
     text_dropout: 0.1
@@ -208,7 +208,7 @@ train_generator:
     - to_out.0
     lora_base_dtype: float32
   loop:
-    steps: 3000
+    steps: 2000
     epochs: 0.0
     batch_size: 8
     grad_accum: 1

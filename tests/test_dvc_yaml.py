@@ -64,3 +64,15 @@ def test_rewrite_replaces_only_code_deps():
     new = rewrite_dvc_yaml(text, {"one": ["stages/one.py", "src/kw/new"]})
     assert new == ("stages:\n  one:\n    cmd: python stages/one.py\n    deps:\n      - stages/one.py\n"
                    "      - src/kw/new\n      - data/raw\n    outs:\n      - data/x\n")
+
+
+def test_dvc_ignores_python_byte_code_in_the_source_folders_stages_depend_on():
+    """A stage's code deps are whole folders (``src/kw/generator``); the ``__pycache__`` Python leaves in them must
+    not enter their hashes, or a clone where Python wrote other byte code sees every such stage as changed."""
+    import subprocess
+    import sys
+
+    dvc = Path(sys.executable).with_name("dvc")
+    paths = ["src/kw/generator/__pycache__/model.cpython-311.pyc", "src/kw/data/stray.pyc", "src/kw/data/prepare.py"]
+    out = subprocess.run([str(dvc), "check-ignore", *paths], cwd=ROOT, capture_output=True, text=True).stdout
+    assert out.split() == paths[:2]

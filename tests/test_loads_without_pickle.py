@@ -140,3 +140,23 @@ def test_the_guard_catches_a_pickled_model_folder(toy_run, monkeypatch, tmp_path
     with pytest.raises((AssertionError, OSError)):  # diffusers re-raises the AssertionError as an OSError
         AutoencoderKLCogVideoX.from_pretrained(tmp_path / "vae", use_safetensors=False)
     assert calls
+
+
+def test_a_text_encoder_kept_on_the_cpu_stays_out_of_the_pipeline_and_gives_the_same_key_frames(toy_run,
+                                                                                                monkeypatch):
+    """``rollout.text_encoder_on_cpu``: T5 stays in host memory and out of the diffusers pipeline (which takes its
+    execution device from its first module); the prompts' embeddings, and so the key frames, are the same."""
+    from kw.rollout.config import RolloutConfig
+    from kw.rollout.rollout import generate_keyframes, load_models
+
+    monkeypatch.chdir(toy_run)
+    frames = {}
+    for on_cpu in (False, True):
+        cfg = RolloutConfig(text_encoder_on_cpu=on_cpu, num_inference_steps=2)
+        models = load_models("vae_full", "generator_lora", "gap", "interp", torch.device("cpu"), cfg)
+        assert models.text.kind == "t5" and next(models.text.model.parameters()).device.type == "cpu"
+        assert (models.pipeline.text_encoder is None) == on_cpu
+        first = torch.zeros(1, 3, 32, 32)
+        frames[on_cpu] = generate_keyframes(models, first, ["pick up the red cube"], 9, cfg, [0])
+    assert frames[True].shape == (1, 9, 3, 32, 32)
+    assert torch.equal(frames[True], frames[False])

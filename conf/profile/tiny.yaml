@@ -39,14 +39,16 @@ train_generator:
     prediction_type: sample
     # what made the instruction's object move on seen tasks (docs/tiny-experiments.md): prompts standardised on the
     # training set and pooled into the adaptive norms, every noise level weighed alike with 3/4 of the draws at
-    # t = 999 (the one sampling step), and the moving average of the weights written
+    # t = 999 (the one sampling step), the latents that move away from the first frame weighed up, and the moving
+    # average of the weights written
     text_standardise: true
     pooled_text: true
     loss_weighting: x0
     pure_noise_share: 0.75
+    change_weight: 3.0
     ema_decay: 0.999
   loop:
-    steps: 3000
+    steps: 2000
     lr: 1.0e-3
 train_gap:
   loop:
