@@ -240,7 +240,8 @@ def main() -> None:
         rates = ", ".join(f"{kind} {min(r) / 1e9:.0f}-{max(r) / 1e9:.0f}{' GB/s' if kind == 'memory' else ''}"
                           for kind, (_, r) in machine.curves.items())
         print(f"\nclock check: the speed-up over frame-to-frame predicted by the counted FLOPs alone (every op at one "
-              f"rate) and by the counted roofline (each op's FLOPs at the rate measured for its kind and size, GFLOP/s: "
+              f"rate) and by the counted roofline (each op's FLOPs at the rate measured for its kind and size, "
+              f"GFLOP/s: "
               f"{rates}; or its bytes at the memory rate for its size, whichever is longer; plus "
               f"{machine.seconds_per_op * 1e6:.2f} us per op; rates from kw.counting.measure_machine's "
               f"microbenchmarks), against the measured one (the fastest of the repeats)")

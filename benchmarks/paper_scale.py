@@ -6,9 +6,8 @@
 For K in {81, 33, 17, 9} (frame-to-frame, KeyWorld-40/20/10): FLOPs per episode of each rollout component
 (T5, key-frame generation = sampling steps x one denoising step + the VAE, gaps, FILM) and each component's peak
 GPU memory (every resident model's weights + the component's activations, bf16, FILM in the chunk that fits the
-budget beside them); the speed-up over frame-to-frame at
-equal hardware efficiency, beside the paper's measured Table 1; and one generator training step per GPU for full
-fine-tuning, LoRA r64 and ZeRO-2 on 8 and 4 GPUs. Writes ``benchmarks/results/paper_scale.md`` and ``.csv``.
+budget beside them); the speed-up over frame-to-frame at equal hardware efficiency, beside the paper's measured
+Table 1; and one generator training step per GPU for full fine-tuning, LoRA r64 and ZeRO-2 on 8 and 4 GPUs. Writes ``benchmarks/results/paper_scale.md`` and ``.csv``.
 How everything is counted: :mod:`kw.counting`, :mod:`kw.tools.paper_scale`.
 """
 
@@ -37,7 +36,7 @@ def main() -> None:
     shape = PaperShape()
     start = time.perf_counter()
     costs = {c.k: c for c in rollout_costs(sorted(set(args.ks) | {81}), shape, args.budget_gb,
-                                                 text_on_cpu=False if args.text_on_gpu else None)}
+                                           text_on_cpu=False if args.text_on_gpu else None)}
     print(f"rollout counted in {time.perf_counter() - start:.0f} s", flush=True)
     f2f = costs[81]
     rows = []
@@ -61,7 +60,8 @@ def main() -> None:
              f"T5-XXL, ResNet-50 and FILM at {shape.height}x{shape.width}, {shape.frames} frames, "
              f"{shape.steps} sampling steps, guidance {shape.guidance} (batch 2 a step), bf16. FLOPs assume equal "
              "hardware efficiency for every component; peaks are lower bounds (no CUDA context, workspace or "
-             f"fragmentation); FILM's chunk is the largest that fits {args.budget_gb:g} GB beside the other models.", "",
+             f"fragmentation); FILM's chunk is the largest that fits {args.budget_gb:g} GB beside the other "
+             "models.", "",
              "| variant | K | generate TFLOP | gap TFLOP | interpolate TFLOP | total TFLOP | speed-up (counted) | "
              "speed-up (paper, timed) | gaps + interp. share |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:

@@ -132,10 +132,10 @@ def op_size(kind: int, flops: float, out: object) -> float:
 @dataclass(frozen=True)
 class Machine:
     """A roofline per kind of op, with a fixed cost per op. An op of kind ``k`` with ``f`` FLOPs moving ``b`` bytes
-    takes ``max(f / rate_k(s), b / memory(b)) + seconds_per_op``, ``s`` its :func:`op_size`. ``curves[k] =
-    (sizes, rates)``: the rates (FLOPs/s) measured at increasing sizes, interpolated in log size and held flat outside them,
-    since small products and convolutions run further below the peak than large ones (a kind without a curve
-    uses ``matmul``'s). ``curves["memory"] = (bytes, bytes/s)`` likewise: small operands stay in cache, and a large
+    takes ``max(f / rate_k(s), b / memory(b)) + seconds_per_op``, ``s`` its :func:`op_size`.
+    ``curves[k] = (sizes, rates)``: the rates (FLOPs/s) measured at increasing sizes, interpolated in log size and
+    held flat outside them, since small products and convolutions run further below the peak than large ones (a
+    kind without a curve uses ``matmul``'s). ``curves["memory"] = (bytes, bytes/s)`` likewise: small operands stay in cache, and a large
     fresh output is paged in as it is written, at a fraction of the streaming rate."""
 
     curves: Dict[str, Tuple[Tuple[float, ...], Tuple[float, ...]]]
@@ -189,11 +189,10 @@ def measure_machine(device: torch.device | str = "cpu", dtype: torch.dtype = tor
 
     - seconds per op: a forward of 20 blocks of ``Linear(16, 16)``, ``LayerNorm`` and ``GELU`` on 4 tokens (no
       FLOPs to speak of), divided by its counted ops: what an op costs inside a model's forward (module calls,
-      dispatch, allocation), about five times a bare op's;
+      dispatch, allocation), several times a bare op's;
     - FLOPs/s (a bare op's cost taken off each call): square matrix products of each of ``matmul_sizes``; 3x3
       convolutions of ``c -> c`` channels on 16 images of 64x64 (a chunk of frames: operands beyond the caches) for
-      each of ``conv_channels``; attention of 2 heads
-      of 64 over each of ``attention_lengths`` tokens;
+      each of ``conv_channels``; attention of 2 heads of 64 over each of ``attention_lengths`` tokens;
     - bytes/s: an elementwise add of two vectors of each of ``stream_elements`` into a new one (two read, one
       written, as an op that allocates its output)."""
     device = torch.device(device)

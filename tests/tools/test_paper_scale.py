@@ -1,5 +1,6 @@
 """The full profile fits its GPUs at paper shape, counted on fake tensors (kw.tools.paper_scale): every rollout
-component, beside the weights of every model the rollout keeps on the GPU, within the paper's 40 GB A800 in bf16, LoRA training within 80 GB, ZeRO-2 on 8 GPUs within 40 GB.
+component, beside the weights of every model the rollout keeps on the GPU, within the paper's 40 GB A800 in bf16,
+LoRA training within 80 GB, ZeRO-2 on 8 GPUs within 40 GB.
 The largest shapes are counted: frame-to-frame's 81 frames for the denoising step, 17 key frames for training."""
 
 from __future__ import annotations
