@@ -88,6 +88,11 @@ def main() -> None:
     if args.out.is_file():
         old = pd.read_csv(args.out)
         key = ["design", "steps", "split"]
+        # a model trained by an earlier call and only scored again keeps the training time measured then
+        earlier = old.set_index(key)["train_seconds"]
+        rescored = (table["train_seconds"] == 0) & table.set_index(key).index.isin(earlier.index) & \
+            (not args.model_of)
+        table.loc[rescored, "train_seconds"] = earlier.reindex(table[rescored].set_index(key).index).to_numpy()
         table = pd.concat([old[~old.set_index(key).index.isin(table.set_index(key).index)], table])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     table.to_csv(args.out, index=False, float_format="%.6g")

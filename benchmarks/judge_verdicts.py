@@ -17,6 +17,7 @@ from pathlib import Path
 
 from kw.data.prepared_split import PreparedDataset
 from kw.evaluation.evaluate import judge_inputs
+from kw.errors import InputError
 from kw.evaluation.judge import judge
 from kw.io import open_h5
 
@@ -37,7 +38,7 @@ def main() -> None:
     parser.add_argument("--rows", nargs="+", default=["keyworld", "task_mean", "retrieval"])
     args = parser.parse_args()
     tally = {row: Counter() for row in args.rows}
-    with open_h5(args.rollout, "rollout", keys=("episode",)) as ro, PreparedDataset(args.prepared) as ds:
+    with open_h5(args.rollout, "rollout", keys=("episode", *args.rows)) as ro, PreparedDataset(args.prepared) as ds:
         for i, e in enumerate(ro["episode"][()]):
             ep = ds[int(e)]
             if ep.suite != args.suite:
@@ -61,4 +62,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except InputError as err:  # a missing file or row: its one line, not a traceback
+        raise SystemExit(f"judge_verdicts: {err}") from None

@@ -7,7 +7,8 @@ For K in {81, 33, 17, 9} (frame-to-frame, KeyWorld-40/20/10): FLOPs per episode 
 (T5, key-frame generation = sampling steps x one denoising step + the VAE, gaps, FILM) and each component's peak
 GPU memory (every resident model's weights + the component's activations, bf16, FILM in the chunk that fits the
 budget beside them); the speed-up over frame-to-frame at equal hardware efficiency, beside the paper's measured
-Table 1; and one generator training step per GPU for full fine-tuning, LoRA r64 and ZeRO-2 on 8 and 4 GPUs. Writes ``benchmarks/results/paper_scale.md`` and ``.csv``.
+Table 1; and one generator training step per GPU for full fine-tuning, LoRA r64 and ZeRO-2 on 8 and 4 GPUs.
+Writes ``benchmarks/results/paper_scale.md`` and ``.csv``.
 How everything is counted: :mod:`kw.counting`, :mod:`kw.tools.paper_scale`.
 """
 

@@ -9,8 +9,9 @@ allocates nothing. What is counted:
   registered here with the same formula as the GPU kernels, so a count made on the CPU is the GPU's count.
 - **Peak memory**: the given modules' parameters and buffers, plus the most bytes of tensors the call creates that
   are alive at once (every op's outputs, tracked until freed), as an allocator without fragmentation or workspace
-  would hold them (torch's ``MemTracker`` refuses modules called more than once, as FILM's are). It is a lower bound on what a GPU needs (the CUDA context, cuDNN workspaces and fragmentation come on
-  top); attention is counted as the fused kernels run it (no ``L x L`` matrix), as on a GPU with flash attention.
+  would hold them (torch's ``MemTracker`` refuses modules called more than once, as FILM's are). It is a lower
+  bound on what a GPU needs (the CUDA context, cuDNN workspaces and fragmentation come on top); attention is
+  counted as the fused kernels run it (no ``L x L`` matrix), as on a GPU with flash attention.
 
 - **Per op**, for a time estimate: each op's kind (matrix product, convolution, attention, other), FLOPs and the
   bytes it reads and writes (its tensor arguments and results; views move none). :class:`Machine` turns them into
@@ -135,8 +136,8 @@ class Machine:
     takes ``max(f / rate_k(s), b / memory(b)) + seconds_per_op``, ``s`` its :func:`op_size`.
     ``curves[k] = (sizes, rates)``: the rates (FLOPs/s) measured at increasing sizes, interpolated in log size and
     held flat outside them, since small products and convolutions run further below the peak than large ones (a
-    kind without a curve uses ``matmul``'s). ``curves["memory"] = (bytes, bytes/s)`` likewise: small operands stay in cache, and a large
-    fresh output is paged in as it is written, at a fraction of the streaming rate."""
+    kind without a curve uses ``matmul``'s). ``curves["memory"] = (bytes, bytes/s)`` likewise: small operands stay
+    in cache, and a large fresh output is paged in as it is written, at a fraction of the streaming rate."""
 
     curves: Dict[str, Tuple[Tuple[float, ...], Tuple[float, ...]]]
     seconds_per_op: float
