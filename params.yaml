@@ -195,6 +195,7 @@ train_generator:
     change_weight: 3.0
     ofs_embedding: false
     ema_decay: 0.999
+    dropout: 0.0
     text_dropout: 0.1
     image_noise_mean: -3.0
     image_noise_std: 0.5

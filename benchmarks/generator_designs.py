@@ -5,8 +5,9 @@ overrides of ``train_generator.loop``), trained from scratch on the default run'
 as the stage trains, then rolled out and scored on the run's own ``data/prepared/eval.h5`` suites as
 ``benchmarks/learning_curve.py`` scores them (``kw.rollout.rollout.imagine`` with the rollout params; the VAE, gap
 estimator and FILM are the default run's ``models/``): ``heldin`` is the seen-task suite ``libero_90_heldin`` (every
-training task from a new initial state), ``heldout`` the paper's four suites. Work files go to ``--work``; each
-design's rows are merged into ``--out`` (CSV). Run after ``dvc repro``:
+training task from a new initial state), ``heldout`` the paper's four suites, ``train`` the first training episode
+of each task, scored in sample (a design that moves the cube there and not on ``heldin`` memorises episodes). Work
+files go to ``--work``; each design's rows are merged into ``--out`` (CSV). Run after ``dvc repro``:
 
     python benchmarks/generator_designs.py plain
     python benchmarks/generator_designs.py token --steps 2000 4000 --set head_kind='"token"' head_channels=512
@@ -52,7 +53,7 @@ def main() -> None:
     parser.add_argument("--rollout", nargs="*", default=[], help="rollout overrides (the sampler), key=JSON value")
     parser.add_argument("--model-of", default="", help="score the models another design trained (sampler trials)")
     parser.add_argument("--steps", type=int, nargs="+", default=[2000])
-    parser.add_argument("--splits", nargs="+", default=["heldin", "heldout"], choices=["heldin", "heldout"])
+    parser.add_argument("--splits", nargs="+", default=["heldin", "heldout"], choices=["heldin", "heldout", "train"])
     parser.add_argument("--work", type=Path, default=Path("/tmp/kw-designs"))
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results/generator_designs.csv"))
     args = parser.parse_args()
@@ -63,11 +64,15 @@ def main() -> None:
     vae_cfg = load_section(VaeConfig, "train_vae.model")
     rollout_cfg = dataclasses.replace(load_section(RolloutConfig, "rollout"), **parse_overrides(args.rollout))
     run = args.work / (args.model_of or args.name)
-    prepared, keyframes = Path("data/prepared/eval.h5"), Path("data/keyframes/eval.h5")
-    with PreparedDataset(prepared) as ds:
+    files = {split: (Path(f"data/prepared/{name}.h5"), Path(f"data/keyframes/{name}.h5"))
+             for split, name in (("heldin", "eval"), ("heldout", "eval"), ("train", "train"))}
+    with PreparedDataset(files["heldin"][0]) as ds:
         suites = ds.column("suite")
+    with PreparedDataset(files["train"][0]) as ds:
+        tasks = ds.column("task")
     episodes = {"heldin": [i for i, s in enumerate(suites) if s == HELDIN],
-                "heldout": [i for i, s in enumerate(suites) if s != HELDIN]}
+                "heldout": [i for i, s in enumerate(suites) if s != HELDIN],
+                "train": sorted({t: i for i, t in reversed(list(enumerate(tasks)))}.values())}
     rows = []
     for steps in sorted(args.steps):
         run_cfg = dataclasses.replace(cfg, model=model_cfg, loop=dataclasses.replace(loop_cfg, steps=steps))
@@ -81,7 +86,7 @@ def main() -> None:
         for split in args.splits:
             row = {"design": args.name, "overrides": " ".join(args.set + args.loop + args.rollout), "steps": steps, "split": split,
                    "episodes": len(episodes[split]), "train_seconds": round(trained)}
-            row.update(score(models, prepared, keyframes, episodes[split], rollout_cfg, Path("data/raw")))
+            row.update(score(models, *files[split], episodes[split], rollout_cfg, Path("data/raw")))
             rows.append(row)
             print({k: round(v, 3) if isinstance(v, float) else v for k, v in row.items()}, flush=True)
     table = pd.DataFrame(rows)

@@ -1,12 +1,16 @@
 """What the judge saw in each episode of a rollout: which cubes each row moved, against the task's targets.
 
-``object_accuracy`` says only right or wrong; this says how a row goes wrong (no cube moved, or the wrong one).
+``object_accuracy`` says only right or wrong; this says how a row goes wrong (no cube moved, or the wrong one),
+and for the target cube how far it went (pixels) and how much of it is left at the end (its saturated pixels over
+the last frames, as a share of the first frame's): a cube carried but faded reads as moved far with little left,
+or, once it falls under the judge's visibility share, as not moved at all.
 It reads the rollout stage's output and runs ``kw.evaluation.judge`` on each row's video as ``evaluate`` does, for
 the episodes of ``--suite`` (default: the seen-task suite). Run after ``dvc repro``:
 
     python benchmarks/judge_verdicts.py [--suite libero_90_heldin] [--rows keyworld task_mean retrieval]
 
-Prints one line per episode and, per row, the count of correct, no-motion and wrong-object verdicts.
+Prints one line per episode (per row: the cubes moved; the target's displacement and end share) and, per row, the
+count of correct, no-motion and wrong-object verdicts with the target's median end share.
 """
 
 from __future__ import annotations
@@ -15,10 +19,12 @@ import argparse
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
+
 from kw.data.prepared_split import PreparedDataset
 from kw.evaluation.evaluate import judge_inputs
 from kw.errors import InputError
-from kw.evaluation.judge import judge
+from kw.evaluation.judge import END_FRAMES, colour_masks, judge, reference_colours
 from kw.io import open_h5
 
 
@@ -27,6 +33,13 @@ def outcome(moved: list, targets: list) -> str:
     if sorted(moved) == sorted(targets):
         return "correct"
     return "no motion" if not moved else "wrong object"
+
+
+def end_share(video, cubes: list, start_pixels, target: str) -> float:
+    """The target cube's saturated pixels over the last ``END_FRAMES`` frames, as a share of the first frame's."""
+    masks = colour_masks(video, reference_colours(video[0], cubes, start_pixels))[..., cubes.index(target)]
+    counts = masks.sum(axis=(1, 2))
+    return float(counts[-END_FRAMES:].mean() / max(counts[0], 1))
 
 
 def main() -> None:
@@ -38,6 +51,7 @@ def main() -> None:
     parser.add_argument("--rows", nargs="+", default=["keyworld", "task_mean", "retrieval"])
     args = parser.parse_args()
     tally = {row: Counter() for row in args.rows}
+    shares = {row: [] for row in args.rows}
     with open_h5(args.rollout, "rollout", keys=("episode", *args.rows)) as ro, PreparedDataset(args.prepared) as ds:
         for i, e in enumerate(ro["episode"][()]):
             ep = ds[int(e)]
@@ -51,14 +65,20 @@ def main() -> None:
                 if row == "task_mean" and not ro["task_mean_valid"][i]:
                     cells.append(f"{row}: -")
                     continue
-                verdict = judge(ro[row][i], inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"])
+                video, cubes, target = ro[row][i], list(inputs["cubes"]), inputs["targets"][0]
+                verdict = judge(video, cubes, inputs["start"], inputs["targets"], inputs["dest"])
                 tally[row][outcome(verdict.moved, list(inputs["targets"]))] += 1
-                cells.append(f"{row}: {','.join(verdict.moved) or '-'}")
+                share = end_share(video, cubes, inputs["start"], target)
+                shares[row].append(share)
+                cells.append(f"{row}: {','.join(verdict.moved) or '-'} ({verdict.displacement[target]:.0f} px, "
+                             f"{share:.0%} left)")
             print(f"{int(e):4d}  {ep.instruction[:48]:48s}  target {','.join(inputs['targets'])}  |  "
                   + "  |  ".join(cells))
     print()
     for row, counts in tally.items():
-        print(f"{row}: " + ", ".join(f"{k} {counts[k]}" for k in ("correct", "no motion", "wrong object")))
+        median = f"{np.median(shares[row]):.0%}" if shares[row] else "-"
+        print(f"{row}: " + ", ".join(f"{k} {counts[k]}" for k in ("correct", "no motion", "wrong object"))
+              + f"; the target's median end share {median}")
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from kw.evaluation.judge import judge, track
+from kw.evaluation.judge import colour_masks, judge, track
 
 COLOURS = {"red_cube": (220, 30, 30), "blue_cube": (40, 70, 230), "green_cube": (40, 180, 60)}
 START = {"red_cube": (10, 40), "blue_cube": (30, 40), "green_cube": (50, 40)}
@@ -61,3 +61,11 @@ def test_tracking_survives_a_frame_where_the_cube_is_hidden():
     tracks = track(video, np.array(list(COLOURS.values()), float))
     assert np.isnan(tracks[-1]).all() and not np.isnan(tracks[-2]).any()
     assert _judge(video).placed
+
+
+def test_colour_masks_count_each_cube_alone():
+    video = _video({})
+    masks = colour_masks(video, np.array(list(COLOURS.values()), float))
+    assert masks.shape == (20, 64, 64, 3)
+    assert (masks.sum(axis=(1, 2)) == 16).all()  # a 4x4 cube of each colour in every frame, the table in none
+    assert not (masks.sum(axis=-1) > 1).any()  # a pixel belongs to one cube at most

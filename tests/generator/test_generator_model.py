@@ -264,3 +264,23 @@ def test_the_loss_with_change_weights_counts_a_miss_where_the_scene_changes_more
         transformer.forward = lambda **kw: (target + moved.float(),)  # wrong exactly where the scene changes most
         errors[strength] = float(loss(transformer, batch))
     assert errors[4.0] > 2 * errors[0.0] > 0
+
+
+@pytest.mark.parametrize("ours", [False, True])
+def test_dropout_reaches_the_transformer_and_is_off_in_eval(ours):
+    """``model.dropout``: the transformer's attention and feed-forward dropout (diffusers' ``dropout``), in our
+    wrapper and in the plain model alike: two training-mode calls differ, eval-mode calls do not."""
+    extra = {"pooled_text": True} if ours else {}
+    cfg = GeneratorConfig(**{**TOY, "dropout": 0.5, **extra})
+    torch.manual_seed(0)
+    transformer = build_transformer(cfg, 4, TEXT_DIM, 16, 16, 9, 4)
+    inputs = dict(hidden_states=torch.randn(1, 3, 8, 4, 4), encoder_hidden_states=torch.randn(1, 8, TEXT_DIM),
+                  timestep=torch.tensor([500]), return_dict=False)
+    transformer.train()
+    assert not torch.equal(transformer(**inputs)[0], transformer(**inputs)[0])
+    transformer.eval()
+    assert torch.equal(transformer(**inputs)[0], transformer(**inputs)[0])
+    with pytest.raises(ConfigError, match="model.dropout"):
+        GeneratorConfig(dropout=1.0)
+    with pytest.raises(ConfigError, match="model.dropout"):
+        GeneratorConfig(dropout=0.1, pretrained="/models/cogvideox")

@@ -64,20 +64,26 @@ def reference_colours(frame: np.ndarray, names: Sequence[str], pixels: np.ndarra
     return np.array(out)
 
 
+def colour_masks(video: np.ndarray, colours: np.ndarray) -> np.ndarray:
+    """``(F, H, W, O) bool``: the pixels of ``video (F, H, W, 3)`` attributed to each reference colour ``(O, 3)``
+    (saturated, within ``CHROMA_TOLERANCE`` in chromaticity, the nearest colour wins)."""
+    pixels = video.astype(np.float64)
+    saturation = (pixels.max(-1) - pixels.min(-1)) / np.maximum(pixels.max(-1), 1e-6)
+    dist = np.linalg.norm(chromaticity(pixels)[:, :, :, None, :] - chromaticity(colours)[None, None, None], axis=-1)
+    close = (dist.min(axis=-1) < CHROMA_TOLERANCE) & (saturation > MIN_SATURATION)
+    return close[..., None] & (dist.argmin(axis=-1)[..., None] == np.arange(len(colours)))
+
+
 def track(video: np.ndarray, colours: np.ndarray) -> np.ndarray:
     """Centroids ``(F, O, 2)`` (u, v) of each colour's pixels per frame; NaN where the cube is not visible: fewer
     than ``MIN_PIXELS`` pixels, or under ``VISIBLE_SHARE`` of its pixel count in the first frame (a cube half
     hidden by the gripper, or a few stray pixels of a similar colour, give no position)."""
     f, h, w = video.shape[:3]
-    pixels = video.astype(np.float64)
-    saturation = (pixels.max(-1) - pixels.min(-1)) / np.maximum(pixels.max(-1), 1e-6)
-    dist = np.linalg.norm(chromaticity(pixels)[:, :, :, None, :] - chromaticity(colours)[None, None, None], axis=-1)
-    nearest = dist.argmin(axis=-1)
-    close = (dist.min(axis=-1) < CHROMA_TOLERANCE) & (saturation > MIN_SATURATION)
+    masks = colour_masks(video, colours)
     vs, us = np.mgrid[0:h, 0:w]
     out = np.full((f, len(colours), 2), np.nan)
     for o in range(len(colours)):
-        mask = close & (nearest == o)
+        mask = masks[..., o]
         count = mask.sum(axis=(1, 2))
         ok = count >= max(MIN_PIXELS, VISIBLE_SHARE * count[0])
         out[ok, o, 0] = (mask * us).sum(axis=(1, 2))[ok] / count[ok]

@@ -129,6 +129,9 @@ class GeneratorConfig:
     # > 0: the model written is the exponential moving average of the trained weights (kw.training.loop), which
     # smooths out the noise of small batches drawn at random noise levels
     ema_decay: float = 0.0
+    # Dropout inside the transformer's attention and feed-forward layers (diffusers' ``dropout``): a regulariser for a
+    # model trained from scratch on a few demos per task (a pretrained checkpoint keeps its own, 0 for CogVideoX).
+    dropout: float = 0.0
     text_dropout: float = 0.1  # prompts replaced by the empty prompt (enables classifier-free guidance)
     image_noise_mean: float = -3.0  # log-sigma of the noise added to the conditioning frame (CogVideoX I2V SFT)
     image_noise_std: float = 0.5
@@ -173,6 +176,9 @@ class GeneratorConfig:
         check(not self.pooled_text or not self.pretrained, "model.pooled_text", self.pooled_text,
               "a pretrained CogVideoX transformer has no pooled-text input: set model.pooled_text=false")
         check(0 <= self.ema_decay < 1, "model.ema_decay", self.ema_decay, "must be in [0, 1) (0: no moving average)")
+        check(0 <= self.dropout < 1, "model.dropout", self.dropout, "must be in [0, 1)")
+        check(not self.dropout or not self.pretrained, "model.dropout", self.dropout,
+              "a pretrained CogVideoX transformer keeps its own dropout: set model.dropout=0")
         check(0 <= self.text_dropout < 1, "model.text_dropout", self.text_dropout, "must be in [0, 1)")
         check(self.attention_head_dim % 16 == 0, "model.attention_head_dim", self.attention_head_dim,
                "must be a multiple of 16 (3D rotary embeddings split it 2:3:3 into even parts)")

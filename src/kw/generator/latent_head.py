@@ -93,7 +93,7 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
     @register_to_config
     def __init__(self, num_attention_heads: int = 4, attention_head_dim: int = 32, in_channels: int = 32,
                  out_channels: int = 16, time_embed_dim: int = 64, ofs_embed_dim: Optional[int] = None,
-                 text_embed_dim: int = 384, num_layers: int = 4, sample_width: int = 16, sample_height: int = 16,
+                 text_embed_dim: int = 384, num_layers: int = 4, dropout: float = 0.0, sample_width: int = 16, sample_height: int = 16,
                  sample_frames: int = 17, patch_size: int = 4, patch_size_t: Optional[int] = 2,
                  max_text_seq_length: int = 32, use_rotary_positional_embeddings: bool = True,
                  use_learned_positional_embeddings: bool = False, head_kind: str = "conv", head_channels: int = 64,
@@ -105,7 +105,7 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
         self.transformer = CogVideoXTransformer3DModel(
             num_attention_heads=num_attention_heads, attention_head_dim=attention_head_dim, in_channels=in_channels,
             out_channels=out_channels, time_embed_dim=time_embed_dim, ofs_embed_dim=ofs_embed_dim,
-            text_embed_dim=text_embed_dim, num_layers=num_layers, sample_width=sample_width,
+            text_embed_dim=text_embed_dim, num_layers=num_layers, dropout=dropout, sample_width=sample_width,
             sample_height=sample_height, sample_frames=sample_frames, patch_size=patch_size,
             patch_size_t=patch_size_t, max_text_seq_length=max_text_seq_length,
             use_rotary_positional_embeddings=use_rotary_positional_embeddings,
