@@ -26,6 +26,7 @@ import logging
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import torch
 
@@ -72,7 +73,7 @@ def main() -> None:
         tasks = ds.column("task")
     episodes = {"heldin": [i for i, s in enumerate(suites) if s == HELDIN],
                 "heldout": [i for i, s in enumerate(suites) if s != HELDIN],
-                "train": sorted({t: i for i, t in reversed(list(enumerate(tasks)))}.values())}
+                "train": sorted(np.unique(tasks, return_index=True)[1].tolist())}  # each task's first episode
     rows = []
     for steps in sorted(args.steps):
         run_cfg = dataclasses.replace(cfg, model=model_cfg, loop=dataclasses.replace(loop_cfg, steps=steps))
