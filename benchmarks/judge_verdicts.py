@@ -1,9 +1,9 @@
 """What the judge saw in each episode of a rollout: which cubes each row moved, against the task's targets.
 
 ``object_accuracy`` says only right or wrong; this says how a row goes wrong (no cube moved, or the wrong one),
-and for the target cube how far it went (pixels) and how much of it is left at the end (its saturated pixels over
-the last frames, as a share of the first frame's): a cube carried but faded reads as moved far with little left,
-or, once it falls under the judge's visibility share, as not moved at all.
+and for the target cube (the first, in two-step tasks) how far it went (pixels) and how much of it is left at the
+end (its saturated pixels over the last frames, as a share of the first frame's): a cube carried but faded reads
+as moved far with little left, or, once it falls under the judge's visibility share, as not moved at all.
 It reads the rollout stage's output and runs ``kw.evaluation.judge`` on each row's video as ``evaluate`` does, for
 the episodes of ``--suite`` (default: the seen-task suite). Run after ``dvc repro``:
 

@@ -17,14 +17,11 @@ import argparse
 import numpy as np
 import torch
 
+from generator_fit import pure_noise_x0, split_latents
 from kw.config import load_section
-from kw.data.prepared_split import PreparedDataset
 from kw.generator.config import TrainGeneratorConfig, VaeConfig
-from kw.generator.lora import load_generator
-from kw.generator.model import OFS, GeneratorLoss, build_scheduler, cache_clips, make_pipeline
 from kw.generator.text import TextEncoder
 from kw.generator.train import load_vae
-from kw.training.samples import KeyframeClips
 
 SUITE = "libero_90_heldin"
 
@@ -32,14 +29,6 @@ SUITE = "libero_90_heldin"
 def other_plate(text: str) -> str:
     """The same instruction or task name with the pink and black plates exchanged."""
     return text.replace("pink", "\0").replace("black", "pink").replace("\0", "black")
-
-
-def split_latents(vae, cfg, split: str):
-    """Key-frame clips of a prepared split, their task names and suites, and their cached latents."""
-    clips = KeyframeClips(f"data/prepared/{split}.h5", f"data/keyframes/{split}.h5")
-    with PreparedDataset(f"data/prepared/{split}.h5") as ds:
-        tasks, suites = np.array(ds.column("task")), np.array(ds.column("suite"))
-    return clips, tasks, suites, cache_clips(vae, clips, cfg, 0, patch_size_t=cfg.patch_size_t)
 
 
 def main() -> None:
@@ -66,19 +55,8 @@ def main() -> None:
     height, width = clips[0].shape[1:3]
     print(f"{len(rows)} episodes of {SUITE}; the two plates' task means differ by {apart.square().mean():.4f}")
     for folder in args.generators:
-        transformer = load_generator(folder).eval()
-        pipe = make_pipeline(vae, transformer, build_scheduler(cfg), image_conditioning=cfg.image_conditioning,
-                             residual=cfg.residual)
-        rotary = GeneratorLoss(pipe, cfg, prompts[0], height, width).rotary(image.shape[1], "cpu")
-        ofs = image.new_full((len(rows),), OFS) if transformer.config.ofs_embed_dim else None
-
-        def x0(text: torch.Tensor) -> torch.Tensor:
-            with torch.no_grad():
-                return transformer(hidden_states=torch.cat([noise, image], 2), encoder_hidden_states=text,
-                                   timestep=torch.full((len(rows),), 999), ofs=ofs, image_rotary_emb=rotary,
-                                   return_dict=False)[0].flatten(1)
-
-        change = x0(prompts) - x0(swapped)
+        change = (pure_noise_x0(folder, vae, cfg, noise, image, prompts, height, width)
+                  - pure_noise_x0(folder, vae, cfg, noise, image, swapped, height, width)).flatten(1)
         projection = (change * apart).sum() / apart.square().sum()
         print(f"{folder}: output change {change.square().mean():.4f}, projection onto the task means' {projection:.3f}")
 
