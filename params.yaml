@@ -83,6 +83,8 @@ train_gap:
     prefetch: 2
     optimizer: adam
     lr: 0.0003
+    lr_decay_steps: 0
+    lr_decay_to: 0.0
     weight_decay: 0.0
     betas:
     - 0.9
@@ -120,6 +122,8 @@ train_interp:
     prefetch: 2
     optimizer: adam
     lr: 0.0005
+    lr_decay_steps: 0
+    lr_decay_to: 0.0
     weight_decay: 0.0
     betas:
     - 0.9
@@ -158,6 +162,8 @@ train_vae:
     prefetch: 2
     optimizer: adamw
     lr: 0.001
+    lr_decay_steps: 0
+    lr_decay_to: 0.0
     weight_decay: 0.0
     betas:
     - 0.9
@@ -197,8 +203,10 @@ train_generator:
     ema_decay: 0.999
     dropout: 0.0
     text_dropout: 0.1
+    mirror_augment: false
     image_noise_mean: -3.0
     image_noise_std: 0.5
+    condition_noise: 0.0
     gradient_checkpointing: false
     lora_rank: 0
     lora_alpha: 0.0
@@ -217,6 +225,8 @@ train_generator:
     prefetch: 2
     optimizer: adamw
     lr: 0.001
+    lr_decay_steps: 0
+    lr_decay_to: 0.0
     weight_decay: 0.0001
     betas:
     - 0.9

@@ -12,7 +12,8 @@ files go to ``--work``; each design's rows are merged into ``--out`` (CSV). Run 
     python benchmarks/generator_designs.py plain
     python benchmarks/generator_designs.py token --steps 2000 4000 --set head_kind='"token"' head_channels=512
 
-``--steps`` evaluates at several budgets by resuming the same run (constant learning rate, exact resume);
+``--steps`` evaluates at several budgets by resuming the same run (constant learning rate, exact resume; with
+``--loop lr_decay_steps=N`` each budget is a run of its own, as the decay reads the run's length);
 ``--splits heldin`` skips the held-out suites; ``--model-of D --rollout ...`` scores design D's models with
 other sampler settings.
 """

@@ -8,14 +8,21 @@ its x0 estimate of the residual latents is compared with
 - the mean residual of the clip's task (``task mean``: what memorising the tasks, not the episodes, would output).
 
 Printed beside the floor that the task mean itself reaches (in sample and leaving the clip out), all as mean
-squared errors per latent number. Run after ``dvc repro``:
+squared errors per latent number. With ``--heldin``, the same on the seen-task suite's episodes
+(``data/prepared/eval.h5``, suite ``libero_90_heldin``: new initial states), per latent frame, against the mean
+residual of the episode's task in the training split: a generator above that row at every frame uses the first
+frame in a way that does not carry over to new initial states. With ``--decode``, the task mean taken in latent
+space (the mean of the training episodes' key-frame latents) is decoded, filled by FILM at the task's mean key-frame
+positions and judged on those episodes, beside the pixel-space task mean (the ``task_mean`` row): whether a model
+that output the mean latent could move the right object at all. Run after ``dvc repro``:
 
-    python benchmarks/generator_fit.py models/generator /tmp/kw-designs/<design>/model-2000
+    python benchmarks/generator_fit.py models/generator /tmp/kw-designs/<design>/model-2000 [--heldin] [--decode]
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -60,9 +67,73 @@ def pure_noise_x0(folder, vae, cfg, noise: torch.Tensor, image_latents: torch.Te
     return torch.cat(out)
 
 
+SUITE = "libero_90_heldin"
+
+
+def heldin_per_frame(folders, vae, cfg, train_tasks, train) -> None:
+    """Print, per latent frame of the seen-task episodes, the residual energy, the task mean's squared error and
+    each generator's (at t = 999)."""
+    clips, tasks, suites, cache = split_latents(vae, cfg, "eval")
+    rows = np.flatnonzero(suites == SUITE)
+    train_residual = train["latent_mean"] - train["image_latents"]
+    residual = (cache["latent_mean"] - cache["image_latents"])[rows]
+    mean = torch.stack([train_residual[torch.from_numpy(train_tasks == tasks[i])].mean(0) for i in rows])
+    prompts = TextEncoder(cfg.text_encoder, cfg.max_text_tokens, cfg.pretrained).encode(
+        [clips.instructions[i] for i in rows])
+    torch.manual_seed(0)
+    noise = torch.randn_like(residual)
+    height, width = clips[0].shape[1:3]
+
+    def per_frame(err: torch.Tensor) -> str:
+        return " ".join(f"{v:.3f}" for v in err.square().mean((0, 2, 3, 4)).tolist())
+
+    print(f"{len(rows)} seen-task episodes, per latent frame:\n  residual energy {per_frame(residual)}\n"
+          f"  task mean       {per_frame(residual - mean)}")
+    for folder in folders:
+        out = pure_noise_x0(folder, vae, cfg, noise, cache["image_latents"][rows], prompts, height, width)
+        print(f"  {folder}: {per_frame(residual - out)}")
+
+
+def decoded_task_means() -> None:
+    """Judge the seen-task episodes against the task mean taken in pixels and in the VAE's latent space."""
+    from kw.evaluation.evaluate import judge_inputs
+    from kw.evaluation.judge import judge
+    from kw.generator.vae import decode_latents, encode_video
+    from kw.rollout.references import mean_positions
+    from kw.rollout.rollout import fill, load_models, training_memory
+    from kw.training.samples import to_model, to_uint8
+
+    models = load_models("models/vae", "models/generator", "models/gap", "models/interp", torch.device("cpu"))
+    memory = training_memory(models, Path("data/prepared/eval.h5"), Path("data/keyframes/eval.h5"))
+    vae = models.pipeline.vae
+
+    def latents(frames: np.ndarray) -> torch.Tensor:  # (K, H, W, 3) uint8 -> (1, C, K, h, w)
+        return encode_video(vae, to_model(frames)[None].permute(0, 2, 1, 3, 4))
+
+    correct = {"pixels": [], "latents": []}
+    with PreparedDataset("data/prepared/eval.h5") as ds, torch.no_grad():
+        suites, tasks = ds.column("suite"), ds.column("task")
+        for e in [i for i, s in enumerate(suites) if s == SUITE]:
+            ep, truth = ds[e], ds.frames(e)
+            same = [i for i, t in enumerate(memory.tasks) if t == tasks[e]]
+            gaps = np.diff(mean_positions(memory.keys[same], len(truth)))[None]
+            mean_latent = torch.stack([latents(memory.ds.frames(i)[memory.keys[i]]) for i in same]).mean(0)
+            keys = {"pixels": to_model(memory.task_mean(tasks[e], len(truth)).keyframes),
+                    "latents": decode_latents(vae, mean_latent).permute(0, 2, 1, 3, 4)[0].float()}
+            inputs = judge_inputs(Path("data/raw"), ep.source, ep.demo, ep.steps, truth.shape[1:3])
+            for name, k in keys.items():
+                video = to_uint8(fill(models, k[None], gaps, 64))[0]
+                verdict = judge(video, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"])
+                correct[name].append(float(verdict.correct))
+    for name, right in correct.items():
+        print(f"task mean in {name}, FILM: object accuracy {np.mean(right):.3f} ({int(sum(right))} of {len(right)})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("generators", nargs="+", help="generator model folders (train_generator's output)")
+    parser.add_argument("--heldin", action="store_true", help="also per latent frame on the seen-task episodes")
+    parser.add_argument("--decode", action="store_true", help="also judge the task mean decoded from latents")
     args = parser.parse_args()
     cfg = load_section(TrainGeneratorConfig, "train_generator").model
     vae = load_vae("models/vae", load_section(VaeConfig, "train_vae.model"))
@@ -83,6 +154,10 @@ def main() -> None:
         out = pure_noise_x0(folder, vae, cfg, noise, cache["image_latents"], prompts, height, width)
         print(f"{folder}: to the clips {(residual - out).square().mean():.4f}, to the task mean "
               f"{(mean - out).square().mean():.4f}")
+    if args.heldin:
+        heldin_per_frame(args.generators, vae, cfg, tasks, cache)
+    if args.decode:
+        decoded_task_means()
 
 
 if __name__ == "__main__":

@@ -10,7 +10,7 @@ from kw.config import ConfigError
 from kw.errors import InputError
 from kw.generator.config import GeneratorConfig, VaeConfig
 from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
-                                 change_weights, make_pipeline, pad_for_patch_t)
+                                 change_weights, make_pipeline, noisy_condition, pad_for_patch_t)
 from kw.generator.text import TextEncoder
 from kw.generator.vae import build_vae, decode_latents, encode_video
 
@@ -234,6 +234,21 @@ def test_loss_weighting_weighs_each_noise_level_as_configured(weighting):
     assert expected > 10 or weighting == "x0"  # nearly clean levels weigh far more under v
     with pytest.raises(ConfigError, match="loss_weighting"):
         GeneratorConfig(loss_weighting="snr")
+
+
+def test_condition_noise_is_one_fresh_draw_per_clip_on_its_present_frames():
+    first = torch.randn(2, 1, 4, 3, 3)
+    repeated, padded = first.repeat(1, 5, 1, 1, 1), torch.cat([first, torch.zeros(2, 4, 4, 3, 3)], 1)
+    assert noisy_condition(repeated, 0.0) is repeated
+    torch.manual_seed(0)
+    a = noisy_condition(repeated, 0.5)
+    torch.manual_seed(0)
+    assert torch.equal(noisy_condition(repeated, 0.5), a)  # the step's seed decides the draw
+    assert all(torch.equal(a[:, 0], a[:, i]) for i in range(5))  # the same noise on every copy of the frame
+    assert not torch.equal(a[0] - repeated[0], a[1] - repeated[1])  # and another per clip
+    assert 0.3 < float((a - repeated).std()) < 0.7
+    b = noisy_condition(padded, 0.5)
+    assert torch.equal(b[:, 1:], padded[:, 1:]) and not torch.equal(b[:, 0], padded[:, 0])  # padding stays zero
 
 
 def test_change_weights_favour_the_latents_that_move_away_from_the_first_frame():

@@ -87,6 +87,40 @@ def test_the_moving_average_is_what_is_written_and_resumes_exactly(tmp_path):
         assert float(_loss(whole_model.eval(), batch)) < 0.5 * float(_loss(_model().eval(), batch))
 
 
+def test_the_learning_rate_is_constant_then_a_cosine_tail_to_its_floor():
+    cfg = LoopConfig(steps=10, lr=1.0, lr_decay_steps=4, lr_decay_to=0.1)
+    rates = [cfg.lr_at(s) for s in range(1, 11)]
+    assert rates[:6] == [1.0] * 6  # steps 1..6 at the full rate
+    assert np.allclose(rates[6:], [0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * k / 4)) for k in (1, 2, 3, 4)])
+    assert rates[-1] == 0.1 and rates[7] == 0.55  # the floor at the last step; halfway down at mid-tail
+    assert [LoopConfig(steps=10, lr=2.0).lr_at(s) for s in (1, 10)] == [2.0, 2.0]  # no decay: constant
+
+
+def test_a_decaying_run_records_its_rates_and_resumes_exactly(tmp_path):
+    decaying = dataclasses.replace(CFG, lr_decay_steps=20, lr_decay_to=0.0)
+    whole_model = _model()
+    whole = fit(whole_model, _loss, Toy(), decaying, tmp_path / "a", "fp")
+    logged = {r["step"]: r["lr"] for r in whole.losses}
+    assert logged[5] == logged[20] == CFG.lr and 0 < logged[30] < CFG.lr and logged[40] == 0.0
+    fit(_model(), _loss, Toy(), decaying, tmp_path / "b", "fp", stop_after=33)
+    resumed_model = _model()
+    resumed = fit(resumed_model, _loss, Toy(), decaying, tmp_path / "b", "fp")
+    assert resumed.resumed_from == 30 and resumed.losses == whole.losses
+    for a, b in zip(whole_model.state_dict().values(), resumed_model.state_dict().values()):
+        assert torch.equal(a, b)
+
+
+def test_a_decay_longer_than_the_run_is_refused():
+    import pytest
+
+    from kw.errors import InputError
+
+    with pytest.raises(InputError, match="loop.lr_decay_steps"):
+        LoopConfig(steps=10, lr_decay_steps=11)
+    with pytest.raises(InputError, match="loop.lr_decay_steps=11: more than the 10 steps"):
+        LoopConfig(steps=0, epochs=1.0, batch_size=1, lr_decay_steps=11).steps_for(10)
+
+
 def test_a_checkpoint_of_another_config_is_not_resumed(tmp_path):
     fit(_model(), _loss, Toy(), CFG, tmp_path / "c", "old", stop_after=10)
     again = fit(_model(), _loss, Toy(), CFG, tmp_path / "c", "new")

@@ -153,6 +153,11 @@ def test_only_settings_that_change_the_trajectory_are_in_the_fingerprint():
     for other in (dict(lr=LOOP.lr * 2), dict(batch_size=LOOP.batch_size * 2), dict(seed=LOOP.seed + 1)):
         assert fingerprint(cfg, replace(LOOP, **other), {}) != base, other
     assert fingerprint(cfg, LOOP, {"data.h5": "x"}) != base
+    # a decaying learning rate reads the run's length: a longer run is another trajectory
+    decaying = replace(LOOP, lr_decay_steps=1)
+    assert fingerprint(cfg, decaying, {}) != base
+    assert fingerprint(cfg, replace(decaying, steps=LOOP.steps * 10), {}) != fingerprint(cfg, decaying, {})
+    assert fingerprint(cfg, replace(decaying, log_every=7), {}) == fingerprint(cfg, decaying, {})
 
 
 def test_epochs_give_the_steps_of_the_dataset(tmp_path):

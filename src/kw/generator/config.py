@@ -133,8 +133,10 @@ class GeneratorConfig:
     # model trained from scratch on a few demos per task (a pretrained checkpoint keeps its own, 0 for CogVideoX).
     dropout: float = 0.0
     text_dropout: float = 0.1  # prompts replaced by the empty prompt (enables classifier-free guidance)
+    mirror_augment: bool = False  # also train on every clip mirrored left-right (twice the layouts seen)
     image_noise_mean: float = -3.0  # log-sigma of the noise added to the conditioning frame (CogVideoX I2V SFT)
     image_noise_std: float = 0.5
+    condition_noise: float = 0.0  # std of fresh noise on the conditioning latents at every training step (0: none)
     gradient_checkpointing: bool = False
     # LoRA (kw.generator.lora): > 0 freezes the pretrained transformer and trains rank-r adapters on lora_targets
     # (0: full fine-tuning); lora_alpha 0 means alpha = rank (scale 1).
@@ -180,6 +182,7 @@ class GeneratorConfig:
         check(not self.dropout or not self.pretrained, "model.dropout", self.dropout,
               "a pretrained CogVideoX transformer keeps its own dropout: set model.dropout=0")
         check(0 <= self.text_dropout < 1, "model.text_dropout", self.text_dropout, "must be in [0, 1)")
+        check(self.condition_noise >= 0, "model.condition_noise", self.condition_noise, "must be >= 0 (0: none)")
         check(self.attention_head_dim % 16 == 0, "model.attention_head_dim", self.attention_head_dim,
                "must be a multiple of 16 (3D rotary embeddings split it 2:3:3 into even parts)")
 

@@ -11,6 +11,8 @@ instruction the prompt. Training follows diffusers' CogVideoX I2V SFT recipe:
   clip's latent length (or repeated at every latent frame: ``image_conditioning``, :func:`conditioning_latents`)
   and concatenated on channels with the noisy latents (so the transformer's ``in_channels`` is twice the VAE's
   latent channels);
+- ``condition_noise`` > 0 adds a fresh Gaussian draw to the cached conditioning latents at every step
+  (:func:`noisy_condition`; a regulariser of ours, off by default), so a clip is not told apart by its first frame;
 - with ``residual`` the target is each latent frame minus the (repeated) image latent, and the pipeline adds the
   image latent back before decoding;
 - v-prediction: the output is turned into an x0 estimate with ``scheduler.get_velocity(out, noisy, t)`` and
@@ -221,7 +223,7 @@ class GeneratorLoss:
             t = torch.where(torch.rand(b, device=device) < self.cfg.pure_noise_share, top, t)
         noise = torch.randn_like(latents)
         noisy = scheduler.add_noise(latents, noise, t)
-        inputs = torch.cat([noisy, batch["image_latents"]], dim=2)
+        inputs = torch.cat([noisy, noisy_condition(batch["image_latents"], self.cfg.condition_noise)], dim=2)
         config = getattr(transformer, "module", transformer).config
         ofs = latents.new_full((b,), OFS) if config.ofs_embed_dim else None
         out = transformer(hidden_states=inputs, encoder_hidden_states=prompts, timestep=t, ofs=ofs,
@@ -233,6 +235,18 @@ class GeneratorLoss:
         else:
             weights = latents.new_ones(b, 1, 1, 1, 1)
         return (weights * where * (x0.float() - latents.float()) ** 2).mean()
+
+
+def noisy_condition(image_latents: torch.Tensor, std: float) -> torch.Tensor:
+    """Conditioning latents ``(B, T', C, h, w)`` with one fresh Gaussian draw of ``std`` per clip added to its
+    frame's latent wherever that latent is present (every frame when repeated, the first when zero-padded): the
+    cached conditioning is otherwise the same at every epoch, which lets a small model tell each training clip by
+    its first frame. ``std`` 0 returns the input."""
+    if not std:
+        return image_latents
+    present = image_latents.flatten(2).abs().amax(dim=2) > 0  # (B, T'): not a padding frame
+    draw = std * torch.randn_like(image_latents[:, :1])
+    return image_latents + draw * present[:, :, None, None, None].to(image_latents.dtype)
 
 
 def change_weights(latents: torch.Tensor, first: torch.Tensor, strength: float) -> torch.Tensor:

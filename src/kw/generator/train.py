@@ -28,7 +28,7 @@ from kw.generator.text import TextEncoder
 from kw.generator.vae import build_vae, set_latent_scale, vae_class, vae_loss
 from kw.training.loop import seed_everything, write_empty_live
 from kw.training.run import code_digest, train_and_save
-from kw.training.samples import EpisodeReader, KeyframeClips, VaeClips, to_model
+from kw.training.samples import EpisodeReader, KeyframeClips, VaeClips, mirrored, to_model
 from kw.weights import load_pretrained
 
 log = logging.getLogger(__name__)
@@ -99,6 +99,7 @@ def _latents(vae, clips: KeyframeClips, cfg: TrainGeneratorConfig, vae_cfg: VaeC
     # not their path, so a checkpoint replaced in place never reuses stale latents
     key = cache_key({"data": {str(p): file_digest(p) for p in data},
                      "noise": [model.image_noise_mean, model.image_noise_std], "patch_size_t": model.patch_size_t,
+                     "mirror": model.mirror_augment,
                      "seed": cfg.loop.seed, "code": code_digest()})
     return disk_cache(checkpoint_dir, key, batches, len(clips))
 
@@ -110,6 +111,8 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
     prepared, keyframes = Path(prepared_dir) / "train.h5", Path(keyframes_dir) / "train.h5"
     model = cfg.model
     clips = KeyframeClips(prepared, keyframes)
+    if model.mirror_augment:
+        clips = mirrored(clips, str(prepared), "train_generator.model.mirror_augment")
     instructions = clips.instructions
     frames, height, width = clips[0].shape[:3]
     # the frozen encoders run once, on this process's accelerator, then leave it to the transformer

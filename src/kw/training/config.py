@@ -5,6 +5,11 @@ paper's appendix gives them), one of the two, the other 0. With epochs, the step
 run: ``ceil(epochs * samples / batch_size)`` (:meth:`LoopConfig.steps_for`), so they change with the data and the
 key-frame budget. What a sample is belongs to each stage: a key-frame clip per episode for the generator and the
 VAE, a key-frame pair for the gap estimator and FILM.
+
+The learning rate is ``lr`` throughout, or, with ``lr_decay_steps`` > 0, ``lr`` until the last ``lr_decay_steps``
+steps, which follow a half cosine down to ``lr_decay_to * lr`` at the last step (a warmup-stable-decay tail). It is a
+pure function of the step (:meth:`LoopConfig.lr_at`), so a resumed run needs no scheduler state; a decaying run
+reads ``steps``, so its checkpoints resume only a run of the same length (``kw.training.run.fingerprint``).
 """
 
 from __future__ import annotations
@@ -37,6 +42,8 @@ class LoopConfig:
     prefetch: int = 2  # micro-batches each worker prepares ahead
     optimizer: str = "adamw"
     lr: float = 1e-4
+    lr_decay_steps: int = 0  # the last this many steps decay the lr on a half cosine; 0: constant lr
+    lr_decay_to: float = 0.0  # the lr at the last step, as a fraction of lr (with lr_decay_steps > 0)
     weight_decay: float = 0.0
     betas: List[float] = field(default_factory=lambda: [0.9, 0.999])
     max_grad_norm: float = 1.0  # 0 disables clipping
@@ -58,12 +65,25 @@ class LoopConfig:
               f"and loop.steps={self.steps} both given: set one, the other 0")
         check(self.optimizer in OPTIMIZERS, "loop.optimizer", self.optimizer, f"expected one of {OPTIMIZERS}")
         check(self.lr > 0, "loop.lr", self.lr, "must be > 0")
+        check(self.lr_decay_steps >= 0, "loop.lr_decay_steps", self.lr_decay_steps, "must be >= 0 (0: constant lr)")
+        check(self.steps == 0 or self.lr_decay_steps <= self.steps, "loop.lr_decay_steps", self.lr_decay_steps,
+              f"must be at most loop.steps={self.steps}")
+        check(0 <= self.lr_decay_to <= 1, "loop.lr_decay_to", self.lr_decay_to, "must be in [0, 1]")
         check(len(self.betas) == 2 and all(0 <= b < 1 for b in self.betas), "loop.betas", self.betas,
                "expected two numbers in [0, 1)")
         check(self.mixed_precision in PRECISIONS, "loop.mixed_precision", self.mixed_precision,
                f"expected one of {PRECISIONS}")
         check(self.checkpoint_every >= 0 and self.keep_checkpoints >= 1, "loop.checkpoint_every",
                self.checkpoint_every, "must be >= 0 (with keep_checkpoints >= 1)")
+
+    def lr_at(self, step: int) -> float:
+        """The learning rate of optimizer update ``step`` (1-based) of a run of ``steps`` updates (resolved)."""
+        start = self.steps - self.lr_decay_steps  # the last step at the full lr
+        if self.lr_decay_steps == 0 or step <= start:
+            return self.lr
+        progress = min(step - start, self.lr_decay_steps) / self.lr_decay_steps  # (0, 1]: 1 at the last step
+        floor = self.lr_decay_to * self.lr
+        return floor + (self.lr - floor) * 0.5 * (1 + math.cos(math.pi * progress))
 
     def steps_for(self, samples: int) -> "LoopConfig":
         """This config with ``steps`` set: as given, or ``ceil(epochs * samples / batch_size)`` (at least 1)."""
@@ -74,4 +94,7 @@ class LoopConfig:
         resolved = copy.copy(self)  # not dataclasses.replace: steps and epochs both set is what __post_init__ refuses
         # exact arithmetic: ceil(0.7 * 10 / 1) is 7, where floats give 8
         resolved.steps = max(1, math.ceil(Fraction(str(self.epochs)) * samples / self.batch_size))
+        if self.lr_decay_steps > resolved.steps:
+            raise InputError(f"loop.lr_decay_steps={self.lr_decay_steps}: more than the {resolved.steps} steps that "
+                             f"loop.epochs={self.epochs} gives on {samples} samples")
         return resolved

@@ -22,6 +22,8 @@ What it guarantees:
   accelerate's DVCLive tracker as the run goes (``<live_dir>/metrics.json``: the latest values, which ``dvc exp
   show`` reads; ``<live_dir>/plots/metrics/{loss,lr}.tsv``: the curves ``dvc plots show`` draws). A resumed run
   first replays the steps its checkpoint holds, so the folder ends byte-identical to an uninterrupted run's.
+- **Learning rate**: set before every update from :meth:`LoopConfig.lr_at` (constant, or a cosine tail), a function
+  of the step alone, so resuming restores it without scheduler state.
 - **EMA** (``ema_decay`` > 0): an exponential moving average of the trained parameters (diffusers' ``EMAModel``,
   warmed up as ``(1 + s) / (10 + s)``), updated once per optimizer step, saved beside each checkpoint as
   ``ema.safetensors`` (resumed exactly, no pickle) and copied into the model at the end: the model written is the
@@ -239,6 +241,8 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
                                pin_memory=accelerator.device.type == "cuda"))
     for step in bar:
         total = 0.0
+        for group in optimizer.param_groups:
+            group["lr"] = cfg.lr_at(step)
         for k in range(cfg.grad_accum):
             batch = next(batches)
             torch.manual_seed(step_seed(cfg.seed, step, accelerator.process_index, k))

@@ -53,15 +53,16 @@ def code_digest() -> str:
 
 
 # Loop settings that do not change what step s computes: how long to train, how often to log and checkpoint, and
-# how many processes build the batches.
-# (No learning-rate schedule reads ``steps``; one that does must take it out of this list.)
+# how many processes build the batches. How long to train does change it when the learning rate decays at the end.
 RESUMABLE_ACROSS = ("steps", "epochs", "log_every", "checkpoint_every", "keep_checkpoints", "workers", "prefetch")
 
 
 def fingerprint(model_config, loop: LoopConfig, data: Dict[str, str]) -> str:
     """What a checkpoint must match to be resumed: model and loop config (less ``RESUMABLE_ACROSS``, so that
-    raising ``loop.steps`` continues a run), data digests, code."""
-    trajectory = {k: v for k, v in as_dict(loop).items() if k not in RESUMABLE_ACROSS}
+    raising ``loop.steps`` continues a run with a constant lr; a decaying lr keeps the resolved ``steps`` in),
+    data digests, code."""
+    resumable = RESUMABLE_ACROSS if not loop.lr_decay_steps else tuple(k for k in RESUMABLE_ACROSS if k != "steps")
+    trajectory = {k: v for k, v in as_dict(loop).items() if k not in resumable}
     blob = json.dumps({"model": as_dict(model_config), "loop": trajectory, "data": data, "code": code_digest()},
                       sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]

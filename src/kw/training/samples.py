@@ -100,6 +100,43 @@ class KeyframeClips:
         return self.reader.frames_at(int(i), self.indices[i])
 
 
+class MirroredClips:
+    """``clips`` (a :class:`KeyframeClips`) followed by every clip mirrored left-right: ``2 N`` clips, ``clips[N + i]``
+    the clip ``i`` with its width axis reversed, under the same instruction. A mirror keeps what an instruction
+    says unless it names a side (:func:`sided_instructions`)."""
+
+    def __init__(self, clips):
+        self.clips = clips
+        self.instructions = list(clips.instructions) * 2
+
+    def __len__(self) -> int:
+        return 2 * len(self.clips)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        n = len(self.clips)
+        clip = self.clips[int(i) % n]
+        return np.ascontiguousarray(clip[:, :, ::-1]) if i >= n else clip
+
+
+SIDES = ("left", "right")
+
+
+def sided_instructions(instructions) -> list:
+    """The instructions that name a side (a word beginning ``left`` or ``right``: ``leftmost`` too), which a mirror
+    would make false."""
+    return sorted({s for s in instructions if any(w.strip(".,;:'\"").startswith(SIDES) for w in s.lower().split())})
+
+
+def mirrored(clips, where: str, key: str) -> MirroredClips:
+    """:class:`MirroredClips` of ``clips``, or an :class:`InputError` naming ``where`` (the file) and ``key`` (the
+    param) when an instruction names a side."""
+    sided = sided_instructions(clips.instructions)
+    if sided:
+        raise InputError(f"{where}: {key}: instruction {sided[0]!r} names a side, which a mirror would swap "
+                         f"(set it to false)")
+    return MirroredClips(clips)
+
+
 class GapPairs(torch.utils.data.Dataset):
     """Every consecutive key-frame pair ``(i, j)`` of every episode: ``first``, ``second`` images, ``gap = j - i``."""
 
