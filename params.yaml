@@ -207,6 +207,7 @@ train_generator:
     image_noise_mean: -3.0
     image_noise_std: 0.5
     condition_noise: 0.0
+    image_dropout: 0.0
     gradient_checkpointing: false
     lora_rank: 0
     lora_alpha: 0.0
@@ -243,6 +244,7 @@ rollout:
   batch_size: 8
   num_inference_steps: 1
   guidance_scale: 1.0
+  image_guidance: 1.0
   interp_chunk: 64
   memory_gb: 0.0
   dtype: float32

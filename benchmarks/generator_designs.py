@@ -84,7 +84,7 @@ def main() -> None:
             train_generator("data/prepared", "data/keyframes", "models/vae", model, run / "checkpoints",
                             run / f"live-{steps}", run_cfg, vae_cfg)
         trained = time.perf_counter() - started
-        models = load_models("models/vae", model, "models/gap", "models/interp", torch.device("cpu"))
+        models = load_models("models/vae", model, "models/gap", "models/interp", torch.device("cpu"), rollout_cfg)
         for split in args.splits:
             row = {"design": args.name, "overrides": " ".join(args.set + args.loop + args.rollout), "steps": steps, "split": split,
                    "episodes": len(episodes[split]), "train_seconds": round(trained)}

@@ -11,10 +11,11 @@ Printed beside the floor that the task mean itself reaches (in sample and leavin
 squared errors per latent number. With ``--heldin``, the same on the seen-task suite's episodes
 (``data/prepared/eval.h5``, suite ``libero_90_heldin``: new initial states), per latent frame, against the mean
 residual of the episode's task in the training split: a generator above that row at every frame uses the first
-frame in a way that does not carry over to new initial states. With ``--decode``, the task mean taken in latent
-space (the mean of the training episodes' key-frame latents) is decoded, filled by FILM at the task's mean key-frame
-positions and judged on those episodes, beside the pixel-space task mean (the ``task_mean`` row): whether a model
-that output the mean latent could move the right object at all. Run after ``dvc repro``:
+frame in a way that does not carry over to new initial states. With ``--decode``, lookups of the task's training
+episodes are decoded, filled by FILM at the task's mean key-frame positions and judged on those episodes: the task
+mean in pixels (the ``task_mean`` row), in latents, and the episode's own first frame plus the task's mean change
+(:func:`decoded_task_means`): whether a model that output them could move the right object. Run after
+``dvc repro``:
 
     python benchmarks/generator_fit.py models/generator /tmp/kw-designs/<design>/model-2000 [--heldin] [--decode]
 """
@@ -95,8 +96,11 @@ def heldin_per_frame(folders, vae, cfg, train_tasks, train) -> None:
 
 
 def decoded_task_means() -> None:
-    """Judge the seen-task episodes against the task mean taken in pixels and in the VAE's latent space."""
-    from kw.evaluation.evaluate import judge_inputs
+    """Judge the seen-task episodes against three lookups of their task's training episodes: the mean key frames in
+    pixels (the ``task_mean`` row), the mean key-frame latents decoded, and the episode's own first-frame latent
+    plus the mean change of the task's latents from their first frame (what a residual generator that learned only
+    the task would output)."""
+    from kw.evaluation.evaluate import judge_inputs, predicted_quality
     from kw.evaluation.judge import judge
     from kw.generator.vae import decode_latents, encode_video
     from kw.rollout.references import mean_positions
@@ -107,26 +111,32 @@ def decoded_task_means() -> None:
     memory = training_memory(models, Path("data/prepared/eval.h5"), Path("data/keyframes/eval.h5"))
     vae = models.pipeline.vae
 
-    def latents(frames: np.ndarray) -> torch.Tensor:  # (K, H, W, 3) uint8 -> (1, C, K, h, w)
+    def latents(frames: np.ndarray) -> torch.Tensor:  # (K, H, W, 3) uint8 -> (1, K, C, h, w)
         return encode_video(vae, to_model(frames)[None].permute(0, 2, 1, 3, 4))
 
-    correct = {"pixels": [], "latents": []}
+    def frames_of(latent: torch.Tensor) -> torch.Tensor:  # (1, K, C, h, w) -> (K, 3, H, W)
+        return decode_latents(vae, latent).permute(0, 2, 1, 3, 4)[0].float()
+
+    scores = {"task mean in pixels": [], "task mean in latents": [], "first frame + the task's mean change": []}
     with PreparedDataset("data/prepared/eval.h5") as ds, torch.no_grad():
         suites, tasks = ds.column("suite"), ds.column("task")
         for e in [i for i, s in enumerate(suites) if s == SUITE]:
             ep, truth = ds[e], ds.frames(e)
             same = [i for i, t in enumerate(memory.tasks) if t == tasks[e]]
             gaps = np.diff(mean_positions(memory.keys[same], len(truth)))[None]
-            mean_latent = torch.stack([latents(memory.ds.frames(i)[memory.keys[i]]) for i in same]).mean(0)
-            keys = {"pixels": to_model(memory.task_mean(tasks[e], len(truth)).keyframes),
-                    "latents": decode_latents(vae, mean_latent).permute(0, 2, 1, 3, 4)[0].float()}
+            train = torch.stack([latents(memory.ds.frames(i)[memory.keys[i]]) for i in same])  # (M, 1, K, C, h, w)
+            change = (train - train[:, :, :1]).mean(0)
+            keys = [to_model(memory.task_mean(tasks[e], len(truth)).keyframes), frames_of(train.mean(0)),
+                    frames_of(latents(truth[:1]) + change)]
             inputs = judge_inputs(Path("data/raw"), ep.source, ep.demo, ep.steps, truth.shape[1:3])
-            for name, k in keys.items():
+            for name, k in zip(scores, keys):
                 video = to_uint8(fill(models, k[None], gaps, 64))[0]
                 verdict = judge(video, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"])
-                correct[name].append(float(verdict.correct))
-    for name, right in correct.items():
-        print(f"task mean in {name}, FILM: object accuracy {np.mean(right):.3f} ({int(sum(right))} of {len(right)})")
+                scores[name].append((float(verdict.correct), predicted_quality(video, truth)["psnr"]))
+    for name, rows in scores.items():
+        right, psnr = np.array(rows).T
+        print(f"{name}, FILM: object accuracy {right.mean():.3f} ({int(right.sum())} of {len(right)}), "
+              f"PSNR {psnr.mean():.2f}")
 
 
 def main() -> None:

@@ -10,7 +10,8 @@ from kw.config import ConfigError
 from kw.errors import InputError
 from kw.generator.config import GeneratorConfig, VaeConfig
 from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
-                                 change_weights, make_pipeline, noisy_condition, pad_for_patch_t)
+                                 ImageGuided, change_weights, image_guided, make_pipeline, noisy_condition,
+                                 pad_for_patch_t)
 from kw.generator.text import TextEncoder
 from kw.generator.vae import build_vae, decode_latents, encode_video
 
@@ -249,6 +250,45 @@ def test_condition_noise_is_one_fresh_draw_per_clip_on_its_present_frames():
     assert 0.3 < float((a - repeated).std()) < 0.7
     b = noisy_condition(padded, 0.5)
     assert torch.equal(b[:, 1:], padded[:, 1:]) and not torch.equal(b[:, 0], padded[:, 0])  # padding stays zero
+
+
+def test_image_guidance_blends_the_model_with_and_without_its_first_frame():
+    torch.manual_seed(0)
+    cfg = GeneratorConfig(**TOY)
+    transformer = build_transformer(cfg, 4, TEXT_DIM, 16, 16, 9, 4).eval()
+    pipe = make_pipeline(build_vae(VAE).eval(), transformer, build_scheduler(cfg))
+    hidden = torch.randn(2, 4, 8, 4, 4)  # noisy latents (4 channels), then the conditioning (4 channels)
+    inputs = dict(encoder_hidden_states=torch.randn(2, 8, TEXT_DIM), timestep=torch.tensor([999, 999]),
+                  image_rotary_emb=pipe._prepare_rotary_positional_embeddings(16, 16, 4, "cpu"), return_dict=False)
+    free = torch.cat([hidden[:, :, :4], torch.zeros_like(hidden[:, :, 4:])], 2)
+    with torch.no_grad():
+        conditioned = transformer(hidden_states=hidden, **inputs)[0]
+        unconditioned = transformer(hidden_states=free, **inputs)[0]
+        outputs = {w: ImageGuided(transformer, w)(hidden_states=hidden, **inputs)[0] for w in (1.0, 0.0, 0.5)}
+    assert not torch.allclose(conditioned, unconditioned)  # the conditioning channels matter
+    torch.testing.assert_close(outputs[1.0], conditioned, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(outputs[0.0], unconditioned, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(outputs[0.5], (conditioned + unconditioned) / 2, rtol=1e-5, atol=1e-5)
+    guided = ImageGuided(transformer, 0.5)
+    assert guided.config is transformer.config and guided.dtype == transformer.dtype  # what the pipeline reads
+    assert image_guided(transformer, 1.0, 0.0, "gen") is transformer
+    assert isinstance(image_guided(transformer, 0.5, 0.25, "gen"), ImageGuided)
+    with pytest.raises(InputError, match=r"rollout.image_guidance=0.5: the generator in gen was trained with "
+                                         r"image_dropout 0"):
+        image_guided(transformer, 0.5, 0.0, "gen")
+
+
+def test_image_dropout_zeroes_the_conditioning_of_that_share_of_clips():
+    _, vae, transformer, _, data = _setup()
+    batch = _batch(data)
+    seen, c = [], vae.config.latent_channels
+    transformer.forward = lambda **kw: (seen.append(kw["hidden_states"][:, :, c:]) or kw["hidden_states"][:, :, :c],)
+    for share in (0.0, 0.999):
+        torch.manual_seed(0)
+        cfg = GeneratorConfig(**{**TOY, "image_dropout": share})
+        GeneratorLoss(make_pipeline(vae, transformer, build_scheduler(cfg)), cfg, torch.zeros(8, TEXT_DIM), 16, 16)(
+            transformer, batch)
+    assert torch.equal(seen[0], batch["image_latents"]) and not seen[1].any()
 
 
 def test_change_weights_favour_the_latents_that_move_away_from_the_first_frame():

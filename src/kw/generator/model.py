@@ -13,6 +13,8 @@ instruction the prompt. Training follows diffusers' CogVideoX I2V SFT recipe:
   latent channels);
 - ``condition_noise`` > 0 adds a fresh Gaussian draw to the cached conditioning latents at every step
   (:func:`noisy_condition`; a regulariser of ours, off by default), so a clip is not told apart by its first frame;
+- ``image_dropout`` > 0 zeroes the conditioning channels of that share of clips, so the model also learns what
+  the instruction alone predicts; sampling can then guide between the two (:class:`ImageGuided`);
 - with ``residual`` the target is each latent frame minus the (repeated) image latent, and the pipeline adds the
   image latent back before decoding;
 - v-prediction: the output is turned into an x0 estimate with ``scheduler.get_velocity(out, noisy, t)`` and
@@ -30,7 +32,7 @@ inference position tokens identically. Conventions: latents ``(B, T', C, h, w)``
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Dict, Iterator, Mapping, Sequence
+from typing import Dict, Iterator, Mapping, Optional, Sequence
 
 import numpy as np
 import torch
@@ -131,6 +133,52 @@ def make_pipeline(vae, transformer, scheduler, text=None, image_conditioning: st
                             vae=vae, transformer=transformer, scheduler=scheduler)
 
 
+class ImageGuided(torch.nn.Module):
+    """Guidance on the conditioning frame, as InstructPix2Pix guides on its input image: the transformer is called
+    with and without its conditioning channels (the second half of ``hidden_states``' channels, zeroed as
+    ``image_dropout`` trained it) and returns ``free + scale * (conditioned - free)``. ``scale`` 1 is the
+    conditioned model; below 1 it leans on what the instruction alone predicts. Anything else (``config``,
+    ``dtype``, ``cache_context``, which the pipeline reads) is the transformer's; one call runs the two branches as
+    one batch."""
+
+    def __init__(self, transformer: torch.nn.Module, scale: float):
+        super().__init__()
+        self.transformer, self.scale = transformer, scale
+
+    def __getattr__(self, name: str):
+        try:
+            return super().__getattr__(name)  # parameters, submodules (the transformer itself)
+        except AttributeError:
+            return getattr(self.transformer, name)
+
+    def forward(self, hidden_states: torch.Tensor, encoder_hidden_states: torch.Tensor, timestep: torch.Tensor,
+                ofs: Optional[torch.Tensor] = None, **kwargs):
+        channels = hidden_states.shape[2] // 2
+        free = torch.cat([hidden_states[:, :, :channels], torch.zeros_like(hidden_states[:, :, channels:])], 2)
+
+        def twice(x: Optional[torch.Tensor]) -> Optional[torch.Tensor]:
+            return None if x is None else torch.cat([x, x])
+
+        kwargs.pop("return_dict", None)
+        out = self.transformer(hidden_states=torch.cat([hidden_states, free]),
+                               encoder_hidden_states=twice(encoder_hidden_states), timestep=twice(timestep),
+                               ofs=twice(ofs), return_dict=False, **kwargs)[0]
+        conditioned, unconditioned = out.chunk(2)
+        return (unconditioned + self.scale * (conditioned - unconditioned),)
+
+
+def image_guided(transformer: torch.nn.Module, scale: float, image_dropout: float, where: str) -> torch.nn.Module:
+    """``transformer`` under :class:`ImageGuided` at ``scale`` (itself at 1), or an :class:`InputError` when the
+    generator in ``where`` was trained with ``image_dropout`` 0 and so predicts nothing without its first frame."""
+    if scale == 1:
+        return transformer
+    if not image_dropout:
+        raise InputError(f"rollout.image_guidance={scale}: the generator in {where} was trained with image_dropout 0, "
+                         "so it predicts nothing without its first frame; set rollout.image_guidance=1 or train "
+                         "with train_generator.model.image_dropout > 0")
+    return ImageGuided(transformer, scale)
+
+
 def pad_for_patch_t(latents: torch.Tensor, patch_size_t: int) -> torch.Tensor:
     """``(B, T', ...)``: repeat the first latent frame in front until T' is a multiple of ``patch_size_t``."""
     extra = (-latents.shape[1]) % patch_size_t if patch_size_t else 0
@@ -223,7 +271,11 @@ class GeneratorLoss:
             t = torch.where(torch.rand(b, device=device) < self.cfg.pure_noise_share, top, t)
         noise = torch.randn_like(latents)
         noisy = scheduler.add_noise(latents, noise, t)
-        inputs = torch.cat([noisy, noisy_condition(batch["image_latents"], self.cfg.condition_noise)], dim=2)
+        condition = noisy_condition(batch["image_latents"], self.cfg.condition_noise)
+        if self.cfg.image_dropout:
+            kept = torch.rand(b, device=device) >= self.cfg.image_dropout
+            condition = condition * kept[:, None, None, None, None].to(condition.dtype)
+        inputs = torch.cat([noisy, condition], dim=2)
         config = getattr(transformer, "module", transformer).config
         ofs = latents.new_full((b,), OFS) if config.ofs_embed_dim else None
         out = transformer(hidden_states=inputs, encoder_hidden_states=prompts, timestep=t, ofs=ofs,

@@ -19,6 +19,9 @@ class RolloutConfig:
     batch_size: int = 8
     num_inference_steps: int = 20  # diffusion sampling steps (CogVideoX default: 50)
     guidance_scale: float = 2.0  # classifier-free guidance (1 = none)
+    # guidance on the first frame (kw.generator.model.ImageGuided): 1 = none; below 1 leans on the instruction alone,
+    # which needs a generator trained with image_dropout > 0
+    image_guidance: float = 1.0
     # in-between frames FILM warps and fuses at once (and key frames / pairs it encodes / flows at once): bounds its
     # activation memory (lower it at full resolution if the GPU runs out)
     interp_chunk: int = 64
@@ -41,6 +44,7 @@ class RolloutConfig:
         check(self.memory_gb >= 0, "rollout.memory_gb", self.memory_gb, "must be >= 0 (0: interp_chunk as set)")
         check(self.dtype in DTYPES, "rollout.dtype", self.dtype, f"expected one of {DTYPES}")
         check(self.guidance_scale >= 1, "rollout.guidance_scale", self.guidance_scale, "must be >= 1")
+        check(self.image_guidance >= 0, "rollout.image_guidance", self.image_guidance, "must be >= 0 (1: none)")
         check(self.warmup_batches >= 0, "rollout.warmup_batches", self.warmup_batches,
                "must be >= 0")
 

@@ -75,7 +75,7 @@ def load_models(vae_dir: str | Path, generator_dir: str | Path, gap_dir: str | P
     ``cfg.dtype``, the VAE tiled with ``cfg.vae_tiling``."""
     cfg = cfg or RolloutConfig()
     dtype = cfg.torch_dtype
-    from kw.generator.model import build_scheduler, make_pipeline
+    from kw.generator.model import build_scheduler, image_guided, make_pipeline
     from kw.generator.text import TextEncoder
     from kw.generator.lora import load_generator
     from kw.generator.train import load_vae
@@ -90,6 +90,7 @@ def load_models(vae_dir: str | Path, generator_dir: str | Path, gap_dir: str | P
         vae.enable_tiling()
         vae.enable_slicing()
     transformer = load_generator(generator_dir).to(device, dtype)
+    transformer = image_guided(transformer, cfg.image_guidance, gen_cfg.image_dropout, str(generator_dir))
     text_device = torch.device("cpu") if cfg.text_encoder_on_cpu else device
     text = TextEncoder(gen_cfg.text_encoder, gen_cfg.max_text_tokens, gen_cfg.pretrained, text_device)
     text.model.to(dtype)
