@@ -208,6 +208,7 @@ train_generator:
     image_noise_std: 0.5
     condition_noise: 0.0
     image_dropout: 0.0
+    text_prior: 0
     gradient_checkpointing: false
     lora_rank: 0
     lora_alpha: 0.0

@@ -153,3 +153,38 @@ def test_text_standardise_centres_prompts_on_the_training_set_and_saves_its_stat
 
     with pytest.raises(ConfigError, match="text_standardise"):
         GeneratorConfig(pretrained="/nonexistent", text_standardise=True)
+
+
+def test_the_text_prior_starts_at_zero_learns_each_prompts_clip_and_round_trips(tmp_path):
+    """``text_prior``: a rank-r map from the mean token state to a whole latent clip, added to the output. It
+    starts as the model without it, and alone (the transformer frozen) it fits a different clip per prompt."""
+    cfg = GeneratorConfig(num_attention_heads=2, attention_head_dim=16, num_layers=2, time_embed_dim=32,
+                          patch_size=P, patch_size_t=PT, max_text_tokens=4, head_channels=0, text_prior=4)
+    with pytest.raises(ValueError, match="latent length"):
+        build_transformer(cfg, C, TEXT_DIM, 32, 32, 16, 4)
+    torch.manual_seed(0)
+    model = build_transformer(cfg, C, TEXT_DIM, 32, 32, 16, 4, latent_frames=4)
+    plain = toy(pooled_text=False)  # the same seed: the same transformer weights
+    plain_state = {k.removeprefix("transformer."): v for k, v in model.state_dict().items()
+                   if k.startswith("transformer.")}
+    plain.load_state_dict(plain_state)
+    x, text = torch.randn(2, 4, 2 * C, 8, 8), torch.randn(2, 4, TEXT_DIM)
+    call = dict(hidden_states=x, encoder_hidden_states=text, timestep=torch.tensor([999, 999]), return_dict=False)
+    with torch.no_grad():
+        torch.testing.assert_close(model(**call)[0], plain(**call)[0])
+    targets = torch.randn(2, 4, C, 8, 8)  # one clip per prompt, beyond what the frozen transformer outputs
+    with torch.no_grad():
+        base = plain(**call)[0]
+    prior = [model.prior_text.weight, model.prior_text.bias, model.prior_basis]
+    opt = torch.optim.Adam(prior, lr=3e-2)
+    for _ in range(300):
+        loss = (model(**call)[0] - base - targets).square().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert loss.item() < 1e-3 * targets.square().mean().item()
+    save_generator(tmp_path, model, cfg)
+    loaded = load_generator(tmp_path)
+    assert loaded.config.text_prior == 4 and loaded.config.prior_frames == 4
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(**call)[0], model.eval()(**call)[0])

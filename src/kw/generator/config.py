@@ -138,6 +138,7 @@ class GeneratorConfig:
     image_noise_std: float = 0.5
     condition_noise: float = 0.0  # std of fresh noise on the conditioning latents at every training step (0: none)
     image_dropout: float = 0.0  # clips trained with no conditioning frame (zeros): what the text alone predicts
+    text_prior: int = 0  # rank of a text-only latent prior added to the output (kw.generator.latent_head); 0: none
     gradient_checkpointing: bool = False
     # LoRA (kw.generator.lora): > 0 freezes the pretrained transformer and trains rank-r adapters on lora_targets
     # (0: full fine-tuning); lora_alpha 0 means alpha = rank (scale 1).
@@ -185,6 +186,9 @@ class GeneratorConfig:
         check(0 <= self.text_dropout < 1, "model.text_dropout", self.text_dropout, "must be in [0, 1)")
         check(self.condition_noise >= 0, "model.condition_noise", self.condition_noise, "must be >= 0 (0: none)")
         check(0 <= self.image_dropout < 1, "model.image_dropout", self.image_dropout, "must be in [0, 1)")
+        check(self.text_prior >= 0, "model.text_prior", self.text_prior, "must be >= 0 (0: none)")
+        check(not (self.text_prior and self.pretrained), "model.text_prior", self.text_prior,
+              "is for a transformer trained from scratch; set it to 0 with a pretrained checkpoint")
         check(self.attention_head_dim % 16 == 0, "model.attention_head_dim", self.attention_head_dim,
                "must be a multiple of 16 (3D rotary embeddings split it 2:3:3 into even parts)")
 

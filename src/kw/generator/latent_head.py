@@ -12,9 +12,11 @@ plain diffusers model.
 estimate beside the noisy latents and the conditioning latents, at full latent resolution, whose output is added to
 the coarse estimate. It is nonlinear and sees the conditioning frame's latent at every pixel, so what it outputs is
 not confined to a subspace. Its last convolution starts at zero: at initialisation the model is the plain
-transformer exactly. Two prompt options live here too: ``pooled_text`` (the mean token state into the timestep
-embedding) and ``text_standardise`` (token states standardised on the training prompts, the statistics saved as
-buffers with the weights).
+transformer exactly. Three prompt options live here too: ``pooled_text`` (the mean token state into the timestep
+embedding), ``text_standardise`` (token states standardised on the training prompts, the statistics saved as
+buffers with the weights) and ``text_prior`` (a rank-r map from the mean token state to a whole latent clip, added to
+the output and zero at the start: what the instruction alone predicts, such as a task's mean change from its first
+frame, learned directly instead of through attention; the transformer learns what the first frame adds).
 
 The class is a diffusers ``ModelMixin`` with the transformer's config fields (the I2V pipeline reads
 ``patch_size``, ``patch_size_t``, ``in_channels``, ``sample_*``, ``ofs_embed_dim`` ... from ``config``), so
@@ -97,7 +99,8 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
                  sample_frames: int = 17, patch_size: int = 4, patch_size_t: Optional[int] = 2,
                  max_text_seq_length: int = 32, use_rotary_positional_embeddings: bool = True,
                  use_learned_positional_embeddings: bool = False, head_kind: str = "conv", head_channels: int = 64,
-                 head_layers: int = 3, pooled_text: bool = False, text_standardise: bool = False):
+                 head_layers: int = 3, pooled_text: bool = False, text_standardise: bool = False,
+                 text_prior: int = 0, prior_frames: int = 0):
         super().__init__()
         # the prompt statistics of the training set (set_text_statistics), saved with the weights
         self.register_buffer("text_mean", torch.zeros(max_text_seq_length, text_embed_dim))
@@ -124,6 +127,10 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
             self.head = None
         else:
             self.head = LatentHead(in_channels + out_channels, head_channels, out_channels, head_layers)
+        if text_prior:  # rank-r text-only prior: pooled prompt -> r weights -> r latent clips; zero at the start
+            self.prior_text = nn.Linear(text_embed_dim, text_prior)
+            self.prior_basis = nn.Parameter(torch.zeros(text_prior, prior_frames, out_channels, sample_height,
+                                                        sample_width))
 
     @torch.no_grad()
     def set_text_statistics(self, prompt_embeds: torch.Tensor) -> None:
@@ -158,11 +165,14 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
                                   return_dict=False)[0]
         if self.token_head:
             self.transformer.proj_out.context = None
-        if self.head is None or self.token_head:
-            return Transformer2DModelOutput(sample=coarse) if return_dict else (coarse,)
-        b, t = coarse.shape[:2]
-        features = torch.cat([coarse, hidden_states.to(coarse.dtype)], dim=2).flatten(0, 1)
-        out = coarse + self.head(features).unflatten(0, (b, t))
+        out = coarse
+        if self.head is not None and not self.token_head:
+            b, t = coarse.shape[:2]
+            features = torch.cat([coarse, hidden_states.to(coarse.dtype)], dim=2).flatten(0, 1)
+            out = coarse + self.head(features).unflatten(0, (b, t))
+        if self.config.text_prior:
+            weights = self.prior_text(encoder_hidden_states.mean(dim=1).to(out.dtype))  # (B, r)
+            out = out + torch.einsum("br,rtchw->btchw", weights, self.prior_basis.to(out.dtype))
         return Transformer2DModelOutput(sample=out) if return_dict else (out,)
 
 

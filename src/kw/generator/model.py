@@ -47,7 +47,10 @@ OFS = 2.0  # the offset-embedding value CogVideoXImageToVideoPipeline passes for
 
 
 def build_transformer(cfg: GeneratorConfig, latent_channels: int, text_dim: int, height: int, width: int,
-                      num_frames: int, spatial: int):
+                      num_frames: int, spatial: int, latent_frames: int = 0):
+    """The generator's transformer: the checkpoint's (``cfg.pretrained``), or a new one, ours
+    (:class:`kw.generator.latent_head.KeyframeTransformer`) when a head or prompt option asks for it.
+    ``latent_frames``: the clips' latent length after padding (needed by ``cfg.text_prior`` only)."""
     from diffusers import CogVideoXTransformer3DModel
 
     if cfg.pretrained:
@@ -56,9 +59,13 @@ def build_transformer(cfg: GeneratorConfig, latent_channels: int, text_dim: int,
     else:
         from kw.generator.latent_head import KeyframeTransformer
 
-        ours = bool(cfg.head_channels or cfg.pooled_text or cfg.text_standardise)
+        ours = bool(cfg.head_channels or cfg.pooled_text or cfg.text_standardise or cfg.text_prior)
         head = {"head_kind": cfg.head_kind, "head_channels": cfg.head_channels, "head_layers": cfg.head_layers,
                 "pooled_text": cfg.pooled_text, "text_standardise": cfg.text_standardise} if ours else {}
+        if cfg.text_prior:
+            if latent_frames < 1:
+                raise ValueError("train_generator.model.text_prior needs the clips' latent length")
+            head.update(text_prior=cfg.text_prior, prior_frames=latent_frames)
         model = (KeyframeTransformer if ours else CogVideoXTransformer3DModel)(
             num_attention_heads=cfg.num_attention_heads, attention_head_dim=cfg.attention_head_dim,
             in_channels=2 * latent_channels, out_channels=latent_channels, time_embed_dim=cfg.time_embed_dim,

@@ -15,6 +15,7 @@ import logging
 from pathlib import Path
 
 import numpy as np
+import torch
 from accelerate import PartialState
 
 from kw.config import as_dict
@@ -22,10 +23,10 @@ from kw.generator.config import TrainGeneratorConfig, TrainVaeConfig, VaeConfig
 from kw.io import atomic_path, file_digest, write_json
 from kw.generator.latent_cache import cache_key, disk_cache
 from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
-                                 encode_clip_batches, latent_geometry, make_pipeline)
+                                 encode_clip_batches, latent_geometry, make_pipeline, pad_for_patch_t)
 from kw.generator.lora import load_generator, save_generator, trainable_parameters  # noqa: F401 (load_generator: API)
 from kw.generator.text import TextEncoder
-from kw.generator.vae import build_vae, set_latent_scale, vae_class, vae_loss
+from kw.generator.vae import build_vae, encode_video, set_latent_scale, vae_class, vae_loss
 from kw.training.loop import seed_everything, write_empty_live
 from kw.training.run import code_digest, train_and_save
 from kw.training.samples import EpisodeReader, KeyframeClips, VaeClips, mirrored, to_model
@@ -126,7 +127,13 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
     log.info("train_generator: %d clips of %d key frames at %dx%d, %d distinct prompts", len(clips), frames,
              height, width, len(prompts))
     seed_everything(cfg.loop.seed)  # model initialisation
-    transformer = build_transformer(model, vae.config.latent_channels, text_dim, height, width, frames, spatial)
+    latent_frames = 0
+    if model.text_prior:  # the prior covers whole latent clips: their length, padded as the cache pads it
+        with torch.no_grad():
+            latent_frames = pad_for_patch_t(encode_video(vae, to_model(clips[0])[None].permute(0, 2, 1, 3, 4)),
+                                            model.patch_size_t).shape[1]
+    transformer = build_transformer(model, vae.config.latent_channels, text_dim, height, width, frames, spatial,
+                                    latent_frames)
     if model.text_standardise:
         transformer.set_text_statistics(embeds)
     if model.lora_rank:
