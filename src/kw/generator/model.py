@@ -156,6 +156,8 @@ class ImageGuided(torch.nn.Module):
         try:
             return super().__getattr__(name)  # parameters, submodules (the transformer itself)
         except AttributeError:
+            if name == "transformer":  # not set yet (a copy being built): no recursion
+                raise
             return getattr(self.transformer, name)
 
     def forward(self, hidden_states: torch.Tensor, encoder_hidden_states: torch.Tensor, timestep: torch.Tensor,
