@@ -186,13 +186,13 @@ train_generator:
     patch_size: 4
     patch_size_t: 2
     image_conditioning: repeat
-    residual: true
+    residual: false
     prediction_type: sample
     train_timesteps:
     - 0
     - 1000
     pure_noise_share: 0.75
-    head_channels: 0
+    head_channels: 64
     head_kind: conv
     pooled_text: true
     head_layers: 3
@@ -206,9 +206,9 @@ train_generator:
     mirror_augment: false
     image_noise_mean: -3.0
     image_noise_std: 0.5
-    condition_noise: 0.0
+    condition_noise: 0.5
     image_dropout: 0.0
-    text_prior: 0
+    text_prior: 32
     gradient_checkpointing: false
     lora_rank: 0
     lora_alpha: 0.0

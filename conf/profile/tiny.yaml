@@ -30,13 +30,17 @@ train_vae:
     batch_size: 16
 train_generator:
   model:
-    # 4x4x2 patches of 16 channels: 512 numbers per token at width 128, so x0 of the residual from the repeated
-    # conditioning latent is predicted
+    # 4x4x2 patches of 16 channels: 512 numbers per token at width 128, so the clean clip (x0) is predicted, as
+    # a text-only prior (each task's mean clip) plus the transformer's estimate plus a convolutional head at latent
+    # resolution that reads the first frame's latent at every pixel (kw.generator.latent_head). Not the residual
+    # from the first frame: it left the object where it started on new initial states (docs/tiny-experiments.md)
     patch_size: 4
     patch_size_t: 2
     image_conditioning: repeat
-    residual: true
     prediction_type: sample
+    text_prior: 32
+    head_channels: 64
+    condition_noise: 0.5  # fresh noise on the conditioning latents each step: a clip is not told by its first frame
     # what made the instruction's object move on seen tasks (docs/tiny-experiments.md): prompts standardised on the
     # training set and pooled into the adaptive norms, every noise level weighed alike with 3/4 of the draws at
     # t = 999 (the one sampling step), the latents that move away from the first frame weighed up, and the moving
