@@ -30,10 +30,8 @@ train_vae:
     batch_size: 16
 train_generator:
   model:
-    # 4x4x2 patches of 16 channels: 512 numbers per token at width 128, so the clean clip (x0) is predicted, as
-    # a text-only prior (each task's mean clip) plus the transformer's estimate plus a convolutional head at latent
-    # resolution that reads the first frame's latent at every pixel (kw.generator.latent_head). Not the residual
-    # from the first frame: it left the object where it started on new initial states (docs/tiny-experiments.md)
+    # 4x4x2 patches of 16 channels, 512 numbers per token at width 128: x0 of the whole clip (not the residual from
+    # the first frame, which left the object where it began), as a text-only prior + the transformer + a conv head
     patch_size: 4
     patch_size_t: 2
     image_conditioning: repeat
