@@ -29,6 +29,7 @@ simulate:
   workers: 2
   cameras:
   - agentview_rgb
+  mesh_detail: 0.2
 prepare:
   frames: 81
   fps: 16

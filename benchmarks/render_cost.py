@@ -3,7 +3,7 @@ each ``--sizes`` (square, pixels), and at the first size with each MuJoCo geom g
 group's triangle count. Rendering is most of ``simulate``'s time (``kw.simulation.simulate``); this says whether a
 smaller image or a lighter scene would make it cheaper. One process, one GL context (``MUJOCO_GL``, default egl):
 
-    MUJOCO_GL=egl python benchmarks/render_cost.py [--sizes 128 64] [--frames 100]
+    MUJOCO_GL=egl python benchmarks/render_cost.py [--sizes 128 64] [--frames 100] [--mesh-detail 1 0.2]
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import time
 import numpy as np
 
 from kw.simulation import scene
+from kw.simulation.config import SimulateConfig
 
 
 def ms_per_frame(env, size: int, frames: int) -> float:
@@ -28,11 +29,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[128, 64])
     parser.add_argument("--frames", type=int, default=100)
+    parser.add_argument("--mesh-detail", type=float, default=SimulateConfig.mesh_detail,
+                        help="share of the visual meshes' triangles kept (simulate.mesh_detail; 1 = robosuite's)")
     args = parser.parse_args()
-    env = scene.make_env(max(args.sizes))
+    env = scene.make_env(max(args.sizes), args.mesh_detail)
     env.reset()
     for size in args.sizes:
-        print(f"{size} px: {ms_per_frame(env, size, args.frames):.1f} ms a frame")
+        print(f"{size} px, mesh_detail {args.mesh_detail}: {ms_per_frame(env, size, args.frames):.1f} ms a frame")
     model = env.sim.model
     meshes = model.geom_type == 7  # mjGEOM_MESH
     faces = np.where(meshes, model.mesh_facenum[np.maximum(model.geom_dataid, 0)], 0)

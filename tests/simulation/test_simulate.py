@@ -126,6 +126,20 @@ def test_one_camera_renders_the_same_frames_of_it(simulated, tmp_path):
         assert np.array_equal(stored[key], value), key
 
 
+def test_robosuites_full_meshes_change_the_pixels_a_little_and_nothing_else(simulated, tmp_path):
+    """``simulate.mesh_detail: 1`` draws robosuite's own meshes instead of the decimated ones: every recorded
+    array but the images is byte-identical (decimation touches no physics), and the frames differ, but little
+    (a torn decimation scored 17.6 dB here)."""
+    full = _demo_in_a_fresh_process(simulated, tmp_path / "full.npz", {"mesh_detail": 1.0})
+    stored = _stored_demo_0(simulated)
+    for key, value in full.items():
+        if key not in ("obs.agentview_rgb", "obs.eye_in_hand_rgb"):
+            assert np.array_equal(stored[key], value), key
+    ours, theirs = stored["obs.agentview_rgb"].astype(float), full["obs.agentview_rgb"].astype(float)
+    psnr = 10 * np.log10(255 ** 2 / np.mean((ours - theirs) ** 2))
+    assert 24 < psnr < 60, psnr
+
+
 def test_frame_sanity_check_rejects_noise_and_blank_frames(simulated):
     (suite, path), *_ = iter_suites(simulated / "raw", ["libero_90"])
     frame = next(iter_task_episodes(path, suite)).frames[0]

@@ -32,6 +32,9 @@ class SimulateConfig:
     # robosuite: the cameras rendered and stored (LIBERO has both; prepare reads one, ``prepare.camera``). Each
     # costs about a third of the simulation time; the frames of one do not depend on whether the other is rendered.
     cameras: List[str] = field(default_factory=lambda: list(IMAGE_KEYS))
+    # robosuite: the share of triangles kept in the robot's visual meshes (1 = robosuite's). The CPU renderer's
+    # cost is mostly these triangles; a fifth of them renders a frame about 3x faster and looks the same at 128 px.
+    mesh_detail: float = 0.2
 
     def __post_init__(self) -> None:
         check(self.backend in SIM_BACKENDS, "simulate.backend", self.backend, f"expected one of {SIM_BACKENDS}")
@@ -41,5 +44,6 @@ class SimulateConfig:
         check(len(self.cameras) >= 1 and len(set(self.cameras)) == len(self.cameras)
               and set(self.cameras) <= set(IMAGE_KEYS), "simulate.cameras", self.cameras,
               f"expected one or both of {list(IMAGE_KEYS)}")
+        check(0 < self.mesh_detail <= 1, "simulate.mesh_detail", self.mesh_detail, "must be in (0, 1]")
         check(40 <= self.min_steps <= self.max_steps, "simulate.min_steps", self.min_steps,
                f"must satisfy 40 <= min_steps <= max_steps ({self.max_steps})")

@@ -12,7 +12,8 @@ Conventions:
 - ``render_upright`` returns ``(H, W, 3) uint8`` images with row 0 at the top (MuJoCo's OpenGL buffer is
   bottom-up); LIBERO files store these rotated by 180 degrees, which is the writer's business.
 - Rendering is tuned for CPU (llvmpipe/OSMesa): no multisampling and no reflections (about 5x faster per frame,
-  measured on this kind of machine), shadows kept so that heights stay readable.
+  measured on this kind of machine), shadows kept so that heights stay readable, and the robot's visual meshes
+  drawn with ``mesh_detail`` of their triangles (``kw.simulation.meshes``; the physics is unchanged).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from typing import Dict, List
 import numpy as np
 
 from kw.data.cameras import camera_record
+from kw.simulation.meshes import decimate_visual_meshes
 
 CUBE_COLORS: Dict[str, tuple] = {"red": (0.85, 0.12, 0.12), "green": (0.15, 0.7, 0.2),
                                  "blue": (0.15, 0.3, 0.9), "yellow": (0.95, 0.8, 0.1)}
@@ -41,8 +43,9 @@ def object_names() -> List[str]:
     return [f"{c}_cube" for c in CUBE_COLORS] + [f"{p}_plate" for p in PLATE_COLORS]
 
 
-def make_env(image_size: int):
-    """Build the table-top environment (imports robosuite lazily: it is the optional ``sim`` extra)."""
+def make_env(image_size: int, mesh_detail: float = 1.0):
+    """Build the table-top environment (imports robosuite lazily: it is the optional ``sim`` extra); its visual
+    meshes keep ``mesh_detail`` of their triangles (1 draws robosuite's)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
     from robosuite.models.arenas import TableArena
@@ -75,6 +78,8 @@ def make_env(image_size: int):
             self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot],
                                           mujoco_objects=list(self.objects.values()))
             _fast_visuals(self.model.root)
+            if mesh_detail < 1:
+                decimate_visual_meshes(self.model.root, mesh_detail)
 
         def _setup_references(self):
             super()._setup_references()

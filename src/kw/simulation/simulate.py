@@ -66,11 +66,11 @@ class Demo:
 _ENV = None
 
 
-def _env(image_size: int):
+def _env(cfg: SimulateConfig):
     """This process's one environment (created once: a second GL context in a process breaks rendering)."""
     global _ENV
     if _ENV is None:
-        _ENV = sim_scene.make_env(image_size)
+        _ENV = sim_scene.make_env(cfg.image_size, cfg.mesh_detail)
         _ENV.reset()
     return _ENV
 
@@ -147,7 +147,7 @@ def libero_arrays(rec: Dict[str, np.ndarray], frames: Dict[str, np.ndarray]) -> 
 
 def make_demo(task: SimTask, task_index: int, number: int, cfg: SimulateConfig) -> Optional[Demo]:
     """Up to ``MAX_ATTEMPTS`` seeded attempts; the first success is rendered. None if all fail."""
-    env = _env(cfg.image_size)
+    env = _env(cfg)
     for attempt in range(MAX_ATTEMPTS):
         rng = np.random.default_rng([cfg.seed, task_index, number, attempt])
         rec = run_physics(env, task, rng, cfg.min_steps)
@@ -213,6 +213,6 @@ def generate(out_dir: str | Path, cfg: SimulateConfig) -> dict:
 
 def _camera_env(cfg: SimulateConfig):
     """Camera parameters depend only on the scene; read them from this process's environment after a reset."""
-    env = _env(cfg.image_size)
+    env = _env(cfg)
     env.reset()
     return env
