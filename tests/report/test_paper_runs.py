@@ -45,3 +45,39 @@ def test_a_variant_that_cannot_be_queued_is_named_in_one_line(tmp_path):
 def test_jobs_must_be_at_least_one(tmp_path):
     with pytest.raises(InputError, match="--jobs=0"):
         run_variants(tmp_path, [Variant("k", ())], dvc="dvc", jobs=0)
+
+
+def _git(repo, *args):
+    import subprocess
+
+    return subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=repo, check=True,
+                          capture_output=True, text=True).stdout.strip()
+
+
+def test_the_report_says_which_commit_each_variant_ran_from_and_whether_the_pipeline_differed(tmp_path):
+    from kw.report.paper_runs import provenance
+
+    _git(tmp_path, "init", "-q")
+    (tmp_path / "src").mkdir()
+    (tmp_path / "src" / "model.py").write_text("width = 128\n")
+    (tmp_path / "README.md").write_text("one\n")
+    _git(tmp_path, "add", "-A")
+    _git(tmp_path, "commit", "-qm", "first")
+    first = _git(tmp_path, "rev-parse", "HEAD")
+    (tmp_path / "README.md").write_text("two\n")  # docs only: the pipeline is the same
+    _git(tmp_path, "commit", "-qam", "docs")
+    docs = _git(tmp_path, "rev-parse", "HEAD")
+    (tmp_path / "src" / "model.py").write_text("width = 256\n")
+    _git(tmp_path, "commit", "-qam", "code")
+    code = _git(tmp_path, "rev-parse", "HEAD")
+
+    def runs(**baselines):
+        return {name: {"baseline": b} for name, b in baselines.items()}
+
+    assert provenance(tmp_path, runs(a=first, b=first)) == f"All variants ran from commit `{first[:7]}`."
+    same = provenance(tmp_path, runs(a=first, b=docs))
+    assert f"2 commits (`{first[:7]}`: a; `{docs[:7]}`: b)" in same and "the pipeline" in same and "is the same" in same
+    differs = provenance(tmp_path, runs(a=first, b=docs, c=code))
+    assert "**The pipeline differs between them** in src/model.py" in differs
+    old = provenance(tmp_path, runs(a=first, b=None))
+    assert "**b ran before commits were recorded**" in old and "is the same" not in old

@@ -15,7 +15,7 @@ from typing import Dict, List, Sequence
 import numpy as np
 import pandas as pd
 
-from kw.report.paper_runs import RUNS, STRIPS, load_runs, machine
+from kw.report.paper_runs import RUNS, STRIPS, load_runs, machine, provenance
 from kw.report.paper_tables import complexity_gain, counted_table1, tables, verdicts
 
 PAGE_VARIANTS = ("keyworld-20", "frame-to-frame", "uniform-20")  # the videos' panels after the ground truth
@@ -47,8 +47,9 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
     counted = counted_table1(repo)
     if counted is not None:
         t["table1_counted"] = counted
+    origin = provenance(repo, runs)
     lines = ["# KeyWorld: the paper's tables, reproduced", "", f"Produced by: {where}. Variants: "
-             + ", ".join(runs) + ".", ""]
+             + ", ".join(runs) + ". " + origin, ""]
     claims = verdicts({name: r["metrics"] for name, r in runs.items()})
     if claims:
         lines += ["## The paper's claims at this scale", ""] + [f"- {c}" for c in claims] + [""]
@@ -118,7 +119,7 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
                   "numbered 0-80)", ""]
         lines += [f"![{p.stem}]({p.name})" for p in strips] + [""]
     (out_dir / "README.md").write_text("\n".join(lines) + "\n")
-    write_page(repo, out_dir, runs, t, captions, claims, where)
+    write_page(repo, out_dir, runs, t, captions, claims, f"{where}. {origin}")
     return out_dir / "README.md"
 
 
@@ -165,7 +166,7 @@ def write_page(repo: Path, out_dir: Path, runs: Dict[str, dict], t: Dict[str, pd
                        "figure3_ssim": "Figure 3: the same for SSIM.",
                        **{f"strip_{i}": f"Frame strip {i}: ground truth, then each variant; every 10th frame."
                           for i in range(STRIPS)}}
-    page = render("KeyWorld: the paper's tables, reproduced", f"Produced by: {where}.", list(claims), None, clips,
+    page = render("KeyWorld: the paper's tables, reproduced", f"Produced by: {where}", list(claims), None, clips,
                   None, None, (), figures, clips_heading="Rollouts: " + " | ".join(labels),
                   tables=[(captions[k], df) for k, df in t.items()], figures_heading="Figures and frame strips",
                   captions=figure_captions)

@@ -6,7 +6,8 @@
 reruns only what its params invalidate, so the workspace is never touched; ``dvc queue status`` and
 ``dvc exp show`` show progress as for any experiment. Each finished experiment's results are read back from its own
 commit (metrics from git, the per-episode table and a few rollout videos from DVC's cache with
-``dvc get --rev``) into ``reports/paper/runs/<name>/``; a failed one is named in one line, with its log kept there,
+``dvc get --rev``) into ``reports/paper/runs/<name>/``, with the commit it ran from (``provenance.json``), so a report
+whose variants ran at different times says whether the pipeline was the same for all of them; a failed one is named in one line, with its log kept there,
 and the others still finish. The videos (``videos.npz``) are git-ignored: the page's MP4s are made from them, and
 ``make paper`` remakes them.
 """
@@ -50,6 +51,7 @@ RUNS = Path("reports/paper/runs")
 STRIPS = 3  # episodes shown as frame strips (the first of the rollout)
 VIDEOS_PER_SUITE = 1  # episodes per suite kept as videos for index.html
 DONE = ("Success", "Failed")  # the end states of `dvc queue status`
+PIPELINE = ("src", "stages", "conf", "dvc.yaml", "params.yaml")  # what a variant's results depend on
 
 
 def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra: Sequence[str] = (),
@@ -154,6 +156,9 @@ def collect_variant(repo: Path, name: str, out: Path, dvc: str, env: Dict[str, s
         raise RuntimeError(f"make paper: {len(commits)} experiments named {name} after the queue ran")
     commit = commits[0]
     out.mkdir(parents=True, exist_ok=True)
+    baseline = subprocess.run(["git", "rev-parse", f"{commit}^"], cwd=repo, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    (out / "provenance.json").write_text(json.dumps({"experiment": commit, "baseline": baseline}, indent=2))
     for rel in ("metrics/eval.json", "metrics/timing.json"):
         shown = subprocess.run(["git", "show", f"{commit}:{rel}"], cwd=repo, capture_output=True, check=True)
         (out / Path(rel).name).write_bytes(shown.stdout)
@@ -190,7 +195,37 @@ def machine(repo: str | Path = ".") -> dict:
 
 
 def load_runs(runs: Path) -> Dict[str, dict]:
+    """Per variant folder: its ``metrics`` (eval + timing), ``episodes`` table and ``baseline`` commit (None for a
+    run collected before commits were recorded)."""
     return {p.name: {"metrics": {**json.loads((p / "eval.json").read_text()), **(  # times: their own file
                         json.loads((p / "timing.json").read_text()) if (p / "timing.json").is_file() else {})},
-                     "episodes": pd.read_csv(p / "episodes.csv")}
+                     "episodes": pd.read_csv(p / "episodes.csv"),
+                     "baseline": json.loads((p / "provenance.json").read_text())["baseline"]
+                     if (p / "provenance.json").is_file() else None}
             for p in sorted(runs.iterdir()) if (p / "eval.json").is_file()}
+
+
+def provenance(repo: str | Path, runs: Dict[str, dict]) -> str:
+    """Which commit each variant ran from and, where they differ, whether the pipeline (``PIPELINE``) did: one or
+    two sentences for the report."""
+    groups: Dict[Optional[str], List[str]] = {}
+    for name, run in runs.items():
+        groups.setdefault(run.get("baseline"), []).append(name)
+    known = [b for b in groups if b]
+    if len(groups) == 1 and known:
+        return f"All variants ran from commit `{known[0][:7]}`."
+    said = "; ".join(f"`{b[:7]}`: {', '.join(groups[b])}" for b in known)
+    parts = [f"The variants ran from {len(known)} commit{'s' if len(known) != 1 else ''} ({said})." if known else ""]
+    changed: List[str] = []
+    for b in known[1:]:
+        diff = subprocess.run(["git", "diff", "--name-only", known[0], b, "--", *PIPELINE], cwd=repo,
+                              capture_output=True, text=True)
+        changed += diff.stdout.split() if diff.returncode == 0 else [f"(commit {b[:7]} is not in this repository)"]
+    if len(known) > 1:
+        parts.append("Between them the pipeline (" + ", ".join(PIPELINE) + ") is the same." if not changed else
+                     f"**The pipeline differs between them** in {', '.join(sorted(set(changed))[:8])}: rerun the "
+                     "older variants (`kw paper --only NAMES`) before comparing them.")
+    if None in groups:
+        parts.append(f"**{', '.join(groups[None])} ran before commits were recorded**, maybe with another pipeline: "
+                     "rerun them (`kw paper --only NAMES`) before comparing them.")
+    return " ".join(p for p in parts if p)
