@@ -7,6 +7,7 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.kw-installed
+TEST_STAMP := $(VENV)/.kw-test-installed
 TORCH_VERSION ?= 2.13.0
 ROBOSUITE_VERSION ?= 1.5.2
 # Offscreen MuJoCo rendering on the CPU: EGL through Mesa's llvmpipe (Debian packages).
@@ -16,12 +17,15 @@ GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1
 TEST_PACKAGES := chromium chromium-driver openssh-server
 PYTEST_ARGS ?=
 
-.PHONY: install gl run test fuzz params deps paper check-metrics smoke-baseline full-dry-run docs-assets clean-venv
+.PHONY: install test-install gl run test fuzz params deps paper check-metrics smoke-baseline full-dry-run docs-assets clean-venv
 SMOKE_DIR ?= /tmp/kw-smoke-$(shell id -u)
 DRY_DIR ?= /tmp/kw-full-dry-$(shell id -u)
 ENVPATH = PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl
 
+# install: what the pipeline needs (make run); test-install adds the test tools (pytest, hypothesis, selenium,
+# deepspeed, dvc-ssh), which make run does not wait for.
 install: $(STAMP)
+test-install: $(TEST_STAMP)
 
 $(STAMP): pyproject.toml Makefile
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -33,11 +37,15 @@ $(STAMP): pyproject.toml Makefile
 	fi
 	@# Pin the torch in place so that no dependency can pull a second (CUDA) build.
 	@$(PY) -c "import importlib.metadata as m; print('torch==' + m.version('torch'))" > $(VENV)/kw-constraints.txt
-	$(PY) -m pip install --quiet -c $(VENV)/kw-constraints.txt -e ".[test,sim]"
+	$(PY) -m pip install --quiet -c $(VENV)/kw-constraints.txt -e ".[sim]"
 	$(PY) -m pip install --quiet --no-deps "robosuite==$(ROBOSUITE_VERSION)"
 	@# A torchvision that matches the torch is kept; one that does not import beside it is refused, with the reason.
 	@$(PY) -m kw.tools.env_check
 	@touch $(STAMP)
+
+$(TEST_STAMP): $(STAMP)
+	$(PY) -m pip install --quiet -c $(VENV)/kw-constraints.txt -e ".[test,sim]"
+	@touch $(TEST_STAMP)
 
 # The Mesa/EGL packages the robosuite simulator renders with; only runs that simulate with it need them.
 gl:
@@ -51,7 +59,7 @@ run: install
 		p.get('simulate', {}).get('backend') == 'procedural' else 0)"; then $(MAKE) --no-print-directory gl; fi
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/dvc repro
 
-test: install gl
+test: test-install gl
 	@dpkg -s $(TEST_PACKAGES) >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq $(TEST_PACKAGES); } || \
 		{ echo "could not install $(TEST_PACKAGES) (the report is tested in a real browser, the remote over real SSH)"; exit 1; }
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/python -m pytest $(PYTEST_ARGS)

@@ -1,6 +1,7 @@
 """The automated object-level judge on constructed videos: right object, wrong object, no motion."""
 
 import numpy as np
+from hypothesis import given, settings, strategies as st
 
 from kw.evaluation.judge import colour_masks, judge, track
 
@@ -69,3 +70,29 @@ def test_colour_masks_count_each_cube_alone():
     assert masks.shape == (20, 64, 64, 3)
     assert (masks.sum(axis=(1, 2)) == 16).all()  # a 4x4 cube of each colour in every frame, the table in none
     assert not (masks.sum(axis=-1) > 1).any()  # a pixel belongs to one cube at most
+
+
+def _masks_by_reductions(video: np.ndarray, colours: np.ndarray) -> np.ndarray:
+    """colour_masks as first written, with numpy's reductions over the channel and colour axes (slow)."""
+    from kw.evaluation.judge import CHROMA_TOLERANCE, MIN_SATURATION, chromaticity
+
+    pixels = video.astype(np.float64)
+    saturation = (pixels.max(-1) - pixels.min(-1)) / np.maximum(pixels.max(-1), 1e-6)
+    dist = np.linalg.norm(chromaticity(pixels)[:, :, :, None, :] - chromaticity(colours)[None, None, None], axis=-1)
+    close = (dist.min(axis=-1) < CHROMA_TOLERANCE) & (saturation > MIN_SATURATION)
+    return close[..., None] & (dist.argmin(axis=-1)[..., None] == np.arange(len(colours)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31), colours=st.integers(1, 5), frames=st.integers(1, 4), tie=st.booleans())
+def test_colour_masks_equal_the_reduction_form_bit_for_bit(seed, colours, frames, tie):
+    """Random pixels (with exact greys and a colour given twice, to exercise the ties) against the formulation
+    with reductions over the tiny axes: the same masks, the first colour winning a tie."""
+    rng = np.random.default_rng(seed)
+    video = rng.integers(0, 256, (frames, 16, 16, 3), dtype=np.uint8)
+    video[:, :2] = rng.integers(0, 256, (frames, 2, 16, 1), dtype=np.uint8)  # greys, black included
+    refs = rng.uniform(0, 255, (colours, 3))
+    if tie and colours > 1:
+        refs[-1] = refs[0]
+    video[:, -1, :] = np.round(refs[0]).astype(np.uint8)  # pixels at a reference exactly
+    assert np.array_equal(colour_masks(video, refs), _masks_by_reductions(video, refs))

@@ -66,12 +66,29 @@ def reference_colours(frame: np.ndarray, names: Sequence[str], pixels: np.ndarra
 
 def colour_masks(video: np.ndarray, colours: np.ndarray) -> np.ndarray:
     """``(F, H, W, O) bool``: the pixels of ``video (F, H, W, 3)`` attributed to each reference colour ``(O, 3)``
-    (saturated, within ``CHROMA_TOLERANCE`` in chromaticity, the nearest colour wins)."""
-    pixels = video.astype(np.float64)
-    saturation = (pixels.max(-1) - pixels.min(-1)) / np.maximum(pixels.max(-1), 1e-6)
-    dist = np.linalg.norm(chromaticity(pixels)[:, :, :, None, :] - chromaticity(colours)[None, None, None], axis=-1)
-    close = (dist.min(axis=-1) < CHROMA_TOLERANCE) & (saturation > MIN_SATURATION)
-    return close[..., None] & (dist.argmin(axis=-1)[..., None] == np.arange(len(colours)))
+    (saturated, within ``CHROMA_TOLERANCE`` in chromaticity, the nearest colour wins, the first on a tie).
+
+    Written channel by channel and colour by colour: numpy's reductions over an axis of 3 or 4 cost ten times
+    the arithmetic. The operations and their order are those of ``np.linalg.norm`` / ``max`` / ``argmin`` over
+    those axes, so the masks are the same bit for bit (tested against that form)."""
+    r, g, b = (video[..., c].astype(np.float64) for c in range(3))
+    brightest = np.maximum(np.maximum(r, g), b)
+    saturation = (brightest - np.minimum(np.minimum(r, g), b)) / np.maximum(brightest, 1e-6)
+    total = np.maximum(r + g + b, 1e-6)
+    chroma = (r / total, g / total, b / total)
+    nearest = np.zeros(video.shape[:3], np.intp)
+    best = None
+    for o, reference in enumerate(chromaticity(colours)):
+        dist = np.sqrt((chroma[0] - reference[0]) ** 2 + (chroma[1] - reference[1]) ** 2
+                       + (chroma[2] - reference[2]) ** 2)
+        if best is None:
+            best = dist
+            continue
+        closer = dist < best
+        nearest[closer] = o
+        best = np.where(closer, dist, best)
+    close = (best < CHROMA_TOLERANCE) & (saturation > MIN_SATURATION)
+    return close[..., None] & (nearest[..., None] == np.arange(len(colours)))
 
 
 def track(video: np.ndarray, colours: np.ndarray) -> np.ndarray:
