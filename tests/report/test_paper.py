@@ -183,3 +183,27 @@ def test_the_report_shows_the_counted_table1_beside_the_measured_one(tmp_path):
     row = next([c.strip() for c in line.strip("|").split("|")] for line in readme.splitlines()
                if line.split("|")[1:2] and line.split("|")[1].strip() == "KeyWorld-20")
     assert "5.680" in row  # the paper's measured speed-up beside the counted one
+
+
+def test_variants_from_another_pipeline_are_left_out_of_every_table_and_figure(tmp_path):
+    """KeyWorld-20 and frame-to-frame recorded the commit they ran from, the other three did not (older runs):
+    the report shows the two, names the three as left out, and keeps no figure of theirs from an earlier write."""
+    import subprocess
+
+    _fake_runs(tmp_path, np.random.default_rng(3))
+    (tmp_path / "params.yaml").write_text("profile: tiny\n")
+    (tmp_path / "dvc.yaml").write_text("stages: {}\n")
+    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(git + ["init", "-q"], cwd=tmp_path, check=True)
+    subprocess.run(git + ["add", "params.yaml", "dvc.yaml"], cwd=tmp_path, check=True)
+    subprocess.run(git + ["commit", "-qm", "x"], cwd=tmp_path, check=True)
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=tmp_path, capture_output=True, text=True).stdout.strip()
+    for name in ("keyworld-20", "frame-to-frame"):
+        (tmp_path / RUNS / name / "provenance.json").write_text(json.dumps({"baseline": head}))
+    stale = tmp_path / "reports" / "paper" / "figure3_psnr.png"  # of an earlier report that showed uniform-20
+    stale.write_bytes(b"old")
+    readme = write_report(tmp_path).read_text()
+    assert "Variants: frame-to-frame, keyworld-20." in readme
+    assert "**Left out: keyworld-10, keyworld-40, uniform-20**, which ran before commits were recorded" in readme
+    assert "Table 3" not in readme and "Figure 3" not in readme and not stale.exists()
+    assert "uniform-20" not in readme.split("Left out")[1].split("\n", 1)[1]  # in no table below that line

@@ -54,30 +54,37 @@ def _git(repo, *args):
                           capture_output=True, text=True).stdout.strip()
 
 
-def test_the_report_says_which_commit_each_variant_ran_from_and_whether_the_pipeline_differed(tmp_path):
-    from kw.report.paper_runs import provenance
+def test_the_report_shows_only_variants_that_ran_keyworld_20s_pipeline_and_names_the_rest(tmp_path):
+    from kw.report.paper_runs import comparable_runs
 
     _git(tmp_path, "init", "-q")
     (tmp_path / "src").mkdir()
     (tmp_path / "src" / "model.py").write_text("width = 128\n")
-    (tmp_path / "README.md").write_text("one\n")
+    (tmp_path / "src" / "report.py").write_text("title = 'a'\n")  # no stage depends on it
+    (tmp_path / "dvc.yaml").write_text("stages:\n  train:\n    cmd: python src/model.py\n    deps:\n"
+                                       "      - src/model.py\n      - ${item}\n")
+    (tmp_path / "params.yaml").write_text("lr: 1\n")
     _git(tmp_path, "add", "-A")
     _git(tmp_path, "commit", "-qm", "first")
     first = _git(tmp_path, "rev-parse", "HEAD")
-    (tmp_path / "README.md").write_text("two\n")  # docs only: the pipeline is the same
-    _git(tmp_path, "commit", "-qam", "docs")
-    docs = _git(tmp_path, "rev-parse", "HEAD")
+    (tmp_path / "src" / "report.py").write_text("title = 'b'\n")  # outside the pipeline: still comparable
+    _git(tmp_path, "commit", "-qam", "report")
+    report = _git(tmp_path, "rev-parse", "HEAD")
     (tmp_path / "src" / "model.py").write_text("width = 256\n")
-    _git(tmp_path, "commit", "-qam", "code")
-    code = _git(tmp_path, "rev-parse", "HEAD")
+    _git(tmp_path, "commit", "-qam", "model")
+    model = _git(tmp_path, "rev-parse", "HEAD")
 
     def runs(**baselines):
-        return {name: {"baseline": b} for name, b in baselines.items()}
+        return {name.replace("_", "-"): {"baseline": b} for name, b in baselines.items()}
 
-    assert provenance(tmp_path, runs(a=first, b=first)) == f"All variants ran from commit `{first[:7]}`."
-    same = provenance(tmp_path, runs(a=first, b=docs))
-    assert f"2 commits (`{first[:7]}`: a; `{docs[:7]}`: b)" in same and "the pipeline" in same and "is the same" in same
-    differs = provenance(tmp_path, runs(a=first, b=docs, c=code))
-    assert "**The pipeline differs between them** in src/model.py" in differs
-    old = provenance(tmp_path, runs(a=first, b=None))
-    assert "**b ran before commits were recorded**" in old and "is the same" not in old
+    shown, said = comparable_runs(tmp_path, runs(keyworld_20=first, frame_to_frame=first))
+    assert list(shown) == ["keyworld-20", "frame-to-frame"] and said == [f"The variants shown ran from commit `{first[:7]}`."]
+    shown, said = comparable_runs(tmp_path, runs(keyworld_20=first, frame_to_frame=report, uniform_20=model,
+                                                 keyworld_10=None))
+    assert list(shown) == ["keyworld-20", "frame-to-frame"]
+    assert said[0].startswith(f"The variants shown ran from commits `{first[:7]}`, `{report[:7]}`, with the same")
+    assert "**Left out: keyworld-10**, which ran before commits were recorded" in said[1]
+    assert "`kw paper --only keyworld-10`" in said[1]
+    assert said[2].startswith("**Left out: uniform-20**, whose pipeline differs from keyworld-20's in src/model.py")
+    shown, said = comparable_runs(tmp_path, runs(frame_to_frame=None))  # nothing recorded: shown as it is
+    assert list(shown) == ["frame-to-frame"] and said == ["No variant recorded the commit it ran from."]

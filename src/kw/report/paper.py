@@ -3,7 +3,8 @@
 :func:`write_report` writes ``README.md`` (markdown tables through pandas' ``to_markdown``) with PNG figures
 (Figure 3, Figure 4, frame strips) and ``index.html`` (the same tables and claims, and videos of ground truth |
 KeyWorld-20 | oracle key frames | frame-to-frame | Uniform-20). Each table says which profile and machine produced
-it. The runs come from :mod:`kw.report.paper_runs`, the tables from :mod:`kw.report.paper_tables`.
+it. The runs come from :mod:`kw.report.paper_runs` (only those that ran KeyWorld-20's pipeline; the report names
+the others and why they are left out), the tables from :mod:`kw.report.paper_tables`.
 """
 
 from __future__ import annotations
@@ -15,10 +16,11 @@ from typing import Dict, List, Sequence
 import numpy as np
 import pandas as pd
 
-from kw.report.paper_runs import RUNS, STRIPS, load_runs, machine, provenance
+from kw.report.paper_runs import RUNS, STRIPS, comparable_runs, load_runs, machine
 from kw.report.paper_tables import complexity_gain, counted_table1, tables, verdicts
 
 PAGE_VARIANTS = ("keyworld-20", "frame-to-frame", "uniform-20")  # the videos' panels after the ground truth
+OWN_FIGURES = ("figure3_*.png", "figure3_*.csv", "figure4_density.png", "strip_*.png")
 
 
 def markdown(df: pd.DataFrame, digits: int = 3) -> str:
@@ -37,9 +39,12 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
 
     repo, out_dir = Path(repo), Path(repo) / out_dir
     out_dir.mkdir(parents=True, exist_ok=True)
-    runs = load_runs(repo / RUNS)
+    runs, where_from = comparable_runs(repo, load_runs(repo / RUNS))
     if not runs:
         raise FileNotFoundError(f"{repo / RUNS}: no runs (make paper runs them first)")
+    for pattern in OWN_FIGURES:  # remade below where their variants are shown; none outlives a left-out variant
+        for stale in out_dir.glob(pattern):
+            stale.unlink()
     info = json.loads((repo / RUNS / "machine.json").read_text()) if (repo / RUNS / "machine.json").is_file() \
         else machine(repo)
     where = f"profile `{info['profile']}`, {info['machine']}, device {info['device']}"
@@ -47,7 +52,7 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
     counted = counted_table1(repo)
     if counted is not None:
         t["table1_counted"] = counted
-    origin = provenance(repo, runs)
+    origin = " ".join(where_from)
     lines = ["# KeyWorld: the paper's tables, reproduced", "", f"Produced by: {where}. Variants: "
              + ", ".join(runs) + ". " + origin, ""]
     claims = verdicts({name: r["metrics"] for name, r in runs.items()})
@@ -133,7 +138,7 @@ def write_page(repo: Path, out_dir: Path, runs: Dict[str, dict], t: Dict[str, pd
     from kw.report.site import Clip, render
     from kw.visual.video import labelled_panels, write_h264
 
-    names = [n for n in PAGE_VARIANTS if (repo / RUNS / n / "videos.npz").is_file()]
+    names = [n for n in PAGE_VARIANTS if n in runs and (repo / RUNS / n / "videos.npz").is_file()]
     clips: List[Clip] = []
     labels = ["ground truth"]
     if names and (repo / "data" / "prepared" / "eval.h5").is_file():
@@ -198,7 +203,8 @@ def _frame_strips(repo: Path, runs: Dict[str, dict], out_dir: Path) -> List[Path
 
     from kw.data.prepared_split import PreparedDataset
 
-    order = [n for n in ("keyworld-20", "uniform-20", "frame-to-frame") if (repo / RUNS / n / "videos.npz").is_file()]
+    order = [n for n in ("keyworld-20", "uniform-20", "frame-to-frame")
+             if n in runs and (repo / RUNS / n / "videos.npz").is_file()]
     if not order or not (repo / "data" / "prepared" / "eval.h5").is_file():
         return []
     videos = {n: np.load(repo / RUNS / n / "videos.npz") for n in order}

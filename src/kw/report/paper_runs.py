@@ -6,8 +6,9 @@
 reruns only what its params invalidate, so the workspace is never touched; ``dvc queue status`` and
 ``dvc exp show`` show progress as for any experiment. Each finished experiment's results are read back from its own
 commit (metrics from git, the per-episode table and a few rollout videos from DVC's cache with
-``dvc get --rev``) into ``reports/paper/runs/<name>/``, with the commit it ran from (``provenance.json``), so a report
-whose variants ran at different times says whether the pipeline was the same for all of them; a failed one is named in one line, with its log kept there,
+``dvc get --rev``) into ``reports/paper/runs/<name>/``, with the commit it ran from (``provenance.json``). The report
+shows only variants that ran the pipeline KeyWorld-20 ran (:func:`comparable_runs`: the same code deps of every
+stage, dvc.yaml and params.yaml), so ``kw paper --only NAMES`` can rerun it in parts; a failed one is named in one line, with its log kept there,
 and the others still finish. The videos (``videos.npz``) are git-ignored: the page's MP4s are made from them, and
 ``make paper`` remakes them.
 """
@@ -51,7 +52,7 @@ RUNS = Path("reports/paper/runs")
 STRIPS = 3  # episodes shown as frame strips (the first of the rollout)
 VIDEOS_PER_SUITE = 1  # episodes per suite kept as videos for index.html
 DONE = ("Success", "Failed")  # the end states of `dvc queue status`
-PIPELINE = ("src", "stages", "conf", "dvc.yaml", "params.yaml")  # what a variant's results depend on
+REFERENCE = "keyworld-20"  # the variant the others are compared with, and whose pipeline they must share
 
 
 def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra: Sequence[str] = (),
@@ -205,27 +206,52 @@ def load_runs(runs: Path) -> Dict[str, dict]:
             for p in sorted(runs.iterdir()) if (p / "eval.json").is_file()}
 
 
-def provenance(repo: str | Path, runs: Dict[str, dict]) -> str:
-    """Which commit each variant ran from and, where they differ, whether the pipeline (``PIPELINE``) did: one or
-    two sentences for the report."""
-    groups: Dict[Optional[str], List[str]] = {}
+def pipeline_files(repo: str | Path, commit: str) -> List[str]:
+    """What the pipeline at ``commit`` depends on: every stage's deps in its dvc.yaml (templated ones left out: they
+    name data, not code), dvc.yaml and params.yaml."""
+    import yaml
+
+    shown = subprocess.run(["git", "show", f"{commit}:dvc.yaml"], cwd=repo, capture_output=True, text=True)
+    stages = (yaml.safe_load(shown.stdout) or {}).get("stages", {}) if shown.returncode == 0 else {}
+    deps = set()
+    for stage in stages.values():
+        for dep in (stage.get("do", stage) or {}).get("deps", []):
+            if isinstance(dep, str) and "${" not in dep:
+                deps.add(dep)
+    return sorted(deps | {"dvc.yaml", "params.yaml"})
+
+
+def comparable_runs(repo: str | Path, runs: Dict[str, dict]) -> Tuple[Dict[str, dict], List[str]]:
+    """``(shown, sentences)``: the runs whose pipeline (:func:`pipeline_files`) is ``REFERENCE``'s at the commits they
+    ran from (all of them when none is recorded and only one commit could be involved), and what the report says
+    about where they ran and which were left out, and why."""
+    named = {n: r.get("baseline") for n, r in runs.items()}
+    reference = named.get(REFERENCE) or next((b for b in named.values() if b), None)
+    if reference is None:
+        return runs, ["No variant recorded the commit it ran from."]
+    files = pipeline_files(repo, reference)
+    shown, unrecorded, differing = {}, [], {}
     for name, run in runs.items():
-        groups.setdefault(run.get("baseline"), []).append(name)
-    known = [b for b in groups if b]
-    if len(groups) == 1 and known:
-        return f"All variants ran from commit `{known[0][:7]}`."
-    said = "; ".join(f"`{b[:7]}`: {', '.join(groups[b])}" for b in known)
-    parts = [f"The variants ran from {len(known)} commit{'s' if len(known) != 1 else ''} ({said})." if known else ""]
-    changed: List[str] = []
-    for b in known[1:]:
-        diff = subprocess.run(["git", "diff", "--name-only", known[0], b, "--", *PIPELINE], cwd=repo,
-                              capture_output=True, text=True)
-        changed += diff.stdout.split() if diff.returncode == 0 else [f"(commit {b[:7]} is not in this repository)"]
-    if len(known) > 1:
-        parts.append("Between them the pipeline (" + ", ".join(PIPELINE) + ") is the same." if not changed else
-                     f"**The pipeline differs between them** in {', '.join(sorted(set(changed))[:8])}: rerun the "
-                     "older variants (`kw paper --only NAMES`) before comparing them.")
-    if None in groups:
-        parts.append(f"**{', '.join(groups[None])} ran before commits were recorded**, maybe with another pipeline: "
-                     "rerun them (`kw paper --only NAMES`) before comparing them.")
-    return " ".join(p for p in parts if p)
+        baseline = named[name]
+        if baseline is None:
+            unrecorded.append(name)
+            continue
+        if baseline != reference:
+            diff = subprocess.run(["git", "diff", "--name-only", reference, baseline, "--", *files], cwd=repo,
+                                  capture_output=True, text=True)
+            changed = diff.stdout.split() if diff.returncode == 0 else [f"commit {baseline[:7]} unknown here"]
+            if changed:
+                differing[name] = changed
+                continue
+        shown[name] = run
+    commits = list(dict.fromkeys(named[n][:7] for n in shown))  # in the order the variants are shown
+    said = [f"The variants shown ran from commit `{commits[0]}`." if len(commits) == 1 else
+            f"The variants shown ran from commits {', '.join(f'`{c}`' for c in commits)}, with the same pipeline (the "
+            "stages' code deps, dvc.yaml and params.yaml)."]
+    if unrecorded:
+        said.append(f"**Left out: {', '.join(unrecorded)}**, which ran before commits were recorded, maybe with "
+                    f"another pipeline (rerun: `kw paper --only {' '.join(unrecorded)}`).")
+    for name, changed in differing.items():
+        said.append(f"**Left out: {name}**, whose pipeline differs from {REFERENCE}'s in "
+                    f"{', '.join(changed[:6])}{' ...' if len(changed) > 6 else ''} (rerun: `kw paper --only {name}`).")
+    return shown, said

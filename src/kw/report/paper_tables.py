@@ -69,6 +69,8 @@ def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
 
     for title, names in (("table2_quality", ["frame-to-frame", "keyworld-20"]),
                          ("table3_rdp_vs_uniform", ["uniform-20", "keyworld-20"])):
+        if title == "table3_rdp_vs_uniform" and "uniform-20" not in m:
+            continue  # the ablation's table needs its row
         data = {name: row(m[name], "keyworld") for name in names if name in m}
         data.update({f"{r} (reference)": row(ref, r) for r in ("static", "retrieval", "vae", "oracle")})
         out[title] = pd.DataFrame(data).T
