@@ -3,7 +3,7 @@ each ``--sizes`` (square, pixels), and at the first size with each MuJoCo geom g
 group's triangle count. Rendering is most of ``simulate``'s time (``kw.simulation.simulate``); this says whether a
 smaller image or a lighter scene would make it cheaper. One process, one GL context (``MUJOCO_GL``, default egl):
 
-    MUJOCO_GL=egl python benchmarks/render_cost.py [--sizes 128 64] [--frames 100] [--mesh-detail 1 0.2]
+    MUJOCO_GL=egl python benchmarks/render_cost.py [--sizes 128 64] [--frames 100] [--mesh-detail 0.2]
 """
 
 from __future__ import annotations

@@ -222,9 +222,9 @@ def pipeline_files(repo: str | Path, commit: str) -> List[str]:
 
 
 def comparable_runs(repo: str | Path, runs: Dict[str, dict]) -> Tuple[Dict[str, dict], List[str]]:
-    """``(shown, sentences)``: the runs whose pipeline (:func:`pipeline_files`) is ``REFERENCE``'s at the commits they
-    ran from (all of them when none is recorded and only one commit could be involved), and what the report says
-    about where they ran and which were left out, and why."""
+    """``(shown, sentences)``: the runs whose pipeline (:func:`pipeline_files`) at the commit they ran from is the
+    one ``REFERENCE`` ran (the first recorded run's when it has no record; every run when none has one), and the
+    report's sentences on where they ran and which were left out, and why."""
     named = {n: r.get("baseline") for n, r in runs.items()}
     reference = named.get(REFERENCE) or next((b for b in named.values() if b), None)
     if reference is None:
