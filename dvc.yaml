@@ -13,6 +13,7 @@ stages:
       cmd: python stages/simulate.py ${item} reports/simulate metrics/simulate.json
       deps:
         - stages/simulate.py
+        - src/kw/__init__.py
         - src/kw/config.py
         - src/kw/data/cameras.py
         - src/kw/errors.py
@@ -38,6 +39,7 @@ stages:
     cmd: python stages/prepare.py "${data.raw_root}" data/prepared metrics/prepare.json
     deps:
       - stages/prepare.py
+      - src/kw/__init__.py
       - src/kw/config.py
       - src/kw/data
       - src/kw/errors.py
@@ -59,6 +61,7 @@ stages:
     cmd: python stages/keyframes.py data/prepared data/keyframes reports/keyframes metrics/keyframes.json
     deps:
       - stages/keyframes.py
+      - src/kw/__init__.py
       - src/kw/config.py
       - src/kw/data/episodes.py
       - src/kw/data/prepared_split.py
@@ -84,6 +87,7 @@ stages:
     cmd: python stages/train_gap.py data/prepared data/keyframes models/gap checkpoints/train_gap dvclive/train_gap
     deps:
       - stages/train_gap.py
+      - src/kw/__init__.py
       - src/kw/config.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py
@@ -112,6 +116,7 @@ stages:
     cmd: python stages/train_interp.py data/prepared data/keyframes models/interp checkpoints/train_interp dvclive/train_interp
     deps:
       - stages/train_interp.py
+      - src/kw/__init__.py
       - src/kw/config.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py
@@ -141,6 +146,7 @@ stages:
     cmd: python stages/train_vae.py data/prepared models/vae checkpoints/train_vae dvclive/train_vae
     deps:
       - stages/train_vae.py
+      - src/kw/__init__.py
       - src/kw/config.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py
@@ -168,6 +174,7 @@ stages:
     cmd: python stages/train_generator.py data/prepared data/keyframes models/vae models/generator checkpoints/train_generator dvclive/train_generator
     deps:
       - stages/train_generator.py
+      - src/kw/__init__.py
       - src/kw/config.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py
@@ -199,6 +206,7 @@ stages:
     cmd: python stages/rollout.py data/prepared data/keyframes models/vae models/generator models/gap models/interp data/rollout
     deps:
       - stages/rollout.py
+      - src/kw/__init__.py
       - src/kw/config.py
       - src/kw/counting.py
       - src/kw/data/prepared_split.py
@@ -232,6 +240,7 @@ stages:
     cmd: python stages/evaluate.py "${data.raw_root}" data/prepared data/keyframes data/rollout metrics/eval.json metrics/timing.json metrics/claims.json reports/evaluate
     deps:
       - stages/evaluate.py
+      - src/kw/__init__.py
       - src/kw/data/cameras.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py
@@ -257,6 +266,7 @@ stages:
     cmd: python stages/report.py metrics/eval.json metrics/timing.json metrics/claims.json data/prepared data/keyframes data/rollout dvclive reports/keyframes reports/index.html reports/site
     deps:
       - stages/report.py
+      - src/kw/__init__.py
       - src/kw/config.py
       - src/kw/data/cameras.py
       - src/kw/data/prepared_split.py

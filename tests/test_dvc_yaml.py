@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from kw.training.sources import closure
+from kw.training.sources import code_files
 from kw.tools.deps import code_deps, rewrite_dvc_yaml, stage_definition, sync_dvc_yaml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -15,11 +15,16 @@ SRC = ROOT / "src"
 STAGES = {name: stage_definition(spec) for name, spec in yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"].items()}
 
 
-def test_package_init_files_hold_no_code():
+def test_subpackage_init_files_hold_no_code():
     # they are imported by every stage but not listed as deps: only docstrings and constants belong there
-    for init in SRC.rglob("__init__.py"):
+    for init in set(SRC.rglob("__init__.py")) - {SRC / "kw" / "__init__.py"}:
         body = ast.parse(init.read_text()).body
         assert all(isinstance(n, (ast.Expr, ast.Assign)) and isinstance(n.value, ast.Constant) for n in body), init
+
+
+def test_every_stage_depends_on_the_root_package_which_caps_the_cpu_kernels():
+    for stage, spec in STAGES.items():
+        assert "src/kw/__init__.py" in spec["deps"], stage
 
 
 def test_dvc_yaml_code_deps_are_the_generated_ones():
@@ -32,7 +37,7 @@ def test_every_imported_module_is_covered_by_a_dep(stage):
     script = ROOT / spec["cmd"].split()[1]
     deps = {ROOT / d for d in spec["deps"]}
     assert script in deps
-    needed = {p for p in closure(script, SRC) if p.name != "__init__.py"}
+    needed = code_files(script, SRC)
     missing = sorted(str(p.relative_to(ROOT)) for p in needed if p not in deps and not deps & set(p.parents))
     assert not missing, f"{stage}: not covered by its deps: {missing}"
 
@@ -40,7 +45,7 @@ def test_every_imported_module_is_covered_by_a_dep(stage):
 def test_no_stage_depends_on_code_it_does_not_import():
     for stage, spec in STAGES.items():
         code = {d for d in spec["deps"] if d.startswith("src/")}
-        needed = {p for p in closure(ROOT / spec["cmd"].split()[1], SRC) if p.name != "__init__.py"}
+        needed = code_files(ROOT / spec["cmd"].split()[1], SRC)
         for dep in code:
             path = ROOT / dep
             files = set(path.rglob("*.py")) - set(path.rglob("__init__.py")) if path.is_dir() else {path}

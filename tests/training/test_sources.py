@@ -12,25 +12,30 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _package(root: Path) -> Path:
-    """A package kw with a (imports b lazily), b, and c (imported by nobody); a script that imports kw.a."""
-    (root / "src" / "kw").mkdir(parents=True)
+    """A package kw with a (imports b lazily), b, and c (imported by nobody), and a subpackage p whose
+    ``__init__.py`` holds a docstring; a script that imports kw.a and kw.p.d."""
+    (root / "src" / "kw" / "p").mkdir(parents=True)
     (root / "src" / "kw" / "__init__.py").write_text('"""kw."""\n')
+    (root / "src" / "kw" / "p" / "__init__.py").write_text('"""kw.p."""\n')
+    (root / "src" / "kw" / "p" / "d.py").write_text("Y = 1\n")
     (root / "src" / "kw" / "a.py").write_text("def f():\n    from kw.b import g\n    return g()\n")
     (root / "src" / "kw" / "b.py").write_text("def g():\n    return 1\n")
     (root / "src" / "kw" / "c.py").write_text("X = 1\n")
-    (root / "run.py").write_text("from kw.a import f\nf()\n")
+    (root / "run.py").write_text("from kw.a import f\nfrom kw.p.d import Y\nf()\n")
     return root / "src"
 
 
 def test_the_digest_covers_the_script_and_what_it_imports_lazily_or_not(tmp_path):
     src = _package(tmp_path)
     script = tmp_path / "run.py"
-    assert script_sources(script, src) == {script, src / "kw" / "a.py", src / "kw" / "b.py"}
+    # the root package's __init__ runs on every kw import (it caps the CPU kernels); a subpackage's is a docstring
+    kw = src / "kw"
+    assert script_sources(script, src) == {script, kw / "__init__.py", kw / "a.py", kw / "b.py", kw / "p" / "d.py"}
     before = script_code_digest(script, src)
-    (src / "kw" / "c.py").write_text("X = 2\n")  # imported by nobody: the same code
-    (src / "kw" / "__init__.py").write_text('"""kw, reworded."""\n')
+    (kw / "c.py").write_text("X = 2\n")  # imported by nobody: the same code
+    (kw / "p" / "__init__.py").write_text('"""kw.p, reworded."""\n')
     assert script_code_digest(script, src) == before
-    for edited in (src / "kw" / "b.py", script):  # a lazy import's file, and the script itself
+    for edited in (kw / "b.py", kw / "__init__.py", script):  # a lazy import's file, the root package, the script
         original = edited.read_text()
         edited.write_text(original + "# edited\n")
         assert script_code_digest(script, src) != before, edited

@@ -4,7 +4,8 @@ script imports, directly or through other ``kw`` modules (a lazy import inside a
 ``kw deps`` writes them into ``dvc.yaml`` (``--check``: exit 1 when they are out of date; a test runs it), so a code
 edit reruns exactly the stages it can affect and the list is never kept by hand. Where a stage imports every file
 of a package folder, the folder is listed instead of its files. Data deps (``data/...``) are left as written.
-Package ``__init__.py`` files hold only docstrings (tested), so they are not deps.
+Subpackage ``__init__.py`` files hold only docstrings (tested), so they are not deps; the root package's
+caps the CPU kernels (:mod:`kw`), so every stage depends on it.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from typing import Dict, List
 import yaml
 
 from kw.errors import InputError
-from kw.training.sources import closure
+from kw.training.sources import code_files
 
 CODE_PREFIXES = ("stages/", "src/kw/")
 
@@ -23,7 +24,7 @@ CODE_PREFIXES = ("stages/", "src/kw/")
 def code_deps(script: Path, root: Path) -> List[str]:
     """``script`` and its closure as repository-relative paths, whole package folders collapsed."""
     src = root / "src"
-    files = {p for p in closure(script, src) if p.name != "__init__.py"}
+    files = code_files(script, src)
     deps = set(files)
     for package in sorted({p.parent for p in files}, key=lambda p: len(p.parts)):
         members = {p for p in package.rglob("*.py") if p.name != "__init__.py"}

@@ -115,8 +115,8 @@ the moving average of the weights (``kw.training.loop.fit``)."""
     loop = loop.steps_for(len(dataset))  # epochs -> steps for this dataset
     fp = fingerprint(model_config, loop, data)
     per = f" ({loop.epochs:g} epochs)" if loop.epochs else ""
-    log.info("%s: %d samples, %d steps%s, batch %d, fingerprint %s", name, len(dataset), loop.steps, per,
-             loop.batch_size, fp)
+    log.info("%s: %d samples, %d steps%s, batch %d, fingerprint %s, CPU kernels %s (KW_CPU_ISA: see kw)", name,
+             len(dataset), loop.steps, per, loop.batch_size, fp, torch.backends.cpu.get_cpu_capability())
     result = fit(model, loss_fn, dataset, loop, checkpoint_dir, fp, desc=name, parameters=parameters,
                  live_dir=live_dir, ema_decay=ema_decay)
     # meta.json is a function of the inputs (a resumed run writes the same bytes as an uninterrupted one); how this

@@ -57,14 +57,22 @@ def files_digest(files: Iterable[Path], root: Path) -> str:
     return digest.hexdigest()
 
 
-def script_sources(script: Path, src: Path) -> Set[Path]:
-    """``script`` and the ``kw`` sources under ``src`` it imports, less the packages' ``__init__.py`` files (they
-    hold docstrings only, tested, and are not DVC deps): the files of the stage's code deps. Empty when ``script``
-    is not a file or imports no ``kw`` module."""
-    traced = closure(script, src) if script.is_file() else set()
+def code_files(script: Path, src: Path) -> Set[Path]:
+    """The ``kw`` files under ``src`` a stage's ``script`` runs: its import closure, with the root package's
+    ``__init__.py`` (every ``kw`` import runs it, and it caps the CPU kernels: :mod:`kw`) and without the
+    subpackages' (docstrings only, tested). Empty when ``script`` imports no ``kw`` module."""
+    traced = closure(script, src)
     if not traced:
         return set()
-    return {script.resolve()} | {p for p in traced if p.name != "__init__.py"}
+    root_init = src / "kw" / "__init__.py"
+    return {p for p in traced if p.name != "__init__.py"} | ({root_init} if root_init.is_file() else set())
+
+
+def script_sources(script: Path, src: Path) -> Set[Path]:
+    """``script`` and its :func:`code_files`: the files of the stage's code deps. Empty when ``script`` is not a
+    file or imports no ``kw`` module."""
+    files = code_files(script, src) if script.is_file() else set()
+    return {script.resolve()} | files if files else set()
 
 
 def script_code_digest(script: Path | None, src: Path) -> str:
