@@ -33,7 +33,8 @@ class SimulateConfig:
     # costs about a third of the simulation time; the frames of one do not depend on whether the other is rendered.
     cameras: List[str] = field(default_factory=lambda: list(IMAGE_KEYS))
     # robosuite: the share of triangles kept in the robot's visual meshes (1 = robosuite's). The CPU renderer's
-    # cost is mostly these triangles; a fifth of them renders a frame about 3x faster and looks the same at 128 px.
+    # cost is mostly these triangles; a fifth of them renders a frame about 3x faster, 28-29 dB PSNR from the full
+    # meshes' frames at 128 px (the arm's shading). Physics is untouched.
     mesh_detail: float = 0.2
 
     def __post_init__(self) -> None:

@@ -18,6 +18,7 @@ Conventions:
 
 from __future__ import annotations
 
+import logging
 import os
 from typing import Dict, List
 
@@ -25,6 +26,8 @@ import numpy as np
 
 from kw.data.cameras import camera_record
 from kw.simulation.meshes import decimate_visual_meshes
+
+log = logging.getLogger(__name__)
 
 CUBE_COLORS: Dict[str, tuple] = {"red": (0.85, 0.12, 0.12), "green": (0.15, 0.7, 0.2),
                                  "blue": (0.15, 0.3, 0.9), "yellow": (0.95, 0.8, 0.1)}
@@ -79,7 +82,9 @@ def make_env(image_size: int, mesh_detail: float = 1.0):
                                           mujoco_objects=list(self.objects.values()))
             _fast_visuals(self.model.root)
             if mesh_detail < 1:
-                decimate_visual_meshes(self.model.root, mesh_detail)
+                counts = decimate_visual_meshes(self.model.root, mesh_detail)
+                log.info("robot visual meshes: %d meshes decimated, %d -> %d triangles (mesh_detail %g)",
+                         counts.meshes, counts.faces_before, counts.faces_after, mesh_detail)
 
         def _setup_references(self):
             super()._setup_references()
