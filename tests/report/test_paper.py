@@ -65,6 +65,37 @@ def test_table1_speedup_is_relative_to_frame_to_frame(tmp_path):
     assert t.loc["keyworld-20", "speed-up vs frame-to-frame"] == pytest.approx((8.1 + 0.06) / (1.7 + 0.06))
 
 
+def test_times_from_another_machine_are_not_compared(tmp_path):
+    from kw.report.paper_runs import load_runs
+    from kw.report.paper_tables import timed_alike, verdicts
+
+    _fake_runs(tmp_path, np.random.default_rng(3))
+    other = "x86_64, Other CPU, 16 cores, CPU (AVX2 kernels)"
+    for name in ("keyworld-40", "uniform-20"):  # collected later, on another machine
+        (tmp_path / RUNS / name / "provenance.json").write_text(json.dumps({"timed_on": other}))
+    runs = load_runs(tmp_path / RUNS)
+    t = tables(runs)
+    table1 = t["table1_time"]
+    assert table1.loc["keyworld-20", "speed-up vs frame-to-frame"] == pytest.approx((8.1 + 0.06) / (1.7 + 0.06))
+    assert np.isnan(table1.loc["keyworld-40", "speed-up vs frame-to-frame"])
+    assert np.isnan(table1.loc["uniform-20", "speed-up vs frame-to-frame"])
+    assert table1.loc["keyworld-40", "timed on"] == other and table1.loc["keyworld-20", "timed on"] == "not recorded"
+    fig4 = t["figure4_density"]
+    assert np.isnan(fig4.loc["keyworld-40", "total time (s)"])
+    assert fig4.loc["keyworld-10", "total time (s)"] == pytest.approx(0.96)
+    assert not fig4["quality index"].isna().any()  # quality does not depend on the machine
+    metrics = {name: run["metrics"] for name, run in runs.items()}
+    assert "x faster" in verdicts(metrics, timed_alike(runs))[0]
+    runs["keyworld-20"]["timed_on"] = other
+    assert verdicts(metrics, timed_alike(runs))[0].endswith(
+        "Their speeds are not compared: they were timed on different machines.")
+    (tmp_path / "params.yaml").write_text("profile: tiny\n")
+    readme = write_report(tmp_path).read_text()
+    assert (f"**Times come from more than one machine**: keyworld-40, uniform-20 on {other}, the others on one "
+            "machine not recorded (they ran before machines were). Speed-ups and Figure 4's bars are shown only for "
+            "frame-to-frame, keyworld-10, keyworld-20.") in readme
+
+
 def test_the_claims_are_stated_whichever_way_they_fall():
     from kw.report.paper_tables import verdicts
 

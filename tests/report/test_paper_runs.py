@@ -1,6 +1,7 @@
 """The queue driver of ``make paper`` against a stand-in ``dvc`` (a shell script): how it reads ``dvc queue status``
 and how it says what went wrong. The real queue runs in ``tests/e2e/test_pipeline.py``."""
 
+import os
 import stat
 
 import pytest
@@ -88,3 +89,16 @@ def test_the_report_shows_only_variants_that_ran_keyworld_20s_pipeline_and_names
     assert said[2].startswith("**Left out: uniform-20**, whose pipeline differs from keyworld-20's in src/model.py")
     shown, said = comparable_runs(tmp_path, runs(frame_to_frame=None))  # nothing recorded: shown as it is
     assert list(shown) == ["frame-to-frame"] and said == ["No variant recorded the commit it ran from."]
+
+
+def test_a_variants_times_are_labelled_with_the_machine_and_kernels_that_made_them(tmp_path):
+    from kw.report.paper_runs import machine, timed_on
+
+    assert timed_on({"machine": "x86_64, AMD EPYC, 2 cores", "device": "CPU", "cpu_kernels": "AVX2"}) == \
+        "x86_64, AMD EPYC, 2 cores, CPU (AVX2 kernels)"
+    assert timed_on({"machine": "x86_64, AMD EPYC, 16 cores", "device": "NVIDIA H100", "cpu_kernels": "AVX2"}) == \
+        "x86_64, AMD EPYC, 16 cores, NVIDIA H100"
+    (tmp_path / "params.yaml").write_text("profile: tiny\n")
+    here = machine(tmp_path)
+    assert here["profile"] == "tiny" and here["machine"].endswith(f"{os.cpu_count()} cores")
+    assert here["cpu_kernels"] in ("DEFAULT", "AVX2", "AVX512", "ZVECTOR", "SVE256", "SVE")

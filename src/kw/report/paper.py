@@ -17,7 +17,8 @@ import numpy as np
 import pandas as pd
 
 from kw.report.paper_runs import RUNS, STRIPS, comparable_runs, load_runs, machine
-from kw.report.paper_tables import complexity_gain, counted_table1, tables, verdicts
+from kw.report.paper_tables import (complexity_gain, counted_table1, tables, timed_alike, timed_on_label,
+                                    verdicts)
 
 PAGE_VARIANTS = ("keyworld-20", "frame-to-frame", "uniform-20")  # the videos' panels after the ground truth
 OWN_FIGURES = ("figure3_*.png", "figure3_*.csv", "figure4_density.png", "strip_*.png")
@@ -53,9 +54,18 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
     if counted is not None:
         t["table1_counted"] = counted
     origin = " ".join(where_from)
+    alike = timed_alike(runs)
+    if not all(alike.values()):  # name the machines: times from two of them are not compared
+        elsewhere = [n for n, same in alike.items() if not same]
+        here = [n for n, same in alike.items() if same]
+        origin += (f" **Times come from more than one machine**: {', '.join(elsewhere)} on "
+                   f"{'; '.join(sorted({timed_on_label(runs[n]) for n in elsewhere}))}, the others on "
+                   f"{runs[here[0]].get('timed_on') or 'one machine not recorded (they ran before machines were)'}. "
+                   "Speed-ups and Figure 4's bars are shown only for "
+                   f"{', '.join(here)}.")
     lines = ["# KeyWorld: the paper's tables, reproduced", "", f"Produced by: {where}. Variants: "
              + ", ".join(runs) + ". " + origin, ""]
-    claims = verdicts({name: r["metrics"] for name, r in runs.items()})
+    claims = verdicts({name: r["metrics"] for name, r in runs.items()}, alike)
     if claims:
         lines += ["## The paper's claims at this scale", ""] + [f"- {c}" for c in claims] + [""]
     captions = {"table1_time": "Table 1: inference time per episode by component (warm-up excluded)",

@@ -159,7 +159,8 @@ def collect_variant(repo: Path, name: str, out: Path, dvc: str, env: Dict[str, s
     out.mkdir(parents=True, exist_ok=True)
     baseline = subprocess.run(["git", "rev-parse", f"{commit}^"], cwd=repo, capture_output=True, text=True,
                               check=True).stdout.strip()
-    (out / "provenance.json").write_text(json.dumps({"experiment": commit, "baseline": baseline}, indent=2))
+    (out / "provenance.json").write_text(json.dumps({"experiment": commit, "baseline": baseline,
+                                                     "timed_on": timed_on(machine(repo))}, indent=2))
     for rel in ("metrics/eval.json", "metrics/timing.json"):
         shown = subprocess.run(["git", "show", f"{commit}:{rel}"], cwd=repo, capture_output=True, check=True)
         (out / Path(rel).name).write_bytes(shown.stdout)
@@ -181,7 +182,20 @@ def collect_variant(repo: Path, name: str, out: Path, dvc: str, env: Dict[str, s
     (out / "failed.log").unlink(missing_ok=True)  # an earlier failure's log, now superseded
 
 
+def cpu_model() -> str:
+    """The processor's name: ``/proc/cpuinfo``'s ``model name`` on Linux, ``platform.processor()`` elsewhere."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "cpu"
+
+
 def machine(repo: str | Path = ".") -> dict:
+    """Where ``make paper`` runs: the profile, the machine (architecture, processor, cores), the device and, on the
+    CPU, the kernels torch runs (capped at AVX2 by :mod:`kw` unless ``KW_CPU_ISA=native``)."""
     import yaml
 
     params = yaml.safe_load((Path(repo) / "params.yaml").read_text())
@@ -189,20 +203,29 @@ def machine(repo: str | Path = ".") -> dict:
         import torch
 
         device = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "CPU"
+        kernels = torch.backends.cpu.get_cpu_capability()
     except Exception:  # pragma: no cover - torch is a dependency
-        device = "CPU"
-    return {"profile": params.get("profile"), "machine": f"{platform.machine()}, {platform.processor() or 'cpu'}, "
-            f"{os.cpu_count()} cores", "device": device, "python": platform.python_version()}
+        device, kernels = "CPU", "unknown"
+    return {"profile": params.get("profile"), "machine": f"{platform.machine()}, {cpu_model()}, "
+            f"{os.cpu_count()} cores", "device": device, "cpu_kernels": kernels, "python": platform.python_version()}
+
+
+def timed_on(info: dict) -> str:
+    """What a variant's times depend on, from :func:`machine`: ``"x86_64, AMD EPYC, 2 cores, CPU (AVX2 kernels)"``."""
+    kernels = f" ({info['cpu_kernels']} kernels)" if info.get("cpu_kernels") and info["device"] == "CPU" else ""
+    return f"{info['machine']}, {info['device']}{kernels}"
 
 
 def load_runs(runs: Path) -> Dict[str, dict]:
-    """Per variant folder: its ``metrics`` (eval + timing), ``episodes`` table and ``baseline`` commit (None for a
-    run collected before commits were recorded)."""
+    """Per variant folder: its ``metrics`` (eval + timing), ``episodes`` table, ``baseline`` commit and the machine
+    its times were ``timed_on`` (each None for a run collected before it was recorded)."""
+    def provenance(p: Path) -> dict:
+        return json.loads((p / "provenance.json").read_text()) if (p / "provenance.json").is_file() else {}
+
     return {p.name: {"metrics": {**json.loads((p / "eval.json").read_text()), **(  # times: their own file
                         json.loads((p / "timing.json").read_text()) if (p / "timing.json").is_file() else {})},
                      "episodes": pd.read_csv(p / "episodes.csv"),
-                     "baseline": json.loads((p / "provenance.json").read_text())["baseline"]
-                     if (p / "provenance.json").is_file() else None}
+                     "baseline": provenance(p).get("baseline"), "timed_on": provenance(p).get("timed_on")}
             for p in sorted(runs.iterdir()) if (p / "eval.json").is_file()}
 
 

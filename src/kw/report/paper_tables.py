@@ -12,7 +12,9 @@ metrics and per-episode tables to DataFrames, and the claims in words.
 - Figure 3's data: per-episode PSNR/SSIM gain of KeyWorld-20 over Uniform-20 against trajectory complexity;
 - the claims with paired bootstrap intervals, and Table 1 at paper shape as counted by ``benchmarks/paper_scale.py``.
 
-``runs``: ``{variant name: {"metrics": flat metrics, "episodes": per-episode DataFrame}}``.
+``runs``: ``{variant name: {"metrics": flat metrics, "episodes": per-episode DataFrame, "timed_on": machine}}``.
+Times are compared only between variants timed on one machine (:func:`timed_alike`): a speed-up, a Figure 4 bar
+and the speed claim are left out for a variant timed elsewhere.
 """
 
 from __future__ import annotations
@@ -26,6 +28,20 @@ import pandas as pd
 from kw.data.prepared_split import is_heldin
 
 QUALITY = ("psnr", "ssim", "object_accuracy")
+TIME_REFERENCES = ("frame-to-frame", "keyworld-20")  # whose machine the times are compared on: the first present
+
+
+def timed_alike(runs: Dict[str, dict]) -> Dict[str, bool]:
+    """Per variant: were its times measured on the machine (``timed_on``) of the first of :data:`TIME_REFERENCES`
+    present? Runs with no record count as one machine (collected before machines were recorded, by one session)."""
+    reference = next((n for n in TIME_REFERENCES if n in runs), None)
+    if reference is None:
+        return {name: True for name in runs}
+    return {name: run.get("timed_on") == runs[reference].get("timed_on") for name, run in runs.items()}
+
+
+def timed_on_label(run: dict) -> str:
+    return run.get("timed_on") or "not recorded"
 
 
 def suites_of(metrics: dict) -> List[str]:
@@ -56,9 +72,12 @@ def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
     timing = pd.DataFrame({name: {"key frames (s)": mm.get("time_generate"), "gaps (s)": mm.get("time_gap"),
                                   "interpolation (s)": mm.get("time_interpolate"), "total (s)": mm.get("time_total")}
                            for name, mm in m.items()}).T
+    alike = pd.Series(timed_alike(runs))
     if "frame-to-frame" in m:
-        timing["speed-up vs frame-to-frame"] = m["frame-to-frame"]["time_total"] / timing["total (s)"]
+        speed_up = m["frame-to-frame"]["time_total"] / timing["total (s)"]
+        timing["speed-up vs frame-to-frame"] = speed_up.where(alike.reindex(timing.index))
     timing["gaps + interpolation share"] = (timing["gaps (s)"] + timing["interpolation (s)"]) / timing["total (s)"]
+    timing["timed on"] = [timed_on_label(runs[name]) for name in timing.index]
     out["table1_time"] = timing
     ref = m.get("keyworld-20") or any_metrics
 
@@ -79,7 +98,7 @@ def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
         raw = pd.DataFrame({n: {f"{q} {s}": m[n].get(f"keyworld/{s}/{q}") for q in QUALITY for s in suites}
                             for n in density}).T.astype(float)
         raw = raw.dropna(axis=1, how="all").fillna(0.0)
-        fig4 = pd.DataFrame({"total time (s)": [m[n]["time_total"] for n in density],
+        fig4 = pd.DataFrame({"total time (s)": [m[n]["time_total"] if alike[n] else np.nan for n in density],
                              "quality index": quality_index(raw).values}, index=density)
         for s in suites:  # the paper's Figure 4 has one panel per test set: the index over that suite's columns
             cols = [c for c in raw.columns if c.endswith(f" {s}")]
@@ -157,19 +176,22 @@ def _compare(a: dict, b: dict, metric: str, suites: Sequence[str]) -> str:
     return f"{x:.3f} vs {y:.3f}: {word} (higher in {wins} of {len(suites)} suites)"
 
 
-def verdicts(metrics: Dict[str, dict]) -> List[str]:
+def verdicts(metrics: Dict[str, dict], same_machine: Dict[str, bool] | None = None) -> List[str]:
     """The paper's claims checked on these runs, in words, whichever way the numbers fall: KeyWorld-20 against
-    frame-to-frame (quality and speed) and RDP against Uniform. ``metrics``: ``{variant: eval.json}``."""
+    frame-to-frame (quality and speed) and RDP against Uniform. ``metrics``: ``{variant: eval.json}``;
+    ``same_machine``: :func:`timed_alike` (default: all timed on one machine)."""
     out: List[str] = []
     suites = suites_of(next(iter(metrics.values())))
     kw20, f2f, uni = (metrics.get(n) for n in ("keyworld-20", "frame-to-frame", "uniform-20"))
     if kw20 and f2f:
         ratio = f2f["time_total"] / kw20["time_total"]
+        speed = (f"End to end it is {ratio:.2f}x {'faster' if ratio >= 1 else 'slower'} "
+                 f"({kw20['time_total']:.3f} s vs {f2f['time_total']:.3f} s per episode)."
+                 if (same_machine or {}).get("keyworld-20", True) else
+                 "Their speeds are not compared: they were timed on different machines.")
         out.append(f"KeyWorld-20 against frame-to-frame: SSIM {_compare(kw20, f2f, 'ssim', suites)}; object "
                    f"accuracy {_compare(kw20, f2f, 'object_accuracy', suites)}; PSNR "
-                   f"{_compare(kw20, f2f, 'psnr', suites)}. End to end it is {ratio:.2f}x "
-                   f"{'faster' if ratio >= 1 else 'slower'} ({kw20['time_total']:.3f} s vs "
-                   f"{f2f['time_total']:.3f} s per episode).")
+                   f"{_compare(kw20, f2f, 'psnr', suites)}. {speed}")
     if kw20 and uni:
         out.append(f"RDP (KeyWorld-20) against Uniform-20: PSNR {_compare(kw20, uni, 'psnr', suites)}; SSIM "
                    f"{_compare(kw20, uni, 'ssim', suites)}; object accuracy "
