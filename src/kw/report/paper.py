@@ -96,6 +96,9 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
                  for n in d.index]  # key-frame share of the 81 frames
         for ax, col in zip(axes[0], panels):
             ax.bar(ticks, d["total time (s)"], color="#9db4d6")
+            for tick, seconds in zip(ticks, d["total time (s)"]):
+                if np.isnan(seconds):  # timed on another machine than frame-to-frame (the report says which)
+                    ax.text(tick, 0, "timed\nelsewhere", ha="center", va="bottom", fontsize=6, color="#555")
             ax.set_ylabel("time per episode (s)", fontsize=8)
             ax.tick_params(labelsize=7)
             twin = ax.twinx()

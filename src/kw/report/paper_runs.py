@@ -183,14 +183,18 @@ def collect_variant(repo: Path, name: str, out: Path, dvc: str, env: Dict[str, s
 
 
 def cpu_model() -> str:
-    """The processor's name: ``/proc/cpuinfo``'s ``model name`` on Linux, ``platform.processor()`` elsewhere."""
+    """The processor's name and widest vector instructions, from ``/proc/cpuinfo`` on Linux (``"AMD EPYC
+    (AVX-512)"``: one model name can cover machines of both widths, which time differently);
+    ``platform.processor()`` elsewhere."""
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
+        info = Path("/proc/cpuinfo").read_text()
     except OSError:
-        pass
-    return platform.processor() or "cpu"
+        return platform.processor() or "cpu"
+    name = next((line.split(":", 1)[1].strip() for line in info.splitlines() if line.startswith("model name")),
+                platform.processor() or "cpu")
+    flags = set(next((line.split(":", 1)[1].split() for line in info.splitlines() if line.startswith("flags")), []))
+    widest = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else None
+    return f"{name} ({widest})" if widest else name
 
 
 def machine(repo: str | Path = ".") -> dict:
