@@ -11,7 +11,8 @@ See ``docs/architecture.md``.
 
 Importing ``kw`` caps PyTorch's CPU kernels at AVX2 (:func:`cap_cpu_kernels`): ATen and oneDNN pick AVX-512 paths
 where the processor has them, and those round differently, so a few thousand training steps on an AVX-512 machine
-end at other weights and other metrics than on an AVX2 one. Capped, both give the same bits (docs/reliability.md).
+end at other weights and other metrics than on an AVX2 one. Capped, an AVX-512 machine trains the AVX2 machine's
+VAE, FILM and generator (the gap estimator's small ResNet still differs in the last bits: docs/reliability.md).
 The cap must be set before torch runs its first kernel, hence here, the one module every ``kw`` import runs; it is
 the only code in a package ``__init__.py``, and every stage depends on this file. CUDA is not affected.
 """
@@ -35,7 +36,7 @@ def cpu_kernel_caps(env, machine: str) -> dict:
     if choice not in CPU_ISA_CHOICES:
         from kw.errors import InputError
         raise InputError(f"KW_CPU_ISA={choice!r}: must be one of {', '.join(CPU_ISA_CHOICES)} "
-                         "(avx2: the same bits on every x86-64 CPU; native: each library's fastest kernels)")
+                         "(avx2: the same kernels on every x86-64 CPU; native: each library's fastest)")
     if choice == "native" or machine.lower() not in ("x86_64", "amd64"):
         return {}
     return {name: value for name, value in CPU_KERNEL_CAPS.items() if name not in env}
