@@ -78,3 +78,13 @@ def test_a_process_that_imports_kw_runs_the_capped_kernels():
     lifted = probe(True, KW_CPU_ISA="native")
     assert lifted["env"] == dict.fromkeys(CAPS) and lifted["capability"] == native["capability"]
     assert lifted["digest"] == native["digest"]
+
+
+def test_a_bad_choice_stops_a_stage_with_one_line_naming_the_variable():
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = {**os.environ, "KW_CPU_ISA": "fastest"}
+    done = subprocess.run([sys.executable, os.path.join(root, "stages", "keyframes.py")], env=env, cwd=root,
+                          capture_output=True, text=True)
+    assert done.returncode == 2
+    assert done.stderr.splitlines() == ["kw: error: KW_CPU_ISA='fastest': must be one of avx2, native (avx2: the "
+                                        "same kernels on every x86-64 CPU; native: each library's fastest)"]

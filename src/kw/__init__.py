@@ -51,4 +51,19 @@ def cap_cpu_kernels(env=None, machine: str | None = None) -> dict:
     return caps
 
 
-cap_cpu_kernels()
+
+def _cap_or_exit() -> None:
+    """At import: a bad ``KW_CPU_ISA`` ends the process with one line on stderr (exit status 2, as a stage's bad
+    input does), not a traceback from whichever import came first."""
+    from kw.errors import InputError, one_line
+
+    try:
+        cap_cpu_kernels()
+    except InputError as err:
+        import sys
+
+        print(f"kw: error: {one_line(err)}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+_cap_or_exit()

@@ -223,14 +223,14 @@ def timed_on(info: dict) -> str:
 def load_runs(runs: Path) -> Dict[str, dict]:
     """Per variant folder: its ``metrics`` (eval + timing), ``episodes`` table, ``baseline`` commit and the machine
     its times were ``timed_on`` (each None for a run collected before it was recorded)."""
-    def provenance(p: Path) -> dict:
-        return json.loads((p / "provenance.json").read_text()) if (p / "provenance.json").is_file() else {}
+    def read(p: Path) -> dict:
+        provenance = json.loads((p / "provenance.json").read_text()) if (p / "provenance.json").is_file() else {}
+        return {"metrics": {**json.loads((p / "eval.json").read_text()), **(  # times: their own file
+                    json.loads((p / "timing.json").read_text()) if (p / "timing.json").is_file() else {})},
+                "episodes": pd.read_csv(p / "episodes.csv"),
+                "baseline": provenance.get("baseline"), "timed_on": provenance.get("timed_on")}
 
-    return {p.name: {"metrics": {**json.loads((p / "eval.json").read_text()), **(  # times: their own file
-                        json.loads((p / "timing.json").read_text()) if (p / "timing.json").is_file() else {})},
-                     "episodes": pd.read_csv(p / "episodes.csv"),
-                     "baseline": provenance(p).get("baseline"), "timed_on": provenance(p).get("timed_on")}
-            for p in sorted(runs.iterdir()) if (p / "eval.json").is_file()}
+    return {p.name: read(p) for p in sorted(runs.iterdir()) if (p / "eval.json").is_file()}
 
 
 def pipeline_files(repo: str | Path, commit: str) -> List[str]:
