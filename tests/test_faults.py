@@ -49,12 +49,12 @@ def test_a_killed_writers_temporary_siblings_are_removed_on_the_next_write(tmp_p
 
 
 def test_a_zombie_writer_counts_as_gone(tmp_path):
-    from kw.io import _pid_alive
+    from kw.io import pid_alive
 
     child = subprocess.Popen([sys.executable, "-c", "pass"])
     while open(f"/proc/{child.pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z":
         pass  # exited, not yet reaped: a zombie
-    assert not _pid_alive(child.pid) and _pid_alive(os.getpid())
+    assert not pid_alive(child.pid) and pid_alive(os.getpid())
     (tmp_path / f"raw.tmp-{child.pid}").mkdir()
     assert remove_stale_siblings(tmp_path / "raw") == [tmp_path / f"raw.tmp-{child.pid}"]
     child.wait()

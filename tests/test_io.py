@@ -65,3 +65,61 @@ def test_a_file_where_a_parent_folder_should_be(tmp_path):
     with pytest.raises(InputError, match=r"plain/sub/m.json: cannot be written, .*plain is a file"):
         check_writable(tmp_path / "plain" / "sub" / "m.json")
     assert (tmp_path / "plain").read_text() == "x"
+
+
+def _set_of(folder):
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def test_a_set_of_files_lands_whole_or_not_at_all(tmp_path):
+    from kw.io import atomic_files
+
+    out = tmp_path / "out"
+    with atomic_files(out, ["a.json", "b.png"]) as staging:
+        (staging / "a.json").write_text("first a")
+        (staging / "b.png").write_bytes(b"first b")
+    (out / "notes.txt").write_text("the user's")  # not ours: left alone
+    before = _set_of(out)
+    with pytest.raises(OSError, match="No space left"):
+        with atomic_files(out, ["a.json", "b.png"]) as staging:
+            (staging / "a.json").write_text("second a")  # complete
+            raise OSError(28, "No space left on device")  # ... and the disk fills before b.png
+    assert _set_of(out) == before and sorted(p.name for p in out.iterdir()) == ["a.json", "b.png", "notes.txt"]
+    with pytest.raises(RuntimeError, match="b.png not written"):  # a writer that forgot one: nothing moves
+        with atomic_files(out, ["a.json", "b.png"]) as staging:
+            (staging / "a.json").write_text("third a")
+    assert _set_of(out) == before
+    with atomic_files(out, ["a.json", "b.png"]) as staging:
+        (staging / "a.json").write_text("fourth a")
+        (staging / "b.png").write_bytes(b"fourth b")
+    assert _set_of(out) == {"a.json": b"fourth a", "b.png": b"fourth b", "notes.txt": b"the user's"}
+
+
+def test_a_write_with_no_room_names_the_artifact(tmp_path):
+    from kw.errors import disk_full
+
+    with pytest.raises(OSError) as caught:
+        with atomic_path(tmp_path / "m.json") as tmp:
+            tmp.write_text("{")
+            raise OSError(27, "File too large")  # what a bare write() raises at `ulimit -f`
+    line = disk_full(caught.value)
+    assert line == (f"{tmp_path / 'm.json'}: not written, the file-size limit is reached (ulimit -f) (File too "
+                    "large); nothing half-written was kept: free space and rerun")
+    assert disk_full(OSError(13, "Permission denied")) is None and not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_only_regular_files_are_replaced(tmp_path, kind):
+    import os
+    import stat
+
+    node = tmp_path / "out.yaml"
+    if kind == "fifo":
+        os.mkfifo(node)
+    else:  # a device node, reached through a symlink as `--output` might be
+        node.symlink_to("/dev/null")
+    with pytest.raises(InputError, match=r"out.yaml: is a device, FIFO or socket, not a regular file: not replaced"):
+        write_json(node, {"a": 1})
+    mode = os.stat(node).st_mode
+    assert stat.S_ISFIFO(mode) if kind == "fifo" else (stat.S_ISCHR(mode) and node.is_symlink())
+    assert not _left_over(tmp_path)

@@ -8,7 +8,13 @@ delete its temporary sibling: the next write of the same artifact removes every 
 
 Only an artifact of the same kind is replaced: a file by a file, a folder (a stage's own output) by a folder.
 Writing a file where a folder is, or a folder where a file is, is an :class:`InputError` before anything is
-written, so no write ever deletes what its caller did not make (``kw ... --output some_folder``).
+written, so no write ever deletes what its caller did not make (``kw ... --output some_folder``). Only regular files
+are replaced: a device node, FIFO or socket at the destination (``--output /dev/null``, directly or through a
+symlink) is refused, since renaming over it would replace the node itself.
+
+A call that writes several files (``kw predict``) stages them in one temporary folder (:func:`atomic_files`) and
+moves them into place only once all are complete, so a failure part-way (a full disk) leaves the previous set as
+it was, never a mix of two calls' files.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ import shutil
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
-from kw.errors import InputError
+from kw.errors import DISK_FULL, InputError
 from kw.faults import fault_point
 
 
@@ -36,7 +42,7 @@ def _remove(path: Path) -> None:
         path.unlink()
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
     """Whether process ``pid`` still runs. A killed process stays a zombie until its parent (often init, after
     a SIGKILL took its parent too) reaps it; a zombie writes nothing, so it counts as gone."""
     try:
@@ -63,10 +69,17 @@ def remove_stale_siblings(path: str | Path) -> list:
     if path.parent.is_dir():
         for sibling in path.parent.iterdir():
             match = pattern.match(sibling.name)
-            if match and int(match.group(2)) != os.getpid() and not _pid_alive(int(match.group(2))):
+            if match and int(match.group(2)) != os.getpid() and not pid_alive(int(match.group(2))):
                 _remove(sibling)
                 stale.append(sibling)
     return stale
+
+
+def _name_disk_full(err: BaseException, path: Path) -> None:
+    """A write that found no room (full disk, quota, ``ulimit -f``) raised without a file name (a bare
+    ``write``): raise it again naming the artifact, so the one-line error says which."""
+    if isinstance(err, OSError) and err.errno in DISK_FULL and not err.filename:
+        raise OSError(err.errno, err.strerror, str(path)) from None
 
 
 def _is_real_dir(path: Path) -> bool:
@@ -78,6 +91,9 @@ def check_writable(path: str | Path, is_dir: bool = False) -> None:
     by :func:`atomic_path`: nothing there yet, or something of the same kind, inside a folder (or a path where
     one can be made). Callers with slow work ahead call it first, so a bad output path fails in a second."""
     path = Path(path)
+    if path.exists() and not path.is_dir() and not path.is_file():
+        raise InputError(f"{path}: is a device, FIFO or socket, not a regular file: not replaced (name a file to "
+                         "write)")
     if not is_dir and _is_real_dir(path):
         raise InputError(f"{path}: is a folder, not a file: name the file to write (the folder is left as it is)")
     if is_dir and path.exists() and not path.is_dir():
@@ -105,8 +121,9 @@ def atomic_path(path: str | Path, is_dir: bool = False) -> Iterator[Path]:
         tmp.mkdir()
     try:
         yield tmp
-    except BaseException:
+    except BaseException as err:
         _remove(tmp)
+        _name_disk_full(err, path)
         raise
     fault_point(f"io.rename:{path.name}")
     try:
@@ -122,6 +139,41 @@ def atomic_path(path: str | Path, is_dir: bool = False) -> Iterator[Path]:
         shutil.rmtree(old)
     else:
         os.replace(tmp, path)
+
+
+@contextlib.contextmanager
+def atomic_files(folder: str | Path, names: Iterable[str]) -> Iterator[Path]:
+    """Yield a staging folder to write the files ``names`` into; once the block ends without error, move each into
+    ``folder`` (made if missing; its other files are left alone). On error nothing in ``folder`` changes and the
+    staging folder is deleted. Every destination is checked first, so a bad path fails before any work."""
+    folder, names = Path(folder), list(names)
+    check_writable(folder, is_dir=True)
+    for name in names:
+        check_writable(folder / name)
+    folder.mkdir(parents=True, exist_ok=True)
+    staging_name = folder / ".kw-staging"  # inside the folder: the final renames stay on one file system
+    remove_stale_siblings(staging_name)
+    staging = _tmp_sibling(staging_name)
+    _remove(staging)
+    staging.mkdir()
+    try:
+        try:
+            yield staging
+        except OSError as err:  # name the file as the user will look for it, not its staging copy
+            if err.errno in DISK_FULL:
+                name = Path(err.filename).name if err.filename else ""
+                raise OSError(err.errno, err.strerror, str(folder / name if name in names else folder)) from None
+            raise
+        missing = [n for n in names if not (staging / n).is_file()]
+        if missing:
+            raise RuntimeError(f"{folder}: {', '.join(missing)} not written")  # a caller's bug, not bad input
+        for name in names:
+            check_writable(folder / name)  # again: something may have appeared there meanwhile
+        fault_point(f"io.rename:{folder.name}")
+        for name in names:  # renames need no space: once here, the set lands whole
+            os.replace(staging / name, folder / name)
+    finally:
+        _remove(staging)
 
 
 def open_h5(path: str | Path, what: str, keys: Iterable[str] = (), attrs: Iterable[str] = ()):

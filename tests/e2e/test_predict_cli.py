@@ -58,3 +58,32 @@ def test_predict_runs_a_named_experiments_models_without_touching_the_workspace(
     assert record["experiment"] == "predict-k9" and len(record["experiment_commit"]) == 40
     assert record["keyframes"] == 9 != workspace_k == 17  # the experiment's generator (10%), not the workspace's
     assert json.loads((smoke_repo / "models" / "generator" / "meta.json").read_text())["keyframes"] == workspace_k
+
+
+def test_a_failed_predict_leaves_the_previous_outputs_byte_identical(smoke_repo, tmp_path):
+    """A disk that fills while the video is written (here a file-size limit, `ulimit -f`, which gives the same
+    failed write without a small file system) ends in one line; the previous call's three files are untouched."""
+    import resource
+
+    from kw.rollout.predict import OUTPUTS
+
+    cv2.imwrite(str(tmp_path / "first.png"), np.full((32, 32, 3), 90, np.uint8))
+    out = tmp_path / "out"
+    argv = ["kw", "predict", "--image", str(tmp_path / "first.png"), "--models", str(smoke_repo / "models"),
+            "--out", str(out), "--params", str(smoke_repo / "params.yaml"), "--instruction"]
+    first = subprocess.run(argv + ["stack the red cube on the blue cube"], capture_output=True, text=True)
+    assert first.returncode == 0, first.stderr
+    before = {name: (out / name).read_bytes() for name in OUTPUTS}
+
+    def small_files():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (4096, 4096))  # under the video's size, over the record's
+
+    second = subprocess.run(argv + ["pick up the blue cube and place it on the pink plate", "--seed", "3"],
+                            capture_output=True, text=True, preexec_fn=small_files)
+    assert second.returncode == 2, second.stderr
+    assert "Traceback" not in second.stderr  # diffusers' loading notices come before the one error line
+    assert second.stderr.strip().splitlines()[-1] == (f"kw predict: error: {out / 'video.mp4'}: not written, the file-size limit is "
+                                     "reached (ulimit -f) (File too large); nothing half-written was kept: free "
+                                     "space and rerun")
+    assert {name: (out / name).read_bytes() for name in OUTPUTS} == before
+    assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUTS)  # no staging folder left behind

@@ -157,3 +157,15 @@ def test_kw_manual_check_score_prints_what_was_scored(tmp_path, monkeypatch, cap
     monkeypatch.chdir(tmp_path)
     assert main(["manual-check", "score", "mc/labels.csv", "--rollout", "rollout", "--output", "scores.json"]) == 0
     assert capsys.readouterr().out.strip() == f"scores.json: {printed}"
+
+
+def test_scores_are_not_written_over_the_exports_own_files(tmp_path):
+    from kw.report.manual_check import EXPORT, write_scores
+
+    table = _real_export(tmp_path, ["libero_10", "libero_goal"])
+    folder = tmp_path / "mc"
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    for name in (EXPORT, table["video"].iloc[0]):
+        with pytest.raises(InputError, match="is one of the export's own files"):
+            write_scores(folder / "labels.csv", folder / name)
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before

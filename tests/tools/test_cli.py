@@ -191,3 +191,26 @@ def test_a_file_output_naming_a_folder_deletes_nothing(argv, tmp_path, monkeypat
     assert len(err.splitlines()) == 1 and "mc: is a folder, not a file" in err, err
     assert _tree(tmp_path / "mc") == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["mc"]  # no temporary sibling left either
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+@pytest.mark.parametrize("argv", [
+    ["manual-check", "score", "labels.csv", "--output", "node", "--rollout", "nowhere"],
+    ["params", "--config-dir", str(REPO / "conf"), "--output", "node"],
+], ids=["manual-check score", "params"])
+def test_an_output_onto_a_fifo_or_device_is_refused_and_the_node_kept(argv, kind, tmp_path, monkeypatch, capsys):
+    import os
+    import stat
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "labels.csv").write_text("video,episode,suite,correct_object\na_0.mp4,0,libero_10,yes\n")
+    if kind == "fifo":
+        os.mkfifo(tmp_path / "node")
+    else:  # `--output /dev/null`, through a symlink so that a failure could not replace the real node
+        (tmp_path / "node").symlink_to("/dev/null")
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "node: is a device, FIFO or socket, not a regular file: not replaced" in err
+    mode = os.stat(tmp_path / "node").st_mode
+    assert stat.S_ISFIFO(mode) if kind == "fifo" else stat.S_ISCHR(mode)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["labels.csv", "node"]

@@ -183,6 +183,12 @@ def write_scores(labels_csv: str | Path, output: str | Path, rollout_file: str |
 
     if Path(output).resolve() == Path(labels_csv).resolve():
         raise InputError(f"--output={output}: is the labels file itself; name the metrics file to write")
+    export_folder = Path(labels_csv).resolve().parent
+    made = read_export(labels_csv) or {}
+    own = {export_folder / EXPORT, *(export_folder / str(v["video"]) for v in made.get("videos", []))}
+    if Path(output).resolve() in own:  # the record and videos the answers are checked against
+        raise InputError(f"--output={output}: is one of the export's own files; name the metrics file to write "
+                         "(e.g. metrics/manual_check.json)")
     if rollout_file is not None:
         check_rollout(labels_csv, rollout_file)
     metrics = score(labels_csv)

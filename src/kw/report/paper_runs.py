@@ -52,6 +52,7 @@ RUNS = Path("reports/paper/runs")
 STRIPS = 3  # episodes shown as frame strips (the first of the rollout)
 VIDEOS_PER_SUITE = 1  # episodes per suite kept as videos for index.html
 DONE = ("Success", "Failed")  # the end states of `dvc queue status`
+ORPHANED = "Orphaned"  # ours: "Running" in `dvc queue status`, but no live process runs it (a killed worker)
 REFERENCE = "keyworld-20"  # the variant the others are compared with, and whose pipeline they must share
 
 
@@ -63,6 +64,7 @@ def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra
         raise InputError(f"--jobs={jobs}: must be >= 1 (queue workers running variants at once)")
     repo, dvc = Path(repo), dvc or dvc_command()
     env = worker_env(jobs, dvc)
+    clear_orphans(repo, [v.name for v in variants], dvc, env)
     before = set(queue_status(repo, dvc, env)[0])
     for v in variants:
         subprocess.run([dvc, "exp", "remove", v.name], cwd=repo, capture_output=True, env=env)  # a rerun replaces it
@@ -85,6 +87,9 @@ def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra
             collect_variant(repo, v.name, out, dvc, env)
             continue
         failed.append(v.name)
+        if states[v.name] == ORPHANED:
+            print(f"make paper: variant {v.name}: {orphan_advice(v.name)}", file=sys.stderr, flush=True)
+            continue
         out.mkdir(parents=True, exist_ok=True)
         log = subprocess.run([dvc, "queue", "logs", v.name], cwd=repo, capture_output=True, text=True, env=env)
         (out / "failed.log").write_text(log.stdout + log.stderr)
@@ -124,22 +129,72 @@ def queue_status(repo: Path, dvc: str, env: Dict[str, str]) -> Tuple[Dict[tuple,
     return tasks, workers
 
 
+def orphan_advice(name: str) -> str:
+    """The one line for a task a killed worker left "Running": what happened, and how to clear and rerun it."""
+    return (f"its queue task is 'Running' but no live worker runs it (its worker was killed); clear it with "
+            f"`dvc queue kill {name}` (or `dvc exp remove {name}`), or rerun it with `kw paper --only {name}`, "
+            "which clears it first")
+
+
+def orphaned_tasks(repo: Path, tasks: Dict[tuple, str], workers: Optional[int]) -> set:
+    """The ``(task, name)`` keys of ``tasks`` that ``dvc queue status`` calls "Running" although nothing runs
+    them: no worker is alive at all, or the experiment's process (its record under ``.dvc/tmp/exps/run/``, named
+    by the full revision the task id begins) has neither ended nor a live pid."""
+    from kw.io import pid_alive
+
+    running = [key for key, state in tasks.items() if state == "Running"]
+    if not running or workers is None:
+        return set()
+    if workers == 0:
+        return set(running)
+    records = repo / ".dvc" / "tmp" / "exps" / "run"
+    out = set()
+    for task, name in running:
+        for info in records.glob(f"{task}*/{task}*.json") if records.is_dir() else ():
+            try:
+                process = json.loads(info.read_text())
+            except (OSError, ValueError):
+                continue
+            if process.get("returncode") is None and isinstance(process.get("pid"), int) \
+                    and not pid_alive(process["pid"]):
+                out.add((task, name))
+    return out
+
+
+def clear_orphans(repo: Path, names: Sequence[str], dvc: str, env: Dict[str, str]) -> List[str]:
+    """Before queuing ``names`` again: mark each of their tasks that a killed worker left "Running" as failed
+    (``dvc queue kill``, which DVC applies to a task whose process is gone), so the rerun replaces it."""
+    tasks, workers = queue_status(repo, dvc, env)
+    cleared = sorted({name for _, name in orphaned_tasks(repo, tasks, workers) if name in names})
+    for name in cleared:
+        print(f"make paper: {name} was left 'Running' by a killed worker; clearing it (dvc queue kill {name}) and "
+              "queuing it again", flush=True)
+        subprocess.run([dvc, "queue", "kill", name], cwd=repo, env=env, capture_output=True)
+    return cleared
+
+
 def wait_for(repo: Path, names: Sequence[str], before: set, dvc: str, env: Dict[str, str],
              poll_s: float, jobs: int = 1) -> Dict[str, str]:
     """Poll the queue until the tasks queued since ``before`` for ``names`` are done; print each change of state.
-    Workers that went away with tasks still queued are started again. Returns ``{name: "Success" | "Failed"}``."""
+    Workers that went away with tasks still queued are started again. A task seen "Running" with nothing running
+    it on two polls in a row (:func:`orphaned_tasks`: its worker was killed) is done as ``ORPHANED``, so a kill
+    never leaves ``make paper`` waiting. Returns ``{name: "Success" | "Failed" | "Orphaned"}``."""
     shown: Dict[str, str] = {}
+    suspects: set = set()
     while True:
         tasks, workers = queue_status(repo, dvc, env)
-        ours = {name: state for (task, name), state in tasks.items() if name in names and (task, name) not in before}
+        ours_keys = {key for key in tasks if key[1] in names and key not in before}
+        orphans = orphaned_tasks(repo, {k: tasks[k] for k in ours_keys}, workers)
+        confirmed, suspects = orphans & suspects, orphans
+        ours = {name: (ORPHANED if (task, name) in confirmed else tasks[(task, name)]) for task, name in ours_keys}
         if workers == 0 and "Queued" in ours.values():
             subprocess.run([dvc, "queue", "start", "--jobs", str(jobs)], cwd=repo, env=env, capture_output=True)
         for name, state in sorted(ours.items()):
             if shown.get(name) != state:
-                done = sum(s in DONE for s in ours.values())
+                done = sum(s in (*DONE, ORPHANED) for s in ours.values())
                 print(f"make paper: {name} {state.lower()} ({done}/{len(names)} done)", flush=True)
         shown = ours
-        if len(ours) == len(names) and all(s in DONE for s in ours.values()):
+        if len(ours) == len(names) and all(s in (*DONE, ORPHANED) for s in ours.values()):
             return ours
         time.sleep(poll_s)
 

@@ -89,15 +89,18 @@ def predict(models, image: np.ndarray, instruction: str, k: int, frames: int, cf
 
 
 def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path, out_dir: str | Path,
-                ratio: Optional[float] = None, frames: int = 81, cfg=None, seed: int = 0) -> Dict[str, object]:
+                ratio: Optional[float] = None, frames: int = 81, cfg=None, seed: int = 0,
+                provenance: Optional[Dict[str, object]] = None) -> Dict[str, object]:
     """``kw predict``: read, fit, predict, write ``video.mp4``, ``keyframes.png`` and ``prediction.json`` into
-    ``out_dir`` (each file written under a temporary name and renamed; other files there are left alone). ``ratio``
-    None: the key-frame count the generator was trained with. Returns the JSON record."""
+    ``out_dir``, staged together and moved into place only once all three are complete (a failure leaves the
+previous call's three as they were; other files there are left alone). ``ratio``
+    None: the key-frame count the generator was trained with; ``provenance``: fields added to the record (the DVC
+    experiment the models came from). Returns the JSON record."""
     import cv2
     import torch
 
     from kw.data.config import PrepareConfig
-    from kw.io import atomic_path, check_writable, read_json, write_json
+    from kw.io import atomic_files, check_writable, read_json, write_json
     from kw.keyframes.rdp import keyframe_count
     from kw.visual.sheets import contact_sheet
     from kw.visual.video import labelled_panels, write_h264
@@ -128,17 +131,16 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
     models = load_models(dirs["vae"], dirs["generator"], dirs["gap"], dirs["interp"], device, cfg)
     fitted = fit_image(image, height, width)
     result = predict(models, fitted, instruction, k, frames, cfg, seed)
-    out.mkdir(parents=True, exist_ok=True)
-    write_h264(out / "video.mp4", labelled_panels([result.video], ["KeyWorld"], keyframes=[result.positions]),
-               fps=PrepareConfig().fps)  # the rate prepared episodes are resampled to (paper: 16 Hz)
-    sheet = contact_sheet(result.video, [result.positions])  # tiles labelled with their frame numbers
-    with atomic_path(out / "keyframes.png") as tmp:
-        tmp.write_bytes(cv2.imencode(".png", sheet)[1].tobytes())
     record = {"instruction": instruction, "image": str(image_path), "image_size": list(image.shape[:2]),
               "model_size": [height, width], "keyframes": k, "frames": frames,
               "trained_keyframes": int(meta["keyframes"]), "keyframe_positions": result.positions.tolist(),
               "gaps": np.diff(result.positions).tolist(), "seconds": {c: round(s, 4) for c, s in result.seconds.items()},
               "sampling_steps": cfg.num_inference_steps, "guidance_scale": cfg.guidance_scale, "seed": seed,
-              "models": str(models_dir), "device": str(device)}
-    write_json(out / "prediction.json", record)
+              "models": str(models_dir), "device": str(device), **(provenance or {})}
+    with atomic_files(out, OUTPUTS) as staging:  # the three land together, or the previous three stay
+        write_h264(staging / "video.mp4", labelled_panels([result.video], ["KeyWorld"], keyframes=[result.positions]),
+                   fps=PrepareConfig().fps)  # the rate prepared episodes are resampled to (paper: 16 Hz)
+        sheet = contact_sheet(result.video, [result.positions])  # tiles labelled with their frame numbers
+        (staging / "keyframes.png").write_bytes(cv2.imencode(".png", sheet)[1].tobytes())
+        write_json(staging / "prediction.json", record)
     return record

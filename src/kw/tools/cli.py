@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from kw.errors import InputError, one_line
+from kw.errors import InputError, disk_full, one_line
 
 
 def _params(args: argparse.Namespace) -> int:
@@ -168,8 +168,6 @@ def _predict(args: argparse.Namespace) -> int:
 
     import tempfile
 
-    from kw.io import write_json
-
     if args.params is not None and not Path(args.params).is_file():
         raise InputError(f"--params={args.params}: no such file")
     if args.exp is not None and args.models is not None:
@@ -185,10 +183,9 @@ def _predict(args: argparse.Namespace) -> int:
         cfg = load_section(RolloutConfig, "rollout", params) if params else RolloutConfig()
         if args.steps is not None:
             cfg = dataclasses.replace(cfg, num_inference_steps=args.steps)
-        record = run_predict(args.image, args.instruction, models, args.out, args.ratio, args.frames, cfg, args.seed)
-    if commit is not None:
-        record.update(experiment=args.exp, experiment_commit=commit)
-        write_json(Path(args.out) / "prediction.json", record)
+        provenance = None if commit is None else {"experiment": args.exp, "experiment_commit": commit}
+        record = run_predict(args.image, args.instruction, models, args.out, args.ratio, args.frames, cfg, args.seed,
+                             provenance)
     print(json.dumps({k: record[k] for k in ("keyframes", "keyframe_positions", "seconds")}))
     print(f"wrote {Path(args.out) / 'video.mp4'}, keyframes.png and prediction.json")
     return 0
@@ -377,6 +374,11 @@ def main(argv: list | None = None) -> int:
         # a path the user gave (or a file it should hold) is missing or unusable: one line, as for InputError
         where = f"{err.filename}: " if err.filename else ""
         print(f"kw {args.command}: error: {one_line(where + str(err.strerror or err))}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        if disk_full(err) is None:
+            raise
+        print(f"kw {args.command}: error: {disk_full(err)}", file=sys.stderr)
         return 2
 
 

@@ -6,6 +6,7 @@ Conventions: videos ``(F, H, W, 3) uint8`` RGB, upright; frame ``f`` of ``F`` is
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -18,25 +19,42 @@ LABEL_HEIGHT = 16  # pixels of the caption band over each panel
 TIMELINE_HEIGHT = 10  # pixels of the key-frame timeline over each panel
 
 
+H264_CRF = 25  # x264's constant rate factor: imageio-ffmpeg's default quality (5 of 10)
+
+
 def write_h264(path: str | Path, frames: np.ndarray, fps: float) -> None:
     """``frames (F, H, W, 3) uint8`` RGB -> an H.264 MP4 at ``fps`` (written to a temporary name, then renamed).
-    H and W are padded to even numbers with black (yuv420p needs them even)."""
+    H and W are padded to even numbers with black (yuv420p needs them even). ffmpeg's exit status is checked:
+    a full disk or a file-size limit is an ``OSError`` (ENOSPC / EFBIG) naming ``path``, and nothing is renamed
+    into place (imageio-ffmpeg's writer ignores the status and would leave a truncated video)."""
+    import errno
+    import signal
+    import subprocess
+    from fractions import Fraction
+
     import imageio_ffmpeg
 
     frames = np.ascontiguousarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
         raise ValueError(f"{path}: frames must be (F, H, W, 3) uint8, got {frames.shape} {frames.dtype}")
     h, w = frames.shape[1:3]
-    frames = np.pad(frames, ((0, 0), (0, h % 2), (0, w % 2), (0, 0)))
+    frames = np.ascontiguousarray(np.pad(frames, ((0, 0), (0, h % 2), (0, w % 2), (0, 0))))
+    rate = str(Fraction(fps).limit_denominator())
     with atomic_path(path) as tmp:
-        writer = imageio_ffmpeg.write_frames(str(tmp), (frames.shape[2], frames.shape[1]), fps=fps, codec="libx264",
-                                             pix_fmt_in="rgb24", pix_fmt_out="yuv420p", macro_block_size=1,
-                                             output_params=["-f", "mp4", "-movflags", "+faststart"],
-                                             ffmpeg_log_level="error")
-        writer.send(None)  # start ffmpeg
-        for frame in frames:
-            writer.send(frame.tobytes())
-        writer.close()
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-v", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
+               "-s", f"{frames.shape[2]}x{frames.shape[1]}", "-r", rate, "-i", "-", "-an", "-vcodec", "libx264",
+               "-pix_fmt", "yuv420p", "-crf", str(H264_CRF), "-f", "mp4", "-movflags", "+faststart", str(tmp)]
+        done = subprocess.run(cmd, input=frames.tobytes(), capture_output=True)
+        if done.returncode == -signal.SIGXFSZ:  # killed at the file-size limit (ulimit -f)
+            raise OSError(errno.EFBIG, os.strerror(errno.EFBIG), str(path))
+        if done.returncode:
+            said = done.stderr.decode("utf-8", "replace")
+            for code, words in ((errno.ENOSPC, "No space left"), (errno.EFBIG, "File too large"),
+                                (errno.EDQUOT, "Disk quota")):
+                if words in said:
+                    raise OSError(code, os.strerror(code), str(path))
+            last = next((line for line in reversed(said.splitlines()) if line.strip()), "")
+            raise RuntimeError(f"{path}: ffmpeg exited with status {done.returncode}: {last.strip()[:300]}")
 
 
 def write_gif(path: str | Path, frames: np.ndarray, fps: float) -> None:
