@@ -19,9 +19,9 @@ data:
 simulate:
   backend: robosuite
   seed: 0
-  train_tasks: 27
+  train_tasks: 9
   eval_tasks: 2
-  demos_per_task: 7
+  demos_per_task: 24
   eval_demos_per_task: 5
   image_size: 128
   min_steps: 90
@@ -46,7 +46,8 @@ prepare:
   - libero_goal
   - libero_object
   - libero_spatial
-  heldin_demos: 1
+  heldin_demos: 3
+  validation_demos: 3
   on_bad_episode: raise
   compression: 4
   read_timeout_s: 120.0

@@ -131,7 +131,7 @@ def decoded_task_means() -> None:
             inputs = judge_inputs(Path("data/raw"), ep.source, ep.demo, ep.steps, truth.shape[1:3])
             for name, k in zip(scores, keys):
                 video = to_uint8(fill(models, k[None], gaps, 64))[0]
-                verdict = judge(video, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"])
+                verdict = judge(video, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"], truth[0])
                 scores[name].append((float(verdict.correct), predicted_quality(video, truth)["psnr"]))
     for name, rows in scores.items():
         right, psnr = np.array(rows).T

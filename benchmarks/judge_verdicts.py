@@ -66,7 +66,7 @@ def main() -> None:
                     cells.append(f"{row}: -")
                     continue
                 video, cubes, target = ro[row][i], list(inputs["cubes"]), inputs["targets"][0]
-                verdict = judge(video, cubes, inputs["start"], inputs["targets"], inputs["dest"])
+                verdict = judge(video, cubes, inputs["start"], inputs["targets"], inputs["dest"], ep.frames[0])
                 tally[row][outcome(verdict.moved, list(inputs["targets"]))] += 1
                 share = end_share(video, cubes, inputs["start"], target)
                 shares[row].append(share)

@@ -84,7 +84,8 @@ def score(models, prepared: Path, keyframes: Path, episodes: list, cfg: RolloutC
                 row.update(keyframe_quality(keys[i], truth, sel.indices[e]))
                 inputs = judge_inputs(raw, ep.source, ep.demo, ep.steps, truth.shape[1:3])
                 if inputs is not None:
-                    verdict = judge(videos[i], inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"])
+                    verdict = judge(videos[i], inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"],
+                                    truth[0])
                     row["keyworld/object_accuracy"] = float(verdict.correct)
                 rows.append(row)
     return pd.DataFrame(rows).mean().to_dict()

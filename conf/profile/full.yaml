@@ -4,10 +4,10 @@
 profile: full
 simulate:
   backend: robosuite
-  train_tasks: 27
-  eval_tasks: 9
-  demos_per_task: 50
-  eval_demos_per_task: 20
+  train_tasks: 9
+  eval_tasks: 3  # every new goal (libero_goal) and new-object goal (libero_object)
+  demos_per_task: 150  # as many training demos as 27 tasks of 50, each in its own arrangement
+  eval_demos_per_task: 60
   min_steps: 90
   max_steps: 400
   workers: 16

@@ -4,9 +4,9 @@
 profile: tiny
 simulate:
   backend: robosuite
-  train_tasks: 27  # every (layout, goal) training pair
+  train_tasks: 9  # every training goal; each demo in an arrangement of its own
   eval_tasks: 2
-  demos_per_task: 7  # 6 train; the first is held in (prepare.heldin_demos)
+  demos_per_task: 24  # 18 train; the first 3 are held in, the next 3 validate (prepare)
   eval_demos_per_task: 5
   min_steps: 90
   max_steps: 400
@@ -14,7 +14,8 @@ simulate:
 prepare:
   height: 64
   width: 64
-  heldin_demos: 1  # the seen-task suite libero_90_heldin: training tasks from new initial states
+  heldin_demos: 3  # the seen-task suite libero_90_heldin: training goals in new arrangements, 27 episodes
+  validation_demos: 3  # libero_90_val: where designs are chosen, never reported as a result
 rollout:
   num_inference_steps: 1  # one step from pure noise: the x0 model's conditional mean
   guidance_scale: 1.0  # no classifier-free guidance: it amplifies what the model reads into unseen prompts

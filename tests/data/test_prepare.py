@@ -213,8 +213,23 @@ def test_heldin_demos_move_the_first_demos_of_each_training_task_to_eval(tmp_pat
     assert meta["suites"]["libero_90"] == {"episodes_in": 5, "episodes_out": 5, "heldin_out": 2}
 
 
+def test_validation_demos_follow_the_heldin_ones_as_a_split_of_their_own(tmp_path, make_libero):
+    _two_suites(make_libero, {f"demo_{i}": marked_demo(100 + 10 * i) for i in range(4)})
+    meta = prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL, heldin_demos=1,
+                                                                            validation_demos=2))
+    with PreparedDataset(tmp_path / "out" / "train.h5") as ds:
+        assert [e.demo for e in (ds[i] for i in range(len(ds)))] == ["demo_3"]
+    with PreparedDataset(tmp_path / "out" / "eval.h5") as ds:
+        assert [(e.suite, e.demo) for e in (ds[i] for i in range(len(ds)))] == [
+            ("libero_10", "demo_0"), ("libero_90_heldin", "demo_0"), ("libero_90_val", "demo_1"),
+            ("libero_90_val", "demo_2")]
+    assert meta["suites"]["libero_90"] == {"episodes_in": 4, "episodes_out": 4, "heldin_out": 1, "validation_out": 2}
+
+
 def test_a_suite_named_heldin_is_refused():
     from kw.config import ConfigError
 
     with pytest.raises(ConfigError, match="_heldin"):
         PrepareConfig(eval_suites=["libero_90_heldin"])
+    with pytest.raises(ConfigError, match="_val"):
+        PrepareConfig(eval_suites=["libero_90_val"])

@@ -7,11 +7,13 @@ import shutil
 import sys
 from pathlib import Path
 
+import h5py
 import numpy as np
 import torch
 import pytest
 import yaml
 
+from kw.data.prepared_split import PreparedDataset
 from kw.tools.smoke_copy import run
 from conftest import ARTIFACTS, DOWNSTREAM, REPO, SIMULATE, TRAINING, open_in_chromium, ran as _ran
 
@@ -54,6 +56,11 @@ def test_repro_builds_the_data(smoke_repo):
     for key in ("keyframe_psnr", "keyframe_ssim", "first_frame_psnr"):  # where the generator loses quality
         assert np.isfinite(metrics[f"keyworld/{key}"]) and all(f"keyworld/{s}/{key}" in metrics for s in suites)
     assert metrics["judge_gt_correct"] == 1.0  # procedural data: the judge reads every true video right
+    with h5py.File(smoke_repo / "data" / "rollout" / "rollout.h5") as ro, \
+            PreparedDataset(smoke_repo / "data" / "prepared" / "eval.h5") as ds:  # every video starts as given
+        given = np.stack([ds.frames(int(e))[0] for e in ro["episode"][()]])
+        assert np.array_equal(ro["keyworld"][:, 0], given) and np.array_equal(ro["vae"][:, 0], given)
+        assert not np.array_equal(ro["raw_keyframes"][:, 0], given)  # the generator's own copy is kept apart
     assert metrics["keyframes"] == 17
     timing = json.loads((smoke_repo / "metrics" / "timing.json").read_text())  # measured: a file of their own
     assert all(timing[f"time_{c}"] > 0 for c in ("generate", "gap", "interpolate", "total"))

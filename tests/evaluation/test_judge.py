@@ -1,4 +1,5 @@
-"""The automated object-level judge on constructed videos: right object, wrong object, no motion."""
+"""The automated object-level judge on constructed videos: right object, wrong object, no motion; anchored to the
+given first frame, so a video of another arrangement or a colour painted onto the destination earns nothing."""
 
 import numpy as np
 from hypothesis import given, settings, strategies as st
@@ -10,21 +11,24 @@ START = {"red_cube": (10, 40), "blue_cube": (30, 40), "green_cube": (50, 40)}
 PLATE = np.array([32.0, 12.0])
 
 
-def _video(moves: dict, frames: int = 20, size: int = 64) -> np.ndarray:
-    """White table, 4x4 cubes; ``moves[name]`` is where that cube ends (linear motion)."""
+def _video(moves: dict, frames: int = 20, size: int = 64, start: dict = START) -> np.ndarray:
+    """White table, 4x4 cubes from ``start``; ``moves[name]`` is where that cube ends (linear motion)."""
     video = np.full((frames, size, size, 3), 245, np.uint8)
     for t in range(frames):
         s = t / (frames - 1)
-        for name, (u, v) in START.items():
+        for name, (u, v) in start.items():
             end = np.array(moves.get(name, (u, v)), float)
             cu, cv = np.round((1 - s) * np.array([u, v]) + s * end).astype(int)
             video[t, cv - 2:cv + 2, cu - 2:cu + 2] = COLOURS[name]
     return video
 
 
-def _judge(video, targets=("red_cube",), dests=(PLATE,)):
+def _judge(video, targets=("red_cube",), dests=(PLATE,), given=None):
+    """The verdict on ``video`` for the scene of ``START``; ``given``: the first frame the video was conditioned
+    on (default: the true scene's, ``_video({})[0]``)."""
     names = list(START)
-    return judge(video, names, np.array([START[n] for n in names], float), list(targets), np.array(dests))
+    given = _video({})[0] if given is None else given
+    return judge(video, names, np.array([START[n] for n in names], float), list(targets), np.array(dests), given)
 
 
 def test_right_object_moved_to_the_destination():
@@ -46,6 +50,52 @@ def test_wrong_object_moved():
 def test_no_motion():
     v = _judge(_video({}))
     assert v.moved == [] and not v.correct
+
+
+def test_a_video_of_another_arrangement_is_not_credited():
+    """Retrieval's failure: a training episode of another layout moves a red cube onto a plate, from a place where
+    the given scene has none; it moves nothing that stands in the given scene."""
+    other = {"red_cube": (50, 55), "blue_cube": (10, 55), "green_cube": (30, 55)}
+    video = _video({"red_cube": tuple(PLATE)}, start=other)
+    v = _judge(video)
+    assert v.moved == [] and not v.correct and not v.placed
+    same_scene_start = video.copy()
+    same_scene_start[0] = _video({})[0]  # even with the given frame pasted as its frame 0
+    assert not _judge(same_scene_start).correct
+    names = list(START)  # judged against the scene it did start from, it is right
+    assert judge(video, names, np.array([other[n] for n in names], float), ["red_cube"], PLATE[None], video[0]).placed
+
+
+def test_a_colour_painted_onto_the_destination_is_not_motion():
+    """The generator's failure: the red cube stays where it stands and a red blur appears on the plate."""
+    video = _video({})
+    for t in range(10, 20):
+        u, v = PLATE.astype(int)
+        video[t, v - 3:v + 3, u - 3:u + 3] = (200, 60, 60)  # a larger, softer red patch at the destination
+    v = _judge(video)
+    assert v.moved == [] and not v.correct and not v.placed
+    assert v.displacement["red_cube"] == 0.0
+
+
+def test_a_target_stacked_on_another_cube_moves_only_itself():
+    """Stacking: red ends on the blue cube, hiding part of it; blue has not left its place."""
+    video = _video({"red_cube": (30, 38)})
+    v = _judge(video, dests=(np.array([30.0, 38.0]),))
+    assert v.moved == ["red_cube"] and v.correct and v.placed
+
+
+def test_a_cube_hidden_at_its_place_has_not_moved_and_a_carried_one_ends_where_last_seen():
+    hidden = _video({})
+    hidden[2:, 36:44, 6:14] = (90, 90, 90)  # the grey arm over the red cube from frame 2 on: it is never seen moving
+    v = _judge(hidden)
+    assert v.moved == [] and v.displacement["red_cube"] == 0.0
+    carried = _video({"red_cube": tuple(PLATE)})
+    carried[12:] = _video({})[12:]  # seen on its way until frame 11, then hidden in the gripper
+    u, v0 = START["red_cube"]
+    carried[12:, v0 - 2:v0 + 2, u - 2:u + 2] = 245  # ... and gone from its place
+    v = _judge(carried)
+    assert v.moved == ["red_cube"] and v.correct and not v.placed  # last seen half-way to the plate
+    assert 10 < v.displacement["red_cube"] < 25
 
 
 def test_two_step_tasks_need_both_targets_moved():

@@ -39,7 +39,7 @@ def test_the_verdict_leaves_out_what_the_run_lacks():
 def test_the_comparison_table_has_methods_as_rows_and_suites_as_columns():
     table = comparison_table(METRICS)
     assert list(table.columns) == ["all held-out suites", "libero_10: two steps chained",
-                                   "libero_90_heldin: seen tasks, new initial states"]
+                                   "libero_90_heldin: seen tasks, new arrangements"]
     assert table.loc["KeyWorld"].tolist() == ["16.53 / 0.706 / 0.00", "16.01 / 0.681 / 0.00", "17.84 / 0.730 / 0.00"]
     assert table.loc["task mean"].tolist() == ["-", "-", "17.93 / 0.706"]  # no accuracy given
     assert suite_label("libero_object") == "libero_object: new target object"

@@ -169,5 +169,6 @@ def test_the_judge_calls_every_ground_truth_video_correct(simulated, tmp_path):
                 pixels = project(np.array(camera["world_to_pixel"]), positions[ep.steps[0]], (size, size), (64, 64))
                 dest_px = project(np.array(camera["world_to_pixel"]),
                                   positions[ep.steps[-1], [names.index(d) for d in dests]], (size, size), (64, 64))
-                verdict = judge(ep.frames, cubes, pixels[[names.index(c) for c in cubes]], targets, dest_px)
+                verdict = judge(ep.frames, cubes, pixels[[names.index(c) for c in cubes]], targets, dest_px,
+                                ep.frames[0])
                 assert verdict.correct and verdict.placed, (ep.source, verdict)

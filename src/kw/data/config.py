@@ -109,8 +109,11 @@ class PrepareConfig:
     eval_suites: List[str] = field(default_factory=lambda: ["libero_10", "libero_goal", "libero_object",
                                                             "libero_spatial"])
     # The first heldin_demos demos of each training task (file order) go to eval.h5 as suite <suite>_heldin instead
-    # of train.h5: the same tasks from new initial states, scored apart from the held-out suites.
+    # of train.h5: the same goals in new arrangements, scored apart from the held-out suites.
     heldin_demos: int = 0
+    # The next validation_demos demos of each training task go to eval.h5 as suite <suite>_val: training goals in
+    # new arrangements on which designs are chosen (dvc exp show), so that no reported suite chose anything.
+    validation_demos: int = 0
     on_bad_episode: str = "raise"  # raise: stop with the file/demo/key; skip: count it in meta.json
     compression: int = 4  # gzip level of the prepared HDF5 frames
     # Longest a read of one task file's header or one demo may take (a corrupt file can hang libhdf5): past it
@@ -139,8 +142,10 @@ class PrepareConfig:
         overlap = set(self.train_suites) & set(self.eval_suites)
         check(not overlap, "prepare.eval_suites", self.eval_suites, f"overlaps train_suites in {sorted(overlap)}")
         check(self.heldin_demos >= 0, "prepare.heldin_demos", self.heldin_demos, "must be >= 0")
-        named = sorted(s for s in list(self.train_suites) + list(self.eval_suites) if s.endswith("_heldin"))
-        check(not named, "prepare.eval_suites", named, "names ending in _heldin are made by prepare.heldin_demos")
+        check(self.validation_demos >= 0, "prepare.validation_demos", self.validation_demos, "must be >= 0")
+        named = sorted(s for s in list(self.train_suites) + list(self.eval_suites) if s.endswith(("_heldin", "_val")))
+        check(not named, "prepare.eval_suites", named,
+              "names ending in _heldin or _val are made by prepare.heldin_demos and prepare.validation_demos")
         check(self.on_bad_episode in BAD_EPISODE_POLICIES, "prepare.on_bad_episode", self.on_bad_episode,
                f"expected one of {BAD_EPISODE_POLICIES}")
         check(0 <= self.compression <= 9, "prepare.compression", self.compression, "gzip level must be 0..9")

@@ -6,7 +6,8 @@ Per demo, in order: validate (``kw.readers.libero``), drop no-op steps, drop the
 upright and resize them, and sample every robot state at the same instants. The clip's rate is recorded as
 ``fps`` (16 Hz in the paper). Suites listed in ``train_suites`` go to ``train.h5``, ``eval_suites`` to ``eval.h5``;
 with ``heldin_demos`` the first demos of each training task go to ``eval.h5`` instead, after the held-out suites, as
-suite ``<suite>_heldin`` (``kw.data.prepared_split.HELDIN_SUFFIX``).
+suite ``<suite>_heldin`` (``kw.data.prepared_split.HELDIN_SUFFIX``), and with ``validation_demos`` the next ones
+as the validation split ``<suite>_val``.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from kw.config import as_dict
 from kw.data.cameras import upright
 from kw.data.config import PrepareConfig
 from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames
-from kw.data.prepared_split import HELDIN_SUFFIX, SPLITS, PreparedDataset, PreparedEpisode, PreparedWriter
+from kw.data.prepared_split import HELDIN_SUFFIX, SPLITS, VALIDATION_SUFFIX, PreparedDataset, PreparedEpisode, PreparedWriter
 from kw.errors import InputError
 from kw.faults import fault_point
 from kw.io import atomic_path, write_json
@@ -171,10 +172,12 @@ def _prepare_split(raw_dir: Path, suites: Sequence[str], out_file: Path, cfg: Pr
                                      int(noop_keep_mask(raw.actions, cfg.noop_threshold).sum()), cfg.min_steps)
                             short.setdefault("first", f"{source} {demo} ({raw.num_steps} steps)")
                             continue
-                        if heldin is not None and taken[ep.task] < cfg.heldin_demos:
+                        if heldin is not None and taken[ep.task] < cfg.heldin_demos + cfg.validation_demos:
+                            role = "heldin" if taken[ep.task] < cfg.heldin_demos else "validation"
                             taken[ep.task] += 1
-                            heldin.append(dataclasses.replace(ep, suite=suite + HELDIN_SUFFIX))
-                            per_suite[suite]["heldin_out"] += 1
+                            suffix = HELDIN_SUFFIX if role == "heldin" else VALIDATION_SUFFIX
+                            heldin.append(dataclasses.replace(ep, suite=suite + suffix))
+                            per_suite[suite][f"{role}_out"] += 1
                         else:
                             writer.append(ep)
                         fault_point("prepare.episode")
@@ -229,22 +232,24 @@ def prepare_dataset(raw_dir: str | Path, out_dir: str | Path, cfg: PrepareConfig
     short: Dict[str, str] = {}  # the first episode dropped as too short, for the error message
     with atomic_path(out_dir, is_dir=True) as tmp:
         heldin_file = tmp / "heldin.h5"  # the training tasks' held-in episodes, until eval.h5 takes them
+        held_back = cfg.heldin_demos + cfg.validation_demos  # per training task, kept out of train.h5
         for split, suites in splits.items():
-            if not suites and not (split == "eval" and cfg.heldin_demos):
+            if not suites and not (split == "eval" and held_back):
                 continue
             short.clear()
-            with _heldin_writer(heldin_file if split == "train" and cfg.heldin_demos else None, cfg,
+            with _heldin_writer(heldin_file if split == "train" and held_back else None, cfg,
                                 state_widths(raw_dir, suites, raw_format, keys) if suites else {}) as heldin:
                 written = _prepare_split(raw_dir, suites, tmp / f"{split}.h5", cfg, counts, per_suite, short,
                                          raw_format, keys, heldin,
-                                         heldin_file if split == "eval" and cfg.heldin_demos else None)
+                                         heldin_file if split == "eval" and held_back else None)
             if written > 0:
                 continue
             example = f"; too short (< prepare.min_steps={cfg.min_steps} steps without no-ops): e.g. " \
                 f"{short['first']}" if short else ""
-            held = sum(c["heldin_out"] for c in per_suite.values())
+            held = sum(c["heldin_out"] + c["validation_out"] for c in per_suite.values())
             if split == "train" and held:
-                example += f"; prepare.heldin_demos={cfg.heldin_demos} held in all {held} (lower it)"
+                example += (f"; prepare.heldin_demos={cfg.heldin_demos} and validation_demos={cfg.validation_demos} "
+                            f"held back all {held} (lower them)")
             raise InputError(f"{raw_dir}: no {split} episode ({', '.join(suites)}) survived preparation "
                              f"({dict(counts)}){example}")
         heldin_file.unlink(missing_ok=True)

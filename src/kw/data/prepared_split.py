@@ -29,13 +29,27 @@ from kw.io import create_h5, open_h5
 FORMAT_VERSION = 1
 SPLITS = ("train", "eval")  # file stems: <split>.h5
 # Suffix of the seen-task suite in eval.h5: demos of a training suite's tasks held out of training
-# (prepare.heldin_demos), scored apart from the held-out suites (new initial states of tasks the model has seen).
+# (prepare.heldin_demos), scored apart from the held-out suites (tasks the model has seen, in new arrangements).
 HELDIN_SUFFIX = "_heldin"
+# Suffix of the validation split in eval.h5: the next demos of each training task (prepare.validation_demos), on
+# which designs are chosen; never one of the suites a result is reported on.
+VALIDATION_SUFFIX = "_val"
 
 
 def is_heldin(suite: str) -> bool:
     """Whether ``suite`` (an eval.h5 suite name) holds seen tasks (``<training suite>_heldin``)."""
     return suite.endswith(HELDIN_SUFFIX)
+
+
+def is_validation(suite: str) -> bool:
+    """Whether ``suite`` (an eval.h5 suite name) is the validation split (``<training suite>_val``)."""
+    return suite.endswith(VALIDATION_SUFFIX)
+
+
+def is_seen_goal(suite: str) -> bool:
+    """Whether ``suite`` holds training goals (the seen-task suite or the validation split): never part of the
+    held-out suites' means."""
+    return is_heldin(suite) or is_validation(suite)
 STRING_FIELDS = ("instruction", "suite", "task", "source", "demo")
 INT_FIELDS = ("raw_steps", "kept_steps")
 _STR = h5py.string_dtype("utf-8")

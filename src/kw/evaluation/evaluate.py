@@ -42,7 +42,7 @@ import numpy as np
 import pandas as pd
 
 from kw.data.cameras import project
-from kw.data.prepared_split import PreparedDataset, is_heldin
+from kw.data.prepared_split import PreparedDataset, is_seen_goal
 from kw.evaluation.intervals import Comparison, compare_rows
 from kw.evaluation.judge import judge
 from kw.evaluation.quality import PSNR_CAP, psnr, video_psnr, video_ssim
@@ -125,12 +125,12 @@ def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval
             inputs = judge_inputs(raw_dir, ep.source, ep.demo, ep.steps, truth.shape[1:3])
             judged = judged and inputs is not None
             if inputs is not None:
-                gt = judge(truth, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"])
+                gt = judge(truth, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"], truth[0])
                 row["judge_gt_correct"], row["judge_gt_placed"] = float(gt.correct), float(gt.placed)
             for name, video in videos.items():
                 row.update({f"{name}/{k}": v for k, v in predicted_quality(video, truth).items()})
                 if inputs is not None:
-                    v = judge(video, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"])
+                    v = judge(video, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"], truth[0])
                     row[f"{name}/object_accuracy"] = float(v.correct)
                     row[f"{name}/placement_accuracy"] = float(v.placed)
             rows.append(row)
@@ -142,8 +142,9 @@ def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval
 
 def summarise(table: pd.DataFrame) -> Dict[str, float]:
     """Means per suite and overall of every numeric column, as flat ``<row>/[<suite>/]<metric>`` keys. Overall
-    means are over the held-out suites alone: a seen-task suite (``<suite>_heldin``) is reported only as itself."""
-    held_out = table[~table["suite"].map(is_heldin)]
+    means are over the held-out suites alone: the seen-task suite (``<suite>_heldin``) and the validation split
+    (``<suite>_val``) are reported only as themselves."""
+    held_out = table[~table["suite"].map(is_seen_goal)]
     metrics: Dict[str, float] = {"episodes": int(len(held_out))}
     numeric = [c for c in table.columns if c not in ("episode", "suite", "instruction")]
     groups = [("", held_out)] + [(f"{suite}/", part) for suite, part in table.groupby("suite", sort=True)]
@@ -168,7 +169,7 @@ HELD_OUT = "held-out suites"
 def comparisons(table: pd.DataFrame) -> pd.DataFrame:
     """The run's claims with their paired bootstrap intervals (:mod:`kw.evaluation.intervals`): keyworld against
     static, retrieval and task_mean, per metric, over the held-out suites together and per suite."""
-    groups = {HELD_OUT: ~table["suite"].map(is_heldin)}
+    groups = {HELD_OUT: ~table["suite"].map(is_seen_goal)}
     groups.update({suite: table["suite"] == suite for suite in sorted(table["suite"].unique())})
     return compare_rows(table, IN_RUN_CLAIMS, groups)
 

@@ -1,15 +1,25 @@
 """Object-level accuracy, automated (the paper judged by hand whether the robot handled the right object).
 
-From a video alone plus what the dataset records (every candidate object's name and initial position, the target
-object and its destination, the camera's world-to-pixel matrix), the judge decides which object the video moved:
+From a video plus what the episode gives (the first frame the world model was conditioned on, every candidate
+object's name and initial position, the target object and its destination, the camera's world-to-pixel matrix),
+the judge decides which object the video moved **from where it stands in the given scene**:
 
 1. each cube's reference colour comes from its name (``red_cube`` -> red, as a person reading the instruction
-   knows it), else from the first frame at the cube's projected initial position;
-2. in every frame, find each cube by chromaticity (saturated pixels whose normalised rgb is within
-   ``CHROMA_TOLERANCE`` of the reference, nearest reference wins: robust to shading), and track its centroid;
-3. a cube moved if its centroid ends more than ``MOTION_FRACTION`` of the width from where it started. The
-   verdict is *correct* when the moved cubes are exactly the task's targets (one, or two for two-step tasks),
-   and *placed* when, in addition, each target ends within ``PLACE_FRACTION`` of its destination's projection.
+   knows it), else from the given first frame at the cube's projected initial position;
+2. the cube's *place* is anchored to the given first frame, never to the video's own frame 0: the centroid of
+   its colour's pixels there within ``2 * MOTION_FRACTION`` of the width of its projection, and a disc of
+   radius ``MOTION_FRACTION`` of the width around it; its footprint is that disc's pixel count in the given frame;
+3. in every frame, each cube's pixels are found by chromaticity (saturated pixels whose normalised rgb is within
+   ``CHROMA_TOLERANCE`` of the reference, nearest reference wins: robust to shading);
+4. a cube *moved* if the video shows it at its place at the start (one of the first ``START_FRAMES`` frames
+   after frame 0 holds ``VISIBLE_SHARE`` of its footprint in the disc) and it has *left* that place at the end
+   (the disc holds under ``LEFT_SHARE`` of its footprint, median over the last ``END_FRAMES`` frames) and was
+   seen away from it (a cube hidden at its place by the arm has not moved); where it ends is the median of its
+   centroid away from its place over the last ``END_FRAMES`` frames it is seen there. A video
+   of another arrangement moves nothing that stands in the given scene, and a cube's colour painted onto its
+   destination while the cube stays put is no motion. The verdict is *correct* when the moved cubes are exactly
+   the task's targets (one, or two for two-step tasks), and *placed* when, in addition, each target's pixels
+   outside its place end within ``PLACE_FRACTION`` of its destination's projection.
 
 The judge is itself measured: run on the ground-truth videos it should call (nearly) all of them correct; that
 rate is reported beside every accuracy it produces. Conventions: videos ``(F, H, W, 3) uint8`` upright; pixel
@@ -31,8 +41,10 @@ MIN_SATURATION = 0.35  # (max - min) / max: table, arm and shadows are below
 MIN_PIXELS = 2  # fewer matching pixels: the cube is not visible in that frame
 VISIBLE_SHARE = 0.5  # of the cube's first-frame pixel count
 END_FRAMES = 5  # the end position is the median over the last frames where the cube is seen
-MOTION_FRACTION = 0.06  # of the image width: less is "no motion"
+MOTION_FRACTION = 0.06  # of the image width: the radius of a cube's place
 PLACE_FRACTION = 0.12
+START_FRAMES = 5  # frames after frame 0 in which the video must show the cube at its place
+LEFT_SHARE = 0.25  # of the footprint: less left in the place at the end is "left" (a cube stacked on keeps more)
 
 
 @dataclass
@@ -108,21 +120,60 @@ def track(video: np.ndarray, colours: np.ndarray) -> np.ndarray:
     return out
 
 
+def _disc(h: int, w: int, centre: np.ndarray, radius: float) -> np.ndarray:
+    """``(H, W) bool``: pixels within ``radius`` of ``centre (2,)`` (u, v)."""
+    vs, us = np.mgrid[0:h, 0:w]
+    return (us - centre[0]) ** 2 + (vs - centre[1]) ** 2 <= radius ** 2
+
+
+def places(first_frame: np.ndarray, colours: np.ndarray, start_pixels: np.ndarray) -> tuple:
+    """Each cube's place in the given ``first_frame (H, W, 3)``: ``(centres (O, 2), discs (O, H, W) bool,
+    footprints (O,))``, the centroid of its colour near its projection ``start_pixels (O, 2)`` (the projection
+    itself where none is seen), the disc around it and the disc's pixel count of that colour."""
+    h, w = first_frame.shape[:2]
+    masks = colour_masks(first_frame[None], colours)[0]
+    centres, discs, footprints = [], [], []
+    for o, pixel in enumerate(np.asarray(start_pixels, np.float64)):
+        near = masks[..., o] & _disc(h, w, pixel, 2 * MOTION_FRACTION * w)
+        vs, us = np.nonzero(near)
+        centre = np.array([us.mean(), vs.mean()]) if len(us) else pixel
+        disc = _disc(h, w, centre, MOTION_FRACTION * w)
+        centres.append(centre)
+        discs.append(disc)
+        footprints.append(int((masks[..., o] & disc).sum()))
+    return np.array(centres), np.array(discs), np.array(footprints)
+
+
 def judge(video: np.ndarray, cubes: Sequence[str], start_pixels: np.ndarray, targets: Sequence[str],
-          dest_pixels: np.ndarray) -> Verdict:
-    """Which cubes ``video`` moved. ``start_pixels (O, 2)``: the cubes' initial projections (order of ``cubes``);
-    ``targets`` the task's target cubes and ``dest_pixels (S, 2)`` their destinations' projections."""
-    colours = reference_colours(video[0], cubes, start_pixels)
-    tracks = track(video, colours)
+          dest_pixels: np.ndarray, first_frame: np.ndarray) -> Verdict:
+    """Which cubes ``video (F, H, W, 3)`` moved from their places in the given ``first_frame (H, W, 3)``.
+    ``start_pixels (O, 2)``: the cubes' initial projections (order of ``cubes``); ``targets`` the task's target
+    cubes and ``dest_pixels (S, 2)`` their destinations' projections. ``displacement``: pixels from the place to
+    where the cube was last seen outside it (0 where it did not leave)."""
+    colours = reference_colours(first_frame, cubes, start_pixels)
+    centres, discs, footprints = places(first_frame, colours, start_pixels)
+    masks = colour_masks(video, colours)  # (F, H, W, O)
     width = video.shape[2]
+    vs, us = np.mgrid[0:video.shape[1], 0:width]
+    early = slice(1, 1 + START_FRAMES) if len(video) > 1 else slice(0, 1)
     displacement, end = {}, {}
     for o, name in enumerate(cubes):
-        seen = np.flatnonzero(~np.isnan(tracks[:, o, 0]))
-        start = tracks[0, o] if len(seen) and seen[0] == 0 else start_pixels[o]
-        end[name] = np.median(tracks[seen[-END_FRAMES:], o], axis=0) if len(seen) else start
-        displacement[name] = float(np.linalg.norm(end[name] - start))
-    moved = sorted((n for n in cubes if displacement[n] >= MOTION_FRACTION * width), key=lambda n: -displacement[n])
+        need = max(MIN_PIXELS, VISIBLE_SHARE * footprints[o])
+        inside = (masks[..., o] & discs[o]).sum(axis=(1, 2))  # (F,) pixels of its colour at its place
+        at_start = footprints[o] > 0 and inside[early].max() >= need
+        left = at_start and np.median(inside[-END_FRAMES:]) < LEFT_SHARE * footprints[o]
+        outside = masks[..., o] & ~discs[o]  # (F, H, W) its colour elsewhere
+        count = outside.sum(axis=(1, 2))
+        seen = np.flatnonzero(count >= need)[-END_FRAMES:]  # the last frames it is seen away from its place
+        if not left or not len(seen):  # gone from its place but seen nowhere else: hidden there (by the arm)
+            displacement[name] = 0.0
+            continue
+        centroid = np.stack([(outside[seen] * us).sum(axis=(1, 2)), (outside[seen] * vs).sum(axis=(1, 2))], -1)
+        end[name] = np.median(centroid / count[seen, None], axis=0)
+        displacement[name] = float(np.linalg.norm(end[name] - centres[o]))
+    moved = sorted((n for n in cubes if displacement[n] > 0), key=lambda n: -displacement[n])
     correct = set(moved) == set(targets)
     dest_pixels = np.asarray(dest_pixels, np.float64).reshape(-1, 2)
-    placed = correct and all(np.linalg.norm(end[t] - d) < PLACE_FRACTION * width for t, d in zip(targets, dest_pixels))
+    placed = correct and all(t in end and np.linalg.norm(end[t] - d) < PLACE_FRACTION * width
+                             for t, d in zip(targets, dest_pixels))
     return Verdict(moved, bool(correct), bool(placed), displacement)

@@ -28,7 +28,7 @@ from typing import Dict, Optional
 import numpy as np
 import pandas as pd
 
-from kw.data.prepared_split import is_heldin
+from kw.data.prepared_split import is_seen_goal
 from kw.errors import InputError
 
 LABELS = "labels.csv"
@@ -167,7 +167,7 @@ def score(labels_csv: str | Path) -> Dict[str, float]:
     check_rows(table, path, read_export(path))
     correct = [_answer(row[ANSWER], path, i + 2, row) for i, row in table.iterrows()]  # line 1 is the header
     table = table.assign(correct=correct)
-    held_out = table[~table["suite"].astype(str).map(is_heldin)]  # overall: the held-out suites, as evaluate's
+    held_out = table[~table["suite"].astype(str).map(is_seen_goal)]  # overall: the held-out suites, as evaluate's
     metrics: Dict[str, float] = {"episodes": int(len(held_out))}
     if len(held_out):
         metrics["keyworld/object_accuracy"] = round(float(held_out["correct"].mean()), 6)

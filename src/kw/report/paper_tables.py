@@ -25,7 +25,7 @@ from typing import Dict, List, Sequence
 import numpy as np
 import pandas as pd
 
-from kw.data.prepared_split import is_heldin
+from kw.data.prepared_split import is_seen_goal
 
 QUALITY = ("psnr", "ssim", "object_accuracy")
 TIME_REFERENCES = ("frame-to-frame", "keyworld-20")  # whose machine the times are compared on: the first present
@@ -47,7 +47,7 @@ def timed_on_label(run: dict) -> str:
 def suites_of(metrics: dict) -> List[str]:
     """The paper's held-out suites in a run's metrics (a seen-task suite, ``<suite>_heldin``, is not the paper's)."""
     return sorted({k.split("/")[1] for k in metrics if k.startswith("keyworld/") and k.count("/") == 2
-                   and not is_heldin(k.split("/")[1])})
+                   and not is_seen_goal(k.split("/")[1])})
 
 
 def quality_index(table: pd.DataFrame) -> pd.Series:
@@ -138,7 +138,7 @@ def claims_table(runs: Dict[str, dict]) -> pd.DataFrame:
         cols = {f"keyworld/{m}": f"{name}/{m}" for m in METRICS if f"keyworld/{m}" in run["episodes"]}
         other = run["episodes"][["episode", *cols]].rename(columns=cols)
         table = table.merge(other, on="episode", how="left")
-    groups = {"held-out suites": ~table["suite"].map(is_heldin)}
+    groups = {"held-out suites": ~table["suite"].map(is_seen_goal)}
     groups.update({suite: table["suite"] == suite for suite in sorted(table["suite"].unique())})
     claims = compare_rows(table, [p for p in PAPER_CLAIMS if f"{p[1]}/psnr" in table], groups)
     if claims.empty:

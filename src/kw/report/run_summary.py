@@ -13,7 +13,7 @@ from typing import List, Mapping
 import numpy as np
 import pandas as pd
 
-from kw.data.prepared_split import is_heldin
+from kw.data.prepared_split import is_heldin, is_seen_goal, is_validation
 from kw.evaluation.evaluate import ROWS, per_suite
 
 QUALITY = ("psnr", "ssim", "object_accuracy", "placement_accuracy")
@@ -24,12 +24,13 @@ ALL = "held-out suites"  # the overall means: the paper's four suites, not the s
 METHODS = {"keyworld": "KeyWorld", "vae": "VAE ceiling", "oracle": "oracle key frames", "retrieval": "retrieval",
            "task_mean": "task mean", "static": "static"}  # what each is: the page's note under the table
 SUITES = {"libero_10": "two steps chained", "libero_goal": "new goals", "libero_object": "new target object",
-          "libero_spatial": "new layouts"}
+          "libero_spatial": "target on a slot no cube stood on in training"}
 
 
 def suites(metrics: Mapping[str, float]) -> List[str]:
-    """The suites the flat metrics cover: the held-out ones sorted, then the seen-task suite (``<suite>_heldin``)."""
-    return sorted(per_suite(dict(metrics)), key=lambda s: (is_heldin(s), s))
+    """The suites the flat metrics cover: the held-out ones sorted, then the seen-task suite (``<suite>_heldin``),
+    then the validation split (``<suite>_val``)."""
+    return sorted(per_suite(dict(metrics)), key=lambda s: (is_seen_goal(s), is_validation(s), s))
 
 
 def suite_label(suite: str) -> str:
@@ -37,7 +38,8 @@ def suite_label(suite: str) -> str:
     states``."""
     if suite == ALL:
         return "all held-out suites"
-    what = "seen tasks, new initial states" if is_heldin(suite) else SUITES.get(suite)
+    what = "seen tasks, new arrangements" if is_heldin(suite) else \
+        "validation: seen tasks, new arrangements (designs are chosen here)" if is_validation(suite) else SUITES.get(suite)
     return f"{suite}: {what}" if what else suite
 
 

@@ -10,8 +10,7 @@ video (FILM), with the same functions the ``rollout`` stage uses (:mod:`kw.rollo
 Image handling: the image is read as RGB (any format OpenCV reads; PNG/JPEG). It is centre-cropped to the model's
 aspect ratio (the largest centred window of height : width = the model's), then resized to the model's size with
 area interpolation (downscaling) or bicubic (upscaling), so nothing is stretched. Conventions: images upright
-``(H, W, 3) uint8``; frame 0 of the video is the generator's reproduction of the (cropped, resized) input, as in
-the rollout stage.
+``(H, W, 3) uint8``; frame 0 of the video is the (cropped, resized) input itself, as in the rollout stage.
 """
 
 from __future__ import annotations

@@ -229,24 +229,34 @@ class Imagined:
 
 def imagine(models: Models, first: torch.Tensor, prompts: List[str], seeds: List[int], k: int, frames: int,
             cfg: RolloutConfig, known_gaps: np.ndarray | None = None) -> Imagined:
-    """Steps 1-3 for a batch of first frames ``(B, 3, H, W)`` in [-1, 1] and their instructions. At K = F
-    (frame-to-frame) gaps and interpolation are skipped (0 s each); with ``known_gaps`` (Uniform) the gap
-    estimator is not run (0 s)."""
+    """Steps 1-3 for a batch of first frames ``(B, 3, H, W)`` in [-1, 1] and their instructions. The video starts
+    from the given frame itself: key frame 0 is the conditioning frame, not the generator's reproduction of it,
+    which is kept in ``Imagined.keyframes`` (``first_frame_psnr`` measures it). At K = F (frame-to-frame) gaps
+    and interpolation are skipped (0 s each); with ``known_gaps`` (Uniform) the gap estimator is not run (0 s)."""
     synchronise(models.device)
     t0 = time.perf_counter()
-    keyframes = generate_keyframes(models, first, prompts, k, cfg, seeds).cpu()
+    keyframes = generate_keyframes(models, first, prompts, k, cfg, seeds).cpu()  # (B, K, 3, H, W)
     synchronise(models.device)
     t1 = time.perf_counter()
+    given = with_given_first(keyframes, first)
     if k == frames:
-        video, gaps, t2, t3 = keyframes, np.ones((len(prompts), k - 1), np.int64), t1, t1
+        video, gaps, t2, t3 = given, np.ones((len(prompts), k - 1), np.int64), t1, t1
     else:
-        gaps = gaps_for(models, keyframes, frames, known_gaps)
+        gaps = gaps_for(models, given, frames, known_gaps)
         synchronise(models.device)
         t2 = time.perf_counter() if known_gaps is None else t1
-        video = fill(models, keyframes, gaps, film_chunk(models, cfg, k, *keyframes.shape[-2:]))
+        video = fill(models, given, gaps, film_chunk(models, cfg, k, *keyframes.shape[-2:]))
         synchronise(models.device)
         t3 = time.perf_counter()
     return Imagined(keyframes, gaps, video, dict(zip(COMPONENTS, (t1 - t0, t2 - t1, t3 - t2, t3 - t0))))
+
+
+def with_given_first(keyframes: torch.Tensor, first: torch.Tensor) -> torch.Tensor:
+    """Key frames ``(B, K, 3, H, W)`` with key frame 0 replaced by the given first frames ``(B, 3, H, W)``: the
+    episode starts from the user's frame exactly, whatever the generator or the VAE made of it."""
+    out = keyframes.clone()
+    out[:, 0] = first.to(out.device, out.dtype)
+    return out
 
 
 def reference_rows(models: Models, memory: TrainingMemory, instructions: List[str], tasks: List[str],
@@ -302,7 +312,7 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: Model
             out.update(episode=np.asarray(batch, np.int64), keyworld=to_uint8(answer.video),
                        raw_keyframes=to_uint8(answer.keyframes), gaps=answer.gaps)
             truth = torch.stack([to_model(clips[i, truth_keys[e]]) for i, e in enumerate(batch)])
-            recon = reconstruct(models, truth)
+            recon = with_given_first(reconstruct(models, truth), truth[:, 0])  # the VAE row starts from it too
             if keyframe_only:  # the oracle of frame-to-frame is the ground truth itself (and its VAE round trip)
                 ones = np.ones((len(batch), k - 1), np.int64)
                 out.update(oracle=clips, vae=to_uint8(recon), oracle_gaps=ones, vae_gaps=ones)

@@ -9,12 +9,14 @@ on a 2-core EPYC: the CPU renderer about 5 ms a 128 px frame and camera at ``mes
 a control step, mostly robosuite's Python controller). Every frame is checked for GL garbage (``frame_is_sane``) before it is written.
 
 Demos run in worker processes (one simulator and GL context each); results are consumed in job order, so the
-files do not depend on the worker count. Demo ``n`` of task ``i``, attempt ``a``, uses
-``numpy.random.default_rng([seed, i, n, a])`` for layout jitter, cube yaws, speed and timing.
+files do not depend on the worker count. Demo ``n`` of task ``i``, attempt ``a``, stands in arrangement
+``kw.simulation.tasks.arrangement_number(seed, task, n, a, ...)`` (its own: no two demos share one) and uses
+``numpy.random.default_rng([seed, i, n, a])`` for placement jitter, cube yaws, speed and timing.
 
 Extras beyond LIBERO's keys, for evaluation: ``data.attrs``: ``obj_of_interest`` (JSON list, as LIBERO's bddl
 files name them), ``object_names`` (JSON), ``cameras`` (JSON: intrinsics/extrinsics per camera, see
-``sim_scene.camera_parameters``); per demo ``object_positions (T, O, 3) float64`` metres, world frame.
+``sim_scene.camera_parameters``); per demo ``object_positions (T, O, 3) float64`` metres, world frame. ``meta.json``
+lists each task's arrangement numbers and counts the distinct arrangements per suite.
 """
 
 from __future__ import annotations
@@ -35,12 +37,13 @@ from kw.data.cameras import upright
 from kw.simulation.config import SimulateConfig
 from kw.readers.libero import gapped_demo_numbers, write_task_file
 from kw.simulation.policy import ScriptedPolicy, plan
-from kw.simulation.tasks import SimTask, layout_positions, make_sim_tasks, task_done
+from kw.simulation.tasks import (ATTEMPTS, SimTask, arrangement_number, arrangement_positions, make_sim_tasks,
+                                 task_done)
 from kw.faults import fault_point
 
 log = logging.getLogger(__name__)
 SETTLE_STEPS = 5  # unrecorded zero-action steps after placing the objects
-MAX_ATTEMPTS = 5  # seeds tried per demo before the demo number is left out
+MAX_ATTEMPTS = ATTEMPTS  # seeds tried per demo (each its own arrangement) before the demo number is left out
 STEP_LIMIT = 260  # control steps per task step before the attempt counts as failed
 
 
@@ -62,6 +65,7 @@ class Demo:
 
     arrays: Dict[str, np.ndarray]
     attempts: int
+    arrangement: int  # the number in the task's arrangement space (kw.simulation.tasks)
 
 
 _ENV = None
@@ -76,10 +80,12 @@ def _env(cfg: SimulateConfig):
     return _ENV
 
 
-def run_physics(env, task: SimTask, rng: np.random.Generator, min_steps: int) -> Optional[Dict[str, np.ndarray]]:
-    """Physics pass of one attempt; returns the per-step arrays (no images) if the task succeeded, else None."""
+def run_physics(env, task: SimTask, arrangement: int, rng: np.random.Generator,
+                min_steps: int) -> Optional[Dict[str, np.ndarray]]:
+    """Physics pass of one attempt in ``arrangement`` (a number of the task's arrangement space); returns the
+    per-step arrays (no images) if the task succeeded, else None."""
     env.reset()
-    positions, yaws = layout_positions(task.layout, rng)
+    positions, yaws = arrangement_positions(task, arrangement, rng)
     sim_scene.place_objects(env, positions, yaws)
     for _ in range(SETTLE_STEPS):
         obs, *_ = env.step(np.zeros(7))
@@ -149,12 +155,14 @@ def libero_arrays(rec: Dict[str, np.ndarray], frames: Dict[str, np.ndarray]) -> 
 def make_demo(task: SimTask, task_index: int, number: int, cfg: SimulateConfig) -> Optional[Demo]:
     """Up to ``MAX_ATTEMPTS`` seeded attempts; the first success is rendered. None if all fail."""
     env = _env(cfg)
+    demos = cfg.demos_per_task if task.suite == "libero_90" else cfg.eval_demos_per_task
     for attempt in range(MAX_ATTEMPTS):
         rng = np.random.default_rng([cfg.seed, task_index, number, attempt])
-        rec = run_physics(env, task, rng, cfg.min_steps)
+        arrangement = arrangement_number(cfg.seed, task, number, attempt, demos)
+        rec = run_physics(env, task, arrangement, rng, cfg.min_steps)
         if rec is not None:
             frames = render_pass(env, rec["states"], cfg.image_size, f"{task.file_name} demo_{number}", cfg.cameras)
-            return Demo(libero_arrays(rec, frames), attempt + 1)
+            return Demo(libero_arrays(rec, frames), attempt + 1, arrangement)
     return None
 
 
@@ -185,6 +193,7 @@ def generate(out_dir: str | Path, cfg: SimulateConfig) -> dict:
                 "camera_heights": cfg.image_size, "camera_widths": cfg.image_size}
     for i, task, numbers in per_task:
         counts = {"attempts": 0, "failed_demos": 0}
+        arrangements = []
 
         def demos() -> Iterator[Tuple[int, Dict[str, np.ndarray]]]:
             for n in numbers:
@@ -195,6 +204,7 @@ def generate(out_dir: str | Path, cfg: SimulateConfig) -> dict:
                     counts["failed_demos"] += 1
                     continue
                 counts["attempts"] += demo.attempts
+                arrangements.append(demo.arrangement)
                 yield n, demo.arrays
 
         (out_dir / task.suite).mkdir(parents=True, exist_ok=True)
@@ -204,12 +214,22 @@ def generate(out_dir: str | Path, cfg: SimulateConfig) -> dict:
                                   env_args, task.file_name.replace("_demo.hdf5", ".bddl"), demos(), extra)
         summary.append({"suite": task.suite, "file": task.file_name, "instruction": task.instruction,
                         "demos": written, "attempts": counts["attempts"], "failed_demos": counts["failed_demos"],
-                        "success_rate": round(written / max(1, counts["attempts"]), 4)})
+                        "success_rate": round(written / max(1, counts["attempts"]), 4),
+                        "arrangements": arrangements})
         log.info("%s: %d demos, success rate %.2f", task.file_name, written, summary[-1]["success_rate"])
         fault_point("simulate.task")
     results.close()  # shuts the worker pool down
     progress.close()
-    return {"tasks": summary, "episodes": sum(t["demos"] for t in summary)}
+    return {"tasks": summary, "episodes": sum(t["demos"] for t in summary), "arrangements": count_arrangements(summary)}
+
+
+def count_arrangements(summary: Sequence[dict]) -> Dict[str, int]:
+    """Distinct arrangements per suite over the written demos (``{suite: count}``; a spatial arrangement is
+    numbered in its own space, so keyed with its suite)."""
+    seen: Dict[str, set] = {}
+    for task in summary:
+        seen.setdefault(task["suite"], set()).update(task["arrangements"])
+    return {suite: len(numbers) for suite, numbers in sorted(seen.items())}
 
 
 def _camera_env(cfg: SimulateConfig):
