@@ -22,7 +22,7 @@ import re
 import unicodedata
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Dict, Iterable, Iterator, Optional, Sequence, Tuple
+from typing import Callable, Dict, Iterable, Iterator, List, Optional, Sequence, Tuple
 
 import h5py
 import numpy as np
@@ -349,6 +349,38 @@ def check_root(root: str | Path, splits: Dict[str, Sequence[str]]) -> None:
                                  f"{', '.join(present)})")
             if not suite_files(root, suite):
                 raise InputError(f"{root / suite}: no *{FILE_SUFFIX} task files (suite {suite!r} of {param})")
+    check_distinct_files([path for suites in splits.values() for _, path in iter_suites(root, suites)])
+
+
+def check_distinct_files(paths: Sequence[Path]) -> None:
+    """One clear error if two of ``paths`` are one file (a symlink, a hard link, or a copy byte for byte): its demos
+    would then be read twice, into training and into a suite that tests it. Copies are compared only between
+    files of equal size, so a real dataset is not read twice."""
+    import hashlib
+
+    def same(a: Path, b: Path) -> None:
+        raise InputError(f"{b}: is the same task file as {a} (a link or a copy): each task file may sit in one suite "
+                         "only, or its demos are both trained on and tested")
+
+    by_identity: Dict[tuple, Path] = {}
+    by_size: Dict[int, List[Path]] = {}
+    for path in paths:
+        stat = path.stat()
+        identity = (stat.st_dev, stat.st_ino)
+        if identity in by_identity:
+            same(by_identity[identity], path)
+        by_identity[identity] = path
+        by_size.setdefault(stat.st_size, []).append(path)
+    for group in (g for g in by_size.values() if len(g) > 1):
+        digests: Dict[str, Path] = {}
+        for path in group:
+            digest = hashlib.md5()
+            with open(path, "rb") as f:
+                for block in iter(lambda: f.read(1 << 20), b""):
+                    digest.update(block)
+            if digest.hexdigest() in digests:
+                same(digests[digest.hexdigest()], path)
+            digests[digest.hexdigest()] = path
 
 
 def iter_suites(root: str | Path, suites: Sequence[str]) -> Iterator[Tuple[str, Path]]:
