@@ -14,6 +14,7 @@ Params name weights by path (``train_gap.model.weights``, ``train_generator.mode
 
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path, PurePosixPath
 
@@ -74,3 +75,31 @@ def weights_file(key: str, path: str | Path) -> Path:
     if path.suffix != ".safetensors":
         raise InputError(f"{key}={str(path)!r}: only .safetensors files are loaded (no pickle)")
     return path
+
+
+def check_finite(module, folder: str | Path) -> None:
+    """An :class:`InputError` naming ``folder`` and the first tensor of ``module`` (parameters and buffers) that
+    holds NaN or inf: such weights load without complaint and decode black frames or uniform gaps, so a damaged
+    or diverged model is refused at load rather than scored."""
+    import torch
+
+    for name, tensor in [*module.named_parameters(), *module.named_buffers()]:
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            raise InputError(f"{folder}: tensor {name} holds NaN or inf (a damaged or diverged model): retrain it "
+                             "(dvc repro -f -s <its training stage>) or pull it again")
+
+
+@contextlib.contextmanager
+def loading(folder: str | Path):
+    """Turn what a damaged model folder raises while it loads (a truncated or empty safetensors file, garbage in
+    config.json, a tensor of the wrong shape or a missing one) into one :class:`InputError` naming the folder."""
+    from safetensors import SafetensorError
+
+    try:
+        yield
+    except InputError:
+        raise
+    except (OSError, ValueError, KeyError, TypeError, RuntimeError, SafetensorError) as err:
+        said = " ".join(str(err).split())
+        raise InputError(f"{folder}: the model does not load (a damaged, half-pulled or mismatched folder?): "
+                         f"{type(err).__name__}: {said[:300]}") from None

@@ -87,3 +87,62 @@ def test_a_failed_predict_leaves_the_previous_outputs_byte_identical(smoke_repo,
                                      "space and rerun")
     assert {name: (out / name).read_bytes() for name in OUTPUTS} == before
     assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUTS)  # no staging folder left behind
+
+
+def _nan_in(rel):
+    def damage(models):
+        from safetensors.numpy import load_file, save_file
+
+        path = models / rel
+        tensors = load_file(str(path))
+        name = sorted(k for k, v in tensors.items() if v.dtype.kind == "f")[0]
+        tensors[name] = tensors[name].copy()
+        tensors[name].flat[0] = np.nan
+        save_file(tensors, str(path))
+    return damage
+
+
+def _truncate(rel):
+    def damage(models):
+        path = models / rel
+        path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    return damage
+
+
+def _write(rel, text):
+    def damage(models):
+        (models / rel).write_text(text)
+    return damage
+
+
+def _drop_key(rel, key):
+    def damage(models):
+        record = json.loads((models / rel).read_text())
+        record.pop(key)
+        (models / rel).write_text(json.dumps(record))
+    return damage
+
+
+@pytest.mark.parametrize("damage, expected", [
+    (_nan_in("gap/model.safetensors"), "gap: tensor "),
+    (_nan_in("vae/vae/diffusion_pytorch_model.safetensors"), "vae: tensor "),
+    (_truncate("generator/transformer/diffusion_pytorch_model.safetensors"), "generator: the model does not load"),
+    (_write("interp/model.safetensors", ""), "interp: the model does not load"),
+    (_write("interp/config.json", "{not json"), "interp"),
+    (_drop_key("generator/meta.json", "height"), "generator/meta.json: no usable 'height'"),
+], ids=["nan gap", "nan vae", "truncated generator", "empty film", "garbage config", "meta without height"])
+def test_a_damaged_model_folder_is_refused_in_one_line(smoke_repo, tmp_path, damage, expected):
+    import shutil
+
+    models = tmp_path / "models"
+    shutil.copytree(smoke_repo / "models", models)
+    damage(models)
+    cv2.imwrite(str(tmp_path / "first.png"), np.full((32, 32, 3), 90, np.uint8))
+    proc = subprocess.run(["kw", "predict", "--image", str(tmp_path / "first.png"), "--instruction",
+                           "stack the red cube on the blue cube", "--models", str(models), "--out",
+                           str(tmp_path / "out"), "--params", str(smoke_repo / "params.yaml")],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr[-2000:]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("kw predict: error: ") and expected in last, last
+    assert not (tmp_path / "out").exists()

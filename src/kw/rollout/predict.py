@@ -118,13 +118,17 @@ previous call's three as they were; other files there are left alone). ``ratio``
     dirs = model_dirs(models_dir)
     meta = read_json(dirs["generator"] / "meta.json")
     try:
-        k = int(meta["keyframes"]) if ratio is None else keyframe_count(ratio, frames)
+        trained_k, height, width = int(meta["keyframes"]), int(meta["height"]), int(meta["width"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise InputError(f"{dirs['generator'] / 'meta.json'}: no usable {err} (keyframes, height and width: written "
+                         "by train_generator; a damaged folder? retrain or pull it again)") from None
+    try:
+        k = trained_k if ratio is None else keyframe_count(ratio, frames)
     except ValueError as err:  # a ratio outside (0, 1], or frames - 1 not a multiple of 8
         raise InputError(f"--ratio={ratio} --frames={frames}: {err}") from None
     if k > frames:
         raise InputError(f"--frames={frames}: fewer frames than the {k} key frames to generate; pass --frames >= {k}"
                          + (" or a --ratio" if ratio is None else ""))
-    height, width = int(meta["height"]), int(meta["width"])
     cfg = cfg or RolloutConfig()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     models = load_models(dirs["vae"], dirs["generator"], dirs["gap"], dirs["interp"], device, cfg)
@@ -132,7 +136,7 @@ previous call's three as they were; other files there are left alone). ``ratio``
     result = predict(models, fitted, instruction, k, frames, cfg, seed)
     record = {"instruction": instruction, "image": str(image_path), "image_size": list(image.shape[:2]),
               "model_size": [height, width], "keyframes": k, "frames": frames,
-              "trained_keyframes": int(meta["keyframes"]), "keyframe_positions": result.positions.tolist(),
+              "trained_keyframes": trained_k, "keyframe_positions": result.positions.tolist(),
               "gaps": np.diff(result.positions).tolist(), "seconds": {c: round(s, 4) for c, s in result.seconds.items()},
               "sampling_steps": cfg.num_inference_steps, "guidance_scale": cfg.guidance_scale, "seed": seed,
               "models": str(models_dir), "device": str(device), **(provenance or {})}

@@ -80,16 +80,22 @@ def load_models(vae_dir: str | Path, generator_dir: str | Path, gap_dir: str | P
     from kw.generator.lora import load_generator
     from kw.generator.train import load_vae
     from kw.training.run import load_weights
+    from kw.weights import check_finite, loading
 
-    gen_cfg = _config(Path(generator_dir), GeneratorConfig)
-    vae = load_vae(vae_dir, _config(Path(vae_dir), VaeConfig)).to(device, dtype)
+    with loading(generator_dir):
+        gen_cfg = _config(Path(generator_dir), GeneratorConfig)
+    with loading(vae_dir):
+        vae = load_vae(vae_dir, _config(Path(vae_dir), VaeConfig)).to(device, dtype)
+    check_finite(vae, vae_dir)
     if cfg.vae_tiling:
         if not hasattr(vae, "enable_tiling"):
             raise InputError(f"rollout.vae_tiling=true: the VAE in {vae_dir} ({type(vae).__name__}) decodes frame by "
                              "frame and has no tiled decode; set rollout.vae_tiling=false")
         vae.enable_tiling()
         vae.enable_slicing()
-    transformer = load_generator(generator_dir).to(device, dtype)
+    with loading(generator_dir):
+        transformer = load_generator(generator_dir).to(device, dtype)
+    check_finite(transformer, generator_dir)
     transformer = image_guided(transformer, cfg.image_guidance, gen_cfg.image_dropout, str(generator_dir))
     text_device = torch.device("cpu") if cfg.text_encoder_on_cpu else device
     text = TextEncoder(gen_cfg.text_encoder, gen_cfg.max_text_tokens, gen_cfg.pretrained, text_device)
@@ -99,9 +105,13 @@ def load_models(vae_dir: str | Path, generator_dir: str | Path, gap_dir: str | P
     pipeline = make_pipeline(vae, transformer, build_scheduler(gen_cfg), None if cfg.text_encoder_on_cpu else text,
                              gen_cfg.image_conditioning, gen_cfg.residual)
     pipeline.set_progress_bar_config(disable=True)
-    gap = load_weights(gap_dir, GapEstimator(_config(Path(gap_dir), GapModelConfig))).to(device, dtype).eval()
-    film_cfg = _config(Path(interp_dir), FilmConfig)
-    film = load_weights(interp_dir, FILM(film_cfg)).to(device, dtype).eval()
+    with loading(gap_dir):
+        gap = load_weights(gap_dir, GapEstimator(_config(Path(gap_dir), GapModelConfig))).to(device, dtype).eval()
+    check_finite(gap, gap_dir)
+    with loading(interp_dir):
+        film_cfg = _config(Path(interp_dir), FilmConfig)
+        film = load_weights(interp_dir, FILM(film_cfg)).to(device, dtype).eval()
+    check_finite(film, interp_dir)
     return Models(pipeline, text, gap, film, device, film_cfg)
 
 
