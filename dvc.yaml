@@ -244,7 +244,10 @@ stages:
       - src/kw/data/cameras.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py
-      - src/kw/evaluation
+      - src/kw/evaluation/evaluate.py
+      - src/kw/evaluation/intervals.py
+      - src/kw/evaluation/judge.py
+      - src/kw/evaluation/quality.py
       - src/kw/faults.py
       - src/kw/io.py
       - src/kw/keyframes/selection.py
@@ -271,7 +274,10 @@ stages:
       - src/kw/data/cameras.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py
-      - src/kw/evaluation
+      - src/kw/evaluation/evaluate.py
+      - src/kw/evaluation/intervals.py
+      - src/kw/evaluation/judge.py
+      - src/kw/evaluation/quality.py
       - src/kw/faults.py
       - src/kw/io.py
       - src/kw/keyframes/selection.py

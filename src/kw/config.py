@@ -37,7 +37,9 @@ def structured(cls: Type[T], values: Mapping[str, Any], section: str, source: st
     """Build dataclass ``cls`` from ``values`` (section ``section`` of ``source``), strictly."""
     try:
         merged = OmegaConf.merge(OmegaConf.structured(cls), OmegaConf.create(dict(values)))
-        return OmegaConf.to_object(merged)  # type: ignore[return-value]
+        built = OmegaConf.to_object(merged)
+        check_finite_floats(built)
+        return built  # type: ignore[return-value]
     except OmegaConfBaseException as err:
         key = getattr(err, "full_key", None) or getattr(err, "key", None) or "?"
         msg = str(getattr(err, "msg", err)).splitlines()[0]
@@ -45,6 +47,22 @@ def structured(cls: Type[T], values: Mapping[str, Any], section: str, source: st
     except InputError as err:  # a range check in __post_init__: its key is relative to the section
         text = str(err)
         raise ConfigError(f"{source}: {text if text.startswith(section + '.') else section + '.' + text}") from None
+
+
+def check_finite_floats(cfg: Any, prefix: str = "") -> None:
+    """Every float of config ``cfg`` (nested dataclasses and lists too) is finite: NaN or inf passes every range
+    check (``nan >= 1`` is False, but so is ``nan < 1``) and would only surface as a diverged loss or black frames.
+    Raises an :class:`InputError` naming the key, relative to the section."""
+    import math
+
+    for f in dataclasses.fields(cfg):
+        value, key = getattr(cfg, f.name), f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            check_finite_floats(value, f"{key}.")
+            continue
+        for item in value if isinstance(value, (list, tuple)) else [value]:
+            if isinstance(item, float) and not math.isfinite(item):
+                raise InputError(f"{key}={value}: must be a finite number")
 
 
 def read_params(path: str | Path = "params.yaml") -> dict:

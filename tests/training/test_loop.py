@@ -53,6 +53,21 @@ def test_loss_decreases(tmp_path):
     assert result.losses[-1]["loss"] < 0.2 * result.losses[0]["loss"]
 
 
+def test_a_diverged_loss_ends_training_in_one_line_naming_the_step(tmp_path):
+    import pytest
+
+    from kw.errors import InputError
+
+    def diverging(model, batch):  # finite for 12 steps, then NaN
+        diverging.calls += 1
+        return _loss(model, batch) * (float("nan") if diverging.calls > 24 else 1.0)  # 2 micro-batches a step
+
+    diverging.calls = 0
+    with pytest.raises(InputError, match=r"the loss is nan at step 13: training diverged"):
+        fit(_model(), diverging, Toy(), CFG, tmp_path / "ckpt", "fp")
+    assert sorted(p.name for p in (tmp_path / "ckpt").iterdir()) == ["step_10"]  # the checkpoint before it is kept
+
+
 def test_resume_after_interruption_matches_an_uninterrupted_run(tmp_path):
     whole_model = _model()
     whole = fit(whole_model, _loss, Toy(), CFG, tmp_path / "a", "fp")

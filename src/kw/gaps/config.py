@@ -34,7 +34,10 @@ class GapModelConfig:
                "expected basic or bottleneck")
         check(len(self.hidden_sizes) == len(self.depths) > 0, "model.hidden_sizes", self.hidden_sizes,
                f"needs one entry per stage of depths {self.depths}")
-        check(self.head_width >= 1, "model.head_width", self.head_width, "must be >= 1")
+        check(min(self.hidden_sizes, default=1) >= 1 and min(self.depths, default=1) >= 1, "model.hidden_sizes",
+              self.hidden_sizes, f"every stage's width and depth ({self.depths}) must be >= 1")
+        check(self.embedding_size >= 1 and self.head_width >= 1, "model.head_width", self.head_width,
+              f"must be >= 1, as must model.embedding_size ({self.embedding_size})")
         check(self.input_size == 0 or self.input_size >= 32, "model.input_size", self.input_size,
                "must be 0 (as prepared) or >= 32")
         check(self.normalise in ("none", "imagenet"), "model.normalise", self.normalise, "expected none or imagenet")

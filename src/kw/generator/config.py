@@ -189,8 +189,11 @@ class GeneratorConfig:
         check(self.text_prior >= 0, "model.text_prior", self.text_prior, "must be >= 0 (0: none)")
         check(not (self.text_prior and self.pretrained), "model.text_prior", self.text_prior,
               "is for a transformer trained from scratch; set it to 0 with a pretrained checkpoint")
-        check(self.attention_head_dim % 16 == 0, "model.attention_head_dim", self.attention_head_dim,
-               "must be a multiple of 16 (3D rotary embeddings split it 2:3:3 into even parts)")
+        check(self.attention_head_dim >= 16 and self.attention_head_dim % 16 == 0, "model.attention_head_dim",
+              self.attention_head_dim, "must be a positive multiple of 16 (3D rotary embeddings split it 2:3:3 into "
+              "even parts)")
+        for name in ("num_layers", "num_attention_heads", "max_text_tokens", "time_embed_dim", "patch_size"):
+            check(getattr(self, name) >= 1, f"model.{name}", getattr(self, name), "must be >= 1")
 
 
 @dataclass

@@ -46,6 +46,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from kw.errors import InputError
 from kw.faults import fault_point
 from kw.training.batches import StepBatchSampler, make_loader, micro_batch_size, step_seed
 from kw.training.config import LoopConfig
@@ -259,7 +260,8 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
         if ema is not None:
             ema.step(params)
         if not math.isfinite(total):
-            raise FloatingPointError(f"{desc}: loss is {total} at step {step}")
+            raise InputError(f"{desc}: the loss is {total} at step {step}: training diverged (lower loop.lr, or clip "
+                             "with loop.max_grad_norm); the checkpoints before it are kept")
         lr = float(optimizer.param_groups[0]["lr"])
         history.append({"step": step, "loss": total, "lr": lr})
         if live_dir is not None:
