@@ -25,6 +25,8 @@ from kw.errors import InputError
 
 
 OUTPUTS = ("video.mp4", "keyframes.png", "prediction.json")  # what run_predict writes into its folder
+MAX_FRAMES = 2049  # 128 s at 16 Hz; more is a typo, and the video would not fit in memory at the full size
+MAX_SEED = 2**63 - 1  # torch.manual_seed's range
 
 
 @dataclass
@@ -106,10 +108,17 @@ previous call's three as they were; other files there are left alone). ``ratio``
     from kw.rollout.config import RolloutConfig
     from kw.rollout.rollout import load_models
 
+    try:
+        instruction.encode("utf-8")
+    except UnicodeEncodeError:  # bytes the shell passed that are not UTF-8 arrive as lone surrogates
+        raise InputError(f"--instruction={instruction.encode('utf-8', 'backslashreplace').decode()}: not valid "
+                         "UTF-8 text") from None
     if not instruction.strip():
         raise InputError("--instruction is empty: say what the robot should do")
-    if frames < 2:
-        raise InputError(f"--frames={frames}: must be >= 2")
+    if not 2 <= frames <= MAX_FRAMES:
+        raise InputError(f"--frames={frames}: must be in [2, {MAX_FRAMES}]")
+    if not 0 <= seed <= MAX_SEED:
+        raise InputError(f"--seed={seed}: must be in [0, 2**63 - 1]")
     out = Path(out_dir)  # every argument is checked before the models load (tens of seconds at full size)
     check_writable(out, is_dir=True)
     for name in OUTPUTS:
