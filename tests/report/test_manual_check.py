@@ -169,3 +169,30 @@ def test_scores_are_not_written_over_the_exports_own_files(tmp_path):
         with pytest.raises(InputError, match="is one of the export's own files"):
             write_scores(folder / "labels.csv", folder / name)
     assert {p.name: p.read_bytes() for p in folder.iterdir()} == before
+
+
+def test_export_refuses_a_truncated_rollout_a_training_split_and_a_huge_scale(tmp_path):
+    from kw.report.manual_check import export
+
+    _real_export(tmp_path, ["libero_10", "libero_goal", "libero_90_heldin"])  # eval.h5 (3 episodes), rollout.h5
+    with pytest.raises(InputError, match=r"--scale=100000: must be in \[1, 8\]"):
+        export(tmp_path / "eval.h5", tmp_path / "rollout.h5", tmp_path / "a", scale=100000)
+    small = tmp_path / "small.h5"  # a split with fewer episodes than the rollout names: the training split, say
+    _one_episode_split(small)
+    with pytest.raises(InputError, match="holds 1 episodes, but .* rolled out episode 2: pass the evaluation split"):
+        export(small, tmp_path / "rollout.h5", tmp_path / "b")
+    cut = tmp_path / "cut.h5"
+    cut.write_bytes((tmp_path / "rollout.h5").read_bytes()[:200])
+    with pytest.raises(InputError, match="cut.h5: rollout file is not a readable HDF5 file"):
+        export(tmp_path / "eval.h5", cut, tmp_path / "c")
+    assert not any((tmp_path / n).exists() for n in "abc")
+
+
+def _one_episode_split(path):
+    import numpy as np
+
+    from kw.data.prepared_split import PreparedEpisode, PreparedWriter
+
+    with PreparedWriter(path, 9, 16, 16, {"ee_pos": 3}, fps=16) as writer:
+        writer.append(PreparedEpisode(np.zeros((9, 16, 16, 3), np.uint8), {"ee_pos": np.zeros((9, 3))},
+                                      np.arange(9), "task", "libero_90", "t", "x.hdf5", "demo_0", 9, 9))

@@ -30,6 +30,17 @@ def _dangling_demo(root):
         f["data/demo_4"] = h5py.SoftLink("/gone")
 
 
+def _truncated_split(root):
+    from kw.data.prepared_split import PreparedEpisode, PreparedWriter
+
+    with PreparedWriter(root / "eval.h5", 9, 16, 16, {"ee_pos": 3}, fps=16) as writer:
+        for i in range(3):
+            writer.append(PreparedEpisode(np.zeros((9, 16, 16, 3), np.uint8), {"ee_pos": np.zeros((9, 3))},
+                                          np.arange(9), "task", "libero_10", "t", "x.hdf5", f"demo_{i}", 9, 9))
+    data = (root / "eval.h5").read_bytes()
+    (root / "eval.h5").write_bytes(data[: len(data) // 2])
+
+
 def _fake_models(root):
     """An image and model folders whose configs are not models: an argument error must come before loading."""
     cv2.imwrite(str(root / "f.png"), np.zeros((8, 8, 3), np.uint8))
@@ -43,6 +54,8 @@ CASES = [
      "rollout.guidance_scale"),
     ("inspect missing file", ["inspect", "missing.hdf5"], None, "missing.hdf5: no such file"),
     ("inspect not HDF5", ["inspect", "notes.hdf5"], _write("notes.hdf5", b"just text"), "notes.hdf5: not an HDF5 file"),
+    ("inspect a truncated prepared split", ["inspect", "eval.h5"], _truncated_split,
+     "eval.h5: not a readable HDF5 file (truncated or corrupt?)"),
     ("inspect a file that hangs libhdf5", ["inspect", "T_demo.hdf5", "--timeout", "2"],
      lambda root: corrupt_global_heap(write_libero(root / "T_demo.hdf5", {"demo_0": marked_demo(90, size=16)})),
      "T_demo.hdf5: reading did not finish within 2 s"),
@@ -86,7 +99,7 @@ CASES = [
                                                "--frames", "3"], _fake_models,
      "--frames=3: fewer frames than the 17 key frames to generate; pass --frames >= 17 or a --ratio"),
     ("manual-check export --scale 0", ["manual-check", "export", "--scale", "0"], None,
-     "--scale=0: must be >= 1"),
+     "--scale=0: must be in [1, 8]"),
     ("manual-check score corrupt export record", ["manual-check", "score", "mc/labels.csv", "--rollout", "r"],
      lambda root: [_write("mc/labels.csv", b"video,episode,suite,correct_object\na.mp4,0,libero_10,yes\n")(root),
                    _write("mc/export.json", b'{"rollout_md5": ')(root)], "mc/export.json: not valid JSON"),

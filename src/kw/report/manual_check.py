@@ -36,16 +36,15 @@ EXPORT = "export.json"  # beside labels.csv: the rollout file the videos came fr
 ANSWER = "correct_object"
 COLUMNS = ("video", "episode", "suite", "task", "demo", "instruction", ANSWER)
 YES, NO = ("yes", "y", "1", "true"), ("no", "n", "0", "false")
+MAX_SCALE = 8  # the videos' enlargement: 8x of 128 px is 1024 px a panel; more runs out of memory
 EXPORTED = ("video", "episode", "suite")  # what export.json records of each row, to check the filled sheet against
 
 
 def export(prepared_eval: str | Path, rollout_file: str | Path, out_dir: str | Path, per_suite: int = 5,
            scale: int = 3) -> pd.DataFrame:
     """Write the videos and ``labels.csv`` (answers empty) into ``out_dir`` (a new folder); return the table."""
-    import h5py
-
     from kw.data.prepared_split import PreparedDataset
-    from kw.io import atomic_path, file_digest, write_json
+    from kw.io import atomic_path, file_digest, open_h5, write_json
     from kw.report.site import episodes_per_suite
     from kw.visual.video import labelled_panels, write_h264
 
@@ -54,15 +53,19 @@ def export(prepared_eval: str | Path, rollout_file: str | Path, out_dir: str | P
         raise InputError(f"{out_dir}: already exists (it may hold filled answers); choose another --out or move it")
     if per_suite < 1:
         raise InputError(f"--per-suite={per_suite}: must be >= 1")
-    if scale < 1:
-        raise InputError(f"--scale={scale}: must be >= 1 (the videos' enlargement)")
+    if not 1 <= scale <= MAX_SCALE:
+        raise InputError(f"--scale={scale}: must be in [1, {MAX_SCALE}] (the videos' enlargement)")
     for path, what in ((prepared_eval, "prepared eval split"), (rollout_file, "rollout file")):
         if not Path(path).is_file():
             raise InputError(f"{path}: {what} not found (run `dvc repro rollout` first)")
     rows = []
-    with atomic_path(out_dir, is_dir=True) as tmp, h5py.File(rollout_file, "r") as ro, \
+    with atomic_path(out_dir, is_dir=True) as tmp, open_h5(rollout_file, "rollout file", ("episode", "keyworld",
+                                                                                         "gaps")) as ro, \
             PreparedDataset(prepared_eval) as ds:
         episodes = [int(e) for e in ro["episode"][()]]
+        if episodes and max(episodes) >= len(ds):
+            raise InputError(f"{prepared_eval}: holds {len(ds)} episodes, but {rollout_file} rolled out episode "
+                             f"{max(episodes)}: pass the evaluation split the rollout was made from (eval.h5)")
         columns = {name: ds.column(name) for name in ("suite", "task", "demo", "instruction")}
         for suite, picks in episodes_per_suite([columns["suite"][e] for e in episodes], per_suite).items():
             for n, i in enumerate(picks):
