@@ -123,6 +123,14 @@ def _drop_key(rel, key):
     return damage
 
 
+def _set_key(rel, key, value):
+    def damage(models):
+        record = json.loads((models / rel).read_text())
+        record[key] = value
+        (models / rel).write_text(json.dumps(record))
+    return damage
+
+
 @pytest.mark.parametrize("damage, expected", [
     (_nan_in("gap/model.safetensors"), "gap: tensor "),
     (_nan_in("vae/vae/diffusion_pytorch_model.safetensors"), "vae: tensor "),
@@ -130,7 +138,9 @@ def _drop_key(rel, key):
     (_write("interp/model.safetensors", ""), "interp: the model does not load"),
     (_write("interp/config.json", "{not json"), "interp"),
     (_drop_key("generator/meta.json", "height"), "generator/meta.json: no usable 'height'"),
-], ids=["nan gap", "nan vae", "truncated generator", "empty film", "garbage config", "meta without height"])
+    (_set_key("generator/meta.json", "keyframes", 0), "generator/meta.json: keyframes=0"),
+], ids=["nan gap", "nan vae", "truncated generator", "empty film", "garbage config", "meta without height",
+        "meta with 0 key frames"])
 def test_a_damaged_model_folder_is_refused_in_one_line(smoke_repo, tmp_path, damage, expected):
     import shutil
 

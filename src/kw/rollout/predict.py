@@ -131,6 +131,9 @@ previous call's three as they were; other files there are left alone). ``ratio``
     except (KeyError, TypeError, ValueError) as err:
         raise InputError(f"{dirs['generator'] / 'meta.json'}: no usable {err} (keyframes, height and width: written "
                          "by train_generator; a damaged folder? retrain or pull it again)") from None
+    if trained_k < 2 or height < 1 or width < 1:
+        raise InputError(f"{dirs['generator'] / 'meta.json'}: keyframes={trained_k}, height={height}, width={width}: "
+                         "not what train_generator writes (a damaged folder? retrain or pull it again)")
     try:
         k = trained_k if ratio is None else keyframe_count(ratio, frames)
     except ValueError as err:  # a ratio outside (0, 1], or frames - 1 not a multiple of 8
