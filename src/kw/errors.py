@@ -7,10 +7,16 @@ Unexpected errors keep their traceback (exit status 1).
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import logging
+import os
 import sys
-from typing import Callable, Optional
+from typing import Callable, Iterator, Optional
+
+# Held (shared) by every stage while it runs, in the repository it runs in: DVC releases its own lock while a
+# stage's command runs, so `kw params --output params.yaml` asks for this one too (kw.tools.cli).
+STAGE_LOCK = os.path.join(".dvc", "tmp", "kw-stage.lock")
 
 
 class InputError(ValueError):
@@ -39,13 +45,28 @@ def disk_full(err: BaseException) -> Optional[str]:
                     "free space and rerun")
 
 
+@contextlib.contextmanager
+def stage_lock() -> Iterator[None]:
+    """Hold :data:`STAGE_LOCK` (a shared flock: stages of one run may overlap) for the stage's duration, where the
+    working directory is a DVC repository; elsewhere (a test calling a stage's ``main``) nothing is held."""
+    if not os.path.isdir(os.path.dirname(STAGE_LOCK)):
+        yield
+        return
+    import fcntl
+
+    with open(STAGE_LOCK, "a") as held:
+        fcntl.flock(held, fcntl.LOCK_SH)
+        yield
+
+
 def run_stage(name: str, main: Callable[[list], None], argv: list | None = None) -> None:
     """Run a ``stages/<name>.py`` ``main(argv)`` with logging set up; an :class:`InputError` ends the process with
     ``<name>: error: <message>`` on stderr and exit status 2."""
     logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(message)s",
                         stream=sys.stderr)
     try:
-        main(sys.argv[1:] if argv is None else argv)
+        with stage_lock():
+            main(sys.argv[1:] if argv is None else argv)
     except InputError as err:
         print(f"{name}: error: {one_line(err)}", file=sys.stderr)
         sys.exit(2)

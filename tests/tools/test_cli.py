@@ -134,6 +134,14 @@ def test_params_prints_unless_told_where_and_refuses_to_write_under_a_running_dv
         assert main(["params", "--config-dir", str(REPO / "conf"), "--output", "params.yaml"]) == 2
         assert "a DVC command is running" in capsys.readouterr().err
     assert not (tmp_path / "params.yaml").exists()
+    # DVC lets go of its lock while a stage's command runs; the stage holds kw's own for as long
+    from kw.errors import STAGE_LOCK, stage_lock
+
+    with stage_lock():
+        assert (tmp_path / STAGE_LOCK).is_file()
+        assert main(["params", "--config-dir", str(REPO / "conf"), "--output", "params.yaml"]) == 2
+        assert "a stage is running" in capsys.readouterr().err
+    assert not (tmp_path / "params.yaml").exists()
     assert main(["params", "--config-dir", str(REPO / "conf"), "--output", "params.yaml"]) == 0  # lock released
     assert "keyframe_ratio: 0.2" in (tmp_path / "params.yaml").read_text()
 

@@ -40,23 +40,28 @@ def _params(args: argparse.Namespace) -> int:
 
 
 def refuse_while_dvc_runs(target: Path) -> None:
-    """Raise if a DVC command holds the lock of the repository that ``target`` is in (``dvc repro`` and
-    ``dvc exp run`` read params.yaml while they run; rewriting it under them mixes two configurations)."""
+    """Raise if a DVC command holds the lock of the repository that ``target`` is in, or one of its stages runs
+    (``dvc repro`` and ``dvc exp run`` read params.yaml while they run, and DVC releases its lock while a stage's
+    command runs; every stage holds :data:`kw.errors.STAGE_LOCK` meanwhile). Rewriting it under them mixes two
+    configurations."""
     import fcntl
 
+    from kw.errors import STAGE_LOCK
+
     for folder in [target.resolve().parent, *target.resolve().parents]:
-        lock = folder / ".dvc" / "tmp" / "lock"
-        if (folder / ".dvc").is_dir():
+        if not (folder / ".dvc").is_dir():
+            continue
+        for lock, who in ((folder / ".dvc" / "tmp" / "lock", "a DVC command"), (folder / STAGE_LOCK, "a stage")):
             if not lock.is_file():
-                return
+                continue
             with open(lock, "a") as f:
                 try:
                     fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 except OSError:
-                    raise InputError(f"{target}: not written, a DVC command is running in {folder} (it holds "
-                                     f"{lock}); print the composition with `kw params` (no --output)") from None
+                    raise InputError(f"{target}: not written, {who} is running in {folder} (it holds {lock}); "
+                                     "print the composition with `kw params` (no --output)") from None
                 fcntl.flock(f, fcntl.LOCK_UN)
-            return
+        return
 
 
 def _deps(args: argparse.Namespace) -> int:
