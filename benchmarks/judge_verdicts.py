@@ -10,7 +10,9 @@ the episodes of ``--suite`` (default: the seen-task suite). Run after ``dvc repr
     python benchmarks/judge_verdicts.py [--suite libero_90_heldin] [--rows keyworld task_mean retrieval]
 
 Prints one line per episode (per row: the cubes moved; the target's displacement and end share) and, per row, the
-count of correct, no-motion and wrong-object verdicts with the target's median end share.
+count of correct, no-motion and wrong-object verdicts with the target's median end share, and how often the cube
+that most left its place in the given first frame (the least of its pixels there at the end) is the target: a
+model that picks the right cube but does not draw it carried scores there and not in the verdicts.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 from kw.data.prepared_split import PreparedDataset
 from kw.evaluation.evaluate import judge_inputs
 from kw.errors import InputError
-from kw.evaluation.judge import END_FRAMES, colour_masks, judge, reference_colours
+from kw.evaluation.judge import END_FRAMES, colour_masks, judge, places, reference_colours
 from kw.io import open_h5
 
 
@@ -42,6 +44,15 @@ def end_share(video, cubes: list, start_pixels, target: str) -> float:
     return float(counts[-END_FRAMES:].mean() / max(counts[0], 1))
 
 
+def most_vacated(video, first_frame, cubes: list, start_pixels) -> str:
+    """The cube whose place in ``first_frame`` holds the least of its footprint at the end of ``video``."""
+    colours = reference_colours(first_frame, cubes, start_pixels)
+    _, discs, footprints = places(first_frame, colours, start_pixels)
+    masks = colour_masks(video[-END_FRAMES:], colours)
+    left = [np.median((masks[..., o] & discs[o]).sum(axis=(1, 2))) / max(footprints[o], 1) for o in range(len(cubes))]
+    return cubes[int(np.argmin(left))]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rollout", type=Path, default=Path("data/rollout/rollout.h5"))
@@ -51,6 +62,7 @@ def main() -> None:
     parser.add_argument("--rows", nargs="+", default=["keyworld", "task_mean", "retrieval"])
     args = parser.parse_args()
     tally = {row: Counter() for row in args.rows}
+    picked = Counter()
     shares = {row: [] for row in args.rows}
     with open_h5(args.rollout, "rollout", keys=("episode", *args.rows)) as ro, PreparedDataset(args.prepared) as ds:
         for i, e in enumerate(ro["episode"][()]):
@@ -70,6 +82,7 @@ def main() -> None:
                 tally[row][outcome(verdict.moved, list(inputs["targets"]))] += 1
                 share = end_share(video, cubes, inputs["start"], target)
                 shares[row].append(share)
+                picked[row] += most_vacated(video, ep.frames[0], cubes, inputs["start"]) == target
                 cells.append(f"{row}: {','.join(verdict.moved) or '-'} ({verdict.displacement[target]:.0f} px, "
                              f"{share:.0%} left)")
             print(f"{int(e):4d}  {ep.instruction[:48]:48s}  target {','.join(inputs['targets'])}  |  "
@@ -78,7 +91,8 @@ def main() -> None:
     for row, counts in tally.items():
         median = f"{np.median(shares[row]):.0%}" if shares[row] else "-"
         print(f"{row}: " + ", ".join(f"{k} {counts[k]}" for k in ("correct", "no motion", "wrong object"))
-              + f"; the target's median end share {median}")
+              + f"; the target's median end share {median}; the most vacated place is the target's in "
+              f"{picked[row]} of {len(shares[row])}")
 
 
 if __name__ == "__main__":
