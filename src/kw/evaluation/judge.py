@@ -8,7 +8,8 @@ the judge decides which object the video moved **from where it stands in the giv
    knows it), else from the given first frame at the cube's projected initial position;
 2. the cube's *place* is anchored to the given first frame, never to the video's own frame 0: the centroid of
    its colour's pixels there within ``2 * MOTION_FRACTION`` of the width of its projection, and a disc of
-   radius ``MOTION_FRACTION`` of the width around it; its footprint is that disc's pixel count in the given frame;
+   radius ``MOTION_FRACTION`` of the width around it (or wider, to hold every pixel of the cube found there); its
+   footprint is that disc's pixel count in the given frame;
 3. in every frame, each cube's pixels are found by chromaticity (saturated pixels whose normalised rgb is within
    ``CHROMA_TOLERANCE`` of the reference, nearest reference wins: robust to shading);
 4. a cube *moved* if the video shows it at its place at the start (one of the first ``START_FRAMES`` frames
@@ -44,7 +45,7 @@ END_FRAMES = 5  # the end position is the median over the last frames where the 
 MOTION_FRACTION = 0.06  # of the image width: the radius of a cube's place
 PLACE_FRACTION = 0.12
 START_FRAMES = 5  # frames after frame 0 in which the video must show the cube at its place
-LEFT_SHARE = 0.25  # of the footprint: less left in the place at the end is "left" (a cube stacked on keeps more)
+LEFT_SHARE = 0.6  # of the footprint: less left in its place at the end, and seen elsewhere, is "left"
 
 
 @dataclass
@@ -137,7 +138,9 @@ def places(first_frame: np.ndarray, colours: np.ndarray, start_pixels: np.ndarra
         near = masks[..., o] & _disc(h, w, pixel, 2 * MOTION_FRACTION * w)
         vs, us = np.nonzero(near)
         centre = np.array([us.mean(), vs.mean()]) if len(us) else pixel
-        disc = _disc(h, w, centre, MOTION_FRACTION * w)
+        # wide enough to hold every pixel of the cube found there (a cube of a few pixels at 32 px)
+        reach = float(np.sqrt(((us - centre[0]) ** 2 + (vs - centre[1]) ** 2).max())) + 0.5 if len(us) else 0.0
+        disc = _disc(h, w, centre, max(MOTION_FRACTION * w, reach))
         centres.append(centre)
         discs.append(disc)
         footprints.append(int((masks[..., o] & disc).sum()))
