@@ -4,7 +4,7 @@ given first frame, so a video of another arrangement or a colour painted onto th
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from kw.evaluation.judge import colour_masks, judge, track
+from kw.evaluation.judge import colour_masks, judge
 
 COLOURS = {"red_cube": (220, 30, 30), "blue_cube": (40, 70, 230), "green_cube": (40, 180, 60)}
 START = {"red_cube": (10, 40), "blue_cube": (30, 40), "green_cube": (50, 40)}
@@ -106,11 +106,9 @@ def test_two_step_tasks_need_both_targets_moved():
     assert not _judge(both).correct  # an extra object moved
 
 
-def test_tracking_survives_a_frame_where_the_cube_is_hidden():
+def test_a_frame_where_every_cube_is_hidden_leaves_the_verdict_to_the_frames_before():
     video = _video({"red_cube": tuple(PLATE)})
     video[-1, :, :] = 245  # last frame: every cube hidden -> the last frame where it was seen counts
-    tracks = track(video, np.array(list(COLOURS.values()), float))
-    assert np.isnan(tracks[-1]).all() and not np.isnan(tracks[-2]).any()
     assert _judge(video).placed
 
 

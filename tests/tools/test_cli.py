@@ -55,7 +55,7 @@ CASES = [
     ("inspect missing file", ["inspect", "missing.hdf5"], None, "missing.hdf5: no such file"),
     ("inspect not HDF5", ["inspect", "notes.hdf5"], _write("notes.hdf5", b"just text"), "notes.hdf5: not an HDF5 file"),
     ("inspect a truncated prepared split", ["inspect", "eval.h5"], _truncated_split,
-     "eval.h5: not a readable HDF5 file (truncated or corrupt?)"),
+     "eval.h5: LIBERO task file or prepared split is not a readable HDF5 file (truncated or corrupt?)"),
     ("inspect a file that hangs libhdf5", ["inspect", "T_demo.hdf5", "--timeout", "2"],
      lambda root: corrupt_global_heap(write_libero(root / "T_demo.hdf5", {"demo_0": marked_demo(90, size=16)})),
      "T_demo.hdf5: reading did not finish within 2 s"),

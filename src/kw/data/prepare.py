@@ -28,7 +28,8 @@ from kw.config import as_dict
 from kw.data.cameras import upright
 from kw.data.config import PrepareConfig
 from kw.data.episodes import noop_keep_mask, resample_indices, resize_frames
-from kw.data.prepared_split import HELDIN_SUFFIX, SPLITS, VALIDATION_SUFFIX, PreparedDataset, PreparedEpisode, PreparedWriter
+from kw.data.prepared_split import (HELDIN_SUFFIX, SPLITS, VALIDATION_SUFFIX, PreparedDataset, PreparedEpisode,
+                                     PreparedWriter)
 from kw.errors import InputError
 from kw.faults import fault_point
 from kw.io import atomic_path, write_json

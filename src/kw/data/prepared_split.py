@@ -50,6 +50,8 @@ def is_seen_goal(suite: str) -> bool:
     """Whether ``suite`` holds training goals (the seen-task suite or the validation split): never part of the
     held-out suites' means."""
     return is_heldin(suite) or is_validation(suite)
+
+
 STRING_FIELDS = ("instruction", "suite", "task", "source", "demo")
 INT_FIELDS = ("raw_steps", "kept_steps")
 _STR = h5py.string_dtype("utf-8")

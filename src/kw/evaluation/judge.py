@@ -104,23 +104,6 @@ def colour_masks(video: np.ndarray, colours: np.ndarray) -> np.ndarray:
     return close[..., None] & (nearest[..., None] == np.arange(len(colours)))
 
 
-def track(video: np.ndarray, colours: np.ndarray) -> np.ndarray:
-    """Centroids ``(F, O, 2)`` (u, v) of each colour's pixels per frame; NaN where the cube is not visible: fewer
-    than ``MIN_PIXELS`` pixels, or under ``VISIBLE_SHARE`` of its pixel count in the first frame (a cube half
-    hidden by the gripper, or a few stray pixels of a similar colour, give no position)."""
-    f, h, w = video.shape[:3]
-    masks = colour_masks(video, colours)
-    vs, us = np.mgrid[0:h, 0:w]
-    out = np.full((f, len(colours), 2), np.nan)
-    for o in range(len(colours)):
-        mask = masks[..., o]
-        count = mask.sum(axis=(1, 2))
-        ok = count >= max(MIN_PIXELS, VISIBLE_SHARE * count[0])
-        out[ok, o, 0] = (mask * us).sum(axis=(1, 2))[ok] / count[ok]
-        out[ok, o, 1] = (mask * vs).sum(axis=(1, 2))[ok] / count[ok]
-    return out
-
-
 def _disc(h: int, w: int, centre: np.ndarray, radius: float) -> np.ndarray:
     """``(H, W) bool``: pixels within ``radius`` of ``centre (2,)`` (u, v)."""
     vs, us = np.mgrid[0:h, 0:w]

@@ -356,7 +356,7 @@ def check_distinct_files(paths: Sequence[Path]) -> None:
     """One clear error if two of ``paths`` are one file (a symlink, a hard link, or a copy byte for byte): its demos
     would then be read twice, into training and into a suite that tests it. Copies are compared only between
     files of equal size, so a real dataset is not read twice."""
-    import hashlib
+    import filecmp
 
     def same(a: Path, b: Path) -> None:
         raise InputError(f"{b}: is the same task file as {a} (a link or a copy): each task file may sit in one suite "
@@ -370,17 +370,10 @@ def check_distinct_files(paths: Sequence[Path]) -> None:
         if identity in by_identity:
             same(by_identity[identity], path)
         by_identity[identity] = path
-        by_size.setdefault(stat.st_size, []).append(path)
-    for group in (g for g in by_size.values() if len(g) > 1):
-        digests: Dict[str, Path] = {}
-        for path in group:
-            digest = hashlib.md5()
-            with open(path, "rb") as f:
-                for block in iter(lambda: f.read(1 << 20), b""):
-                    digest.update(block)
-            if digest.hexdigest() in digests:
-                same(digests[digest.hexdigest()], path)
-            digests[digest.hexdigest()] = path
+        for other in by_size.setdefault(stat.st_size, []):
+            if filecmp.cmp(other, path, shallow=False):
+                same(other, path)
+        by_size[stat.st_size].append(path)
 
 
 def iter_suites(root: str | Path, suites: Sequence[str]) -> Iterator[Tuple[str, Path]]:

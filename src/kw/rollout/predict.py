@@ -94,8 +94,7 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
                 provenance: Optional[Dict[str, object]] = None) -> Dict[str, object]:
     """``kw predict``: read, fit, predict, write ``video.mp4``, ``keyframes.png`` and ``prediction.json`` into
     ``out_dir``, staged together and moved into place only once all three are complete (a failure leaves the
-previous call's three as they were; other files there are left alone). ``ratio``
-    None: the key-frame count the generator was trained with; ``provenance``: fields added to the record (the DVC
+    previous call's three as they were; other files there are left alone). ``ratio`` None: the key-frame count the generator was trained with; ``provenance``: fields added to the record (the DVC
     experiment the models came from). Returns the JSON record."""
     import cv2
     import torch

@@ -150,7 +150,7 @@ def arrangement_number(seed: int, task: SimTask, demo: int, attempt: int, demos_
         base, room = 0, space  # a space of its own
     elif task.suite == "libero_90":
         base, room = 0, half
-    else:  # the other held-out suites share the second half, each a quarter of it
+    else:  # the other held-out suites share the second half, a third of it each
         base, room = half + ["libero_goal", "libero_object", "libero_10"].index(task.suite) * (half // 3), half // 3
     if (task.number + 1) * per_task > room:
         raise ConfigError(f"simulate.demos_per_task={demos_per_task}: more demos than distinct arrangements "

@@ -87,12 +87,9 @@ def _inspect(args: argparse.Namespace) -> int:
         raise InputError(f"{path}: no such file")
     if not h5py.is_hdf5(path):
         raise InputError(f"{path}: not an HDF5 file (expected a LIBERO task file or a prepared split)")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as err:
-        raise InputError(f"{path}: not a readable HDF5 file (truncated or corrupt?): {' '.join(str(err).split())}") \
-            from None
-    with f:
+    from kw.io import open_h5
+
+    with open_h5(path, "LIBERO task file or prepared split") as f:
         if "frames" in f:
             from kw.data.prepared_split import PreparedDataset
 
