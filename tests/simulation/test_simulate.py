@@ -80,8 +80,10 @@ def test_prepared_frames_are_upright_the_camera_projects_onto_the_target(simulat
             u, v = np.round(project(world_to_pixel, position)).astype(int)
             colour = ep.frames[0, v - 1:v + 2, u - 1:u + 2].reshape(-1, 3).mean(axis=0)
             expected = np.array(CUBE_COLORS[target.split("_")[0]]) * 255
-            # the cube's colour where the camera says the cube is: fails if the image were flipped
-            assert np.abs(colour - expected).max() < 80, (ep.source, colour, expected)
+            # the cube's hue where the camera says the cube is (its brightness depends on where the arrangement puts
+            # it under the light): fails if the image were flipped, which puts the table or another object there
+            chroma, expected_chroma = colour / colour.sum(), expected / expected.sum()
+            assert np.abs(chroma - expected_chroma).max() < 0.12 and colour.max() > 60, (ep.source, colour, expected)
 
 
 def _demo_in_a_fresh_process(simulated, out, overrides: dict) -> dict:

@@ -70,6 +70,16 @@ def test_every_demo_of_the_dataset_has_an_arrangement_of_its_own():
         arrangement_number(0, task, 0, 0, 100000)
 
 
+def test_a_demo_stands_where_it_stands_whatever_the_number_of_demos():
+    """More demos per task add arrangements and keep the earlier ones: the held-in and validation demos (the first
+    ones) of a 24-demo dataset are those of a 96-demo one, so a data-size experiment is judged on the same episodes."""
+    for task in make_sim_tasks(9, MAX_EVAL_TASKS):
+        for demo in (0, 3, 5, 23):
+            numbers = {arrangement_number(0, task, demo, attempt, count) for count in (24, 48, 96)
+                       for attempt in (0,)}
+            assert len(numbers) == 1, (task, demo, numbers)
+
+
 def test_only_the_spatial_suite_puts_a_cube_on_a_spatial_slot():
     names = object_names()
     cubes = [i for i, n in enumerate(names) if n.endswith("_cube")]

@@ -97,11 +97,16 @@ def _goals(cubes) -> List[Step]:
     return goals
 
 
+def _split_goals() -> Tuple[List[Step], List[Step]]:
+    """The 9 training goals and the 3 goals only ``libero_goal`` asks for."""
+    goals = _goals(TRAIN_CUBES)  # 12 goals
+    held_out = goals[3::4]
+    return [g for g in goals if g not in held_out], held_out
+
+
 def make_sim_tasks(train_tasks: int, eval_tasks: int) -> List[SimTask]:
     """The task files of all five suites; ``eval_tasks`` per held-out suite."""
-    goals = _goals(TRAIN_CUBES)  # 12 goals
-    held_out = goals[3::4]  # 3 goals only libero_goal asks for
-    train_goals = [g for g in goals if g not in held_out]  # 9
+    train_goals, held_out = _split_goals()
     if train_tasks > len(train_goals):
         raise ConfigError(f"simulate.train_tasks={train_tasks}: the robosuite backend has {len(train_goals)} "
                           "training goals (each demo has its own arrangement: add demos_per_task instead)")
@@ -141,21 +146,23 @@ def arrangement_space(target_on_spatial_slot: str = "") -> np.ndarray:
 
 def arrangement_number(seed: int, task: SimTask, demo: int, attempt: int, demos_per_task: int) -> int:
     """The arrangement of ``attempt`` of demo number ``demo`` of ``task``: an index into
-    :func:`arrangement_space` (the task's), distinct for every (suite, task, demo, attempt) of one dataset."""
+    :func:`arrangement_space` (the task's), distinct for every (suite, task, demo, attempt) of one dataset.
+    Each task owns a fixed block of its suite's numbers, so demo ``d`` stands where it stands whatever
+    ``demos_per_task`` is: a dataset with more demos keeps the held-in and validation episodes of a smaller one."""
     space = len(arrangement_space(spatial_target(task)))
-    per_task = (demos_per_task + 1) * ATTEMPTS  # +1: demo numbers have one gap (gapped_demo_numbers)
-    local = (task.number * (demos_per_task + 1) + demo) * ATTEMPTS + attempt
     half = space // 2
     if task.suite == "libero_spatial":
-        base, room = 0, space  # a space of its own
+        base, room, tasks = 0, space, MAX_EVAL_TASKS  # a space of its own
     elif task.suite == "libero_90":
-        base, room = 0, half
+        base, room, tasks = 0, half, len(_split_goals()[0])
     else:  # the other held-out suites share the second half, a third of it each
         base, room = half + ["libero_goal", "libero_object", "libero_10"].index(task.suite) * (half // 3), half // 3
-    if (task.number + 1) * per_task > room:
+        tasks = MAX_EVAL_TASKS
+    block = room // tasks
+    if (demos_per_task + 1) * ATTEMPTS > block:  # +1: demo numbers have one gap (gapped_demo_numbers)
         raise ConfigError(f"simulate.demos_per_task={demos_per_task}: more demos than distinct arrangements "
-                          f"({room} for {task.suite})")
-    return int(_shuffled(seed, space)[base + local])
+                          f"({block // ATTEMPTS - 1} per task of {task.suite})")
+    return int(_shuffled(seed, space)[base + task.number * block + demo * ATTEMPTS + attempt])
 
 
 @functools.lru_cache(maxsize=4)
