@@ -1,19 +1,7 @@
-"""Security basics, checked on the source itself: no unpickling, no shell strings, params paths stay in the repo.
-
-The scan walks the syntax tree of every project Python file (``src``, ``stages``, ``benchmarks``, ``hydra_plugins``)
-and resolves what each name stands for (``import torch as th``, ``from torch import serialization``, ``from subprocess
-import run as r``, ``getattr(torch, "load")``, ``importlib.import_module("torch")``, ``t = torch``), so a new
-``th.serialization.load(path)`` or ``sp.run(cmd, shell=True)`` fails here with its file and line. A watched function
-that is not called where it is named (``f = torch.load``) is a finding too: its arguments could not be checked.
-Weights rule: every ``from_pretrained`` / ``load_lora_adapter`` / ``load_lora_weights`` passes ``use_safetensors=True``,
-except on a class whose name ends in ``Tokenizer``, ``TokenizerFast`` or ``Scheduler`` (they read JSON and text only).
-A name computed at run time (``getattr(torch, name)``) cannot be read here: tests/test_loads_without_pickle.py loads
-every model folder the pipeline writes with the pickle loaders patched to raise.
+"""Security basics, checked on the source itself: no unpickling, no shell strings, no code run from data, params
+paths stay in the repository. The scan and its rules: tests/unsafe_code.py; each rule has a snippet it must find
+(``DODGES``) and a safe twin it must accept (``SAFE``).
 """
-
-import ast
-import builtins
-from pathlib import Path
 
 import pytest
 
@@ -23,156 +11,7 @@ from kw.gaps.config import GapModelConfig
 from kw.generator.config import GeneratorConfig, TrainGeneratorConfig, VaeConfig
 from kw.interp.config import FilmConfig
 from kw.weights import check_param_path, load_pretrained, pretrained_folder, weights_file
-
-ROOT = Path(__file__).resolve().parents[1]
-SCANNED = ("src", "stages", "benchmarks", "hydra_plugins")
-SOURCES = sorted(p for d in SCANNED for p in (ROOT / d).rglob("*.py"))
-UNSAFE_MODULES = {"pickle", "_pickle", "cPickle", "cloudpickle", "dill", "joblib", "marshal", "shelve"}
-WATCHED_MODULES = UNSAFE_MODULES | {"torch", "numpy", "pandas", "yaml", "subprocess", "os", "importlib", "builtins"}
-ALWAYS = {  # unpickle, run a shell or run code whatever the arguments
-    "torch.jit.load": "unpickles (a TorchScript archive)", "torch.hub.load": "runs a hub repository's code",
-    "torch.hub.load_state_dict_from_url": "downloads and unpickles", "pandas.read_pickle": "unpickles",
-    "pandas.io.pickle.read_pickle": "unpickles", "yaml.unsafe_load": "builds any object (use yaml.safe_load)",
-    "yaml.unsafe_load_all": "builds any object (use yaml.safe_load_all)",
-    "yaml.full_load": "builds arbitrary objects (use yaml.safe_load)",
-    "yaml.full_load_all": "builds arbitrary objects (use yaml.safe_load_all)",
-    "os.system": "runs a shell string", "os.popen": "runs a shell string",
-    "subprocess.getoutput": "runs a shell string", "subprocess.getstatusoutput": "runs a shell string",
-    "asyncio.create_subprocess_shell": "runs a shell string", "builtins.eval": "runs code",
-    "builtins.exec": "runs code",
-}
-TORCH_LOADS = {"torch.load", "torch.serialization.load"}  # safe with weights_only=True
-YAML_LOADS = {"yaml.load", "yaml.load_all"}  # safe with a safe Loader
-SAFE_YAML_LOADERS = {"yaml.SafeLoader", "yaml.CSafeLoader", "yaml.BaseLoader", "yaml.CBaseLoader"}
-SUBPROCESS_CALLS = {f"subprocess.{n}" for n in ("run", "Popen", "call", "check_call", "check_output")}
-IMPORTERS = {"importlib.import_module", "builtins.__import__", "importlib.__import__"}
-WATCHED = set(ALWAYS) | TORCH_LOADS | YAML_LOADS | SUBPROCESS_CALLS | IMPORTERS | {"numpy.load"}
-WEIGHT_LOADERS = {"from_pretrained", "load_lora_adapter", "load_lora_weights"}  # need use_safetensors=True
-NO_WEIGHTS = ("Tokenizer", "TokenizerFast", "Scheduler")  # receivers that read JSON / text, never weights
-BUILTINS = set(dir(builtins))
-
-
-def _const(node, value) -> bool:
-    return isinstance(node, ast.Constant) and node.value is value
-
-
-def _string(node):
-    return node.value if isinstance(node, ast.Constant) and isinstance(node.value, str) else None
-
-
-class _Names:
-    """The dotted name an expression stands for (``th.serialization.load`` -> ``torch.serialization.load``)."""
-
-    def __init__(self, tree: ast.AST):
-        self.names = {}
-        for node in ast.walk(tree):
-            if isinstance(node, ast.Import):  # ``import a.b`` binds ``a``; ``import a.b as c`` binds ``c`` to a.b
-                self.names.update({a.asname or a.name.split(".")[0]: a.name if a.asname else a.name.split(".")[0]
-                                   for a in node.names})
-            elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
-                self.names.update({a.asname or a.name: f"{node.module}.{a.name}" for a in node.names if a.name != "*"})
-        for _ in range(3):  # plain rebinding, ``t = torch`` (a module or function under another name)
-            for node in ast.walk(tree):
-                if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
-                    target, value = node.targets[0].id, self(node.value)
-                    if value and target not in self.names:
-                        self.names[target] = value
-
-    def __call__(self, node):
-        if isinstance(node, ast.Name):
-            return self.names.get(node.id) or (f"builtins.{node.id}" if node.id in BUILTINS else None)
-        if isinstance(node, ast.Attribute):
-            base = self(node.value)
-            return f"{base}.{node.attr}" if base else None
-        if isinstance(node, ast.Subscript) and self(node.value) == "sys.modules":
-            return _string(node.slice)
-        if isinstance(node, ast.Call) and node.args:
-            func, first = self(node.func), _string(node.args[0])
-            if func == "builtins.getattr" and len(node.args) >= 2 and _string(node.args[1]):
-                base = self(node.args[0])
-                return f"{base}.{_string(node.args[1])}" if base else None
-            if func == "importlib.import_module" and first:
-                return first
-            if func in ("builtins.__import__", "importlib.__import__") and first:
-                return first.split(".")[0]
-        return None
-
-
-def _method(func):
-    """``(receiver, name)`` of ``x.name`` or ``getattr(x, "name")``, else ``(None, None)``."""
-    if isinstance(func, ast.Attribute):
-        return func.value, func.attr
-    if isinstance(func, ast.Call) and getattr(func.func, "id", "") == "getattr" and len(func.args) >= 2 \
-            and _string(func.args[1]):
-        return func.args[0], _string(func.args[1])
-    return None, None
-
-
-def _call_problem(name: str, node: ast.Call, resolve: _Names):
-    """Why the call ``node`` of the watched function ``name`` is unsafe, or None."""
-    keywords = {k.arg: k.value for k in node.keywords}
-    if name in ALWAYS:
-        return ALWAYS[name]
-    if None in keywords:
-        return "**kwargs hide the arguments the scan must check"
-    if name in TORCH_LOADS and not _const(keywords.get("weights_only"), True):
-        return "without weights_only=True"
-    if name == "numpy.load" and "allow_pickle" in keywords and not _const(keywords["allow_pickle"], False):
-        return "with allow_pickle"
-    if name in YAML_LOADS:
-        loader = keywords.get("Loader", node.args[1] if len(node.args) > 1 else None)
-        if resolve(loader) not in SAFE_YAML_LOADERS:
-            return "without Loader=yaml.SafeLoader (use yaml.safe_load)"
-    if name in SUBPROCESS_CALLS:
-        if "shell" in keywords and not _const(keywords["shell"], False):
-            return "with shell="
-        if node.args and not isinstance(node.args[0], (ast.List, ast.Name, ast.Tuple)):
-            return "with a non-list command"
-    if name in IMPORTERS:
-        module = _string(node.args[0]) if node.args else None
-        if module is None:
-            return "a module named at run time"
-        if module.split(".")[0] in UNSAFE_MODULES:
-            return f"imports {module}"
-    return None
-
-
-def _findings(path: Path, root: Path = ROOT) -> list:
-    """Every unsafe form in ``path``, as ``file:line: what`` (the rules: this module's docstring)."""
-    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-    where = lambda node: f"{path.relative_to(root)}:{node.lineno}"  # noqa: E731
-    resolve, found, called = _Names(tree), [], set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            found += [f"{where(node)}: imports {a.name}" for a in node.names if a.name.split(".")[0] in UNSAFE_MODULES]
-        if isinstance(node, ast.ImportFrom) and node.module and not node.level:
-            top = node.module.split(".")[0]
-            if top in UNSAFE_MODULES:
-                found.append(f"{where(node)}: imports from {node.module}")
-            elif top in WATCHED_MODULES and any(a.name == "*" for a in node.names):
-                found.append(f"{where(node)}: from {node.module} import * (names the scan cannot resolve)")
-        if not isinstance(node, ast.Call):
-            continue
-        called.add(id(node.func))
-        name = resolve(node.func)
-        problem = _call_problem(name, node, resolve) if name in WATCHED else None
-        if problem:
-            found.append(f"{where(node)}: {name} {problem}")
-        receiver, method = _method(node.func)
-        if method in WEIGHT_LOADERS:
-            owner = resolve(receiver) or getattr(receiver, "id", getattr(receiver, "attr", ""))
-            keywords = {k.arg: k.value for k in node.keywords}
-            if not owner.split(".")[-1].endswith(NO_WEIGHTS) and not _const(keywords.get("use_safetensors"), True):
-                found.append(f"{where(node)}: {method} without use_safetensors=True")
-    for node in ast.walk(tree):  # named but not called (``f = torch.load``), or reaching an unsafe module
-        if not isinstance(node, (ast.Name, ast.Attribute, ast.Subscript, ast.Call)) or id(node) in called \
-                or not isinstance(getattr(node, "ctx", ast.Load()), ast.Load):
-            continue
-        name = resolve(node) or ""
-        if name in WATCHED:
-            found.append(f"{where(node)}: {name} named without a call the scan can check")
-        found += [f"{where(node)}: reaches {part}" for part in name.split(".") if part in UNSAFE_MODULES]
-    return sorted(set(found))
+from unsafe_code import ROOT, SCANNED, SOURCES, findings
 
 
 def test_sources_are_scanned():
@@ -181,8 +20,7 @@ def test_sources_are_scanned():
 
 
 def test_no_unpickling_shell_strings_or_eval_in_the_project():
-    findings = [f for p in SOURCES for f in _findings(p)]
-    assert findings == []
+    assert [f for p in SOURCES for f in findings(p)] == []
 
 
 DODGES = [  # (source, the finding it must give)
@@ -234,6 +72,43 @@ DODGES = [  # (source, the finding it must give)
     ("from transformers import AutoModel as MyTokenizer\nMyTokenizer.from_pretrained(folder)\n",
      "2: from_pretrained without use_safetensors=True"),
     ("transformer.load_lora_adapter(folder, prefix=None)\n", "1: load_lora_adapter without use_safetensors=True"),
+    # archives: members with absolute paths or .. land anywhere without tarfile's data filter
+    ("import tarfile\ntarfile.open(f).extractall(d)\n", '2: .extractall without filter="data"'),
+    ("import zipfile\nwith zipfile.ZipFile(f) as z:\n    z.extractall(d)\n", '3: .extractall without filter="data"'),
+    ("import tarfile\ntarfile.open(f).extract(m, d, filter='tar')\n", '2: .extract without filter="data"'),
+    ("import shutil\nshutil.unpack_archive(f, d)\n", '2: shutil.unpack_archive without filter="data"'),
+    ("from shutil import unpack_archive as u\nu(f, d, filter=None)\n", "2: shutil.unpack_archive without"),
+    # XML: entity expansion
+    ("import xml.etree.ElementTree as ET\nET.parse(path)\n", "2: xml.etree.ElementTree.parse parses XML"),
+    ("from xml.dom import minidom\nminidom.parseString(text)\n", "2: xml.dom.minidom.parseString parses XML"),
+    ("from lxml import etree\netree.fromstring(text)\n", "2: lxml.etree.fromstring parses XML"),
+    ("import xml.sax\nxml.sax.parse(path, handler)\n", "2: xml.sax.parse parses XML"),
+    # numpy's allow_pickle by position: load(file, mmap_mode, allow_pickle)
+    ("import numpy as np\nnp.load('a.npy', None, True)\n", "2: numpy.load with allow_pickle"),
+    ("import numpy as np\nnp.load(*args)\n", "2: numpy.load *args hide"),
+    # code from a hub repository
+    ("from transformers import AutoModel\nAutoModel.from_pretrained(f, use_safetensors=True, trust_remote_code=True)\n",
+     "2: trust_remote_code runs the repository's code"),
+    ("from transformers import AutoTokenizer\nAutoTokenizer.from_pretrained(f, trust_remote_code=flag)\n",
+     "2: trust_remote_code runs"),
+    # programs outside subprocess's list form
+    ("import os\nos.execl('/bin/sh', 'sh', '-c', cmd)\n", "2: os.execl replaces the process"),
+    ("from os import execvp\nexecvp('sh', ['sh', '-c', cmd])\n", "2: os.execvp replaces the process"),
+    ("import os\nos.spawnlp(os.P_WAIT, 'sh', 'sh', '-c', cmd)\n", "2: os.spawnlp starts a program"),
+    ("import os\nos.posix_spawn('/bin/sh', ['sh', '-c', cmd], os.environ)\n", "2: os.posix_spawn starts"),
+    ("import pty\npty.spawn(['sh', '-c', cmd])\n", "2: pty.spawn runs a program"),
+    ("import subprocess\nsubprocess.run(*command)\n", "2: subprocess.run *args hide"),
+    # code run from text
+    ("compile(text, 'x', 'exec')\n", "1: builtins.compile compiles code"),
+    ("import code\ncode.InteractiveInterpreter().runsource(text)\n", "2: code.InteractiveInterpreter runs source"),
+    ("from code import InteractiveConsole as C\nC().push(line)\n", "2: code.InteractiveConsole runs source"),
+    ("import runpy\nrunpy.run_path(path)\n", "2: runpy.run_path runs a file's code"),
+    # torch's own unpicklers
+    ("import torch\ntorch.package.PackageImporter(f).load_pickle('m', 'x.pkl')\n", "2: torch.package.PackageImporter"),
+    ("from torch.package import PackageImporter\n", "1: imports from torch.package"),
+    ("import torch\nimporter = torch.package.PackageImporter\n", "2: reaches torch.package"),
+    ("from accelerate.utils import load\nload(path, weights_only=False)\n", "2: accelerate.utils.load without"),
+    ("import accelerate\naccelerate.utils.load(path)\n", "2: accelerate.utils.load without weights_only=True"),
 ]
 SAFE = [
     "import torch as th\nth.load('x.pt', weights_only=True)\nfrom torch import nn\n",
@@ -249,6 +124,16 @@ SAFE = [
     "AutoTokenizer.from_pretrained(f, local_files_only=True)\n",
     "from diffusers import CogVideoXDPMScheduler\nCogVideoXDPMScheduler.from_pretrained(f, local_files_only=True)\n",
     "transformer.load_lora_adapter(folder, prefix=None, use_safetensors=True)\nmodel.save_pretrained(folder)\n",
+    "import tarfile\ntarfile.open(f).extractall(d, filter='data')\n",
+    "import shutil\nshutil.unpack_archive(f, d, filter='data')\nshutil.make_archive(base, 'gztar', d)\n",
+    "import json\njson.loads(text)\n",  # JSON, not XML: no entities
+    "import numpy as np\nnp.load('a.npy', None, False)\nnp.load('b.npy', 'r')\n",
+    "from transformers import AutoModel\nAutoModel.from_pretrained(f, use_safetensors=True, trust_remote_code=False)\n",
+    "import os\nos.environ.get('HOME')\nos.path.exists(p)\nos.replace(a, b)\nos.execute = None\n",
+    "import re\nimport torch\nre.compile('a+')\ntorch.compile(model)\n",
+    "import pty\nmaster, slave = pty.openpty()\n",
+    "from accelerate.utils import load\nload(path, weights_only=True)\n",
+    "import subprocess\nsubprocess.run([*command, '--quiet'], check=True)\n",
 ]
 
 
@@ -256,7 +141,7 @@ SAFE = [
 def test_the_scan_catches_each_pattern(tmp_path, source, finding):
     path = tmp_path / "bad.py"
     path.write_text(source)
-    found = _findings(path, tmp_path)
+    found = findings(path, tmp_path)
     assert any(f.startswith(f"bad.py:{finding}") for f in found), found
 
 
@@ -264,7 +149,7 @@ def test_the_scan_catches_each_pattern(tmp_path, source, finding):
 def test_the_scan_accepts_safe_forms(tmp_path, source):
     path = tmp_path / "ok.py"
     path.write_text(source)
-    assert _findings(path, tmp_path) == []
+    assert findings(path, tmp_path) == []
 
 
 @pytest.mark.parametrize("value, ok", [
