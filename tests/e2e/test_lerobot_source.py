@@ -1,6 +1,7 @@
 """`data.source=lerobot`: prepare and keyframes run under DVC on LeRobot datasets (v3.0, AV1 videos) that the project
 writes from its own LIBERO-schema files; the root is an external dependency, the column mapping a param of prepare,
-and LeRobot's missing joint angles are a one-line error of the key-frame stage until state_keys leave them out."""
+and LeRobot's missing joint angles are a one-line error of the key-frame stage until state_keys leave them out. The
+README's LeRobot example runs as written there (its root replaced, at smoke size)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import pytest
 import yaml
 
 from conftest import REPO, ran
+from documented import commands
 from kw.simulation import procedural
 from kw.simulation.config import SimulateConfig
 from kw.tools.smoke_copy import make_smoke_copy, run
@@ -34,7 +36,11 @@ def test_prepare_and_keyframes_run_on_a_lerobot_root(tmp_path):
     assert "keyframes.state_keys ['joint_states'] not in the prepared states ['ee_ori', 'ee_pos', " \
            "'gripper_states']" in failed.stdout + failed.stderr
 
-    proc = run(args + ["-S", "keyframes.state_keys=[ee_pos,gripper_states]", "keyframes"], repo)
+    # the README's example as written there (its root replaced), at smoke size
+    (readme,) = [words for page, words in commands("dvc", ("exp", "run"))
+                 if page == "README.md" and "data.source=lerobot" in words]
+    as_written = [f"data.lerobot_root={root}" if w.startswith("data.lerobot_root=") else w for w in readme]
+    proc = run(as_written + ["-S", "profile=smoke", "-S", "prepare.eval_suites=[libero_object]", "keyframes"], repo)
     assert ran(proc) == {"keyframes"}, proc.stdout  # prepare's output was kept from the first run
     meta = json.loads((repo / "data" / "prepared" / "meta.json").read_text())
     assert meta["counts"]["episodes_out"] == 2 * 2 + 2 and meta["params"]["flip"] == "none"
