@@ -84,7 +84,7 @@ stages:
           cache: false
 
   train_gap:
-    cmd: python stages/train_gap.py data/prepared data/keyframes models/gap checkpoints/train_gap dvclive/train_gap
+    cmd: ${launch.command} stages/train_gap.py data/prepared data/keyframes models/gap checkpoints/train_gap dvclive/train_gap
     deps:
       - stages/train_gap.py
       - src/kw/__init__.py
@@ -113,7 +113,7 @@ stages:
           x: step
 
   train_interp:
-    cmd: python stages/train_interp.py data/prepared data/keyframes models/interp checkpoints/train_interp dvclive/train_interp
+    cmd: ${launch.command} stages/train_interp.py data/prepared data/keyframes models/interp checkpoints/train_interp dvclive/train_interp
     deps:
       - stages/train_interp.py
       - src/kw/__init__.py
@@ -143,7 +143,7 @@ stages:
           x: step
 
   train_vae:
-    cmd: python stages/train_vae.py data/prepared models/vae checkpoints/train_vae dvclive/train_vae
+    cmd: ${launch.command} stages/train_vae.py data/prepared models/vae checkpoints/train_vae dvclive/train_vae
     deps:
       - stages/train_vae.py
       - src/kw/__init__.py
@@ -171,7 +171,7 @@ stages:
           x: step
 
   train_generator:
-    cmd: python stages/train_generator.py data/prepared data/keyframes models/vae models/generator checkpoints/train_generator dvclive/train_generator
+    cmd: ${launch.command} stages/train_generator.py data/prepared data/keyframes models/vae models/generator checkpoints/train_generator dvclive/train_generator
     deps:
       - stages/train_generator.py
       - src/kw/__init__.py
@@ -203,7 +203,7 @@ stages:
           x: step
 
   rollout:
-    cmd: python stages/rollout.py data/prepared data/keyframes models/vae models/generator models/gap models/interp data/rollout
+    cmd: ${launch.command} stages/rollout.py data/prepared data/keyframes models/vae models/generator models/gap models/interp data/rollout
     deps:
       - stages/rollout.py
       - src/kw/__init__.py

@@ -258,6 +258,14 @@ rollout:
 report:
   videos_per_suite: 2
   scale: 4
+launch:
+  processes: 1
+  accelerate_config: ''
+  machines: 1
+  machine_rank: 0
+  main_process_ip: ''
+  main_process_port: 0
+  command: python
 weight_deps:
   gap: src/kw/weights.py
   interp: src/kw/weights.py

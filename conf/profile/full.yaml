@@ -1,6 +1,9 @@
 # @package _global_
 # full: the paper's scale on GPUs (CogVideoX1.5-5B-I2V at 768x1360). Point prepare at real LIBERO files or
-# the simulator's output; models load from local weight directories (later stages).
+# the simulator's output; models load from local weight directories (later stages). It starts the trainings and
+# the rollout as the paper did, on 8 GPUs with ZeRO-2; one GPU: -S launch=lora_1gpu (docs/gpu.md).
+defaults:
+  - override /launch: zero2_8gpu
 profile: full
 simulate:
   backend: robosuite
@@ -60,7 +63,7 @@ train_generator:
     patch_size_t: 2
     ofs_embedding: true
     gradient_checkpointing: true
-    lora_rank: 0  # > 0: LoRA adapters instead of full fine-tuning (one GPU fits; README, Memory)
+    # lora_rank is left to the launch set-up: 0 (full fine-tuning) under zero2_8gpu, 64 under lora_1gpu
     lora_base_dtype: bfloat16  # the frozen base under LoRA
   loop:  # the paper's appendix: 10 epochs of LIBERO-90's key-frame clips, batch 1 per GPU x 8
     steps: 0

@@ -7,6 +7,7 @@
 # under weights/dry/ are random, in the real layouts: `kw dry-weights` writes them from these params.
 defaults:
   - full
+  - override /launch: python  # one CPU process
   - _self_
 profile: full_dry
 simulate:

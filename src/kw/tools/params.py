@@ -32,6 +32,7 @@ from kw.gaps.config import TrainGapConfig
 from kw.generator.config import TrainGeneratorConfig, TrainVaeConfig
 from kw.interp.config import TrainInterpConfig
 from kw.keyframes.config import KeyframesConfig, check_keyframe_ratio
+from kw.launch import LaunchConfig
 from kw.report.config import ReportConfig
 from kw.rollout.config import RolloutConfig
 
@@ -90,6 +91,7 @@ class Params:
     train_generator: TrainGeneratorConfig = field(default_factory=TrainGeneratorConfig)
     rollout: RolloutConfig = field(default_factory=RolloutConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
+    launch: LaunchConfig = field(default_factory=LaunchConfig)  # how the trainings and the rollout start
     weight_deps: WeightDeps = field(default_factory=WeightDeps)  # derived: what dvc.yaml lists as weights deps
 
 
