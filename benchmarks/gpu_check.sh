@@ -48,11 +48,16 @@ rm -rf "$DRY"
 check full-dry-run 180 bash -c "kw smoke-copy --profile full_dry '$DRY' && cd '$DRY' && kw dry-weights && dvc repro"
 check bench-rollout-5b 180 "$PY" benchmarks/bench_rollout.py --shape cogvideox-5b --device cuda --dtype bf16 \
     --steps 4 --repeats 1
-check lora-step-5b 90 "$PY" benchmarks/generator_step.py --shape cogvideox-5b --lora-rank 64 --dtype bf16
+# the one-GPU set-up as the DAG names it (conf/launch/lora_1gpu.yaml): its launcher and its LoRA rank
+LORA="kw params profile=full launch=lora_1gpu --get"
+LORA_LAUNCH=$($LORA launch.command) && LORA_RANK=$($LORA train_generator.model.lora_rank) || exit 2
+check lora-step-5b 90 $LORA_LAUNCH benchmarks/generator_step.py --shape cogvideox-5b --lora-rank "$LORA_RANK" \
+    --dtype bf16
 check clock-check-128 90 "$PY" benchmarks/bench_rollout.py --device cuda --size 128 --steps 20 --repeats 3 --clock-check
 if [ "${GPUS:-0}" -ge 2 ]; then
-    check zero2-step-5b 120 "$PY" -m accelerate.commands.launch --config_file conf/accelerate/deepspeed_zero2.yaml \
-        --num_processes "$GPUS" benchmarks/generator_step.py --shape cogvideox-5b --dtype bf16
+    # the DAG's own launcher (conf/launch/zero2_8gpu.yaml), on as many GPUs as the machine has
+    ZERO2=$(kw params --get launch.command launch=zero2_8gpu launch.processes="$GPUS") || exit 2
+    check zero2-step-5b 120 $ZERO2 benchmarks/generator_step.py --shape cogvideox-5b --dtype bf16
 fi
 
 echo

@@ -137,7 +137,7 @@ TRAINING = {"train_vae", "train_gap", "train_interp", "train_generator"}
 DOWNSTREAM = {"rollout", "evaluate", "report"}
 SIMULATE = "simulate@raw"  # dvc.yaml's simulate foreach with data.source=simulate (kw.data.config)
 ALL_STAGES = {SIMULATE, "prepare", "keyframes"} | TRAINING | DOWNSTREAM
-SNAPSHOT = ("dvc.lock", "metrics", "data/rollout/rollout.h5", "reports/evaluate/episodes.csv")
+SNAPSHOT = ("dvc.lock", "metrics", "dvclive", "data/rollout/rollout.h5", "reports/evaluate/episodes.csv")
 
 
 def ran(proc) -> set:

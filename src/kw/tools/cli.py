@@ -20,6 +20,16 @@ def _params(args: argparse.Namespace) -> int:
 
     text = compose_params(args.overrides, args.config_dir or find_repo(args.repo) / "conf")
     validate(text, "composed params")  # every section as its stage will load it
+    if args.get:
+        import yaml
+
+        value = yaml.safe_load(text)
+        for part in args.get.split("."):
+            if not isinstance(value, dict) or part not in value:
+                raise InputError(f"kw params --get {args.get}: no key {part!r} in the composed params")
+            value = value[part]
+        print(value if not isinstance(value, (dict, list)) else yaml.safe_dump(value, sort_keys=False), end="\n")
+        return 0
     if args.check:
         target = Path(args.output) if args.output else find_repo(args.repo) / "params.yaml"
         current = target.read_text(encoding="utf-8") if target.exists() else ""
@@ -333,6 +343,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config-dir", default=None, help="another hydra config folder instead of the repository's conf/")
     p.add_argument("--check", action="store_true",
                    help="exit 1 if --output (the repository's params.yaml if not given) differs from the composition")
+    p.add_argument("--get", default=None, metavar="KEY",
+                   help="print one value of the composition, e.g. launch.command (for scripts)")
     p.set_defaults(func=_params)
     # for developers and CI
     p = command("check-metrics", "compare a run's metrics with a committed baseline (dvc metrics diff)")
