@@ -34,7 +34,7 @@ def test_each_documented_experiment_composes_and_validates(page, words, tmp_path
     params = validate(compose_params(overrides, REPO / "conf"), f"{page}: {shlex.join(words)}")
     for override in overrides:  # the value reached the composed params (not dropped by a profile's @package)
         key, _, value = override.partition("=")
-        if key != "profile" and not value.startswith(("[", "/")):
+        if not (REPO / "conf" / key).is_dir() and not value.startswith(("[", "/")):  # a group picks a file
             section, *rest = key.split(".")
             node = getattr(params, section)
             for part in rest:
@@ -51,6 +51,8 @@ def test_each_documented_kw_line_parses(page, words):
         build_parser().parse_args(argv)
     except SystemExit as exit_:
         pytest.fail(f"{page}: {shlex.join(words)}: the CLI refuses it (exit {exit_.code})")
+    if argv[0] == "paper":  # its -S overrides go to every variant's dvc exp run
+        validate(compose_params(set_overrides(words), REPO / "conf"), f"{page}: {shlex.join(words)}")
 
 
 @pytest.mark.parametrize("page, words", MAKE_LINES, ids=[" ".join(w[1:2]) for _, w in MAKE_LINES])
