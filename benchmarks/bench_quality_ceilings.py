@@ -1,4 +1,4 @@
-"""Where the default run's quality goes, measured on its trained models (issue 13's diagnosis).
+"""Where the default run's quality goes, measured on its trained models.
 
 For a few clips of each split (train and eval), it prints:
 - static: the first frame repeated, scored against the true key frames;

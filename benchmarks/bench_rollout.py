@@ -47,8 +47,8 @@ from kw.interp.film import FILM
 from kw.rollout.config import RolloutConfig
 from kw.rollout.rollout import Models, film_chunk, fill, generate_keyframes, predict_gaps
 from kw.counting import count, measure_machine
-from kw.tools.paper_scale import COGVIDEOX_5B
-from kw.tools.paper_scale import COGVIDEOX_VAE as COGVIDEOX_VAE_SHAPE
+from kw.tools.paper_shape_costs import COGVIDEOX_5B
+from kw.tools.paper_shape_costs import COGVIDEOX_VAE as COGVIDEOX_VAE_SHAPE
 from kw.tools.params import compose_params, validate
 
 FRAMES = 81

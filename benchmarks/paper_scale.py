@@ -9,7 +9,7 @@ GPU memory (every resident model's weights + the component's activations, bf16, 
 budget beside them); the speed-up over frame-to-frame at equal hardware efficiency, beside the paper's measured
 Table 1; and one generator training step per GPU for full fine-tuning, LoRA r64 and ZeRO-2 on 8 and 4 GPUs.
 Writes ``benchmarks/results/paper_scale.md`` and ``.csv``.
-How everything is counted: :mod:`kw.counting`, :mod:`kw.tools.paper_scale`.
+How everything is counted: :mod:`kw.counting`, :mod:`kw.tools.paper_shape_costs`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import csv
 import time
 from pathlib import Path
 
-from kw.tools.paper_scale import GB, PAPER_KS, PaperShape, generator_training, rollout_costs
+from kw.tools.paper_shape_costs import GB, PAPER_KS, PaperShape, generator_training, rollout_costs
 
 RESULTS = Path(__file__).resolve().parent / "results"
 # Paper Table 1 (KeyWorld-20, seconds, mean of the four suites) and the speed-ups the paper states (section 4.2)

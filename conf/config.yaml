@@ -6,5 +6,5 @@
 defaults:
   - kw_schema
   - _self_
-  - launch: python  # how the trainings and the rollout start: conf/launch/<name>.yaml (kw.launch)
+  - launch: python  # how the trainings and the rollout start: conf/launch/<name>.yaml (kw.tools.launch)
   - profile: tiny

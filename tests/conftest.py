@@ -166,7 +166,7 @@ def corrupt_global_heap(path: Path) -> Path:
     """8 bytes of a task file from :func:`write_libero` changed so that libhdf5 2.0 loops forever (SIGINT
     ignored) reading ``data.attrs["problem_info"]``: the last object of the attributes' global heap collection
     (``GCOL``; object header = index u16, refcount u16, reserved u32, size u64) gets index 3, refcount 1 and
-    size 80, past its 11 bytes. Found by flipping 8 random bytes in the heap (issue 29)."""
+    size 80, past its 11 bytes. Found by flipping 8 random bytes in the heap (the reader fuzz)."""
     import struct
 
     data = bytearray(path.read_bytes())

@@ -3,8 +3,7 @@ point (``kw.errors.run_stage``, what ``python stages/<name>.py`` runs).
 
 Every case must end the stage with exit status 2 and exactly one error line, ``<stage>: error: ...``, naming the
 offending file / demo / key or param and its value; no traceback, and no output left behind. Cases that are
-*not* errors (instructions with odd characters) must give the right result instead. ``CASES`` is the table;
-its size is the number reported in issue 7.
+*not* errors (instructions with odd characters) must give the right result instead. ``CASES`` is the table.
 """
 
 from __future__ import annotations

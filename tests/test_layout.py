@@ -58,3 +58,14 @@ def test_local_weights_are_ignored_by_git():
     out = subprocess.run(["git", "check-ignore", "-q", "weights/CogVideoX1.5-5B-I2V/transformer/x.safetensors"],
                          cwd=root, capture_output=True)
     assert out.returncode == 0
+
+
+def test_benchmarks_readme_indexes_every_script():
+    """benchmarks/README.md names each script once, in a table of its kind, and names no script that is gone."""
+    import re
+
+    bench = Path(__file__).resolve().parents[1] / "benchmarks"
+    index = (bench / "README.md").read_text()
+    scripts = {p.name for p in bench.iterdir() if p.suffix in (".py", ".sh")}
+    named = re.findall(r"^\| `([\w.]+\.(?:py|sh))` \|", index, flags=re.M)
+    assert sorted(named) == sorted(scripts), (set(scripts) ^ set(named))

@@ -50,3 +50,19 @@ def test_local_links_and_images_exist(page):
 def test_the_anchor_rule():
     page = REPO / "docs" / "results.md"
     assert "#table-1-at-paper-shape-counted-not-timed" in anchors(page)
+
+
+def test_the_tiny_settings_page_has_a_line_per_key_of_the_profile():
+    """docs/tiny-settings.md says why each value of conf/profile/tiny.yaml is what it is, in at most 150 lines."""
+    import yaml
+
+    def leaves(tree, prefix=""):
+        for key, value in tree.items():
+            yield from leaves(value, f"{prefix}{key}.") if isinstance(value, dict) else [prefix + key]
+
+    page = (REPO / "docs" / "tiny-settings.md").read_text()
+    assert len(page.splitlines()) <= 150
+    keys = {t for row in re.findall(r"^\| ([^|]+) \|", page, flags=re.M) for t in re.findall(r"`([\w.]+)`", row)}
+    profile = yaml.safe_load((REPO / "conf" / "profile" / "tiny.yaml").read_text())
+    missing = [p for p in leaves(profile) if p != "profile" and not any(p == k or p.endswith("." + k) for k in keys)]
+    assert missing == []

@@ -1,6 +1,6 @@
 # @package _global_
 # tiny (the default): small models trained from scratch on the CPU in minutes, on the embedded dataset (robosuite
-# demos, one camera rendered). The measurements behind each value: docs/tiny-experiments.md.
+# demos, one camera rendered). The measurements behind each value: docs/tiny-settings.md.
 profile: tiny
 simulate:
   backend: robosuite
@@ -40,7 +40,7 @@ train_generator:
     text_prior: 32
     head_channels: 64
     condition_noise: 0.5  # fresh noise on the conditioning latents each step: a clip is not told by its first frame
-    # what made the instruction's object move on seen tasks (docs/tiny-experiments.md): prompts standardised on the
+    # what made the instruction's object move on seen tasks (docs/tiny-settings.md): prompts standardised on the
     # training set and pooled into the adaptive norms, every noise level weighed alike with 3/4 of the draws at
     # t = 999 (the one sampling step), the latents that move away from the first frame weighed up, and the moving
     # average of the weights written

@@ -1,4 +1,4 @@
-"""Seeded fuzzing of the raw readers through ``prepare`` (issue 29): mutated LIBERO task files and LeRobot metadata.
+"""Seeded fuzzing of the raw readers through ``prepare``: mutated LIBERO task files and LeRobot metadata.
 
 Each case copies a good raw folder, applies one mutation, and runs :func:`kw.data.prepare.prepare_dataset` in this
 process (LIBERO files are read in its guarded reader process, with ``prepare.read_timeout_s`` of 5 s). Outcomes:

@@ -207,7 +207,7 @@ def _tree(folder):
     ["params", "--config-dir", str(REPO / "conf"), "--output", "mc"],
 ], ids=["manual-check score", "params"])
 def test_a_file_output_naming_a_folder_deletes_nothing(argv, tmp_path, monkeypatch, capsys):
-    """Issue 29's reproduction: `--output <an export folder>` wrote a file in its place and deleted the folder."""
+    """`--output <an export folder>` once wrote a file in the folder's place and deleted the folder."""
     monkeypatch.chdir(tmp_path)
     (tmp_path / "mc").mkdir()
     (tmp_path / "mc" / "libero_10_0.mp4").write_bytes(b"\x00\x00\x00 ftyp")

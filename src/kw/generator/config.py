@@ -23,7 +23,7 @@ class VaeConfig:
     - ``cogvideox``: CogVideoX's 3D causal VAE (``AutoencoderKLCogVideoX``) with the block sizes below, 4x time
       compression;
     - ``patch``: ``kw.generator.patch_vae.PatchVAE``, a per-frame patch autoencoder started from the training
-      frames' PCA (the tiny profile's: why, in ``docs/tiny-experiments.md``)."""
+      frames' PCA (the tiny profile's: why, in ``docs/tiny-settings.md``)."""
 
     pretrained: str = ""
     kind: str = "cogvideox"

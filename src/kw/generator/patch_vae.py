@@ -2,7 +2,7 @@
 
 Why not a small ``AutoencoderKLCogVideoX``: trained from scratch on a CPU it reconstructs far worse than a linear
 PCA of pixel patches does untrained, and its 4x temporal compression averages key frames that lie several frames
-apart (the measurements: ``docs/tiny-experiments.md``). So the tiny VAE is this instead:
+apart (the measurements: ``docs/tiny-settings.md``). So the tiny VAE is this instead:
 
 - **encoder**: pixel patches of ``patch_size`` x ``patch_size`` -> ``latent_channels`` numbers each, by a linear map
   (a strided convolution) initialised to the training frames' principal components (:meth:`PatchVAE.fit_pca`),

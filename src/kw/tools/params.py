@@ -32,7 +32,7 @@ from kw.gaps.config import TrainGapConfig
 from kw.generator.config import TrainGeneratorConfig, TrainVaeConfig
 from kw.interp.config import TrainInterpConfig
 from kw.keyframes.config import KeyframesConfig, check_keyframe_ratio
-from kw.launch import LaunchConfig
+from kw.tools.launch import LaunchConfig
 from kw.report.config import ReportConfig
 from kw.rollout.config import RolloutConfig
 

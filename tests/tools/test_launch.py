@@ -1,4 +1,4 @@
-"""kw.launch: the launcher dvc.yaml puts before the trainings' and the rollout's scripts, derived from params."""
+"""kw.tools.launch: the launcher dvc.yaml puts before the trainings' and the rollout's scripts, derived from params."""
 
 from pathlib import Path
 
@@ -6,10 +6,10 @@ import pytest
 import yaml
 
 from kw.config import ConfigError
-from kw.launch import LaunchConfig, launch_command
+from kw.tools.launch import LaunchConfig, launch_command
 from kw.tools.params import compose_params, validate
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SET_UPS = sorted(p.stem for p in (REPO / "conf" / "launch").glob("*.yaml"))
 
 

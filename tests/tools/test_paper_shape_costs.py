@@ -1,4 +1,4 @@
-"""The full profile fits its GPUs at paper shape, counted on fake tensors (kw.tools.paper_scale): every rollout
+"""The full profile fits its GPUs at paper shape, counted on fake tensors (kw.tools.paper_shape_costs): every rollout
 component, beside the weights of every model the rollout keeps on the GPU, within the paper's 40 GB A800 in bf16,
 LoRA training within 80 GB, ZeRO-2 on 8 GPUs within 40 GB.
 The largest shapes are counted: frame-to-frame's 81 frames for the denoising step, 17 key frames for training."""
@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from kw.tools.paper_scale import (GB, film_cost, gap_estimate, generator_training, model_weights, resident_weights,
+from kw.tools.paper_shape_costs import (GB, film_cost, gap_estimate, generator_training, model_weights, resident_weights,
                                   text_encode, transformer_step, vae_decode, vae_encode)
 from kw.tools.params import compose_params, validate
 
