@@ -96,6 +96,7 @@ stages:
       - src/kw/io.py
       - src/kw/keyframes/selection.py
       - src/kw/training
+      - src/kw/visual/tensors.py
       - src/kw/weights.py
       - data/prepared
       - data/keyframes
@@ -126,6 +127,7 @@ stages:
       - src/kw/io.py
       - src/kw/keyframes/selection.py
       - src/kw/training
+      - src/kw/visual/tensors.py
       - src/kw/weights.py
       - data/prepared
       - data/keyframes
@@ -155,6 +157,7 @@ stages:
       - src/kw/io.py
       - src/kw/keyframes/selection.py
       - src/kw/training
+      - src/kw/visual/tensors.py
       - src/kw/weights.py
       - data/prepared
       - ${weight_deps.vae}
@@ -183,6 +186,7 @@ stages:
       - src/kw/io.py
       - src/kw/keyframes/selection.py
       - src/kw/training
+      - src/kw/visual/tensors.py
       - src/kw/weights.py
       - data/prepared
       - data/keyframes
@@ -213,15 +217,23 @@ stages:
       - src/kw/errors.py
       - src/kw/faults.py
       - src/kw/gaps
-      - src/kw/generator
+      - src/kw/generator/config.py
+      - src/kw/generator/latent_head.py
+      - src/kw/generator/lora.py
+      - src/kw/generator/model.py
+      - src/kw/generator/patch_vae.py
+      - src/kw/generator/text.py
+      - src/kw/generator/vae.py
       - src/kw/interp
       - src/kw/io.py
       - src/kw/keyframes/selection.py
       - src/kw/rollout/config.py
       - src/kw/rollout/parts.py
+      - src/kw/rollout/pipeline.py
       - src/kw/rollout/references.py
       - src/kw/rollout/rollout.py
-      - src/kw/training
+      - src/kw/training/config.py
+      - src/kw/visual/tensors.py
       - src/kw/weights.py
       - data/prepared
       - data/keyframes

@@ -45,7 +45,7 @@ from kw.generator.vae import build_vae, spatial_factor
 from kw.interp.config import FilmConfig
 from kw.interp.film import FILM
 from kw.rollout.config import RolloutConfig
-from kw.rollout.rollout import Models, film_chunk, fill, generate_keyframes, predict_gaps
+from kw.rollout.pipeline import KeyWorld
 from kw.counting import count, measure_machine
 from kw.tools.paper_shape_costs import COGVIDEOX_5B
 from kw.tools.paper_shape_costs import COGVIDEOX_VAE as COGVIDEOX_VAE_SHAPE
@@ -101,10 +101,10 @@ def build(args) -> tuple:
     pipeline.set_progress_bar_config(disable=True)
     gap = GapEstimator(gap_cfg).to(device, dtype).eval()
     film = FILM(film_cfg).to(device, dtype).eval()
-    return Models(pipeline, RandomText(gen.max_text_tokens, text_dim), gap, film, device, film_cfg), rollout_cfg
+    return KeyWorld(pipeline, RandomText(gen.max_text_tokens, text_dim), gap, film, device, film_cfg), rollout_cfg
 
 
-def per_frame_fill(models: Models, keyframes: torch.Tensor, gaps: np.ndarray, chunk: int) -> torch.Tensor:
+def per_frame_fill(models: KeyWorld, keyframes: torch.Tensor, gaps: np.ndarray, chunk: int) -> torch.Tensor:
     """The reference: one full FILM forward (features and flows included) per in-between frame."""
     b, k = keyframes.shape[:2]
     firsts, seconds, times = [], [], []
@@ -122,22 +122,22 @@ def per_frame_fill(models: Models, keyframes: torch.Tensor, gaps: np.ndarray, ch
     return torch.cat(out)
 
 
-def one_rollout(models: Models, k: int, cfg: RolloutConfig, size, interp: str) -> dict:
+def one_rollout(models: KeyWorld, k: int, cfg: RolloutConfig, size, interp: str) -> dict:
     dtype = next(models.film.parameters()).dtype
     first = torch.rand(1, 3, *size, dtype=dtype) * 2 - 1
     sync = (lambda: torch.cuda.synchronize()) if models.device.type == "cuda" else (lambda: None)
     with torch.no_grad():
         sync()
         t0 = time.perf_counter()
-        keyframes = generate_keyframes(models, first, ["pick up the red cube"], k, cfg, [0]).to(dtype)
+        keyframes = models.generate_keyframes(first, ["pick up the red cube"], k, cfg, [0]).to(dtype)
         sync()
         t1 = time.perf_counter()
         if k < FRAMES:
-            gaps = predict_gaps(models, keyframes, FRAMES)
+            gaps = models.predict_gaps(keyframes, FRAMES)
             sync()
             t2 = time.perf_counter()
-            (fill if interp == "cached" else per_frame_fill)(models, keyframes, gaps,
-                                                             film_chunk(models, cfg, k, *size))
+            (KeyWorld.fill if interp == "cached" else per_frame_fill)(models, keyframes, gaps,
+                                                             models.film_chunk(cfg, k, *size))
         else:
             t2 = t1
         sync()
@@ -149,7 +149,7 @@ class _Measured(Exception):
     """Raised by the hook of :func:`sequence_length` once it has read the transformer's input: stops the rollout."""
 
 
-def sequence_length(models: Models, k: int, cfg: RolloutConfig, size) -> int:
+def sequence_length(models: KeyWorld, k: int, cfg: RolloutConfig, size) -> int:
     """Tokens the transformer attends over at K key frames (text + video), read from its input once."""
     seen = {}
     gen = models.pipeline.transformer.config
@@ -225,7 +225,7 @@ def main() -> None:
     print(f"\n{args.shape} ({' '.join([args.profile, *args.override]) if args.shape == 'tiny' else 'full'}) "
           f"{args.height}x{args.width}, "
           f"{cfg.num_inference_steps} steps, {args.device} {args.dtype}, interpolation {args.interp}, "
-          f"FILM chunk {film_chunk(models, cfg, 17, *size)} at K=17; frame-to-frame {base:.3f} s per episode")
+          f"FILM chunk {models.film_chunk(cfg, 17, *size)} at K=17; frame-to-frame {base:.3f} s per episode")
     print(f"cost model: generate = {a:.3g} + {b:.3g} L + {c:.3g} L^2 s; interpolate = {d:.3g} (K-1) + "
           f"{e:.3g} (81-K) s; gaps {gap:.3g} s per pair")
     print("| variant | K | tokens | generate s | gaps + interpolation s | share | speed-up measured | "

@@ -34,7 +34,7 @@ from kw.generator.config import TrainGeneratorConfig, VaeConfig
 from kw.generator.lora import load_generator
 from kw.generator.model import OFS, GeneratorLoss, build_scheduler, cache_clips, make_pipeline
 from kw.generator.text import TextEncoder
-from kw.generator.train import load_vae
+from kw.generator.vae import load_vae
 from kw.training.samples import KeyframeClips
 
 
@@ -104,10 +104,11 @@ def decoded_task_means() -> None:
     from kw.evaluation.judge import judge
     from kw.generator.vae import decode_latents, encode_video
     from kw.rollout.references import mean_positions
-    from kw.rollout.rollout import fill, load_models, training_memory
-    from kw.training.samples import to_model, to_uint8
+    from kw.rollout.pipeline import KeyWorld
+    from kw.rollout.rollout import training_memory
+    from kw.visual.tensors import to_model, to_uint8
 
-    models = load_models("models/vae", "models/generator", "models/gap", "models/interp", torch.device("cpu"))
+    models = KeyWorld.load("models/vae", "models/generator", "models/gap", "models/interp", torch.device("cpu"))
     memory = training_memory(models, Path("data/prepared/eval.h5"), Path("data/keyframes/eval.h5"))
     vae = models.pipeline.vae
 
@@ -130,7 +131,7 @@ def decoded_task_means() -> None:
                     frames_of(latents(truth[:1]) + change)]
             inputs = judge_inputs(Path("data/raw"), ep.source, ep.demo, ep.steps, truth.shape[1:3])
             for name, k in zip(scores, keys):
-                video = to_uint8(fill(models, k[None], gaps, 64))[0]
+                video = to_uint8(models.fill(k[None], gaps, 64))[0]
                 verdict = judge(video, inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"], truth[0])
                 scores[name].append((float(verdict.correct), predicted_quality(video, truth)["psnr"]))
     for name, rows in scores.items():

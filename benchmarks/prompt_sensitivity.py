@@ -21,7 +21,7 @@ from generator_fit import pure_noise_x0, split_latents
 from kw.config import load_section
 from kw.generator.config import TrainGeneratorConfig, VaeConfig
 from kw.generator.text import TextEncoder
-from kw.generator.train import load_vae
+from kw.generator.vae import load_vae
 
 SUITE = "libero_90_heldin"
 

@@ -76,3 +76,34 @@ def test_a_climb_is_found(tmp_path, monkeypatch):
     monkeypatch.setattr(Path, "read_text", lambda self, *a, **k: (
         "def f():\n    from kw.report.site import render\n" if self == fake else Path.read_bytes(self).decode()))
     assert climbs(fake) == ["keyframes/_layering_probe.py:2 imports kw.report.site"]
+
+
+def training_imports(path: Path) -> list:
+    """Imports of ``path`` from the training side: ``kw.training`` or any ``train`` module. ``kw.training.config``
+    (``LoopConfig``, a dataclass the model config modules name for their stage sections) is not training code."""
+    return [f"{path.relative_to(SRC)}:{line} imports {module}" for line, module in kw_imports(path)
+            if (package_of(module) == "training" and module != "kw.training.config")
+            or module.split(".")[-1] == "train"]
+
+
+def test_inference_needs_no_training_code():
+    """The rollout stage and ``kw predict`` (everything in ``kw.rollout``) load and run the models without
+    ``kw.training`` or a ``train.py``, directly or through a module they import from ``kw``."""
+    seen, queue, found = set(), sorted((SRC / "rollout").rglob("*.py")), []
+    while queue:
+        path = queue.pop()
+        if path in seen:
+            continue
+        seen.add(path)
+        found += training_imports(path)
+        for _, module in kw_imports(path):
+            target = SRC.joinpath(*module.split(".")[1:])
+            queue += [p for p in (target.with_suffix(".py"), target / "__init__.py") if p.is_file()]
+    assert found == []
+
+
+def test_a_training_import_is_found(monkeypatch):
+    fake = SRC / "rollout" / "_layering_probe.py"
+    monkeypatch.setattr(Path, "read_text", lambda self, *a, **k: (
+        "def f():\n    from kw.generator.train import load_vae\n" if self == fake else Path.read_bytes(self).decode()))
+    assert training_imports(fake) == ["rollout/_layering_probe.py:2 imports kw.generator.train"]

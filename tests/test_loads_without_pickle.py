@@ -1,5 +1,5 @@
 """Model folders load without unpickling, at run time: every folder a toy run writes is loaded the way rollout and
-``kw predict`` load it (``kw.rollout.rollout.load_models``) with ``pickle`` and ``torch.load`` patched to raise, so a
+``kw predict`` load it (``kw.rollout.pipeline.KeyWorld.load``) with ``pickle`` and ``torch.load`` patched to raise, so a
 loader that slipped past tests/test_security.py's scan fails here.
 
 Two runs, one training step each: the smoke profile's (VAE, transformer, gap estimator, FILM, MiniLM text encoder)
@@ -111,7 +111,7 @@ def _refuse_unpickling(monkeypatch) -> list:
 
 @pytest.mark.parametrize("vae, generator, text", [("vae", "generator", "minilm"), ("vae_full", "generator_lora", "t5")])
 def test_every_model_folder_loads_with_unpickling_refused(toy_run, monkeypatch, vae, generator, text):
-    from kw.rollout.rollout import load_models, predict_gaps
+    from kw.rollout.pipeline import KeyWorld
 
     folders = [toy_run / f for f in (vae, generator, "gap", "interp", "CogVideoX-toy")]
     files = [p.relative_to(toy_run).as_posix() for f in folders for p in f.rglob("*") if p.is_file()]
@@ -123,10 +123,10 @@ def test_every_model_folder_loads_with_unpickling_refused(toy_run, monkeypatch, 
     with pytest.raises(AssertionError, match="unpickled"):
         pickle.loads(pickle.dumps(1))  # the guard is in place
     calls.clear()
-    models = load_models(vae, generator, "gap", "interp", torch.device("cpu"))
+    models = KeyWorld.load(vae, generator, "gap", "interp", torch.device("cpu"))
     assert models.text.kind == text
     assert models.text.encode(["pick up the red cube"]).shape == (1, 16, models.text.dim)
-    assert predict_gaps(models, torch.zeros(1, 3, 3, 32, 32), 81).sum() == 80
+    assert models.predict_gaps(torch.zeros(1, 3, 3, 32, 32), 81).sum() == 80
     assert calls == []
 
 
@@ -147,16 +147,16 @@ def test_a_text_encoder_kept_on_the_cpu_stays_out_of_the_pipeline_and_gives_the_
     """``rollout.text_encoder_on_cpu``: T5 stays in host memory and out of the diffusers pipeline (which takes its
     execution device from its first module); the prompts' embeddings, and so the key frames, are the same."""
     from kw.rollout.config import RolloutConfig
-    from kw.rollout.rollout import generate_keyframes, load_models
+    from kw.rollout.pipeline import KeyWorld
 
     monkeypatch.chdir(toy_run)
     frames = {}
     for on_cpu in (False, True):
         cfg = RolloutConfig(text_encoder_on_cpu=on_cpu, num_inference_steps=2)
-        models = load_models("vae_full", "generator_lora", "gap", "interp", torch.device("cpu"), cfg)
+        models = KeyWorld.load("vae_full", "generator_lora", "gap", "interp", torch.device("cpu"), cfg)
         assert models.text.kind == "t5" and next(models.text.model.parameters()).device.type == "cpu"
         assert (models.pipeline.text_encoder is None) == on_cpu
         first = torch.zeros(1, 3, 32, 32)
-        frames[on_cpu] = generate_keyframes(models, first, ["pick up the red cube"], 9, cfg, [0])
+        frames[on_cpu] = models.generate_keyframes(first, ["pick up the red cube"], 9, cfg, [0])
     assert frames[True].shape == (1, 9, 3, 32, 32)
     assert torch.equal(frames[True], frames[False])

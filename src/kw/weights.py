@@ -103,3 +103,12 @@ def loading(folder: str | Path):
         said = " ".join(str(err).split())
         raise InputError(f"{folder}: the model does not load (a damaged, half-pulled or mismatched folder?): "
                          f"{type(err).__name__}: {said[:300]}") from None
+
+
+def load_weights(folder: str | Path, model):
+    """Load ``model.safetensors`` from a model folder (one the training stages write) into ``model`` (strict;
+    safetensors: no pickle); returns ``model``."""
+    from safetensors.torch import load_file
+
+    model.load_state_dict(load_file(str(Path(folder) / "model.safetensors")))
+    return model

@@ -12,7 +12,7 @@ from kw.generator.model import CachedClips, GeneratorLoss, build_scheduler, buil
 from kw.generator.vae import build_vae, decode_latents, encode_video, vae_loss
 from kw.training.config import LoopConfig
 from kw.training.loop import fit, seed_everything
-from kw.training.samples import to_model, to_uint8
+from kw.visual.tensors import to_model, to_uint8
 
 SIZE, FRAMES = 16, 9
 PATCH_STEPS, PATCH_PSNR, PATCH_GAIN = 300, 26.5, 3.0  # measured: 23.8 dB (PCA) -> 28.0

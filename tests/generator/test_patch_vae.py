@@ -9,7 +9,7 @@ from hypothesis import given, settings, strategies as st
 from kw.generator.config import GeneratorConfig, VaeConfig
 from kw.generator.model import build_scheduler, build_transformer, conditioning_latents, make_pipeline
 from kw.generator.patch_vae import PatchVAE, pca_basis
-from kw.generator.train import load_vae
+from kw.generator.vae import load_vae
 from kw.generator.vae import build_vae, decode_latents, encode_video, set_latent_scale
 
 

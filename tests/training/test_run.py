@@ -18,7 +18,8 @@ from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, bui
                                  make_pipeline)
 from kw.generator.vae import build_vae, vae_loss
 from kw.training.loop import fit
-from kw.training.run import load_weights, train_and_save
+from kw.training.run import train_and_save
+from kw.weights import load_weights
 
 LOOP = LoopConfig(steps=4, batch_size=2, checkpoint_every=2, log_every=1, lr=1e-3)
 

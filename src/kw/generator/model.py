@@ -201,7 +201,7 @@ def encode_clip_batches(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, 
     ``batch`` at a time. Yields per batch ``latent_mean``/``latent_std`` ``(B, T', C, h, w)`` (scaled) and padded
     conditioning latents ``image_latents`` of the same shape. The conditioning noise is drawn from ``seed`` and
     the clip's index, so the result does not depend on ``batch``'s grouping."""
-    from kw.training.samples import to_model
+    from kw.visual.tensors import to_model
 
     s, device = vae.config.scaling_factor, next(vae.parameters()).device
     for start in tqdm(range(0, len(clips), batch), desc="cache latents", unit="batch", mininterval=5):

@@ -47,6 +47,15 @@ def build_vae(cfg: VaeConfig):
         temporal_compression_ratio=4, scaling_factor=1.0)
 
 
+def load_vae(vae_dir: str | Path, cfg: VaeConfig):
+    """The pipeline's VAE, frozen: the checkpoint's (``cfg.pretrained``) or the one ``train_vae`` wrote."""
+    if cfg.pretrained:
+        vae = build_vae(cfg)
+    else:
+        vae = load_pretrained(vae_class(cfg), "vae model folder (train_vae's output)", vae_dir, "vae")
+    return vae.requires_grad_(False).eval()
+
+
 def spatial_factor(vae) -> int:
     return 2 ** (len(vae.config.block_out_channels) - 1)
 

@@ -1,7 +1,8 @@
 """``kw predict``: the trained world model on one image and one instruction, outside the DAG.
 
 One image (any size) + one instruction -> K key frames (the generator) -> gaps (the gap estimator) -> the F-frame
-video (FILM), with the same functions the ``rollout`` stage uses (:mod:`kw.rollout.rollout`). Written to ``out``:
+video (FILM), through the pipeline object the ``rollout`` stage uses (:class:`kw.rollout.pipeline.KeyWorld`). Written to
+``out``:
 
 - ``video.mp4``: the F frames, H.264 (yuv420p) at the prepared frame rate, enlarged 2x;
 - ``keyframes.png``: the generated key frames in a row, each labelled with its frame number (0..F-1);
@@ -79,12 +80,11 @@ def model_dirs(models: str | Path) -> Dict[str, Path]:
 
 def predict(models, image: np.ndarray, instruction: str, k: int, frames: int, cfg, seed: int = 0) -> Prediction:
     """``image (H, W, 3) uint8`` at the models' size + ``instruction`` -> :class:`Prediction` of ``frames`` frames
-    with ``k`` key frames: the rollout stage's :func:`kw.rollout.rollout.imagine` for one episode. ``models``:
-    :class:`kw.rollout.rollout.Models`; ``cfg``: a ``RolloutConfig`` (sampling steps, guidance, chunk)."""
-    from kw.rollout.rollout import imagine
-    from kw.training.samples import to_model, to_uint8
+    with ``k`` key frames: what the rollout stage runs for each episode (``KeyWorld.imagine``). ``models``:
+    a :class:`kw.rollout.pipeline.KeyWorld`; ``cfg``: a ``RolloutConfig`` (sampling steps, guidance, chunk)."""
+    from kw.visual.tensors import to_model, to_uint8
 
-    answer = imagine(models, to_model(image[None]), [instruction], [seed], k, frames, cfg)
+    answer = models.imagine(to_model(image[None]), [instruction], [seed], k, frames, cfg)
     positions = np.concatenate([[0], np.cumsum(answer.gaps[0])]).astype(np.int64)
     return Prediction(video=to_uint8(answer.video)[0], positions=positions, seconds=answer.seconds)
 
@@ -105,7 +105,7 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
     from kw.visual.sheets import contact_sheet
     from kw.visual.video import labelled_panels, write_h264
     from kw.rollout.config import RolloutConfig
-    from kw.rollout.rollout import load_models
+    from kw.rollout.pipeline import KeyWorld
 
     try:
         instruction.encode("utf-8")
@@ -142,7 +142,7 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
                          + (" or a --ratio" if ratio is None else ""))
     cfg = cfg or RolloutConfig()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    models = load_models(dirs["vae"], dirs["generator"], dirs["gap"], dirs["interp"], device, cfg)
+    models = KeyWorld.load(dirs["vae"], dirs["generator"], dirs["gap"], dirs["interp"], device, cfg)
     fitted = fit_image(image, height, width)
     result = predict(models, fitted, instruction, k, frames, cfg, seed)
     record = {"instruction": instruction, "image": str(image_path), "image_size": list(image.shape[:2]),

@@ -194,7 +194,7 @@ def rollout_costs(ks=PAPER_KS, shape: PaperShape = PaperShape(), budget_gb: floa
     """:class:`RolloutCost` for each K (frame-to-frame at K = frames: no gaps, no interpolation). As the rollout
     loads them, every model stays on the GPU, T5 too unless ``text_on_cpu`` (default: the full profile's
     ``rollout.text_encoder_on_cpu``); FILM's chunk is the largest that fits ``budget_gb`` beside the other
-    models' weights, as :func:`kw.rollout.rollout.film_chunk` derives it."""
+    models' weights, as :meth:`kw.rollout.pipeline.KeyWorld.film_chunk` derives it."""
     text_on_cpu = _full_profile().rollout.text_encoder_on_cpu if text_on_cpu is None else text_on_cpu
     text, encode, film = text_encode(shape), vae_encode(shape), film_cost(shape)
     weights = model_weights(shape)

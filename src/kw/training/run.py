@@ -26,7 +26,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
-from safetensors.torch import load_file, save_file  # noqa: E402
+from safetensors.torch import save_file  # noqa: E402
 
 from kw.config import as_dict, weight_paths  # noqa: E402
 from kw.io import atomic_path, file_digest, write_json  # noqa: E402
@@ -74,12 +74,6 @@ def save_model(folder: Path, model: torch.nn.Module, model_config, meta: dict) -
     save_file(state, str(folder / "model.safetensors"))
     write_json(folder / "config.json", as_dict(model_config))
     write_json(folder / "meta.json", meta)
-
-
-def load_weights(folder: str | Path, model: torch.nn.Module) -> torch.nn.Module:
-    """Load ``model.safetensors`` from a model folder into ``model`` (strict); safetensors: no pickle."""
-    model.load_state_dict(load_file(str(Path(folder) / "model.safetensors")))
-    return model
 
 
 def plot_losses(path: Path, losses, title: str) -> None:

@@ -24,18 +24,7 @@ import torch
 from kw.data.prepared_split import PreparedDataset
 from kw.errors import InputError
 from kw.keyframes.selection import read_keyframes
-
-
-def to_model(frames: np.ndarray) -> torch.Tensor:
-    """``(..., H, W, 3) uint8`` -> ``(..., 3, H, W) float32`` in [-1, 1]."""
-    t = torch.from_numpy(np.ascontiguousarray(frames)).float().div(127.5).sub(1.0)
-    return t.movedim(-1, -3)
-
-
-def to_uint8(images: torch.Tensor) -> np.ndarray:
-    """``(..., 3, H, W)`` in [-1, 1] -> ``(..., H, W, 3) uint8`` (rounded, clipped)."""
-    x = images.detach().float().clamp(-1, 1).add(1).mul(127.5).round().to(torch.uint8)
-    return x.movedim(-3, -1).cpu().numpy()
+from kw.visual.tensors import to_model
 
 
 class EpisodeReader:
