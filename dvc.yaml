@@ -293,7 +293,10 @@ stages:
       - src/kw/faults.py
       - src/kw/io.py
       - src/kw/keyframes/selection.py
+      - src/kw/report/conclusion.py
       - src/kw/report/config.py
+      - src/kw/report/experiments.py
+      - src/kw/report/paper_runs.py
       - src/kw/report/run_summary.py
       - src/kw/report/site.py
       - src/kw/visual/video.py

@@ -13,7 +13,7 @@ from pathlib import Path
 from kw.config import load_section, read_params
 from kw.errors import InputError, run_stage
 from kw.report.config import ReportConfig
-from kw.report.site import write_index
+from kw.report.site import provenance, write_index
 
 TRAINING_STAGES = ("train_vae", "train_generator", "train_gap", "train_interp")
 LOSS_CURVE = Path("plots") / "metrics" / "loss.tsv"  # in each stage's DVCLive folder
@@ -27,7 +27,7 @@ def main(argv: list) -> None:
                  Path(prepared_dir) / "eval.h5", Path(keyframes_dir) / "eval.h5", *curves.values()):
         if not path.is_file():
             raise InputError(f"{path}: missing (run the stages before report: dvc repro)")
-    stamp = f"profile {read_params().get('profile')}; made by `dvc repro` (stage report) from {metrics} and {timing}"
+    stamp = f"profile {read_params().get('profile')}; {provenance('.')}; made by the report stage from {metrics}"
     summary = write_index([metrics, timing], claims, Path(prepared_dir) / "eval.h5", Path(keyframes_dir) / "eval.h5",
                           Path(rollout_dir) / "rollout.h5", curves, figures_dir, index_path, media_dir,
                           cfg.videos_per_suite, cfg.scale, stamp)

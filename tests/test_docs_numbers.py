@@ -123,3 +123,29 @@ def test_refreshing_rewrites_each_number_at_its_decimals_and_the_check_then_pass
         for row in rows:
             for cell, spec in zip(row[1:], specs):
                 check_cell(cell, spec, row_key(row[0]), metrics)
+
+
+def test_the_readme_opens_with_the_conclusion_the_metrics_give():
+    """The README's findings are the report's, from the committed metrics (``kw docs-numbers`` writes them)."""
+    from kw.tools.docs_numbers import conclusion_block, conclusion_text
+
+    lines = (REPO / "README.md").read_text().splitlines()
+    block = conclusion_block(lines)
+    assert block is not None, "no conclusion markers in README.md"
+    written = "\n".join(lines[block[0] + 1:block[1]]) + "\n"
+    assert written == conclusion_text(REPO)
+    assert 3 <= written.count("\n- **") + written.startswith("- **") <= 5
+    assert block[0] < next(i for i, line in enumerate(lines) if line.startswith("## Results at a glance")) + 40
+
+
+def test_a_stale_conclusion_is_rewritten(tmp_path):
+    """The check can fail: a README whose findings differ from the metrics' is refreshed (and so was stale)."""
+    from kw.tools.docs_numbers import CONCLUSION, refresh_page
+
+    (tmp_path / "metrics").mkdir()
+    for name in ("eval.json", "claims.json"):
+        (tmp_path / "metrics" / name).write_text((REPO / "metrics" / name).read_text())
+    page = tmp_path / "README.md"
+    page.write_text(f"# x\n{CONCLUSION[0]}\n- **Stale.** 23 of 27.\n{CONCLUSION[1]}\n")
+    assert refresh_page(page, tmp_path) == 1 and "Stale" not in page.read_text()
+    assert refresh_page(page, tmp_path) == 0

@@ -51,6 +51,7 @@ def test_overall_means_leave_the_seen_task_suite_out():
                           "task_mean/psnr": [np.nan, np.nan, 30.0]})
     metrics = summarise(table)
     assert metrics["episodes"] == 2 and metrics["keyworld/psnr"] == 15.0
+    assert (metrics["libero_10/episodes"], metrics["libero_90_heldin/episodes"]) == (1, 1)
     assert metrics["keyworld/libero_90_heldin/psnr"] == 40.0 and metrics["task_mean/libero_90_heldin/psnr"] == 30.0
     assert "task_mean/psnr" not in metrics  # no held-out episode has a task mean
     claims = comparisons(table)

@@ -14,6 +14,7 @@ from conftest import ARTIFACTS, open_in_chromium
 from kw.data.prepared_split import PreparedEpisode, PreparedWriter
 from kw.evaluation.evaluate import ROWS
 from kw.keyframes.selection import Selection, write_selection
+from kw.report.conclusion import Finding
 from kw.report.run_summary import ALL, quality_table, suites, timing_table
 from kw.report.site import Clip, episodes_per_suite, figure_caption, render, smoothed, write_index
 
@@ -50,10 +51,10 @@ def test_episodes_per_suite_takes_the_first_of_each_in_order():
 
 
 def test_render_escapes_what_it_shows():
-    page = render("t <1>", "stamp & co", ["verdict <b>"], None, [Clip("site/a.mp4", "s", 3, "put <the> cube", 1.5)],
+    page = render("t <1>", "stamp & co", [Finding("verdict <b>", "of 3 & 4")], None, [Clip("site/a.mp4", "s", 3, "put <the> cube", 1.5)],
                   None, None, [("h", pd.DataFrame({"x": [1.0]}))], ["keyframes/f.png"])
     assert "t &lt;1&gt;" in page and "stamp &amp; co" in page and "put &lt;the&gt; cube" in page
-    assert "verdict &lt;b&gt;" in page
+    assert "<li><strong>verdict &lt;b&gt;</strong> of 3 &amp; 4</li>" in page
     assert '<video src="site/a.mp4#t=1.50"' in page and '<img class="figure" src="keyframes/f.png"' in page
     assert page.index("verdict") < page.index("<video") < page.index("<details>")  # what to look at comes first
 

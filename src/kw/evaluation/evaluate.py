@@ -141,14 +141,17 @@ def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval
 
 
 def summarise(table: pd.DataFrame) -> Dict[str, float]:
-    """Means per suite and overall of every numeric column, as flat ``<row>/[<suite>/]<metric>`` keys. Overall
-    means are over the held-out suites alone: the seen-task suite (``<suite>_heldin``) and the validation split
+    """Means per suite and overall of every numeric column, as flat ``<row>/[<suite>/]<metric>`` keys, and each
+    suite's episode count (``<suite>/episodes``; ``episodes``: the held-out suites'). Overall means are over the
+    held-out suites alone: the seen-task suite (``<suite>_heldin``) and the validation split
     (``<suite>_val``) are reported only as themselves."""
     held_out = table[~table["suite"].map(is_seen_goal)]
     metrics: Dict[str, float] = {"episodes": int(len(held_out))}
     numeric = [c for c in table.columns if c not in ("episode", "suite", "instruction")]
     groups = [("", held_out)] + [(f"{suite}/", part) for suite, part in table.groupby("suite", sort=True)]
     for prefix, part in groups:
+        if prefix:
+            metrics[f"{prefix}episodes"] = int(len(part))
         for col in numeric:
             values = part[col].dropna()
             if len(values) == 0:

@@ -16,6 +16,7 @@ from typing import Dict, List, Sequence
 import numpy as np
 import pandas as pd
 
+from kw.report.conclusion import Finding
 from kw.report.paper_runs import RUNS, STRIPS, comparable_runs, load_runs, machine
 from kw.report.paper_tables import (complexity_gain, counted_table1, tables, timed_alike, timed_on_label,
                                     verdicts)
@@ -184,7 +185,7 @@ def write_page(repo: Path, out_dir: Path, runs: Dict[str, dict], t: Dict[str, pd
                        "figure3_ssim": "Figure 3: the same for SSIM.",
                        **{f"strip_{i}": f"Frame strip {i}: ground truth, then each variant; every 10th frame."
                           for i in range(STRIPS)}}
-    page = render("KeyWorld: the paper's tables, reproduced", f"Produced by: {where}", list(claims), None, clips,
+    page = render("KeyWorld: the paper's tables, reproduced", f"Produced by: {where}", [Finding("", c) for c in claims], None, clips,
                   None, None, (), figures, clips_heading="Rollouts: " + " | ".join(labels),
                   tables=[(captions[k], df) for k, df in t.items()], figures_heading="Figures and frame strips",
                   captions=figure_captions)

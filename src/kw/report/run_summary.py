@@ -1,5 +1,5 @@
-"""One run's results in words and tables, for ``reports/index.html``: the verdict, the comparison of methods across
-suites, and the detailed quality, diagnostic and timing tables.
+"""One run's results in tables, for ``reports/index.html``: the comparison of methods across suites, and the detailed
+quality, diagnostic and timing tables (the findings in words: :mod:`kw.report.conclusion`).
 
 Inputs are the flat metrics of ``metrics/eval.json`` + ``metrics/timing.json`` (``<row>/[<suite>/]<metric>`` keys,
 ``kw.evaluation.evaluate``) and the claims of ``metrics/claims.json`` (``[<suite>/]<a>-<b>/<metric>/{difference,
@@ -62,48 +62,6 @@ def comparison_table(metrics: Mapping[str, float]) -> pd.DataFrame:
         cells[METHODS.get(row, row)] = line
     table = pd.DataFrame.from_dict(cells, orient="index", columns=[suite_label(s) for s in columns])
     return table[[c for c in table.columns if (table[c] != "-").any()]]
-
-
-def _claim(claims: Mapping[str, float], name: str, digits: int, unit: str = "") -> str:
-    """``better by 0.57 dB [0.43, 0.70]`` from the ``<name>/{difference,low,high}`` claim (``a`` against ``b``)."""
-    d, lo, hi = (claims[f"{name}/{p}"] for p in ("difference", "low", "high"))
-    word = "not significantly different" if lo <= 0 <= hi else ("higher" if d > 0 else "lower")
-    return f"{word} ({d:+.{digits}f}{unit}, 95% interval [{lo:.{digits}f}, {hi:.{digits}f}])"
-
-
-def verdict(metrics: Mapping[str, float], claims: Mapping[str, float]) -> List[str]:
-    """The run's result in a few sentences, each stating a measured comparison (with its bootstrap interval where
-    the claims have one). Sentences whose metrics the run lacks are left out."""
-    m, out = metrics, []
-    if all(f"{r}/{q}" in m for r in ("keyworld", "static") for q in ("psnr", "ssim")):
-        text = (f"On the held-out suites KeyWorld scores {m['keyworld/psnr']:.2f} dB PSNR and "
-                f"{m['keyworld/ssim']:.3f} SSIM; copying the first frame scores {m['static/psnr']:.2f} dB and "
-                f"{m['static/ssim']:.3f}.")
-        if "keyworld-static/psnr/difference" in claims and "keyworld-static/ssim/difference" in claims:
-            text += (f" KeyWorld's PSNR is {_claim(claims, 'keyworld-static/psnr', 2, ' dB')}, its SSIM "
-                     f"{_claim(claims, 'keyworld-static/ssim', 3)}.")
-        out.append(text)
-    seen = next((s for s in suites(m) if is_heldin(s)), None)
-    if "keyworld/object_accuracy" in m:
-        text = f"KeyWorld moves the right object in {m['keyworld/object_accuracy']:.0%} of held-out episodes"
-        if seen and f"keyworld/{seen}/object_accuracy" in m:
-            text += f" and {m[f'keyworld/{seen}/object_accuracy']:.0%} of seen-task episodes"
-        if seen and f"retrieval/{seen}/object_accuracy" in m:
-            text += (f"; the nearest training episode moves it in {m['retrieval/object_accuracy']:.0%} and "
-                     f"{m[f'retrieval/{seen}/object_accuracy']:.0%}")
-        out.append(text + ".")
-    if seen and f"{seen}/keyworld-retrieval/psnr/difference" in claims:
-        out.append(f"On seen tasks KeyWorld's PSNR is {_claim(claims, f'{seen}/keyworld-retrieval/psnr', 2, ' dB')} "
-                   f"against that lookup's.")
-    if "oracle/psnr" in m and "keyworld/psnr" in m:
-        text = (f"With the true key frames (the oracle row) the same gaps and FILM reach {m['oracle/psnr']:.2f} dB")
-        if "oracle/object_accuracy" in m:
-            text += f" and {m['oracle/object_accuracy']:.0%} object accuracy"
-        out.append(text + f"; generating the key frames costs {m['oracle/psnr'] - m['keyworld/psnr']:.2f} dB of that.")
-    if "time_total" in m:
-        out.append(f"An episode takes {m['time_total']:.3f} s, {m.get('time_share_gap_interpolate', np.nan):.0%} of "
-                   f"it in gap estimation and interpolation.")
-    return out
 
 
 def quality_table(metrics: Mapping[str, float]) -> pd.DataFrame:

@@ -1,7 +1,7 @@
 """The report a person opens in a browser: ``reports/index.html`` for one run (the ``report`` stage).
 
-The page says what to look at first: the verdict in words and one table of methods against suites
-(:mod:`kw.report.run_summary`), then side-by-side videos (ground truth | KeyWorld | oracle key frames, each panel
+The page says what to look at first: the run's findings (:mod:`kw.report.conclusion`) and one table of methods
+against suites (:mod:`kw.report.run_summary`), then side-by-side videos (ground truth | KeyWorld | oracle key frames, each panel
 with a timeline of its own key frames) for a few episodes of each suite, inference time by component, the training
 curves (smoothed, raw faint behind), the detailed tables folded, and the key-frame figures with captions.
 
@@ -25,14 +25,14 @@ import numpy as np
 import pandas as pd
 
 from kw.data.prepared_split import is_heldin
-from kw.report.run_summary import (comparison_table, diagnostics_table, quality_table, suite_label, timing_table,
-                                   verdict)
+from kw.report.conclusion import Finding, as_html, conclusion
+from kw.report.run_summary import comparison_table, diagnostics_table, quality_table, suite_label, timing_table
 
 STYLE = """body{font-family:sans-serif;max-width:1180px;margin:2em auto;padding:0 1em;color:#222;line-height:1.4}
 table{border-collapse:collapse;margin:0.5em 0 1.5em;display:block;max-width:100%;overflow-x:auto}
 td,th{border:1px solid #ccc;padding:2px 8px;text-align:right}th{background:#f3f3f3}td{white-space:nowrap}
 figure{display:inline-block;margin:0 1em 1em 0;vertical-align:top;max-width:100%}
-figcaption{font-size:0.85em;max-width:780px}img.figure,video{max-width:100%}p.verdict{font-size:1.05em}"""
+figcaption{font-size:0.85em;max-width:780px}img.figure,video{max-width:100%}ul.conclusion{font-size:1.05em;max-width:860px}"""
 TEASER = "teaser.gif"
 SMOOTHING = 0.02  # the training curves' exponential smoothing weight per step (about 50 steps)
 
@@ -107,22 +107,25 @@ def _table_html(table: pd.DataFrame, digits: int = 3) -> str:
     return table.to_html(float_format=lambda x: f"{x:.{digits}f}", na_rep="n/a", border=0)
 
 
-def render(title: str, stamp: str, verdict_lines: Sequence[str], comparison: pd.DataFrame | None,
+def render(title: str, stamp: str, findings: Sequence[Finding], comparison: pd.DataFrame | None,
            clips: Sequence[Clip], timing: pd.DataFrame | None, curves: str | None, details: Sequence[tuple],
            figures: Sequence[str], notes: Sequence[str] = (),
            clips_heading: str = "Rollouts: ground truth | KeyWorld | oracle key frames",
            tables: Sequence[tuple] = (), figures_heading: str = "Key-frame figures",
-           captions: Mapping[str, str] | None = None) -> str:
-    """The page's HTML, in reading order. ``tables``: ``(heading, DataFrame)`` shown after the comparison;
+           captions: Mapping[str, str] | None = None, links: Sequence[tuple] = ()) -> str:
+    """The page's HTML, in reading order: the title, the findings (:mod:`kw.report.conclusion`), the stamp and
+    ``links`` (``(text, href)``), then the rest. ``tables``: ``(heading, DataFrame)`` shown after the comparison;
     ``details``: the same, shown folded; ``curves``: the training-curve image; ``clips``: the videos, grouped by
     suite in the given order; ``figures``: image paths (relative to the page), captioned by ``captions[stem]`` or
     :func:`figure_caption`."""
     e = html.escape
     out = ["<!doctype html>", '<html lang="en"><head><meta charset="utf-8">', f"<title>{e(title)}</title>",
            f"<style>{STYLE}</style></head><body>", f"<h1>{e(title)}</h1>"]
-    if verdict_lines:
-        out.append(f'<p class="verdict">{e(" ".join(verdict_lines))}</p>')
+    if findings:
+        out.append(as_html(findings))
     out.append(f"<p><small>{e(stamp)}</small></p>")
+    if links:
+        out.append("<p>" + " &middot; ".join(f'<a href="{e(href)}">{e(text)}</a>' for text, href in links) + "</p>")
     if comparison is None:
         out += [f"<p>{e(n)}</p>" for n in notes]
     if comparison is not None:
@@ -162,6 +165,22 @@ def render(title: str, stamp: str, verdict_lines: Sequence[str], comparison: pd.
     return "\n".join(out) + "\n"
 
 
+def provenance(repo: str | Path) -> str:
+    """Where the run comes from, for the page's stamp: the commit (short hash and date; ``+ changes`` when the
+    working tree differs, as under ``dvc exp run -S``) and the machine (``kw.report.paper_runs.timed_on``)."""
+    import subprocess
+
+    from kw.report.paper_runs import machine, timed_on
+
+    def git(*args: str) -> str:
+        done = subprocess.run(["git", *args], cwd=repo, capture_output=True, text=True)
+        return done.stdout.strip() if done.returncode == 0 else ""
+
+    commit = git("log", "-1", "--format=%h (%cs)") or "no git commit"
+    changed = " + changes" if git("status", "--porcelain", "--untracked-files=no") else ""
+    return f"commit {commit}{changed}; {timed_on(machine(repo))}"
+
+
 def _ticks(rollout, row: int, true_indices: np.ndarray) -> list:
     """Each panel's key frames: RDP's on the ground truth, then KeyWorld's and the oracle's at their predicted
     gaps (``gaps``, ``oracle_gaps`` of the rollout file's ``row``)."""
@@ -197,7 +216,7 @@ def write_index(metrics_paths: Sequence[str | Path], claims_path: str | Path | N
         training_curves(tables, tmp / "training_curves.png")
         with h5py.File(rollout_file, "r") as ro, PreparedDataset(prepared_eval) as ds:
             episodes = [int(e) for e in ro["episode"][()]]
-            suite_of, instructions = ds.column("suite"), ds.column("instruction")
+            suite_of, instructions, frame_count = ds.column("suite"), ds.column("instruction"), ds.num_frames
             picked = episodes_per_suite([suite_of[e] for e in episodes], videos_per_suite)
             for suite, rows in picked.items():
                 for n, i in enumerate(rows):
@@ -224,9 +243,11 @@ def write_index(metrics_paths: Sequence[str | Path], claims_path: str | Path | N
              "FILM); oracle key frames (true key frames, learned gaps, FILM); retrieval and task mean (no generator: "
              "what memorising the training set scores); static (the first frame repeated: the floor a world model "
              "must beat)."]
-    page = render(f"keyworld: K = {k}, {count} held-out episodes", stamp, verdict(metrics, claims),
-                  comparison_table(metrics), clips, timing_table(metrics), f"{media}/training_curves.png", details,
-                  figures, notes)
+    stamp = f"K = {k} key frames of {frame_count}; {count} held-out episodes; {stamp}"
+    paper = os.path.relpath(index_path.parent / "paper" / "index.html", index_path.parent)
+    page = render("keyworld: what this run shows", stamp, conclusion(metrics, claims), comparison_table(metrics),
+                  clips, timing_table(metrics), f"{media}/training_curves.png", details, figures, notes,
+                  links=[("the paper's tables (make paper)", paper)])
     with atomic_path(index_path) as tmp:
         Path(tmp).write_text(page)
     return {"videos": len(clips), "figures": len(figures), "teaser": teaser is not None}

@@ -7,6 +7,10 @@ claim, ``difference [low, high]``, whose cell says ``not significant`` exactly w
 is ``-`` when the file has no such metric. ``tests/test_docs_numbers.py`` checks every such cell; this module
 rewrites them after a new run, each number at the decimals it is written with, so prose around them is all that
 is left to reread.
+
+A page's conclusion sits between ``<!-- conclusion (kw docs-numbers) -->`` and ``<!-- /conclusion -->``: the
+findings :mod:`kw.report.conclusion` states from ``metrics/eval.json`` and ``metrics/claims.json``, as a Markdown
+list; the report page shows the same findings.
 """
 
 from __future__ import annotations
@@ -19,6 +23,26 @@ from typing import Iterator, List, Optional, Tuple
 MARKER = re.compile(r"<!-- quotes (metrics/[\w.]+): (.+?) -->")
 NUMBER = re.compile(r"[+-]?\d+\.\d+")
 NOT_SIGNIFICANT = ", not significant"
+CONCLUSION = ("<!-- conclusion (kw docs-numbers) -->", "<!-- /conclusion -->")
+
+
+def conclusion_block(lines: List[str]) -> Optional[Tuple[int, int]]:
+    """``(start, end)`` line indices of a page's conclusion markers, or None when it has none."""
+    starts = [i for i, line in enumerate(lines) if line.strip() == CONCLUSION[0]]
+    if not starts:
+        return None
+    end = next((j for j in range(starts[0] + 1, len(lines)) if lines[j].strip() == CONCLUSION[1]), None)
+    if end is None:
+        raise ValueError(f"{CONCLUSION[0]} without {CONCLUSION[1]}")
+    return starts[0], end
+
+
+def conclusion_text(repo: Path) -> str:
+    """The Markdown findings of ``repo``'s committed metrics (:mod:`kw.report.conclusion`)."""
+    from kw.report.conclusion import as_markdown, conclusion
+
+    metrics, claims = (json.loads((repo / "metrics" / name).read_text()) for name in ("eval.json", "claims.json"))
+    return as_markdown(conclusion(metrics, claims))
 
 
 def row_key(cell: str) -> str:
@@ -96,6 +120,12 @@ def refresh_page(page: Path, repo: Path) -> int:
             new = [row[0]] + [refresh_cell(c, s, row_key(row[0]), metrics) for c, s in zip(row[1:], specs)]
             changed += sum(a != b for a, b in zip(row, new))
             lines[j] = "| " + " | ".join(new) + " |"
+    block = conclusion_block(lines)
+    if block:
+        new = conclusion_text(repo).rstrip("\n").split("\n")
+        if lines[block[0] + 1:block[1]] != new:
+            lines[block[0] + 1:block[1]] = new
+            changed += 1
     if changed:
         page.write_text("\n".join(lines) + "\n")
     return changed
