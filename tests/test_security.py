@@ -172,6 +172,18 @@ def test_every_weights_param_is_path_checked(cls, key):
         cls(**{key: "../outside"})
 
 
+@pytest.mark.parametrize("cls, key, wrong", [(GapModelConfig, "weights", "file"), (FilmConfig, "weights", "folder"),
+                                             (VaeConfig, "pretrained", "file"), (GeneratorConfig, "pretrained", "file")])
+def test_a_weights_param_naming_the_wrong_kind_of_path_is_refused(cls, key, wrong, tmp_path):
+    """``train_gap.model.weights=/etc/passwd``: a file where a weights folder belongs (or the reverse) is refused
+    when the params are checked, not when the stage opens it; a path that does not exist yet is left to the stage."""
+    (tmp_path / "file").write_text("root:x:0:0")
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(InputError, match=f"model.{key}='{tmp_path / wrong}': is a {wrong}, not a"):
+        cls(**{key: str(tmp_path / wrong)})
+    assert getattr(cls(**{key: str(tmp_path / "not_there")}), key) == str(tmp_path / "not_there")
+
+
 def test_the_section_is_named_in_the_message():
     with pytest.raises(InputError, match=r"^params.yaml: train_generator.model.pretrained='\.\./x'"):
         structured(TrainGeneratorConfig, {"model": {"pretrained": "../x"}}, "train_generator", "params.yaml")

@@ -24,11 +24,15 @@ PARAM_PATH_ROOTS = ("weights", "data")  # where relative weight paths in params 
 PICKLE_SUFFIXES = (".bin", ".pt", ".pth", ".ckpt", ".pkl")
 
 
-def check_param_path(key: str, value: str) -> str:
-    """Validate a path-valued param: '' (unset), absolute, or relative inside :data:`PARAM_PATH_ROOTS`.
+def check_param_path(key: str, value: str, kind: str = "") -> str:
+    """Validate a path-valued param: '' (unset), absolute, or relative inside :data:`PARAM_PATH_ROOTS`; with
+    ``kind`` ``folder`` or ``file``, a path that exists must be that (``/etc/passwd`` is no weights folder).
 
-    Checks the text only (no filesystem access), so configs can be validated where the weights are absent.
+    A path that does not exist is left to the stage, so configs can be validated where the weights are absent.
     """
+    if value and kind and os.path.exists(value) and os.path.isdir(value) != (kind == "folder"):
+        what = "a weights folder (config.json and .safetensors)" if kind == "folder" else "a .safetensors file"
+        raise InputError(f"{key}={value!r}: is a {'file' if kind == 'folder' else 'folder'}, not {what}")
     if not value or os.path.isabs(value):
         return value
     parts = PurePosixPath(os.path.normpath(value).replace(os.sep, "/")).parts

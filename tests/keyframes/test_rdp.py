@@ -138,7 +138,9 @@ def test_segment_versus_line_distance():
 
 def test_budgets():
     assert [keyframe_count(r) for r in (0.1, 0.2, 0.4, 1.0)] == [9, 17, 33, 81]
-    assert keyframe_count(0.01) == 9  # at least one latent frame's worth
+    assert keyframe_count(0.05) == 9  # the smallest ratio that rounds to one latent frame's worth
+    with pytest.raises(ValueError, match=r"keyframe_ratio=1e-09 keeps fewer than the smallest clip of 9 key frames"):
+        keyframe_count(1e-9)
     assert [keyframe_count(r, multiple=1) for r in (0.1, 0.2, 1.0)] == [9, 17, 81]
     assert keyframe_count(0.25, multiple=4) == 21
     with pytest.raises(ValueError, match="keyframe_ratio=0"):

@@ -27,6 +27,25 @@ def test_two_cpu_processes_match_one(tmp_path):
     assert sorted(p.name for p in (tmp_path / "c2").iterdir()) == ["step_10", "step_5"]
 
 
+def test_two_cpu_processes_resume_where_they_stopped(tmp_path):
+    """Killed after step 7 under 2 processes, a rerun resumes from the step-5 checkpoint and ends with the weights of
+    the uninterrupted 2-process run (what launch=cpu_2proc relies on for a training stage's resume)."""
+    launch = [sys.executable, "-m", "accelerate.commands.launch", "--config_file",
+              str(REPO / "conf" / "accelerate" / "cpu_2proc.yaml"), str(SCRIPT)]
+
+    def go(*args):
+        proc = subprocess.run(launch + [str(a) for a in args], capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        return proc
+
+    go(tmp_path / "whole.safetensors", tmp_path / "c1")
+    go(tmp_path / "part.safetensors", tmp_path / "c2", 1, 7)  # "killed" after step 7
+    assert "resumed_from=5 steps=10" in go(tmp_path / "resumed.safetensors", tmp_path / "c2").stdout
+    whole, resumed = (load_file(tmp_path / f"{n}.safetensors") for n in ("whole", "resumed"))
+    for key in whole:
+        assert torch.equal(whole[key], resumed[key]), key
+
+
 def test_deepspeed_zero2_starts_from_the_loop_config_and_resumes(tmp_path):
     """conf/accelerate/deepspeed_zero2.yaml as a user launches it (one CPU process here: accelerate counts a CPU-only
     DeepSpeed run as one process whatever --num_processes says, so the multi-GPU run is benchmarks/gpu_check.sh's).

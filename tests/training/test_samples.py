@@ -7,15 +7,8 @@ import torch
 from kw.data.prepared_split import PreparedDataset
 from kw.keyframes.selection import read_keyframes
 from kw.errors import InputError
-from kw.training.samples import (GapPairs, InterpolationTriplets, KeyframeClips, mirrored, sided_instructions,
-                                  to_model, to_uint8)
-
-
-def test_image_conversion_round_trip():
-    frames = np.random.default_rng(0).integers(0, 256, (2, 5, 4, 3), dtype=np.uint8)
-    t = to_model(frames)
-    assert t.shape == (2, 3, 5, 4) and t.min() >= -1 and t.max() <= 1
-    assert np.array_equal(to_uint8(t), frames)
+from kw.training.samples import GapPairs, InterpolationTriplets, KeyframeClips, mirrored, sided_instructions
+from kw.visual.tensors import to_uint8
 
 
 def test_gap_pairs_are_consecutive_key_frames(keyframed):

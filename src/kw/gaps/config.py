@@ -29,7 +29,7 @@ class GapModelConfig:
     normalise: str = "none"
 
     def __post_init__(self) -> None:
-        check_param_path("model.weights", self.weights)
+        check_param_path("model.weights", self.weights, "folder")
         check(self.layer_type in ("basic", "bottleneck"), "model.layer_type", self.layer_type,
                "expected basic or bottleneck")
         check(len(self.hidden_sizes) == len(self.depths) > 0, "model.hidden_sizes", self.hidden_sizes,

@@ -46,7 +46,7 @@ class VaeConfig:
     pca_frames: int = 512  # random training frames the PCA start is fitted on
 
     def __post_init__(self) -> None:
-        check_param_path("model.pretrained", self.pretrained)
+        check_param_path("model.pretrained", self.pretrained, "folder")
         check(self.kind in VAE_KINDS, "model.kind", self.kind, f"expected one of {VAE_KINDS}")
         check(self.clip_frames >= 1, "model.clip_frames", self.clip_frames, "must be >= 1")
         if self.kind == "patch":
@@ -148,7 +148,7 @@ class GeneratorConfig:
     lora_base_dtype: str = "float32"  # the frozen base's weights under LoRA: bfloat16 halves them (full sets it)
 
     def __post_init__(self) -> None:
-        check_param_path("model.pretrained", self.pretrained)
+        check_param_path("model.pretrained", self.pretrained, "folder")
         check(self.lora_rank >= 0, "model.lora_rank", self.lora_rank, "must be >= 0 (0: full fine-tuning)")
         check(not self.lora_rank or self.pretrained, "model.lora_rank", self.lora_rank,
               "LoRA adapts a pretrained transformer: set model.pretrained, or lora_rank 0")

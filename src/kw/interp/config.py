@@ -31,7 +31,7 @@ class FilmConfig:
     unit_range: bool = False
 
     def __post_init__(self) -> None:
-        check_param_path("model.weights", self.weights)
+        check_param_path("model.weights", self.weights, "file")
         check(self.pyramid_levels >= 2, "model.pyramid_levels", self.pyramid_levels, "must be >= 2")
         check(1 <= self.fusion_pyramid_levels <= self.pyramid_levels, "model.fusion_pyramid_levels",
                self.fusion_pyramid_levels, f"must be in [1, pyramid_levels={self.pyramid_levels}]")

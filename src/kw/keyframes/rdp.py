@@ -156,7 +156,7 @@ def select_uniform(num_episodes: int, num_frames: int, k: int) -> Selection:
 
 def keyframe_count(ratio: float, num_frames: int = 81, multiple: int = 8) -> int:
     """Key frames for a ``ratio`` of ``num_frames``: ``K = 1 + multiple * round(ratio * (F - 1) / multiple)``
-    (halves up), at least ``1 + multiple``. ``multiple = 8`` makes ``(K - 1) % 8 == 0`` as CogVideoX1.5's VAE
+    (halves up); a ratio that rounds to no step of ``multiple`` is a ValueError. ``multiple = 8`` makes ``(K - 1) % 8 == 0`` as CogVideoX1.5's VAE
     needs: 0.1 / 0.2 / 0.4 / 1.0 of 81 -> 9 / 17 / 33 / 81. ``multiple = 1`` gives ``round(ratio * (F-1)) + 1``.
     """
     if not 0.0 < ratio <= 1.0:
@@ -164,4 +164,7 @@ def keyframe_count(ratio: float, num_frames: int = 81, multiple: int = 8) -> int
     if multiple < 1 or (num_frames - 1) % multiple:
         raise ValueError(f"keyframes.frame_multiple={multiple}: must divide num_frames - 1 = {num_frames - 1}")
     steps = int(np.floor(ratio * (num_frames - 1) / multiple + 0.5))
-    return 1 + multiple * max(1, steps)
+    if steps < 1:  # the clip would silently hold another ratio's key frames
+        raise ValueError(f"keyframe_ratio={ratio:g} keeps fewer than the smallest clip of {1 + multiple} key frames of "
+                         f"{num_frames}; use keyframe_ratio >= {multiple / 2 / (num_frames - 1):g}")
+    return 1 + multiple * steps

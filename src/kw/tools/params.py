@@ -32,6 +32,7 @@ from kw.gaps.config import TrainGapConfig
 from kw.generator.config import TrainGeneratorConfig, TrainVaeConfig
 from kw.interp.config import TrainInterpConfig
 from kw.keyframes.config import KeyframesConfig, check_keyframe_ratio
+from kw.keyframes.rdp import keyframe_count
 from kw.tools.launch import LaunchConfig
 from kw.report.config import ReportConfig
 from kw.rollout.config import RolloutConfig
@@ -171,4 +172,9 @@ def validate(text: str, source: str = "params") -> Params:
         if getattr(sections["weight_deps"], name) != expected:
             raise ConfigError(f"{source}: weight_deps.{name}={getattr(sections['weight_deps'], name)!r}: is derived "
                               f"from {section}.model.{key} ({expected!r}); set that instead")
+    try:  # the key-frame count the ratio gives at the prepared length, as the keyframes stage will compute it
+        keyframe_count(float(values["keyframe_ratio"]), sections["prepare"].frames,
+                       sections["keyframes"].frame_multiple)
+    except ValueError as err:
+        raise ConfigError(f"{source}: {err}") from None
     return Params(profile=str(values.get("profile")), keyframe_ratio=float(values["keyframe_ratio"]), **sections)
