@@ -44,7 +44,10 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
     runs, where_from = comparable_runs(repo, load_runs(repo / RUNS))
     if not runs:
         raise FileNotFoundError(f"{repo / RUNS}: no runs (make paper runs them first)")
+    remakes_strips = any((repo / RUNS / n / "videos.npz").is_file() for n in runs)
     for pattern in OWN_FIGURES:  # remade below where their variants are shown; none outlives a left-out variant
+        if pattern.startswith("strip_") and not remakes_strips:
+            continue  # their videos are not here (git-ignored: a fresh clone): the strips stay as they were made
         for stale in out_dir.glob(pattern):
             stale.unlink()
     info = json.loads((repo / RUNS / "machine.json").read_text()) if (repo / RUNS / "machine.json").is_file() \
@@ -66,7 +69,7 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
                    f"{', '.join(here)}.")
     lines = ["# KeyWorld: the paper's tables, reproduced", "", f"Produced by: {where}. Variants: "
              + ", ".join(runs) + ". " + origin, ""]
-    claims = verdicts({name: r["metrics"] for name, r in runs.items()}, alike)
+    claims = verdicts({name: r["metrics"] for name, r in runs.items()}, alike, t.get("claims_intervals"))
     if claims:
         lines += ["## The paper's claims at this scale", ""] + [f"- {c}" for c in claims] + [""]
     captions = {"table1_time": "Table 1: inference time per episode by component (warm-up excluded)",
@@ -132,7 +135,7 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
                       f"Least-squares trend: gain = {slope:.4g} x complexity + {intercept:.4g} "
                       f"({len(g)} episodes; data in `figure3_{metric}.csv`).", "",
                       f"![Figure 3 {metric}](figure3_{metric}.png)", ""]
-    strips = _frame_strips(repo, runs, out_dir)
+    strips = _frame_strips(repo, runs, out_dir) if remakes_strips else sorted(out_dir.glob("strip_*.png"))
     if strips:
         lines += ["## Frame strips (rows: ground truth, then each variant, named on the left; every 10th frame, "
                   "numbered 0-80)", ""]

@@ -147,7 +147,7 @@ def claims_table(runs: Dict[str, dict]) -> pd.DataFrame:
 
     text = [Comparison(c.difference, c.low, c.high, c.episodes).describe(2 if c.metric == "psnr" else 3)
             for c in claims.itertuples()]
-    return pd.DataFrame({"difference [95% interval]": text, "episodes": claims["episodes"].astype(float).values},
+    return pd.DataFrame({"difference [95% interval]": text, "episodes": claims["episodes"].astype(int).values},
                         index=[f"{c.group}: {c.a} - {c.b}, {c.metric}" for c in claims.itertuples()])
 
 
@@ -166,36 +166,47 @@ def counted_table1(repo: Path) -> pd.DataFrame | None:
         columns={"speed-up": "speed-up (counted)", "paper speed-up": "speed-up (paper, timed)"})
 
 
-def _compare(a: dict, b: dict, metric: str, suites: Sequence[str]) -> str:
-    """"0.712 vs 0.698: higher (3 of 4 suites)" for ``<row>/<metric>`` of the keyworld row of two runs."""
+def _compare(a: dict, b: dict, metric: str, suites: Sequence[str], interval: str | None = None) -> str:
+    """"0.712 vs 0.698: higher (3 of 4 suites)" for ``<row>/<metric>`` of the keyworld row of two runs; with the
+    held-out paired ``interval`` (:func:`claims_table`'s text), "not different" where it holds 0."""
     x, y = a.get(f"keyworld/{metric}"), b.get(f"keyworld/{metric}")
     if x is None or y is None:
         return "not measured"
     word = "higher" if x > y else "lower" if x < y else "equal"
+    if interval is not None and "not significant" in interval:
+        word = "not different (the 95% interval holds 0)"
     wins = sum(a.get(f"keyworld/{s}/{metric}", np.nan) > b.get(f"keyworld/{s}/{metric}", np.nan) for s in suites)
     return f"{x:.3f} vs {y:.3f}: {word} (higher in {wins} of {len(suites)} suites)"
 
 
-def verdicts(metrics: Dict[str, dict], same_machine: Dict[str, bool] | None = None) -> List[str]:
+def verdicts(metrics: Dict[str, dict], same_machine: Dict[str, bool] | None = None,
+             intervals: pd.DataFrame | None = None) -> List[str]:
     """The paper's claims checked on these runs, in words, whichever way the numbers fall: KeyWorld-20 against
     frame-to-frame (quality and speed) and RDP against Uniform. ``metrics``: ``{variant: eval.json}``;
-    ``same_machine``: :func:`timed_alike` (default: all timed on one machine)."""
+    ``same_machine``: :func:`timed_alike` (default: all timed on one machine); ``intervals``: :func:`claims_table`,
+    whose held-out intervals decide "higher" or "not different"."""
     out: List[str] = []
     suites = suites_of(next(iter(metrics.values())))
     kw20, f2f, uni = (metrics.get(n) for n in ("keyworld-20", "frame-to-frame", "uniform-20"))
+
+    def against(other: dict, name: str, metric: str) -> str:
+        label = f"held-out suites: keyworld-20 - {name}, {metric}"
+        text = None if intervals is None or label not in intervals.index else intervals.loc[label].iloc[0]
+        return _compare(kw20, other, metric, suites, text)
+
     if kw20 and f2f:
         ratio = f2f["time_total"] / kw20["time_total"]
         speed = (f"End to end it is {ratio:.2f}x {'faster' if ratio >= 1 else 'slower'} "
                  f"({kw20['time_total']:.3f} s vs {f2f['time_total']:.3f} s per episode)."
                  if (same_machine or {}).get("keyworld-20", True) else
                  "Their speeds are not compared: they were timed on different machines.")
-        out.append(f"KeyWorld-20 against frame-to-frame: SSIM {_compare(kw20, f2f, 'ssim', suites)}; object "
-                   f"accuracy {_compare(kw20, f2f, 'object_accuracy', suites)}; PSNR "
-                   f"{_compare(kw20, f2f, 'psnr', suites)}. {speed}")
+        out.append(f"KeyWorld-20 against frame-to-frame: SSIM {against(f2f, 'frame-to-frame', 'ssim')}; object "
+                   f"accuracy {against(f2f, 'frame-to-frame', 'object_accuracy')}; PSNR "
+                   f"{against(f2f, 'frame-to-frame', 'psnr')}. {speed}")
     if kw20 and uni:
-        out.append(f"RDP (KeyWorld-20) against Uniform-20: PSNR {_compare(kw20, uni, 'psnr', suites)}; SSIM "
-                   f"{_compare(kw20, uni, 'ssim', suites)}; object accuracy "
-                   f"{_compare(kw20, uni, 'object_accuracy', suites)}.")
+        out.append(f"RDP (KeyWorld-20) against Uniform-20: PSNR {against(uni, 'uniform-20', 'psnr')}; SSIM "
+                   f"{against(uni, 'uniform-20', 'ssim')}; object accuracy "
+                   f"{against(uni, 'uniform-20', 'object_accuracy')}.")
     if kw20 and "static/psnr" in kw20:
         out.append(f"KeyWorld-20 against the first frame repeated (static): PSNR {kw20['keyworld/psnr']:.2f} vs "
                    f"{kw20['static/psnr']:.2f} dB, SSIM {kw20['keyworld/ssim']:.3f} vs {kw20['static/ssim']:.3f}.")
