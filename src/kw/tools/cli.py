@@ -185,6 +185,8 @@ def _predict(args: argparse.Namespace) -> int:
 
     import tempfile
 
+    if args.out is None:
+        raise InputError("--output is required: the folder for video.mp4, keyframes.png and prediction.json")
     if args.params is not None and not Path(args.params).is_file():
         raise InputError(f"--params={args.params}: no such file")
     if args.exp is not None and args.models is not None:
@@ -262,8 +264,9 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        if "default" in text or "%(default)" in text or action.default in (None, False, [], argparse.SUPPRESS) \
-                or not action.option_strings:
+        unset = action.default is None or action.default is False or action.default is argparse.SUPPRESS \
+            or action.default == []  # identity: a default of 0 is shown (0 == False)
+        if "default" in text or "%(default)" in text or unset or not action.option_strings:
             return text
         return f"{text} (default: %(default)s)"
 
@@ -291,8 +294,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                   "model's aspect, then resized)")
     p.add_argument("--instruction", required=True, help='what the robot should do, e.g. "put the red cube on the '
                                                         'pink plate"')
-    p.add_argument("--output", "--out", dest="out", required=True,
-                   help="folder for video.mp4, keyframes.png and prediction.json")
+    p.add_argument("--output", dest="out", default=None,
+                   help="folder for video.mp4, keyframes.png and prediction.json (required)")
+    p.add_argument("--out", dest="out", help=argparse.SUPPRESS)  # the older spelling, still accepted
     p.add_argument("--models", default=None, help="folder with vae/ generator/ gap/ interp/ (default: the "
                                                   "workspace's models/)")
     p.add_argument("--exp", default=None, help="a DVC experiment's name (dvc exp run -n NAME): its models and "
@@ -308,7 +312,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_predict)
     p = command("paper", "run KeyWorld-10/20/40, Uniform-20, frame-to-frame; write reports/paper")
     p.add_argument("--no-run", action="store_true", help="only rebuild the report from reports/paper/runs")
-    p.add_argument("--only", nargs="*", help="variant names to run (default: all five)")
+    from kw.report.paper_runs import VARIANTS
+
+    p.add_argument("--only", nargs="*", choices=[v.name for v in VARIANTS], metavar="VARIANT",
+                   help=f"variants to run, of {', '.join(v.name for v in VARIANTS)} (default: all five)")
     p.add_argument("-j", "--jobs", type=int, default=1,
                    help="DVC queue workers running variants at once (default 1; each shares the CPU's threads)")
     p.add_argument("-S", "--set", action="append", default=[], metavar="OVERRIDE",
