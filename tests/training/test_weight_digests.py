@@ -78,13 +78,17 @@ def test_an_unreadable_record_is_only_a_cache(tmp_path, monkeypatch, caplog):
 
 def test_training_hashes_its_pretrained_weights_once_across_restarts(tmp_path, monkeypatch):
     calls = _counting(monkeypatch)
-    _, single = _weights(tmp_path)
+    resnet = tmp_path / "resnet-50"  # a weights folder, as train_gap.model.weights names one
+    resnet.mkdir()
+    (resnet / "config.json").write_text("{}")
+    single = resnet / "model.safetensors"
+    single.write_bytes(b"resnet")
     make, loss, data = gap_case()
-    cfg = GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8, weights=str(single))
+    cfg = GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8, weights=str(resnet))
     args = (loss, data, cfg, LOOP, [], tmp_path / "model", tmp_path / "ckpt", tmp_path / "live")
     assert train_and_save("train_gap", make(), *args).resumed_from == 0
     meta = json.loads((tmp_path / "model" / "meta.json").read_text())
-    assert meta["data"] == {f"weights:{single}": file_digest(single)}
+    assert meta["data"] == {f"weights:{resnet}": file_digest(resnet)}
     assert train_and_save("train_gap", make(), *args).resumed_from == LOOP.steps  # resumed, not hashed again
     assert len(calls) == 1
     single.write_bytes(b"other resnet")  # replaced in place: a different fingerprint, so it starts over
