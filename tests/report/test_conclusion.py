@@ -40,3 +40,9 @@ def test_markdown_and_html_say_the_same():
     assert md.startswith("- **A <b>.** x x") and md.endswith("end.\n")
     assert all(len(line) <= 118 for line in md.splitlines()) and md.splitlines()[1].startswith("  x")
     assert as_html(findings).startswith('<ul class="conclusion"><li><strong>A &lt;b&gt;.</strong> x x')
+
+
+def test_nothing_moved_is_never_read_as_reaching_the_ceiling():
+    """A ceiling of 0 (true key frames that the judge also misses) does not make 0 of 27 "reads the scene"."""
+    nothing = {**METRICS, f"vae/{SEEN}/object_accuracy": 0.0, f"keyworld/{SEEN}/object_accuracy": 0.0}
+    assert "The generator does not read the scene yet." in [f.lead for f in conclusion(nothing, CLAIMS)]

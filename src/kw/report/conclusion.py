@@ -25,17 +25,23 @@ class Finding:
     detail: str
 
 
-def _count(metrics: Mapping[str, float], row: str, suite: str, metric: str = "object_accuracy") -> Optional[tuple]:
-    """``(successes, episodes)`` of ``row`` on ``suite``, or None when the run lacks either."""
-    share, total = metrics.get(f"{row}/{suite}/{metric}"), metrics.get(f"{suite}/episodes")
+def _count(metrics: Mapping[str, float], row: str, suite: str = "", metric: str = "object_accuracy"
+           ) -> Optional[tuple]:
+    """``(successes, episodes)`` of ``row`` on ``suite`` (``""``: the held-out suites together), or None when the
+    run lacks either."""
+    prefix = f"{suite}/" if suite else ""
+    share, total = metrics.get(f"{row}/{prefix}{metric}"), metrics.get(f"{prefix}episodes")
     if share is None or not total:
         return None
     return round(share * total), int(total)
 
 
-def _held_out_count(metrics: Mapping[str, float], row: str) -> Optional[tuple]:
-    share, total = metrics.get(f"{row}/object_accuracy"), metrics.get("episodes")
-    return None if share is None or not total else (round(share * total), int(total))
+def _level(count: tuple, ceiling: tuple, leads: tuple) -> str:
+    """``leads[0]`` at 90% or more of the ceiling's successes, ``leads[1]`` at half or more, else ``leads[2]``; none
+    but the last when nothing succeeded."""
+    if count[0] and count[0] >= 0.9 * ceiling[0]:
+        return leads[0]
+    return leads[1] if count[0] and count[0] >= 0.5 * ceiling[0] else leads[2]
 
 
 def _interval(claims: Mapping[str, float], name: str, digits: int, unit: str) -> Optional[tuple]:
@@ -60,23 +66,15 @@ def conclusion(metrics: Mapping[str, float], claims: Mapping[str, float]) -> Lis
                                   f"{oracle[0]} of {oracle[1]} seen-task episodes (the oracle row)."))
     generated, ceiling = (_count(metrics, row, seen) if seen else None for row in ("keyworld", "vae"))
     if generated and ceiling:
-        if generated[0] >= 0.9 * ceiling[0]:
-            lead = "The generator reads the scene."
-        elif generated[0] >= 0.5 * ceiling[0]:
-            lead = "The generator reads the scene in part."
-        else:
-            lead = "The generator does not read the scene yet."
+        lead = _level(generated, ceiling, ("The generator reads the scene.", "The generator reads the scene in part.",
+                                           "The generator does not read the scene yet."))
         out.append(Finding(lead, f"It moves the right cube in {generated[0]} of {generated[1]} seen-task episodes "
                                  f"(training goals in new arrangements), where the true key frames through its VAE "
                                  f"reach {ceiling[0]}."))
-    held, held_ceiling = _held_out_count(metrics, "keyworld"), _held_out_count(metrics, "vae")
+    held, held_ceiling = _count(metrics, "keyworld"), _count(metrics, "vae")
     if held and held_ceiling:
-        if held[0] >= 0.9 * held_ceiling[0]:
-            lead = "Held out it generalises."
-        elif held[0] >= 0.5 * held_ceiling[0]:
-            lead = "Held out it generalises in part."
-        else:
-            lead = "Held out it does not generalise."
+        lead = _level(held, held_ceiling, ("Held out it generalises.", "Held out it generalises in part.",
+                                           "Held out it does not generalise."))
         out.append(Finding(lead, f"It moves the right cube in {held[0]} of {held[1]} episodes of new goals, objects, "
                                  f"slots and chained steps; the VAE ceiling: {held_ceiling[0]}."))
     psnr = _interval(claims, f"{seen}/keyworld-static/psnr", 2, " dB") if seen else None
