@@ -26,12 +26,11 @@ from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, bui
                                  encode_clip_batches, latent_geometry, make_pipeline, pad_for_patch_t)
 from kw.generator.lora import load_generator, save_generator, trainable_parameters  # noqa: F401 (load_generator: API)
 from kw.generator.text import TextEncoder
-from kw.generator.vae import build_vae, encode_video, load_vae, set_latent_scale, vae_class, vae_loss
+from kw.generator.vae import build_vae, encode_video, load_vae, set_latent_scale, vae_loss
 from kw.training.loop import seed_everything, write_empty_live
 from kw.training.run import code_digest, train_and_save
 from kw.training.samples import EpisodeReader, KeyframeClips, VaeClips, mirrored
 from kw.visual.tensors import to_model
-from kw.weights import load_pretrained
 
 log = logging.getLogger(__name__)
 

@@ -12,6 +12,7 @@ quirk for conditioning latents, so training sees what inference feeds).
 
 from __future__ import annotations
 
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F

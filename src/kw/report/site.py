@@ -1,8 +1,8 @@
 """The report a person opens in a browser: ``reports/index.html`` for one run (the ``report`` stage).
 
 The page says what to look at first: the run's findings (:mod:`kw.report.conclusion`) and one table of methods
-against suites (:mod:`kw.report.run_summary`), then side-by-side videos (ground truth | KeyWorld | oracle key frames, each panel
-with a timeline of its own key frames) for a few episodes of each suite, inference time by component, the training
+against suites (:mod:`kw.report.run_summary`), then side-by-side videos (ground truth | KeyWorld | oracle key
+frames, each panel with a timeline of its own key frames) for a few episodes of each suite, inference time by component, the training
 curves (smoothed, raw faint behind), the detailed tables folded, and the key-frame figures with captions.
 
 Files, relative to the page's folder (``reports/``): ``index.html``; ``site/<suite>_<n>.mp4`` (H.264 yuv420p, what
