@@ -11,7 +11,7 @@ from pathlib import Path
 from kw.config import load_section
 from kw.errors import run_stage
 from kw.gaps.config import TrainGapConfig
-from kw.gaps.model import GapEstimator, gap_loss
+from kw.gaps.model import GapEstimator, gap_loss, portable_kernels
 from kw.training.loop import seed_everything
 from kw.training.run import train_and_save
 from kw.training.samples import GapPairs
@@ -23,8 +23,9 @@ def main(argv: list) -> None:
     prepared, keyframes = Path(prepared_dir) / "train.h5", Path(keyframes_dir) / "train.h5"
     seed_everything(cfg.loop.seed)  # model initialisation
     dataset = GapPairs(prepared, keyframes)
-    result = train_and_save("train_gap", GapEstimator(cfg.model), gap_loss, dataset, cfg.model, cfg.loop,
-                            [prepared, keyframes], model_dir, checkpoint_dir, live_dir)
+    with portable_kernels():  # the backward passes too: weights that do not depend on the CPU (kw.gaps.model)
+        result = train_and_save("train_gap", GapEstimator(cfg.model), gap_loss, dataset, cfg.model, cfg.loop,
+                                [prepared, keyframes], model_dir, checkpoint_dir, live_dir)
     logging.info("trained %d steps (resumed from %d) in %.1f s, final loss %.4g", result.steps,
                  result.resumed_from, result.seconds, result.losses[-1]["loss"])
 

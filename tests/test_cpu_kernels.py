@@ -88,3 +88,27 @@ def test_a_bad_choice_stops_a_stage_with_one_line_naming_the_variable():
     assert done.returncode == 2
     assert done.stderr.splitlines() == ["kw: error: KW_CPU_ISA='fastest': must be one of avx2, native (avx2: the "
                                         "same kernels on every x86-64 CPU; native: each library's fastest)"]
+
+
+@pytest.mark.skipif(os.uname().machine != "x86_64", reason="the caps name x86 instruction sets")
+def test_the_gap_estimator_trains_to_the_same_bytes_whatever_onednn_may_use(keyframed, tmp_path):
+    """oneDNN picks its convolution kernels (and their blocking) by the CPU it finds; ``ONEDNN_MAX_CPU_ISA`` only
+    stands in for two CPUs here. The real ``train_gap`` stage at smoke size, under two oneDNN caps: the same
+    ``model.safetensors``, byte for byte."""
+    import yaml
+
+    from kw.tools.params import compose_params
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    params = yaml.safe_load(compose_params(["profile=smoke"], os.path.join(root, "conf")))
+    weights = {}
+    for isa in ("AVX2", "SSE41"):
+        run = tmp_path / isa
+        run.mkdir()
+        (run / "params.yaml").write_text(yaml.safe_dump(params))
+        env = {**os.environ, "ONEDNN_MAX_CPU_ISA": isa, "PYTHONPATH": os.path.join(root, "src")}
+        subprocess.run([sys.executable, os.path.join(root, "stages", "train_gap.py"), str(keyframed["prepared"]),
+                        str(keyframed["keyframes"]), "model", "checkpoints", "live"], cwd=run, env=env, check=True,
+                       capture_output=True)
+        weights[isa] = (run / "model" / "model.safetensors").read_bytes()
+    assert weights["AVX2"] == weights["SSE41"]

@@ -135,11 +135,19 @@ def test_a_checkpoint_made_by_other_code_is_not_resumed(tmp_path, monkeypatch):
     make, loss, data = gap_case()
     cfg = GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8)
     args = (loss, data, cfg, LOOP, [], tmp_path / "model", tmp_path / "ckpt", tmp_path / "live")
+    torch.manual_seed(0)
     first = train_and_save("train_gap", make(), *args)
     assert first.resumed_from == 0
     assert train_and_save("train_gap", make(), *args).resumed_from == 4  # same code: the finished run is reused
+    folder = {f.name: f.read_bytes() for f in (tmp_path / "model").iterdir()}
+    recorded = json.loads((tmp_path / "ckpt" / "run.json").read_text())["fingerprint"]
     monkeypatch.setattr(tr, "code_digest", lambda: "edited")
+    torch.manual_seed(0)  # make() draws the initial weights: the same ones as the first run's
     assert train_and_save("train_gap", make(), *args).resumed_from == 0
+    # retrained from scratch by edited code that computes the same: the model folder is the same bytes (no code
+    # digest in it, so `dvc commit` after such an edit records what a fresh clone's run writes)
+    assert json.loads((tmp_path / "ckpt" / "run.json").read_text())["fingerprint"] != recorded
+    assert {f.name: f.read_bytes() for f in (tmp_path / "model").iterdir()} == folder
 
 
 def test_only_settings_that_change_the_trajectory_are_in_the_fingerprint():

@@ -10,10 +10,17 @@ ImageNet's mean/std, as ResNet-50 was pretrained (768x1360 -> 224x397: ~12x less
 ``tiny`` feeds its 64x64 frames as they are.
 At rollout the K-1 predicted gaps of a trajectory are turned into integers that add up to exactly ``F - 1``
 (:func:`normalise_gaps`), so key frames plus in-between frames make exactly ``F`` frames.
+
+Reproducibility across CPUs: the encoder's convolutions run on ATen's own kernels (im2col + MKL's GEMM under the
+``MKL_CBWR`` cap that importing ``kw`` sets), not oneDNN's, whose kernels and blocking depend on the CPU found;
+no variable caps those. Training and inference run inside :func:`portable_kernels` (both passes: autograd picks the
+backward convolution again when it runs).
 """
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+from typing import Iterator
 
 import numpy as np
 import torch
@@ -25,6 +32,14 @@ from kw.weights import load_pretrained
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)  # what torchvision's / transformers' ResNet-50 was pretrained on
 IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+@contextmanager
+def portable_kernels() -> Iterator[None]:
+    """oneDNN off for the block: CPU convolutions that round the same on every x86-64 CPU under the kw caps
+    (on this project's smoke ResNet also a little faster than oneDNN's). No effect on CUDA."""
+    with torch.backends.mkldnn.flags(enabled=False):
+        yield
 
 
 class GapEstimator(nn.Module):
@@ -65,16 +80,17 @@ class GapEstimator(nn.Module):
 
     def forward(self, first: torch.Tensor, second: torch.Tensor) -> torch.Tensor:
         """Predicted gap ``(B,)`` frames between key frames ``first`` and ``second`` (both ``(B, 3, H, W)``)."""
-        e = self.embed(torch.cat([first, second]))
+        with portable_kernels():
+            e = self.embed(torch.cat([first, second]))  # (2B, C)
         e_i, e_j = e.chunk(2)
         return self.head(torch.cat([e_i, e_j, e_j - e_i], dim=1)).squeeze(1)
-
 
     def consecutive(self, keyframes: torch.Tensor) -> torch.Tensor:
         """Predicted gaps ``(B, K-1)`` between consecutive key frames of ``keyframes (B, K, 3, H, W)``: each key
         frame embedded once (K embeddings, not the 2 (K - 1) of calling :meth:`forward` on the pairs)."""
         b, k = keyframes.shape[:2]
-        e = self.embed(keyframes.reshape(b * k, *keyframes.shape[2:])).reshape(b, k, -1)
+        with portable_kernels():
+            e = self.embed(keyframes.reshape(b * k, *keyframes.shape[2:])).reshape(b, k, -1)  # (B, K, C)
         e_i, e_j = e[:, :-1], e[:, 1:]
         return self.head(torch.cat([e_i, e_j, e_j - e_i], dim=2)).squeeze(2)
 

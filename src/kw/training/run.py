@@ -1,9 +1,10 @@
 """What every training stage does around ``kw.training.loop.fit``: fingerprint, checkpoints, the model folder, the plot.
 
 A model folder holds ``model.safetensors`` (weights), ``config.json`` (the model config, enough to rebuild the
-module) and ``meta.json`` (fingerprint, data digests, steps, final loss), plus ``loss.png``: all functions of the
-inputs, so an interrupted-and-resumed run writes the same bytes as an uninterrupted one. How the run went
-(``resumed_from``, ``seconds``) is recorded in ``<checkpoint_dir>/run.json``.
+module) and ``meta.json`` (data digests, steps, final loss), plus ``loss.png``: all functions of the inputs, so an
+interrupted-and-resumed run writes the same bytes as an uninterrupted one. No code digest goes into the folder: an
+edit that changes no weight (a comment, a moved function) leaves the folder's bytes, and so its DVC hash, as they
+are. How the run went (``fingerprint``, ``resumed_from``, ``seconds``) is recorded in ``<checkpoint_dir>/run.json``.
 Every step's loss and learning rate go to the stage's DVCLive folder as the run goes (``dvc.yaml`` declares its
 ``metrics.json`` a metric and its ``plots/metrics`` curves a plot; see :func:`kw.training.loop.fit`). The folder
 is written under a temporary name and renamed, so a killed stage leaves the previous model intact; checkpoints live
@@ -35,7 +36,7 @@ from kw.training.weight_digests import WeightDigests  # noqa: E402
 from kw.training.config import LoopConfig  # noqa: E402
 from kw.training.loop import TrainResult, fit, write_empty_live  # noqa: E402
 
-RUN_RECORD = "run.json"  # in the checkpoint folder: steps, resumed_from, seconds of the last run
+RUN_RECORD = "run.json"  # in the checkpoint folder: fingerprint, steps, resumed_from, seconds of the last run
 
 log = logging.getLogger(__name__)
 
@@ -115,13 +116,14 @@ the moving average of the weights (``kw.training.loop.fit``)."""
                  live_dir=live_dir, ema_decay=ema_decay)
     # meta.json is a function of the inputs (a resumed run writes the same bytes as an uninterrupted one); how this
     # run went (resumed from which step, how long) is run bookkeeping, kept beside the checkpoints.
-    meta = {"stage": name, "fingerprint": fp, "data": data, "samples": len(dataset), "steps": result.steps,
+    meta = {"stage": name, "data": data, "samples": len(dataset), "steps": result.steps,
             "epochs": round(result.steps * loop.batch_size / max(len(dataset), 1), 4),
             "final_loss": result.losses[-1]["loss"] if result.losses else None,
             "parameters": sum(p.numel() for p in model.parameters()), **(extra_meta or {})}
     if not PartialState().is_main_process:  # one writer: the weights are the same on every process
         return result
-    write_json(Path(checkpoint_dir) / RUN_RECORD, {"steps": result.steps, "resumed_from": result.resumed_from,
+    write_json(Path(checkpoint_dir) / RUN_RECORD, {"fingerprint": fp, "steps": result.steps,
+                                                  "resumed_from": result.resumed_from,
                                                   "seconds": round(result.seconds, 1)})
     with atomic_path(out_dir, is_dir=True) as tmp:
         unwrapped = getattr(model, "module", model)
