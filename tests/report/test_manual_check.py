@@ -15,10 +15,22 @@ def _sheet(tmp_path, rows: str, header: str = HEADER):
     return path
 
 
+def _exported_as_written(tmp_path, rows: str, header: str = HEADER):
+    """A sheet and an export record listing exactly its rows' videos."""
+    import csv
+    import io
+    import json
+
+    videos = [{k: (int(r[k]) if k == "episode" else r[k]) for k in ("video", "episode", "suite")}
+              for r in csv.DictReader(io.StringIO(header + rows)) if r.get("episode")]
+    (tmp_path / EXPORT).write_text(json.dumps({"rollout": "r.h5", "rollout_md5": "0" * 32, "videos": videos}))
+    return _sheet(tmp_path, rows, header)
+
+
 def test_score_per_suite_and_overall(tmp_path):
     rows = ("a_0.mp4,3,libero_10,t,demo_1,x,yes\n" "a_1.mp4,4,libero_10,t,demo_2,x, No \n"
             "b_0.mp4,9,libero_goal,t,demo_0,\"put it, there\",Y\n")
-    assert score(_sheet(tmp_path, rows)) == {"episodes": 3, "keyworld/object_accuracy": 0.666667,
+    assert score(_exported_as_written(tmp_path, rows)) == {"episodes": 3, "keyworld/object_accuracy": 0.666667,
                                              "keyworld/libero_10/object_accuracy": 0.5,
                                              "keyworld/libero_goal/object_accuracy": 1.0}
 
@@ -33,7 +45,7 @@ def test_score_per_suite_and_overall(tmp_path):
 ])
 def test_a_bad_sheet_names_the_line_and_column(tmp_path, rows, header, text):
     with pytest.raises(InputError, match=text.replace("(", r"\(").replace(")", r"\)")):
-        score(_sheet(tmp_path, rows, header))
+        score(_exported_as_written(tmp_path, rows, header))
 
 
 def test_a_missing_sheet(tmp_path):
@@ -41,19 +53,22 @@ def test_a_missing_sheet(tmp_path):
         score(tmp_path / "labels.csv")
 
 
-def test_answers_for_another_rollout_are_refused(tmp_path):
+def test_answers_for_another_rollout_or_a_mistyped_one_are_refused(tmp_path):
     import json
 
     from kw.io import file_digest
 
-    labels = _sheet(tmp_path, "a_0.mp4,3,libero_10,t,demo_1,x,yes\n")
+    labels = _exported_as_written(tmp_path, "a_0.mp4,3,libero_10,t,demo_1,x,yes\n")
     rollout = tmp_path / "rollout.h5"
     rollout.write_bytes(b"the rollout the videos came from")
-    (tmp_path / EXPORT).write_text(json.dumps({"rollout": str(rollout), "rollout_md5": file_digest(rollout)}))
+    record = json.loads((tmp_path / EXPORT).read_text())
+    (tmp_path / EXPORT).write_text(json.dumps({**record, "rollout_md5": file_digest(rollout)}))
     check_rollout(labels, rollout)  # the same: fine
     rollout.write_bytes(b"a rerun")
     with pytest.raises(InputError, match="exported from another rollout"):
         check_rollout(labels, rollout)
+    with pytest.raises(InputError, match="rollout.h6: rollout file not found, so the videos cannot be checked"):
+        check_rollout(labels, tmp_path / "rollout.h6")  # a typo is not a skipped check
 
 
 def _exported(tmp_path, rows: str):
@@ -84,16 +99,28 @@ def test_the_whole_exported_sheet_scores(tmp_path):
     assert score(_exported(tmp_path, ALL))["episodes"] == 3
 
 
-def test_a_duplicate_is_refused_without_an_export_record(tmp_path):
-    with pytest.raises(InputError, match="line 3: video 'a_0.mp4' again"):
-        score(_sheet(tmp_path, "a_0.mp4,3,libero_10,t,d,x,yes\na_0.mp4,3,libero_10,t,d,x,yes\n"))
+@pytest.mark.parametrize("damage, text", [
+    ("removed", "export.json: missing beside labels.csv"),
+    ("emptied", "export.json: lists no exported video"),
+    ("/dev/null", "export.json: not a regular file"),
+    ("old record", "export.json: not an export record"),  # no list of videos to check the rows against
+])
+def test_a_sheet_without_its_export_record_is_not_scored(tmp_path, damage, text):
+    import json
 
-
-@pytest.mark.parametrize("record", ["{oops", "[]", '{"rollout": "r.h5"}', '{"rollout_md5": "x", "videos": [1]}'])
-def test_a_corrupt_export_record_is_one_error(tmp_path, record):
-    (tmp_path / EXPORT).write_text(record)
-    with pytest.raises(InputError, match=f"{EXPORT}: (not valid JSON|not an export record)"):
-        score(_sheet(tmp_path, "a_0.mp4,3,libero_10,t,d,x,yes\n"))
+    labels = _exported(tmp_path, ALL.splitlines(keepends=True)[0])  # one answered row of three exported
+    record = tmp_path / EXPORT
+    if damage == "removed":
+        record.unlink()
+    elif damage == "emptied":
+        record.write_text(json.dumps({**json.loads(record.read_text()), "videos": []}))
+    elif damage == "/dev/null":
+        record.unlink()
+        record.symlink_to("/dev/null")
+    else:
+        record.write_text(json.dumps({"rollout": "r.h5", "rollout_md5": "0" * 32}))
+    with pytest.raises(InputError, match=text):
+        score(labels)
 
 
 def test_scores_are_not_written_over_the_labels(tmp_path):

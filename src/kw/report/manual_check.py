@@ -16,14 +16,15 @@ evaluate stage then leaves the object rows out (``summary.md`` says why). The wo
    the run's other metrics.
 
 Conventions: episode numbers are rows of ``data/prepared/eval.h5``; videos ``(F, H, W, 3) uint8`` RGB, upright.
-An existing export is never overwritten (it may hold a person's answers). ``score`` takes only the exported
-videos, once each and as exported (``export.json`` lists them): a sheet of one answered row is not a result.
+An existing export is never overwritten (it may hold a person's answers). ``score`` takes only a sheet beside its
+export record, and only the exported videos, once each and as exported (``export.json`` lists them): a sheet of
+one answered row is not a result.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Dict, Optional
+from typing import Dict
 
 import numpy as np
 import pandas as pd
@@ -95,50 +96,55 @@ def _answer(value, path: Path, line: int, row: pd.Series) -> float:
     raise InputError(f"{where}: {ANSWER}={value!r}; expected yes or no")
 
 
-def read_export(labels_csv: str | Path) -> Optional[dict]:
-    """The export record beside ``labels_csv`` (None when there is none); a corrupt one is an error naming it.
-    ``videos`` (the exported rows) is absent from records written before it was kept."""
+def read_export(labels_csv: str | Path) -> dict:
+    """The export record beside ``labels_csv``: the rollout's MD5 and the exported videos. Missing, not a regular
+    file (e.g. a link to ``/dev/null``), corrupt or listing no video is an error naming it: without the list, a
+    sheet cut to one answered row would score as a result."""
     from kw.io import read_json
 
     record = Path(labels_csv).parent / EXPORT
-    if not record.is_file():
-        return None
+    again = "export again into a new folder (`kw manual-check export`) and answer its sheet"
+    if not record.exists():
+        raise InputError(f"{record}: missing beside {Path(labels_csv).name} (it lists the exported videos the "
+                         f"answers are checked against); {again}")
+    if not record.resolve().is_file():
+        raise InputError(f"{record}: not a regular file; {again}")
     made = read_json(record)
-    videos = made.get("videos", []) if isinstance(made, dict) else None
+    videos = made.get("videos") if isinstance(made, dict) else None
     if not isinstance(made, dict) or not isinstance(made.get("rollout_md5"), str) or not isinstance(videos, list) \
             or not all(isinstance(v, dict) and set(EXPORTED) <= set(v) for v in videos):
         raise InputError(f"{record}: not an export record (expected rollout_md5 and videos with "
-                         f"{', '.join(EXPORTED)}); it was edited or cut: export again into a new folder")
+                         f"{', '.join(EXPORTED)}); it was edited or cut: {again}")
+    if not videos:
+        raise InputError(f"{record}: lists no exported video; {again}")
     return made
 
 
 def check_rollout(labels_csv: str | Path, rollout_file: str | Path) -> None:
     """An error if the videos beside ``labels_csv`` were exported from another rollout than ``rollout_file`` (the
-    answers would score a model that no longer exists). Nothing is checked without the export record or the file."""
+    answers would score a model that no longer exists), or if ``rollout_file`` is not there to check."""
     from kw.io import file_digest
 
     made_from = read_export(labels_csv)
-    if made_from is None or not Path(rollout_file).is_file():
-        return
+    if not Path(rollout_file).is_file():
+        raise InputError(f"{rollout_file}: rollout file not found, so the videos cannot be checked against it "
+                         "(--rollout names the folder of the rollout they were exported from)")
     if made_from["rollout_md5"] != file_digest(rollout_file):
         raise InputError(f"{labels_csv}: its videos were exported from another rollout than {rollout_file} (rerun "
                          "since?): export again, or pass the rollout they came from")
 
 
-def check_rows(table: pd.DataFrame, path: Path, made: Optional[dict]) -> None:
+def check_rows(table: pd.DataFrame, path: Path, made: dict) -> None:
     """One row per exported video, each as exported: a duplicated, foreign, changed or missing row is an error
-    naming its line (an accuracy over the wrong episodes would look like a result). Without the export's list of
-    videos (an older export) only duplicates are found."""
+    naming its line (an accuracy over the wrong episodes would look like a result)."""
     first_line: Dict[str, int] = {}
-    exported = {v["video"]: v for v in (made or {}).get("videos", [])}
+    exported = {v["video"]: v for v in made["videos"]}
     for i, row in table.iterrows():
         line, video = i + 2, row["video"]  # line 1 is the header
         if video in first_line:
             raise InputError(f"{path}: line {line}: video {video!r} again (first on line {first_line[video]}); "
                              "one row per video")
         first_line[video] = line
-        if not exported:
-            continue
         if video not in exported:
             raise InputError(f"{path}: line {line}: video {video!r} was not exported ({EXPORT} lists "
                              f"{len(exported)}); remove the row")
@@ -152,12 +158,17 @@ def check_rows(table: pd.DataFrame, path: Path, made: Optional[dict]) -> None:
                          f"{missing[0]}); restore them from the export and answer them")
 
 
-def score(labels_csv: str | Path) -> Dict[str, float]:
-    """The filled ``labels.csv`` -> flat metrics: ``episodes``, ``keyworld/object_accuracy`` and
-    ``keyworld/<suite>/object_accuracy`` (share of ``yes``). Any row left empty or not yes/no is an error."""
+def _existing_sheet(labels_csv: str | Path) -> Path:
     path = Path(labels_csv)
     if not path.is_file():
         raise InputError(f"{path}: not found (write it with `kw manual-check export`)")
+    return path
+
+
+def score(labels_csv: str | Path) -> Dict[str, float]:
+    """The filled ``labels.csv`` -> flat metrics: ``episodes``, ``keyworld/object_accuracy`` and
+    ``keyworld/<suite>/object_accuracy`` (share of ``yes``). Any row left empty or not yes/no is an error."""
+    path = _existing_sheet(labels_csv)
     try:
         table = pd.read_csv(path, dtype=str, keep_default_na=False)
     except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
@@ -179,16 +190,17 @@ def score(labels_csv: str | Path) -> Dict[str, float]:
     return metrics
 
 
-def write_scores(labels_csv: str | Path, output: str | Path, rollout_file: str | Path | None = None) -> Dict[str, float]:
-    """:func:`score` (after :func:`check_rollout` when ``rollout_file`` is given), written to ``output`` (JSON,
-    atomically); returns the metrics."""
-    from kw.io import write_json
+def write_scores(labels_csv: str | Path, output: str | Path,
+                 rollout_file: str | Path | None = None) -> Dict[str, float]:
+    """:func:`score` (and :func:`check_rollout` when ``rollout_file`` is given), written to ``output`` (JSON,
+    atomically) when every check passed; returns the metrics."""
+    from kw.io import check_writable, write_json
 
     if Path(output).resolve() == Path(labels_csv).resolve():
         raise InputError(f"--output={output}: is the labels file itself; name the metrics file to write")
-    export_folder = Path(labels_csv).resolve().parent
-    made = read_export(labels_csv) or {}
-    own = {export_folder / EXPORT, *(export_folder / str(v["video"]) for v in made.get("videos", []))}
+    check_writable(output)  # a folder, FIFO or device is refused before any work
+    export_folder = _existing_sheet(labels_csv).resolve().parent
+    own = {export_folder / EXPORT, *(export_folder / str(v["video"]) for v in read_export(labels_csv)["videos"])}
     if Path(output).resolve() in own:  # the record and videos the answers are checked against
         raise InputError(f"--output={output}: is one of the export's own files; name the metrics file to write "
                          "(e.g. metrics/manual_check.json)")
