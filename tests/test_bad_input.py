@@ -23,7 +23,8 @@ import yaml
 from kw.data.prepared_split import PreparedDataset
 from kw.errors import run_stage
 from kw.tools.params import compose_params
-from conftest import corrupt_global_heap, marked_demo, write_libero
+from conftest import corrupt_global_heap
+from libero_writer import marked_demo, write_libero
 
 REPO = Path(__file__).resolve().parents[1]
 TASK = "raw/libero_90/T_demo.hdf5"

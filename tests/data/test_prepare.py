@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import marked_demo
+from libero_writer import marked_demo
 from kw.data.config import PrepareConfig
 from kw.data.prepare import frame_steps, prepare_dataset
 from kw.data.prepared_split import PreparedDataset

@@ -29,9 +29,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: conftest's writers
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: the data writers
 
-from conftest import marked_demo, write_libero  # noqa: E402
+from libero_writer import marked_demo, write_libero  # noqa: E402
 from kw.data.config import PrepareConfig  # noqa: E402
 from kw.readers.lerobot_keys import LerobotKeys  # noqa: E402
 from kw.data.prepare import prepare_dataset  # noqa: E402

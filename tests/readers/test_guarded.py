@@ -31,6 +31,34 @@ def test_a_reader_that_dies_is_an_error_not_a_crash_of_the_caller():
         assert worker.call(math.sqrt, 4.0) == 2.0
 
 
+SCRIPT = """import math
+from kw.readers.guarded import GuardedWorker
+
+def main():
+    with GuardedWorker(timeout_s=60) as worker:
+        print(worker.call(math.sqrt, 16.0))
+%s
+"""
+
+
+@pytest.mark.parametrize("guarded", [True, False], ids=["with a main guard", "without"])
+def test_a_script_without_a_main_guard_is_told_so(guarded, tmp_path):
+    import subprocess
+    import sys
+
+    top = 'if __name__ == "__main__":\n    main()' if guarded else "main()"
+    (tmp_path / "script.py").write_text(SCRIPT % top)
+    done = subprocess.run([sys.executable, "script.py"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    if guarded:
+        assert done.returncode == 0 and done.stdout.strip() == "4.0", done.stderr
+        return
+    assert done.returncode == 1
+    last = done.stderr.strip().splitlines()[-1]
+    assert last.startswith("kw.readers.guarded.ReaderNotStarted: the reader process could not start"), last
+    assert 'without `if __name__ == "__main__":`' in last
+    assert "can only join" not in done.stderr and "corrupt" not in done.stderr
+
+
 def test_errors_come_back_as_raised(tmp_path):
     with GuardedWorker(timeout_s=30) as worker:
         with pytest.raises(ValueError, match="invalid literal"):

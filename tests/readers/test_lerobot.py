@@ -15,7 +15,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from conftest import marked_demo
+from libero_writer import marked_demo
 from kw.simulation import procedural
 from kw.data.config import DataConfig, PrepareConfig
 from kw.readers.lerobot_keys import LerobotKeys, parse_column

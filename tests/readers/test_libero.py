@@ -4,7 +4,7 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import marked_demo, write_libero
+from libero_writer import marked_demo, write_libero
 from kw.errors import InputError
 from kw.readers.libero import (LiberoFormatError, demo_keys, instruction_from_filename, iter_suites,
                             iter_task_episodes, read_instruction, task_name)

@@ -29,3 +29,14 @@ def test_mutated_raw_data_is_read_or_refused_in_one_line(tmp_path):
     assert sum(totals.values()) == 40
     assert totals["error"] >= 8 and totals["read"] >= 8  # the mutations break some reads and not others
     assert {k.split("/")[0] for k in summary["outcomes"]} == {"libero", "lerobot"}
+
+
+def test_the_fuzz_driver_needs_only_what_make_install_installs(tmp_path):
+    """`make fuzz` runs right after `make install`: no pytest or hypothesis (test-install's) may be imported."""
+    blocked = ("import runpy, sys\n"
+               "sys.modules.update(pytest=None, hypothesis=None, selenium=None)  # importing them now fails\n"
+               f"sys.argv = [{str(DRIVER)!r}, '--cases', '2', '--seed', '0']\n"
+               f"runpy.run_path({str(DRIVER)!r}, run_name='__main__')\n")
+    proc = subprocess.run([sys.executable, "-c", blocked], capture_output=True, text=True, timeout=240, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert json.loads(proc.stdout)["failures"] == []

@@ -12,7 +12,8 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import REPO, corrupt_global_heap, marked_demo, write_libero
+from conftest import REPO, corrupt_global_heap
+from libero_writer import marked_demo, write_libero
 from kw.tools.cli import build_parser, main
 
 

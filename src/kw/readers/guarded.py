@@ -11,6 +11,8 @@ Calls are module-level functions; arguments, results and the errors they raise a
 from multiprocessing's fork server, a clean process that has imported the readers (:data:`PRELOAD`) and opened
 nothing: no open HDF5 file or thread of the caller is inherited, and a fresh child costs milliseconds, not the
 second a ``spawn`` takes. Objects a sequence of calls shares (an open file) live in the child's :func:`cached` store.
+The child says it is ready before the first call: one that dies before (most often because it imported, again, a
+caller's script that has no ``if __name__ == "__main__":`` guard) is :class:`ReaderNotStarted`, not a file's fault.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ import multiprocessing as mp
 import signal
 import traceback
 from typing import Any, Callable, Dict, Optional
+
+from kw.errors import InputError
 
 log = logging.getLogger(__name__)
 _store: Dict[Any, Any] = {}  # the child's shared objects (open files), by key
@@ -33,6 +37,10 @@ class ReadAborted(Exception):
     def __init__(self, problem: str):
         self.problem = problem
         super().__init__(problem)
+
+
+class ReaderNotStarted(InputError):
+    """The reader process died before it was ready: no file was read."""
 
 
 def cached(key: Any, make: Callable[[], Any]) -> Any:
@@ -53,6 +61,7 @@ def forget(key: Any = None) -> None:
 
 def _serve(conn) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle; it then stops this process
+    conn.send("ready")  # bootstrapped (the caller's main module imported again, where it has one)
     while True:
         try:
             message = conn.recv()
@@ -84,10 +93,21 @@ class GuardedWorker:
     def _start(self) -> None:
         ctx = mp.get_context("forkserver")
         ctx.set_forkserver_preload(PRELOAD)  # takes effect when the server starts (once per process)
-        self._conn, child = ctx.Pipe()
-        self._process = ctx.Process(target=_serve, args=(child,), daemon=True, name="kw-guarded-reader")
-        self._process.start()
+        conn, child = ctx.Pipe()
+        process = ctx.Process(target=_serve, args=(child,), daemon=True, name="kw-guarded-reader")
+        process.start()  # kept only once started: stop() must not join a process that never was
         child.close()
+        self._process, self._conn = process, conn
+        try:
+            started = conn.poll(self.timeout_s) and conn.recv() == "ready"
+        except (EOFError, OSError):
+            started = False
+        if not started:
+            code = self.stop()
+            raise ReaderNotStarted(
+                f"the reader process could not start (exit status {code}; its own error is printed above): most "
+                "often a script that calls kw without `if __name__ == \"__main__\":` around its top level "
+                "(multiprocessing imports the script again in the reader process)")
 
     @property
     def running(self) -> bool:
