@@ -11,6 +11,7 @@ import contextlib
 import errno
 import logging
 import os
+import re
 import sys
 from typing import Callable, Iterator, Optional
 
@@ -34,15 +35,56 @@ DISK_FULL = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is 
              errno.EFBIG: "the file-size limit is reached (ulimit -f)"}
 
 
+# libhdf5 reports a failed write in its message ("file write failed: ..., filename = '...', errno = 27, ..."), raised
+# by h5py as RuntimeError or OSError without an errno of its own.
+HDF5_WRITE_FAILED = re.compile(r"file write failed.*?filename = '(?P<file>[^']*)'.*?errno = (?P<errno>\d+)", re.S)
+
+
+# torch.save's zip writer checks each write's length and reports a short one without an errno.
+TORCH_SHORT_WRITE = re.compile(r"unexpected pos \d+ vs \d+|PytorchStreamWriter failed writing file")
+
+
+def no_room(err: BaseException) -> Optional[int]:
+    """The errno (ENOSPC, EDQUOT or EFBIG) when ``err`` says a write found no room, from the OS, libhdf5 or
+    torch.save (whose short write carries no errno: EFBIG under a finite ``ulimit -f``, else ENOSPC); None
+    otherwise."""
+    if isinstance(err, OSError) and err.errno in DISK_FULL:
+        return err.errno
+    if not isinstance(err, (OSError, RuntimeError)):
+        return None
+    found = HDF5_WRITE_FAILED.search(str(err))
+    if found and int(found["errno"]) in DISK_FULL:
+        return int(found["errno"])
+    if TORCH_SHORT_WRITE.search(str(err)):
+        import resource
+
+        limited = resource.getrlimit(resource.RLIMIT_FSIZE)[0] != resource.RLIM_INFINITY
+        return errno.EFBIG if limited else errno.ENOSPC
+    return None
+
+
 def disk_full(err: BaseException) -> Optional[str]:
-    """One line for an ``OSError`` that says the machine has no room to write (a full disk, a quota, a file-size
+    """One line for an error that says the machine has no room to write (a full disk, a quota, a file-size
     limit), naming the file; None for any other error. Writes go to temporary names (:mod:`kw.io`), so what was
     being written is gone and the previous artifact is as it was: the line says to free space and rerun."""
-    if not isinstance(err, OSError) or err.errno not in DISK_FULL:
+    code = no_room(err)
+    if code is None:
         return None
-    where = f"{err.filename}: " if err.filename else ""
-    return one_line(f"{where}not written, {DISK_FULL[err.errno]} ({err.strerror}); nothing half-written was kept: "
+    found = None if isinstance(err, OSError) and err.errno == code else HDF5_WRITE_FAILED.search(str(err))
+    filename = found["file"] if found else err.filename
+    where = f"{filename}: " if filename else ""
+    return one_line(f"{where}not written, {DISK_FULL[code]} ({os.strerror(code)}); nothing half-written was kept: "
                     "free space and rerun")
+
+
+def exit_now(code: int) -> None:
+    """Flush the logs and streams, then end the process without Python's shutdown: after a write that found no
+    room, libhdf5 flushes its still-open file again at exit and crashes (SIGSEGV) over the one-line error."""
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
 
 
 @contextlib.contextmanager
@@ -70,8 +112,8 @@ def run_stage(name: str, main: Callable[[list], None], argv: list | None = None)
     except InputError as err:
         print(f"{name}: error: {one_line(err)}", file=sys.stderr)
         sys.exit(2)
-    except OSError as err:
+    except (OSError, RuntimeError) as err:
         if disk_full(err) is None:
             raise
         print(f"{name}: error: {disk_full(err)}", file=sys.stderr)
-        sys.exit(2)
+        exit_now(2)

@@ -27,7 +27,7 @@ import shutil
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
-from kw.errors import DISK_FULL, InputError
+from kw.errors import DISK_FULL, InputError, no_room
 from kw.faults import fault_point
 
 
@@ -77,9 +77,11 @@ def remove_stale_siblings(path: str | Path) -> list:
 
 def _name_disk_full(err: BaseException, path: Path) -> None:
     """A write that found no room (full disk, quota, ``ulimit -f``) raised without a file name (a bare
-    ``write``): raise it again naming the artifact, so the one-line error says which."""
-    if isinstance(err, OSError) and err.errno in DISK_FULL and not err.filename:
-        raise OSError(err.errno, err.strerror, str(path)) from None
+    ``write``) or naming the temporary file (libhdf5's message): raise it as an ``OSError`` naming the artifact,
+    so the one-line error says which."""
+    code = no_room(err)
+    if code is not None and not (isinstance(err, OSError) and err.errno == code and err.filename):
+        raise OSError(code, os.strerror(code), str(path)) from None
 
 
 def _is_real_dir(path: Path) -> bool:

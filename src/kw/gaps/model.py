@@ -38,7 +38,8 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 def portable_kernels() -> Iterator[None]:
     """oneDNN off for the block: CPU convolutions that round the same on every x86-64 CPU under the kw caps
     (on this project's smoke ResNet also a little faster than oneDNN's). No effect on CUDA."""
-    with torch.backends.mkldnn.flags(enabled=False):
+    # only `enabled`: flags()'s other defaults would set oneDNN's TF32 switch, which warns on every CPU build
+    with torch.backends.mkldnn.flags(enabled=False, deterministic=None, allow_tf32=None, fp32_precision=None):
         yield
 
 

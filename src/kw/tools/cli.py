@@ -401,7 +401,7 @@ def main(argv: list | None = None) -> int:
         where = f"{err.filename}: " if err.filename else ""
         print(f"kw {args.command}: error: {one_line(where + str(err.strerror or err))}", file=sys.stderr)
         return 2
-    except OSError as err:
+    except (OSError, RuntimeError) as err:  # RuntimeError: libhdf5's failed writes (kw.errors.no_room)
         if disk_full(err) is None:
             raise
         print(f"kw {args.command}: error: {disk_full(err)}", file=sys.stderr)

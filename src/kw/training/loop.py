@@ -37,6 +37,7 @@ import json
 import logging
 import math
 import shutil
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,7 +47,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from kw.errors import InputError
+from kw.errors import InputError, no_room
 from kw.faults import fault_point
 from kw.training.batches import StepBatchSampler, make_loader, micro_batch_size, step_seed
 from kw.training.config import LoopConfig
@@ -305,16 +306,24 @@ def _save_checkpoint(accelerator, folder: Path, step: int, losses, fingerprint: 
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
     accelerator.wait_for_everyone()
-    accelerator.save_state(str(tmp / "state"))
-    accelerator.wait_for_everyone()  # every rank's files are written before their sizes are recorded
-    if accelerator.is_main_process:
-        if ema is not None:
-            from safetensors.torch import save_file
+    try:
+        accelerator.save_state(str(tmp / "state"))
+        accelerator.wait_for_everyone()  # every rank's files are written before their sizes are recorded
+        if accelerator.is_main_process:
+            if ema is not None:
+                from safetensors.torch import save_file
 
-            save_file({str(i): t.detach().contiguous().cpu() for i, t in enumerate(ema.shadow_params)},
-                      str(tmp / EMA_FILE))
-        (tmp / "loop.json").write_text(json.dumps({"step": step, "losses": losses, "fingerprint": fingerprint,
-                                                   "files": state_files(tmp)}))
+                save_file({str(i): t.detach().contiguous().cpu() for i, t in enumerate(ema.shadow_params)},
+                          str(tmp / EMA_FILE))
+            (tmp / "loop.json").write_text(json.dumps({"step": step, "losses": losses, "fingerprint": fingerprint,
+                                                       "files": state_files(tmp)}))
+    except (OSError, RuntimeError) as err:
+        code = no_room(err)
+        if code is None:
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)  # the half-written checkpoint; the earlier ones are kept
+        raise OSError(code, os.strerror(code), str(final)) from None
+    if accelerator.is_main_process:
         fault_point(f"{name}.checkpoint_rename")
         shutil.rmtree(final, ignore_errors=True)
         tmp.rename(final)
