@@ -1,6 +1,6 @@
 # keyworld: two commands do all set-up on a fresh machine.
 #   make run    create/reuse the venv, install, `dvc repro` the default profile
-#   make test   same set-up, then the whole test suite
+#   make test   same set-up, then the linter (make lint) and the whole test suite
 # Use an existing environment (e.g. one with a CUDA torch) with: make test VENV=/path/to/env
 SHELL := /bin/bash
 PYTHON ?= python3
@@ -17,13 +17,13 @@ GL_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgl1
 TEST_PACKAGES := chromium chromium-driver openssh-server
 PYTEST_ARGS ?=
 
-.PHONY: install test-install gl run test fuzz params deps paper check-metrics smoke-baseline full-dry-run docs-assets clean-venv
+.PHONY: install test-install gl run lint test fuzz params deps paper check-metrics smoke-baseline full-dry-run docs-assets clean-venv
 SMOKE_DIR ?= /tmp/kw-smoke-$(shell id -u)
 DRY_DIR ?= /tmp/kw-full-dry-$(shell id -u)
 ENVPATH = PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl
 
 # install: what the pipeline needs (make run); test-install adds the test tools (pytest, hypothesis, selenium,
-# deepspeed, dvc-ssh), which make run does not wait for.
+# deepspeed, dvc-ssh, ruff), which make run does not wait for.
 install: $(STAMP)
 test-install: $(TEST_STAMP)
 
@@ -59,7 +59,11 @@ run: install
 		p.get('simulate', {}).get('backend') == 'procedural' else 0)"; then $(MAKE) --no-print-directory gl; fi
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/dvc repro
 
-test: test-install gl
+# pycodestyle errors, pyflakes and warnings ([tool.ruff] in pyproject.toml); make test runs it before pytest.
+lint: test-install
+	$(ENVPATH) $(VENV)/bin/ruff check src stages tests benchmarks hydra_plugins
+
+test: test-install gl lint
 	@dpkg -s $(TEST_PACKAGES) >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq $(TEST_PACKAGES); } || \
 		{ echo "could not install $(TEST_PACKAGES) (the report is tested in a real browser, the remote over real SSH)"; exit 1; }
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/python -m pytest $(PYTEST_ARGS)

@@ -130,7 +130,7 @@ def main() -> None:
             shutil.rmtree(args.workdir / f"n{n}" / "data" / "raw")
     steps = [k for k in rows[args.sizes[0]] if isinstance(rows[args.sizes[0]][k], tuple)]
     lo, hi = args.sizes[0], args.sizes[-1]
-    print(f"\n| step | " + " | ".join(f"{n} episodes: peak RSS MiB (s)" for n in args.sizes)
+    print("\n| step | " + " | ".join(f"{n} episodes: peak RSS MiB (s)" for n in args.sizes)
           + f" | RSS ratio {hi}/{lo} |")
     print("|---" * (len(args.sizes) + 2) + "|")
     for step in steps:

@@ -179,7 +179,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--shape", choices=["tiny", "cogvideox-5b"], default="tiny")
     parser.add_argument("--profile", default="tiny", help="whose models the tiny shape builds (tiny, smoke)")
-    parser.add_argument("override", nargs="*", help="hydra overrides of that profile, e.g. train_interp.model.filters=16")
+    parser.add_argument("override", nargs="*",
+                        help="hydra overrides of that profile, e.g. train_interp.model.filters=16")
     parser.add_argument("--size", type=int, default=64, help="square frames (tiny shape)")
     parser.add_argument("--height", type=int, default=None)
     parser.add_argument("--width", type=int, default=None)

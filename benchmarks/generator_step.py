@@ -49,7 +49,8 @@ class RandomClips(torch.utils.data.Dataset):
 
     def __getitem__(self, i):
         g = torch.Generator().manual_seed(i)
-        return {"latents": torch.randn(self.latent_shape, generator=g), "text": torch.randn(self.text_shape, generator=g)}
+        return {"latents": torch.randn(self.latent_shape, generator=g),
+                "text": torch.randn(self.text_shape, generator=g)}
 
 
 def main() -> None:

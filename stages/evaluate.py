@@ -1,9 +1,9 @@
 """DVC stage ``evaluate``: PSNR, SSIM, object-level and placement accuracy, gap RMSE and timing, per held-out suite.
 
 dvc.yaml cmd: ``python stages/evaluate.py <raw_dir> <prepared_dir> <keyframes_dir> <rollout_dir> <metrics.json>
-<timing.json> <claims.json> <reports_dir>`` (no params: what it measures is fixed; what it measures follows from upstream
-params). Writes the flat metrics file (quality), the timing file (seconds per component), the claims file (paired
-differences with their 95% intervals) and
+<timing.json> <claims.json> <reports_dir>`` (no params: what it measures is fixed; what it measures follows from
+upstream params). Writes the flat metrics file (quality), the timing file (seconds per component), the claims file
+(paired differences with their 95% intervals) and
 ``<reports_dir>/episodes.csv`` (one row per episode), ``comparisons.csv`` (the run's claims with paired bootstrap
 intervals) and ``summary.md`` (a table per suite, then the claims).
 """

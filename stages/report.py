@@ -20,7 +20,8 @@ LOSS_CURVE = Path("plots") / "metrics" / "loss.tsv"  # in each stage's DVCLive f
 
 
 def main(argv: list) -> None:
-    metrics, timing, claims, prepared_dir, keyframes_dir, rollout_dir, live_dir, figures_dir, index_path, media_dir = argv
+    (metrics, timing, claims, prepared_dir, keyframes_dir, rollout_dir, live_dir, figures_dir, index_path,
+     media_dir) = argv
     cfg = load_section(ReportConfig, "report")
     curves = {s: Path(live_dir) / s / LOSS_CURVE for s in TRAINING_STAGES}
     for path in (Path(metrics), Path(timing), Path(claims), Path(rollout_dir) / "rollout.h5",

@@ -2,7 +2,8 @@
 
 dvc.yaml cmd: ``python stages/train_gap.py <prepared_dir> <keyframes_dir> <model_dir> <checkpoint_dir> <live_dir>``
 (params section ``train_gap``). Writes the model folder (``model.safetensors``, ``config.json``, ``meta.json``,
-``loss.png``) and the DVCLive folder of per-step loss and learning rate; resumes from ``<checkpoint_dir>`` after an interruption.
+``loss.png``) and the DVCLive folder of per-step loss and learning rate; resumes from ``<checkpoint_dir>`` after an
+interruption.
 """
 
 import logging

@@ -2,7 +2,8 @@
 
 dvc.yaml cmd: ``python stages/train_interp.py <prepared_dir> <keyframes_dir> <model_dir> <checkpoint_dir> <live_dir>``
 (params section ``train_interp``). Starts from ``model.weights`` (a converted FILM checkpoint) when given; writes
-the model folder and the DVCLive folder of per-step loss and learning rate; resumes from ``<checkpoint_dir>`` after an interruption.
+the model folder and the DVCLive folder of per-step loss and learning rate; resumes from ``<checkpoint_dir>`` after
+an interruption.
 """
 
 import functools

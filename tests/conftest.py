@@ -41,7 +41,8 @@ def open_in_chromium(page: Path, screenshot: Path, timeout: float = 60, width: i
                                     "apt-get install chromium chromium-driver)"
     options = webdriver.ChromeOptions()
     options.binary_location = browser
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", f"--window-size={width},900"):
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                f"--window-size={width},900"):
         options.add_argument(arg)
     driver = webdriver.Chrome(service=Service(driver_path), options=options)
     try:
@@ -75,7 +76,8 @@ def make_libero(tmp_path: Path) -> Callable:
 def procedural_root(tmp_path_factory) -> Path:
     """All five suites of the procedural source at toy size (one task per held-out suite)."""
     root = tmp_path_factory.mktemp("procedural")
-    procedural.generate(root, SimulateConfig(train_tasks=2, eval_tasks=1, demos_per_task=3, eval_demos_per_task=3, image_size=64))
+    procedural.generate(root, SimulateConfig(train_tasks=2, eval_tasks=1, demos_per_task=3, eval_demos_per_task=3,
+                                             image_size=64))
     return root
 
 

@@ -141,7 +141,8 @@ def write_dataset(raw_root: Path, suite: str, out: Path, version: str = "v3.0", 
         pd.DataFrame({"task_index": range(len(tasks))}, index=pd.Index(tasks, name="task")).to_parquet(
             out / "meta" / "tasks.parquet")
         paths = {"data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
-                 "video_path": "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4" if video else None}
+                 "video_path": ("videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4" if video
+                                else None)}
     else:
         with open(out / "meta" / "episodes.jsonl", "w") as meta:
             for row in rows:

@@ -12,7 +12,8 @@ from kw.tools.deps import code_deps, rewrite_dvc_yaml, stage_definition, sync_dv
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
-STAGES = {name: stage_definition(spec) for name, spec in yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"].items()}
+STAGES = {name: stage_definition(spec)
+          for name, spec in yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"].items()}
 
 
 def test_subpackage_init_files_hold_no_code():

@@ -173,7 +173,8 @@ def test_every_weights_param_is_path_checked(cls, key):
 
 
 @pytest.mark.parametrize("cls, key, wrong", [(GapModelConfig, "weights", "file"), (FilmConfig, "weights", "folder"),
-                                             (VaeConfig, "pretrained", "file"), (GeneratorConfig, "pretrained", "file")])
+                                             (VaeConfig, "pretrained", "file"),
+                                             (GeneratorConfig, "pretrained", "file")])
 def test_a_weights_param_naming_the_wrong_kind_of_path_is_refused(cls, key, wrong, tmp_path):
     """``train_gap.model.weights=/etc/passwd``: a file where a weights folder belongs (or the reverse) is refused
     when the params are checked, not when the stage opens it; a path that does not exist yet is left to the stage."""

@@ -99,7 +99,8 @@ def test_failure_keeps_the_previous_artifact(tmp_path, make_libero):
 
 def test_nothing_survives_is_an_error(tmp_path, make_libero):
     _two_suites(make_libero, {"demo_0": marked_demo(60)}, {"demo_0": marked_demo(60)})
-    with pytest.raises(InputError, match=r"no train episode \(libero_90\) survived.*e.g. libero_90/\S+ demo_0 \(60 steps\)"):
+    with pytest.raises(InputError, match=r"no train episode \(libero_90\) survived.*"
+                                         r"e.g. libero_90/\S+ demo_0 \(60 steps\)"):
         prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL))
 
 

@@ -82,9 +82,9 @@ def test_a_failed_predict_leaves_the_previous_outputs_byte_identical(smoke_repo,
                             capture_output=True, text=True, preexec_fn=small_files)
     assert second.returncode == 2, second.stderr
     assert "Traceback" not in second.stderr  # diffusers' loading notices come before the one error line
-    assert second.stderr.strip().splitlines()[-1] == (f"kw predict: error: {out / 'video.mp4'}: not written, the file-size limit is "
-                                     "reached (ulimit -f) (File too large); nothing half-written was kept: free "
-                                     "space and rerun")
+    assert second.stderr.strip().splitlines()[-1] == (f"kw predict: error: {out / 'video.mp4'}: not written, the "
+                                                      "file-size limit is reached (ulimit -f) (File too large); "
+                                                      "nothing half-written was kept: free space and rerun")
     assert {name: (out / name).read_bytes() for name in OUTPUTS} == before
     assert sorted(p.name for p in out.iterdir()) == sorted(OUTPUTS)  # no staging folder left behind
 

@@ -7,8 +7,8 @@ import pytest
 
 import pandas as pd
 
-from kw.evaluation.evaluate import (ROWS, claims_metrics, comparisons, keyframe_quality, predicted_quality, split_timing,
-                                   summarise)
+from kw.evaluation.evaluate import (ROWS, claims_metrics, comparisons, keyframe_quality, predicted_quality,
+                                    split_timing, summarise)
 
 
 def test_keyframe_quality_reads_the_true_frames_at_the_key_indices():

@@ -86,7 +86,8 @@ def test_the_encoder_sees_the_short_side_resized_and_imagenet_statistics():
     x = torch.zeros(2, 3, 48, 80)  # mid-grey in [-1, 1]
     seen = model.encoder_input(x)
     assert seen.shape == (2, 3, 32, 53)  # short side 48 -> 32, aspect kept
-    expected = (torch.tensor([0.5, 0.5, 0.5]) - torch.tensor([0.485, 0.456, 0.406])) / torch.tensor([0.229, 0.224, 0.225])
+    expected = ((torch.tensor([0.5, 0.5, 0.5]) - torch.tensor([0.485, 0.456, 0.406]))
+                / torch.tensor([0.229, 0.224, 0.225]))
     assert torch.allclose(seen[0, :, 5, 5], expected, atol=1e-6)
     assert model(x, x).shape == (2,)
     plain = GapEstimator(GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8))

@@ -138,8 +138,8 @@ def test_text_standardise_centres_prompts_on_the_training_set_and_saves_its_stat
     inner = model.transformer.forward
     model.transformer.forward = lambda **kw: (seen.append(kw["encoder_hidden_states"]), inner(**kw))[1]
     with torch.no_grad():
-        model(hidden_states=torch.randn(2, 4, 2 * C, 8, 8), encoder_hidden_states=prompts, timestep=torch.tensor([9, 9]),
-              return_dict=False)
+        model(hidden_states=torch.randn(2, 4, 2 * C, 8, 8), encoder_hidden_states=prompts,
+              timestep=torch.tensor([9, 9]), return_dict=False)
     states = seen[0]
     assert states[:, [0, 1, 3]].abs().max() < 1e-5
     torch.testing.assert_close(states[1, 2], torch.full((TEXT_DIM,), 3.5 ** 0.5))

@@ -201,7 +201,8 @@ def fuzz(cases: int, seed: int, work: Path) -> dict:
         kind = rng.choice(LEROBOT_KINDS if source == "lerobot" else LIBERO_KINDS)
         case = work / f"case_{n}"
         shutil.copytree(bases[source], case / "raw")
-        done = (mutate_lerobot if source == "lerobot" else mutate_libero)(case / "raw", kind, random.Random(rng.random()))
+        done = (mutate_lerobot if source == "lerobot" else mutate_libero)(case / "raw", kind,
+                                                                          random.Random(rng.random()))
         print(f"case {n} {source}/{kind}: {done}", file=sys.stderr, flush=True)
         start = time.monotonic()
         outcome, detail = run_case(case / "raw", case / "out", source, skip=rng.random() < 0.3)

@@ -36,7 +36,8 @@ def test_demo_numbers_sort_numerically(tmp_path):
     ({"language_instruction": ""}, "turn on the stove"),
     ({"problem_name": "x"}, "turn on the stove"),
     ("omit", "turn on the stove"),
-    ({"language_instruction": "pick the \u00e9clair & the 'cup' \u2014 now"}, "pick the \u00e9clair & the 'cup' \u2014 now"),
+    ({"language_instruction": "pick the \u00e9clair & the 'cup' \u2014 now"},
+     "pick the \u00e9clair & the 'cup' \u2014 now"),
 ])
 def test_instruction(tmp_path, info, expected):
     p = write_libero(tmp_path / "KITCHEN_SCENE3_turn_on_the_stove_demo.hdf5", {"demo_0": marked_demo(5)},

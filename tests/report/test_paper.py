@@ -117,7 +117,8 @@ def test_the_claims_are_stated_whichever_way_they_fall():
     assert said[1] == ("RDP (KeyWorld-20) against Uniform-20: PSNR 16.000 vs 15.500: higher (higher in 2 of 2 "
                        "suites); SSIM 0.700 vs 0.710: lower (higher in 1 of 2 suites); object accuracy 0.250 vs "
                        "0.500: lower (higher in 0 of 2 suites).")
-    assert said[2] == "KeyWorld-20 against the first frame repeated (static): PSNR 16.00 vs 15.00 dB, SSIM 0.700 vs 0.800."
+    assert said[2] == ("KeyWorld-20 against the first frame repeated (static): PSNR 16.00 vs 15.00 dB, "
+                       "SSIM 0.700 vs 0.800.")
     slow = verdicts({"keyworld-20": kw20, "frame-to-frame": run(0.6, 0.0, 15.0, 0.25, [0.6, 0.6])})
     assert "0.50x slower" in slow[0] and len(slow) == 2
 
@@ -197,7 +198,8 @@ def test_claims_carry_paired_intervals_and_say_when_they_are_not_significant():
     f2f = text["held-out suites: keyworld-20 - frame-to-frame, psnr"]
     assert f2f.startswith(f"{1.0 - noise[:10].mean():+.2f} [")
     tie = claims_table({"keyworld-20": run(base), "frame-to-frame": run(base + noise)})
-    assert tie["difference [95% interval]"]["held-out suites: keyworld-20 - frame-to-frame, psnr"].endswith("not significant")
+    assert tie["difference [95% interval]"]["held-out suites: keyworld-20 - frame-to-frame, psnr"].endswith(
+        "not significant")
 
 
 def test_the_report_shows_the_counted_table1_beside_the_measured_one(tmp_path):

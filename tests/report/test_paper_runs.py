@@ -79,7 +79,8 @@ def test_the_report_shows_only_variants_that_ran_keyworld_20s_pipeline_and_names
         return {name.replace("_", "-"): {"baseline": b} for name, b in baselines.items()}
 
     shown, said = comparable_runs(tmp_path, runs(keyworld_20=first, frame_to_frame=first))
-    assert list(shown) == ["keyworld-20", "frame-to-frame"] and said == [f"The variants shown ran from commit `{first[:7]}`."]
+    assert (list(shown) == ["keyworld-20", "frame-to-frame"]
+            and said == [f"The variants shown ran from commit `{first[:7]}`."])
     shown, said = comparable_runs(tmp_path, runs(keyworld_20=first, frame_to_frame=report, uniform_20=model,
                                                  keyworld_10=None))
     assert list(shown) == ["keyworld-20", "frame-to-frame"]

@@ -6,7 +6,8 @@ METRICS = {"keyworld/psnr": 16.5281, "keyworld/ssim": 0.7064, "static/psnr": 15.
            "keyworld/object_accuracy": 0.0, "keyworld/libero_90_heldin/object_accuracy": 0.0,
            "retrieval/object_accuracy": 0.25, "retrieval/libero_90_heldin/object_accuracy": 1.0,
            "oracle/psnr": 21.9666, "oracle/object_accuracy": 0.95,
-           "keyworld/libero_10/psnr": 16.01, "keyworld/libero_10/ssim": 0.681, "keyworld/libero_10/object_accuracy": 0.0,
+           "keyworld/libero_10/psnr": 16.01, "keyworld/libero_10/ssim": 0.681,
+           "keyworld/libero_10/object_accuracy": 0.0,
            "keyworld/libero_90_heldin/psnr": 17.84, "keyworld/libero_90_heldin/ssim": 0.730,
            "task_mean/libero_90_heldin/psnr": 17.93, "task_mean/libero_90_heldin/ssim": 0.706,
            "time_total": 0.5737, "time_share_gap_interpolate": 0.797}

@@ -51,8 +51,9 @@ def test_episodes_per_suite_takes_the_first_of_each_in_order():
 
 
 def test_render_escapes_what_it_shows():
-    page = render("t <1>", "stamp & co", [Finding("verdict <b>", "of 3 & 4")], None, [Clip("site/a.mp4", "s", 3, "put <the> cube", 1.5)],
-                  None, None, [("h", pd.DataFrame({"x": [1.0]}))], ["keyframes/f.png"])
+    page = render("t <1>", "stamp & co", [Finding("verdict <b>", "of 3 & 4")], None,
+                  [Clip("site/a.mp4", "s", 3, "put <the> cube", 1.5)], None, None, [("h", pd.DataFrame({"x": [1.0]}))],
+                  ["keyframes/f.png"])
     assert "t &lt;1&gt;" in page and "stamp &amp; co" in page and "put &lt;the&gt; cube" in page
     assert "<li><strong>verdict &lt;b&gt;</strong> of 3 &amp; 4</li>" in page
     assert '<video src="site/a.mp4#t=1.50"' in page and '<img class="figure" src="keyframes/f.png"' in page
@@ -72,7 +73,8 @@ def test_the_smoothed_curve_follows_the_trend_not_the_noise():
     loss = pd.Series(trend * np.exp(rng.normal(0, 0.5, 2000)))  # noise over most of a decade, as the generator's
     smooth = smoothed(loss)
     assert smooth.iloc[0] == pytest.approx(loss.iloc[0])
-    assert np.abs(np.log(smooth[200:] / trend[200:])).mean() < 0.15 < 0.3 < np.abs(np.log(loss[200:] / trend[200:])).mean()
+    assert (np.abs(np.log(smooth[200:] / trend[200:])).mean() < 0.15 < 0.3
+            < np.abs(np.log(loss[200:] / trend[200:])).mean())
 
 def _run_files(tmp_path, frames=9, size=16):
     """A prepared eval split (two suites, two episodes each), its rollout file, loss tables and one figure."""

@@ -75,7 +75,8 @@ def test_retrieval_returns_the_episodes_own_key_frames(memory):
 def test_task_mean_is_the_mean_of_the_task_and_none_when_unseen(memory):
     ref = memory.task_mean("S0_stack_blue", 9)  # not episode 4: the same instruction in another layout
     assert ref.positions.tolist() == [0, 4, 8]
-    assert (ref.keyframes[1:] == 35).all() and (ref.keyframes[0] == 2).all()  # (30 + 40) / 2; (2 + 3) / 2 rounds to even
+    # (30 + 40) / 2; (2 + 3) / 2 rounds to even
+    assert (ref.keyframes[1:] == 35).all() and (ref.keyframes[0] == 2).all()
     assert memory.task_mean("S2_stack_blue", 9) is None
 
 

@@ -37,7 +37,8 @@ def test_demos_have_noops_and_move_the_target(procedural_root):
 
 
 def test_same_seed_same_bytes(tmp_path):
-    cfg = SimulateConfig(train_tasks=1, eval_tasks=1, demos_per_task=1, eval_demos_per_task=1, image_size=32, min_steps=60, max_steps=60)
+    cfg = SimulateConfig(train_tasks=1, eval_tasks=1, demos_per_task=1, eval_demos_per_task=1, image_size=32,
+                         min_steps=60, max_steps=60)
     digests = []
     for name in ("a", "b"):
         procedural.generate(tmp_path / name, cfg)

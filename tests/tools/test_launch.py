@@ -25,7 +25,8 @@ def test_the_command_for_one_process_many_and_many_machines():
 @pytest.mark.parametrize("args, key", [
     ((0,), "launch.processes"), ((2,), "launch.accelerate_config"), ((2, "my.yaml"), "launch.accelerate_config"),
     ((2, "conf/accelerate/../../x.yaml"), "launch.accelerate_config"),
-    ((4, "conf/accelerate/a.yaml", 2, 2), "launch.machine_rank"), ((4, "conf/accelerate/a.yaml", 2, 0), "main_process_ip"),
+    ((4, "conf/accelerate/a.yaml", 2, 2), "launch.machine_rank"),
+    ((4, "conf/accelerate/a.yaml", 2, 0), "main_process_ip"),
 ])
 def test_impossible_set_ups_are_one_line(args, key):
     with pytest.raises(ConfigError, match=key):
@@ -56,7 +57,7 @@ def test_the_profiles_name_their_set_ups():
 
 def test_dvc_yaml_starts_the_parallel_stages_through_the_launcher():
     stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
-    launched = {name for name, stage in stages.items() 
+    launched = {name for name, stage in stages.items()
                 if stage.get("cmd", "").startswith("${launch.command} ")}
     assert launched == {"train_gap", "train_interp", "train_vae", "train_generator", "rollout"}
 

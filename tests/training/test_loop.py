@@ -183,7 +183,8 @@ def test_a_damaged_checkpoint_falls_back_to_the_one_before_with_a_warning(tmp_pa
     assert resumed.resumed_from == 20 and resumed.losses == whole.losses
     for a, b in zip(whole_model.state_dict().values(), resumed_model.state_dict().values()):
         assert torch.equal(a, b)
-    assert "step_30 is damaged (state/optimizer.bin has" in caplog.text and "trying the checkpoint before" in caplog.text
+    assert ("step_30 is damaged (state/optimizer.bin has" in caplog.text
+            and "trying the checkpoint before" in caplog.text)
 
 
 def test_an_unreadable_loop_record_is_not_resumed(tmp_path, caplog):

@@ -73,7 +73,8 @@ def test_gif_loops_at_the_frame_rate_and_keeps_the_pictures(tmp_path):
         frames[i, 4:12, 3 * i:3 * i + 8] = (220, 60, 30)
     write_gif(tmp_path / "t.gif", frames, fps=16)
     with Image.open(tmp_path / "t.gif") as gif:
-        assert gif.n_frames == 10 and gif.info["loop"] == 0 and gif.info["duration"] == 60  # GIF delays are in centiseconds
+        # GIF delays are in centiseconds
+        assert gif.n_frames == 10 and gif.info["loop"] == 0 and gif.info["duration"] == 60
         decoded = []
         for i in range(gif.n_frames):
             gif.seek(i)

@@ -105,7 +105,8 @@ class GeneratorConfig:
     # tiny profile (see its comment): it fits the training episodes better and generalises worse.
     train_timesteps: List[int] = field(default_factory=lambda: [0, 1000])
     # Share of training samples drawn at t = 999 instead (pure noise under zero-SNR: what the first sampling step,
-    # and one-step sampling alone, evaluates), so that the level the sampler uses is trained more than 1/1000 of the time.
+    # and one-step sampling alone, evaluates), so that the level the sampler uses is trained more than 1/1000 of
+    # the time.
     pure_noise_share: float = 0.0
     # A convolutional output head at latent resolution (kw.generator.latent_head): 0 keeps diffusers' linear
     # proj_out alone; > 0 adds a head of that many channels, for tokens that carry more numbers than the width.

@@ -95,8 +95,8 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
     @register_to_config
     def __init__(self, num_attention_heads: int = 4, attention_head_dim: int = 32, in_channels: int = 32,
                  out_channels: int = 16, time_embed_dim: int = 64, ofs_embed_dim: Optional[int] = None,
-                 text_embed_dim: int = 384, num_layers: int = 4, dropout: float = 0.0, sample_width: int = 16, sample_height: int = 16,
-                 sample_frames: int = 17, patch_size: int = 4, patch_size_t: Optional[int] = 2,
+                 text_embed_dim: int = 384, num_layers: int = 4, dropout: float = 0.0, sample_width: int = 16,
+                 sample_height: int = 16, sample_frames: int = 17, patch_size: int = 4, patch_size_t: Optional[int] = 2,
                  max_text_seq_length: int = 32, use_rotary_positional_embeddings: bool = True,
                  use_learned_positional_embeddings: bool = False, head_kind: str = "conv", head_channels: int = 64,
                  head_layers: int = 3, pooled_text: bool = False, text_standardise: bool = False,

@@ -79,7 +79,8 @@ def load_generator(generator_dir: str | Path) -> torch.nn.Module:
     folder = Path(generator_dir)
     what = "generator model folder (train_generator's output)"
     if not (folder / ADAPTER).is_dir():
-        return load_pretrained(saved_class(folder / TRANSFORMER), what, folder, TRANSFORMER).requires_grad_(False).eval()
+        return load_pretrained(saved_class(folder / TRANSFORMER), what, folder,
+                               TRANSFORMER).requires_grad_(False).eval()
     config_file = folder / "config.json"
     if not config_file.is_file():
         raise InputError(f"{folder}: {ADAPTER}/ without config.json (which names the base transformer)")

@@ -3,9 +3,9 @@
 
 Model folders (diffusers' own format inside, so ``from_pretrained`` reads them):
 ``models/vae/vae/`` (``AutoencoderKLCogVideoX`` or ``PatchVAE``, per ``train_vae.model.kind``; absent when
-``train_vae.model.pretrained`` points at a CogVideoX checkpoint, whose VAE is then used frozen) and ``models/generator/transformer/``
-(``CogVideoXTransformer3DModel``; with LoRA ``models/generator/transformer_lora/``, the adapter alone:
-``kw.generator.lora``), each beside ``config.json`` / ``meta.json`` / ``loss.png``.
+``train_vae.model.pretrained`` points at a CogVideoX checkpoint, whose VAE is then used frozen) and
+``models/generator/transformer/`` (``CogVideoXTransformer3DModel``; with LoRA ``models/generator/transformer_lora/``,
+the adapter alone: ``kw.generator.lora``), each beside ``config.json`` / ``meta.json`` / ``loss.png``.
 """
 
 from __future__ import annotations
@@ -129,7 +129,8 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
         transformer.set_text_statistics(embeds)
     if model.lora_rank:
         log.info("train_generator: LoRA rank %d on %s: %d trainable parameters of %d", model.lora_rank,
-                 model.lora_targets, trainable_parameters(transformer), sum(p.numel() for p in transformer.parameters()))
+                 model.lora_targets, trainable_parameters(transformer),
+                 sum(p.numel() for p in transformer.parameters()))
     data = [prepared, keyframes] + ([Path(vae_cfg.pretrained) / "vae"] if vae_cfg.pretrained else [Path(vae_dir)])
     if vae_cfg.pretrained:
         vae.enable_tiling()  # 17 frames at 768x1360 in one pass would not fit; diffusers' SFT scripts do the same

@@ -156,8 +156,9 @@ def select_uniform(num_episodes: int, num_frames: int, k: int) -> Selection:
 
 def keyframe_count(ratio: float, num_frames: int = 81, multiple: int = 8) -> int:
     """Key frames for a ``ratio`` of ``num_frames``: ``K = 1 + multiple * round(ratio * (F - 1) / multiple)``
-    (halves up); a ratio that rounds to no step of ``multiple`` is a ValueError. ``multiple = 8`` makes ``(K - 1) % 8 == 0`` as CogVideoX1.5's VAE
-    needs: 0.1 / 0.2 / 0.4 / 1.0 of 81 -> 9 / 17 / 33 / 81. ``multiple = 1`` gives ``round(ratio * (F-1)) + 1``.
+    (halves up); a ratio that rounds to no step of ``multiple`` is a ValueError. ``multiple = 8`` makes
+    ``(K - 1) % 8 == 0`` as CogVideoX1.5's VAE needs: 0.1 / 0.2 / 0.4 / 1.0 of 81 -> 9 / 17 / 33 / 81.
+    ``multiple = 1`` gives ``round(ratio * (F-1)) + 1``.
     """
     if not 0.0 < ratio <= 1.0:
         raise ValueError(f"keyframe_ratio={ratio}: must be in (0, 1]")

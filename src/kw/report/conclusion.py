@@ -61,7 +61,8 @@ def conclusion(metrics: Mapping[str, float], claims: Mapping[str, float]) -> Lis
     out: List[Finding] = []
     oracle = _count(metrics, "oracle", seen) if seen else None
     if oracle:
-        works = "The interpolation half works." if oracle[0] >= 0.8 * oracle[1] else "The interpolation half falls short."
+        works = ("The interpolation half works." if oracle[0] >= 0.8 * oracle[1]
+                 else "The interpolation half falls short.")
         out.append(Finding(works, f"From the true key frames, the learned gaps and FILM move the right cube in "
                                   f"{oracle[0]} of {oracle[1]} seen-task episodes (the oracle row)."))
     generated, ceiling = (_count(metrics, row, seen) if seen else None for row in ("keyworld", "vae"))

@@ -46,8 +46,8 @@ def fetch_experiment(repo: str | Path, name: str, dest: str | Path) -> Tuple[Pat
     if not commits:
         raise InputError(f"--exp={name}: no DVC experiment of that name in {repo} (see `dvc exp list --all-commits`)")
     if len(commits) > 1:
-        raise InputError(f"--exp={name}: {len(commits)} experiments have that name ({', '.join(c[:7] for c in commits)})"
-                         f"; remove the old ones (`dvc exp remove`) or rename")
+        raise InputError(f"--exp={name}: {len(commits)} experiments have that name "
+                         f"({', '.join(c[:7] for c in commits)}); remove the old ones (`dvc exp remove`) or rename")
     commit = commits[0]
     dest.mkdir(parents=True, exist_ok=True)
     params = dest / "params.yaml"

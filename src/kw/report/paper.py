@@ -179,7 +179,8 @@ def write_page(repo: Path, out_dir: Path, runs: Dict[str, dict], t: Dict[str, pd
                 ticks[1] = marks  # KeyWorld-20's key frames, under its own panel
                 name = f"episode_{e}.mp4"
                 write_h264(tmp / name, labelled_panels(panels, labels, keyframes=ticks), ds.fps)
-                clips.append(Clip(f"videos/{name}", suite_of[e], e, instructions[e], start_s=len(panels[0]) / 2 / ds.fps))
+                clips.append(Clip(f"videos/{name}", suite_of[e], e, instructions[e],
+                                  start_s=len(panels[0]) / 2 / ds.fps))
     clips.sort(key=lambda c: (c.suite, c.episode))
     figures = [p.name for p in sorted(out_dir.glob("*.png"))]
     figure_captions = {"figure4_density": "Figure 4: cost (bars) and quality index (line) per key-frame density.",
@@ -188,8 +189,8 @@ def write_page(repo: Path, out_dir: Path, runs: Dict[str, dict], t: Dict[str, pd
                        "figure3_ssim": "Figure 3: the same for SSIM.",
                        **{f"strip_{i}": f"Frame strip {i}: ground truth, then each variant; every 10th frame."
                           for i in range(STRIPS)}}
-    page = render("KeyWorld: the paper's tables, reproduced", f"Produced by: {where}", [Finding("", c) for c in claims], None, clips,
-                  None, None, (), figures, clips_heading="Rollouts: " + " | ".join(labels),
+    page = render("KeyWorld: the paper's tables, reproduced", f"Produced by: {where}", [Finding("", c) for c in claims],
+                  None, clips, None, None, (), figures, clips_heading="Rollouts: " + " | ".join(labels),
                   tables=[(captions[k], df) for k, df in t.items()], figures_heading="Figures and frame strips",
                   captions=figure_captions)
     with atomic_path(out_dir / "index.html") as tmp:

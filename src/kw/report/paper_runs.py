@@ -8,9 +8,9 @@ reruns only what its params invalidate, so the workspace is never touched; ``dvc
 commit (metrics from git, the per-episode table and a few rollout videos from DVC's cache with
 ``dvc get --rev``) into ``reports/paper/runs/<name>/``, with the commit it ran from (``provenance.json``). The report
 shows only variants that ran the pipeline KeyWorld-20 ran (:func:`comparable_runs`: the same code deps of every
-stage, dvc.yaml and params.yaml), so ``kw paper --only NAMES`` can rerun it in parts; a failed one is named in one line, with its log kept there,
-and the others still finish. The videos (``videos.npz``) are git-ignored: the page's MP4s are made from them, and
-``make paper`` remakes them.
+stage, dvc.yaml and params.yaml), so ``kw paper --only NAMES`` can rerun it in parts; a failed one is named in one
+line, with its log kept there, and the others still finish. The videos (``videos.npz``) are git-ignored: the page's
+MP4s are made from them, and ``make paper`` remakes them.
 """
 
 from __future__ import annotations

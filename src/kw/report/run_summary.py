@@ -39,7 +39,8 @@ def suite_label(suite: str) -> str:
     if suite == ALL:
         return "all held-out suites"
     what = "seen tasks, new arrangements" if is_heldin(suite) else \
-        "validation: seen tasks, new arrangements (designs are chosen here)" if is_validation(suite) else SUITES.get(suite)
+        "validation: seen tasks, new arrangements (designs are chosen here)" if is_validation(suite) else \
+        SUITES.get(suite)
     return f"{suite}: {what}" if what else suite
 
 

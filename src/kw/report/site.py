@@ -2,8 +2,9 @@
 
 The page says what to look at first: the run's findings (:mod:`kw.report.conclusion`) and one table of methods
 against suites (:mod:`kw.report.run_summary`), then side-by-side videos (ground truth | KeyWorld | oracle key
-frames, each panel with a timeline of its own key frames) for a few episodes of each suite, inference time by component, the training
-curves (smoothed, raw faint behind), the detailed tables folded, and the key-frame figures with captions.
+frames, each panel with a timeline of its own key frames) for a few episodes of each suite, inference time by
+component, the training curves (smoothed, raw faint behind), the detailed tables folded, and the key-frame figures
+with captions.
 
 Files, relative to the page's folder (``reports/``): ``index.html``; ``site/<suite>_<n>.mp4`` (H.264 yuv420p, what
 browsers play, ``kw.visual.video``), ``site/teaser.gif`` (one episode as an animated GIF, for the README) and
@@ -89,7 +90,8 @@ def figure_caption(stem: str) -> str:
     episode = f"{'training' if split == 'train' else 'evaluation'} episode {i}"
     if kind == "frames":
         return f"The key frames of {episode}: RDP's on the first row, Uniform's on the second (frame numbers printed)."
-    return f"The normalised robot state of {episode} over its 81 frames, with RDP's (top) and Uniform's (bottom) key frames."
+    return (f"The normalised robot state of {episode} over its 81 frames, with RDP's (top) and Uniform's (bottom) "
+            "key frames.")
 
 
 @dataclass(frozen=True)

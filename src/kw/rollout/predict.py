@@ -94,8 +94,9 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
                 provenance: Optional[Dict[str, object]] = None) -> Dict[str, object]:
     """``kw predict``: read, fit, predict, write ``video.mp4``, ``keyframes.png`` and ``prediction.json`` into
     ``out_dir``, staged together and moved into place only once all three are complete (a failure leaves the
-    previous call's three as they were; other files there are left alone). ``ratio`` None: the key-frame count the generator was trained with; ``provenance``: fields added to the record (the DVC
-    experiment the models came from). Returns the JSON record."""
+    previous call's three as they were; other files there are left alone). ``ratio`` None: the key-frame count the
+    generator was trained with; ``provenance``: fields added to the record (the DVC experiment the models came from).
+    Returns the JSON record."""
     import cv2
     import torch
 
@@ -148,7 +149,8 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
     record = {"instruction": instruction, "image": str(image_path), "image_size": list(image.shape[:2]),
               "model_size": [height, width], "keyframes": k, "frames": frames,
               "trained_keyframes": trained_k, "keyframe_positions": result.positions.tolist(),
-              "gaps": np.diff(result.positions).tolist(), "seconds": {c: round(s, 4) for c, s in result.seconds.items()},
+              "gaps": np.diff(result.positions).tolist(),
+              "seconds": {c: round(s, 4) for c, s in result.seconds.items()},
               "sampling_steps": cfg.num_inference_steps, "guidance_scale": cfg.guidance_scale, "seed": seed,
               "models": str(models_dir), "device": str(device), **(provenance or {})}
     with atomic_files(out, OUTPUTS) as staging:  # the three land together, or the previous three stay

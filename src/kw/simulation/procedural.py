@@ -126,7 +126,9 @@ def rollout(task: Task, rng: np.random.Generator, cfg: SimulateConfig) -> Dict[s
             pos = begin + (target - begin) * (3 * s * s - 2 * s ** 3)  # smoothstep: starts and ends at rest
             if attached:
                 objects[attached] = pos - [0, 0, GRASP_Z]
-            ee.append(pos.copy()); grip.append(command); yaw.append(theta)
+            ee.append(pos.copy())
+            grip.append(command)
+            yaw.append(theta)
             for name, o in objects.items():
                 objs[name].append(o.copy())
         attached = attach
@@ -214,7 +216,8 @@ def demo_arrays(task: Task, rng: np.random.Generator, cfg: SimulateConfig) -> Di
     return {
         "actions": actions, "states": np.concatenate([ee, gripper_states, objects.reshape(steps, -1)], axis=1),
         "robot_states": np.concatenate([gripper_states, ee, quat], axis=1), "rewards": rewards,
-        "dones": rewards.copy(), "obs/agentview_rgb": frames[:, ::-1, ::-1], "obs/eye_in_hand_rgb": wrist[:, ::-1, ::-1],
+        "dones": rewards.copy(), "obs/agentview_rgb": frames[:, ::-1, ::-1],
+        "obs/eye_in_hand_rgb": wrist[:, ::-1, ::-1],
         "obs/ee_pos": ee, "obs/ee_ori": rotvec, "obs/ee_states": np.concatenate([ee, rotvec], axis=1),
         "obs/gripper_states": gripper_states, "obs/joint_states": joints, "object_positions": objects}
 

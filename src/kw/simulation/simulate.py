@@ -6,7 +6,8 @@ does, the action and the flattened MuJoCo state. The simulator judges success (`
 attempts are retried with the next seed and never rendered. The render pass restores each recorded state and
 renders the cameras of ``simulate.cameras`` (LIBERO's two by default), so only kept demos pay for images (measured
 on a 2-core EPYC: the CPU renderer about 5 ms a 128 px frame and camera at ``mesh_detail`` 0.2, physics about 13 ms
-a control step, mostly robosuite's Python controller). Every frame is checked for GL garbage (``frame_is_sane``) before it is written.
+a control step, mostly robosuite's Python controller). Every frame is checked for GL garbage (``frame_is_sane``)
+before it is written.
 
 Demos run in worker processes (one simulator and GL context each); results are consumed in job order, so the
 files do not depend on the worker count. Demo ``n`` of task ``i``, attempt ``a``, stands in arrangement

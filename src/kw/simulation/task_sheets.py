@@ -13,7 +13,8 @@ import cv2
 import numpy as np
 
 from kw.data.cameras import upright
-from kw.readers.libero import IMAGE_KEYS, demo_keys, iter_suites, open_task_file, read_episode, read_instruction, task_name
+from kw.readers.libero import (IMAGE_KEYS, demo_keys, iter_suites, open_task_file, read_episode, read_instruction,
+                               task_name)
 from kw.visual.sheets import contact_sheet
 
 SHEET_STEPS = 8

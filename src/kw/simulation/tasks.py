@@ -116,7 +116,8 @@ def make_sim_tasks(train_tasks: int, eval_tasks: int) -> List[SimTask]:
     tasks = [SimTask("libero_90", i, (goal,)) for i, goal in enumerate(train_goals[:train_tasks])]
     novel = [Step(f"{NOVEL_CUBE}_cube", f"{p}_plate") for p in PLATES] + [Step(f"{NOVEL_CUBE}_cube", "red_cube")]
     # libero_10 chains two training goals on four distinct objects
-    chains = [(a, b) for a in train_goals for b in train_goals[::-1] if {a.source, a.dest}.isdisjoint({b.source, b.dest})]
+    chains = [(a, b) for a in train_goals for b in train_goals[::-1]
+              if {a.source, a.dest}.isdisjoint({b.source, b.dest})]
     for i in range(eval_tasks):
         tasks += [SimTask("libero_goal", i, (held_out[i % len(held_out)],)),
                   SimTask("libero_object", i, (novel[i % len(novel)],)),

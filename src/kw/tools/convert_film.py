@@ -196,7 +196,8 @@ def read_source(src: Path) -> Dict[str, torch.Tensor]:
         return load_file(str(src))
     if src.suffix in _PICKLED:
         raise InputError(f"{src}: pickle/TorchScript archives are not opened here (loading them can run code); "
-                         "convert a trusted one to .safetensors with the one-liner in kw.tools.convert_film's docstring")
+                         "convert a trusted one to .safetensors with the one-liner in "
+                         "kw.tools.convert_film's docstring")
     raise InputError(f"{src}: unknown checkpoint format {src.suffix!r} (expected .npz or .safetensors)")
 
 

@@ -9,7 +9,8 @@ what a profile changes. ``dvc exp run -S key=value`` composes the same way (DVC'
 plugins path, the repository root). Plain ``dvc repro`` reads the committed ``params.yaml`` as it is:
 ``kw params --output params.yaml`` (``make params``) rewrites it, refused while a DVC command holds the
 repository's lock; ``kw params key=value`` only prints the composition. A test fails when it differs from the
-composed default. The text is produced exactly as DVC produces it (``OmegaConf.to_yaml`` of the resolved composition), so the two never disagree by formatting.
+composed default. The text is produced exactly as DVC produces it (``OmegaConf.to_yaml`` of the resolved
+composition), so the two never disagree by formatting.
 
 Composition checks structure and types (an unknown key or a string for an int fails); :func:`validate` then
 checks every section's values as the stage that reads it will (``rollout.guidance_scale=0.5`` fails here, not an
@@ -82,7 +83,8 @@ class Params:
     profile: str = "base"  # the profile composed in (conf/profile/<name>.yaml); informational
     # Share of each 81-frame episode generated as key frames (paper: 0.1 / 0.2 / 0.4; 1.0 = frame-to-frame).
     keyframe_ratio: float = 0.2
-    data: DataConfig = field(default_factory=DataConfig)  # where the demonstrations come from (simulate | libero | lerobot)
+    # where the demonstrations come from (simulate | libero | lerobot)
+    data: DataConfig = field(default_factory=DataConfig)
     simulate: SimulateConfig = field(default_factory=SimulateConfig)
     prepare: PrepareConfig = field(default_factory=PrepareConfig)
     keyframes: KeyframesConfig = field(default_factory=KeyframesConfig)
@@ -158,7 +160,8 @@ def validate(text: str, source: str = "params") -> Params:
     known = {f.name for f in dataclasses.fields(Params)}
     unknown = sorted(set(values) - known)
     if unknown:
-        raise ConfigError(f"{source}: {unknown[0]}={values[unknown[0]]!r}: unknown key; expected one of {sorted(known)}")
+        raise ConfigError(f"{source}: {unknown[0]}={values[unknown[0]]!r}: unknown key; "
+                          f"expected one of {sorted(known)}")
     check_keyframe_ratio(values.get("keyframe_ratio"))
     sections = {}
     for f in dataclasses.fields(Params):

@@ -1,5 +1,6 @@
 """Videos a person can play: H.264 MP4 (yuv420p, what browsers and editors play) through imageio-ffmpeg's bundled
-ffmpeg, animated GIFs (Pillow) for pages that cannot embed a video, and side-by-side panels with a label over each and the key-frame positions marked on a timeline under them.
+ffmpeg, animated GIFs (Pillow) for pages that cannot embed a video, and side-by-side panels with a label over each
+and the key-frame positions marked on a timeline under them.
 
 Conventions: videos ``(F, H, W, 3) uint8`` RGB, upright; frame ``f`` of ``F`` is shown at ``f / fps`` seconds.
 """
