@@ -180,6 +180,20 @@ def test_every_argument_is_described_and_each_default_shown_once():
             assert shown.replace("%(default)s", "X").count("(default") <= 1, f"kw {name} {action.dest}: {shown}"
 
 
+# every command says what it does as an imperative, and --repo names the repository wherever it appears
+VERBS = {"imagine", "run", "judge", "write", "score", "summarise", "compose", "compare", "make", "render", "rewrite",
+         "map"}
+
+
+def test_each_command_is_described_by_a_verb_and_repo_always_names_the_repository():
+    for name, parser in _commands(build_parser()):
+        first = parser.description.split()[0].lower()
+        assert first in VERBS, f"kw {name}: {parser.description!r} does not start with a verb"
+        for action in parser._actions:
+            if "--repo" in action.option_strings:
+                assert action.help.startswith("the repository"), f"kw {name} --repo: {action.help}"
+
+
 def test_the_command_list_puts_users_first():
     text = build_parser().format_help()
     listed = [line.split()[0] for line in text.split("<command>\n", 1)[1].split("options:")[0].splitlines()

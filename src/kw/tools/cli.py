@@ -289,7 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=HelpFormatter)
 
     # for users, in the order of a first session
-    p = command("predict", "the trained world model on your own first frame and instruction")
+    p = command("predict", "imagine a video from your own first frame and instruction with the trained models")
     p.add_argument("--image", required=True, help="first frame (PNG, JPEG, ...; any size: centre-cropped to the "
                                                   "model's aspect, then resized)")
     p.add_argument("--instruction", required=True, help='what the robot should do, e.g. "put the red cube on the '
@@ -310,7 +310,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                    "./params.yaml if there is one, else the built-in defaults)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sampling noise: the same seed, the same video")
     p.set_defaults(func=_predict)
-    p = command("paper", "run KeyWorld-10/20/40, Uniform-20, frame-to-frame; write reports/paper")
+    p = command("paper", "run KeyWorld-10/20/40, Uniform-20 and frame-to-frame, then write reports/paper")
     p.add_argument("--no-run", action="store_true", help="only rebuild the report from reports/paper/runs")
     from kw.report.paper_runs import VARIANTS
 
@@ -321,16 +321,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-S", "--set", action="append", default=[], metavar="OVERRIDE",
                    help="an extra override for every variant, e.g. -S profile=smoke (repeatable)")
     p.set_defaults(func=_paper)
-    p = command("manual-check", "object accuracy by hand (real LIBERO): export videos and labels.csv, then score it")
+    p = command("manual-check", "judge object accuracy by hand (real LIBERO): export videos and labels.csv, "
+                             "then score the answers")
     actions = p.add_subparsers(dest="action", required=True, metavar="<action>")
-    e = command("export", "videos (ground truth | KeyWorld) and a labels.csv to fill in", actions)
+    e = command("export", "write videos (ground truth | KeyWorld) and a labels.csv to fill in", actions)
     e.add_argument("--output", default="manual_check", help="new folder for the videos and labels.csv")
     e.add_argument("--per-suite", type=int, default=5, help="episodes per held-out suite")
     e.add_argument("--scale", type=int, default=3, help="video enlargement (nearest neighbour)")
     e.add_argument("--prepared", default="data/prepared", help="the prepared data (its eval.h5)")
     e.add_argument("--rollout", default="data/rollout", help="the rollout (its rollout.h5)")
     e.set_defaults(func=_manual_export)
-    c = command("score", "the filled labels.csv -> object accuracy, overall and per suite", actions)
+    c = command("score", "score a filled labels.csv: object accuracy, overall and per suite", actions)
     c.add_argument("labels", help="the filled labels.csv of an export")
     c.add_argument("--output", default="metrics/manual_check.json", help="metrics file to write")
     c.add_argument("--rollout", default="data/rollout", help="the rollout the export was made from (checked by "
@@ -355,29 +356,31 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_params)
     # for developers and CI
     p = command("check-metrics", "compare a run's metrics with a committed baseline (dvc metrics diff)")
-    p.add_argument("--repo", required=True, help="git + DVC working copy holding the new metrics")
+    p.add_argument("--repo", required=True, help="the repository (git + DVC working copy) holding the new metrics")
     p.add_argument("--metrics", default="metrics/eval.json", help="the metrics file, relative to --repo")
     p.add_argument("--baseline", default=".ci/smoke_baseline.json", help="baseline metrics file")
     p.add_argument("--rules", default=".ci/metric_rules.yaml", help="tolerance rules")
     p.add_argument("--verbose", action="store_true", help="also list the metrics that passed")
     p.set_defaults(func=_check_metrics)
     p = command("deps", "write each dvc.yaml stage's code deps from its import closure")
-    p.add_argument("--repo", default=".", help="repository root")
+    p.add_argument("--repo", default=".", help="the repository whose dvc.yaml is written")
     p.add_argument("--check", action="store_true", help="exit 1 if dvc.yaml's code deps are out of date")
     p.set_defaults(func=_deps)
-    p = command("smoke-copy", "a git + DVC copy of this working tree on the smoke profile")
+    p = command("smoke-copy", "make a git + DVC copy of this working tree on the smoke profile")
     p.add_argument("dest", help="new folder for the copy")
     p.add_argument("--source", default=".", help="the working tree to copy")
     p.add_argument("--profile", default="smoke", help="the copy's default profile (full_dry: the full-shape dry run)")
     p.set_defaults(func=_smoke_copy)
-    p = command("dry-weights", "random weights in the real layouts for the full_dry profile (make full-dry-run)")
+    p = command("dry-weights", "write random weights in the real layouts for the full_dry profile "
+                               "(make full-dry-run)")
     p.add_argument("--params", default="params.yaml", help="params composed with profile=full_dry")
     p.set_defaults(func=_dry_weights)
-    p = command("docs-assets", "the README's GIF and report screenshot, from the run's reports/ (make docs-assets)")
-    p.add_argument("--repo", default=".", help="repository root")
+    p = command("docs-assets", "render the README's GIF and report screenshot from the run's reports/ "
+                               "(make docs-assets)")
+    p.add_argument("--repo", default=".", help="the repository whose reports/ and docs/assets/ are used")
     p.set_defaults(func=_docs_assets)
     p = command("docs-numbers", "rewrite the README's and docs/' tables that quote metrics/ from the committed run")
-    p.add_argument("--repo", default=".", help="repository root")
+    p.add_argument("--repo", default=".", help="the repository whose metrics/, README and docs/ are used")
     p.set_defaults(func=_docs_numbers)
     p = command("convert-film", "map a published FILM checkpoint to kw's FILM (strict), as safetensors")
     p.add_argument("src", help="the official TF model's variables as .npz, or the PyTorch port's state_dict as "
