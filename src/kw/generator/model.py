@@ -265,16 +265,17 @@ class GeneratorLoss:
 
     def __call__(self, transformer, batch: Dict[str, torch.Tensor]) -> torch.Tensor:
         scheduler = self.pipeline.scheduler
+        # a posterior sample of each clip: (B, T', C, h, w), T' latent frames (padded to patch_size_t)
         latents = batch["latent_mean"] + batch["latent_std"] * torch.randn_like(batch["latent_std"])
         where = change_weights(batch["latent_mean"], batch["image_latents"][:, :1], self.cfg.change_weight)
         if self.cfg.residual:
             latents = latents - batch["image_latents"]
         b, device = latents.shape[0], latents.device
-        prompts = batch["prompt_embeds"]
+        prompts = batch["prompt_embeds"]  # (B, L, D) text-encoder states
         drop = torch.rand(b, device=device) < self.cfg.text_dropout
         prompts = torch.where(drop[:, None, None], self.empty.to(device, prompts.dtype), prompts)
         lo, hi = self.cfg.train_timesteps  # within CogVideoX's 1000 training steps (GeneratorConfig checks it)
-        t = torch.randint(lo, hi, (b,), device=device).long()
+        t = torch.randint(lo, hi, (b,), device=device).long()  # (B,) one noise level per clip
         if self.cfg.pure_noise_share:
             top = scheduler.config.num_train_timesteps - 1
             t = torch.where(torch.rand(b, device=device) < self.cfg.pure_noise_share, top, t)
@@ -284,15 +285,16 @@ class GeneratorLoss:
         if self.cfg.image_dropout:
             kept = torch.rand(b, device=device) >= self.cfg.image_dropout
             condition = condition * kept[:, None, None, None, None].to(condition.dtype)
-        inputs = torch.cat([noisy, condition], dim=2)
+        inputs = torch.cat([noisy, condition], dim=2)  # (B, T', 2C, h, w): CogVideoX I2V's channel concat
         config = getattr(transformer, "module", transformer).config
         ofs = latents.new_full((b,), OFS) if config.ofs_embed_dim else None
+        # (B, T', C, h, w): the x0 or v estimate of the clip's latents
         out = transformer(hidden_states=inputs, encoder_hidden_states=prompts, timestep=t, ofs=ofs,
                           image_rotary_emb=self.rotary(latents.shape[1], device), return_dict=False)[0]
         # v-prediction -> x0 estimate (get_velocity is its own inverse in this form); x0-prediction is x0
         x0 = out if scheduler.config.prediction_type == "sample" else scheduler.get_velocity(out, noisy, t)
         if self.cfg.loss_weighting == "v":
-            weights = (1 / (1 - scheduler.alphas_cumprod.to(device)[t])).view(b, 1, 1, 1, 1)
+            weights = (1 / (1 - scheduler.alphas_cumprod.to(device)[t])).view(b, 1, 1, 1, 1)  # the v loss, on x0
         else:
             weights = latents.new_ones(b, 1, 1, 1, 1)
         return (weights * where * (x0.float() - latents.float()) ** 2).mean()
