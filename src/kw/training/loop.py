@@ -176,6 +176,49 @@ def configure_deepspeed(accelerator, cfg: LoopConfig, micro: int) -> None:
     log.info("DeepSpeed ZeRO-%s: %s", plugin.zero_stage, {k: plugin.deepspeed_config[k] for k in wanted})
 
 
+def _resume(accelerator, checkpoint_dir: Path, fingerprint: str, steps: int, ema, desc: str):
+    """``(start_step, history)`` of the newest complete checkpoint of this ``fingerprint`` within ``steps``, its
+    state loaded into the accelerator's objects (and ``ema``); ``(0, [])`` when there is none. A damaged one is
+    passed over, with a warning, for the one before it."""
+    for ckpt in reversed(_checkpoints(checkpoint_dir)):
+        meta = _loop_record(ckpt)
+        if meta is None or meta.get("fingerprint") != fingerprint or meta["step"] > steps:
+            continue  # later ones wait for more steps
+        problem = checkpoint_problem(ckpt, meta)
+        if problem:
+            log.warning("%s: %s is damaged (%s); trying the checkpoint before it (the damaged one is left "
+                        "where it is)", desc, ckpt, problem)
+            continue
+        accelerator.load_state(str(ckpt / "state"))
+        if ema is not None:
+            load_ema(ema, ckpt / EMA_FILE, meta["step"])
+        log.info("%s: resuming from %s (step %d of %d)", desc, ckpt, meta["step"], steps)
+        return meta["step"], meta["losses"]
+    return 0, []
+
+
+def _update(accelerator, model, optimizer, params, loss_fn: Callable, batches, cfg: LoopConfig, step: int) -> float:
+    """Optimizer step ``step``: ``cfg.grad_accum`` micro-batches, each seeded by (seed, step, process, micro-batch)
+    so a resumed run draws what an uninterrupted one does; returns the step's loss averaged over processes."""
+    total = 0.0
+    for group in optimizer.param_groups:
+        group["lr"] = cfg.lr_at(step)
+    for k in range(cfg.grad_accum):
+        batch = next(batches)
+        torch.manual_seed(step_seed(cfg.seed, step, accelerator.process_index, k))
+        batch = {key: v.to(accelerator.device, non_blocking=True) for key, v in batch.items()}
+        with accelerator.accumulate(model):
+            with accelerator.autocast():
+                loss = loss_fn(model, batch)
+            accelerator.backward(loss)
+            if accelerator.sync_gradients and cfg.max_grad_norm > 0:
+                accelerator.clip_grad_norm_(params, cfg.max_grad_norm)
+            optimizer.step()
+            optimizer.zero_grad(set_to_none=True)
+        total += float(accelerator.gather(loss.detach()[None]).mean()) / cfg.grad_accum
+    return total
+
+
 def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, torch.Tensor]], torch.Tensor],
         dataset, cfg: LoopConfig, checkpoint_dir: str | Path, fingerprint: str, desc: str = "train",
         parameters: Optional[Sequence[torch.nn.Parameter]] = None,
@@ -188,6 +231,7 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
     its parameters (see the module docstring)."""
     from accelerate import Accelerator
 
+    # 1. the accelerator (processes, precision, DeepSpeed), the optimizer and the moving average
     accelerator = Accelerator(mixed_precision=cfg.mixed_precision, gradient_accumulation_steps=cfg.grad_accum,
                               log_with="dvclive" if live_dir is not None else None)
     micro = micro_batch_size(cfg.batch_size, cfg.grad_accum, accelerator.num_processes)
@@ -206,28 +250,14 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
 
         ema = EMAModel(params, decay=ema_decay)
 
+    # 2. resume: checkpoints of another fingerprint moved aside, the newest matching one loaded
     checkpoint_dir = Path(checkpoint_dir)
     if checkpoint_dir.exists() and accelerator.is_main_process:  # (other files there, e.g. a latent cache, stay)
         _move_aside(checkpoint_dir, fingerprint)
     accelerator.wait_for_everyone()
-    history: List[Dict[str, float]] = []  # the loss of every step
-    start_step = 0
-    for ckpt in reversed(_checkpoints(checkpoint_dir)):
-        meta = _loop_record(ckpt)
-        if meta is None or meta.get("fingerprint") != fingerprint or meta["step"] > cfg.steps:
-            continue  # later ones wait for more steps
-        problem = checkpoint_problem(ckpt, meta)
-        if problem:
-            log.warning("%s: %s is damaged (%s); trying the checkpoint before it (the damaged one is left "
-                        "where it is)", desc, ckpt, problem)
-            continue
-        accelerator.load_state(str(ckpt / "state"))
-        start_step, history = meta["step"], meta["losses"]
-        if ema is not None:
-            load_ema(ema, ckpt / EMA_FILE, start_step)
-        log.info("%s: resuming from %s (step %d of %d)", desc, ckpt, start_step, cfg.steps)
-        break
+    start_step, history = _resume(accelerator, checkpoint_dir, fingerprint, cfg.steps, ema, desc)
 
+    # 3. train: one seeded update a step, the loss logged live, a checkpoint every checkpoint_every steps
     if live_dir is not None:
         accelerator.init_trackers(desc, init_kwargs={"dvclive": live_kwargs(live_dir)})
         for row in history:  # the checkpoint's steps first: the same files as a run never interrupted
@@ -242,22 +272,7 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
     batches = iter(make_loader(dataset, sampler, cfg.workers, cfg.prefetch,
                                pin_memory=accelerator.device.type == "cuda"))
     for step in bar:
-        total = 0.0
-        for group in optimizer.param_groups:
-            group["lr"] = cfg.lr_at(step)
-        for k in range(cfg.grad_accum):
-            batch = next(batches)
-            torch.manual_seed(step_seed(cfg.seed, step, accelerator.process_index, k))
-            batch = {key: v.to(accelerator.device, non_blocking=True) for key, v in batch.items()}
-            with accelerator.accumulate(model):
-                with accelerator.autocast():
-                    loss = loss_fn(model, batch)
-                accelerator.backward(loss)
-                if accelerator.sync_gradients and cfg.max_grad_norm > 0:
-                    accelerator.clip_grad_norm_(params, cfg.max_grad_norm)
-                optimizer.step()
-                optimizer.zero_grad(set_to_none=True)
-            total += float(accelerator.gather(loss.detach()[None]).mean()) / cfg.grad_accum
+        total = _update(accelerator, model, optimizer, params, loss_fn, batches, cfg, step)
         if ema is not None:
             ema.step(params)
         if not math.isfinite(total):
@@ -273,6 +288,7 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
             _save_checkpoint(accelerator, checkpoint_dir, step, history, fingerprint, cfg.keep_checkpoints, desc,
                              ema)
     bar.close()
+    # 4. the model ends as the moving average, when there is one
     if ema is not None:
         ema.copy_to(params)
     if live_dir is not None:
