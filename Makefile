@@ -59,9 +59,12 @@ run: install
 		p.get('simulate', {}).get('backend') == 'procedural' else 0)"; then $(MAKE) --no-print-directory gl; fi
 	PATH=$(abspath $(VENV))/bin:$$PATH MUJOCO_GL=egl $(VENV)/bin/dvc repro
 
-# pycodestyle errors, pyflakes and warnings ([tool.ruff] in pyproject.toml); make test runs it before pytest.
+# ruff's formatter and linter (pycodestyle errors, pyflakes, warnings; [tool.ruff] in pyproject.toml); make test
+# runs it before pytest. `ruff format src stages tests benchmarks hydra_plugins` formats in place.
+LINTED := src stages tests benchmarks hydra_plugins
 lint: test-install
-	$(ENVPATH) $(VENV)/bin/ruff check src stages tests benchmarks hydra_plugins
+	$(ENVPATH) $(VENV)/bin/ruff format --check $(LINTED)
+	$(ENVPATH) $(VENV)/bin/ruff check $(LINTED)
 
 test: test-install gl lint
 	@dpkg -s $(TEST_PACKAGES) >/dev/null 2>&1 || { apt-get update -qq && apt-get install -y -qq $(TEST_PACKAGES); } || \

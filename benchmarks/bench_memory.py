@@ -41,8 +41,16 @@ def layout(episodes: int) -> dict:
     per_task = 20
     train_tasks = max(1, round(0.8 * episodes / per_task))
     eval_tasks = max(1, round(0.2 * episodes / (4 * 5)))
-    return {"backend": "procedural", "seed": 0, "train_tasks": train_tasks, "eval_tasks": eval_tasks,
-            "demos_per_task": per_task, "eval_demos_per_task": 5, "image_size": 32, "workers": 1}
+    return {
+        "backend": "procedural",
+        "seed": 0,
+        "train_tasks": train_tasks,
+        "eval_tasks": eval_tasks,
+        "demos_per_task": per_task,
+        "eval_demos_per_task": 5,
+        "image_size": 32,
+        "workers": 1,
+    }
 
 
 def run_measured(args: list, cwd: Path) -> tuple[float, float]:
@@ -130,14 +138,19 @@ def main() -> None:
             shutil.rmtree(args.workdir / f"n{n}" / "data" / "raw")
     steps = [k for k in rows[args.sizes[0]] if isinstance(rows[args.sizes[0]][k], tuple)]
     lo, hi = args.sizes[0], args.sizes[-1]
-    print("\n| step | " + " | ".join(f"{n} episodes: peak RSS MiB (s)" for n in args.sizes)
-          + f" | RSS ratio {hi}/{lo} |")
+    print(
+        "\n| step | " + " | ".join(f"{n} episodes: peak RSS MiB (s)" for n in args.sizes) + f" | RSS ratio {hi}/{lo} |"
+    )
     print("|---" * (len(args.sizes) + 2) + "|")
     for step in steps:
         cells = " | ".join(f"{rows[n][step][0]:.0f} ({rows[n][step][1]:.0f} s)" for n in args.sizes)
         print(f"| {step} | {cells} | {rows[hi][step][0] / rows[lo][step][0]:.2f} |")
-    print("\nprepared episodes: " + ", ".join(f"{rows[n]['episodes_out']} of {n}" for n in args.sizes)
-          + "; raw data: " + ", ".join(f"{rows[n]['raw_mb']:.0f} MB" for n in args.sizes))
+    print(
+        "\nprepared episodes: "
+        + ", ".join(f"{rows[n]['episodes_out']} of {n}" for n in args.sizes)
+        + "; raw data: "
+        + ", ".join(f"{rows[n]['raw_mb']:.0f} MB" for n in args.sizes)
+    )
 
 
 if __name__ == "__main__":

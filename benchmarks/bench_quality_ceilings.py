@@ -35,21 +35,26 @@ def main() -> None:
     models = KeyWorld.load("models/vae", "models/generator", "models/gap", "models/interp", torch.device("cpu"))
     for split in ("train", "eval"):
         clips = KeyframeClips(f"data/prepared/{split}.h5", f"data/keyframes/{split}.h5")
-        idx = list(range(0, len(clips), max(1, len(clips) // args.clips)))[:args.clips]
+        idx = list(range(0, len(clips), max(1, len(clips) // args.clips)))[: args.clips]
         true = [clips[i] for i in idx]
         x = torch.stack([to_model(c) for c in true])  # (B, K, 3, H, W)
         recon = to_uint8(models.reconstruct(x))
         first = to_uint8(models.reconstruct(x[:, :1]))
         static = np.mean([psnr(np.repeat(t[:1], len(t), 0), t) for t in true])
-        print(f"{split}: static {static:.2f}  vae clip {np.mean([psnr(r, t) for r, t in zip(recon, true)]):.2f}"
-              f"  vae first frame {np.mean([psnr(f, t[:1]) for f, t in zip(first, true)]):.2f}")
+        print(
+            f"{split}: static {static:.2f}  vae clip {np.mean([psnr(r, t) for r, t in zip(recon, true)]):.2f}"
+            f"  vae first frame {np.mean([psnr(f, t[:1]) for f, t in zip(first, true)]):.2f}"
+        )
         prompts = [clips.instructions[i] for i in idx]
         for g in args.guidance:
             cfg = RolloutConfig(num_inference_steps=args.steps, guidance_scale=g)
             out = to_uint8(models.generate_keyframes(x[:, 0], prompts, x.shape[1], cfg, list(range(len(idx)))))
-            print(f"  generated, guidance {g:g}: vs truth {np.mean([psnr(o, t) for o, t in zip(out, true)]):.2f}"
-                  f"  vs vae recon {np.mean([psnr(o, r) for o, r in zip(out, recon)]):.2f}"
-                  f"  first frame {np.mean([psnr(o[:1], t[:1]) for o, t in zip(out, true)]):.2f}", flush=True)
+            print(
+                f"  generated, guidance {g:g}: vs truth {np.mean([psnr(o, t) for o, t in zip(out, true)]):.2f}"
+                f"  vs vae recon {np.mean([psnr(o, r) for o, r in zip(out, recon)]):.2f}"
+                f"  first frame {np.mean([psnr(o[:1], t[:1]) for o, t in zip(out, true)]):.2f}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

@@ -36,18 +36,24 @@ def main() -> None:
     ours = rdp_mask(walks, eps, normalise=False, metric="line")
     t_ours = time.perf_counter() - t0
     disagree = int((theirs != ours).any(axis=1).sum())
-    print(f"agreement with rdp on {args.compare} 3-D episodes (eps={eps}, un-normalised, line distance): "
-          f"{args.compare - disagree}/{args.compare} identical, mean kept {ours.sum(1).mean():.1f}")
-    print(f"rdp: {t_theirs * 1000 / args.compare * 1000:.1f} ms per 1,000 episodes; kw.keyframes.rdp.rdp_mask: "
-          f"{t_ours * 1000 / args.compare * 1000:.1f} ms per 1,000; ratio {t_theirs / t_ours:.0f}x")
+    print(
+        f"agreement with rdp on {args.compare} 3-D episodes (eps={eps}, un-normalised, line distance): "
+        f"{args.compare - disagree}/{args.compare} identical, mean kept {ours.sum(1).mean():.1f}"
+    )
+    print(
+        f"rdp: {t_theirs * 1000 / args.compare * 1000:.1f} ms per 1,000 episodes; kw.keyframes.rdp.rdp_mask: "
+        f"{t_ours * 1000 / args.compare * 1000:.1f} ms per 1,000; ratio {t_theirs / t_ours:.0f}x"
+    )
     states = np.cumsum(rng.normal(size=(args.episodes, args.frames, 5)), axis=1)
     for ratio in (0.1, 0.2, 0.4):
         k = keyframe_count(ratio, args.frames)
         t0 = time.perf_counter()
         sel = select_rdp(states, k)
         dt = time.perf_counter() - t0
-        print(f"select_rdp K={k} on {args.episodes} x {args.frames} x 5: {dt:.3f} s "
-              f"({dt * 1000 / args.episodes * 1000:.0f} ms per 1,000 episodes), exact {sel.exact.mean():.1%}")
+        print(
+            f"select_rdp K={k} on {args.episodes} x {args.frames} x 5: {dt:.3f} s "
+            f"({dt * 1000 / args.episodes * 1000:.0f} ms per 1,000 episodes), exact {sel.exact.mean():.1%}"
+        )
     if disagree:
         raise SystemExit(f"{disagree} episodes disagree with rdp")
 

@@ -53,10 +53,18 @@ from kw.tools.params import compose_params, validate
 
 FRAMES = 81
 COGVIDEOX_VAE = VaeConfig(**COGVIDEOX_VAE_SHAPE)
-FILM_FULL = FilmConfig(pyramid_levels=7, fusion_pyramid_levels=5, specialized_levels=3, sub_levels=4, filters=64,
-                       flow_convs=[3, 3, 3, 3], flow_filters=[32, 64, 128, 256])
-RESNET50 = GapModelConfig(hidden_sizes=[256, 512, 1024, 2048], depths=[3, 4, 6, 3], embedding_size=64,
-                          layer_type="bottleneck", head_width=512)
+FILM_FULL = FilmConfig(
+    pyramid_levels=7,
+    fusion_pyramid_levels=5,
+    specialized_levels=3,
+    sub_levels=4,
+    filters=64,
+    flow_convs=[3, 3, 3, 3],
+    flow_filters=[32, 64, 128, 256],
+)
+RESNET50 = GapModelConfig(
+    hidden_sizes=[256, 512, 1024, 2048], depths=[3, 4, 6, 3], embedding_size=64, layer_type="bottleneck", head_width=512
+)
 
 
 class RandomText:
@@ -93,11 +101,13 @@ def build(args) -> tuple:
     args.dtype = args.dtype or {"float32": "fp32", "bfloat16": "bf16", "float16": "fp16"}[rollout_cfg.dtype]
     dtype = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}[args.dtype]
     vae = build_vae(vae_cfg).to(device, dtype).eval()
-    transformer = build_transformer(gen, vae_cfg.latent_channels, text_dim, args.height, args.width, FRAMES,
-                                    spatial_factor(vae))
+    transformer = build_transformer(
+        gen, vae_cfg.latent_channels, text_dim, args.height, args.width, FRAMES, spatial_factor(vae)
+    )
     transformer = transformer.to(device, dtype).eval()
-    pipeline = make_pipeline(vae, transformer, build_scheduler(gen), image_conditioning=gen.image_conditioning,
-                             residual=gen.residual)
+    pipeline = make_pipeline(
+        vae, transformer, build_scheduler(gen), image_conditioning=gen.image_conditioning, residual=gen.residual
+    )
     pipeline.set_progress_bar_config(disable=True)
     gap = GapEstimator(gap_cfg).to(device, dtype).eval()
     film = FILM(film_cfg).to(device, dtype).eval()
@@ -115,10 +125,14 @@ def per_frame_fill(models: KeyWorld, keyframes: torch.Tensor, gaps: np.ndarray, 
                 seconds.append(keyframes[e, p + 1])
                 times.append(j / gaps[e, p])
     dtype = next(models.film.parameters()).dtype
-    out = [models.film(torch.stack(firsts[i:i + chunk]).to(models.device, dtype),
-                       torch.stack(seconds[i:i + chunk]).to(models.device, dtype),
-                       torch.tensor(times[i:i + chunk], dtype=dtype, device=models.device))
-           for i in range(0, len(times), chunk)]
+    out = [
+        models.film(
+            torch.stack(firsts[i : i + chunk]).to(models.device, dtype),
+            torch.stack(seconds[i : i + chunk]).to(models.device, dtype),
+            torch.tensor(times[i : i + chunk], dtype=dtype, device=models.device),
+        )
+        for i in range(0, len(times), chunk)
+    ]
     return torch.cat(out)
 
 
@@ -136,8 +150,9 @@ def one_rollout(models: KeyWorld, k: int, cfg: RolloutConfig, size, interp: str)
             gaps = models.predict_gaps(keyframes, FRAMES)
             sync()
             t2 = time.perf_counter()
-            (KeyWorld.fill if interp == "cached" else per_frame_fill)(models, keyframes, gaps,
-                                                             models.film_chunk(cfg, k, *size))
+            (KeyWorld.fill if interp == "cached" else per_frame_fill)(
+                models, keyframes, gaps, models.film_chunk(cfg, k, *size)
+            )
         else:
             t2 = t1
         sync()
@@ -157,8 +172,9 @@ def sequence_length(models: KeyWorld, k: int, cfg: RolloutConfig, size) -> int:
     def hook(module, args, kwargs):
         x = kwargs["hidden_states"]  # (B, F_latent, C, h, w)
         frames = -(-x.shape[1] // (gen.patch_size_t or 1))
-        seen["L"] = kwargs["encoder_hidden_states"].shape[1] + frames * (x.shape[3] // gen.patch_size) * \
-            (x.shape[4] // gen.patch_size)
+        seen["L"] = kwargs["encoder_hidden_states"].shape[1] + frames * (x.shape[3] // gen.patch_size) * (
+            x.shape[4] // gen.patch_size
+        )
         raise _Measured
 
     handle = models.pipeline.transformer.register_forward_pre_hook(hook, with_kwargs=True)
@@ -179,8 +195,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--shape", choices=["tiny", "cogvideox-5b"], default="tiny")
     parser.add_argument("--profile", default="tiny", help="whose models the tiny shape builds (tiny, smoke)")
-    parser.add_argument("override", nargs="*",
-                        help="hydra overrides of that profile, e.g. train_interp.model.filters=16")
+    parser.add_argument(
+        "override", nargs="*", help="hydra overrides of that profile, e.g. train_interp.model.filters=16"
+    )
     parser.add_argument("--size", type=int, default=64, help="square frames (tiny shape)")
     parser.add_argument("--height", type=int, default=None)
     parser.add_argument("--width", type=int, default=None)
@@ -188,11 +205,15 @@ def main() -> None:
     parser.add_argument("--interp", choices=["cached", "per-frame"], default="cached")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--dtype", choices=["fp32", "bf16", "fp16"], default=None,
-                        help="default: the profile's rollout.dtype")
-    parser.add_argument("--clock-check", action="store_true",
-                        help="also count each rollout's FLOPs (kw.counting) and compare the speed-up they "
-                             "predict with the measured one")
+    parser.add_argument(
+        "--dtype", choices=["fp32", "bf16", "fp16"], default=None, help="default: the profile's rollout.dtype"
+    )
+    parser.add_argument(
+        "--clock-check",
+        action="store_true",
+        help="also count each rollout's FLOPs (kw.counting) and compare the speed-up they "
+        "predict with the measured one",
+    )
     args = parser.parse_args()
     args.height = args.height or (768 if args.shape == "cogvideox-5b" else args.size)
     args.width = args.width or (1360 if args.shape == "cogvideox-5b" else args.size)
@@ -212,51 +233,76 @@ def main() -> None:
         results[k] = {c: float(np.mean([r[c] for r in runs])) for c in runs[0]}
         fastest[k] = min(r["total"] for r in runs)  # the clock check's: the least disturbed by other work
         r = results[k]
-        print(f"K={k:2d}: L={tokens[k]:5d} tokens; total {r['total']:.3f} s (generate {r['generate']:.3f}, "
-              f"gaps {r['gap']:.4f}, interpolate {r['interpolate']:.3f}) over {args.repeats} runs", flush=True)
+        print(
+            f"K={k:2d}: L={tokens[k]:5d} tokens; total {r['total']:.3f} s (generate {r['generate']:.3f}, "
+            f"gaps {r['gap']:.4f}, interpolate {r['interpolate']:.3f}) over {args.repeats} runs",
+            flush=True,
+        )
 
     L = np.array([tokens[k] for k in ks], np.float64)
-    a, b, c = fit([np.ones_like(L), L, L ** 2], [results[k]["generate"] for k in ks])
+    a, b, c = fit([np.ones_like(L), L, L**2], [results[k]["generate"] for k in ks])
     inter = [k for k in ks if k < FRAMES]
     d, e = fit([[k - 1 for k in inter], [FRAMES - k for k in inter]], [results[k]["interpolate"] for k in inter])
     gap = float(np.mean([results[k]["gap"] / (k - 1) for k in inter]))  # per pair
-    model = {k: a + b * tokens[k] + c * tokens[k] ** 2 + (0.0 if k == FRAMES else gap * (k - 1) + d * (k - 1) +
-                                                          e * (FRAMES - k)) for k in ks}
+    model = {
+        k: a
+        + b * tokens[k]
+        + c * tokens[k] ** 2
+        + (0.0 if k == FRAMES else gap * (k - 1) + d * (k - 1) + e * (FRAMES - k))
+        for k in ks
+    }
     base = results[FRAMES]["total"]
-    print(f"\n{args.shape} ({' '.join([args.profile, *args.override]) if args.shape == 'tiny' else 'full'}) "
-          f"{args.height}x{args.width}, "
-          f"{cfg.num_inference_steps} steps, {args.device} {args.dtype}, interpolation {args.interp}, "
-          f"FILM chunk {models.film_chunk(cfg, 17, *size)} at K=17; frame-to-frame {base:.3f} s per episode")
-    print(f"cost model: generate = {a:.3g} + {b:.3g} L + {c:.3g} L^2 s; interpolate = {d:.3g} (K-1) + "
-          f"{e:.3g} (81-K) s; gaps {gap:.3g} s per pair")
-    print("| variant | K | tokens | generate s | gaps + interpolation s | share | speed-up measured | "
-          "speed-up predicted |")
+    print(
+        f"\n{args.shape} ({' '.join([args.profile, *args.override]) if args.shape == 'tiny' else 'full'}) "
+        f"{args.height}x{args.width}, "
+        f"{cfg.num_inference_steps} steps, {args.device} {args.dtype}, interpolation {args.interp}, "
+        f"FILM chunk {models.film_chunk(cfg, 17, *size)} at K=17; frame-to-frame {base:.3f} s per episode"
+    )
+    print(
+        f"cost model: generate = {a:.3g} + {b:.3g} L + {c:.3g} L^2 s; interpolate = {d:.3g} (K-1) + "
+        f"{e:.3g} (81-K) s; gaps {gap:.3g} s per pair"
+    )
+    print(
+        "| variant | K | tokens | generate s | gaps + interpolation s | share | speed-up measured | "
+        "speed-up predicted |"
+    )
     print("|---|---|---|---|---|---|---|---|")
     for k, name in ((9, "KeyWorld-10"), (17, "KeyWorld-20"), (33, "KeyWorld-40"), (FRAMES, "frame-to-frame")):
         r = results[k]
         share = (r["gap"] + r["interpolate"]) / r["total"]
-        print(f"| {name} | {k} | {tokens[k]} | {r['generate']:.3f} | {r['gap'] + r['interpolate']:.3f} | "
-              f"{100 * share:.1f}% | {base / r['total']:.2f}x | {model[FRAMES] / model[k]:.2f}x |")
+        print(
+            f"| {name} | {k} | {tokens[k]} | {r['generate']:.3f} | {r['gap'] + r['interpolate']:.3f} | "
+            f"{100 * share:.1f}% | {base / r['total']:.2f}x | {model[FRAMES] / model[k]:.2f}x |"
+        )
     if args.clock_check:
-        rates = ", ".join(f"{kind} {min(r) / 1e9:.0f}-{max(r) / 1e9:.0f}{' GB/s' if kind == 'memory' else ''}"
-                          for kind, (_, r) in machine.curves.items())
-        print(f"\nclock check: the speed-up over frame-to-frame predicted by the counted FLOPs alone (every op at one "
-              f"rate) and by the counted roofline (each op's FLOPs at the rate measured for its kind and size, "
-              f"GFLOP/s: "
-              f"{rates}; or its bytes at the memory rate for its size, whichever is longer; plus "
-              f"{machine.seconds_per_op * 1e6:.2f} us per op; rates from kw.counting.measure_machine's "
-              f"microbenchmarks), against the measured one (the fastest of the repeats)")
-        print("| variant | K | counted GFLOP | GB moved | ops | measured s | roofline s | FLOP speed-up | "
-              "roofline speed-up | measured speed-up | measured / FLOP | measured / roofline |")
+        rates = ", ".join(
+            f"{kind} {min(r) / 1e9:.0f}-{max(r) / 1e9:.0f}{' GB/s' if kind == 'memory' else ''}"
+            for kind, (_, r) in machine.curves.items()
+        )
+        print(
+            f"\nclock check: the speed-up over frame-to-frame predicted by the counted FLOPs alone (every op at one "
+            f"rate) and by the counted roofline (each op's FLOPs at the rate measured for its kind and size, "
+            f"GFLOP/s: "
+            f"{rates}; or its bytes at the memory rate for its size, whichever is longer; plus "
+            f"{machine.seconds_per_op * 1e6:.2f} us per op; rates from kw.counting.measure_machine's "
+            f"microbenchmarks), against the measured one (the fastest of the repeats)"
+        )
+        print(
+            "| variant | K | counted GFLOP | GB moved | ops | measured s | roofline s | FLOP speed-up | "
+            "roofline speed-up | measured speed-up | measured / FLOP | measured / roofline |"
+        )
         print("|---|---|---|---|---|---|---|---|---|---|---|---|")
         roofline = {k: machine.seconds(counted[k]) for k in ks}
         for k, name in ((9, "KeyWorld-10"), (17, "KeyWorld-20"), (33, "KeyWorld-40"), (FRAMES, "frame-to-frame")):
             c = counted[k]
             by_flops, by_roofline = counted[FRAMES].flops / c.flops, roofline[FRAMES] / roofline[k]
             measured = fastest[FRAMES] / fastest[k]
-            print(f"| {name} | {k} | {c.flops / 1e9:.2f} | {c.bytes_moved / 1e9:.2f} | {c.ops} | "
-                  f"{fastest[k]:.3f} | {roofline[k]:.3f} | {by_flops:.2f}x | {by_roofline:.2f}x | "
-                  f"{measured:.2f}x | {measured / by_flops:.2f} | {measured / by_roofline:.2f} |")
+            print(
+                f"| {name} | {k} | {c.flops / 1e9:.2f} | {c.bytes_moved / 1e9:.2f} | {c.ops} | "
+                f"{fastest[k]:.3f} | {roofline[k]:.3f} | {by_flops:.2f}x | {by_roofline:.2f}x | "
+                f"{measured:.2f}x | {measured / by_flops:.2f} | {measured / by_roofline:.2f} |"
+            )
+
 
 if __name__ == "__main__":
     main()

@@ -39,12 +39,12 @@ def main() -> None:
         if not chosen:
             raise SystemExit(f"{args.rollout}: no {args.suite} episode of {args.instruction!r}")
         videos = []  # (F, H, W, 3) each: the truth, then each row, per episode
-        for e in chosen[:args.episodes]:
+        for e in chosen[: args.episodes]:
             videos += [ds.frames(e)] + [ro[row][index[e]] for row in args.rows]
     sheet = np.vstack([contact_sheet(video, [args.frames]) for video in videos])  # labels: frame numbers
     args.out.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(args.out), sheet)
-    print(f"wrote {args.out}: episodes {chosen[:args.episodes]}, rows truth + {' + '.join(args.rows)}")
+    print(f"wrote {args.out}: episodes {chosen[: args.episodes]}, rows truth + {' + '.join(args.rows)}")
 
 
 if __name__ == "__main__":

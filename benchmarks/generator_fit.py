@@ -47,14 +47,24 @@ def split_latents(vae, cfg, split: str) -> tuple:
     return clips, tasks, suites, cache_clips(vae, clips, cfg, 0, patch_size_t=cfg.patch_size_t)
 
 
-def pure_noise_x0(folder, vae, cfg, noise: torch.Tensor, image_latents: torch.Tensor, prompts: torch.Tensor,
-                  height: int, width: int, batch: int = 16) -> torch.Tensor:
+def pure_noise_x0(
+    folder,
+    vae,
+    cfg,
+    noise: torch.Tensor,
+    image_latents: torch.Tensor,
+    prompts: torch.Tensor,
+    height: int,
+    width: int,
+    batch: int = 16,
+) -> torch.Tensor:
     """The x0 estimate ``(N, T', C, h, w)`` of the generator in ``folder`` at t = 999 (the tiny profile's one
     sampling step) from ``noise`` and the conditioning ``image_latents`` (both ``(N, T', C, h, w)``), prompt token
     states ``(N, L, D)``; frames of ``height`` x ``width`` pixels."""
     transformer = load_generator(folder).eval()
-    pipe = make_pipeline(vae, transformer, build_scheduler(cfg), image_conditioning=cfg.image_conditioning,
-                         residual=cfg.residual)
+    pipe = make_pipeline(
+        vae, transformer, build_scheduler(cfg), image_conditioning=cfg.image_conditioning, residual=cfg.residual
+    )
     rotary = GeneratorLoss(pipe, cfg, prompts[0], height, width).rotary(noise.shape[1], "cpu")
     out = []
     with torch.no_grad():
@@ -62,9 +72,16 @@ def pure_noise_x0(folder, vae, cfg, noise: torch.Tensor, image_latents: torch.Te
             rows = slice(s, s + batch)
             b = len(noise[rows])
             ofs = noise.new_full((b,), OFS) if transformer.config.ofs_embed_dim else None
-            out.append(transformer(hidden_states=torch.cat([noise[rows], image_latents[rows]], 2),
-                                   encoder_hidden_states=prompts[rows], timestep=torch.full((b,), 999), ofs=ofs,
-                                   image_rotary_emb=rotary, return_dict=False)[0])
+            out.append(
+                transformer(
+                    hidden_states=torch.cat([noise[rows], image_latents[rows]], 2),
+                    encoder_hidden_states=prompts[rows],
+                    timestep=torch.full((b,), 999),
+                    ofs=ofs,
+                    image_rotary_emb=rotary,
+                    return_dict=False,
+                )[0]
+            )
     return torch.cat(out)
 
 
@@ -80,7 +97,8 @@ def heldin_per_frame(folders, vae, cfg, train_tasks, train) -> None:
     residual = (cache["latent_mean"] - cache["image_latents"])[rows]
     mean = torch.stack([train_residual[torch.from_numpy(train_tasks == tasks[i])].mean(0) for i in rows])
     prompts = TextEncoder(cfg.text_encoder, cfg.max_text_tokens, cfg.pretrained).encode(
-        [clips.instructions[i] for i in rows])
+        [clips.instructions[i] for i in rows]
+    )
     torch.manual_seed(0)
     noise = torch.randn_like(residual)
     height, width = clips[0].shape[1:3]
@@ -88,8 +106,10 @@ def heldin_per_frame(folders, vae, cfg, train_tasks, train) -> None:
     def per_frame(err: torch.Tensor) -> str:
         return " ".join(f"{v:.3f}" for v in err.square().mean((0, 2, 3, 4)).tolist())
 
-    print(f"{len(rows)} seen-task episodes, per latent frame:\n  residual energy {per_frame(residual)}\n"
-          f"  task mean       {per_frame(residual - mean)}")
+    print(
+        f"{len(rows)} seen-task episodes, per latent frame:\n  residual energy {per_frame(residual)}\n"
+        f"  task mean       {per_frame(residual - mean)}"
+    )
     for folder in folders:
         out = pure_noise_x0(folder, vae, cfg, noise, cache["image_latents"][rows], prompts, height, width)
         print(f"  {folder}: {per_frame(residual - out)}")
@@ -127,8 +147,11 @@ def decoded_task_means() -> None:
             gaps = np.diff(mean_positions(memory.keys[same], len(truth)))[None]
             train = torch.stack([latents(memory.ds.frames(i)[memory.keys[i]]) for i in same])  # (M, 1, K, C, h, w)
             change = (train - train[:, :, :1]).mean(0)
-            keys = [to_model(memory.task_mean(tasks[e], len(truth)).keyframes), frames_of(train.mean(0)),
-                    frames_of(latents(truth[:1]) + change)]
+            keys = [
+                to_model(memory.task_mean(tasks[e], len(truth)).keyframes),
+                frames_of(train.mean(0)),
+                frames_of(latents(truth[:1]) + change),
+            ]
             inputs = judge_inputs(Path("data/raw"), ep.source, ep.demo, ep.steps, truth.shape[1:3])
             for name, k in zip(scores, keys):
                 video = to_uint8(models.fill(k[None], gaps, 64))[0]
@@ -136,8 +159,10 @@ def decoded_task_means() -> None:
                 scores[name].append((float(verdict.correct), predicted_quality(video, truth)["psnr"]))
     for name, rows in scores.items():
         right, psnr = np.array(rows).T
-        print(f"{name}, FILM: object accuracy {right.mean():.3f} ({int(right.sum())} of {len(right)}), "
-              f"PSNR {psnr.mean():.2f}")
+        print(
+            f"{name}, FILM: object accuracy {right.mean():.3f} ({int(right.sum())} of {len(right)}), "
+            f"PSNR {psnr.mean():.2f}"
+        )
 
 
 def main() -> None:
@@ -155,16 +180,20 @@ def main() -> None:
     mean = ((same @ flat) / same.sum(1, keepdim=True)).view_as(residual)
     others = same - torch.eye(len(tasks))
     left_out = ((others @ flat) / others.sum(1, keepdim=True)).view_as(residual)
-    print(f"{len(tasks)} training clips: residual energy {residual.square().mean():.4f}; task mean in sample "
-          f"{(residual - mean).square().mean():.4f}, leaving the clip out {(residual - left_out).square().mean():.4f}")
+    print(
+        f"{len(tasks)} training clips: residual energy {residual.square().mean():.4f}; task mean in sample "
+        f"{(residual - mean).square().mean():.4f}, leaving the clip out {(residual - left_out).square().mean():.4f}"
+    )
     prompts = TextEncoder(cfg.text_encoder, cfg.max_text_tokens, cfg.pretrained).encode(clips.instructions)
     torch.manual_seed(0)
     noise = torch.randn_like(residual)
     height, width = clips[0].shape[1:3]
     for folder in args.generators:
         out = pure_noise_x0(folder, vae, cfg, noise, cache["image_latents"], prompts, height, width)
-        print(f"{folder}: to the clips {(residual - out).square().mean():.4f}, to the task mean "
-              f"{(mean - out).square().mean():.4f}")
+        print(
+            f"{folder}: to the clips {(residual - out).square().mean():.4f}, to the task mean "
+            f"{(mean - out).square().mean():.4f}"
+        )
     if args.heldin:
         heldin_per_frame(args.generators, vae, cfg, tasks, cache)
     if args.decode:

@@ -29,11 +29,35 @@ from kw.training.config import LoopConfig
 from kw.training.loop import fit
 
 SHAPES = {  # generator config, text width, frame size, key frames
-    "tiny": (dict(num_attention_heads=2, attention_head_dim=16, num_layers=2, time_embed_dim=16, patch_size_t=2,
-                  ofs_embedding=True, max_text_tokens=16), 32, (64, 112), 17),
-    "cogvideox-5b": (dict(num_attention_heads=48, attention_head_dim=64, num_layers=42, time_embed_dim=512,
-                          patch_size_t=2, ofs_embedding=True, max_text_tokens=226, gradient_checkpointing=True),
-                     4096, (768, 1360), 17),
+    "tiny": (
+        dict(
+            num_attention_heads=2,
+            attention_head_dim=16,
+            num_layers=2,
+            time_embed_dim=16,
+            patch_size_t=2,
+            ofs_embedding=True,
+            max_text_tokens=16,
+        ),
+        32,
+        (64, 112),
+        17,
+    ),
+    "cogvideox-5b": (
+        dict(
+            num_attention_heads=48,
+            attention_head_dim=64,
+            num_layers=42,
+            time_embed_dim=512,
+            patch_size_t=2,
+            ofs_embedding=True,
+            max_text_tokens=226,
+            gradient_checkpointing=True,
+        ),
+        4096,
+        (768, 1360),
+        17,
+    ),
 }
 LATENT_CHANNELS = 16  # CogVideoX's
 
@@ -49,8 +73,10 @@ class RandomClips(torch.utils.data.Dataset):
 
     def __getitem__(self, i):
         g = torch.Generator().manual_seed(i)
-        return {"latents": torch.randn(self.latent_shape, generator=g),
-                "text": torch.randn(self.text_shape, generator=g)}
+        return {
+            "latents": torch.randn(self.latent_shape, generator=g),
+            "text": torch.randn(self.text_shape, generator=g),
+        }
 
 
 def main() -> None:
@@ -72,8 +98,15 @@ def main() -> None:
     transformer = build_transformer(cfg, LATENT_CHANNELS, text_dim, height, width, k, 8)
     if args.lora_rank:
         base_dtype = "bfloat16" if args.dtype == "bf16" else "float16" if args.dtype == "fp16" else "float32"
-        add_lora(transformer, SimpleNamespace(lora_rank=args.lora_rank, lora_alpha=0, lora_targets=[
-            "to_q", "to_k", "to_v", "to_out.0"], lora_base_dtype=base_dtype))
+        add_lora(
+            transformer,
+            SimpleNamespace(
+                lora_rank=args.lora_rank,
+                lora_alpha=0,
+                lora_targets=["to_q", "to_k", "to_v", "to_out.0"],
+                lora_base_dtype=base_dtype,
+            ),
+        )
     pipe = make_pipeline(vae, transformer, build_scheduler(cfg))
     latent_frames = (k - 1) // 4 + 1 + 1  # CogVideoX 1.5: one latent frame repeated in front for patch_size_t 2
     latent_shape = (latent_frames, 2 * LATENT_CHANNELS, height // 8, width // 8)
@@ -85,21 +118,34 @@ def main() -> None:
         calls.append(time.perf_counter())
         x = batch["latents"]
         timestep = torch.full((x.shape[0],), 500, device=x.device)
-        out = model(hidden_states=x, encoder_hidden_states=batch["text"], timestep=timestep,
-                    ofs=torch.full((x.shape[0],), 2.0, device=x.device), image_rotary_emb=rotary,
-                    return_dict=False)[0]
+        out = model(
+            hidden_states=x,
+            encoder_hidden_states=batch["text"],
+            timestep=timestep,
+            ofs=torch.full((x.shape[0],), 2.0, device=x.device),
+            image_rotary_emb=rotary,
+            return_dict=False,
+        )[0]
         return out.float().pow(2).mean()
 
     batch = args.batch_size or state.num_processes
     # one step more than run, so that the loop's final checkpoint (77 GB for ZeRO-2 at 5B) is never written
-    loop = LoopConfig(steps=args.steps + 1, batch_size=batch, lr=1e-5, checkpoint_every=0, log_every=1,
-                      mixed_precision=args.dtype, keep_checkpoints=1)
+    loop = LoopConfig(
+        steps=args.steps + 1,
+        batch_size=batch,
+        lr=1e-5,
+        checkpoint_every=0,
+        log_every=1,
+        mixed_precision=args.dtype,
+        keep_checkpoints=1,
+    )
     data = RandomClips(batch * (args.steps + 1), latent_shape, (cfg.max_text_tokens, text_dim))
     if state.device.type == "cuda":
         torch.cuda.reset_peak_memory_stats()
     with tempfile.TemporaryDirectory() as ckpt:
-        result = fit(transformer, loss_fn, data, loop, ckpt, "generator-step", desc="generator step",
-                     stop_after=args.steps)
+        result = fit(
+            transformer, loss_fn, data, loop, ckpt, "generator-step", desc="generator step", stop_after=args.steps
+        )
     if state.device.type == "cuda":
         torch.cuda.synchronize()
     calls.append(time.perf_counter())
@@ -107,11 +153,13 @@ def main() -> None:
     peak = torch.cuda.max_memory_allocated() / 2**30 if state.device.type == "cuda" else float("nan")
     if state.is_main_process:
         total = sum(p.numel() for p in transformer.parameters())
-        print(f"shape {args.shape} {height}x{width} K={k} latents {latent_shape}, {state.num_processes} process(es), "
-              f"{'LoRA rank ' + str(args.lora_rank) if args.lora_rank else 'full fine-tuning'}, mixed {args.dtype}: "
-              f"{total / 1e9:.2f} B parameters ({trainable_parameters(transformer) / 1e6:.1f} M trainable), "
-              f"{seconds:.2f} s/step (after the first), peak memory {peak:.1f} GiB, "
-              f"last loss {result.losses[-1]['loss']:.4g}")
+        print(
+            f"shape {args.shape} {height}x{width} K={k} latents {latent_shape}, {state.num_processes} process(es), "
+            f"{'LoRA rank ' + str(args.lora_rank) if args.lora_rank else 'full fine-tuning'}, mixed {args.dtype}: "
+            f"{total / 1e9:.2f} B parameters ({trainable_parameters(transformer) / 1e6:.1f} M trainable), "
+            f"{seconds:.2f} s/step (after the first), peak memory {peak:.1f} GiB, "
+            f"last loss {result.losses[-1]['loss']:.4g}"
+        )
 
 
 if __name__ == "__main__":

@@ -83,16 +83,22 @@ def main() -> None:
                 share = end_share(video, cubes, inputs["start"], target)
                 shares[row].append(share)
                 picked[row] += most_vacated(video, ep.frames[0], cubes, inputs["start"]) == target
-                cells.append(f"{row}: {','.join(verdict.moved) or '-'} ({verdict.displacement[target]:.0f} px, "
-                             f"{share:.0%} left)")
-            print(f"{int(e):4d}  {ep.instruction[:48]:48s}  target {','.join(inputs['targets'])}  |  "
-                  + "  |  ".join(cells))
+                cells.append(
+                    f"{row}: {','.join(verdict.moved) or '-'} ({verdict.displacement[target]:.0f} px, {share:.0%} left)"
+                )
+            print(
+                f"{int(e):4d}  {ep.instruction[:48]:48s}  target {','.join(inputs['targets'])}  |  "
+                + "  |  ".join(cells)
+            )
     print()
     for row, counts in tally.items():
         median = f"{np.median(shares[row]):.0%}" if shares[row] else "-"
-        print(f"{row}: " + ", ".join(f"{k} {counts[k]}" for k in ("correct", "no motion", "wrong object"))
-              + f"; the target's median end share {median}; the most vacated place is the target's in "
-              f"{picked[row]} of {len(shares[row])}")
+        print(
+            f"{row}: "
+            + ", ".join(f"{k} {counts[k]}" for k in ("correct", "no motion", "wrong object"))
+            + f"; the target's median end share {median}; the most vacated place is the target's in "
+            f"{picked[row]} of {len(shares[row])}"
+        )
 
 
 if __name__ == "__main__":

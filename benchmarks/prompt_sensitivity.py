@@ -55,8 +55,10 @@ def main() -> None:
     height, width = clips[0].shape[1:3]
     print(f"{len(rows)} episodes of {SUITE}; the two plates' task means differ by {apart.square().mean():.4f}")
     for folder in args.generators:
-        change = (pure_noise_x0(folder, vae, cfg, noise, image, prompts, height, width)
-                  - pure_noise_x0(folder, vae, cfg, noise, image, swapped, height, width)).flatten(1)
+        change = (
+            pure_noise_x0(folder, vae, cfg, noise, image, prompts, height, width)
+            - pure_noise_x0(folder, vae, cfg, noise, image, swapped, height, width)
+        ).flatten(1)
         projection = (change * apart).sum() / apart.square().sum()
         print(f"{folder}: output change {change.square().mean():.4f}, projection onto the task means' {projection:.3f}")
 

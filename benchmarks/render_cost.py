@@ -29,8 +29,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[128, 64])
     parser.add_argument("--frames", type=int, default=100)
-    parser.add_argument("--mesh-detail", type=float, default=SimulateConfig.mesh_detail,
-                        help="share of the visual meshes' triangles kept (simulate.mesh_detail; 1 = robosuite's)")
+    parser.add_argument(
+        "--mesh-detail",
+        type=float,
+        default=SimulateConfig.mesh_detail,
+        help="share of the visual meshes' triangles kept (simulate.mesh_detail; 1 = robosuite's)",
+    )
     args = parser.parse_args()
     env = scene.make_env(max(args.sizes), args.mesh_detail)
     env.reset()
@@ -45,8 +49,10 @@ def main() -> None:
         cost = ms_per_frame(env, args.sizes[0], args.frames)
         shown[group] = 1
         in_group = model.geom_group == group
-        print(f"{args.sizes[0]} px without geom group {group} ({int(in_group.sum())} geoms, "
-              f"{int(faces[in_group].sum())} mesh triangles): {cost:.1f} ms a frame")
+        print(
+            f"{args.sizes[0]} px without geom group {group} ({int(in_group.sum())} geoms, "
+            f"{int(faces[in_group].sum())} mesh triangles): {cost:.1f} ms a frame"
+        )
 
 
 if __name__ == "__main__":

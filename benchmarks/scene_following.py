@@ -34,8 +34,12 @@ def main() -> None:
     table = pd.read_csv(args.episodes)
     commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
     params = yaml.safe_load(Path("params.yaml").read_text())
-    result = {"commit": commit, "profile": params.get("profile"), "seed": params["train_generator"]["loop"]["seed"],
-              "suites": {suite: scene_following(table, suite, ROWS) for suite in args.suite}}
+    result = {
+        "commit": commit,
+        "profile": params.get("profile"),
+        "seed": params["train_generator"]["loop"]["seed"],
+        "suites": {suite: scene_following(table, suite, ROWS) for suite in args.suite},
+    }
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(result, indent=2) + "\n")
     for suite, shares in result["suites"].items():

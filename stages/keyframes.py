@@ -30,8 +30,18 @@ def main(argv: list) -> None:
                 for i in range(min(cfg.plot_episodes, len(ds))):
                     ep = ds[i]
                     draw_episode(tmp, f"{split}_{i}", ep.frames, states[i], labels, meta["k"], ep.instruction)
-    write_json(metrics_path, {"k": meta["k"], **{f"{split}_{key}": value for split, s in meta["splits"].items()
-                                                 for key, value in s.items() if value is not None}})
+    write_json(
+        metrics_path,
+        {
+            "k": meta["k"],
+            **{
+                f"{split}_{key}": value
+                for split, s in meta["splits"].items()
+                for key, value in s.items()
+                if value is not None
+            },
+        },
+    )
 
 
 if __name__ == "__main__":

@@ -22,8 +22,12 @@ def main(argv: list) -> None:
     data = load_section(DataConfig, "data")
     meta = prepare_dataset(raw_dir, out_dir, cfg, raw_format(data.source), data.lerobot)
     write_json(metrics_path, {**meta["counts"], **{k: round(v, 3) for k, v in meta["timing"].items()}})
-    logging.info("kept %d of %d episodes (%.1f episodes/s)", meta["counts"]["episodes_out"],
-                 meta["counts"]["episodes_in"], meta["timing"]["episodes_in_per_s"])
+    logging.info(
+        "kept %d of %d episodes (%.1f episodes/s)",
+        meta["counts"]["episodes_out"],
+        meta["counts"]["episodes_in"],
+        meta["timing"]["episodes_in_per_s"],
+    )
 
 
 if __name__ == "__main__":

@@ -20,18 +20,46 @@ LOSS_CURVE = Path("plots") / "metrics" / "loss.tsv"  # in each stage's DVCLive f
 
 
 def main(argv: list) -> None:
-    (metrics, timing, claims, prepared_dir, keyframes_dir, rollout_dir, live_dir, figures_dir, index_path,
-     media_dir) = argv
+    (
+        metrics,
+        timing,
+        claims,
+        prepared_dir,
+        keyframes_dir,
+        rollout_dir,
+        live_dir,
+        figures_dir,
+        index_path,
+        media_dir,
+    ) = argv
     cfg = load_section(ReportConfig, "report")
     curves = {s: Path(live_dir) / s / LOSS_CURVE for s in TRAINING_STAGES}
-    for path in (Path(metrics), Path(timing), Path(claims), Path(rollout_dir) / "rollout.h5",
-                 Path(prepared_dir) / "eval.h5", Path(keyframes_dir) / "eval.h5", *curves.values()):
+    for path in (
+        Path(metrics),
+        Path(timing),
+        Path(claims),
+        Path(rollout_dir) / "rollout.h5",
+        Path(prepared_dir) / "eval.h5",
+        Path(keyframes_dir) / "eval.h5",
+        *curves.values(),
+    ):
         if not path.is_file():
             raise InputError(f"{path}: missing (run the stages before report: dvc repro)")
     stamp = f"profile {read_params().get('profile')}; {provenance('.')}; made by the report stage from {metrics}"
-    summary = write_index([metrics, timing], claims, Path(prepared_dir) / "eval.h5", Path(keyframes_dir) / "eval.h5",
-                          Path(rollout_dir) / "rollout.h5", curves, figures_dir, index_path, media_dir,
-                          cfg.videos_per_suite, cfg.scale, stamp)
+    summary = write_index(
+        [metrics, timing],
+        claims,
+        Path(prepared_dir) / "eval.h5",
+        Path(keyframes_dir) / "eval.h5",
+        Path(rollout_dir) / "rollout.h5",
+        curves,
+        figures_dir,
+        index_path,
+        media_dir,
+        cfg.videos_per_suite,
+        cfg.scale,
+        stamp,
+    )
     logging.info("report: %s (%d videos, %d figures)", index_path, summary["videos"], summary["figures"])
 
 

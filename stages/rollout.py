@@ -20,8 +20,9 @@ def main(argv: list) -> None:
     models = {"vae": vae_dir, "generator": generator_dir, "gap": gap_dir, "interp": interp_dir}
     meta = run(prepared_dir, keyframes_dir, models, out_dir, cfg, parts_dir="checkpoints/rollout")
     if meta:
-        logging.info("rolled out %d episodes (%d key frames -> %d frames)", meta["episodes"], meta["keyframes"],
-                     meta["frames"])
+        logging.info(
+            "rolled out %d episodes (%d key frames -> %d frames)", meta["episodes"], meta["keyframes"], meta["frames"]
+        )
 
 
 if __name__ == "__main__":

@@ -38,14 +38,24 @@ def main(argv: list) -> None:
             write_contact_sheets(tmp, LIBERO_SUITES, sheets)
         size = tree_size(tmp)
     arrangements = summary.get("arrangements", {})  # distinct object arrangements per suite (robosuite backend)
-    write_json(metrics_path, {"simulate_episodes": summary["episodes"], "simulate_seconds": round(seconds, 1),
-                              "simulate_episodes_per_minute": round(60 * summary["episodes"] / seconds, 1),
-                              "simulate_megabytes": round(size / 2**20, 1),
-                              **({"train_arrangements": arrangements["libero_90"]} if "libero_90" in arrangements
-                                 else {}),
-                              **{f"{suite}/arrangements": n for suite, n in arrangements.items()}})
-    logging.info("wrote %d episodes in %d task files in %.1f s (%.1f MB)", summary["episodes"],
-                 len(summary["tasks"]), seconds, size / 2**20)
+    write_json(
+        metrics_path,
+        {
+            "simulate_episodes": summary["episodes"],
+            "simulate_seconds": round(seconds, 1),
+            "simulate_episodes_per_minute": round(60 * summary["episodes"] / seconds, 1),
+            "simulate_megabytes": round(size / 2**20, 1),
+            **({"train_arrangements": arrangements["libero_90"]} if "libero_90" in arrangements else {}),
+            **{f"{suite}/arrangements": n for suite, n in arrangements.items()},
+        },
+    )
+    logging.info(
+        "wrote %d episodes in %d task files in %.1f s (%.1f MB)",
+        summary["episodes"],
+        len(summary["tasks"]),
+        seconds,
+        size / 2**20,
+    )
 
 
 if __name__ == "__main__":

@@ -25,10 +25,25 @@ def main(argv: list) -> None:
     seed_everything(cfg.loop.seed)  # model initialisation
     dataset = GapPairs(prepared, keyframes)
     with portable_kernels():  # the backward passes too: weights that do not depend on the CPU (kw.gaps.model)
-        result = train_and_save("train_gap", GapEstimator(cfg.model), gap_loss, dataset, cfg.model, cfg.loop,
-                                [prepared, keyframes], model_dir, checkpoint_dir, live_dir)
-    logging.info("trained %d steps (resumed from %d) in %.1f s, final loss %.4g", result.steps,
-                 result.resumed_from, result.seconds, result.losses[-1]["loss"])
+        result = train_and_save(
+            "train_gap",
+            GapEstimator(cfg.model),
+            gap_loss,
+            dataset,
+            cfg.model,
+            cfg.loop,
+            [prepared, keyframes],
+            model_dir,
+            checkpoint_dir,
+            live_dir,
+        )
+    logging.info(
+        "trained %d steps (resumed from %d) in %.1f s, final loss %.4g",
+        result.steps,
+        result.resumed_from,
+        result.seconds,
+        result.losses[-1]["loss"],
+    )
 
 
 if __name__ == "__main__":

@@ -18,8 +18,7 @@ def main(argv: list) -> None:
     prepared_dir, keyframes_dir, vae_dir, model_dir, checkpoint_dir, live_dir = argv
     cfg = load_section(TrainGeneratorConfig, "train_generator")
     vae_cfg = load_section(VaeConfig, "train_vae.model")
-    summary = train_generator(prepared_dir, keyframes_dir, vae_dir, model_dir, checkpoint_dir, live_dir, cfg,
-                              vae_cfg)
+    summary = train_generator(prepared_dir, keyframes_dir, vae_dir, model_dir, checkpoint_dir, live_dir, cfg, vae_cfg)
     logging.info("train_generator: %s", summary)
 
 

@@ -28,13 +28,34 @@ def main(argv: list) -> None:
     loss = functools.partial(film_loss, ssim_weight=cfg.model.ssim_weight)
     triplets = InterpolationTriplets(prepared, keyframes)
     if len(triplets) == 0:  # keyframe_ratio=1.0: frame-to-frame needs no interpolator (rollout skips it)
-        save_untrained("train_interp", model, cfg.model, model_dir, live_dir,
-                       "every frame is a key frame (keyframe_ratio=1.0): nothing to interpolate")
+        save_untrained(
+            "train_interp",
+            model,
+            cfg.model,
+            model_dir,
+            live_dir,
+            "every frame is a key frame (keyframe_ratio=1.0): nothing to interpolate",
+        )
         return
-    result = train_and_save("train_interp", model, loss, triplets, cfg.model, cfg.loop, [prepared, keyframes],
-                            model_dir, checkpoint_dir, live_dir)
-    logging.info("trained %d steps (resumed from %d) in %.1f s, final loss %.4g", result.steps,
-                 result.resumed_from, result.seconds, result.losses[-1]["loss"])
+    result = train_and_save(
+        "train_interp",
+        model,
+        loss,
+        triplets,
+        cfg.model,
+        cfg.loop,
+        [prepared, keyframes],
+        model_dir,
+        checkpoint_dir,
+        live_dir,
+    )
+    logging.info(
+        "trained %d steps (resumed from %d) in %.1f s, final loss %.4g",
+        result.steps,
+        result.resumed_from,
+        result.seconds,
+        result.losses[-1]["loss"],
+    )
 
 
 if __name__ == "__main__":

@@ -37,20 +37,29 @@ def open_in_chromium(page: Path, screenshot: Path, timeout: float = 60, width: i
     from selenium.webdriver.support.ui import WebDriverWait
 
     browser, driver_path = shutil.which("chromium"), shutil.which("chromedriver")
-    assert browser and driver_path, "chromium and chromedriver are needed (make test installs them: " \
-                                    "apt-get install chromium chromium-driver)"
+    assert browser and driver_path, (
+        "chromium and chromedriver are needed (make test installs them: apt-get install chromium chromium-driver)"
+    )
     options = webdriver.ChromeOptions()
     options.binary_location = browser
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                f"--window-size={width},900"):
+    for arg in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-dev-shm-usage",
+        f"--window-size={width},900",
+    ):
         options.add_argument(arg)
     driver = webdriver.Chrome(service=Service(driver_path), options=options)
     try:
         driver.get(page.resolve().as_uri())
+
         def settled(d) -> bool:
             state = d.execute_script(PAGE_STATE_JS)
-            return all(v["ready"] >= 3 or v["error"] for v in state["videos"]) and \
-                all(i["complete"] for i in state["images"])
+            return all(v["ready"] >= 3 or v["error"] for v in state["videos"]) and all(
+                i["complete"] for i in state["images"]
+            )
+
         try:
             WebDriverWait(driver, timeout).until(settled)
         except TimeoutException:
@@ -67,8 +76,10 @@ def open_in_chromium(page: Path, screenshot: Path, timeout: float = 60, width: i
 @pytest.fixture
 def make_libero(tmp_path: Path) -> Callable:
     """``make_libero(suite, name, demos, **kw)`` writes ``tmp_path/raw/<suite>/<name>_demo.hdf5``."""
+
     def make(suite: str, name: str, demos: Dict[str, Dict[str, np.ndarray]], **kw) -> Path:
         return write_libero(tmp_path / "raw" / suite / f"{name}_demo.hdf5", demos, **kw)
+
     return make
 
 
@@ -76,8 +87,9 @@ def make_libero(tmp_path: Path) -> Callable:
 def procedural_root(tmp_path_factory) -> Path:
     """All five suites of the procedural source at toy size (one task per held-out suite)."""
     root = tmp_path_factory.mktemp("procedural")
-    procedural.generate(root, SimulateConfig(train_tasks=2, eval_tasks=1, demos_per_task=3, eval_demos_per_task=3,
-                                             image_size=64))
+    procedural.generate(
+        root, SimulateConfig(train_tasks=2, eval_tasks=1, demos_per_task=3, eval_demos_per_task=3, image_size=64)
+    )
     return root
 
 
@@ -105,8 +117,9 @@ SNAPSHOT = ("dvc.lock", "metrics", "dvclive", "data/rollout/rollout.h5", "report
 
 def ran(proc) -> set:
     """The stages a ``dvc repro`` / ``dvc exp run`` ran, from its output."""
-    return {line.split("'")[1] for line in (proc.stdout + proc.stderr).splitlines()
-            if line.startswith("Running stage '")}
+    return {
+        line.split("'")[1] for line in (proc.stdout + proc.stderr).splitlines() if line.startswith("Running stage '")
+    }
 
 
 @pytest.fixture(scope="session")

@@ -29,7 +29,7 @@ def commands(program: str, sub: tuple = ()) -> list:
     found = []
     for page in PAGES:
         for words in shell_lines(page):
-            if words[:1 + len(sub)] == [program, *sub]:
+            if words[: 1 + len(sub)] == [program, *sub]:
                 found.append((page.name, words))
     return found
 

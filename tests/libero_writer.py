@@ -24,16 +24,32 @@ def marked_demo(steps: int = 100, size: int = 64, idle: int = 0) -> Dict[str, np
     actions[idle:, 0] = 0.5
     actions[:, 6] = -1.0
     idx = np.arange(steps, dtype=np.float64)[:, None]
+
     def col(width: int) -> np.ndarray:
         return np.concatenate([idx, np.zeros((steps, width - 1))], axis=1)
-    return {"actions": actions, "states": col(12), "robot_states": col(9), "rewards": np.zeros(steps),
-            "dones": np.zeros(steps), "obs/agentview_rgb": upright[:, ::-1, ::-1].copy(),
-            "obs/eye_in_hand_rgb": upright[:, ::-1, ::-1].copy(), "obs/ee_pos": col(3), "obs/ee_ori": col(3),
-            "obs/ee_states": col(6), "obs/gripper_states": col(2), "obs/joint_states": col(7)}
+
+    return {
+        "actions": actions,
+        "states": col(12),
+        "robot_states": col(9),
+        "rewards": np.zeros(steps),
+        "dones": np.zeros(steps),
+        "obs/agentview_rgb": upright[:, ::-1, ::-1].copy(),
+        "obs/eye_in_hand_rgb": upright[:, ::-1, ::-1].copy(),
+        "obs/ee_pos": col(3),
+        "obs/ee_ori": col(3),
+        "obs/ee_states": col(6),
+        "obs/gripper_states": col(2),
+        "obs/joint_states": col(7),
+    }
 
 
-def write_libero(path: Path, demos: Dict[str, Dict[str, np.ndarray]], instruction: str = "lift the red cube",
-                 problem_info: object = None) -> Path:
+def write_libero(
+    path: Path,
+    demos: Dict[str, Dict[str, np.ndarray]],
+    instruction: str = "lift the red cube",
+    problem_info: object = None,
+) -> Path:
     """Write a LIBERO task file with the given demo groups (arrays keyed by their path in the demo)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with h5py.File(path, "w") as f:

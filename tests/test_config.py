@@ -22,19 +22,24 @@ def test_wrong_type_is_named():
         structured(PrepareConfig, {"height": "tall"}, "prepare")
 
 
-@pytest.mark.parametrize("values, key", [
-    ({"height": 60}, "prepare.height=60"),
-    ({"width": 0}, "prepare.width=0"),
-    ({"flip": "sideways"}, "prepare.flip='sideways'"),
-    ({"min_steps": 40}, "prepare.min_steps=40"),
-    ({"eval_suites": ["libero_90"]}, "prepare.eval_suites"),
-    ({"on_bad_episode": "ignore"}, "prepare.on_bad_episode='ignore'"),
-    ({"compression": 11}, "prepare.compression=11"),
-    ({"train_suites": ["libero_90", "libero_90"]}, "prepare.train_suites=['libero_90', 'libero_90']: names "
-                                                   "['libero_90'] more than once"),
-    ({"eval_suites": ["libero_10", "libero_goal", "libero_10"]}, "prepare.eval_suites"),
-    ({"read_timeout_s": 0}, "prepare.read_timeout_s=0"),
-])
+@pytest.mark.parametrize(
+    "values, key",
+    [
+        ({"height": 60}, "prepare.height=60"),
+        ({"width": 0}, "prepare.width=0"),
+        ({"flip": "sideways"}, "prepare.flip='sideways'"),
+        ({"min_steps": 40}, "prepare.min_steps=40"),
+        ({"eval_suites": ["libero_90"]}, "prepare.eval_suites"),
+        ({"on_bad_episode": "ignore"}, "prepare.on_bad_episode='ignore'"),
+        ({"compression": 11}, "prepare.compression=11"),
+        (
+            {"train_suites": ["libero_90", "libero_90"]},
+            "prepare.train_suites=['libero_90', 'libero_90']: names ['libero_90'] more than once",
+        ),
+        ({"eval_suites": ["libero_10", "libero_goal", "libero_10"]}, "prepare.eval_suites"),
+        ({"read_timeout_s": 0}, "prepare.read_timeout_s=0"),
+    ],
+)
 def test_out_of_range_prepare_values(values, key):
     with pytest.raises(ConfigError) as err:
         structured(PrepareConfig, values, "prepare", "params.yaml")
@@ -69,8 +74,9 @@ def test_load_section_errors(tmp_path):
     assert (cfg.height, cfg.width, cfg.frames) == (48, 32, 81)
 
 
-@pytest.mark.parametrize("values, key", [({"dtype": "float8"}, "rollout.dtype='float8'"),
-                                         ({"memory_gb": -1.0}, "rollout.memory_gb=-1.0")])
+@pytest.mark.parametrize(
+    "values, key", [({"dtype": "float8"}, "rollout.dtype='float8'"), ({"memory_gb": -1.0}, "rollout.memory_gb=-1.0")]
+)
 def test_out_of_range_rollout_values(values, key):
     from kw.rollout.config import RolloutConfig
 

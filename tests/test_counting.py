@@ -29,8 +29,9 @@ def test_cpu_attention_counts_as_the_gpu_kernels_do():
 
 def test_the_peak_is_what_is_alive_at_once_in_the_model_dtype():
     with fake_tensors(torch.bfloat16):
-        model = torch.nn.Sequential(torch.nn.Conv2d(3, 16, 3, padding=1), torch.nn.ReLU(),
-                                    torch.nn.Conv2d(16, 16, 3, padding=1))
+        model = torch.nn.Sequential(
+            torch.nn.Conv2d(3, 16, 3, padding=1), torch.nn.ReLU(), torch.nn.Conv2d(16, 16, 3, padding=1)
+        )
         x = torch.randn(2, 3, 32, 32)
         counted = count(lambda: model(x), [model])
     assert next(model.parameters()).dtype == torch.bfloat16
@@ -65,10 +66,23 @@ def test_each_op_is_recorded_with_its_kind_flops_and_the_bytes_it_reads_and_writ
 
 
 def test_the_roofline_takes_the_longer_of_compute_and_memory_plus_a_cost_per_op():
-    counted = Counted(0, 0, 0, op_flops=np.array([1e9, 0.0, 1e6, 1e6]), op_bytes=np.array([1e6, 1e9, 0.0, 0.0]),
-                      op_kinds=np.array([1, 0, 1, 2]), op_sizes=np.array([1e9, 0.0, 1e6, 72.0]))
-    machine = Machine(curves={"matmul": ((1e6, 1e9), (1e10, 1e11)), "convolution": ((72.0,), (1e9,)),
-                              "memory": ((1e6, 1e9), (1e11, 1e10))}, seconds_per_op=1e-5)
+    counted = Counted(
+        0,
+        0,
+        0,
+        op_flops=np.array([1e9, 0.0, 1e6, 1e6]),
+        op_bytes=np.array([1e6, 1e9, 0.0, 0.0]),
+        op_kinds=np.array([1, 0, 1, 2]),
+        op_sizes=np.array([1e9, 0.0, 1e6, 72.0]),
+    )
+    machine = Machine(
+        curves={
+            "matmul": ((1e6, 1e9), (1e10, 1e11)),
+            "convolution": ((72.0,), (1e9,)),
+            "memory": ((1e6, 1e9), (1e11, 1e10)),
+        },
+        seconds_per_op=1e-5,
+    )
     # 1e9 FLOPs at the large-product rate (0.01 s > 1e6 B at the small operands' 1e11 B/s), 1e9 bytes at the large
     # operands' rate (0.1 s), 1e6 FLOPs at the small-product rate, 1e6 FLOPs of convolution at its own rate; and
     # 1e-5 s for each of the four
@@ -76,15 +90,23 @@ def test_the_roofline_takes_the_longer_of_compute_and_memory_plus_a_cost_per_op(
     assert machine.seconds(counted.scaled(2)) == pytest.approx(2 * machine.seconds(counted))
     # halfway in log FLOPs between the two measured sizes the rate is halfway between their rates; attention has no
     # curve here, so it runs at the matrix products'
-    halfway = Counted(0, 0, 0, op_flops=np.array([np.sqrt(1e15)]), op_bytes=np.zeros(1), op_kinds=np.array([3]),
-                      op_sizes=np.array([np.sqrt(1e15)]))
+    halfway = Counted(
+        0,
+        0,
+        0,
+        op_flops=np.array([np.sqrt(1e15)]),
+        op_bytes=np.zeros(1),
+        op_kinds=np.array([3]),
+        op_sizes=np.array([np.sqrt(1e15)]),
+    )
     assert machine.seconds(halfway) == pytest.approx(np.sqrt(1e15) / 5.5e10 + 1e-5)
 
 
 def test_the_machine_is_measured_at_each_size_in_order():  # what it measures is timing: not asserted
-    machine = measure_machine(matmul_sizes=(256, 16), conv_channels=(8,), attention_lengths=(32,),
-                              stream_elements=(1 << 10,), repeats=2)
-    assert machine.curves["matmul"][0] == (2.0 * 16 ** 3, 2.0 * 256 ** 3)
+    machine = measure_machine(
+        matmul_sizes=(256, 16), conv_channels=(8,), attention_lengths=(32,), stream_elements=(1 << 10,), repeats=2
+    )
+    assert machine.curves["matmul"][0] == (2.0 * 16**3, 2.0 * 256**3)
     assert machine.curves["convolution"][0] == (2.0 * 8 * 8 * 9,)
     assert all(np.isfinite(rates).all() for _, rates in machine.curves.values())
     assert machine.curves["memory"][0] == (3.0 * 4 * 1024,)

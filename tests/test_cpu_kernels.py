@@ -19,8 +19,10 @@ def test_x86_64_gets_the_three_caps_unless_the_user_chose():
     assert cpu_kernel_caps({}, "x86_64") == CAPS
     assert cpu_kernel_caps({"KW_CPU_ISA": "avx2"}, "AMD64") == CAPS
     # a value the user set is theirs: only the others are added
-    assert cpu_kernel_caps({"ATEN_CPU_CAPABILITY": "default"}, "x86_64") == {"ONEDNN_MAX_CPU_ISA": "AVX2",
-                                                                            "MKL_CBWR": "AVX2"}
+    assert cpu_kernel_caps({"ATEN_CPU_CAPABILITY": "default"}, "x86_64") == {
+        "ONEDNN_MAX_CPU_ISA": "AVX2",
+        "MKL_CBWR": "AVX2",
+    }
     assert cpu_kernel_caps({"KW_CPU_ISA": "native"}, "x86_64") == {}
     assert cpu_kernel_caps({}, "aarch64") == {}  # the variables name x86 instruction sets
 
@@ -61,8 +63,13 @@ print(json.dumps({"capability": torch.backends.cpu.get_cpu_capability(), "digest
 def probe(import_kw: bool, **env_changes) -> dict:
     env = {k: v for k, v in os.environ.items() if k not in CAPS and k != "KW_CPU_ISA"}
     env.update(env_changes)
-    out = subprocess.run([sys.executable, "-c", PROBE, "kw" if import_kw else "bare"], env=env, check=True,
-                         capture_output=True, text=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", PROBE, "kw" if import_kw else "bare"],
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
     return json.loads(out)
 
 
@@ -83,11 +90,18 @@ def test_a_process_that_imports_kw_runs_the_capped_kernels():
 def test_a_bad_choice_stops_a_stage_with_one_line_naming_the_variable():
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = {**os.environ, "KW_CPU_ISA": "fastest"}
-    done = subprocess.run([sys.executable, os.path.join(root, "stages", "keyframes.py")], env=env, cwd=root,
-                          capture_output=True, text=True)
+    done = subprocess.run(
+        [sys.executable, os.path.join(root, "stages", "keyframes.py")],
+        env=env,
+        cwd=root,
+        capture_output=True,
+        text=True,
+    )
     assert done.returncode == 2
-    assert done.stderr.splitlines() == ["kw: error: KW_CPU_ISA='fastest': must be one of avx2, native (avx2: the "
-                                        "same kernels on every x86-64 CPU; native: each library's fastest)"]
+    assert done.stderr.splitlines() == [
+        "kw: error: KW_CPU_ISA='fastest': must be one of avx2, native (avx2: the "
+        "same kernels on every x86-64 CPU; native: each library's fastest)"
+    ]
 
 
 @pytest.mark.skipif(os.uname().machine != "x86_64", reason="the caps name x86 instruction sets")
@@ -107,8 +121,20 @@ def test_the_gap_estimator_trains_to_the_same_bytes_whatever_onednn_may_use(keyf
         run.mkdir()
         (run / "params.yaml").write_text(yaml.safe_dump(params))
         env = {**os.environ, "ONEDNN_MAX_CPU_ISA": isa, "PYTHONPATH": os.path.join(root, "src")}
-        subprocess.run([sys.executable, os.path.join(root, "stages", "train_gap.py"), str(keyframed["prepared"]),
-                        str(keyframed["keyframes"]), "model", "checkpoints", "live"], cwd=run, env=env, check=True,
-                       capture_output=True)
+        subprocess.run(
+            [
+                sys.executable,
+                os.path.join(root, "stages", "train_gap.py"),
+                str(keyframed["prepared"]),
+                str(keyframed["keyframes"]),
+                "model",
+                "checkpoints",
+                "live",
+            ],
+            cwd=run,
+            env=env,
+            check=True,
+            capture_output=True,
+        )
         weights[isa] = (run / "model" / "model.safetensors").read_bytes()
     assert weights["AVX2"] == weights["SSE41"]

@@ -24,14 +24,21 @@ REPO = Path(__file__).resolve().parents[1]
 def _limit(kib: int):
     def apply() -> None:
         resource.setrlimit(resource.RLIMIT_FSIZE, (kib * 1024, kib * 1024))
+
     return apply
 
 
 def _stage(name: str, args, cwd: Path, kib: int | None = None) -> subprocess.CompletedProcess:
     env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
-    return subprocess.run([sys.executable, str(REPO / "stages" / f"{name}.py"), *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=300,
-                          preexec_fn=_limit(kib) if kib else None)
+    return subprocess.run(
+        [sys.executable, str(REPO / "stages" / f"{name}.py"), *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        preexec_fn=_limit(kib) if kib else None,
+    )
 
 
 def _smoke_params(folder: Path, **prepare) -> None:
@@ -54,8 +61,10 @@ def test_prepare_with_no_room_ends_in_one_line_and_a_rerun_recovers(tmp_path):
         write_libero(tmp_path / f"raw/libero_90/T{i}_demo.hdf5", {f"demo_{d}": marked_demo(100) for d in range(3)})
     write_libero(tmp_path / "raw/libero_10/E_demo.hdf5", {"demo_0": marked_demo(100)})
     line = _error_line(_stage("prepare", ["raw", "prepared", "m.json"], tmp_path, kib=100), "prepare")
-    assert line == ("prepare: error: prepared: not written, the file-size limit is reached (ulimit -f) (File too "
-                    "large); nothing half-written was kept: free space and rerun")
+    assert line == (
+        "prepare: error: prepared: not written, the file-size limit is reached (ulimit -f) (File too "
+        "large); nothing half-written was kept: free space and rerun"
+    )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["params.yaml", "raw"]  # no temporary folder left
     again = _stage("prepare", ["raw", "prepared", "m.json"], tmp_path)
     assert again.returncode == 0, again.stderr[-3000:]
@@ -66,22 +75,33 @@ def test_a_checkpoint_with_no_room_ends_in_one_line_and_keeps_nothing_half_writt
     _smoke_params(tmp_path)
     args = [str(keyframed["prepared"]), str(keyframed["keyframes"]), "gap", "ck", "live"]
     line = _error_line(_stage("train_gap", args, tmp_path, kib=50), "train_gap")
-    assert line == ("train_gap: error: ck/step_3: not written, the file-size limit is reached (ulimit -f) (File too "
-                    "large); nothing half-written was kept: free space and rerun")
+    assert line == (
+        "train_gap: error: ck/step_3: not written, the file-size limit is reached (ulimit -f) (File too "
+        "large); nothing half-written was kept: free space and rerun"
+    )
     assert not (tmp_path / "gap").exists() and list((tmp_path / "ck").iterdir()) == []
     again = _stage("train_gap", args, tmp_path)
     assert again.returncode == 0, again.stderr[-3000:]
     assert (tmp_path / "gap" / "model.safetensors").is_file()
 
 
-@pytest.mark.parametrize("message, code", [
-    ("Can't decrement id ref count (file write failed: time = Thu Dec 24 2026\n, filename = 'p.tmp-1/train.h5', "
-     "file descriptor = 4, errno = 28, error message = 'No space left on device', buf = 0x5, total write size = 9)",
-     28),
-    ("Can't decrement id ref count (file write failed: ..., filename = 'a.h5', errno = 5, error message = 'I/O')",
-     None),  # an I/O error is not a lack of room: it keeps its traceback
-    ("[enforce fail at inline_container.cc:672] . unexpected pos 50240 vs 50128", 28),  # no ulimit -f here
-    ("shape mismatch", None),
-])
+@pytest.mark.parametrize(
+    "message, code",
+    [
+        (
+            "Can't decrement id ref count (file write failed: time = Thu Dec 24 2026\n, filename = 'p.tmp-1/train.h5', "
+            "file descriptor = 4, errno = 28, error message = 'No space left on device', buf = 0x5, "
+            "total write size = 9)",
+            28,
+        ),
+        (
+            "Can't decrement id ref count (file write failed: ..., filename = 'a.h5', errno = 5, "
+            "error message = 'I/O')",
+            None,
+        ),  # an I/O error is not a lack of room: it keeps its traceback
+        ("[enforce fail at inline_container.cc:672] . unexpected pos 50240 vs 50128", 28),  # no ulimit -f here
+        ("shape mismatch", None),
+    ],
+)
 def test_no_room_is_read_from_libhdf5_and_torch_messages(message, code):
     assert no_room(RuntimeError(message)) == code

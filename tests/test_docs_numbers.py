@@ -62,8 +62,7 @@ def test_the_readme_and_the_results_page_quote_the_metrics():
     assert sum(len(rows) for *_, rows in CASES) >= 20
 
 
-@pytest.mark.parametrize("page, line, source, specs, rows", CASES,
-                         ids=[f"{c[0].name}:{c[1]}" for c in CASES])
+@pytest.mark.parametrize("page, line, source, specs, rows", CASES, ids=[f"{c[0].name}:{c[1]}" for c in CASES])
 def test_a_quoting_table_equals_its_metrics_file(page, line, source, specs, rows):
     metrics = json.loads((REPO / source).read_text())
     assert rows, f"{page.name}:{line}: no table under the marker"
@@ -73,18 +72,35 @@ def test_a_quoting_table_equals_its_metrics_file(page, line, source, specs, rows
             check_cell(cell, spec, row_key(row[0]), metrics)
 
 
-@pytest.mark.parametrize("cell, spec, ok", [
-    ("16.53", "keyworld/psnr", True), ("16.54", "keyworld/psnr", False), ("16.5", "keyworld/psnr", False),
-    ("-", "keyworld/psnr", False), ("-", "keyworld/nothing", True), ("1.00", "keyworld/nothing", False),
-    ("16.53 / 0.71", "keyworld/psnr,keyworld/ssim", True), ("16.53", "keyworld/psnr,keyworld/ssim", False),
-    ("+0.50 [0.20, 0.80]", "a-b/psnr/ci", True), ("+0.50 [0.20, 0.80], not significant", "a-b/psnr/ci", False),
-    ("+0.50 [0.20, 0.90]", "a-b/psnr/ci", False),
-    ("-0.10 [-0.30, 0.10], not significant", "c-d/psnr/ci", True), ("-0.10 [-0.30, 0.10]", "c-d/psnr/ci", False),
-])
+@pytest.mark.parametrize(
+    "cell, spec, ok",
+    [
+        ("16.53", "keyworld/psnr", True),
+        ("16.54", "keyworld/psnr", False),
+        ("16.5", "keyworld/psnr", False),
+        ("-", "keyworld/psnr", False),
+        ("-", "keyworld/nothing", True),
+        ("1.00", "keyworld/nothing", False),
+        ("16.53 / 0.71", "keyworld/psnr,keyworld/ssim", True),
+        ("16.53", "keyworld/psnr,keyworld/ssim", False),
+        ("+0.50 [0.20, 0.80]", "a-b/psnr/ci", True),
+        ("+0.50 [0.20, 0.80], not significant", "a-b/psnr/ci", False),
+        ("+0.50 [0.20, 0.90]", "a-b/psnr/ci", False),
+        ("-0.10 [-0.30, 0.10], not significant", "c-d/psnr/ci", True),
+        ("-0.10 [-0.30, 0.10]", "c-d/psnr/ci", False),
+    ],
+)
 def test_the_check_can_fail(cell, spec, ok):
-    metrics = {"keyworld/psnr": 16.528781, "keyworld/ssim": 0.706427,
-               "a-b/psnr/difference": 0.5, "a-b/psnr/low": 0.2, "a-b/psnr/high": 0.8,
-               "c-d/psnr/difference": -0.1, "c-d/psnr/low": -0.3, "c-d/psnr/high": 0.1}
+    metrics = {
+        "keyworld/psnr": 16.528781,
+        "keyworld/ssim": 0.706427,
+        "a-b/psnr/difference": 0.5,
+        "a-b/psnr/low": 0.2,
+        "a-b/psnr/high": 0.8,
+        "c-d/psnr/difference": -0.1,
+        "c-d/psnr/low": -0.3,
+        "c-d/psnr/high": 0.1,
+    }
     if ok:
         check_cell(cell, spec, "unused", metrics)
     else:
@@ -101,18 +117,37 @@ def test_row_keys():
 def test_refreshing_rewrites_each_number_at_its_decimals_and_the_check_then_passes(tmp_path):
     """``kw docs-numbers``: a page quoting old numbers is rewritten from the metrics; text around them stays."""
     (tmp_path / "metrics").mkdir()
-    metrics = {"keyworld/psnr": 17.3049, "keyworld/ssim": 0.71234, "keyworld-static/psnr/difference": 0.05,
-               "keyworld-static/psnr/low": -0.02, "keyworld-static/psnr/high": 0.12}
+    metrics = {
+        "keyworld/psnr": 17.3049,
+        "keyworld/ssim": 0.71234,
+        "keyworld-static/psnr/difference": 0.05,
+        "keyworld-static/psnr/low": -0.02,
+        "keyworld-static/psnr/high": 0.12,
+    }
     (tmp_path / "metrics" / "eval.json").write_text(json.dumps(metrics))
     with pytest.raises(ValueError, match="numbers"):  # a "-" cell that now has a value is left to the author
         refresh_cell("-", "keyworld/psnr", "unused", metrics)
     assert refresh_cell("16.53 / 0.706", "{row}/psnr,{row}/ssim", "keyworld", metrics) == "17.30 / 0.712"
-    assert refresh_cell("-0.40 [-0.70, -0.10]", "{row}/ci", "keyworld-static/psnr", metrics) == \
-        "+0.05 [-0.02, 0.12], not significant"
-    assert refresh_cell("+0.05 [-0.02, 0.12], not significant", "{row}/ci", "keyworld-static/psnr",
-                        {**metrics, "keyworld-static/psnr/low": 0.01}) == "+0.05 [0.01, 0.12]"
-    lines = ["<!-- quotes metrics/eval.json: {row}/psnr,{row}/ssim {row}/ci -->", "| row | a | b |", "|---|---|---|",
-             "| keyworld | 16.53 / 0.706 | - |", "| keyworld - static, PSNR | - | -0.40 [-0.70, -0.10] |"]
+    assert (
+        refresh_cell("-0.40 [-0.70, -0.10]", "{row}/ci", "keyworld-static/psnr", metrics)
+        == "+0.05 [-0.02, 0.12], not significant"
+    )
+    assert (
+        refresh_cell(
+            "+0.05 [-0.02, 0.12], not significant",
+            "{row}/ci",
+            "keyworld-static/psnr",
+            {**metrics, "keyworld-static/psnr/low": 0.01},
+        )
+        == "+0.05 [0.01, 0.12]"
+    )
+    lines = [
+        "<!-- quotes metrics/eval.json: {row}/psnr,{row}/ssim {row}/ci -->",
+        "| row | a | b |",
+        "|---|---|---|",
+        "| keyworld | 16.53 / 0.706 | - |",
+        "| keyworld - static, PSNR | - | -0.40 [-0.70, -0.10] |",
+    ]
     page = tmp_path / "page.md"
     page.write_text("\n".join(lines) + "\n")
     assert refresh_page(page, tmp_path) == 2
@@ -132,7 +167,7 @@ def test_the_readme_opens_with_the_conclusion_the_metrics_give():
     lines = (REPO / "README.md").read_text().splitlines()
     block = conclusion_block(lines)
     assert block is not None, "no conclusion markers in README.md"
-    written = "\n".join(lines[block[0] + 1:block[1]]) + "\n"
+    written = "\n".join(lines[block[0] + 1 : block[1]]) + "\n"
     assert written == conclusion_text(REPO)
     assert 3 <= written.count("\n- **") + written.startswith("- **") <= 5
     assert block[0] < next(i for i, line in enumerate(lines) if line.startswith("## Results at a glance")) + 40

@@ -12,8 +12,9 @@ from kw.tools.deps import code_deps, rewrite_dvc_yaml, stage_definition, sync_dv
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
-STAGES = {name: stage_definition(spec)
-          for name, spec in yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"].items()}
+STAGES = {
+    name: stage_definition(spec) for name, spec in yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"].items()
+}
 
 
 def test_subpackage_init_files_hold_no_code():
@@ -65,11 +66,15 @@ def test_whole_packages_collapse_to_their_folder(tmp_path):
 
 
 def test_rewrite_replaces_only_code_deps():
-    text = ("stages:\n  one:\n    cmd: python stages/one.py\n    deps:\n      - stages/one.py\n      - src/kw/old.py\n"
-            "      - data/raw\n    outs:\n      - data/x\n")
+    text = (
+        "stages:\n  one:\n    cmd: python stages/one.py\n    deps:\n      - stages/one.py\n      - src/kw/old.py\n"
+        "      - data/raw\n    outs:\n      - data/x\n"
+    )
     new = rewrite_dvc_yaml(text, {"one": ["stages/one.py", "src/kw/new"]})
-    assert new == ("stages:\n  one:\n    cmd: python stages/one.py\n    deps:\n      - stages/one.py\n"
-                   "      - src/kw/new\n      - data/raw\n    outs:\n      - data/x\n")
+    assert new == (
+        "stages:\n  one:\n    cmd: python stages/one.py\n    deps:\n      - stages/one.py\n"
+        "      - src/kw/new\n      - data/raw\n    outs:\n      - data/x\n"
+    )
 
 
 def test_dvc_ignores_python_byte_code_in_the_source_folders_stages_depend_on():

@@ -20,11 +20,11 @@ def test_parse():
 
 
 def _run(point: str, hits: int) -> int:
-    code = ("from kw.faults import fault_point\n"
-            f"for i in range({hits}):\n    fault_point('p')\n    print(i, flush=True)\n")
+    code = (
+        f"from kw.faults import fault_point\nfor i in range({hits}):\n    fault_point('p')\n    print(i, flush=True)\n"
+    )
     env = {**os.environ, "KW_KILL_AT": point}
-    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                          start_new_session=True)
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, start_new_session=True)
 
 
 def test_the_named_hit_kills_the_process_group():
@@ -34,8 +34,9 @@ def test_the_named_hit_kills_the_process_group():
 
 
 def test_a_killed_writers_temporary_siblings_are_removed_on_the_next_write(tmp_path):
-    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
-                          text=True).stdout.strip()
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    ).stdout.strip()
     (tmp_path / f"raw.tmp-{dead}").mkdir()
     (tmp_path / f"raw.tmp-{dead}" / "half.hdf5").write_bytes(b"half")
     (tmp_path / f"raw.old-{dead}").write_text("old")

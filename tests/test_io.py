@@ -103,8 +103,10 @@ def test_a_write_with_no_room_names_the_artifact(tmp_path):
             tmp.write_text("{")
             raise OSError(27, "File too large")  # what a bare write() raises at `ulimit -f`
     line = disk_full(caught.value)
-    assert line == (f"{tmp_path / 'm.json'}: not written, the file-size limit is reached (ulimit -f) (File too "
-                    "large); nothing half-written was kept: free space and rerun")
+    assert line == (
+        f"{tmp_path / 'm.json'}: not written, the file-size limit is reached (ulimit -f) (File too "
+        "large); nothing half-written was kept: free space and rerun"
+    )
     assert disk_full(OSError(13, "Permission denied")) is None and not list(tmp_path.iterdir())
 
 

@@ -73,17 +73,24 @@ def test_the_core_imports_no_subpackage():
 def test_a_climb_is_found(tmp_path, monkeypatch):
     """The check can fail: a keyframes module importing the report is reported, a lazy import included."""
     fake = SRC / "keyframes" / "_layering_probe.py"
-    monkeypatch.setattr(Path, "read_text", lambda self, *a, **k: (
-        "def f():\n    from kw.report.site import render\n" if self == fake else Path.read_bytes(self).decode()))
+    monkeypatch.setattr(
+        Path,
+        "read_text",
+        lambda self, *a, **k: (
+            "def f():\n    from kw.report.site import render\n" if self == fake else Path.read_bytes(self).decode()
+        ),
+    )
     assert climbs(fake) == ["keyframes/_layering_probe.py:2 imports kw.report.site"]
 
 
 def training_imports(path: Path) -> list:
     """Imports of ``path`` from the training side: ``kw.training`` or any ``train`` module. ``kw.training.config``
     (``LoopConfig``, a dataclass the model config modules name for their stage sections) is not training code."""
-    return [f"{path.relative_to(SRC)}:{line} imports {module}" for line, module in kw_imports(path)
-            if (package_of(module) == "training" and module != "kw.training.config")
-            or module.split(".")[-1] == "train"]
+    return [
+        f"{path.relative_to(SRC)}:{line} imports {module}"
+        for line, module in kw_imports(path)
+        if (package_of(module) == "training" and module != "kw.training.config") or module.split(".")[-1] == "train"
+    ]
 
 
 def test_inference_needs_no_training_code():
@@ -104,6 +111,13 @@ def test_inference_needs_no_training_code():
 
 def test_a_training_import_is_found(monkeypatch):
     fake = SRC / "rollout" / "_layering_probe.py"
-    monkeypatch.setattr(Path, "read_text", lambda self, *a, **k: (
-        "def f():\n    from kw.generator.train import load_vae\n" if self == fake else Path.read_bytes(self).decode()))
+    monkeypatch.setattr(
+        Path,
+        "read_text",
+        lambda self, *a, **k: (
+            "def f():\n    from kw.generator.train import load_vae\n"
+            if self == fake
+            else Path.read_bytes(self).decode()
+        ),
+    )
     assert training_imports(fake) == ["rollout/_layering_probe.py:2 imports kw.generator.train"]

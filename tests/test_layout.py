@@ -17,17 +17,39 @@ def test_test_modules_have_distinct_basenames_and_there_is_one_conftest():
 SRC = TESTS.parent / "src" / "kw"
 STAGES = TESTS.parent / "stages"
 # the subpackage each stage's step lives in (a stage script imports from it; the core is open to all)
-STAGE_PACKAGES = {"simulate": "simulation", "prepare": "data", "keyframes": "keyframes", "train_vae": "generator",
-                  "train_generator": "generator", "train_gap": "gaps", "train_interp": "interp",
-                  "rollout": "rollout", "evaluate": "evaluation", "report": "report"}
+STAGE_PACKAGES = {
+    "simulate": "simulation",
+    "prepare": "data",
+    "keyframes": "keyframes",
+    "train_vae": "generator",
+    "train_generator": "generator",
+    "train_gap": "gaps",
+    "train_interp": "interp",
+    "rollout": "rollout",
+    "evaluate": "evaluation",
+    "report": "report",
+}
 
 
 def test_the_library_is_a_small_core_and_one_subpackage_per_step():
     top = sorted(p.name for p in SRC.glob("*.py"))
     assert len(top) <= 7, top
     packages = sorted(p.name for p in SRC.iterdir() if (p / "__init__.py").is_file())
-    assert packages == ["data", "evaluation", "gaps", "generator", "interp", "keyframes", "readers", "report",
-                        "rollout", "simulation", "tools", "training", "visual"]
+    assert packages == [
+        "data",
+        "evaluation",
+        "gaps",
+        "generator",
+        "interp",
+        "keyframes",
+        "readers",
+        "report",
+        "rollout",
+        "simulation",
+        "tools",
+        "training",
+        "visual",
+    ]
 
 
 def test_tests_mirror_the_library():
@@ -45,8 +67,11 @@ def test_each_stage_script_imports_from_its_steps_subpackage():
 
 def test_no_module_reads_another_modules_private_handle():
     # the prepared split's HDF5 handle is PreparedDataset's own; everyone else uses its methods
-    offenders = [str(p.relative_to(SRC)) for p in SRC.rglob("*.py")
-                 if p.name != "prepared_split.py" and re.search(r"\._f\b", p.read_text())]
+    offenders = [
+        str(p.relative_to(SRC))
+        for p in SRC.rglob("*.py")
+        if p.name != "prepared_split.py" and re.search(r"\._f\b", p.read_text())
+    ]
     assert offenders == []
 
 
@@ -55,8 +80,11 @@ def test_local_weights_are_ignored_by_git():
     import subprocess
 
     root = Path(__file__).resolve().parents[1]
-    out = subprocess.run(["git", "check-ignore", "-q", "weights/CogVideoX1.5-5B-I2V/transformer/x.safetensors"],
-                         cwd=root, capture_output=True)
+    out = subprocess.run(
+        ["git", "check-ignore", "-q", "weights/CogVideoX1.5-5B-I2V/transformer/x.safetensors"],
+        cwd=root,
+        capture_output=True,
+    )
     assert out.returncode == 0
 
 
@@ -68,4 +96,4 @@ def test_benchmarks_readme_indexes_every_script():
     index = (bench / "README.md").read_text()
     scripts = {p.name for p in bench.iterdir() if p.suffix in (".py", ".sh")}
     named = re.findall(r"^\| `([\w.]+\.(?:py|sh))` \|", index, flags=re.M)
-    assert sorted(named) == sorted(scripts), (set(scripts) ^ set(named))
+    assert sorted(named) == sorted(scripts), set(scripts) ^ set(named)

@@ -35,8 +35,14 @@ TRAIN = {  # stage: positional arguments (relative to the run folder)
 }
 FULL = {  # the full profile's layout: the VAE recorded from the checkpoint, a LoRA generator over it
     "train_vae": ["prepared", "vae_full", "ck/vae_full", "live/vae_full"],
-    "train_generator": ["prepared", "keyframes", "vae_full", "generator_lora", "ck/generator_lora",
-                        "live/generator_lora"],
+    "train_generator": [
+        "prepared",
+        "keyframes",
+        "vae_full",
+        "generator_lora",
+        "ck/generator_lora",
+        "live/generator_lora",
+    ],
 }
 
 
@@ -76,8 +82,9 @@ def toy_run(keyframed, tmp_path_factory) -> Path:
 
         build_scheduler(GeneratorConfig()).save_pretrained(base / "scheduler")
         width = json.loads((base / "transformer" / "config.json").read_text())["text_embed_dim"]
-        T5EncoderModel(T5Config(vocab_size=30522, d_model=width, d_kv=8, d_ff=32, num_layers=1, num_heads=2)
-                       ).save_pretrained(base / "text_encoder")
+        T5EncoderModel(
+            T5Config(vocab_size=30522, d_model=width, d_kv=8, d_ff=32, num_layers=1, num_heads=2)
+        ).save_pretrained(base / "text_encoder")
         AutoTokenizer.from_pretrained(minilm_folder(), local_files_only=True).save_pretrained(base / "tokenizer")
         params["train_vae"]["model"]["pretrained"] = str(base)
         params["train_generator"]["model"].update(pretrained=str(base), lora_rank=4, text_encoder="t5")
@@ -134,7 +141,8 @@ def test_the_guard_catches_a_pickled_model_folder(toy_run, monkeypatch, tmp_path
     from diffusers import AutoencoderKLCogVideoX
 
     AutoencoderKLCogVideoX.from_pretrained(toy_run / "vae" / "vae", use_safetensors=True).save_pretrained(
-        tmp_path / "vae", safe_serialization=False)
+        tmp_path / "vae", safe_serialization=False
+    )
     assert (tmp_path / "vae" / "diffusion_pytorch_model.bin").is_file()
     calls = _refuse_unpickling(monkeypatch)
     with pytest.raises((AssertionError, OSError)):  # diffusers re-raises the AssertionError as an OSError
@@ -142,8 +150,7 @@ def test_the_guard_catches_a_pickled_model_folder(toy_run, monkeypatch, tmp_path
     assert calls
 
 
-def test_a_text_encoder_kept_on_the_cpu_stays_out_of_the_pipeline_and_gives_the_same_key_frames(toy_run,
-                                                                                                monkeypatch):
+def test_a_text_encoder_kept_on_the_cpu_stays_out_of_the_pipeline_and_gives_the_same_key_frames(toy_run, monkeypatch):
     """``rollout.text_encoder_on_cpu``: T5 stays in host memory and out of the diffusers pipeline (which takes its
     execution device from its first module); the prompts' embeddings, and so the key frames, are the same."""
     from kw.rollout.config import RolloutConfig

@@ -13,23 +13,37 @@ from kw.tools.docs_numbers import quoted_tables
 
 REPO = Path(__file__).resolve().parents[1]
 GUIDES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md")), *sorted((REPO / "benchmarks").glob("*.md"))]
-CODE = sorted(p for d in ("src", "stages", "tests", "benchmarks", "conf", "hydra_plugins")
-              for p in (REPO / d).rglob("*") if p.suffix in (".py", ".yaml", ".sh") and p.name != "test_phrasing.py")
-STALE = re.compile(r"\bissues? #?\d+|\b(?:the )?(?:new|previous|old|earlier|former) default\b|\bbefore this change\b|"
-                   r"\bnot the default yet\b|\ba day later\b|\b(?:last|this) (?:round|session)\b|\bround (?:one|two)\b",
-                   re.I)
+CODE = sorted(
+    p
+    for d in ("src", "stages", "tests", "benchmarks", "conf", "hydra_plugins")
+    for p in (REPO / d).rglob("*")
+    if p.suffix in (".py", ".yaml", ".sh") and p.name != "test_phrasing.py"
+)
+STALE = re.compile(
+    r"\bissues? #?\d+|\b(?:the )?(?:new|previous|old|earlier|former) default\b|\bbefore this change\b|"
+    r"\bnot the default yet\b|\ba day later\b|\b(?:last|this) (?:round|session)\b|\bround (?:one|two)\b",
+    re.I,
+)
 PROSE_WIDTH = 120
 # the README and every page under docs/ but the dated log (docs/history/, not wrapped)
-PAGES = [REPO / "README.md", *sorted(p for p in (REPO / "docs").rglob("*.md")
-                                     if "history" not in p.relative_to(REPO / "docs").parts)]
+PAGES = [
+    REPO / "README.md",
+    *sorted(p for p in (REPO / "docs").rglob("*.md") if "history" not in p.relative_to(REPO / "docs").parts),
+]
 # Hand-written tables whose rows still run past 120 columns, by page and header row; a table turned into a readable
 # form (a bullet per row, as in docs/architecture.md and docs/reliability.md) leaves this list.
 UNWRAPPED_TABLES = {
     "README.md": ("| stage | what it does |", "| profile | for | models | hardware |"),
-    "docs/results.md": ("| row | what it is |", "| variant | K | generate TFLOP | gap TFLOP | interpolate TFLOP | "
-                        "total TFLOP | speed-up (counted) | speed-up (paper, timed) | gaps + interp. share |"),
-    "docs/tiny-settings.md": ("| experiment | overrides | `train_arrangements` (training demos) | steps | val object | "
-                              "val placed | val PSNR / SSIM | VAE val object |", "| key | value | why |"),
+    "docs/results.md": (
+        "| row | what it is |",
+        "| variant | K | generate TFLOP | gap TFLOP | interpolate TFLOP | "
+        "total TFLOP | speed-up (counted) | speed-up (paper, timed) | gaps + interp. share |",
+    ),
+    "docs/tiny-settings.md": (
+        "| experiment | overrides | `train_arrangements` (training demos) | steps | val object | "
+        "val placed | val PSNR / SSIM | VAE val object |",
+        "| key | value | why |",
+    ),
 }
 
 
@@ -86,27 +100,48 @@ def long_lines(text: str, unwrapped_tables=(), width: int = PROSE_WIDTH) -> list
     for header, rows in tables(lines):
         if header in unwrapped_tables:
             exempt.update(rows)
-    return [i + 1 for i in outside_code(lines)
-            if len(lines[i]) > width and i not in exempt and " " in lines[i].strip()]
+    return [i + 1 for i in outside_code(lines) if len(lines[i]) > width and i not in exempt and " " in lines[i].strip()]
 
 
 def test_the_rules_can_fail():
-    assert stale_phrases("as measured in issue 13, the new default\nbefore this change") == \
-        [(1, "issue 13"), (1, "the new default"), (2, "before this change")]
+    assert stale_phrases("as measured in issue 13, the new default\nbefore this change") == [
+        (1, "issue 13"),
+        (1, "the new default"),
+        (2, "before this change"),
+    ]
     assert stale_phrases("a default of 0; tissue 3; the defaults") == []
     assert long_prose_lines("short\n" + "x " * 70 + "\n| " + "y " * 90 + "|\n```\n" + "z" * 200 + "\n```\n") == [2]
 
 
 def test_the_line_rule_can_fail():
     long_row = "| a | " + "y " * 70 + "|"
-    page = ["short", "x " * 70,                                          # 2: prose
-            "", "| a | b |", "|---|---|", long_row,                     # 6: a hand-written table's row
-            "", "<!-- " + "z " * 70 + "-->",                             # 8: a comment that is no quotes marker
-            "", "<!-- quotes metrics/eval.json: " + "{row}/psnr " * 12 + "-->",  # a docs-numbers table: exempt
-            "| row | held-out PSNR |", "|---|---|", "| keyworld " + "(the world model) " * 7 + "| 15.92 |",
-            "", "~~~", "z " * 70, "~~~", "```text", "z " * 70, "```",      # code blocks: exempt
-            "https://example.org/" + "p" * 120,                          # no space: exempt
-            "", "| c | d |", "|---|---|", long_row]                      # 25: the same row, in a listed table
+    page = [
+        "short",
+        "x " * 70,  # 2: prose
+        "",
+        "| a | b |",
+        "|---|---|",
+        long_row,  # 6: a hand-written table's row
+        "",
+        "<!-- " + "z " * 70 + "-->",  # 8: a comment that is no quotes marker
+        "",
+        "<!-- quotes metrics/eval.json: " + "{row}/psnr " * 12 + "-->",  # a docs-numbers table: exempt
+        "| row | held-out PSNR |",
+        "|---|---|",
+        "| keyworld " + "(the world model) " * 7 + "| 15.92 |",
+        "",
+        "~~~",
+        "z " * 70,
+        "~~~",
+        "```text",
+        "z " * 70,
+        "```",  # code blocks: exempt
+        "https://example.org/" + "p" * 120,  # no space: exempt
+        "",
+        "| c | d |",
+        "|---|---|",
+        long_row,
+    ]  # 25: the same row, in a listed table
     text = "\n".join(page) + "\n"
     assert long_lines(text) == [2, 6, 8, 25]
     assert long_lines(text, unwrapped_tables=("| c | d |",)) == [2, 6, 8]

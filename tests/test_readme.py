@@ -27,8 +27,18 @@ def anchors(page: Path) -> set:
 def test_the_readme_is_a_front_page():
     text = (REPO / "README.md").read_text()
     assert len(text.splitlines()) < 220
-    for section in ("Quick start", "What you get", "Results at a glance", "Experiments", "Pipeline",
-                    "Profiles and hardware", "Data sources", "Layout", "Development", "Citation"):
+    for section in (
+        "Quick start",
+        "What you get",
+        "Results at a glance",
+        "Experiments",
+        "Pipeline",
+        "Profiles and hardware",
+        "Data sources",
+        "Layout",
+        "Development",
+        "Citation",
+    ):
         assert f"## {section}" in text, section
     assert "make test" in text and "make run" in text
 

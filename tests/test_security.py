@@ -63,14 +63,20 @@ DODGES = [  # (source, the finding it must give)
     ("import torch\ntorch.serialization.pickle.loads(b)\n", "2: reaches pickle"),
     ("eval(text)\n", "1: builtins.eval runs code"),
     ("from torch import *\n", "1: from torch import *"),
-    ("from transformers import AutoModel\nAutoModel.from_pretrained(folder)\n",
-     "2: from_pretrained without use_safetensors=True"),
-    ("from diffusers import CogVideoXTransformer3DModel as T\nT.from_pretrained(f, use_safetensors=False)\n",
-     "2: from_pretrained without use_safetensors=True"),
+    (
+        "from transformers import AutoModel\nAutoModel.from_pretrained(folder)\n",
+        "2: from_pretrained without use_safetensors=True",
+    ),
+    (
+        "from diffusers import CogVideoXTransformer3DModel as T\nT.from_pretrained(f, use_safetensors=False)\n",
+        "2: from_pretrained without use_safetensors=True",
+    ),
     ("cls.from_pretrained(folder, **kwargs)\n", "1: from_pretrained without use_safetensors=True"),
     ("getattr(model_class, 'from_pretrained')(folder)\n", "1: from_pretrained without use_safetensors=True"),
-    ("from transformers import AutoModel as MyTokenizer\nMyTokenizer.from_pretrained(folder)\n",
-     "2: from_pretrained without use_safetensors=True"),
+    (
+        "from transformers import AutoModel as MyTokenizer\nMyTokenizer.from_pretrained(folder)\n",
+        "2: from_pretrained without use_safetensors=True",
+    ),
     ("transformer.load_lora_adapter(folder, prefix=None)\n", "1: load_lora_adapter without use_safetensors=True"),
     # archives: members with absolute paths or .. land anywhere without tarfile's data filter
     ("import tarfile\ntarfile.open(f).extractall(d)\n", '2: .extractall without filter="data"'),
@@ -87,10 +93,15 @@ DODGES = [  # (source, the finding it must give)
     ("import numpy as np\nnp.load('a.npy', None, True)\n", "2: numpy.load with allow_pickle"),
     ("import numpy as np\nnp.load(*args)\n", "2: numpy.load *args hide"),
     # code from a hub repository
-    ("from transformers import AutoModel\nAutoModel.from_pretrained(f, use_safetensors=True, trust_remote_code=True)\n",
-     "2: trust_remote_code runs the repository's code"),
-    ("from transformers import AutoTokenizer\nAutoTokenizer.from_pretrained(f, trust_remote_code=flag)\n",
-     "2: trust_remote_code runs"),
+    (
+        "from transformers import AutoModel\n"
+        "AutoModel.from_pretrained(f, use_safetensors=True, trust_remote_code=True)\n",
+        "2: trust_remote_code runs the repository's code",
+    ),
+    (
+        "from transformers import AutoTokenizer\nAutoTokenizer.from_pretrained(f, trust_remote_code=flag)\n",
+        "2: trust_remote_code runs",
+    ),
     # programs outside subprocess's list form
     ("import os\nos.execl('/bin/sh', 'sh', '-c', cmd)\n", "2: os.execl replaces the process"),
     ("from os import execvp\nexecvp('sh', ['sh', '-c', cmd])\n", "2: os.execvp replaces the process"),
@@ -152,11 +163,22 @@ def test_the_scan_accepts_safe_forms(tmp_path, source):
     assert findings(path, tmp_path) == []
 
 
-@pytest.mark.parametrize("value, ok", [
-    ("", True), ("weights/CogVideoX1.5-5B-I2V", True), ("data/film.safetensors", True), ("/opt/ckpt/resnet-50", True),
-    ("weights/../weights/x", True), ("../weights", False), ("weights/../../etc", False), ("models/x", False),
-    ("src/kw", False), (".", False), ("~/.ssh", False),
-])
+@pytest.mark.parametrize(
+    "value, ok",
+    [
+        ("", True),
+        ("weights/CogVideoX1.5-5B-I2V", True),
+        ("data/film.safetensors", True),
+        ("/opt/ckpt/resnet-50", True),
+        ("weights/../weights/x", True),
+        ("../weights", False),
+        ("weights/../../etc", False),
+        ("models/x", False),
+        ("src/kw", False),
+        (".", False),
+        ("~/.ssh", False),
+    ],
+)
 def test_relative_param_paths_stay_in_the_repositorys_data_folders(value, ok):
     if ok:
         assert check_param_path("k", value) == value
@@ -165,16 +187,24 @@ def test_relative_param_paths_stay_in_the_repositorys_data_folders(value, ok):
             check_param_path("k", value)
 
 
-@pytest.mark.parametrize("cls, key", [(GapModelConfig, "weights"), (FilmConfig, "weights"),
-                                      (VaeConfig, "pretrained"), (GeneratorConfig, "pretrained")])
+@pytest.mark.parametrize(
+    "cls, key",
+    [(GapModelConfig, "weights"), (FilmConfig, "weights"), (VaeConfig, "pretrained"), (GeneratorConfig, "pretrained")],
+)
 def test_every_weights_param_is_path_checked(cls, key):
     with pytest.raises(InputError, match=f"model.{key}='../outside'"):
         cls(**{key: "../outside"})
 
 
-@pytest.mark.parametrize("cls, key, wrong", [(GapModelConfig, "weights", "file"), (FilmConfig, "weights", "folder"),
-                                             (VaeConfig, "pretrained", "file"),
-                                             (GeneratorConfig, "pretrained", "file")])
+@pytest.mark.parametrize(
+    "cls, key, wrong",
+    [
+        (GapModelConfig, "weights", "file"),
+        (FilmConfig, "weights", "folder"),
+        (VaeConfig, "pretrained", "file"),
+        (GeneratorConfig, "pretrained", "file"),
+    ],
+)
 def test_a_weights_param_naming_the_wrong_kind_of_path_is_refused(cls, key, wrong, tmp_path):
     """``train_gap.model.weights=/etc/passwd``: a file where a weights folder belongs (or the reverse) is refused
     when the params are checked, not when the stage opens it; a path that does not exist yet is left to the stage."""

@@ -27,30 +27,74 @@ ROOT = Path(__file__).resolve().parents[1]
 SCANNED = ("src", "stages", "benchmarks", "hydra_plugins")
 SOURCES = sorted(p for d in SCANNED for p in (ROOT / d).rglob("*.py"))
 UNSAFE_MODULES = {"pickle", "_pickle", "cPickle", "cloudpickle", "dill", "joblib", "marshal", "shelve"}
-WATCHED_MODULES = UNSAFE_MODULES | {"torch", "numpy", "pandas", "yaml", "subprocess", "os", "importlib", "builtins",
-                                    "accelerate", "shutil", "tarfile", "zipfile", "pty", "code", "runpy", "xml",
-                                    "lxml"}
+WATCHED_MODULES = UNSAFE_MODULES | {
+    "torch",
+    "numpy",
+    "pandas",
+    "yaml",
+    "subprocess",
+    "os",
+    "importlib",
+    "builtins",
+    "accelerate",
+    "shutil",
+    "tarfile",
+    "zipfile",
+    "pty",
+    "code",
+    "runpy",
+    "xml",
+    "lxml",
+}
 EXEC_FAMILY = [f"os.{n}" for n in ("execl", "execle", "execlp", "execlpe", "execv", "execve", "execvp", "execvpe")]
-SPAWN_FAMILY = [f"os.{n}" for n in ("spawnl", "spawnle", "spawnlp", "spawnlpe", "spawnv", "spawnve", "spawnvp",
-                                     "spawnvpe", "posix_spawn", "posix_spawnp")]
-XML_PARSERS = [f"{m}.{f}" for m in ("xml.etree.ElementTree", "xml.etree.cElementTree", "lxml.etree")
-               for f in ("parse", "iterparse", "fromstring", "XML", "XMLParser", "fromstringlist", "XMLPullParser")] + \
-    [f"xml.dom.{m}.{f}" for m in ("minidom", "pulldom") for f in ("parse", "parseString")] + \
-    ["xml.sax.parse", "xml.sax.parseString", "xml.sax.make_parser", "xml.dom.expatbuilder.parse"]
+SPAWN_FAMILY = [
+    f"os.{n}"
+    for n in (
+        "spawnl",
+        "spawnle",
+        "spawnlp",
+        "spawnlpe",
+        "spawnv",
+        "spawnve",
+        "spawnvp",
+        "spawnvpe",
+        "posix_spawn",
+        "posix_spawnp",
+    )
+]
+XML_PARSERS = (
+    [
+        f"{m}.{f}"
+        for m in ("xml.etree.ElementTree", "xml.etree.cElementTree", "lxml.etree")
+        for f in ("parse", "iterparse", "fromstring", "XML", "XMLParser", "fromstringlist", "XMLPullParser")
+    ]
+    + [f"xml.dom.{m}.{f}" for m in ("minidom", "pulldom") for f in ("parse", "parseString")]
+    + ["xml.sax.parse", "xml.sax.parseString", "xml.sax.make_parser", "xml.dom.expatbuilder.parse"]
+)
 ALWAYS = {  # unpickle, run a shell or run code whatever the arguments
-    "torch.jit.load": "unpickles (a TorchScript archive)", "torch.hub.load": "runs a hub repository's code",
-    "torch.hub.load_state_dict_from_url": "downloads and unpickles", "pandas.read_pickle": "unpickles",
-    "pandas.io.pickle.read_pickle": "unpickles", "yaml.unsafe_load": "builds any object (use yaml.safe_load)",
+    "torch.jit.load": "unpickles (a TorchScript archive)",
+    "torch.hub.load": "runs a hub repository's code",
+    "torch.hub.load_state_dict_from_url": "downloads and unpickles",
+    "pandas.read_pickle": "unpickles",
+    "pandas.io.pickle.read_pickle": "unpickles",
+    "yaml.unsafe_load": "builds any object (use yaml.safe_load)",
     "yaml.unsafe_load_all": "builds any object (use yaml.safe_load_all)",
     "yaml.full_load": "builds arbitrary objects (use yaml.safe_load)",
     "yaml.full_load_all": "builds arbitrary objects (use yaml.safe_load_all)",
-    "os.system": "runs a shell string", "os.popen": "runs a shell string",
-    "subprocess.getoutput": "runs a shell string", "subprocess.getstatusoutput": "runs a shell string",
-    "asyncio.create_subprocess_shell": "runs a shell string", "builtins.eval": "runs code",
-    "builtins.exec": "runs code", "builtins.compile": "compiles code to run",
-    "code.InteractiveInterpreter": "runs source it is given", "code.InteractiveConsole": "runs source it is given",
-    "code.interact": "runs source it is given", "code.compile_command": "compiles code to run",
-    "runpy.run_path": "runs a file's code", "runpy.run_module": "runs a module's code",
+    "os.system": "runs a shell string",
+    "os.popen": "runs a shell string",
+    "subprocess.getoutput": "runs a shell string",
+    "subprocess.getstatusoutput": "runs a shell string",
+    "asyncio.create_subprocess_shell": "runs a shell string",
+    "builtins.eval": "runs code",
+    "builtins.exec": "runs code",
+    "builtins.compile": "compiles code to run",
+    "code.InteractiveInterpreter": "runs source it is given",
+    "code.InteractiveConsole": "runs source it is given",
+    "code.interact": "runs source it is given",
+    "code.compile_command": "compiles code to run",
+    "runpy.run_path": "runs a file's code",
+    "runpy.run_module": "runs a module's code",
     "pty.spawn": "runs a program outside subprocess's checks",
     "torch.package.PackageImporter": "unpickles (torch.package)",
     **{name: "replaces the process with a program (use subprocess with a list)" for name in EXEC_FAMILY},
@@ -59,8 +103,12 @@ ALWAYS = {  # unpickle, run a shell or run code whatever the arguments
 }
 UNSAFE_PREFIXES = {"torch.package": "unpickles (torch.package)"}  # anything under these names
 EXTRACTORS = {"extract", "extractall"}  # tarfile / zipfile members: need filter="data" (tarfile's member filter)
-TORCH_LOADS = {"torch.load", "torch.serialization.load",  # safe with weights_only=True
-               "accelerate.utils.load", "accelerate.utils.other.load"}
+TORCH_LOADS = {
+    "torch.load",
+    "torch.serialization.load",  # safe with weights_only=True
+    "accelerate.utils.load",
+    "accelerate.utils.other.load",
+}
 YAML_LOADS = {"yaml.load", "yaml.load_all"}  # safe with a safe Loader
 SAFE_YAML_LOADERS = {"yaml.SafeLoader", "yaml.CSafeLoader", "yaml.BaseLoader", "yaml.CBaseLoader"}
 SUBPROCESS_CALLS = {f"subprocess.{n}" for n in ("run", "Popen", "call", "check_call", "check_output")}
@@ -87,8 +135,9 @@ class _Names:
         self.names = {}
         for node in ast.walk(tree):
             if isinstance(node, ast.Import):  # ``import a.b`` binds ``a``; ``import a.b as c`` binds ``c`` to a.b
-                self.names.update({a.asname or a.name.split(".")[0]: a.name if a.asname else a.name.split(".")[0]
-                                   for a in node.names})
+                self.names.update(
+                    {a.asname or a.name.split(".")[0]: a.name if a.asname else a.name.split(".")[0] for a in node.names}
+                )
             elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
                 self.names.update({a.asname or a.name: f"{node.module}.{a.name}" for a in node.names if a.name != "*"})
         for _ in range(3):  # plain rebinding, ``t = torch`` (a module or function under another name)
@@ -122,8 +171,12 @@ def _method(func):
     """``(receiver, name)`` of ``x.name`` or ``getattr(x, "name")``, else ``(None, None)``."""
     if isinstance(func, ast.Attribute):
         return func.value, func.attr
-    if isinstance(func, ast.Call) and getattr(func.func, "id", "") == "getattr" and len(func.args) >= 2 \
-            and _string(func.args[1]):
+    if (
+        isinstance(func, ast.Call)
+        and getattr(func.func, "id", "") == "getattr"
+        and len(func.args) >= 2
+        and _string(func.args[1])
+    ):
         return func.args[0], _string(func.args[1])
     return None, None
 
@@ -173,8 +226,9 @@ def findings(path: Path, root: Path = ROOT) -> list:
             found += [f"{where(node)}: imports {a.name}" for a in node.names if a.name.split(".")[0] in UNSAFE_MODULES]
         if isinstance(node, ast.ImportFrom) and node.module and not node.level:
             top = node.module.split(".")[0]
-            if top in UNSAFE_MODULES or any(node.module == p or node.module.startswith(p + ".")
-                                            for p in UNSAFE_PREFIXES):
+            if top in UNSAFE_MODULES or any(
+                node.module == p or node.module.startswith(p + ".") for p in UNSAFE_PREFIXES
+            ):
                 found.append(f"{where(node)}: imports from {node.module}")
             elif top in WATCHED_MODULES and any(a.name == "*" for a in node.names):
                 found.append(f"{where(node)}: from {node.module} import * (names the scan cannot resolve)")
@@ -193,15 +247,18 @@ def findings(path: Path, root: Path = ROOT) -> list:
             found.append(f"{where(node)}: {name} {problem}")
         receiver, method = _method(node.func)
         if method in EXTRACTORS and name not in WATCHED and _string(keywords.get("filter")) != "data":
-            found.append(f"{where(node)}: .{method} without filter=\"data\" (members could land outside the folder)")
+            found.append(f'{where(node)}: .{method} without filter="data" (members could land outside the folder)')
         if method in WEIGHT_LOADERS:
             owner = resolve(receiver) or getattr(receiver, "id", getattr(receiver, "attr", ""))
             keywords = {k.arg: k.value for k in node.keywords}
             if not owner.split(".")[-1].endswith(NO_WEIGHTS) and not _const(keywords.get("use_safetensors"), True):
                 found.append(f"{where(node)}: {method} without use_safetensors=True")
     for node in ast.walk(tree):  # named but not called (``f = torch.load``), or reaching an unsafe module
-        if not isinstance(node, (ast.Name, ast.Attribute, ast.Subscript, ast.Call)) or id(node) in called \
-                or not isinstance(getattr(node, "ctx", ast.Load()), ast.Load):
+        if (
+            not isinstance(node, (ast.Name, ast.Attribute, ast.Subscript, ast.Call))
+            or id(node) in called
+            or not isinstance(getattr(node, "ctx", ast.Load()), ast.Load)
+        ):
             continue
         name = resolve(node) or ""
         if name in WATCHED:
@@ -209,5 +266,3 @@ def findings(path: Path, root: Path = ROOT) -> list:
         found += [f"{where(node)}: reaches {part}" for part in name.split(".") if part in UNSAFE_MODULES]
         found += [f"{where(node)}: reaches {p}" for p in UNSAFE_PREFIXES if name == p or name.startswith(p + ".")]
     return sorted(set(found))
-
-

@@ -35,8 +35,11 @@ def cpu_kernel_caps(env, machine: str) -> dict:
     choice = env.get("KW_CPU_ISA", "avx2")
     if choice not in CPU_ISA_CHOICES:
         from kw.errors import InputError
-        raise InputError(f"KW_CPU_ISA={choice!r}: must be one of {', '.join(CPU_ISA_CHOICES)} "
-                         "(avx2: the same kernels on every x86-64 CPU; native: each library's fastest)")
+
+        raise InputError(
+            f"KW_CPU_ISA={choice!r}: must be one of {', '.join(CPU_ISA_CHOICES)} "
+            "(avx2: the same kernels on every x86-64 CPU; native: each library's fastest)"
+        )
     if choice == "native" or machine.lower() not in ("x86_64", "amd64"):
         return {}
     return {name: value for name, value in CPU_KERNEL_CAPS.items() if name not in env}
@@ -49,7 +52,6 @@ def cap_cpu_kernels(env=None, machine: str | None = None) -> dict:
     caps = cpu_kernel_caps(env, platform.machine() if machine is None else machine)
     env.update(caps)
     return caps
-
 
 
 def _cap_or_exit() -> None:

@@ -90,8 +90,10 @@ def check_local_paths(cfg: Any, section: str, source: str = "params") -> None:
         if dataclasses.is_dataclass(value):
             check_local_paths(value, f"{section}.{f.name}", source)
         elif f.name in WEIGHT_PATH_FIELDS and value and not Path(value).exists():
-            raise ConfigError(f"{source}: {section}.{f.name}={value!r}: not found (place the local weights there; "
-                              "nothing is downloaded)")
+            raise ConfigError(
+                f"{source}: {section}.{f.name}={value!r}: not found (place the local weights there; "
+                "nothing is downloaded)"
+            )
 
 
 def weight_paths(cfg: Any) -> list:

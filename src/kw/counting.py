@@ -101,8 +101,16 @@ class Counted:
 
     def scaled(self, calls: int) -> "Counted":
         """The cost of ``calls`` such calls one after the other: FLOPs add up, the peak does not."""
-        return Counted(self.flops * calls, self.weights, self.activations, self.op_flops, self.op_bytes,
-                       self.op_kinds, self.op_sizes, self.calls * calls)
+        return Counted(
+            self.flops * calls,
+            self.weights,
+            self.activations,
+            self.op_flops,
+            self.op_bytes,
+            self.op_kinds,
+            self.op_sizes,
+            self.calls * calls,
+        )
 
 
 # the kinds of op whose FLOPs run at a rate of their own (each measured by measure_machine); "other" ops are priced
@@ -180,12 +188,15 @@ def _best_seconds(fn: Callable[[], object], repeats: int, sync: Callable[[], Non
     return best
 
 
-def measure_machine(device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32,
-                    matmul_sizes: Sequence[int] = (32, 64, 128, 256, 512, 1024),
-                    conv_channels: Sequence[int] = (8, 16, 32, 64, 128),
-                    attention_lengths: Sequence[int] = (64, 256, 1024, 2048),
-                    stream_elements: Sequence[int] = (1 << 16, 1 << 18, 1 << 20, 1 << 23, 1 << 25),
-                    repeats: int = 5) -> Machine:
+def measure_machine(
+    device: torch.device | str = "cpu",
+    dtype: torch.dtype = torch.float32,
+    matmul_sizes: Sequence[int] = (32, 64, 128, 256, 512, 1024),
+    conv_channels: Sequence[int] = (8, 16, 32, 64, 128),
+    attention_lengths: Sequence[int] = (64, 256, 1024, 2048),
+    stream_elements: Sequence[int] = (1 << 16, 1 << 18, 1 << 20, 1 << 23, 1 << 25),
+    repeats: int = 5,
+) -> Machine:
     """The rates of :class:`Machine` on this device, from microbenchmarks (best of ``repeats``):
 
     - seconds per op: a forward of 20 blocks of ``Linear(16, 16)``, ``LayerNorm`` and ``GELU`` on 4 tokens (no
@@ -204,13 +215,16 @@ def measure_machine(device: torch.device | str = "cpu", dtype: torch.dtype = tor
         bare = _best_seconds(lambda: [torch.add(one, one) for _ in range(1000)], repeats, sync) / 1000
         blocks = [m for _ in range(20) for m in (torch.nn.Linear(16, 16), torch.nn.LayerNorm(16), torch.nn.GELU())]
         tiny, tokens = torch.nn.Sequential(*blocks).to(device, dtype).eval(), randn(1, 4, 16)
-        per_op = _best_seconds(lambda: [tiny(tokens) for _ in range(100)], repeats, sync) / 100 / \
-            count(lambda: tiny(tokens)).ops
+        per_op = (
+            _best_seconds(lambda: [tiny(tokens) for _ in range(100)], repeats, sync)
+            / 100
+            / count(lambda: tiny(tokens)).ops
+        )
 
         def curve(cases):  # (size, work, call): the rate of each, work per second
             sizes, rates = [], []
             for size, work, fn in sorted(cases, key=lambda case: case[0]):
-                calls = max(1, int(2 ** 24 // work))  # small calls are timed many at a time
+                calls = max(1, int(2**24 // work))  # small calls are timed many at a time
                 seconds = _best_seconds(lambda: [fn() for _ in range(calls)], repeats, sync) / calls
                 sizes.append(float(size))
                 rates.append(work / max(seconds - bare, seconds / 2))  # (a noisy bare cost takes off at most half)
@@ -218,7 +232,7 @@ def measure_machine(device: torch.device | str = "cpu", dtype: torch.dtype = tor
 
         def matmul(n):
             a = randn(n, n)
-            return 2 * n ** 3, 2 * n ** 3, lambda: torch.mm(a, a)
+            return 2 * n**3, 2 * n**3, lambda: torch.mm(a, a)
 
         def conv(c):
             x, w = randn(16, c, 64, 64), randn(c, c, 3, 3)
@@ -226,15 +240,19 @@ def measure_machine(device: torch.device | str = "cpu", dtype: torch.dtype = tor
 
         def attention(length):
             q = randn(1, 2, length, 64)
-            flops = 4 * 2 * length ** 2 * 64
+            flops = 4 * 2 * length**2 * 64
             return flops, flops, lambda: torch.nn.functional.scaled_dot_product_attention(q, q, q)
 
         def stream(n):
             x = randn(n)
             return 3 * n * x.element_size(), 3 * n * x.element_size(), lambda: torch.add(x, x)
 
-        curves = {"matmul": curve(map(matmul, matmul_sizes)), "convolution": curve(map(conv, conv_channels)),
-                  "attention": curve(map(attention, attention_lengths)), "memory": curve(map(stream, stream_elements))}
+        curves = {
+            "matmul": curve(map(matmul, matmul_sizes)),
+            "convolution": curve(map(conv, conv_channels)),
+            "attention": curve(map(attention, attention_lengths)),
+            "memory": curve(map(stream, stream_elements)),
+        }
     return Machine(curves=curves, seconds_per_op=per_op)
 
 
@@ -274,9 +292,18 @@ def weight_bytes(modules: Sequence[torch.nn.Module]) -> int:
 
 
 # ops that read metadata only: no data moves and no kernel runs
-_METADATA = {_aten.size.default, _aten.sym_size.default, _aten.stride.default, _aten.sym_stride.default,
-             _aten.storage_offset.default, _aten.numel.default, _aten.sym_numel.default, _aten.dim.default,
-             torch.ops.prim.device.default, torch.ops.prim.layout.default}
+_METADATA = {
+    _aten.size.default,
+    _aten.sym_size.default,
+    _aten.stride.default,
+    _aten.sym_stride.default,
+    _aten.storage_offset.default,
+    _aten.numel.default,
+    _aten.sym_numel.default,
+    _aten.dim.default,
+    torch.ops.prim.device.default,
+    torch.ops.prim.layout.default,
+}
 
 
 def _tensor_bytes(t: torch.Tensor) -> int:
@@ -301,8 +328,11 @@ class _OpCosts(TorchDispatchMode):
             return out
         formula = self.registry.get(func._overloadpacket)
         self.flops.append(formula(*args, **kwargs, out_val=out) if formula else 0)
-        moved = 0 if func.is_view else sum(_tensor_bytes(t) for t in tree_leaves((args, kwargs, out))
-                                           if isinstance(t, torch.Tensor))
+        moved = (
+            0
+            if func.is_view
+            else sum(_tensor_bytes(t) for t in tree_leaves((args, kwargs, out)) if isinstance(t, torch.Tensor))
+        )
         self.bytes.append(moved)
         self.kinds.append(op_kind(func._overloadpacket.__name__))
         self.sizes.append(op_size(self.kinds[-1], self.flops[-1], out))
@@ -319,9 +349,15 @@ def count(fn: Callable[[], object], modules: Sequence[torch.nn.Module] = (), gra
     flops, live, ops = FlopCounterMode(display=False), _LiveBytes(), _OpCosts()
     # entered last, the FLOP counter sees each op first and decomposes those it has no formula for, so the per-op
     # record below it sees what runs
-    with live, ops, flops, (contextlib.nullcontext() if grad else torch.no_grad()):
+    with live, ops, flops, contextlib.nullcontext() if grad else torch.no_grad():
         fn()
         gc.collect()
-    return Counted(flops=int(flops.get_total_flops()), weights=weight_bytes(modules), activations=int(live.peak),
-                   op_flops=np.asarray(ops.flops, np.float64), op_bytes=np.asarray(ops.bytes, np.float64),
-                   op_kinds=np.asarray(ops.kinds, np.int64), op_sizes=np.asarray(ops.sizes, np.float64))
+    return Counted(
+        flops=int(flops.get_total_flops()),
+        weights=weight_bytes(modules),
+        activations=int(live.peak),
+        op_flops=np.asarray(ops.flops, np.float64),
+        op_bytes=np.asarray(ops.bytes, np.float64),
+        op_kinds=np.asarray(ops.kinds, np.int64),
+        op_sizes=np.asarray(ops.sizes, np.float64),
+    )

@@ -31,8 +31,11 @@ def one_line(err: BaseException) -> str:
     return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
-DISK_FULL = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is used up",
-             errno.EFBIG: "the file-size limit is reached (ulimit -f)"}
+DISK_FULL = {
+    errno.ENOSPC: "the disk is full",
+    errno.EDQUOT: "the disk quota is used up",
+    errno.EFBIG: "the file-size limit is reached (ulimit -f)",
+}
 
 
 # libhdf5 reports a failed write in its message ("file write failed: ..., filename = '...', errno = 27, ..."), raised
@@ -73,8 +76,10 @@ def disk_full(err: BaseException) -> Optional[str]:
     found = None if isinstance(err, OSError) and err.errno == code else HDF5_WRITE_FAILED.search(str(err))
     filename = found["file"] if found else err.filename
     where = f"{filename}: " if filename else ""
-    return one_line(f"{where}not written, {DISK_FULL[code]} ({os.strerror(code)}); nothing half-written was kept: "
-                    "free space and rerun")
+    return one_line(
+        f"{where}not written, {DISK_FULL[code]} ({os.strerror(code)}); nothing half-written was kept: "
+        "free space and rerun"
+    )
 
 
 def exit_now(code: int) -> None:
@@ -104,8 +109,7 @@ def stage_lock() -> Iterator[None]:
 def run_stage(name: str, main: Callable[[list], None], argv: list | None = None) -> None:
     """Run a ``stages/<name>.py`` ``main(argv)`` with logging set up; an :class:`InputError` ends the process with
     ``<name>: error: <message>`` on stderr and exit status 2."""
-    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(message)s",
-                        stream=sys.stderr)
+    logging.basicConfig(level=logging.INFO, format=f"%(asctime)s {name} %(levelname)s %(message)s", stream=sys.stderr)
     try:
         with stage_lock():
             main(sys.argv[1:] if argv is None else argv)

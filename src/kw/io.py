@@ -94,8 +94,9 @@ def check_writable(path: str | Path, is_dir: bool = False) -> None:
     one can be made). Callers with slow work ahead call it first, so a bad output path fails in a second."""
     path = Path(path)
     if path.exists() and not path.is_dir() and not path.is_file():
-        raise InputError(f"{path}: is a device, FIFO or socket, not a regular file: not replaced (name a file to "
-                         "write)")
+        raise InputError(
+            f"{path}: is a device, FIFO or socket, not a regular file: not replaced (name a file to write)"
+        )
     if not is_dir and _is_real_dir(path):
         raise InputError(f"{path}: is a folder, not a file: name the file to write (the folder is left as it is)")
     if is_dir and path.exists() and not path.is_dir():

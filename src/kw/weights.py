@@ -37,8 +37,10 @@ def check_param_path(key: str, value: str, kind: str = "") -> str:
         return value
     parts = PurePosixPath(os.path.normpath(value).replace(os.sep, "/")).parts
     if not parts or parts[0] == ".." or parts[0] not in PARAM_PATH_ROOTS:
-        raise InputError(f"{key}={value!r}: a relative path must stay inside the repository's "
-                         f"{'/, '.join(PARAM_PATH_ROOTS)}/ folders (give an absolute path for weights elsewhere)")
+        raise InputError(
+            f"{key}={value!r}: a relative path must stay inside the repository's "
+            f"{'/, '.join(PARAM_PATH_ROOTS)}/ folders (give an absolute path for weights elsewhere)"
+        )
     return value
 
 
@@ -58,9 +60,11 @@ def pretrained_folder(key: str, root: str | Path, sub: str = "", need_config: bo
     safe, pickled = _has_weights(folder)
     if not safe:
         if pickled:
-            raise InputError(f"{where}: {folder} holds only pickle checkpoints ({', '.join(sorted(pickled)[:3])}); "
-                             "they are not loaded (unpickling can run code): convert them to safetensors "
-                             "(save_pretrained(..., safe_serialization=True))")
+            raise InputError(
+                f"{where}: {folder} holds only pickle checkpoints ({', '.join(sorted(pickled)[:3])}); "
+                "they are not loaded (unpickling can run code): convert them to safetensors "
+                "(save_pretrained(..., safe_serialization=True))"
+            )
         raise InputError(f"{where}: {folder} has no *.safetensors weights")
     return folder
 
@@ -89,8 +93,10 @@ def check_finite(module, folder: str | Path) -> None:
 
     for name, tensor in [*module.named_parameters(), *module.named_buffers()]:
         if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
-            raise InputError(f"{folder}: tensor {name} holds NaN or inf (a damaged or diverged model): retrain it "
-                             "(dvc repro -f -s <its training stage>) or pull it again")
+            raise InputError(
+                f"{folder}: tensor {name} holds NaN or inf (a damaged or diverged model): retrain it "
+                "(dvc repro -f -s <its training stage>) or pull it again"
+            )
 
 
 @contextlib.contextmanager
@@ -105,8 +111,10 @@ def loading(folder: str | Path):
         raise
     except (OSError, ValueError, KeyError, TypeError, RuntimeError, SafetensorError) as err:
         said = " ".join(str(err).split())
-        raise InputError(f"{folder}: the model does not load (a damaged, half-pulled or mismatched folder?): "
-                         f"{type(err).__name__}: {said[:300]}") from None
+        raise InputError(
+            f"{folder}: the model does not load (a damaged, half-pulled or mismatched folder?): "
+            f"{type(err).__name__}: {said[:300]}"
+        ) from None
 
 
 def load_weights(folder: str | Path, model):

@@ -19,8 +19,9 @@ def test_projection_rescales_to_the_video_size():
 def test_perspective_projection_divides_by_depth():
     K = np.array([[50.0, 0, 32], [0, 50.0, 32], [0, 0, 1]])
     world_to_pixel = K @ np.eye(4)[:3]  # camera at the origin looking down +z
-    assert np.allclose(project(world_to_pixel, np.array([[0.2, -0.1, 2.0], [0.0, 0.0, 1.0]])),
-                       [[32 + 5, 32 - 2.5], [32, 32]])
+    assert np.allclose(
+        project(world_to_pixel, np.array([[0.2, -0.1, 2.0], [0.0, 0.0, 1.0]])), [[32 + 5, 32 - 2.5], [32, 32]]
+    )
 
 
 @given(st.integers(1, 4), st.integers(2, 9), st.integers(2, 9), st.integers(0, 2**31))

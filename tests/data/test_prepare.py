@@ -19,15 +19,24 @@ SMALL = dict(height=32, width=32, train_suites=["libero_90"], eval_suites=["libe
 
 def _two_suites(make_libero, train_demos, eval_demos=None):
     make_libero("libero_90", "KITCHEN_SCENE1_lift_the_cube", train_demos)
-    make_libero("libero_10", "LIVING_ROOM_SCENE1_stack_the_cubes", eval_demos or {"demo_0": marked_demo(90)},
-                instruction="stack the cubes")
+    make_libero(
+        "libero_10",
+        "LIVING_ROOM_SCENE1_stack_the_cubes",
+        eval_demos or {"demo_0": marked_demo(90)},
+        instruction="stack the cubes",
+    )
 
 
 def test_prepare_flip_resample_and_alignment(tmp_path, make_libero):
     _two_suites(make_libero, {"demo_0": marked_demo(200, idle=7), "demo_3": marked_demo(120)})
     meta = prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL))
-    assert meta["counts"] == {"episodes_in": 3, "episodes_out": 3, "dropped_too_short": 0,
-                              "dropped_bad_episode": 0, "dropped_bad_file": 0}
+    assert meta["counts"] == {
+        "episodes_in": 3,
+        "episodes_out": 3,
+        "dropped_too_short": 0,
+        "dropped_bad_episode": 0,
+        "dropped_bad_file": 0,
+    }
     with PreparedDataset(tmp_path / "out" / "train.h5") as ds:
         assert len(ds) == 2 and ds.fps == 16 and ds.num_frames == 81
         ep = ds[0]
@@ -99,8 +108,11 @@ def test_failure_keeps_the_previous_artifact(tmp_path, make_libero):
 
 def test_nothing_survives_is_an_error(tmp_path, make_libero):
     _two_suites(make_libero, {"demo_0": marked_demo(60)}, {"demo_0": marked_demo(60)})
-    with pytest.raises(InputError, match=r"no train episode \(libero_90\) survived.*"
-                                         r"e.g. libero_90/\S+ demo_0 \(60 steps\)"):
+    with pytest.raises(
+        InputError,
+        match=r"no train episode \(libero_90\) survived.*"
+        r"e.g. libero_90/\S+ demo_0 \(60 steps\)",
+    ):
         prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL))
 
 
@@ -131,13 +143,21 @@ def test_a_task_file_that_hangs_libhdf5_ends_in_one_error_within_the_limit(tmp_p
     with pytest.raises(LiberoFormatError) as info:
         prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL, read_timeout_s=2))
     assert time.monotonic() - start < 30
-    assert str(info.value) == f"{bad}: reading did not finish within 2 s (a corrupt file can make libhdf5 loop); " \
-                              "the reader was stopped"
+    assert (
+        str(info.value) == f"{bad}: reading did not finish within 2 s (a corrupt file can make libhdf5 loop); "
+        "the reader was stopped"
+    )
     assert not (tmp_path / "out").exists()
-    meta = prepare_dataset(tmp_path / "raw", tmp_path / "out",
-                           PrepareConfig(**SMALL, read_timeout_s=2, on_bad_episode="skip"))
-    assert meta["counts"] == {"episodes_in": 3, "episodes_out": 3, "dropped_too_short": 0,
-                              "dropped_bad_episode": 0, "dropped_bad_file": 1}
+    meta = prepare_dataset(
+        tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL, read_timeout_s=2, on_bad_episode="skip")
+    )
+    assert meta["counts"] == {
+        "episodes_in": 3,
+        "episodes_out": 3,
+        "dropped_too_short": 0,
+        "dropped_bad_episode": 0,
+        "dropped_bad_file": 1,
+    }
     assert "read_timeout_s" not in meta["params"]  # how it ran, not what it wrote
 
 
@@ -148,13 +168,19 @@ def test_ctrl_c_stops_prepare_stuck_in_a_corrupt_file(tmp_path, make_libero):
     import sys
 
     _hanging_train_file(make_libero)
-    code = ("import sys; from kw.data.config import PrepareConfig; from kw.data.prepare import prepare_dataset; "
-            f"prepare_dataset(sys.argv[1], sys.argv[2], PrepareConfig(**{SMALL!r}, read_timeout_s=600))")
+    code = (
+        "import sys; from kw.data.config import PrepareConfig; from kw.data.prepare import prepare_dataset; "
+        f"prepare_dataset(sys.argv[1], sys.argv[2], PrepareConfig(**{SMALL!r}, read_timeout_s=600))"
+    )
     # As a terminal's foreground job has it: SIGINT not ignored (a shell's background job would inherit SIG_IGN,
     # and Python then installs no KeyboardInterrupt handler). Its own session, so that nothing outlives the test.
-    proc = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "raw"), str(tmp_path / "out")],
-                            stderr=subprocess.PIPE, text=True, start_new_session=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, str(tmp_path / "raw"), str(tmp_path / "out")],
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         children = _reader_stuck(proc.pid)
         proc.send_signal(signal.SIGINT)
@@ -178,8 +204,12 @@ def _reader_stuck(pid: int, limit_s: float = 120) -> list:
     deadline = time.monotonic() + limit_s
     while time.monotonic() < deadline:
         children = [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
-        grandchildren = [int(g) for c in children if Path(f"/proc/{c}/task/{c}/children").exists()
-                         for g in Path(f"/proc/{c}/task/{c}/children").read_text().split()]
+        grandchildren = [
+            int(g)
+            for c in children
+            if Path(f"/proc/{c}/task/{c}/children").exists()
+            for g in Path(f"/proc/{c}/task/{c}/children").read_text().split()
+        ]
         for reader in children + grandchildren:
             try:
                 fields = Path(f"/proc/{reader}/stat").read_text().rsplit(")", 1)[1].split()
@@ -200,30 +230,43 @@ def _state(pid: int) -> str:
 
 def test_heldin_demos_move_the_first_demos_of_each_training_task_to_eval(tmp_path, make_libero):
     _two_suites(make_libero, {f"demo_{i}": marked_demo(100 + 10 * i) for i in range(3)})
-    make_libero("libero_90", "KITCHEN_SCENE2_open_the_drawer", {f"demo_{i}": marked_demo(95) for i in (0, 2)},
-                instruction="open the drawer")
+    make_libero(
+        "libero_90",
+        "KITCHEN_SCENE2_open_the_drawer",
+        {f"demo_{i}": marked_demo(95) for i in (0, 2)},
+        instruction="open the drawer",
+    )
     meta = prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL, heldin_demos=1))
     with PreparedDataset(tmp_path / "out" / "train.h5") as ds:
         assert [(e.task, e.demo) for e in (ds[i] for i in range(len(ds)))] == [
-            ("KITCHEN_SCENE1_lift_the_cube", "demo_1"), ("KITCHEN_SCENE1_lift_the_cube", "demo_2"),
-            ("KITCHEN_SCENE2_open_the_drawer", "demo_2")]
+            ("KITCHEN_SCENE1_lift_the_cube", "demo_1"),
+            ("KITCHEN_SCENE1_lift_the_cube", "demo_2"),
+            ("KITCHEN_SCENE2_open_the_drawer", "demo_2"),
+        ]
     with PreparedDataset(tmp_path / "out" / "eval.h5") as ds:  # the held-out suites first, then the seen tasks
         assert [(e.suite, e.demo, e.raw_steps) for e in (ds[i] for i in range(len(ds)))] == [
-            ("libero_10", "demo_0", 90), ("libero_90_heldin", "demo_0", 100), ("libero_90_heldin", "demo_0", 95)]
+            ("libero_10", "demo_0", 90),
+            ("libero_90_heldin", "demo_0", 100),
+            ("libero_90_heldin", "demo_0", 95),
+        ]
     assert not (tmp_path / "out" / "heldin.h5").exists()
     assert meta["suites"]["libero_90"] == {"episodes_in": 5, "episodes_out": 5, "heldin_out": 2}
 
 
 def test_validation_demos_follow_the_heldin_ones_as_a_split_of_their_own(tmp_path, make_libero):
     _two_suites(make_libero, {f"demo_{i}": marked_demo(100 + 10 * i) for i in range(4)})
-    meta = prepare_dataset(tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL, heldin_demos=1,
-                                                                            validation_demos=2))
+    meta = prepare_dataset(
+        tmp_path / "raw", tmp_path / "out", PrepareConfig(**SMALL, heldin_demos=1, validation_demos=2)
+    )
     with PreparedDataset(tmp_path / "out" / "train.h5") as ds:
         assert [e.demo for e in (ds[i] for i in range(len(ds)))] == ["demo_3"]
     with PreparedDataset(tmp_path / "out" / "eval.h5") as ds:
         assert [(e.suite, e.demo) for e in (ds[i] for i in range(len(ds)))] == [
-            ("libero_10", "demo_0"), ("libero_90_heldin", "demo_0"), ("libero_90_val", "demo_1"),
-            ("libero_90_val", "demo_2")]
+            ("libero_10", "demo_0"),
+            ("libero_90_heldin", "demo_0"),
+            ("libero_90_val", "demo_1"),
+            ("libero_90_val", "demo_2"),
+        ]
     assert meta["suites"]["libero_90"] == {"episodes_in": 4, "episodes_out": 4, "heldin_out": 1, "validation_out": 2}
 
 

@@ -18,10 +18,27 @@ pytestmark = pytest.mark.e2e
 
 def test_two_processes_roll_out_what_one_does(smoke_repo, tmp_path):
     run(["dvc", "repro", "rollout"], smoke_repo)  # the workspace's rollout matches its models
-    launch = [sys.executable, "-m", "accelerate.commands.launch", "--config_file",
-              str(REPO / "conf" / "accelerate" / "cpu_2proc.yaml")]
-    run(launch + ["stages/rollout.py", "data/prepared", "data/keyframes", "models/vae", "models/generator",
-                  "models/gap", "models/interp", str(tmp_path / "rollout")], smoke_repo)
+    launch = [
+        sys.executable,
+        "-m",
+        "accelerate.commands.launch",
+        "--config_file",
+        str(REPO / "conf" / "accelerate" / "cpu_2proc.yaml"),
+    ]
+    run(
+        launch
+        + [
+            "stages/rollout.py",
+            "data/prepared",
+            "data/keyframes",
+            "models/vae",
+            "models/generator",
+            "models/gap",
+            "models/interp",
+            str(tmp_path / "rollout"),
+        ],
+        smoke_repo,
+    )
     with h5py.File(smoke_repo / "data/rollout/rollout.h5") as one, h5py.File(tmp_path / "rollout/rollout.h5") as two:
         assert one.keys() == two.keys()
         assert np.array_equal(one["episode"][()], two["episode"][()])

@@ -28,8 +28,9 @@ def test_every_stage_of_the_full_path_runs(dry_repo):
     assert ran(proc) == ALL_STAGES, proc.stdout
     params = yaml.safe_load((dry_repo / "params.yaml").read_text())
     assert params["train_interp"]["model"]["pyramid_levels"] == 7 and params["prepare"]["height"] % 64 != 0
-    assert (params["train_generator"]["model"]["patch_size_t"] == 2
-            and params["train_generator"]["latent_cache"] == "disk")
+    assert (
+        params["train_generator"]["model"]["patch_size_t"] == 2 and params["train_generator"]["latent_cache"] == "disk"
+    )
     with h5py.File(dry_repo / "data" / "rollout" / "rollout.h5", "r") as f:
         assert f["keyworld"].shape == (2, 81, 144, 256, 3) and f["raw_keyframes"].shape[1] == 17
     transformer = json.loads((dry_repo / "weights/dry/CogVideoX1.5-5B-I2V/transformer/config.json").read_text())

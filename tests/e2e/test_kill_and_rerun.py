@@ -53,11 +53,16 @@ TIMING = re.compile(r"time|seconds|_per_|speed")  # measured, not computed: may 
 
 
 def _repro_killed(repo: Path, target: str, point: str) -> subprocess.CompletedProcess:
-    env = {**os.environ, **GIT_ENV, "KW_KILL_AT": point,
-           "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    env = {
+        **os.environ,
+        **GIT_ENV,
+        "KW_KILL_AT": point,
+        "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}",
+    }
     # a session of its own: the fault kills dvc's whole process group, not pytest
-    return subprocess.run(["dvc", "repro", target], cwd=repo, env=env, capture_output=True, text=True,
-                          start_new_session=True, timeout=600)
+    return subprocess.run(
+        ["dvc", "repro", target], cwd=repo, env=env, capture_output=True, text=True, start_new_session=True, timeout=600
+    )
 
 
 def _outs(stage: str) -> list:
@@ -67,8 +72,11 @@ def _outs(stage: str) -> list:
 
 
 def _debris(repo: Path) -> list:
-    return [str(p.relative_to(repo)) for p in repo.rglob("*") if re.search(r"\.(tmp|old)-\d+$|\.tmp$", p.name)
-            and ".dvc" not in p.parts and ".git" not in p.parts]
+    return [
+        str(p.relative_to(repo))
+        for p in repo.rglob("*")
+        if re.search(r"\.(tmp|old)-\d+$|\.tmp$", p.name) and ".dvc" not in p.parts and ".git" not in p.parts
+    ]
 
 
 def _lock_hashes(lock_file: Path) -> dict:
@@ -83,8 +91,13 @@ def killed_and_rerun(tmp_path_factory):
     present = {}
     for target, point in KILLS:
         proc = _repro_killed(repo, target, point)
-        assert proc.returncode == -signal.SIGKILL, (target, point, proc.returncode, proc.stdout[-2000:],
-                                                    proc.stderr[-2000:])
+        assert proc.returncode == -signal.SIGKILL, (
+            target,
+            point,
+            proc.returncode,
+            proc.stdout[-2000:],
+            proc.stderr[-2000:],
+        )
         for out in _outs(target):
             if (repo / out).exists() and not out.startswith("checkpoints/"):
                 if out.startswith(("metrics/", "dvclive/")):  # measured times / live values: complete JSON

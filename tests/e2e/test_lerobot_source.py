@@ -22,23 +22,45 @@ pytestmark = pytest.mark.e2e
 
 def test_prepare_and_keyframes_run_on_a_lerobot_root(tmp_path):
     raw = tmp_path / "raw"
-    procedural.generate(raw, SimulateConfig(backend="procedural", train_tasks=2, eval_tasks=1, demos_per_task=2,
-                                            eval_demos_per_task=2, image_size=64))
+    procedural.generate(
+        raw,
+        SimulateConfig(
+            backend="procedural", train_tasks=2, eval_tasks=1, demos_per_task=2, eval_demos_per_task=2, image_size=64
+        ),
+    )
     root = tmp_path / "lerobot"
     for suite in ("libero_90", "libero_object"):
         write_v30_video(raw, suite, root / suite)
     repo = make_smoke_copy(REPO, tmp_path / "repo")
-    args = ["dvc", "exp", "run", "-S", "profile=smoke", "-S", "data.source=lerobot", "-S", f"data.lerobot_root={root}",
-            "-S", "prepare.flip=none", "-S", "prepare.eval_suites=[libero_object]"]
+    args = [
+        "dvc",
+        "exp",
+        "run",
+        "-S",
+        "profile=smoke",
+        "-S",
+        "data.source=lerobot",
+        "-S",
+        f"data.lerobot_root={root}",
+        "-S",
+        "prepare.flip=none",
+        "-S",
+        "prepare.eval_suites=[libero_object]",
+    ]
 
     failed = run(args + ["keyframes"], repo, check=False)
     assert failed.returncode != 0 and ran(failed) == {"prepare", "keyframes"}
-    assert "keyframes.state_keys ['joint_states'] not in the prepared states ['ee_ori', 'ee_pos', " \
-           "'gripper_states']" in failed.stdout + failed.stderr
+    assert (
+        "keyframes.state_keys ['joint_states'] not in the prepared states ['ee_ori', 'ee_pos', "
+        "'gripper_states']" in failed.stdout + failed.stderr
+    )
 
     # the README's example as written there (its root replaced), at smoke size
-    (readme,) = [words for page, words in commands("dvc", ("exp", "run"))
-                 if page == "README.md" and "data.source=lerobot" in words]
+    (readme,) = [
+        words
+        for page, words in commands("dvc", ("exp", "run"))
+        if page == "README.md" and "data.source=lerobot" in words
+    ]
     as_written = [f"data.lerobot_root={root}" if w.startswith("data.lerobot_root=") else w for w in readme]
     proc = run(as_written + ["-S", "profile=smoke", "-S", "prepare.eval_suites=[libero_object]", "keyframes"], repo)
     assert ran(proc) == {"keyframes"}, proc.stdout  # prepare's output was kept from the first run

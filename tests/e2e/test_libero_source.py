@@ -35,8 +35,12 @@ def libero_root(tmp_path_factory) -> Path:
     """``<tmp>/LIBERO/datasets`` with only ``libero_90/`` and ``libero_object/``: the project's LIBERO-schema files
     (demo numbers with gaps, gzip-compressed image chunks), without object tracks, as LIBERO ships them."""
     generated = tmp_path_factory.mktemp("generated")
-    procedural.generate(generated, SimulateConfig(backend="procedural", train_tasks=3, eval_tasks=1,
-                                                  demos_per_task=3, eval_demos_per_task=3, image_size=64))
+    procedural.generate(
+        generated,
+        SimulateConfig(
+            backend="procedural", train_tasks=3, eval_tasks=1, demos_per_task=3, eval_demos_per_task=3, image_size=64
+        ),
+    )
     root = tmp_path_factory.mktemp("LIBERO") / "datasets"
     for suite in ("libero_90", "libero_object"):
         shutil.copytree(generated / suite, root / suite)
@@ -53,8 +57,22 @@ def libero_root(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def libero_run(libero_root, tmp_path_factory):
     repo = make_smoke_copy(REPO, tmp_path_factory.mktemp("repo"))
-    proc = run(["dvc", "exp", "run", "-S", "profile=smoke", "-S", "data.source=libero", "-S",
-                f"data.libero_root={libero_root}", "-S", "prepare.eval_suites=[libero_object]"], repo)
+    proc = run(
+        [
+            "dvc",
+            "exp",
+            "run",
+            "-S",
+            "profile=smoke",
+            "-S",
+            "data.source=libero",
+            "-S",
+            f"data.libero_root={libero_root}",
+            "-S",
+            "prepare.eval_suites=[libero_object]",
+        ],
+        repo,
+    )
     return repo, proc
 
 
@@ -67,8 +85,9 @@ def test_the_whole_dag_runs_on_libero_without_simulate(libero_run, libero_root):
     assert meta["splits"] == {"train": ["libero_90"], "eval": ["libero_object"]}
     assert meta["counts"]["episodes_out"] == 3 * 3 + 3
     lock = yaml.safe_load((repo / "dvc.lock").read_text())["stages"]
-    assert [d["path"] for d in lock["prepare"]["deps"] if not d["path"].startswith(("src/", "stages/"))] == \
-        [str(libero_root)]  # the external dependency, hashed in place
+    assert [d["path"] for d in lock["prepare"]["deps"] if not d["path"].startswith(("src/", "stages/"))] == [
+        str(libero_root)
+    ]  # the external dependency, hashed in place
     metrics = json.loads((repo / "metrics" / "eval.json").read_text())
     assert "keyworld/libero_object/psnr" in metrics and not any("object_accuracy" in k for k in metrics)
     summary = (repo / "reports" / "evaluate" / "summary.md").read_text()
@@ -105,7 +124,11 @@ def test_object_accuracy_by_hand(libero_run, tmp_path):
     labels.to_csv(out / "labels.csv", index=False)
     run(["kw", "manual-check", "score", str(out / "labels.csv")], repo)
     scores = json.loads((repo / "metrics" / "manual_check.json").read_text())
-    assert scores == {"episodes": 2, "keyworld/object_accuracy": 0.5, "keyworld/libero_object/object_accuracy": 0.5,
-                      "keyworld/libero_90_heldin/object_accuracy": 1.0}  # overall: the held-out suite alone
+    assert scores == {
+        "episodes": 2,
+        "keyworld/object_accuracy": 0.5,
+        "keyworld/libero_object/object_accuracy": 0.5,
+        "keyworld/libero_90_heldin/object_accuracy": 1.0,
+    }  # overall: the held-out suite alone
     again = run(["kw", "manual-check", "export", "--output", str(out)], repo, check=False)
     assert again.returncode == 2 and "already exists" in again.stderr  # a filled sheet is never overwritten

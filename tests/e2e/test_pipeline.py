@@ -33,13 +33,15 @@ def test_repro_builds_the_data(smoke_repo):
     assert (smoke_repo / "dvc.lock").is_file()
     meta = yaml.safe_load((smoke_repo / "data" / "prepared" / "meta.json").read_text())
     assert meta["counts"]["episodes_out"] == meta["counts"]["episodes_in"] > 0
-    assert sorted(p.name for p in (smoke_repo / "data" / "prepared").iterdir()) == ["eval.h5", "meta.json",
-                                                                                      "train.h5"]
+    assert sorted(p.name for p in (smoke_repo / "data" / "prepared").iterdir()) == ["eval.h5", "meta.json", "train.h5"]
     figures = sorted(p.name for p in (smoke_repo / "reports" / "keyframes").iterdir())
     assert "train_0_frames.png" in figures and "eval_0_trajectory.png" in figures
-    for model, weights in (("vae", "vae/diffusion_pytorch_model.safetensors"), ("gap", "model.safetensors"),
-                           ("interp", "model.safetensors"),
-                           ("generator", "transformer/diffusion_pytorch_model.safetensors")):
+    for model, weights in (
+        ("vae", "vae/diffusion_pytorch_model.safetensors"),
+        ("gap", "model.safetensors"),
+        ("interp", "model.safetensors"),
+        ("generator", "transformer/diffusion_pytorch_model.safetensors"),
+    ):
         folder = smoke_repo / "models" / model
         assert (folder / weights).is_file() and (folder / "loss.png").is_file(), model
         meta = yaml.safe_load((folder / "meta.json").read_text())
@@ -56,8 +58,10 @@ def test_repro_builds_the_data(smoke_repo):
     for key in ("keyframe_psnr", "keyframe_ssim", "first_frame_psnr"):  # where the generator loses quality
         assert np.isfinite(metrics[f"keyworld/{key}"]) and all(f"keyworld/{s}/{key}" in metrics for s in suites)
     assert metrics["judge_gt_correct"] == 1.0  # procedural data: the judge reads every true video right
-    with h5py.File(smoke_repo / "data" / "rollout" / "rollout.h5") as ro, \
-            PreparedDataset(smoke_repo / "data" / "prepared" / "eval.h5") as ds:  # every video starts as given
+    with (
+        h5py.File(smoke_repo / "data" / "rollout" / "rollout.h5") as ro,
+        PreparedDataset(smoke_repo / "data" / "prepared" / "eval.h5") as ds,
+    ):  # every video starts as given
         given = np.stack([ds.frames(int(e))[0] for e in ro["episode"][()]])
         assert np.array_equal(ro["keyworld"][:, 0], given) and np.array_equal(ro["vae"][:, 0], given)
         assert not np.array_equal(ro["raw_keyframes"][:, 0], given)  # the generator's own copy is kept apart
@@ -90,8 +94,11 @@ def test_exp_show_has_the_training_losses_from_dvclive(smoke_repo):
         live = metrics[f"dvclive/{stage}/metrics.json"]["data"]
         assert np.isfinite(live["loss"]) and live["lr"] > 0 and live["step"] > 0, (stage, live)
     plots = json.loads(_run(["dvc", "plots", "show", "--json", "--split"], smoke_repo).stdout)
-    assert {f"dvclive/train_{m}/plots/metrics/{c}.tsv" for m in ("vae", "gap", "interp", "generator")
-            for c in ("loss", "lr")} <= set(plots["data"]), list(plots["data"])
+    assert {
+        f"dvclive/train_{m}/plots/metrics/{c}.tsv"
+        for m in ("vae", "gap", "interp", "generator")
+        for c in ("loss", "lr")
+    } <= set(plots["data"]), list(plots["data"])
 
 
 def test_second_repro_runs_nothing(smoke_repo):
@@ -108,8 +115,11 @@ def test_metric_check_passes_on_itself_and_fails_on_a_planted_regression(smoke_r
     def check(baseline: dict):
         path = tmp_path / "baseline.json"
         path.write_text(json.dumps(baseline))
-        return _run(["kw", "check-metrics", "--repo", str(smoke_repo), "--baseline", str(path), "--rules",
-                     str(rules)], smoke_repo, check=False)
+        return _run(
+            ["kw", "check-metrics", "--repo", str(smoke_repo), "--baseline", str(path), "--rules", str(rules)],
+            smoke_repo,
+            check=False,
+        )
 
     same = check(current)
     assert same.returncode == 0 and "0 regressions" in same.stdout, same.stdout + same.stderr
@@ -162,17 +172,21 @@ def test_bad_param_fails_in_one_line(smoke_repo, tmp_path):
     params = yaml.safe_load((smoke_repo / "params.yaml").read_text())
     params["prepare"]["height"] = 30
     (work / "params.yaml").write_text(yaml.safe_dump(params))
-    proc = _run([sys.executable, "stages/prepare.py", str(smoke_repo / "data" / "raw"), "out", "m.json"], work,
-                check=False)
+    proc = _run(
+        [sys.executable, "stages/prepare.py", str(smoke_repo / "data" / "raw"), "out", "m.json"], work, check=False
+    )
     assert proc.returncode == 2
     assert "prepare.height=30" in proc.stderr and "Traceback" not in proc.stderr
     assert not (work / "out").exists()
 
 
-@pytest.mark.parametrize("edit, changed, untouched", [
-    ("src/kw/rollout/config.py", {"rollout"}, {SIMULATE, "prepare", "keyframes"} | TRAINING),
-    ("src/kw/keyframes/rdp.py", {"keyframes"}, {SIMULATE, "prepare"} | TRAINING | DOWNSTREAM),
-])
+@pytest.mark.parametrize(
+    "edit, changed, untouched",
+    [
+        ("src/kw/rollout/config.py", {"rollout"}, {SIMULATE, "prepare", "keyframes"} | TRAINING),
+        ("src/kw/keyframes/rdp.py", {"keyframes"}, {SIMULATE, "prepare"} | TRAINING | DOWNSTREAM),
+    ],
+)
 def test_a_code_edit_invalidates_only_the_stages_that_import_it(smoke_repo, edit, changed, untouched):
     path = smoke_repo / edit
     original = path.read_bytes()
@@ -182,8 +196,11 @@ def test_a_code_edit_invalidates_only_the_stages_that_import_it(smoke_repo, edit
     finally:
         path.write_bytes(original)
     covering = {edit} | {str(p) for p in Path(edit).parents}
-    stale = {stage.split(":")[-1] for stage, entries in status.items()
-             if any(isinstance(e, dict) and covering & set(e.get("changed deps", {})) for e in entries)}
+    stale = {
+        stage.split(":")[-1]
+        for stage, entries in status.items()
+        if any(isinstance(e, dict) and covering & set(e.get("changed deps", {})) for e in entries)
+    }
     assert changed <= stale, status
     assert not stale & untouched, status
     assert json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout) == {}
@@ -195,8 +212,11 @@ def _workspace(repo: Path) -> dict:
     import hashlib
 
     files = [repo / "params.yaml", repo / "dvc.lock"] + [
-        p for top in ("metrics", "dvclive", "data", "models", "reports") for p in sorted((repo / top).rglob("*"))
-        if p.is_file() and "paper" not in p.relative_to(repo).parts]
+        p
+        for top in ("metrics", "dvclive", "data", "models", "reports")
+        for p in sorted((repo / top).rglob("*"))
+        if p.is_file() and "paper" not in p.relative_to(repo).parts
+    ]
     return {str(p.relative_to(repo)): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
 
 
@@ -244,22 +264,32 @@ def test_replacing_pretrained_weights_makes_the_stages_that_use_them_out_of_date
     from transformers import ResNetConfig, ResNetModel
 
     params = yaml.safe_load((smoke_repo / "params.yaml").read_text())["train_gap"]["model"]
-    resnet = ResNetConfig(num_channels=3, embedding_size=params["embedding_size"], hidden_sizes=params["hidden_sizes"],
-                          depths=params["depths"], layer_type=params["layer_type"])
+    resnet = ResNetConfig(
+        num_channels=3,
+        embedding_size=params["embedding_size"],
+        hidden_sizes=params["hidden_sizes"],
+        depths=params["depths"],
+        layer_type=params["layer_type"],
+    )
     folder = smoke_repo / "weights" / "resnet-toy"
     saved = {rel: (smoke_repo / rel).read_bytes() for rel in ("params.yaml", "dvc.lock")}
     try:
         ResNetModel(resnet).save_pretrained(folder)
-        _run(["kw", "params", "profile=smoke", "train_gap.model.weights=weights/resnet-toy", "--output",
-              "params.yaml"], smoke_repo)
+        _run(
+            ["kw", "params", "profile=smoke", "train_gap.model.weights=weights/resnet-toy", "--output", "params.yaml"],
+            smoke_repo,
+        )
         assert yaml.safe_load((smoke_repo / "params.yaml").read_text())["weight_deps"]["gap"] == "weights/resnet-toy"
         _run(["dvc", "commit", "--force", "train_gap"], smoke_repo)  # record the weights' hash as if trained on them
         assert "train_gap" not in json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout)
         torch.manual_seed(1)
         ResNetModel(resnet).save_pretrained(folder)  # new weights, same path
         status = json.loads(_run(["dvc", "status", "--json"], smoke_repo).stdout)
-        changed = {stage for stage, entries in status.items()
-                   if any(isinstance(e, dict) and "weights/resnet-toy" in e.get("changed deps", {}) for e in entries)}
+        changed = {
+            stage
+            for stage, entries in status.items()
+            if any(isinstance(e, dict) and "weights/resnet-toy" in e.get("changed deps", {}) for e in entries)
+        }
         assert changed == {"train_gap"}, status
     finally:
         shutil.rmtree(smoke_repo / "weights", ignore_errors=True)

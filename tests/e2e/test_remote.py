@@ -48,9 +48,24 @@ def _on_the_profiles_params(repo) -> None:
 
 def _predict(cwd, out, *extra) -> dict:
     cv2.imwrite(str(out.parent / "first.png"), np.full((32, 32, 3), 128, np.uint8))
-    proc = subprocess.run([sys.executable, "-m", "kw.tools.cli", "predict", "--image", str(out.parent / "first.png"),
-                           "--instruction", "put the red cube on the pink plate", "--output", str(out), *extra],
-                          cwd=cwd, capture_output=True, text=True)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "kw.tools.cli",
+            "predict",
+            "--image",
+            str(out.parent / "first.png"),
+            "--instruction",
+            "put the red cube on the pink plate",
+            "--output",
+            str(out),
+            *extra,
+        ],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0, proc.stderr
     assert (out / "video.mp4").stat().st_size > 0
     return json.loads((out / "prediction.json").read_text())

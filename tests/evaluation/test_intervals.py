@@ -35,8 +35,16 @@ def test_nan_episodes_are_left_out_and_constant_differences_are_exact():
 
 
 def test_compare_rows_per_group():
-    table = pd.DataFrame({"suite": ["a", "a", "b", "b"], "x/psnr": [2.0, 3.0, 1.0, 1.0],
-                          "y/psnr": [1.0, 1.0, 1.0, 1.0], "x/ssim": [0.5] * 4})
+    table = pd.DataFrame(
+        {
+            "suite": ["a", "a", "b", "b"],
+            "x/psnr": [2.0, 3.0, 1.0, 1.0],
+            "y/psnr": [1.0, 1.0, 1.0, 1.0],
+            "x/ssim": [0.5] * 4,
+        }
+    )
     out = compare_rows(table, [("x", "y")], {"all": table["suite"] != "", "a": table["suite"] == "a"})
-    assert out[["group", "metric", "difference", "episodes"]].values.tolist() == [["all", "psnr", 0.75, 4],
-                                                                                  ["a", "psnr", 1.5, 2]]
+    assert out[["group", "metric", "difference", "episodes"]].values.tolist() == [
+        ["all", "psnr", 0.75, 4],
+        ["a", "psnr", 1.5, 2],
+    ]

@@ -19,7 +19,7 @@ def _video(moves: dict, frames: int = 20, size: int = 64, start: dict = START) -
         for name, (u, v) in start.items():
             end = np.array(moves.get(name, (u, v)), float)
             cu, cv = np.round((1 - s) * np.array([u, v]) + s * end).astype(int)
-            video[t, cv - 2:cv + 2, cu - 2:cu + 2] = COLOURS[name]
+            video[t, cv - 2 : cv + 2, cu - 2 : cu + 2] = COLOURS[name]
     return video
 
 
@@ -71,7 +71,7 @@ def test_a_colour_painted_onto_the_destination_is_not_motion():
     video = _video({})
     for t in range(10, 20):
         u, v = PLATE.astype(int)
-        video[t, v - 3:v + 3, u - 3:u + 3] = (200, 60, 60)  # a larger, softer red patch at the destination
+        video[t, v - 3 : v + 3, u - 3 : u + 3] = (200, 60, 60)  # a larger, softer red patch at the destination
     v = _judge(video)
     assert v.moved == [] and not v.correct and not v.placed
     assert v.displacement["red_cube"] == 0.0
@@ -92,7 +92,7 @@ def test_a_cube_hidden_at_its_place_has_not_moved_and_a_carried_one_ends_where_l
     carried = _video({"red_cube": tuple(PLATE)})
     carried[12:] = _video({})[12:]  # seen on its way until frame 11, then hidden in the gripper
     u, v0 = START["red_cube"]
-    carried[12:, v0 - 2:v0 + 2, u - 2:u + 2] = 245  # ... and gone from its place
+    carried[12:, v0 - 2 : v0 + 2, u - 2 : u + 2] = 245  # ... and gone from its place
     v = _judge(carried)
     assert v.moved == ["red_cube"] and v.correct and not v.placed  # last seen half-way to the plate
     assert 10 < v.displacement["red_cube"] < 25

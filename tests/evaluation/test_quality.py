@@ -8,7 +8,7 @@ from kw.evaluation.quality import PSNR_CAP, psnr, ssim, video_psnr, video_ssim
 
 def test_psnr_known_values():
     a = np.zeros((8, 8, 3), np.uint8)
-    assert psnr(a, a + 10) == pytest.approx(10 * np.log10(255 ** 2 / 100))  # 28.1308 dB
+    assert psnr(a, a + 10) == pytest.approx(10 * np.log10(255**2 / 100))  # 28.1308 dB
     assert psnr(a, a + 10) == pytest.approx(28.1308, abs=1e-4)
     assert psnr(a, a) == float("inf")
     assert video_psnr(np.stack([a, a]), np.stack([a, a + 10])) == pytest.approx((PSNR_CAP + 28.1308) / 2, abs=1e-4)
@@ -17,13 +17,13 @@ def test_psnr_known_values():
 def test_ssim_of_constant_images_is_the_luminance_term():
     a, b = np.full((16, 16, 3), 100, np.uint8), np.full((16, 16, 3), 110, np.uint8)
     c1 = (0.01 * 255) ** 2
-    assert ssim(a, b) == pytest.approx((2 * 100 * 110 + c1) / (100 ** 2 + 110 ** 2 + c1), rel=1e-9)  # 0.995476
+    assert ssim(a, b) == pytest.approx((2 * 100 * 110 + c1) / (100**2 + 110**2 + c1), rel=1e-9)  # 0.995476
     assert ssim(a, a) == pytest.approx(1.0)
 
 
 def _reference_ssim(a, b):
     """Direct evaluation over every valid 11x11 window with explicit Gaussian weights."""
-    g = np.exp(-((np.arange(11) - 5) ** 2) / (2 * 1.5 ** 2))
+    g = np.exp(-((np.arange(11) - 5) ** 2) / (2 * 1.5**2))
     w = np.outer(g, g) / np.outer(g, g).sum()
     c1, c2, n = (0.01 * 255) ** 2, (0.03 * 255) ** 2, 121
     out = []
@@ -31,7 +31,7 @@ def _reference_ssim(a, b):
         x, y = a[..., ch].astype(float), b[..., ch].astype(float)
         for i in range(x.shape[0] - 10):
             for j in range(x.shape[1] - 10):
-                px, py = x[i:i + 11, j:j + 11], y[i:i + 11, j:j + 11]
+                px, py = x[i : i + 11, j : j + 11], y[i : i + 11, j : j + 11]
                 mx, my = (w * px).sum(), (w * py).sum()
                 vx = ((w * px * px).sum() - mx * mx) * n / (n - 1)
                 vy = ((w * py * py).sum() - my * my) * n / (n - 1)

@@ -6,13 +6,15 @@ from kw.evaluation.scene_following import instruction_pairs, scene_following
 
 
 def _table():
-    return pd.DataFrame({
-        "episode": range(7),
-        "suite": ["s_heldin"] * 5 + ["libero_10"] * 2,
-        "instruction": ["red", "red", "red", "blue", "blue", "red", "red"],
-        "keyworld/object_accuracy": [1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0],
-        "task_mean/object_accuracy": [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0],
-    })
+    return pd.DataFrame(
+        {
+            "episode": range(7),
+            "suite": ["s_heldin"] * 5 + ["libero_10"] * 2,
+            "instruction": ["red", "red", "red", "blue", "blue", "red", "red"],
+            "keyworld/object_accuracy": [1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0],
+            "task_mean/object_accuracy": [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0],
+        }
+    )
 
 
 def test_pairs_take_each_episode_with_the_next_of_its_instruction():

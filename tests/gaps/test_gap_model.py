@@ -14,9 +14,11 @@ TINY = GapModelConfig(embedding_size=8, hidden_sizes=[8, 16], depths=[1, 1], hea
 
 def _batch():
     g = torch.Generator().manual_seed(0)
-    return {"first": torch.rand(6, 3, 32, 32, generator=g) * 2 - 1,
-            "second": torch.rand(6, 3, 32, 32, generator=g) * 2 - 1,
-            "gap": torch.tensor([1.0, 3.0, 5.0, 8.0, 10.0, 20.0])}
+    return {
+        "first": torch.rand(6, 3, 32, 32, generator=g) * 2 - 1,
+        "second": torch.rand(6, 3, 32, 32, generator=g) * 2 - 1,
+        "gap": torch.tensor([1.0, 3.0, 5.0, 8.0, 10.0, 20.0]),
+    }
 
 
 def test_shapes_and_a_few_steps_reduce_the_loss():
@@ -48,8 +50,9 @@ def test_full_size_encoder_is_resnet50_shaped_and_loads_from_a_local_folder(tmp_
     from transformers import ResNetConfig, ResNetModel
 
     # the full profile's code path with tiny random weights: a bottleneck ResNet saved to and loaded from disk
-    ResNetModel(ResNetConfig(embedding_size=8, hidden_sizes=[16, 32], depths=[1, 1], layer_type="bottleneck")
-                ).save_pretrained(tmp_path / "resnet")
+    ResNetModel(
+        ResNetConfig(embedding_size=8, hidden_sizes=[16, 32], depths=[1, 1], layer_type="bottleneck")
+    ).save_pretrained(tmp_path / "resnet")
     model = GapEstimator(GapModelConfig(weights=str(tmp_path / "resnet"), head_width=16))
     assert model.encoder.config.layer_type == "bottleneck"
     b = _batch()
@@ -59,8 +62,9 @@ def test_full_size_encoder_is_resnet50_shaped_and_loads_from_a_local_folder(tmp_
     assert ResNetConfig().layer_type == "bottleneck" and list(ResNetConfig().depths) == [3, 4, 6, 3]  # ResNet-50
 
 
-@given(pred=st.lists(st.one_of(st.floats(-5, 1e6), st.just(float("nan")), st.just(float("inf"))), min_size=1,
-                    max_size=80))
+@given(
+    pred=st.lists(st.one_of(st.floats(-5, 1e6), st.just(float("nan")), st.just(float("inf"))), min_size=1, max_size=80)
+)
 @settings(max_examples=300, deadline=None)
 def test_normalised_gaps_always_give_exactly_81_frames(pred):
     gaps = normalise_gaps(np.array(pred), 80)
@@ -80,14 +84,16 @@ def test_normalised_gaps_literal_values():
 
 
 def test_the_encoder_sees_the_short_side_resized_and_imagenet_statistics():
-    cfg = GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8, input_size=32,
-                         normalise="imagenet")
+    cfg = GapModelConfig(
+        embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8, input_size=32, normalise="imagenet"
+    )
     model = GapEstimator(cfg)
     x = torch.zeros(2, 3, 48, 80)  # mid-grey in [-1, 1]
     seen = model.encoder_input(x)
     assert seen.shape == (2, 3, 32, 53)  # short side 48 -> 32, aspect kept
-    expected = ((torch.tensor([0.5, 0.5, 0.5]) - torch.tensor([0.485, 0.456, 0.406]))
-                / torch.tensor([0.229, 0.224, 0.225]))
+    expected = (torch.tensor([0.5, 0.5, 0.5]) - torch.tensor([0.485, 0.456, 0.406])) / torch.tensor(
+        [0.229, 0.224, 0.225]
+    )
     assert torch.allclose(seen[0, :, 5, 5], expected, atol=1e-6)
     assert model(x, x).shape == (2,)
     plain = GapEstimator(GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8))
@@ -99,8 +105,9 @@ def test_consecutive_gaps_embed_each_key_frame_once_and_equal_the_pairwise_ones(
     model = GapEstimator(TINY).eval()
     keyframes = torch.rand(2, 5, 3, 32, 32, generator=torch.Generator().manual_seed(1)) * 2 - 1
     calls = []
-    model.encoder.register_forward_hook(lambda module, args, kwargs, out: calls.append(len(kwargs["pixel_values"])),
-                                        with_kwargs=True)
+    model.encoder.register_forward_hook(
+        lambda module, args, kwargs, out: calls.append(len(kwargs["pixel_values"])), with_kwargs=True
+    )
     with torch.no_grad():
         once = model.consecutive(keyframes)
         pairs = model(keyframes[:, :-1].reshape(-1, 3, 32, 32), keyframes[:, 1:].reshape(-1, 3, 32, 32))

@@ -9,9 +9,19 @@ from conftest import REPO
 from kw.config import ConfigError
 from kw.errors import InputError
 from kw.generator.config import GeneratorConfig, VaeConfig
-from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
-                                 ImageGuided, change_weights, image_guided, make_pipeline, noisy_condition,
-                                 pad_for_patch_t)
+from kw.generator.model import (
+    CachedClips,
+    GeneratorLoss,
+    build_scheduler,
+    build_transformer,
+    cache_clips,
+    ImageGuided,
+    change_weights,
+    image_guided,
+    make_pipeline,
+    noisy_condition,
+    pad_for_patch_t,
+)
 from kw.generator.text import TextEncoder
 from kw.generator.vae import build_vae, decode_latents, encode_video
 
@@ -84,8 +94,9 @@ def test_training_draws_timesteps_from_the_configured_range(train_timesteps, exp
     seen = []
     forward = transformer.forward
     transformer.forward = lambda *a, **k: (seen.extend(k["timestep"].tolist()), forward(*a, **k))[1]
-    loss = GeneratorLoss(pipe, GeneratorConfig(**{**TOY, "train_timesteps": train_timesteps}), torch.zeros(8, TEXT_DIM),
-                         16, 16)
+    loss = GeneratorLoss(
+        pipe, GeneratorConfig(**{**TOY, "train_timesteps": train_timesteps}), torch.zeros(8, TEXT_DIM), 16, 16
+    )
     for step in range(40):
         loss(transformer, _batch(data))
     assert set(seen) == expected  # 160 draws: every value of the range, nothing outside it
@@ -102,10 +113,18 @@ def test_training_draws_timesteps_from_the_configured_range(train_timesteps, exp
 
 def test_pipeline_generates_k_frames_from_text_and_first_frame():
     cfg, _, transformer, pipe, _ = _setup(2)
-    out = pipe(image=torch.rand(1, 3, 16, 16), prompt_embeds=torch.randn(1, 8, TEXT_DIM),
-               negative_prompt_embeds=torch.zeros(1, 8, TEXT_DIM), height=16, width=16, num_frames=9,
-               num_inference_steps=2, guidance_scale=2.0, output_type="pt",
-               generator=torch.Generator().manual_seed(0)).frames
+    out = pipe(
+        image=torch.rand(1, 3, 16, 16),
+        prompt_embeds=torch.randn(1, 8, TEXT_DIM),
+        negative_prompt_embeds=torch.zeros(1, 8, TEXT_DIM),
+        height=16,
+        width=16,
+        num_frames=9,
+        num_inference_steps=2,
+        guidance_scale=2.0,
+        output_type="pt",
+        generator=torch.Generator().manual_seed(0),
+    ).frames
     assert out.shape == (1, 9, 3, 16, 16) and 0 <= float(out.min()) and float(out.max()) <= 1
 
 
@@ -129,16 +148,22 @@ def test_full_path_loads_a_checkpoint_folder_with_a_t5_encoder(tmp_path):
     transformer.save_pretrained(root / "transformer")
     vae.save_pretrained(root / "vae")
     pipe.scheduler.save_pretrained(root / "scheduler")
-    T5EncoderModel(T5Config(vocab_size=30522, d_model=TEXT_DIM, d_kv=4, d_ff=16, num_layers=1, num_heads=2)
-                   ).save_pretrained(root / "text_encoder")
+    T5EncoderModel(
+        T5Config(vocab_size=30522, d_model=TEXT_DIM, d_kv=4, d_ff=16, num_layers=1, num_heads=2)
+    ).save_pretrained(root / "text_encoder")
     AutoTokenizer.from_pretrained(minilm_folder()).save_pretrained(root / "tokenizer")  # no T5 vocab offline
 
     full = GeneratorConfig(pretrained=str(root), text_encoder="t5", patch_size_t=2, ofs_embedding=True, **TOY)
     loaded = build_transformer(full, 4, TEXT_DIM, 16, 16, 9, 4)
     assert loaded.config.patch_size_t == 2 and loaded.config.ofs_embed_dim == 16
-    inputs = dict(hidden_states=torch.randn(1, 4, 8, 4, 4), encoder_hidden_states=torch.randn(1, 8, TEXT_DIM),
-                  timestep=torch.tensor([10]), ofs=torch.tensor([2.0]),
-                  image_rotary_emb=pipe._prepare_rotary_positional_embeddings(16, 16, 4, "cpu"), return_dict=False)
+    inputs = dict(
+        hidden_states=torch.randn(1, 4, 8, 4, 4),
+        encoder_hidden_states=torch.randn(1, 8, TEXT_DIM),
+        timestep=torch.tensor([10]),
+        ofs=torch.tensor([2.0]),
+        image_rotary_emb=pipe._prepare_rotary_positional_embeddings(16, 16, 4, "cpu"),
+        return_dict=False,
+    )
     # save -> load round trip: the same weights, bit for bit, and the same outputs up to float rounding (on some
     # CPUs oneDNN picks other kernels for the loaded tensors' memory layout, which moves the last bits)
     expected = transformer.state_dict()
@@ -222,8 +247,15 @@ def test_loss_weighting_weighs_each_noise_level_as_configured(weighting):
     """``model.loss_weighting``: ``v`` is x0's squared error times ``1 / (1 - alpha_bar[t])`` (CogVideoX's v-loss);
     ``x0`` the plain mean squared error at every level."""
     _, vae, transformer, _, data = _setup()
-    cfg = GeneratorConfig(**{**TOY, "prediction_type": "sample", "train_timesteps": [10, 11],
-                             "loss_weighting": weighting, "text_dropout": 0.0})
+    cfg = GeneratorConfig(
+        **{
+            **TOY,
+            "prediction_type": "sample",
+            "train_timesteps": [10, 11],
+            "loss_weighting": weighting,
+            "text_dropout": 0.0,
+        }
+    )
     pipe = make_pipeline(vae, transformer, build_scheduler(cfg))
     batch = _batch(data)
     batch["latent_std"] = torch.zeros_like(batch["latent_std"])
@@ -258,8 +290,12 @@ def test_image_guidance_blends_the_model_with_and_without_its_first_frame():
     transformer = build_transformer(cfg, 4, TEXT_DIM, 16, 16, 9, 4).eval()
     pipe = make_pipeline(build_vae(VAE).eval(), transformer, build_scheduler(cfg))
     hidden = torch.randn(2, 4, 8, 4, 4)  # noisy latents (4 channels), then the conditioning (4 channels)
-    inputs = dict(encoder_hidden_states=torch.randn(2, 8, TEXT_DIM), timestep=torch.tensor([999, 999]),
-                  image_rotary_emb=pipe._prepare_rotary_positional_embeddings(16, 16, 4, "cpu"), return_dict=False)
+    inputs = dict(
+        encoder_hidden_states=torch.randn(2, 8, TEXT_DIM),
+        timestep=torch.tensor([999, 999]),
+        image_rotary_emb=pipe._prepare_rotary_positional_embeddings(16, 16, 4, "cpu"),
+        return_dict=False,
+    )
     free = torch.cat([hidden[:, :, :4], torch.zeros_like(hidden[:, :, 4:])], 2)
     with torch.no_grad():
         conditioned = transformer(hidden_states=hidden, **inputs)[0]
@@ -273,8 +309,11 @@ def test_image_guidance_blends_the_model_with_and_without_its_first_frame():
     assert guided.config is transformer.config and guided.dtype == transformer.dtype  # what the pipeline reads
     assert image_guided(transformer, 1.0, 0.0, "gen") is transformer
     assert isinstance(image_guided(transformer, 0.5, 0.25, "gen"), ImageGuided)
-    with pytest.raises(InputError, match=r"rollout.image_guidance=0.5: the generator in gen was trained with "
-                                         r"image_dropout 0"):
+    with pytest.raises(
+        InputError,
+        match=r"rollout.image_guidance=0.5: the generator in gen was trained with "
+        r"image_dropout 0",
+    ):
         image_guided(transformer, 0.5, 0.0, "gen")
 
 
@@ -287,7 +326,8 @@ def test_image_dropout_zeroes_the_conditioning_of_that_share_of_clips():
         torch.manual_seed(0)
         cfg = GeneratorConfig(**{**TOY, "image_dropout": share})
         GeneratorLoss(make_pipeline(vae, transformer, build_scheduler(cfg)), cfg, torch.zeros(8, TEXT_DIM), 16, 16)(
-            transformer, batch)
+            transformer, batch
+        )
     assert torch.equal(seen[0], batch["image_latents"]) and not seen[1].any()
 
 
@@ -311,8 +351,15 @@ def test_the_loss_with_change_weights_counts_a_miss_where_the_scene_changes_more
     target = batch["latent_mean"]
     errors = {}
     for strength in (0.0, 4.0):
-        cfg = GeneratorConfig(**{**TOY, "prediction_type": "sample", "loss_weighting": "x0", "text_dropout": 0.0,
-                                 "change_weight": strength})
+        cfg = GeneratorConfig(
+            **{
+                **TOY,
+                "prediction_type": "sample",
+                "loss_weighting": "x0",
+                "text_dropout": 0.0,
+                "change_weight": strength,
+            }
+        )
         pipe = make_pipeline(vae, transformer, build_scheduler(cfg))
         loss = GeneratorLoss(pipe, cfg, torch.zeros(8, TEXT_DIM), 16, 16)
         moved = change_weights(target, batch["image_latents"][:, :1], 1.0) > 1.0  # above its clip's mean change
@@ -329,8 +376,12 @@ def test_dropout_reaches_the_transformer_and_is_off_in_eval(ours):
     cfg = GeneratorConfig(**{**TOY, "dropout": 0.5, **extra})
     torch.manual_seed(0)
     transformer = build_transformer(cfg, 4, TEXT_DIM, 16, 16, 9, 4)
-    inputs = dict(hidden_states=torch.randn(1, 3, 8, 4, 4), encoder_hidden_states=torch.randn(1, 8, TEXT_DIM),
-                  timestep=torch.tensor([500]), return_dict=False)
+    inputs = dict(
+        hidden_states=torch.randn(1, 3, 8, 4, 4),
+        encoder_hidden_states=torch.randn(1, 8, TEXT_DIM),
+        timestep=torch.tensor([500]),
+        return_dict=False,
+    )
     transformer.train()
     assert not torch.equal(transformer(**inputs)[0], transformer(**inputs)[0])
     transformer.eval()

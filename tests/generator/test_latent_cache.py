@@ -12,8 +12,15 @@ from kw.generator.model import CachedClips, cache_clips, encode_clip_batches
 from kw.generator.vae import build_vae
 from kw.training.samples import KeyframeClips
 
-CFG = GeneratorConfig(patch_size_t=2, ofs_embedding=True, num_attention_heads=2, attention_head_dim=16,
-                      num_layers=1, time_embed_dim=16, max_text_tokens=8)
+CFG = GeneratorConfig(
+    patch_size_t=2,
+    ofs_embedding=True,
+    num_attention_heads=2,
+    attention_head_dim=16,
+    num_layers=1,
+    time_embed_dim=16,
+    max_text_tokens=8,
+)
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +44,10 @@ def test_disk_cache_equals_memory_cache_whatever_the_batching(vae, tmp_path):
         for i in range(5):
             assert torch.allclose(disk[name][i], memory[name][i], atol=1e-6), (name, i)
     prompts = torch.randn(2, 8, 6)
-    a, b = CachedClips(memory, prompts, np.arange(5) % 2), CachedClips(pickle.loads(pickle.dumps(disk)), prompts,
-                                                                        np.arange(5) % 2)
+    a, b = (
+        CachedClips(memory, prompts, np.arange(5) % 2),
+        CachedClips(pickle.loads(pickle.dumps(disk)), prompts, np.arange(5) % 2),
+    )
     for k, v in a[3].items():
         assert torch.allclose(v, b[3][k], atol=1e-6), k
 
@@ -71,8 +80,7 @@ def test_keyframe_clips_stream_from_the_prepared_split(keyframed):
     from kw.data.prepared_split import PreparedDataset
     from kw.keyframes.selection import read_keyframes
 
-    clips = KeyframeClips(keyframed["prepared"] / "train.h5", keyframed["keyframes"] / "train.h5",
-                          cache_bytes=1)
+    clips = KeyframeClips(keyframed["prepared"] / "train.h5", keyframed["keyframes"] / "train.h5", cache_bytes=1)
     indices = read_keyframes(keyframed["keyframes"] / "train.h5").indices
     with PreparedDataset(keyframed["prepared"] / "train.h5") as ds:
         assert len(clips) == len(ds)
@@ -87,15 +95,23 @@ def test_training_on_the_disk_cache_equals_training_in_memory(vae, tmp_path):
     from kw.training.loop import fit
 
     clips, prompts, index = _clips(4), torch.randn(2, 8, 6), np.arange(4) % 2
-    stores = {"memory": cache_clips(vae, clips, CFG, 0, patch_size_t=2),
-              "disk": disk_cache(tmp_path / "ck", "k", encode_clip_batches(vae, clips, CFG, 0, patch_size_t=2), 4)}
+    stores = {
+        "memory": cache_clips(vae, clips, CFG, 0, patch_size_t=2),
+        "disk": disk_cache(tmp_path / "ck", "k", encode_clip_batches(vae, clips, CFG, 0, patch_size_t=2), 4),
+    }
     losses = {}
     for name, store in stores.items():
         torch.manual_seed(0)
         transformer = build_transformer(CFG, 4, 6, 16, 16, 9, 4)
         loss = GeneratorLoss(make_pipeline(vae, transformer, build_scheduler(CFG)), CFG, torch.zeros(8, 6), 16, 16)
-        result = fit(transformer, loss, CachedClips(store, prompts, index),
-                     LoopConfig(steps=3, batch_size=2, checkpoint_every=0, log_every=1, lr=1e-3), tmp_path / name, "fp")
+        result = fit(
+            transformer,
+            loss,
+            CachedClips(store, prompts, index),
+            LoopConfig(steps=3, batch_size=2, checkpoint_every=0, log_every=1, lr=1e-3),
+            tmp_path / name,
+            "fp",
+        )
         losses[name] = [r["loss"] for r in result.losses]
     assert len(losses["disk"]) == 3
     assert np.allclose(losses["disk"], losses["memory"], rtol=1e-5)

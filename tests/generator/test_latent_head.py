@@ -17,9 +17,18 @@ TEXT_DIM = 24
 
 
 def toy(head_kind: str = "", head_channels: int = 0, pooled_text: bool = False) -> torch.nn.Module:
-    cfg = GeneratorConfig(num_attention_heads=2, attention_head_dim=16, num_layers=2, time_embed_dim=32,
-                          patch_size=P, patch_size_t=PT, max_text_tokens=4, head_kind=head_kind or "conv",
-                          head_channels=head_channels, pooled_text=pooled_text)
+    cfg = GeneratorConfig(
+        num_attention_heads=2,
+        attention_head_dim=16,
+        num_layers=2,
+        time_embed_dim=32,
+        patch_size=P,
+        patch_size_t=PT,
+        max_text_tokens=4,
+        head_kind=head_kind or "conv",
+        head_channels=head_channels,
+        pooled_text=pooled_text,
+    )
     torch.manual_seed(0)
     return build_transformer(cfg, C, TEXT_DIM, 8 * 4, 8 * 4, 16, 4)
 
@@ -42,8 +51,11 @@ def fit(model, inputs, text, target, steps: int) -> float:
         loss.backward()
         opt.step()
     with torch.no_grad():
-        return float((model(hidden_states=inputs, encoder_hidden_states=text, timestep=t,
-                            return_dict=False)[0] - target).square().mean())
+        return float(
+            (model(hidden_states=inputs, encoder_hidden_states=text, timestep=t, return_dict=False)[0] - target)
+            .square()
+            .mean()
+        )
 
 
 @pytest.fixture(scope="module")
@@ -80,11 +92,21 @@ def test_the_head_starts_as_the_plain_transformer_and_round_trips(tmp_path, kind
     model = toy(kind, 16, pooled)
     assert isinstance(model, KeyframeTransformer)
     plain = toy()
-    plain.load_state_dict({k.removeprefix("transformer."): v for k, v in model.state_dict().items()
-                           if k.startswith("transformer.") and ".mlp." not in k and "proj_out.linear" not in k
-                           and "cond_proj" not in k}
-                          | ({"proj_out.weight": model.transformer.proj_out.linear.weight,
-                              "proj_out.bias": model.transformer.proj_out.linear.bias} if kind == "token" else {}))
+    plain.load_state_dict(
+        {
+            k.removeprefix("transformer."): v
+            for k, v in model.state_dict().items()
+            if k.startswith("transformer.") and ".mlp." not in k and "proj_out.linear" not in k and "cond_proj" not in k
+        }
+        | (
+            {
+                "proj_out.weight": model.transformer.proj_out.linear.weight,
+                "proj_out.bias": model.transformer.proj_out.linear.bias,
+            }
+            if kind == "token"
+            else {}
+        )
+    )
     x, text = torch.randn(1, 4, 2 * C, 8, 8), torch.randn(1, 4, TEXT_DIM)
     call = dict(hidden_states=x, encoder_hidden_states=text, timestep=torch.tensor([500]), return_dict=False)
     with torch.no_grad():
@@ -96,16 +118,22 @@ def test_the_head_starts_as_the_plain_transformer_and_round_trips(tmp_path, kind
         assert type(loaded) is KeyframeTransformer and loaded.config.head_kind == kind
         assert loaded.config.pooled_text == pooled
         saved = model.state_dict()
-        assert all(torch.equal(v, saved[k]) for k, v in loaded.state_dict().items()) and \
-            loaded.state_dict().keys() == saved.keys()
+        assert (
+            all(torch.equal(v, saved[k]) for k, v in loaded.state_dict().items())
+            and loaded.state_dict().keys() == saved.keys()
+        )
         # oneDNN may pick other kernels for the loaded tensors (last bits): equal weights, outputs to rounding
         torch.testing.assert_close(loaded(**call)[0], model.eval()(**call)[0])
 
 
 def test_the_pooled_prompt_enters_the_timestep_embedding():
     model = toy(pooled_text=True)
-    call = dict(hidden_states=torch.randn(1, 4, 2 * C, 8, 8), encoder_hidden_states=torch.randn(1, 4, TEXT_DIM),
-                timestep=torch.tensor([999]), return_dict=False)
+    call = dict(
+        hidden_states=torch.randn(1, 4, 2 * C, 8, 8),
+        encoder_hidden_states=torch.randn(1, 4, TEXT_DIM),
+        timestep=torch.tensor([999]),
+        return_dict=False,
+    )
     with torch.no_grad():
         before = model(**call)[0]  # cond_proj starts at zero: the plain model
         torch.nn.init.normal_(model.transformer.time_embedding.cond_proj.weight)
@@ -127,8 +155,16 @@ def test_text_standardise_centres_prompts_on_the_training_set_and_saves_its_stat
     """Two prompts that differ in one token by d: after standardising, every shared token is zero and that token is
     +-sqrt(7/2) in every channel (+-d/2 over the spread of the 8 centred token states, d/2 sqrt(2/7)), whatever
     d's size; the statistics travel with the weights."""
-    cfg = GeneratorConfig(num_attention_heads=2, attention_head_dim=16, num_layers=1, time_embed_dim=32,
-                          patch_size=P, patch_size_t=PT, max_text_tokens=4, text_standardise=True)
+    cfg = GeneratorConfig(
+        num_attention_heads=2,
+        attention_head_dim=16,
+        num_layers=1,
+        time_embed_dim=32,
+        patch_size=P,
+        patch_size_t=PT,
+        max_text_tokens=4,
+        text_standardise=True,
+    )
     model = build_transformer(cfg, C, TEXT_DIM, 32, 32, 16, 4)
     shared = torch.randn(4, TEXT_DIM)
     prompts = shared.repeat(2, 1, 1)
@@ -138,11 +174,15 @@ def test_text_standardise_centres_prompts_on_the_training_set_and_saves_its_stat
     inner = model.transformer.forward
     model.transformer.forward = lambda **kw: (seen.append(kw["encoder_hidden_states"]), inner(**kw))[1]
     with torch.no_grad():
-        model(hidden_states=torch.randn(2, 4, 2 * C, 8, 8), encoder_hidden_states=prompts,
-              timestep=torch.tensor([9, 9]), return_dict=False)
+        model(
+            hidden_states=torch.randn(2, 4, 2 * C, 8, 8),
+            encoder_hidden_states=prompts,
+            timestep=torch.tensor([9, 9]),
+            return_dict=False,
+        )
     states = seen[0]
     assert states[:, [0, 1, 3]].abs().max() < 1e-5
-    torch.testing.assert_close(states[1, 2], torch.full((TEXT_DIM,), 3.5 ** 0.5))
+    torch.testing.assert_close(states[1, 2], torch.full((TEXT_DIM,), 3.5**0.5))
     torch.testing.assert_close(states[0, 2], -states[1, 2])
     save_generator(tmp_path, model, cfg)
     loaded = load_generator(tmp_path)
@@ -158,15 +198,25 @@ def test_text_standardise_centres_prompts_on_the_training_set_and_saves_its_stat
 def test_the_text_prior_starts_at_zero_learns_each_prompts_clip_and_round_trips(tmp_path):
     """``text_prior``: a rank-r map from the mean token state to a whole latent clip, added to the output. It
     starts as the model without it, and alone (the transformer frozen) it fits a different clip per prompt."""
-    cfg = GeneratorConfig(num_attention_heads=2, attention_head_dim=16, num_layers=2, time_embed_dim=32,
-                          patch_size=P, patch_size_t=PT, max_text_tokens=4, head_channels=0, text_prior=4)
+    cfg = GeneratorConfig(
+        num_attention_heads=2,
+        attention_head_dim=16,
+        num_layers=2,
+        time_embed_dim=32,
+        patch_size=P,
+        patch_size_t=PT,
+        max_text_tokens=4,
+        head_channels=0,
+        text_prior=4,
+    )
     with pytest.raises(ValueError, match="latent length"):
         build_transformer(cfg, C, TEXT_DIM, 32, 32, 16, 4)
     torch.manual_seed(0)
     model = build_transformer(cfg, C, TEXT_DIM, 32, 32, 16, 4, latent_frames=4)
     plain = toy(pooled_text=False)  # the same seed: the same transformer weights
-    plain_state = {k.removeprefix("transformer."): v for k, v in model.state_dict().items()
-                   if k.startswith("transformer.")}
+    plain_state = {
+        k.removeprefix("transformer."): v for k, v in model.state_dict().items() if k.startswith("transformer.")
+    }
     plain.load_state_dict(plain_state)
     x, text = torch.randn(2, 4, 2 * C, 8, 8), torch.randn(2, 4, TEXT_DIM)
     call = dict(hidden_states=x, encoder_hidden_states=text, timestep=torch.tensor([999, 999]), return_dict=False)

@@ -7,8 +7,14 @@ import torch
 
 from kw.evaluation.quality import psnr
 from kw.generator.config import GeneratorConfig, VaeConfig
-from kw.generator.model import CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips, \
-    make_pipeline
+from kw.generator.model import (
+    CachedClips,
+    GeneratorLoss,
+    build_scheduler,
+    build_transformer,
+    cache_clips,
+    make_pipeline,
+)
 from kw.generator.vae import build_vae, decode_latents, encode_video, vae_loss
 from kw.training.config import LoopConfig
 from kw.training.loop import fit, seed_everything
@@ -26,12 +32,12 @@ def toy_clips(n: int = 2) -> list:
         rng = np.random.default_rng(c)
         base = np.zeros((SIZE, SIZE, 3), np.uint8)
         base[: SIZE // 2] = rng.integers(40, 120, 3)
-        base[SIZE // 2:] = rng.integers(120, 200, 3)
+        base[SIZE // 2 :] = rng.integers(120, 200, 3)
         colour = np.eye(3, dtype=np.uint8)[c % 3] * 220 + 30
         clip = np.repeat(base[None], FRAMES, axis=0)
         for t in range(FRAMES):
             x = 2 + t if c % 2 == 0 else SIZE - 7 - t
-            clip[t, 5:10, max(x, 0):x + 5] = colour
+            clip[t, 5:10, max(x, 0) : x + 5] = colour
         clips.append(clip)
     return clips
 
@@ -85,8 +91,15 @@ def test_the_patch_vae_learns_beyond_its_pca_start(tmp_path):
     assert after > start + PATCH_GAIN, (start, after)
 
 
-TOY = dict(num_attention_heads=2, attention_head_dim=16, num_layers=2, time_embed_dim=32, max_text_tokens=4,
-           text_dropout=0.0, image_noise_std=0.1)
+TOY = dict(
+    num_attention_heads=2,
+    attention_head_dim=16,
+    num_layers=2,
+    time_embed_dim=32,
+    max_text_tokens=4,
+    text_dropout=0.0,
+    image_noise_std=0.1,
+)
 TEXT_DIM = 8
 
 
@@ -96,16 +109,24 @@ def sharp_posterior(vae):
     the default run's VAE). Give this one that sharpness by lowering its log-variance output by 10 (std x 0.007)."""
     with torch.no_grad():
         conv = vae.encoder.conv_out.conv
-        conv.bias[vae.config.latent_channels:] -= 10.0
+        conv.bias[vae.config.latent_channels :] -= 10.0
     return vae
 
 
 def sample(pipe, clips, prompts, steps: int = 10) -> list:
     """The pipeline's key frames for each clip's first frame and prompt: ``(9, 16, 16, 3) uint8`` each."""
     first = torch.stack([to_model(c[0]) for c in clips])
-    out = pipe(image=(first + 1) / 2, prompt_embeds=prompts, height=SIZE, width=SIZE, num_frames=FRAMES,
-               num_inference_steps=steps, guidance_scale=1.0, output_type="pt",
-               generator=torch.Generator().manual_seed(0)).frames  # (B, K, 3, H, W) in [0, 1]
+    out = pipe(
+        image=(first + 1) / 2,
+        prompt_embeds=prompts,
+        height=SIZE,
+        width=SIZE,
+        num_frames=FRAMES,
+        num_inference_steps=steps,
+        guidance_scale=1.0,
+        output_type="pt",
+        generator=torch.Generator().manual_seed(0),
+    ).frames  # (B, K, 3, H, W) in [0, 1]
     return [to_uint8(v * 2 - 1) for v in out]
 
 

@@ -37,15 +37,30 @@ def _train(root, vae, data, out, ckpt, steps, stop_after=None):
 
         fit(transformer, loss, data, loop, ckpt, "fp", stop_after=stop_after)
         return cfg, transformer, None
-    result = train_and_save("train_generator", transformer, loss, data, cfg, loop, [], out, ckpt, out.parent / "live",
-                            save=lambda folder, m: save_generator(folder, m, cfg))
+    result = train_and_save(
+        "train_generator",
+        transformer,
+        loss,
+        data,
+        cfg,
+        loop,
+        [],
+        out,
+        ckpt,
+        out.parent / "live",
+        save=lambda folder, m: save_generator(folder, m, cfg),
+    )
     return cfg, transformer, result
 
 
 def _output(transformer):
     torch.manual_seed(7)
-    inputs = dict(hidden_states=torch.randn(1, 3, 8, 4, 4), encoder_hidden_states=torch.randn(1, 8, TEXT_DIM),
-                  timestep=torch.tensor([10]), return_dict=False)
+    inputs = dict(
+        hidden_states=torch.randn(1, 3, 8, 4, 4),
+        encoder_hidden_states=torch.randn(1, 8, TEXT_DIM),
+        timestep=torch.tensor([10]),
+        return_dict=False,
+    )
     with torch.no_grad():
         return transformer.eval()(**inputs)[0]
 

@@ -85,20 +85,37 @@ def test_training_conditions_as_the_pipeline_does_at_inference(mode, patch_size_
     samples (captured at the transformer's input; a near-deterministic posterior, so both see the same latent)."""
     torch.manual_seed(0)
     vae = PatchVAE(patch_size=4, latent_channels=4, hidden_channels=8, initial_logvar=-40.0).eval()
-    cfg = GeneratorConfig(num_attention_heads=2, attention_head_dim=16, num_layers=1, time_embed_dim=16,
-                          max_text_tokens=4, patch_size=2, patch_size_t=patch_size_t,
-                          ofs_embedding=bool(patch_size_t), image_conditioning=mode)
+    cfg = GeneratorConfig(
+        num_attention_heads=2,
+        attention_head_dim=16,
+        num_layers=1,
+        time_embed_dim=16,
+        max_text_tokens=4,
+        patch_size=2,
+        patch_size_t=patch_size_t,
+        ofs_embedding=bool(patch_size_t),
+        image_conditioning=mode,
+    )
     transformer = build_transformer(cfg, 4, 8, 16, 16, frames, 4)
     fed = []
     forward = transformer.forward
-    transformer.forward = lambda hidden_states, **kw: fed.append(hidden_states[:, :, 4:]) or forward(hidden_states,
-                                                                                                      **kw)
+    transformer.forward = lambda hidden_states, **kw: (
+        fed.append(hidden_states[:, :, 4:]) or forward(hidden_states, **kw)
+    )
     pipe = make_pipeline(vae, transformer, build_scheduler(cfg), image_conditioning=mode)
     pipe.set_progress_bar_config(disable=True)
     image = torch.rand(1, 3, 16, 16) * 2 - 1
     with torch.no_grad():
-        pipe(image=(image + 1) / 2, prompt_embeds=torch.randn(1, 4, 8), height=16, width=16, num_frames=frames,
-             num_inference_steps=1, guidance_scale=1.0, output_type="latent")
+        pipe(
+            image=(image + 1) / 2,
+            prompt_embeds=torch.randn(1, 4, 8),
+            height=16,
+            width=16,
+            num_frames=frames,
+            num_inference_steps=1,
+            guidance_scale=1.0,
+            output_type="latent",
+        )
         trained = conditioning_latents(encode_video(vae, image[:, :, None]), frames, mode, patch_size_t)
     assert fed[0].shape == trained.shape
     assert torch.allclose(fed[0], trained, atol=1e-5)
@@ -115,16 +132,37 @@ def test_a_residual_x0_model_that_predicts_no_change_samples_the_conditioning_fr
     frames = frames_in_subspace(4, 16, 4, rank=4)
     vae = PatchVAE(patch_size=4, latent_channels=4, hidden_channels=8, initial_logvar=-40.0).eval()
     vae.fit_pca(frames)
-    cfg = GeneratorConfig(num_attention_heads=2, attention_head_dim=16, num_layers=1, time_embed_dim=16,
-                          max_text_tokens=4, patch_size=2, patch_size_t=2, image_conditioning="repeat",
-                          residual=True, prediction_type="sample")
+    cfg = GeneratorConfig(
+        num_attention_heads=2,
+        attention_head_dim=16,
+        num_layers=1,
+        time_embed_dim=16,
+        max_text_tokens=4,
+        patch_size=2,
+        patch_size_t=2,
+        image_conditioning="repeat",
+        residual=True,
+        prediction_type="sample",
+    )
     transformer = build_transformer(cfg, 4, 8, 16, 16, 5, 4)
     transformer.forward = lambda hidden_states, **kw: (torch.zeros_like(hidden_states[:, :, :4]),)
     pipe = make_pipeline(vae, transformer, build_scheduler(cfg), image_conditioning="repeat", residual=True)
     pipe.set_progress_bar_config(disable=True)
     image = torch.from_numpy(frames[:1]).permute(0, 3, 1, 2)  # (1, 3, H, W) in [-0.3, 0.3]
     with torch.no_grad():
-        out = pipe(image=(image + 1) / 2, prompt_embeds=torch.randn(1, 4, 8), height=16, width=16, num_frames=5,
-                   num_inference_steps=3, guidance_scale=1.0, output_type="pt").frames[0] * 2 - 1  # (5, 3, H, W)
+        out = (
+            pipe(
+                image=(image + 1) / 2,
+                prompt_embeds=torch.randn(1, 4, 8),
+                height=16,
+                width=16,
+                num_frames=5,
+                num_inference_steps=3,
+                guidance_scale=1.0,
+                output_type="pt",
+            ).frames[0]
+            * 2
+            - 1
+        )  # (5, 3, H, W)
     assert out.shape == (5, 3, 16, 16)
     assert torch.allclose(out, image.expand_as(out), atol=2e-3)

@@ -10,12 +10,26 @@ from kw.config import ConfigError
 from kw.interp.config import FilmConfig
 from kw.interp.film import FILM, film_loss, interpolate, interpolate_pairs, ssim_loss, warp
 
-TINY = FilmConfig(pyramid_levels=3, fusion_pyramid_levels=3, specialized_levels=1, sub_levels=2, filters=8,
-                  flow_convs=[1, 1], flow_filters=[8, 8])
+TINY = FilmConfig(
+    pyramid_levels=3,
+    fusion_pyramid_levels=3,
+    specialized_levels=1,
+    sub_levels=2,
+    filters=8,
+    flow_convs=[1, 1],
+    flow_filters=[8, 8],
+)
 torch.manual_seed(0)
 MODEL_TINY = FILM(TINY).eval()
-FULL = dict(pyramid_levels=7, fusion_pyramid_levels=5, specialized_levels=3, sub_levels=4, filters=64,
-            flow_convs=[3, 3, 3, 3], flow_filters=[32, 64, 128, 256])
+FULL = dict(
+    pyramid_levels=7,
+    fusion_pyramid_levels=5,
+    specialized_levels=3,
+    sub_levels=4,
+    filters=64,
+    flow_convs=[3, 3, 3, 3],
+    flow_filters=[32, 64, 128, 256],
+)
 
 
 def test_warp_zero_flow_is_identity_and_integer_flow_shifts():
@@ -56,8 +70,12 @@ def test_a_few_steps_reduce_the_loss_on_a_fixed_batch():
     torch.manual_seed(0)
     model = FILM(TINY)
     base = torch.rand(4, 3, 16, 16) * 2 - 1
-    batch = {"first": base, "second": torch.roll(base, 2, dims=-1), "middle": torch.roll(base, 1, dims=-1),
-             "t": torch.full((4,), 0.5)}
+    batch = {
+        "first": base,
+        "second": torch.roll(base, 2, dims=-1),
+        "middle": torch.roll(base, 1, dims=-1),
+        "t": torch.full((4,), 0.5),
+    }
     opt = torch.optim.Adam(model.parameters(), lr=2e-3)
     start = float(film_loss(model, batch).detach())
     for _ in range(40):
@@ -118,6 +136,7 @@ def test_interpolate_pairs_encodes_each_image_once_and_flows_each_pair_once(monk
         def counted(self, *args, _original=original, _name=name):
             calls[_name] += args[0].shape[0] if _name == "encode" else args[0].pyramid[0].shape[0]
             return _original(self, *args)
+
         monkeypatch.setattr(FILM, name, counted)
     images = torch.rand(4, 3, 16, 16) * 2 - 1
     pairs = torch.tensor([[0, 1]] * 5 + [[1, 2]] * 3 + [[2, 3]] * 4)  # 3 pairs, 12 in-between frames
@@ -146,6 +165,6 @@ def test_unit_range_runs_the_network_on_0_1_images_and_answers_in_minus_1_1():
         zero_padded_b = torch.where(inner_b == -1, torch.zeros_like(inner_b), inner_b)
         enc0, enc1 = signed.encode(zero_padded_a), signed.encode(zero_padded_b)
         top, left, h, w = crop
-        manual = signed.synthesize(enc0, enc1, signed.pair_flows(enc0, enc1), t)[..., top:top + h, left:left + w]
+        manual = signed.synthesize(enc0, enc1, signed.pair_flows(enc0, enc1), t)[..., top : top + h, left : left + w]
         assert torch.allclose(unit(a, b, t), manual * 2 - 1, atol=1e-6)
         assert not torch.allclose(unit(a, b, t), signed(a, b, t), atol=1e-3)  # the flag does change the network

@@ -7,8 +7,15 @@ import pytest
 from kw.interp.config import FilmConfig
 from kw.interp.memory import count_film
 
-SMALL = FilmConfig(pyramid_levels=3, fusion_pyramid_levels=2, specialized_levels=1, sub_levels=2, filters=8,
-                   flow_convs=[2, 2], flow_filters=[8, 16])
+SMALL = FilmConfig(
+    pyramid_levels=3,
+    fusion_pyramid_levels=2,
+    specialized_levels=1,
+    sub_levels=2,
+    filters=8,
+    flow_convs=[2, 2],
+    flow_filters=[8, 16],
+)
 
 
 @pytest.fixture(scope="module")

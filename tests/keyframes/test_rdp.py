@@ -50,7 +50,7 @@ def make(kind, n, d, seed):
         return np.linspace(0, 1, n)[:, None] * rng.normal(size=d)
     if kind == "loop":
         t = np.linspace(0, 2 * np.pi, n)
-        return np.stack([np.cos(t), np.sin(t)] + [0 * t] * (d - 1), axis=1)[:, :max(d, 2)]
+        return np.stack([np.cos(t), np.sin(t)] + [0 * t] * (d - 1), axis=1)[:, : max(d, 2)]
     return np.repeat(rng.integers(0, 3, size=(n // 4 + 1, d)), 4, axis=0)[:n].astype(float)
 
 
@@ -102,7 +102,7 @@ def test_batch_equals_single():
     x = np.cumsum(rng.normal(size=(7, 30, 4)), axis=1)
     batch = select_rdp(x, 9)
     for e in range(7):
-        one = select_rdp(x[e:e + 1], 9)
+        one = select_rdp(x[e : e + 1], 9)
         np.testing.assert_array_equal(one.indices[0], batch.indices[e])
         assert one.eps[0] == batch.eps[e]
 

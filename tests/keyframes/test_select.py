@@ -56,8 +56,11 @@ def test_normalisation_uses_train_statistics(prepared, tmp_path):
     np.testing.assert_allclose(meta["normalisation"]["mean"], mean)
     np.testing.assert_allclose(meta["normalisation"]["std"], std)
     # the paper's state vector (section 3.2) by default: end-effector position and joint angles, plus the gripper
-    assert read_json(tmp_path / "k" / "meta.json")["params"]["state_keys"] == ["ee_pos", "joint_states",
-                                                                              "gripper_states"]
+    assert read_json(tmp_path / "k" / "meta.json")["params"]["state_keys"] == [
+        "ee_pos",
+        "joint_states",
+        "gripper_states",
+    ]
 
 
 def test_deterministic_bytes(prepared, tmp_path):

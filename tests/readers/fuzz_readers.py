@@ -54,7 +54,7 @@ def libero_base(root: Path) -> Path:
 def _flip(path: Path, rng: random.Random, start: int, stop: int) -> str:
     data = bytearray(path.read_bytes())
     at = rng.randrange(max(0, start), max(start + 1, min(stop, len(data) - 8)))
-    data[at:at + 8] = bytes(rng.randrange(256) for _ in range(8))
+    data[at : at + 8] = bytes(rng.randrange(256) for _ in range(8))
     path.write_bytes(bytes(data))
     return f"8 bytes at {at}"
 
@@ -84,16 +84,20 @@ def mutate_libero(raw: Path, kind: str, rng: random.Random) -> str:
         name = rng.choice(_nodes(f, datasets_only=kind != "link"))
         if kind == "link":
             del f[name]
-            link = rng.choice([h5py.SoftLink("/nowhere"), h5py.ExternalLink("other.h5", "/x"),
-                               h5py.SoftLink("/data")])  # the last: a loop back to an ancestor
+            link = rng.choice(
+                [h5py.SoftLink("/nowhere"), h5py.ExternalLink("other.h5", "/x"), h5py.SoftLink("/data")]
+            )  # the last: a loop back to an ancestor
             f[name] = link
             return f"{name} -> {link}"
         node = f[name]
         shape, dtype = node.shape, node.dtype
         del f[name]
         if kind == "shape":
-            new = rng.choice([shape[:-1], shape + (2,), (max(shape[0] // 2, 1),) + shape[1:], (0,) + shape[1:],
-                              ()]) if shape else (3,)
+            new = (
+                rng.choice([shape[:-1], shape + (2,), (max(shape[0] // 2, 1),) + shape[1:], (0,) + shape[1:], ()])
+                if shape
+                else (3,)
+            )
             f.create_dataset(name, data=np.zeros(new, dtype))
             return f"{name} shape {shape} -> {new}"
         new_dtype = rng.choice(["str", np.int8, np.float16, np.bool_, np.complex64, np.uint16])
@@ -201,8 +205,9 @@ def fuzz(cases: int, seed: int, work: Path) -> dict:
         kind = rng.choice(LEROBOT_KINDS if source == "lerobot" else LIBERO_KINDS)
         case = work / f"case_{n}"
         shutil.copytree(bases[source], case / "raw")
-        done = (mutate_lerobot if source == "lerobot" else mutate_libero)(case / "raw", kind,
-                                                                          random.Random(rng.random()))
+        done = (mutate_lerobot if source == "lerobot" else mutate_libero)(
+            case / "raw", kind, random.Random(rng.random())
+        )
         print(f"case {n} {source}/{kind}: {done}", file=sys.stderr, flush=True)
         start = time.monotonic()
         outcome, detail = run_case(case / "raw", case / "out", source, skip=rng.random() < 0.3)
@@ -211,8 +216,13 @@ def fuzz(cases: int, seed: int, work: Path) -> dict:
         if outcome not in ("read", "error"):
             failures.append({"case": n, "mutation": f"{source}/{kind}: {done}", "outcome": outcome, "detail": detail})
         shutil.rmtree(case)
-    return {"cases": cases, "seed": seed, "outcomes": {k: dict(v) for k, v in sorted(counts.items())},
-            "failures": failures, "slowest_case_s": round(slowest, 1)}
+    return {
+        "cases": cases,
+        "seed": seed,
+        "outcomes": {k: dict(v) for k, v in sorted(counts.items())},
+        "failures": failures,
+        "slowest_case_s": round(slowest, 1),
+    }
 
 
 def main() -> None:

@@ -6,8 +6,15 @@ import pytest
 
 from libero_writer import marked_demo, write_libero
 from kw.errors import InputError
-from kw.readers.libero import (LiberoFormatError, demo_keys, instruction_from_filename, iter_suites,
-                            iter_task_episodes, read_instruction, task_name)
+from kw.readers.libero import (
+    LiberoFormatError,
+    demo_keys,
+    instruction_from_filename,
+    iter_suites,
+    iter_task_episodes,
+    read_instruction,
+    task_name,
+)
 
 
 def test_reads_procedural_files_with_gaps(procedural_root):
@@ -20,7 +27,13 @@ def test_reads_procedural_files_with_gaps(procedural_root):
     assert ep.instruction.startswith("pick up the ") and ep.suite == "libero_90"
     assert ep.frames.shape == (ep.num_steps, 64, 64, 3) and ep.frames.dtype == np.uint8
     assert {k: v.shape[1] for k, v in ep.states.items()} == {
-        "ee_pos": 3, "ee_ori": 3, "ee_states": 6, "gripper_states": 2, "joint_states": 7, "robot_states": 9}
+        "ee_pos": 3,
+        "ee_ori": 3,
+        "ee_states": 6,
+        "gripper_states": 2,
+        "joint_states": 7,
+        "robot_states": 9,
+    }
 
 
 def test_demo_numbers_sort_numerically(tmp_path):
@@ -30,18 +43,24 @@ def test_demo_numbers_sort_numerically(tmp_path):
         assert demo_keys(f, p) == ["demo_0", "demo_2", "demo_10"]
 
 
-@pytest.mark.parametrize("info, expected", [
-    ({"language_instruction": '"put the bowl on the plate"'}, "put the bowl on the plate"),
-    ({"language_instruction": "  open   the drawer "}, "open the drawer"),
-    ({"language_instruction": ""}, "turn on the stove"),
-    ({"problem_name": "x"}, "turn on the stove"),
-    ("omit", "turn on the stove"),
-    ({"language_instruction": "pick the \u00e9clair & the 'cup' \u2014 now"},
-     "pick the \u00e9clair & the 'cup' \u2014 now"),
-])
+@pytest.mark.parametrize(
+    "info, expected",
+    [
+        ({"language_instruction": '"put the bowl on the plate"'}, "put the bowl on the plate"),
+        ({"language_instruction": "  open   the drawer "}, "open the drawer"),
+        ({"language_instruction": ""}, "turn on the stove"),
+        ({"problem_name": "x"}, "turn on the stove"),
+        ("omit", "turn on the stove"),
+        (
+            {"language_instruction": "pick the \u00e9clair & the 'cup' \u2014 now"},
+            "pick the \u00e9clair & the 'cup' \u2014 now",
+        ),
+    ],
+)
 def test_instruction(tmp_path, info, expected):
-    p = write_libero(tmp_path / "KITCHEN_SCENE3_turn_on_the_stove_demo.hdf5", {"demo_0": marked_demo(5)},
-                     problem_info=info)
+    p = write_libero(
+        tmp_path / "KITCHEN_SCENE3_turn_on_the_stove_demo.hdf5", {"demo_0": marked_demo(5)}, problem_info=info
+    )
     with h5py.File(p) as f:
         assert read_instruction(f, p) == expected
 
@@ -99,11 +118,17 @@ def test_check_root_names_what_is_missing(tmp_path):
     write_libero(tmp_path / "libero_90" / "A_demo.hdf5", {"demo_0": marked_demo(5)})
     (tmp_path / "libero_object").mkdir()
     splits = {"prepare.train_suites": ["libero_90"], "prepare.eval_suites": ["libero_object"]}
-    with pytest.raises(InputError, match=r"libero_object: no \*.hdf5 task files \(suite 'libero_object' of "
-                                         r"prepare.eval_suites\)"):
+    with pytest.raises(
+        InputError,
+        match=r"libero_object: no \*.hdf5 task files \(suite 'libero_object' of "
+        r"prepare.eval_suites\)",
+    ):
         check_root(tmp_path, splits)
-    with pytest.raises(InputError, match="suite 'libero_10' of prepare.eval_suites not found "
-                                         r"\(this root holds libero_90, libero_object\)"):
+    with pytest.raises(
+        InputError,
+        match="suite 'libero_10' of prepare.eval_suites not found "
+        r"\(this root holds libero_90, libero_object\)",
+    ):
         check_root(tmp_path, {**splits, "prepare.eval_suites": ["libero_10"]})
     write_libero(tmp_path / "libero_object" / "B_demo.hdf5", {"demo_0": marked_demo(5)})
     check_root(tmp_path, splits)  # a root with only some of the five suites is fine

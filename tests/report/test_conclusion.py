@@ -4,17 +4,28 @@ page and the README."""
 from kw.report.conclusion import Finding, as_html, as_markdown, conclusion
 
 SEEN = "libero_90_heldin"
-METRICS = {f"{SEEN}/episodes": 27, "episodes": 40, f"oracle/{SEEN}/object_accuracy": 26 / 27,
-           f"keyworld/{SEEN}/object_accuracy": 1 / 27, f"vae/{SEEN}/object_accuracy": 20 / 27,
-           "keyworld/object_accuracy": 0.0, "vae/object_accuracy": 0.65, f"retrieval/{SEEN}/object_accuracy": 3 / 27}
+METRICS = {
+    f"{SEEN}/episodes": 27,
+    "episodes": 40,
+    f"oracle/{SEEN}/object_accuracy": 26 / 27,
+    f"keyworld/{SEEN}/object_accuracy": 1 / 27,
+    f"vae/{SEEN}/object_accuracy": 20 / 27,
+    "keyworld/object_accuracy": 0.0,
+    "vae/object_accuracy": 0.65,
+    f"retrieval/{SEEN}/object_accuracy": 3 / 27,
+}
 CLAIMS = {f"{SEEN}/keyworld-static/psnr/{p}": v for p, v in (("difference", 1.6912), ("low", 1.31), ("high", 2.03))}
 
 
 def test_five_findings_each_with_its_number():
     found = conclusion(METRICS, CLAIMS)
-    assert [f.lead for f in found] == ["The interpolation half works.", "The generator does not read the scene yet.",
-                                       "Held out it does not generalise.", "Its PSNR beats copying the first frame.",
-                                       "Memory earns little."]
+    assert [f.lead for f in found] == [
+        "The interpolation half works.",
+        "The generator does not read the scene yet.",
+        "Held out it does not generalise.",
+        "Its PSNR beats copying the first frame.",
+        "Memory earns little.",
+    ]
     assert "move the right cube in 26 of 27 seen-task episodes" in found[0].detail
     assert "moves the right cube in 1 of 27 seen-task episodes" in found[1].detail and "reach 20." in found[1].detail
     assert "0 of 40 episodes" in found[2].detail and found[2].detail.endswith("the VAE ceiling: 26.")

@@ -15,8 +15,7 @@ SUITES = ("libero_10", "libero_goal")
 
 
 def test_quality_index_min_max_and_cv_weights():
-    table = pd.DataFrame({"a": [10.0, 20.0, 30.0], "b": [1.0, 1.0, 1.0], "c": [0.5, 0.4, 0.3]},
-                         index=["x", "y", "z"])
+    table = pd.DataFrame({"a": [10.0, 20.0, 30.0], "b": [1.0, 1.0, 1.0], "c": [0.5, 0.4, 0.3]}, index=["x", "y", "z"])
     index = quality_index(table)
     # column b is constant: weight 0; a normalises to 0, .5, 1 (CV .408); c to 1, .5, 0 (CV .204)
     cv_a, cv_c = np.std([10, 20, 30]) / 20, np.std([0.5, 0.4, 0.3]) / 0.4
@@ -30,8 +29,16 @@ def _fake_runs(root, rng):
         out = root / RUNS / v.name
         out.mkdir(parents=True)
         k = {"keyworld-10": 9, "keyworld-20": 17, "keyworld-40": 33, "uniform-20": 17, "frame-to-frame": 81}[v.name]
-        metrics = {"keyframes": k, "episodes": 4, "time_generate": k * 0.1, "time_gap": 0.01, "time_interpolate": 0.05,
-                   "time_total": k * 0.1 + 0.06, "gap_rmse": 2.0, "judge_gt_correct": 1.0}
+        metrics = {
+            "keyframes": k,
+            "episodes": 4,
+            "time_generate": k * 0.1,
+            "time_gap": 0.01,
+            "time_interpolate": 0.05,
+            "time_total": k * 0.1 + 0.06,
+            "gap_rmse": 2.0,
+            "judge_gt_correct": 1.0,
+        }
         for row in ("keyworld", "oracle", "static"):
             for q in ("psnr", "ssim", "object_accuracy"):
                 metrics[f"{row}/{q}"] = float(rng.uniform(0.2, 30))
@@ -40,10 +47,15 @@ def _fake_runs(root, rng):
         for s in SUITES:
             metrics[f"{s}/gap_rmse"] = 2.0
         (out / "eval.json").write_text(json.dumps(metrics))
-        pd.DataFrame({"episode": range(4), "suite": [SUITES[i % 2] for i in range(4)],
-                      "state_change": [1.0, 2.0, 3.0, 4.0],
-                      "keyworld/psnr": rng.uniform(15, 25, 4), "keyworld/ssim": rng.uniform(0.5, 0.9, 4)}
-                     ).to_csv(out / "episodes.csv", index=False)
+        pd.DataFrame(
+            {
+                "episode": range(4),
+                "suite": [SUITES[i % 2] for i in range(4)],
+                "state_change": [1.0, 2.0, 3.0, 4.0],
+                "keyworld/psnr": rng.uniform(15, 25, 4),
+                "keyworld/ssim": rng.uniform(0.5, 0.9, 4),
+            }
+        ).to_csv(out / "episodes.csv", index=False)
 
 
 def test_report_has_every_table(tmp_path):
@@ -88,20 +100,29 @@ def test_times_from_another_machine_are_not_compared(tmp_path):
     assert "x faster" in verdicts(metrics, timed_alike(runs))[0]
     runs["keyworld-20"]["timed_on"] = other
     assert verdicts(metrics, timed_alike(runs))[0].endswith(
-        "Their speeds are not compared: they were timed on different machines.")
+        "Their speeds are not compared: they were timed on different machines."
+    )
     (tmp_path / "params.yaml").write_text("profile: tiny\n")
     readme = write_report(tmp_path).read_text()
-    assert (f"**Times come from more than one machine**: keyworld-40, uniform-20 on {other}, the others on one "
-            "machine not recorded (they ran before machines were). Speed-ups and Figure 4's bars are shown only for "
-            "frame-to-frame, keyworld-10, keyworld-20.") in readme
+    assert (
+        f"**Times come from more than one machine**: keyworld-40, uniform-20 on {other}, the others on one "
+        "machine not recorded (they ran before machines were). Speed-ups and Figure 4's bars are shown only for "
+        "frame-to-frame, keyworld-10, keyworld-20."
+    ) in readme
 
 
 def test_the_claims_are_stated_whichever_way_they_fall():
     from kw.report.paper_tables import verdicts
 
     def run(ssim, acc, psnr, total, per_suite_ssim):
-        m = {"keyworld/ssim": ssim, "keyworld/object_accuracy": acc, "keyworld/psnr": psnr, "time_total": total,
-             "static/psnr": 15.0, "static/ssim": 0.8}
+        m = {
+            "keyworld/ssim": ssim,
+            "keyworld/object_accuracy": acc,
+            "keyworld/psnr": psnr,
+            "time_total": total,
+            "static/psnr": 15.0,
+            "static/ssim": 0.8,
+        }
         for s, v in zip(SUITES, per_suite_ssim):
             m.update({f"keyworld/{s}/ssim": v, f"keyworld/{s}/object_accuracy": acc, f"keyworld/{s}/psnr": psnr})
         return m
@@ -110,15 +131,20 @@ def test_the_claims_are_stated_whichever_way_they_fall():
     f2f = run(0.65, 0.25, 17.0, 1.0, [0.66, 0.64])
     uni = run(0.71, 0.50, 15.5, 0.45, [0.70, 0.72])
     said = verdicts({"keyworld-20": kw20, "frame-to-frame": f2f, "uniform-20": uni})
-    assert said[0].startswith("KeyWorld-20 against frame-to-frame: SSIM 0.700 vs 0.650: higher (higher in 1 of 2 "
-                              "suites); object accuracy 0.250 vs 0.250: equal (higher in 0 of 2 suites); PSNR "
-                              "16.000 vs 17.000: lower")
+    assert said[0].startswith(
+        "KeyWorld-20 against frame-to-frame: SSIM 0.700 vs 0.650: higher (higher in 1 of 2 "
+        "suites); object accuracy 0.250 vs 0.250: equal (higher in 0 of 2 suites); PSNR "
+        "16.000 vs 17.000: lower"
+    )
     assert "2.00x faster (0.500 s vs 1.000 s per episode)" in said[0]
-    assert said[1] == ("RDP (KeyWorld-20) against Uniform-20: PSNR 16.000 vs 15.500: higher (higher in 2 of 2 "
-                       "suites); SSIM 0.700 vs 0.710: lower (higher in 1 of 2 suites); object accuracy 0.250 vs "
-                       "0.500: lower (higher in 0 of 2 suites).")
-    assert said[2] == ("KeyWorld-20 against the first frame repeated (static): PSNR 16.00 vs 15.00 dB, "
-                       "SSIM 0.700 vs 0.800.")
+    assert said[1] == (
+        "RDP (KeyWorld-20) against Uniform-20: PSNR 16.000 vs 15.500: higher (higher in 2 of 2 "
+        "suites); SSIM 0.700 vs 0.710: lower (higher in 1 of 2 suites); object accuracy 0.250 vs "
+        "0.500: lower (higher in 0 of 2 suites)."
+    )
+    assert said[2] == (
+        "KeyWorld-20 against the first frame repeated (static): PSNR 16.00 vs 15.00 dB, SSIM 0.700 vs 0.800."
+    )
     slow = verdicts({"keyworld-20": kw20, "frame-to-frame": run(0.6, 0.0, 15.0, 0.25, [0.6, 0.6])})
     assert "0.50x slower" in slow[0] and len(slow) == 2
 
@@ -132,9 +158,9 @@ def test_frame_strips_name_their_rows_and_number_frames_within_each_row():
     alone = contact_sheet(second, [np.arange(0, 21, 10)])  # its own sheet: tiles numbered 0, 10, 20
     margin = strip.shape[1] - alone.shape[1]
     assert margin > 0 and strip.shape[0] == 2 * alone.shape[0]
-    np.testing.assert_array_equal(strip[alone.shape[0]:, margin:], alone)  # row 2 reads 0, 10, 20 (not 21, 31, 41)
+    np.testing.assert_array_equal(strip[alone.shape[0] :, margin:], alone)  # row 2 reads 0, 10, 20 (not 21, 31, 41)
     assert (strip[:, :margin] < 128).any()  # the names are written in the margin
-    assert not np.array_equal(strip[:alone.shape[0], :margin], strip[alone.shape[0]:, :margin])  # two names
+    assert not np.array_equal(strip[: alone.shape[0], :margin], strip[alone.shape[0] :, :margin])  # two names
 
 
 def test_the_paper_page_shows_every_variant_side_by_side_in_a_browser(tmp_path):
@@ -149,11 +175,28 @@ def test_the_paper_page_shows_every_variant_side_by_side_in_a_browser(tmp_path):
     (tmp_path / "data" / "prepared").mkdir(parents=True)
     with PreparedWriter(tmp_path / "data" / "prepared" / "eval.h5", 9, 16, 16, {"ee_pos": 3}, fps=16) as writer:
         for e in range(2):
-            writer.append(PreparedEpisode(truth[e], {"ee_pos": np.zeros((9, 3))}, np.arange(9), f"task {e}",
-                                          SUITES[e], "t", "x.hdf5", f"demo_{e}", 9, 9))
+            writer.append(
+                PreparedEpisode(
+                    truth[e],
+                    {"ee_pos": np.zeros((9, 3))},
+                    np.arange(9),
+                    f"task {e}",
+                    SUITES[e],
+                    "t",
+                    "x.hdf5",
+                    f"demo_{e}",
+                    9,
+                    9,
+                )
+            )
     for name in PAGE_VARIANTS:
-        np.savez_compressed(tmp_path / RUNS / name / "videos.npz", keyworld=truth[:, ::-1], oracle=truth,
-                            gaps=np.tile([4, 4], (2, 1)), episode=np.arange(2))
+        np.savez_compressed(
+            tmp_path / RUNS / name / "videos.npz",
+            keyworld=truth[:, ::-1],
+            oracle=truth,
+            gaps=np.tile([4, 4], (2, 1)),
+            episode=np.arange(2),
+        )
     write_report(tmp_path)
     page = (tmp_path / "reports" / "paper" / "index.html").read_text()
     assert "Rollouts: ground truth | keyworld-20 | oracle key frames | frame-to-frame | uniform-20" in page
@@ -188,8 +231,10 @@ def test_claims_carry_paired_intervals_and_say_when_they_are_not_significant():
         return {"episodes": pd.DataFrame({"episode": episodes, "suite": suite, "keyworld/psnr": psnr, **rows})}
 
     noise = np.random.default_rng(3).normal(0, 1, 20)
-    runs = {"keyworld-20": run(base + 1.0, **{"static/psnr": base}),  # +1 dB on every episode: significant
-            "frame-to-frame": run(base + noise)}  # noise around KeyWorld-20 - 1: the pairing sees through it
+    runs = {
+        "keyworld-20": run(base + 1.0, **{"static/psnr": base}),  # +1 dB on every episode: significant
+        "frame-to-frame": run(base + noise),
+    }  # noise around KeyWorld-20 - 1: the pairing sees through it
     claims = claims_table(runs)
     text = claims["difference [95% interval]"]
     assert text["held-out suites: keyworld-20 - static, psnr"] == "+1.00 [1.00, 1.00]"
@@ -199,7 +244,8 @@ def test_claims_carry_paired_intervals_and_say_when_they_are_not_significant():
     assert f2f.startswith(f"{1.0 - noise[:10].mean():+.2f} [")
     tie = claims_table({"keyworld-20": run(base), "frame-to-frame": run(base + noise)})
     assert tie["difference [95% interval]"]["held-out suites: keyworld-20 - frame-to-frame, psnr"].endswith(
-        "not significant")
+        "not significant"
+    )
 
 
 def test_the_report_shows_the_counted_table1_beside_the_measured_one(tmp_path):
@@ -213,8 +259,11 @@ def test_the_report_shows_the_counted_table1_beside_the_measured_one(tmp_path):
     shutil.copy(Path(__file__).resolve().parents[2] / PAPER_SCALE, tmp_path / PAPER_SCALE)
     readme = write_report(tmp_path).read_text()
     assert "Table 1 at paper shape, counted (not timed)" in readme
-    row = next([c.strip() for c in line.strip("|").split("|")] for line in readme.splitlines()
-               if line.split("|")[1:2] and line.split("|")[1].strip() == "KeyWorld-20")
+    row = next(
+        [c.strip() for c in line.strip("|").split("|")]
+        for line in readme.splitlines()
+        if line.split("|")[1:2] and line.split("|")[1].strip() == "KeyWorld-20"
+    )
     assert "5.680" in row  # the paper's measured speed-up beside the counted one
 
 

@@ -11,7 +11,7 @@ import sys
 
 from kw.report.paper_runs import ORPHANED, Variant, clear_orphans, orphaned_tasks, run_variants, wait_for
 
-FAKE_DVC = r'''#!{python}
+FAKE_DVC = r"""#!{python}
 import json, sys
 from pathlib import Path
 state_file = Path(__file__).with_name("queue.json")
@@ -34,7 +34,7 @@ elif args[:2] == ["queue", "start"]:  # a worker takes the task and is killed: "
 elif args[:2] == ["queue", "logs"]:
     print("Running stage 'simulate':")
 state_file.write_text(json.dumps(state))
-'''
+"""
 
 
 def _fake_dvc(tmp_path, tasks=(), workers=0):
@@ -42,8 +42,9 @@ def _fake_dvc(tmp_path, tasks=(), workers=0):
     dvc.parent.mkdir()
     dvc.write_text(FAKE_DVC.replace("{python}", sys.executable))
     dvc.chmod(0o755)
-    (tmp_path / "bin" / "queue.json").write_text(json.dumps({"tasks": [list(t) for t in tasks],
-                                                             "workers": workers, "calls": []}))
+    (tmp_path / "bin" / "queue.json").write_text(
+        json.dumps({"tasks": [list(t) for t in tasks], "workers": workers, "calls": []})
+    )
     (tmp_path / "repo").mkdir()
     (tmp_path / "repo" / "params.yaml").write_text("profile: smoke\n")  # the machine record reads the profile
     return str(dvc)
@@ -58,9 +59,11 @@ def test_a_task_left_running_by_a_killed_worker_ends_the_wait_with_one_line(tmp_
     failed = run_variants(tmp_path / "repo", [Variant("keyworld-20", ("keyframe_ratio=0.2",))], dvc=dvc, poll_s=0.01)
     assert failed == ["keyworld-20"]
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["make paper: variant keyworld-20: its queue task is 'Running' but no live worker runs it (its "
-                   "worker was killed); clear it with `dvc queue kill keyworld-20` (or `dvc exp remove keyworld-20`), "
-                   "or rerun it with `kw paper --only keyworld-20`, which clears it first"]
+    assert err == [
+        "make paper: variant keyworld-20: its queue task is 'Running' but no live worker runs it (its "
+        "worker was killed); clear it with `dvc queue kill keyworld-20` (or `dvc exp remove keyworld-20`), "
+        "or rerun it with `kw paper --only keyworld-20`, which clears it first"
+    ]
     assert not (tmp_path / "repo" / "reports" / "paper" / "runs" / "keyworld-20").exists()  # nothing collected
     # the rerun: the orphan is marked failed before the variant is queued again
     assert clear_orphans(tmp_path / "repo", ["keyworld-20", "keyworld-10"], dvc, dict(os.environ)) == ["keyworld-20"]
@@ -69,8 +72,9 @@ def test_a_task_left_running_by_a_killed_worker_ends_the_wait_with_one_line(tmp_
 
 
 def test_a_running_task_with_a_live_worker_is_waited_for(tmp_path):
-    dvc = _fake_dvc(tmp_path, tasks=[("0000000", "keyworld-20", "Success"), ("0000001", "keyworld-10", "Running")],
-                    workers=1)
+    dvc = _fake_dvc(
+        tmp_path, tasks=[("0000000", "keyworld-20", "Success"), ("0000001", "keyworld-10", "Running")], workers=1
+    )
     env = dict(os.environ)
     assert orphaned_tasks(tmp_path / "repo", {("0000001", "keyworld-10"): "Running"}, 1) == set()
     assert orphaned_tasks(tmp_path / "repo", {("0000001", "keyworld-10"): "Running"}, 0) == {("0000001", "keyworld-10")}
@@ -81,8 +85,7 @@ def test_a_running_task_with_a_live_worker_is_waited_for(tmp_path):
     gone.wait()
     record = tmp_path / "repo" / ".dvc" / "tmp" / "exps" / "run" / "0000001abcdef" / "0000001abcdef.json"
     record.parent.mkdir(parents=True)
-    record.write_text(json.dumps({"pid": gone.pid, "stdin": None, "stdout": None, "stderr": None,
-                                  "returncode": None}))
+    record.write_text(json.dumps({"pid": gone.pid, "stdin": None, "stdout": None, "stderr": None, "returncode": None}))
     assert orphaned_tasks(tmp_path / "repo", {("0000001", "keyworld-10"): "Running"}, 1) == {("0000001", "keyworld-10")}
     record.write_text(json.dumps({"pid": os.getpid(), "returncode": None}))  # alive: still running
     assert orphaned_tasks(tmp_path / "repo", {("0000001", "keyworld-10"): "Running"}, 1) == set()

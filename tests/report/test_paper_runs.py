@@ -30,8 +30,12 @@ def test_queue_status_reads_every_task_and_the_workers(tmp_path):
     (tmp_path / "status.txt").write_text(STATUS)
     dvc = fake_dvc(tmp_path, f'cat "{tmp_path}/status.txt"\n')
     tasks, workers = queue_status(tmp_path, dvc, {"PATH": "/usr/bin:/bin"})
-    assert tasks == {("1a2b3c4", "keyworld-10"): "Success", ("5d6e7f8", "uniform-20"): "Running",
-                     ("9a8b7c6", "keyworld-40"): "Failed", ("0f1e2d3", ""): "Queued"}  # an unnamed one
+    assert tasks == {
+        ("1a2b3c4", "keyworld-10"): "Success",
+        ("5d6e7f8", "uniform-20"): "Running",
+        ("9a8b7c6", "keyworld-40"): "Failed",
+        ("0f1e2d3", ""): "Queued",
+    }  # an unnamed one
     assert workers == 2
     (tmp_path / "status.txt").write_text("No experiment tasks in the queue.\n")
     assert queue_status(tmp_path, dvc, {"PATH": "/usr/bin:/bin"}) == ({}, None)
@@ -51,8 +55,13 @@ def test_jobs_must_be_at_least_one(tmp_path):
 def _git(repo, *args):
     import subprocess
 
-    return subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=repo, check=True,
-                          capture_output=True, text=True).stdout.strip()
+    return subprocess.run(
+        ["git", "-c", "user.name=t", "-c", "user.email=t@t", *args],
+        cwd=repo,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
 
 
 def test_the_report_shows_only_variants_that_ran_keyworld_20s_pipeline_and_names_the_rest(tmp_path):
@@ -62,8 +71,9 @@ def test_the_report_shows_only_variants_that_ran_keyworld_20s_pipeline_and_names
     (tmp_path / "src").mkdir()
     (tmp_path / "src" / "model.py").write_text("width = 128\n")
     (tmp_path / "src" / "report.py").write_text("title = 'a'\n")  # no stage depends on it
-    (tmp_path / "dvc.yaml").write_text("stages:\n  train:\n    cmd: python src/model.py\n    deps:\n"
-                                       "      - src/model.py\n      - ${item}\n")
+    (tmp_path / "dvc.yaml").write_text(
+        "stages:\n  train:\n    cmd: python src/model.py\n    deps:\n      - src/model.py\n      - ${item}\n"
+    )
     (tmp_path / "params.yaml").write_text("lr: 1\n")
     _git(tmp_path, "add", "-A")
     _git(tmp_path, "commit", "-qm", "first")
@@ -79,10 +89,12 @@ def test_the_report_shows_only_variants_that_ran_keyworld_20s_pipeline_and_names
         return {name.replace("_", "-"): {"baseline": b} for name, b in baselines.items()}
 
     shown, said = comparable_runs(tmp_path, runs(keyworld_20=first, frame_to_frame=first))
-    assert (list(shown) == ["keyworld-20", "frame-to-frame"]
-            and said == [f"The variants shown ran from commit `{first[:7]}`."])
-    shown, said = comparable_runs(tmp_path, runs(keyworld_20=first, frame_to_frame=report, uniform_20=model,
-                                                 keyworld_10=None))
+    assert list(shown) == ["keyworld-20", "frame-to-frame"] and said == [
+        f"The variants shown ran from commit `{first[:7]}`."
+    ]
+    shown, said = comparable_runs(
+        tmp_path, runs(keyworld_20=first, frame_to_frame=report, uniform_20=model, keyworld_10=None)
+    )
     assert list(shown) == ["keyworld-20", "frame-to-frame"]
     assert said[0].startswith(f"The variants shown ran from commits `{first[:7]}`, `{report[:7]}`, with the same")
     assert "**Left out: keyworld-10**, which ran before commits were recorded" in said[1]
@@ -95,10 +107,14 @@ def test_the_report_shows_only_variants_that_ran_keyworld_20s_pipeline_and_names
 def test_a_variants_times_are_labelled_with_the_machine_and_kernels_that_made_them(tmp_path):
     from kw.report.paper_runs import machine, timed_on
 
-    assert timed_on({"machine": "x86_64, AMD EPYC, 2 cores", "device": "CPU", "cpu_kernels": "AVX2"}) == \
-        "x86_64, AMD EPYC, 2 cores, CPU (AVX2 kernels)"
-    assert timed_on({"machine": "x86_64, AMD EPYC, 16 cores", "device": "NVIDIA H100", "cpu_kernels": "AVX2"}) == \
-        "x86_64, AMD EPYC, 16 cores, NVIDIA H100"
+    assert (
+        timed_on({"machine": "x86_64, AMD EPYC, 2 cores", "device": "CPU", "cpu_kernels": "AVX2"})
+        == "x86_64, AMD EPYC, 2 cores, CPU (AVX2 kernels)"
+    )
+    assert (
+        timed_on({"machine": "x86_64, AMD EPYC, 16 cores", "device": "NVIDIA H100", "cpu_kernels": "AVX2"})
+        == "x86_64, AMD EPYC, 16 cores, NVIDIA H100"
+    )
     (tmp_path / "params.yaml").write_text("profile: tiny\n")
     here = machine(tmp_path)
     assert here["profile"] == "tiny" and here["machine"].endswith(f"{os.cpu_count()} cores")

@@ -24,7 +24,7 @@ def test_any_split_of_episodes_merges_to_the_same_sorted_file(tmp_path_factory, 
         parts.append(tmp / f"part-{rank}.h5")
         with PartWriter(parts[-1]) as w:
             for i in range(0, len(share), size):
-                w.append(batch(share[i:i + size]))
+                w.append(batch(share[i : i + size]))
     assert merge_parts(parts, tmp / "rollout.h5") == 9
     with h5py.File(tmp / "rollout.h5") as f:
         assert f["episode"][()].tolist() == list(range(9))

@@ -27,8 +27,10 @@ def test_mean_positions_literal():
 def test_mean_positions_are_valid_key_frame_positions(k, m, seed):
     frames = 81
     rng = np.random.default_rng(seed)
-    rows = [np.concatenate([[0], np.sort(rng.choice(np.arange(1, frames - 1), k - 2, replace=False)), [frames - 1]])
-            for _ in range(m)]
+    rows = [
+        np.concatenate([[0], np.sort(rng.choice(np.arange(1, frames - 1), k - 2, replace=False)), [frames - 1]])
+        for _ in range(m)
+    ]
     out = mean_positions(np.array(rows), frames)
     assert out.shape == (k,) and out[0] == 0 and out[-1] == frames - 1 and (np.diff(out) >= 1).all()
 
@@ -37,8 +39,10 @@ class FakeSplit:
     """Five training episodes, episode i's frames all equal to 10 * (i + 1) (first frame i): two tasks, and the
     second task's instruction again in another layout (episode 4)."""
 
-    columns = {"instruction": ["lift red", "lift red", "stack blue", "stack blue", "stack blue"],
-               "task": ["S0_lift_red", "S0_lift_red", "S0_stack_blue", "S0_stack_blue", "S1_stack_blue"]}
+    columns = {
+        "instruction": ["lift red", "lift red", "stack blue", "stack blue", "stack blue"],
+        "task": ["S0_lift_red", "S0_lift_red", "S0_stack_blue", "S0_stack_blue", "S1_stack_blue"],
+    }
 
     def __len__(self):
         return 5

@@ -15,8 +15,14 @@ def uv_sphere(rings: int, segments: int, radius: float = 0.05, split_seams: bool
     vertices, as an OBJ exported with per-face normals is read."""
     theta = np.linspace(0, np.pi, rings + 1)[1:-1]
     phi = np.linspace(0, 2 * np.pi, segments, endpoint=False)
-    ring = np.stack([np.outer(np.sin(theta), np.cos(phi)), np.outer(np.sin(theta), np.sin(phi)),
-                     np.repeat(np.cos(theta)[:, None], segments, 1)], -1).reshape(-1, 3)
+    ring = np.stack(
+        [
+            np.outer(np.sin(theta), np.cos(phi)),
+            np.outer(np.sin(theta), np.sin(phi)),
+            np.repeat(np.cos(theta)[:, None], segments, 1),
+        ],
+        -1,
+    ).reshape(-1, 3)
     vertices = np.concatenate([[[0, 0, 1]], ring, [[0, 0, -1]]]) * radius
     faces = []
     for s in range(segments):
@@ -92,7 +98,7 @@ def _mjcf(vertices: np.ndarray, faces: np.ndarray) -> ET.Element:
 <mujoco><asset>
   <mesh name="collide" vertex="{v}" face="{f}"/>
   <mesh name="look" vertex="{v}" face="{f}" scale="2 2 2"/>
-  <mesh name="small" vertex="{' '.join(map(str, small_v.ravel()))}" face="{' '.join(map(str, small_f.ravel()))}"/>
+  <mesh name="small" vertex="{" ".join(map(str, small_v.ravel()))}" face="{" ".join(map(str, small_f.ravel()))}"/>
 </asset><worldbody>
   <body name="ball" pos="0 0 1"><freejoint/><inertial pos="0 0 0" mass="1" diaginertia="0.001 0.001 0.001"/>
     <geom name="collide" type="mesh" mesh="collide"/>
@@ -108,7 +114,7 @@ def _world_vertices(model, data, geom: str) -> np.ndarray:
     """A mesh geom's vertices in the world frame ``(V, 3)`` metres."""
     g = model.geom(geom)
     mesh = g.dataid[0]
-    local = model.mesh_vert[model.mesh_vertadr[mesh]:model.mesh_vertadr[mesh] + model.mesh_vertnum[mesh]]
+    local = model.mesh_vert[model.mesh_vertadr[mesh] : model.mesh_vertadr[mesh] + model.mesh_vertnum[mesh]]
     return local @ data.geom_xmat[g.id].reshape(3, 3).T + data.geom_xpos[g.id]
 
 
@@ -126,8 +132,9 @@ def test_rewrite_decimates_only_visual_meshes_and_leaves_the_physics_bit_for_bit
     counts = decimate_visual_meshes(rewritten, 0.2)
     assert counts.meshes == 1 and counts.faces_after < 0.25 * len(faces) + MIN_FACES
     for name in ("collide", "small"):
-        assert rewritten.find(f".//mesh[@name='{name}']").get("face") == \
-            original.find(f".//mesh[@name='{name}']").get("face")
+        assert rewritten.find(f".//mesh[@name='{name}']").get("face") == original.find(f".//mesh[@name='{name}']").get(
+            "face"
+        )
     assert rewritten.find(".//mesh[@name='look']").get("scale") is None  # the inline copy is already scaled
 
     runs = []
@@ -142,8 +149,10 @@ def test_rewrite_decimates_only_visual_meshes_and_leaves_the_physics_bit_for_bit
     (model_a, qpos_a, look_a), (model_b, qpos_b, look_b) = runs
     assert np.array_equal(qpos_a, qpos_b) and np.array_equal(model_a.body_mass, model_b.body_mass)
     assert np.array_equal(model_a.body_inertia, model_b.body_inertia)
-    assert model_b.mesh_facenum[model_b.mesh("look").id] == counts.faces_after - model_b.mesh_facenum[
-        model_b.mesh("small").id]
+    assert (
+        model_b.mesh_facenum[model_b.mesh("look").id]
+        == counts.faces_after - model_b.mesh_facenum[model_b.mesh("small").id]
+    )
     # Drawn where it was: mapped back with the original's own asset -> world pose, every decimated vertex lies on
     # the ellipsoid (its implicit function within a few percent of 1).
     rotation, shift = _rigid_fit(2 * vertices, look_a)

@@ -32,8 +32,10 @@ def _run(task, objects, seed=0, lag=0.5):
 
 
 def test_pick_and_place_reaches_the_destination_with_one_grasp_and_one_release():
-    objects = {"red_cube": np.array([0.1, -0.1, TABLE_TOP + CUBE_HALF]),
-               "pink_plate": np.array([-0.05, 0.1, TABLE_TOP + 0.006])}
+    objects = {
+        "red_cube": np.array([0.1, -0.1, TABLE_TOP + CUBE_HALF]),
+        "pink_plate": np.array([-0.05, 0.1, TABLE_TOP + 0.006]),
+    }
     task = SimTask("libero_90", 0, (Step("red_cube", "pink_plate"),))
     actions, final = _run(task, dict(objects))
     grip = actions[:, 6]
@@ -44,8 +46,10 @@ def test_pick_and_place_reaches_the_destination_with_one_grasp_and_one_release()
 
 
 def test_idle_steps_are_exact_noops_and_timing_depends_on_the_seed():
-    objects = {"red_cube": np.array([0.1, -0.1, TABLE_TOP + CUBE_HALF]),
-               "blue_cube": np.array([0.0, 0.1, TABLE_TOP + CUBE_HALF])}
+    objects = {
+        "red_cube": np.array([0.1, -0.1, TABLE_TOP + CUBE_HALF]),
+        "blue_cube": np.array([0.0, 0.1, TABLE_TOP + CUBE_HALF]),
+    }
     task = SimTask("libero_90", 0, (Step("red_cube", "blue_cube"),))
     a, _ = _run(task, dict(objects), seed=0)
     b, _ = _run(task, dict(objects), seed=0)

@@ -12,8 +12,13 @@ from kw.errors import InputError
 
 def test_tasks_cover_the_five_suites_with_language():
     tasks = procedural.make_tasks(SimulateConfig(train_tasks=4, eval_tasks=1))
-    assert sorted({t.suite for t in tasks}) == ["libero_10", "libero_90", "libero_goal", "libero_object",
-                                               "libero_spatial"]
+    assert sorted({t.suite for t in tasks}) == [
+        "libero_10",
+        "libero_90",
+        "libero_goal",
+        "libero_object",
+        "libero_spatial",
+    ]
     assert len({t.file_name for t in tasks}) == len(tasks)
     train = {(t.layout_seed, t.target, t.plate, t.then) for t in tasks if t.suite == "libero_90"}
     held_out = [t for t in tasks if t.suite != "libero_90"]
@@ -37,13 +42,18 @@ def test_demos_have_noops_and_move_the_target(procedural_root):
 
 
 def test_same_seed_same_bytes(tmp_path):
-    cfg = SimulateConfig(train_tasks=1, eval_tasks=1, demos_per_task=1, eval_demos_per_task=1, image_size=32,
-                         min_steps=60, max_steps=60)
+    cfg = SimulateConfig(
+        train_tasks=1, eval_tasks=1, demos_per_task=1, eval_demos_per_task=1, image_size=32, min_steps=60, max_steps=60
+    )
     digests = []
     for name in ("a", "b"):
         procedural.generate(tmp_path / name, cfg)
-        digests.append({p.relative_to(tmp_path / name).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
-                        for p in sorted((tmp_path / name).rglob("*.hdf5"))})
+        digests.append(
+            {
+                p.relative_to(tmp_path / name).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+                for p in sorted((tmp_path / name).rglob("*.hdf5"))
+            }
+        )
     assert digests[0] == digests[1] and len(digests[0]) == 5
 
 

@@ -23,8 +23,18 @@ from kw.simulation.scene import CUBE_COLORS, object_names
 from kw.simulation.simulate import frame_is_sane
 from kw.io import read_json
 
-SIM = dict(backend="robosuite", seed=3, train_tasks=3, eval_tasks=1, demos_per_task=1, eval_demos_per_task=1,
-           image_size=64, min_steps=90, max_steps=400, workers=2)
+SIM = dict(
+    backend="robosuite",
+    seed=3,
+    train_tasks=3,
+    eval_tasks=1,
+    demos_per_task=1,
+    eval_demos_per_task=1,
+    image_size=64,
+    min_steps=90,
+    max_steps=400,
+    workers=2,
+)
 ENV = {**os.environ, "MUJOCO_GL": "egl"}
 
 
@@ -32,8 +42,14 @@ ENV = {**os.environ, "MUJOCO_GL": "egl"}
 def simulated(tmp_path_factory):
     root = tmp_path_factory.mktemp("sim")
     (root / "params.yaml").write_text(yaml.safe_dump({"simulate": SIM}))
-    done = subprocess.run([sys.executable, str(REPO / "stages" / "simulate.py"), "raw", "sheets", "sim.json"],
-                          cwd=root, env=ENV, capture_output=True, text=True, timeout=900)
+    done = subprocess.run(
+        [sys.executable, str(REPO / "stages" / "simulate.py"), "raw", "sheets", "sim.json"],
+        cwd=root,
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     return root
 
@@ -78,7 +94,7 @@ def test_prepared_frames_are_upright_the_camera_projects_onto_the_target(simulat
                 target = json.loads(f["data"].attrs["obj_of_interest"])[0]
                 position = f["data"][ep.demo]["object_positions"][ep.steps[0], names.index(target)]
             u, v = np.round(project(world_to_pixel, position)).astype(int)
-            colour = ep.frames[0, v - 1:v + 2, u - 1:u + 2].reshape(-1, 3).mean(axis=0)
+            colour = ep.frames[0, v - 1 : v + 2, u - 1 : u + 2].reshape(-1, 3).mean(axis=0)
             expected = np.array(CUBE_COLORS[target.split("_")[0]]) * 255
             # the cube's hue where the camera says the cube is (its brightness depends on where the arrangement puts
             # it under the light): fails if the image were flipped, which puts the table or another object there
@@ -95,9 +111,11 @@ def _demo_in_a_fresh_process(simulated, out, overrides: dict) -> dict:
         "from kw.simulation.simulate import make_demo\n"
         f"cfg = SimulateConfig(**{{**yaml.safe_load(open('params.yaml'))['simulate'], **{overrides!r}}})\n"
         "demo = make_demo(make_sim_tasks(cfg.train_tasks, cfg.eval_tasks)[0], 0, 0, cfg)\n"
-        f"np.savez(r'{out}', **{{k.replace('/', '.'): v for k, v in demo.arrays.items()}})\n")
-    done = subprocess.run([sys.executable, "-c", script], cwd=simulated, env=ENV, capture_output=True, text=True,
-                          timeout=300)
+        f"np.savez(r'{out}', **{{k.replace('/', '.'): v for k, v in demo.arrays.items()}})\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], cwd=simulated, env=ENV, capture_output=True, text=True, timeout=300
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     return dict(np.load(out))
 
@@ -106,8 +124,9 @@ def _stored_demo_0(simulated) -> dict:
     (suite, path), *_ = iter_suites(simulated / "raw", ["libero_90"])
     with h5py.File(path) as f:
         demo = f["data"]["demo_0"]
-        return {name.replace("/", "."): demo[name][()] for name in demo if isinstance(demo[name], h5py.Dataset)} | \
-            {f"obs.{name}": demo["obs"][name][()] for name in demo["obs"]}
+        return {name.replace("/", "."): demo[name][()] for name in demo if isinstance(demo[name], h5py.Dataset)} | {
+            f"obs.{name}": demo["obs"][name][()] for name in demo["obs"]
+        }
 
 
 def test_same_seed_same_demo_in_a_fresh_process(simulated, tmp_path):
@@ -138,7 +157,7 @@ def test_robosuites_full_meshes_change_the_pixels_a_little_and_nothing_else(simu
         if key not in ("obs.agentview_rgb", "obs.eye_in_hand_rgb"):
             assert np.array_equal(stored[key], value), key
     ours, theirs = stored["obs.agentview_rgb"].astype(float), full["obs.agentview_rgb"].astype(float)
-    psnr = 10 * np.log10(255 ** 2 / np.mean((ours - theirs) ** 2))
+    psnr = 10 * np.log10(255**2 / np.mean((ours - theirs) ** 2))
     assert 24 < psnr < 60, psnr
 
 
@@ -169,8 +188,13 @@ def test_the_judge_calls_every_ground_truth_video_correct(simulated, tmp_path):
                 targets, dests = interest[0::2], interest[1::2]
                 size = int(round(2 * camera["K"][1][2]))
                 pixels = project(np.array(camera["world_to_pixel"]), positions[ep.steps[0]], (size, size), (64, 64))
-                dest_px = project(np.array(camera["world_to_pixel"]),
-                                  positions[ep.steps[-1], [names.index(d) for d in dests]], (size, size), (64, 64))
-                verdict = judge(ep.frames, cubes, pixels[[names.index(c) for c in cubes]], targets, dest_px,
-                                ep.frames[0])
+                dest_px = project(
+                    np.array(camera["world_to_pixel"]),
+                    positions[ep.steps[-1], [names.index(d) for d in dests]],
+                    (size, size),
+                    (64, 64),
+                )
+                verdict = judge(
+                    ep.frames, cubes, pixels[[names.index(c) for c in cubes]], targets, dest_px, ep.frames[0]
+                )
                 assert verdict.correct and verdict.placed, (ep.source, verdict)

@@ -5,16 +5,33 @@ import pytest
 
 from kw.config import ConfigError
 from kw.simulation.scene import CUBE_HALF, PLATE_HALF_HEIGHT, TABLE_TOP, object_names
-from kw.simulation.tasks import (ATTEMPTS, MAX_EVAL_TASKS, SLOTS, SPATIAL_SLOTS, Step, SimTask, arrangement_number,
-                                 arrangement_positions, arrangement_space, make_sim_tasks, spatial_target, step_done,
-                                 task_done)
+from kw.simulation.tasks import (
+    ATTEMPTS,
+    MAX_EVAL_TASKS,
+    SLOTS,
+    SPATIAL_SLOTS,
+    Step,
+    SimTask,
+    arrangement_number,
+    arrangement_positions,
+    arrangement_space,
+    make_sim_tasks,
+    spatial_target,
+    step_done,
+    task_done,
+)
 
 
 def test_suites_are_organised_like_libero():
     tasks = make_sim_tasks(9, 2)
     by_suite = {s: [t for t in tasks if t.suite == s] for s in {t.suite for t in tasks}}
-    assert {s: len(v) for s, v in by_suite.items()} == {"libero_90": 9, "libero_goal": 2, "libero_object": 2,
-                                                         "libero_spatial": 2, "libero_10": 2}
+    assert {s: len(v) for s, v in by_suite.items()} == {
+        "libero_90": 9,
+        "libero_goal": 2,
+        "libero_object": 2,
+        "libero_spatial": 2,
+        "libero_10": 2,
+    }
     train = by_suite["libero_90"]
     train_goals = {t.steps for t in train}
     # goal: (cube, destination) pairs no training task asks for, each part of them seen in training
@@ -75,8 +92,7 @@ def test_a_demo_stands_where_it_stands_whatever_the_number_of_demos():
     ones) of a 24-demo dataset are those of a 96-demo one, so a data-size experiment is judged on the same episodes."""
     for task in make_sim_tasks(9, MAX_EVAL_TASKS):
         for demo in (0, 3, 5, 23):
-            numbers = {arrangement_number(0, task, demo, attempt, count) for count in (24, 48, 96)
-                       for attempt in (0,)}
+            numbers = {arrangement_number(0, task, demo, attempt, count) for count in (24, 48, 96) for attempt in (0,)}
             assert len(numbers) == 1, (task, demo, numbers)
 
 

@@ -16,8 +16,15 @@ from kw.tools.convert_film import FILM_NET, convert_file, convert_state, detect_
 from kw.interp.film import FILM, load_film_weights
 
 SMALL = FilmConfig(**{**FILM_NET, "filters": 2, "flow_filters": [2, 2, 2, 2]})  # film_net's structure, tiny widths
-OTHER = FilmConfig(pyramid_levels=4, fusion_pyramid_levels=3, specialized_levels=1, sub_levels=2, filters=3,
-                   flow_convs=[1, 2], flow_filters=[4, 6])
+OTHER = FilmConfig(
+    pyramid_levels=4,
+    fusion_pyramid_levels=3,
+    specialized_levels=1,
+    sub_levels=2,
+    filters=3,
+    flow_convs=[1, 2],
+    flow_filters=[4, 6],
+)
 
 
 def tf_source(c: FilmConfig, seed: int = 0, suffix: str = ":0") -> dict:
@@ -73,7 +80,8 @@ def port_shapes(c: FilmConfig) -> dict:
         ests.append((cin, c.flow_convs[i], c.flow_filters[i]))
         cin += k << (i + 2)
     for prefix, (cin, convs, filters) in [("predict_flow._predictor", ests[-1])] + [
-            (f"predict_flow._predictors.{r}", e) for r, e in enumerate(ests[:-1][::-1])]:
+        (f"predict_flow._predictors.{r}", e) for r, e in enumerate(ests[:-1][::-1])
+    ]:
         for n in range(convs):
             conv(f"{prefix}._convs.{n}.0", 3, cin if n == 0 else filters, filters)
         conv(f"{prefix}._convs.{convs}.0", 1, filters, filters // 2)
@@ -92,11 +100,14 @@ def port_shapes(c: FilmConfig) -> dict:
 
 def port_from_tf(tf: dict) -> dict:
     """The port's state_dict made from TF variables as its export.py does (zip in its sorted orders, permute)."""
-    parts = {p: {n[len(p) + 1:]: v for n, v in tf.items() if n.startswith(p + "/")}
-             for p in ("feat_net", "predict_flow", "fusion")}
+    parts = {
+        p: {n[len(p) + 1 :]: v for n, v in tf.items() if n.startswith(p + "/")}
+        for p in ("feat_net", "predict_flow", "fusion")
+    }
     flow = sorted(parts["predict_flow"].items(), key=lambda x: x[0].split("/")[0], reverse=True)
-    fuse = sorted(parts["fusion"].items(), reverse=True,
-                  key=lambda x: int((x[0].split("/")[0].split("_")[1:] or [0])[0]) // 3)
+    fuse = sorted(
+        parts["fusion"].items(), reverse=True, key=lambda x: int((x[0].split("/")[0].split("_")[1:] or [0])[0]) // 3
+    )
     shapes, out = port_shapes(SMALL), {}
     for prefix, items in (("extract.", list(parts["feat_net"].items())), ("predict_flow.", flow), ("fuse.", fuse)):
         keys = [n for n in shapes if n.startswith(prefix)]
@@ -119,8 +130,11 @@ def _tf_conv_same(x: np.ndarray, kernel: np.ndarray, bias: np.ndarray) -> np.nda
     before = (size - 1) // 2
     xp = np.pad(x, ((before, size - 1 - before), (before, size - 1 - before), (0, 0)))
     h, w = x.shape[:2]
-    out = sum(np.einsum("hwi,io->hwo", xp[dy:dy + h, dx:dx + w], kernel[dy, dx])
-              for dy in range(size) for dx in range(size))
+    out = sum(
+        np.einsum("hwi,io->hwo", xp[dy : dy + h, dx : dx + w], kernel[dy, dx])
+        for dy in range(size)
+        for dx in range(size)
+    )
     return out + bias
 
 
@@ -133,8 +147,10 @@ def test_tf_converts_strictly_and_lands_transposed(cfg):
     assert torch.equal(state["flow.shared.net.1.0.weight"], torch.from_numpy(kernel.transpose(3, 2, 0, 1)))
     last = 3 * (cfg.fusion_pyramid_levels - 1)
     assert torch.equal(state["fusion.out.bias"], torch.from_numpy(tf[f"fusion/conv2d_{last}/bias:0"]))
-    for ours, name in [(model.features.subtree.blocks[0][0], "feat_net/sub_extractor/cfeat_conv_0"),
-                       (model.fusion.up[0], "fusion/conv2d")]:  # a 3x3 and a 2x2 ("same": pad bottom/right)
+    for ours, name in [
+        (model.features.subtree.blocks[0][0], "feat_net/sub_extractor/cfeat_conv_0"),
+        (model.fusion.up[0], "fusion/conv2d"),
+    ]:  # a 3x3 and a 2x2 ("same": pad bottom/right)
         cin = tf[f"{name}/kernel:0"].shape[2]
         x = np.random.default_rng(2).standard_normal((6, 5, cin)).astype(np.float32)
         want = _tf_conv_same(x, tf[f"{name}/kernel:0"], tf[f"{name}/bias:0"])
@@ -159,8 +175,10 @@ def test_port_converts_and_agrees_with_tf_through_its_export_logic():
 
 def test_full_film_net_layout_maps_and_keras_numbering_may_be_offset():
     cfg = film_net_config()
-    renumber = lambda n: re.sub(r"^fusion/conv2d(?:_(\d+))?/",  # noqa: E731  (conv2d_7, ... as a later model's)
-                                lambda m: f"fusion/conv2d_{int(m.group(1) or 0) + 7}/", n)
+
+    def renumber(name: str) -> str:  # conv2d_7, ... as a later model's
+        return re.sub(r"^fusion/conv2d(?:_(\d+))?/", lambda m: f"fusion/conv2d_{int(m.group(1) or 0) + 7}/", name)
+
     state = convert_state({renumber(n): v for n, v in tf_source(cfg).items()}, "tf", cfg)
     assert sum(v.numel() for v in state.values()) == 34_436_667
     _loads(state, cfg)
@@ -204,13 +222,16 @@ def test_convert_file_npz_and_safetensors_roundtrip(tmp_path):
     np.savez(tmp_path / "film_tf.npz", **tf)
     dest = convert_file(tmp_path / "film_tf.npz", tmp_path / "out" / "film.safetensors", None, SMALL)
     state = load_file(str(dest))
-    assert torch.equal(state["features.subtree.blocks.1.0.0.weight"],
-                       torch.from_numpy(tf["feat_net/sub_extractor/cfeat_conv_2/kernel:0"]).permute(3, 2, 0, 1))
+    assert torch.equal(
+        state["features.subtree.blocks.1.0.0.weight"],
+        torch.from_numpy(tf["feat_net/sub_extractor/cfeat_conv_2/kernel:0"]).permute(3, 2, 0, 1),
+    )
     load_film_weights(FILM(SMALL), str(dest))  # the loader the pipeline uses (strict, safetensors only)
     assert sorted(p.name for p in dest.parent.iterdir()) == ["film.safetensors"]  # no temporary sibling left
     save_file({k: v.half().contiguous() for k, v in port_from_tf(tf).items()}, str(tmp_path / "port.safetensors"))
-    port_state = load_file(str(convert_file(tmp_path / "port.safetensors", tmp_path / "port_out.safetensors",
-                                            "port", SMALL)))
+    port_state = load_file(
+        str(convert_file(tmp_path / "port.safetensors", tmp_path / "port_out.safetensors", "port", SMALL))
+    )
     assert all(v.dtype == torch.float32 for v in port_state.values())
     assert torch.allclose(port_state["fusion.out.weight"], state["fusion.out.weight"], atol=1e-2)
 

@@ -15,19 +15,27 @@ SET_UPS = sorted(p.stem for p in (REPO / "conf" / "launch").glob("*.yaml"))
 
 def test_the_command_for_one_process_many_and_many_machines():
     assert launch_command(1) == "python"
-    assert launch_command(2, "conf/accelerate/cpu_2proc.yaml") == \
-        "accelerate launch --config_file conf/accelerate/cpu_2proc.yaml --num_processes 2"
-    assert launch_command(16, "conf/accelerate/deepspeed_zero2.yaml", 2, 1, "10.0.0.1", 29500) == \
-        ("accelerate launch --config_file conf/accelerate/deepspeed_zero2.yaml --num_processes 16 --num_machines 2 "
-         "--machine_rank 1 --main_process_ip 10.0.0.1 --main_process_port 29500")
+    assert (
+        launch_command(2, "conf/accelerate/cpu_2proc.yaml")
+        == "accelerate launch --config_file conf/accelerate/cpu_2proc.yaml --num_processes 2"
+    )
+    assert launch_command(16, "conf/accelerate/deepspeed_zero2.yaml", 2, 1, "10.0.0.1", 29500) == (
+        "accelerate launch --config_file conf/accelerate/deepspeed_zero2.yaml --num_processes 16 --num_machines 2 "
+        "--machine_rank 1 --main_process_ip 10.0.0.1 --main_process_port 29500"
+    )
 
 
-@pytest.mark.parametrize("args, key", [
-    ((0,), "launch.processes"), ((2,), "launch.accelerate_config"), ((2, "my.yaml"), "launch.accelerate_config"),
-    ((2, "conf/accelerate/../../x.yaml"), "launch.accelerate_config"),
-    ((4, "conf/accelerate/a.yaml", 2, 2), "launch.machine_rank"),
-    ((4, "conf/accelerate/a.yaml", 2, 0), "main_process_ip"),
-])
+@pytest.mark.parametrize(
+    "args, key",
+    [
+        ((0,), "launch.processes"),
+        ((2,), "launch.accelerate_config"),
+        ((2, "my.yaml"), "launch.accelerate_config"),
+        ((2, "conf/accelerate/../../x.yaml"), "launch.accelerate_config"),
+        ((4, "conf/accelerate/a.yaml", 2, 2), "launch.machine_rank"),
+        ((4, "conf/accelerate/a.yaml", 2, 0), "main_process_ip"),
+    ],
+)
 def test_impossible_set_ups_are_one_line(args, key):
     with pytest.raises(ConfigError, match=key):
         launch_command(*args)
@@ -57,8 +65,7 @@ def test_the_profiles_name_their_set_ups():
 
 def test_dvc_yaml_starts_the_parallel_stages_through_the_launcher():
     stages = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"]
-    launched = {name for name, stage in stages.items()
-                if stage.get("cmd", "").startswith("${launch.command} ")}
+    launched = {name for name, stage in stages.items() if stage.get("cmd", "").startswith("${launch.command} ")}
     assert launched == {"train_gap", "train_interp", "train_vae", "train_generator", "rollout"}
 
 

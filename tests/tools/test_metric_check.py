@@ -5,8 +5,12 @@ import pytest
 from kw.errors import InputError
 from kw.tools.metric_check import Rule, compare, load_rules
 
-RULES = [Rule("*psnr", "higher", 0.5), Rule("*gap_rmse", "lower", 1.0), Rule("episodes", "equal", 0.0),
-         Rule("*accuracy", "higher", 0.26, 0.0, 1.0)]
+RULES = [
+    Rule("*psnr", "higher", 0.5),
+    Rule("*gap_rmse", "lower", 1.0),
+    Rule("episodes", "equal", 0.0),
+    Rule("*accuracy", "higher", 0.26, 0.0, 1.0),
+]
 IGNORE = ["time_*"]
 
 
@@ -37,6 +41,7 @@ def test_every_committed_rule_can_fail_at_the_committed_baseline():
     import json
 
     from conftest import REPO
+
     rules, ignore = load_rules(REPO / ".ci" / "metric_rules.yaml")
     baseline = json.loads((REPO / ".ci" / "smoke_baseline.json").read_text())
     diff = {k: {"old": v, "new": v} for k, v in baseline.items()}
@@ -60,5 +65,6 @@ def test_rules_file_is_validated(tmp_path):
     with pytest.raises(InputError, match="finite tolerance"):
         load_rules(bad)
     from conftest import REPO
+
     rules, ignore = load_rules(REPO / ".ci" / "metric_rules.yaml")
     assert any(r.pattern == "*psnr" and r.direction == "higher" for r in rules) and "time_*" in ignore

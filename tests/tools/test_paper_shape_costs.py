@@ -7,8 +7,18 @@ from __future__ import annotations
 
 import pytest
 
-from kw.tools.paper_shape_costs import (GB, film_cost, gap_estimate, generator_training, model_weights,
-                                        resident_weights, text_encode, transformer_step, vae_decode, vae_encode)
+from kw.tools.paper_shape_costs import (
+    GB,
+    film_cost,
+    gap_estimate,
+    generator_training,
+    model_weights,
+    resident_weights,
+    text_encode,
+    transformer_step,
+    vae_decode,
+    vae_encode,
+)
 from kw.tools.params import compose_params, validate
 
 

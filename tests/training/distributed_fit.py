@@ -1,6 +1,6 @@
 """Run by tests/training/test_distributed.py under `accelerate launch` (and directly): the toy fit, weights saved.
 
-    python distributed_fit.py OUT.safetensors CHECKPOINT_DIR [GRAD_ACCUM [STOP_AFTER]]
+python distributed_fit.py OUT.safetensors CHECKPOINT_DIR [GRAD_ACCUM [STOP_AFTER]]
 """
 
 import logging

@@ -32,7 +32,7 @@ def test_the_sampler_is_the_step_schedule():
     for n, batch in enumerate(batches):
         step, k = 2 + n // 2, n % 2
         mine = batch_indices(step, 10, 8, 3).reshape(2, -1)[1]  # rank 1's half of the global batch
-        assert [i for i, _ in batch] == list(mine[2 * k:2 * k + 2])
+        assert [i for i, _ in batch] == list(mine[2 * k : 2 * k + 2])
         assert [s for _, s in batch] == [sample_seed(3, step, 1, k, p) for p in range(2)]
     with pytest.raises(ValueError, match="divisible by grad_accum x processes"):
         StepBatchSampler(size=10, batch=6, grad_accum=2, seed=0, num_processes=2, rank=0, first=1, last=1)
@@ -43,8 +43,11 @@ def test_the_micro_batch_is_the_batch_split_over_accumulation_and_processes(tmp_
     assert micro_batch_size(32, 2, 4) == 4
     assert micro_batch_size(8, 8, 1) == 1
     for batch, accum, processes in ((6, 4, 1), (8, 3, 1), (4, 1, 8)):
-        with pytest.raises(ValueError, match=rf"loop.batch_size={batch} must be divisible by grad_accum x processes "
-                                             rf"\({accum} x {processes}\)"):
+        with pytest.raises(
+            ValueError,
+            match=rf"loop.batch_size={batch} must be divisible by grad_accum x processes "
+            rf"\({accum} x {processes}\)",
+        ):
             micro_batch_size(batch, accum, processes)
     model = torch.nn.Linear(4, 1)
     loop = LoopConfig(steps=2, batch_size=6, grad_accum=4, checkpoint_every=1, log_every=1)

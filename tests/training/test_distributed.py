@@ -13,13 +13,28 @@ SCRIPT = REPO / "tests" / "training" / "distributed_fit.py"
 
 
 def test_two_cpu_processes_match_one(tmp_path):
-    one = subprocess.run([sys.executable, str(SCRIPT), str(tmp_path / "one.safetensors"), str(tmp_path / "c1")],
-                         capture_output=True, text=True, timeout=300)
+    one = subprocess.run(
+        [sys.executable, str(SCRIPT), str(tmp_path / "one.safetensors"), str(tmp_path / "c1")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert one.returncode == 0, one.stderr[-2000:]
-    two = subprocess.run([sys.executable, "-m", "accelerate.commands.launch", "--config_file",
-                          str(REPO / "conf" / "accelerate" / "cpu_2proc.yaml"), str(SCRIPT),
-                          str(tmp_path / "two.safetensors"), str(tmp_path / "c2")],
-                         capture_output=True, text=True, timeout=300)
+    two = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "accelerate.commands.launch",
+            "--config_file",
+            str(REPO / "conf" / "accelerate" / "cpu_2proc.yaml"),
+            str(SCRIPT),
+            str(tmp_path / "two.safetensors"),
+            str(tmp_path / "c2"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert two.returncode == 0, two.stderr[-3000:]
     a, b = load_file(tmp_path / "one.safetensors"), load_file(tmp_path / "two.safetensors")
     for key in a:
@@ -30,8 +45,14 @@ def test_two_cpu_processes_match_one(tmp_path):
 def test_two_cpu_processes_resume_where_they_stopped(tmp_path):
     """Killed after step 7 under 2 processes, a rerun resumes from the step-5 checkpoint and ends with the weights of
     the uninterrupted 2-process run (what launch=cpu_2proc relies on for a training stage's resume)."""
-    launch = [sys.executable, "-m", "accelerate.commands.launch", "--config_file",
-              str(REPO / "conf" / "accelerate" / "cpu_2proc.yaml"), str(SCRIPT)]
+    launch = [
+        sys.executable,
+        "-m",
+        "accelerate.commands.launch",
+        "--config_file",
+        str(REPO / "conf" / "accelerate" / "cpu_2proc.yaml"),
+        str(SCRIPT),
+    ]
 
     def go(*args):
         proc = subprocess.run(launch + [str(a) for a in args], capture_output=True, text=True, timeout=300)
@@ -51,13 +72,26 @@ def test_deepspeed_zero2_starts_from_the_loop_config_and_resumes(tmp_path):
     DeepSpeed run as one process whatever --num_processes says, so the multi-GPU run is benchmarks/gpu_check.sh's).
     Its micro-batch and accumulation come from the loop config (grad_accum 2, batch 8: micro 4), and it trains what
     the plain loop trains, and resumes exactly."""
-    launch = [sys.executable, "-m", "accelerate.commands.launch", "--config_file",
-              str(REPO / "conf" / "accelerate" / "deepspeed_zero2.yaml"), "--num_processes", "1",
-              "--mixed_precision", "no", str(SCRIPT)]
+    launch = [
+        sys.executable,
+        "-m",
+        "accelerate.commands.launch",
+        "--config_file",
+        str(REPO / "conf" / "accelerate" / "deepspeed_zero2.yaml"),
+        "--num_processes",
+        "1",
+        "--mixed_precision",
+        "no",
+        str(SCRIPT),
+    ]
 
     def go(*args, deepspeed=True):
-        proc = subprocess.run((launch if deepspeed else [sys.executable, str(SCRIPT)]) + [str(a) for a in args],
-                              capture_output=True, text=True, timeout=600)
+        proc = subprocess.run(
+            (launch if deepspeed else [sys.executable, str(SCRIPT)]) + [str(a) for a in args],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         assert proc.returncode == 0, proc.stderr[-3000:]
         return proc
 

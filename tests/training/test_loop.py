@@ -18,8 +18,8 @@ def test_batches_walk_through_epoch_permutations(size, batch, seed):
     stream = np.concatenate([batch_indices(s, size, batch, seed) for s in range(1, 4)])
     epochs = len(stream) // size
     for e in range(epochs):  # every full epoch is a permutation of the dataset
-        assert sorted(stream[e * size:(e + 1) * size]) == list(range(size))
-    assert np.array_equal(batch_indices(2, size, batch, seed), stream[batch:2 * batch])
+        assert sorted(stream[e * size : (e + 1) * size]) == list(range(size))
+    assert np.array_equal(batch_indices(2, size, batch, seed), stream[batch : 2 * batch])
 
 
 class Toy(torch.utils.data.Dataset):
@@ -183,8 +183,9 @@ def test_a_damaged_checkpoint_falls_back_to_the_one_before_with_a_warning(tmp_pa
     assert resumed.resumed_from == 20 and resumed.losses == whole.losses
     for a, b in zip(whole_model.state_dict().values(), resumed_model.state_dict().values()):
         assert torch.equal(a, b)
-    assert ("step_30 is damaged (state/optimizer.bin has" in caplog.text
-            and "trying the checkpoint before" in caplog.text)
+    assert (
+        "step_30 is damaged (state/optimizer.bin has" in caplog.text and "trying the checkpoint before" in caplog.text
+    )
 
 
 def test_an_unreadable_loop_record_is_not_resumed(tmp_path, caplog):

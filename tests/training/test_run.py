@@ -14,8 +14,14 @@ from kw.interp.config import FilmConfig
 from kw.training.config import LoopConfig
 from kw.interp.film import FILM, film_loss
 from kw.gaps.model import GapEstimator, gap_loss
-from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
-                                 make_pipeline)
+from kw.generator.model import (
+    CachedClips,
+    GeneratorLoss,
+    build_scheduler,
+    build_transformer,
+    cache_clips,
+    make_pipeline,
+)
 from kw.generator.vae import build_vae, vae_loss
 from kw.training.loop import fit
 from kw.training.run import train_and_save
@@ -40,27 +46,49 @@ def _img(i, size=16):
 
 
 def gap_case():
-    return (lambda: GapEstimator(GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8)),
-            gap_loss, Samples(lambda i: {"first": _img(i), "second": _img(i + 9), "gap": torch.tensor(float(i + 1))}))
+    return (
+        lambda: GapEstimator(GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8)),
+        gap_loss,
+        Samples(lambda i: {"first": _img(i), "second": _img(i + 9), "gap": torch.tensor(float(i + 1))}),
+    )
 
 
 def film_case():
-    cfg = FilmConfig(pyramid_levels=3, fusion_pyramid_levels=3, specialized_levels=1, sub_levels=2, filters=4,
-                     flow_convs=[1, 1], flow_filters=[4, 4])
-    return (lambda: FILM(cfg), film_loss,
-            Samples(lambda i: {"first": _img(i), "second": _img(i + 1), "middle": _img(i + 2),
-                               "t": torch.tensor(0.5)}))
+    cfg = FilmConfig(
+        pyramid_levels=3,
+        fusion_pyramid_levels=3,
+        specialized_levels=1,
+        sub_levels=2,
+        filters=4,
+        flow_convs=[1, 1],
+        flow_filters=[4, 4],
+    )
+    return (
+        lambda: FILM(cfg),
+        film_loss,
+        Samples(lambda i: {"first": _img(i), "second": _img(i + 1), "middle": _img(i + 2), "t": torch.tensor(0.5)}),
+    )
 
 
 def vae_case():
     cfg = VaeConfig(block_out_channels=[4, 4, 4], norm_num_groups=4)
-    return (lambda: build_vae(cfg), lambda m, b: vae_loss(m, b, 1e-6),
-            Samples(lambda i: {"video": torch.stack([_img(i + k) for k in range(9)], dim=1)}))
+    return (
+        lambda: build_vae(cfg),
+        lambda m, b: vae_loss(m, b, 1e-6),
+        Samples(lambda i: {"video": torch.stack([_img(i + k) for k in range(9)], dim=1)}),
+    )
 
 
 def generator_case():
-    cfg = GeneratorConfig(num_attention_heads=2, attention_head_dim=16, num_layers=1, time_embed_dim=16,
-                          max_text_tokens=4, patch_size_t=2, ofs_embedding=True)
+    cfg = GeneratorConfig(
+        num_attention_heads=2,
+        attention_head_dim=16,
+        num_layers=1,
+        time_embed_dim=16,
+        max_text_tokens=4,
+        patch_size_t=2,
+        ofs_embedding=True,
+    )
     torch.manual_seed(0)
     vae = build_vae(VaeConfig(block_out_channels=[4, 4, 4], norm_num_groups=4)).eval()
     clips = [np.random.default_rng(i).integers(0, 256, (9, 16, 16, 3), dtype=np.uint8) for i in range(4)]
@@ -109,9 +137,18 @@ def test_model_folder_round_trip(tmp_path):
     make, loss, data = gap_case()
     torch.manual_seed(0)
     model = make()
-    train_and_save("train_gap", model, loss, data, GapModelConfig(embedding_size=4, hidden_sizes=[4, 8],
-                   depths=[1, 1], head_width=8), LOOP, [], tmp_path / "model", tmp_path / "ckpt",
-                   tmp_path / "live")
+    train_and_save(
+        "train_gap",
+        model,
+        loss,
+        data,
+        GapModelConfig(embedding_size=4, hidden_sizes=[4, 8], depths=[1, 1], head_width=8),
+        LOOP,
+        [],
+        tmp_path / "model",
+        tmp_path / "ckpt",
+        tmp_path / "live",
+    )
     meta = json.loads((tmp_path / "model" / "meta.json").read_text())
     assert meta["steps"] == 4 and meta["final_loss"] > 0 and "seconds" not in meta
     run = json.loads((tmp_path / "ckpt" / "run.json").read_text())
@@ -177,13 +214,24 @@ def test_epochs_give_the_steps_of_the_dataset(tmp_path):
     by_epochs = replace(LOOP, steps=0, epochs=1.5)  # 1.5 x 4 samples / batch 2 = 3 steps
     assert by_epochs.steps_for(len(data)).steps == 3 and by_epochs.steps_for(5).steps == 4  # ceil(3.75)
     assert LOOP.steps_for(1000).steps == LOOP.steps  # steps as given
-    result = train_and_save("train_gap", make(), loss, data, cfg, by_epochs, [], tmp_path / "m", tmp_path / "c",
-                            tmp_path / "live")
+    result = train_and_save(
+        "train_gap", make(), loss, data, cfg, by_epochs, [], tmp_path / "m", tmp_path / "c", tmp_path / "live"
+    )
     meta = json.loads((tmp_path / "m" / "meta.json").read_text())
     assert result.steps == 3 and (meta["steps"], meta["epochs"]) == (3, 1.5)
     # more epochs continue the run (epochs, like steps, are not in the fingerprint)
-    again = train_and_save("train_gap", make(), loss, data, cfg, replace(by_epochs, epochs=2.0), [], tmp_path / "m",
-                           tmp_path / "c", tmp_path / "live")
+    again = train_and_save(
+        "train_gap",
+        make(),
+        loss,
+        data,
+        cfg,
+        replace(by_epochs, epochs=2.0),
+        [],
+        tmp_path / "m",
+        tmp_path / "c",
+        tmp_path / "live",
+    )
     assert again.resumed_from == 3 and again.steps == 4  # from the first run's last checkpoint
     from kw.errors import InputError
 
@@ -192,11 +240,14 @@ def test_epochs_give_the_steps_of_the_dataset(tmp_path):
     assert replace(by_epochs, epochs=0.7, batch_size=1).steps_for(10).steps == 7  # exact, not ceil(7.000000001)
 
 
-@pytest.mark.parametrize("values, text", [
-    (dict(steps=10, epochs=2.0), "loop.epochs=2.0: and loop.steps=10 both given"),
-    (dict(steps=0, epochs=0.0), "loop.steps=0: with loop.epochs=0: give one of the two > 0"),
-    (dict(steps=0, epochs=-1.0), "loop.epochs=-1.0: must be >= 0"),
-])
+@pytest.mark.parametrize(
+    "values, text",
+    [
+        (dict(steps=10, epochs=2.0), "loop.epochs=2.0: and loop.steps=10 both given"),
+        (dict(steps=0, epochs=0.0), "loop.steps=0: with loop.epochs=0: give one of the two > 0"),
+        (dict(steps=0, epochs=-1.0), "loop.epochs=-1.0: must be >= 0"),
+    ],
+)
 def test_steps_or_epochs_one_of_the_two(values, text):
     from kw.config import ConfigError
 

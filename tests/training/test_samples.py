@@ -52,13 +52,22 @@ def test_mirrored_clips_follow_the_clips_reversed_in_width(keyframed):
 
 
 def test_a_mirror_is_refused_where_an_instruction_names_a_side():
-    assert sided_instructions(["put the bowl on the left plate", "pick up the red cube", "Turn right.",
-                               "put it in the leftmost bin", "a bright red cube"]) == [
-        "Turn right.", "put it in the leftmost bin", "put the bowl on the left plate"]
+    assert sided_instructions(
+        [
+            "put the bowl on the left plate",
+            "pick up the red cube",
+            "Turn right.",
+            "put it in the leftmost bin",
+            "a bright red cube",
+        ]
+    ) == ["Turn right.", "put it in the leftmost bin", "put the bowl on the left plate"]
 
     class Clips:
         instructions = ["pick up the red cube", "put the bowl on the left plate"]
 
-    with pytest.raises(InputError, match=r"^train.h5: train_generator.model.mirror_augment: instruction "
-                                         r"'put the bowl on the left plate' names a side"):
+    with pytest.raises(
+        InputError,
+        match=r"^train.h5: train_generator.model.mirror_augment: instruction "
+        r"'put the bowl on the left plate' names a side",
+    ):
         mirrored(Clips(), "train.h5", "train_generator.model.mirror_augment")

@@ -41,7 +41,9 @@ def test_a_digest_is_computed_once_and_reused_while_the_files_are_unchanged(tmp_
     record = json.loads((tmp_path / "ckpt" / RECORD).read_text())
     assert record[str(folder.resolve())]["signature"] == signature(folder.resolve())
     assert [e[0] for e in record[str(folder.resolve())]["signature"]] == [
-        "transformer/config.json", "transformer/diffusion_pytorch_model.safetensors"]
+        "transformer/config.json",
+        "transformer/diffusion_pytorch_model.safetensors",
+    ]
     assert len(calls) == 2
     again = WeightDigests(tmp_path / "ckpt")  # the next start of the stage
     assert again[folder] == file_digest(folder) and again[single] == file_digest(single)

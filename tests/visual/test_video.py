@@ -19,7 +19,7 @@ def _probe(path):
 def test_h264_mp4_decodes_to_the_frames_written(tmp_path):
     frames = np.zeros((12, 48, 64, 3), np.uint8)
     for i in range(12):  # a bright square moving right on a dark background
-        frames[i, 16:32, 4 * i:4 * i + 16] = (220, 60, 30)
+        frames[i, 16:32, 4 * i : 4 * i + 16] = (220, 60, 30)
     write_h264(tmp_path / "v.mp4", frames, fps=16)
     meta, decoded = _probe(tmp_path / "v.mp4")
     assert meta["codec"] == "h264" and "yuv420p" in meta["pix_fmt"] and meta["fps"] == 16
@@ -46,7 +46,7 @@ def test_panels_carry_labels_and_each_a_timeline_of_its_own_key_frames():
     np.testing.assert_array_equal(out[:, -32:, :32], 0)  # the panels, enlarged, under their timelines
     np.testing.assert_array_equal(out[:, -32:, 32:], 255)
     assert (out[0, :LABEL_HEIGHT] < 128).any()  # label text
-    line = out[:, LABEL_HEIGHT:LABEL_HEIGHT + TIMELINE_HEIGHT]
+    line = out[:, LABEL_HEIGHT : LABEL_HEIGHT + TIMELINE_HEIGHT]
     red = (line[0, -2, :, 0] > 150) & (line[0, -2, :, 1] < 100)  # lower half: key-frame ticks
     assert list(np.flatnonzero(red)) == [1, 2, 15, 16, 28, 29, 32 + 8, 32 + 9]  # 0, 4, 8 of 0..8; then 2
     for panel in (slice(0, 32), slice(32, 64)):  # each panel's cursor moves along under it
@@ -70,7 +70,7 @@ def test_gif_loops_at_the_frame_rate_and_keeps_the_pictures(tmp_path):
 
     frames = np.zeros((10, 24, 32, 3), np.uint8)
     for i in range(10):
-        frames[i, 4:12, 3 * i:3 * i + 8] = (220, 60, 30)
+        frames[i, 4:12, 3 * i : 3 * i + 8] = (220, 60, 30)
     write_gif(tmp_path / "t.gif", frames, fps=16)
     with Image.open(tmp_path / "t.gif") as gif:
         # GIF delays are in centiseconds

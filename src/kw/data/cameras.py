@@ -35,8 +35,9 @@ def upright(frames: np.ndarray, mode: str = "rot180") -> np.ndarray:
     return out
 
 
-def camera_record(K: np.ndarray, world_to_pixel: np.ndarray, moving: bool,
-                  camera_to_world: Optional[np.ndarray] = None) -> dict:
+def camera_record(
+    K: np.ndarray, world_to_pixel: np.ndarray, moving: bool, camera_to_world: Optional[np.ndarray] = None
+) -> dict:
     """The JSON-ready record of one camera (see the module docstring)."""
     record = {"K": np.asarray(K, np.float64).tolist()}
     if camera_to_world is not None:
@@ -46,8 +47,12 @@ def camera_record(K: np.ndarray, world_to_pixel: np.ndarray, moving: bool,
     return record
 
 
-def project(world_to_pixel: np.ndarray, points: np.ndarray, camera_size: Optional[Sequence[int]] = None,
-            image_size: Optional[Sequence[int]] = None) -> np.ndarray:
+def project(
+    world_to_pixel: np.ndarray,
+    points: np.ndarray,
+    camera_size: Optional[Sequence[int]] = None,
+    image_size: Optional[Sequence[int]] = None,
+) -> np.ndarray:
     """World points ``(..., 3)`` metres -> upright pixel coordinates ``(..., 2)`` float (u, v).
 
     ``world_to_pixel`` is calibrated for images of ``camera_size`` (H, W); with ``image_size`` (H, W) given too,

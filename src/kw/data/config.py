@@ -40,11 +40,15 @@ def raw_root(source: str, libero_root: str, lerobot_root: str = "") -> str:
         raise ConfigError(f"data.source={source!r}: expected one of {DATA_SOURCES}")
     if source == "simulate":
         return SIMULATED_RAW
-    key, root, what = (("data.libero_root", libero_root, "LIBERO's datasets folder") if source == "libero" else
-                       ("data.lerobot_root", lerobot_root, "the folder holding one LeRobot dataset per suite"))
+    key, root, what = (
+        ("data.libero_root", libero_root, "LIBERO's datasets folder")
+        if source == "libero"
+        else ("data.lerobot_root", lerobot_root, "the folder holding one LeRobot dataset per suite")
+    )
     if not root or not Path(root).is_absolute():
-        raise ConfigError(f"{key}={root!r}: data.source={source} needs the absolute path of {what} "
-                          "(libero_90/, libero_10/, ...)")
+        raise ConfigError(
+            f"{key}={root!r}: data.source={source} needs the absolute path of {what} (libero_90/, libero_10/, ...)"
+        )
     if not Path(root).is_dir():
         raise ConfigError(f"{key}={root!r}: no such folder")
     return str(root)
@@ -89,8 +93,12 @@ class DataConfig:
         if not _unresolved(self.raw_root):
             check(self.raw_root == expected, "data.raw_root", self.raw_root, derived)
         if not _unresolved(self.simulate_stages):
-            check(dict(self.simulate_stages) == simulate_stages(self.source), "data.simulate_stages",
-                  self.simulate_stages, derived)
+            check(
+                dict(self.simulate_stages) == simulate_stages(self.source),
+                "data.simulate_stages",
+                self.simulate_stages,
+                derived,
+            )
 
 
 @dataclass
@@ -106,8 +114,9 @@ class PrepareConfig:
     noop_threshold: float = 1e-4  # ||action[:6]|| below this, with an unchanged gripper command, is a no-op
     min_steps: int = 81  # episodes with fewer steps after no-op removal are dropped (no frame is repeated)
     train_suites: List[str] = field(default_factory=lambda: ["libero_90"])
-    eval_suites: List[str] = field(default_factory=lambda: ["libero_10", "libero_goal", "libero_object",
-                                                            "libero_spatial"])
+    eval_suites: List[str] = field(
+        default_factory=lambda: ["libero_10", "libero_goal", "libero_object", "libero_spatial"]
+    )
     # The first heldin_demos demos of each training task (file order) go to eval.h5 as suite <suite>_heldin instead
     # of train.h5: the same goals in new arrangements, scored apart from the held-out suites.
     heldin_demos: int = 0
@@ -125,15 +134,21 @@ class PrepareConfig:
         check(self.fps >= 1, "prepare.fps", self.fps, "must be >= 1")
         for name in ("height", "width"):
             v = getattr(self, name)
-            check(v >= 16 and v % 16 == 0, f"prepare.{name}", v,
-                   "must be a positive multiple of 16 (the video VAE downsamples by 8 and patches by 2)")
-        check(self.camera in IMAGE_KEYS, "prepare.camera", self.camera,
-               "expected agentview_rgb or eye_in_hand_rgb")
+            check(
+                v >= 16 and v % 16 == 0,
+                f"prepare.{name}",
+                v,
+                "must be a positive multiple of 16 (the video VAE downsamples by 8 and patches by 2)",
+            )
+        check(self.camera in IMAGE_KEYS, "prepare.camera", self.camera, "expected agentview_rgb or eye_in_hand_rgb")
         check(self.flip in FLIP_MODES, "prepare.flip", self.flip, f"expected one of {FLIP_MODES}")
-        check(0.0 <= self.noop_threshold < 1.0, "prepare.noop_threshold", self.noop_threshold,
-               "must be in [0, 1)")
-        check(self.min_steps >= self.frames, "prepare.min_steps", self.min_steps,
-               f"must be >= prepare.frames ({self.frames}) so that no frame is repeated")
+        check(0.0 <= self.noop_threshold < 1.0, "prepare.noop_threshold", self.noop_threshold, "must be in [0, 1)")
+        check(
+            self.min_steps >= self.frames,
+            "prepare.min_steps",
+            self.min_steps,
+            f"must be >= prepare.frames ({self.frames}) so that no frame is repeated",
+        )
         check(len(self.train_suites) > 0, "prepare.train_suites", self.train_suites, "must not be empty")
         for name in ("train_suites", "eval_suites"):  # a suite named twice would be prepared twice
             suites = list(getattr(self, name))
@@ -144,9 +159,17 @@ class PrepareConfig:
         check(self.heldin_demos >= 0, "prepare.heldin_demos", self.heldin_demos, "must be >= 0")
         check(self.validation_demos >= 0, "prepare.validation_demos", self.validation_demos, "must be >= 0")
         named = sorted(s for s in list(self.train_suites) + list(self.eval_suites) if s.endswith(("_heldin", "_val")))
-        check(not named, "prepare.eval_suites", named,
-              "names ending in _heldin or _val are made by prepare.heldin_demos and prepare.validation_demos")
-        check(self.on_bad_episode in BAD_EPISODE_POLICIES, "prepare.on_bad_episode", self.on_bad_episode,
-               f"expected one of {BAD_EPISODE_POLICIES}")
+        check(
+            not named,
+            "prepare.eval_suites",
+            named,
+            "names ending in _heldin or _val are made by prepare.heldin_demos and prepare.validation_demos",
+        )
+        check(
+            self.on_bad_episode in BAD_EPISODE_POLICIES,
+            "prepare.on_bad_episode",
+            self.on_bad_episode,
+            f"expected one of {BAD_EPISODE_POLICIES}",
+        )
         check(0 <= self.compression <= 9, "prepare.compression", self.compression, "gzip level must be 0..9")
         check(self.read_timeout_s > 0, "prepare.read_timeout_s", self.read_timeout_s, "must be > 0")

@@ -81,27 +81,44 @@ class PreparedEpisode:
 class PreparedWriter:
     """Append :class:`PreparedEpisode` s to a new split file. Use as a context manager."""
 
-    def __init__(self, path: str | Path, frames: int, height: int, width: int, state_dims: Mapping[str, int],
-                 fps: int, compression: int = 4):
+    def __init__(
+        self,
+        path: str | Path,
+        frames: int,
+        height: int,
+        width: int,
+        state_dims: Mapping[str, int],
+        fps: int,
+        compression: int = 4,
+    ):
         self.path = Path(path)
         # track_times=False everywhere (h5py's default) keeps the bytes a function of the content alone.
         self._f = create_h5(self.path)  # small caches: memory flat in the number of episodes
-        self._f.attrs.update(dict(fps=fps, frames=frames, height=height, width=width,
-                                  format_version=FORMAT_VERSION))
+        self._f.attrs.update(dict(fps=fps, frames=frames, height=height, width=width, format_version=FORMAT_VERSION))
         gz = dict(compression="gzip", compression_opts=compression) if compression else {}
-        self._frames = self._f.create_dataset("frames", (0, frames, height, width, 3), np.uint8,
-                                              maxshape=(None, frames, height, width, 3),
-                                              chunks=(1, frames_per_chunk(frames, height, width), height, width,
-                                                      3), **gz)
-        self._states = {n: self._f.create_dataset(f"states/{n}", (0, frames, d), np.float64,
-                                                  maxshape=(None, frames, d), chunks=(BLOCK, frames, d), **gz)
-                        for n, d in state_dims.items()}
-        self._steps = self._f.create_dataset("steps", (0, frames), np.int64, maxshape=(None, frames),
-                                             chunks=(256, frames))
-        self._scalars = {n: self._f.create_dataset(n, (0,), _STR, maxshape=(None,), chunks=(1024,))
-                         for n in STRING_FIELDS}
-        self._scalars.update({n: self._f.create_dataset(n, (0,), np.int64, maxshape=(None,), chunks=(1024,))
-                              for n in INT_FIELDS})
+        self._frames = self._f.create_dataset(
+            "frames",
+            (0, frames, height, width, 3),
+            np.uint8,
+            maxshape=(None, frames, height, width, 3),
+            chunks=(1, frames_per_chunk(frames, height, width), height, width, 3),
+            **gz,
+        )
+        self._states = {
+            n: self._f.create_dataset(
+                f"states/{n}", (0, frames, d), np.float64, maxshape=(None, frames, d), chunks=(BLOCK, frames, d), **gz
+            )
+            for n, d in state_dims.items()
+        }
+        self._steps = self._f.create_dataset(
+            "steps", (0, frames), np.int64, maxshape=(None, frames), chunks=(256, frames)
+        )
+        self._scalars = {
+            n: self._f.create_dataset(n, (0,), _STR, maxshape=(None,), chunks=(1024,)) for n in STRING_FIELDS
+        }
+        self._scalars.update(
+            {n: self._f.create_dataset(n, (0,), np.int64, maxshape=(None,), chunks=(1024,)) for n in INT_FIELDS}
+        )
         self.count = 0
         self._pending: list = []  # episodes whose small fields are not written yet
 
@@ -148,8 +165,12 @@ class PreparedDataset:
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
-        self._f = open_h5(self.path, "prepared split", keys=("frames", "states", "steps", *STRING_FIELDS, *INT_FIELDS),
-                          attrs=("fps", "frames"))
+        self._f = open_h5(
+            self.path,
+            "prepared split",
+            keys=("frames", "states", "steps", *STRING_FIELDS, *INT_FIELDS),
+            attrs=("fps", "frames"),
+        )
         self.fps = int(self._f.attrs["fps"])
         self.num_frames = int(self._f.attrs["frames"])
         self.state_names = sorted(self._f["states"].keys())
@@ -176,8 +197,11 @@ class PreparedDataset:
         """``(len(indices), H, W, 3) uint8``: the frames ``indices`` of one episode, reading only their chunks
         (one read per frame: h5py's point selection is far slower)."""
         data = self._f["frames"]
-        return np.stack([data[episode, int(i)] for i in indices]) if len(indices) else \
-            np.zeros((0, *data.shape[2:]), np.uint8)
+        return (
+            np.stack([data[episode, int(i)] for i in indices])
+            if len(indices)
+            else np.zeros((0, *data.shape[2:]), np.uint8)
+        )
 
     def states(self, name: str, start: int = 0, stop: int | None = None) -> np.ndarray:
         """Episodes ``[start, stop)``' ``(E, F, D)`` array of one state (default: all; no images)."""
@@ -188,8 +212,9 @@ class PreparedDataset:
         the last axis in the order of ``keys``."""
         missing = [k for k in keys if k not in self.state_names]
         if missing:
-            raise InputError(f"{self.path}: keyframes.state_keys {missing} not in the prepared states "
-                             f"{self.state_names}")
+            raise InputError(
+                f"{self.path}: keyframes.state_keys {missing} not in the prepared states {self.state_names}"
+            )
         return np.concatenate([self.states(k, start, stop) for k in keys], axis=2)
 
     def column(self, name: str) -> list:
@@ -200,8 +225,12 @@ class PreparedDataset:
     def __getitem__(self, i: int) -> PreparedEpisode:
         f = self._f
         return PreparedEpisode(
-            frames=f["frames"][i], states={n: f["states"][n][i] for n in self.state_names}, steps=f["steps"][i],
-            **{n: f[n][i].decode("utf-8") for n in STRING_FIELDS}, **{n: int(f[n][i]) for n in INT_FIELDS})
+            frames=f["frames"][i],
+            states={n: f["states"][n][i] for n in self.state_names},
+            steps=f["steps"][i],
+            **{n: f[n][i].decode("utf-8") for n in STRING_FIELDS},
+            **{n: int(f[n][i]) for n in INT_FIELDS},
+        )
 
     def __iter__(self) -> Iterator[PreparedEpisode]:
         for i in range(len(self)):

@@ -51,10 +51,12 @@ from kw.keyframes.selection import read_keyframes
 
 log = logging.getLogger(__name__)
 ROWS = ("keyworld", "vae", "oracle", "retrieval", "task_mean", "static")
-NOT_JUDGED = ("Object-level and placement accuracy: not available. The raw files hold no object tracks "
-              "(object_positions, cameras, obj_of_interest), as real LIBERO's do not, so the judge cannot run. "
-              "Check them by hand: `kw manual-check export --output manual_check`, fill manual_check/labels.csv, then "
-              "`kw manual-check score manual_check/labels.csv` (writes metrics/manual_check.json).")
+NOT_JUDGED = (
+    "Object-level and placement accuracy: not available. The raw files hold no object tracks "
+    "(object_positions, cameras, obj_of_interest), as real LIBERO's do not, so the judge cannot run. "
+    "Check them by hand: `kw manual-check export --output manual_check`, fill manual_check/labels.csv, then "
+    "`kw manual-check score manual_check/labels.csv` (writes metrics/manual_check.json)."
+)
 
 
 def judge_inputs(raw_dir: Path, source: str, demo: str, steps: np.ndarray, size) -> Optional[dict]:
@@ -64,8 +66,10 @@ def judge_inputs(raw_dir: Path, source: str, demo: str, steps: np.ndarray, size)
         return None
     with h5py.File(path, "r") as f:
         attrs, group = f["data"].attrs, f["data"][demo]
-        if not all(k in attrs for k in ("cameras", "object_names", "obj_of_interest")) or \
-                "object_positions" not in group:
+        if (
+            not all(k in attrs for k in ("cameras", "object_names", "obj_of_interest"))
+            or "object_positions" not in group
+        ):
             return None
         camera = json.loads(attrs["cameras"])["agentview_rgb"]
         names = json.loads(attrs["object_names"])
@@ -90,13 +94,20 @@ def keyframe_quality(generated: np.ndarray, truth: np.ndarray, keys: np.ndarray)
     """Where the generator loses quality, before gaps and interpolation: ``generated (K, H, W, 3) uint8`` key
     frames 1..K-1 against the true frames at the true key-frame indices ``keys[1:]`` of ``truth (F, H, W, 3)``,
     and the generated clip's first frame against the conditioning frame it was given (``truth[0]``)."""
-    return {"keyworld/keyframe_psnr": video_psnr(generated[1:], truth[keys[1:]]),
-            "keyworld/keyframe_ssim": video_ssim(generated[1:], truth[keys[1:]]),
-            "keyworld/first_frame_psnr": min(psnr(generated[0], truth[0]), PSNR_CAP)}
+    return {
+        "keyworld/keyframe_psnr": video_psnr(generated[1:], truth[keys[1:]]),
+        "keyworld/keyframe_ssim": video_ssim(generated[1:], truth[keys[1:]]),
+        "keyworld/first_frame_psnr": min(psnr(generated[0], truth[0]), PSNR_CAP),
+    }
 
 
-def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval: str | Path,
-             keyframes_meta: dict, raw_dir: str | Path) -> tuple:
+def evaluate(
+    rollout_file: str | Path,
+    prepared_eval: str | Path,
+    keyframes_eval: str | Path,
+    keyframes_meta: dict,
+    raw_dir: str | Path,
+) -> tuple:
     """Returns ``(metrics, episodes)``: the flat metrics dict and a per-episode DataFrame."""
     raw_dir = Path(raw_dir)
     truth_keys = read_keyframes(keyframes_eval).indices
@@ -109,16 +120,24 @@ def evaluate(rollout_file: str | Path, prepared_eval: str | Path, keyframes_eval
         for i, e in enumerate(episodes):
             ep = ds[int(e)]
             truth = ep.frames
-            videos = {"keyworld": ro["keyworld"][i], "vae": ro["vae"][i], "oracle": ro["oracle"][i],
-                      "static": np.repeat(truth[:1], len(truth), axis=0)}
+            videos = {
+                "keyworld": ro["keyworld"][i],
+                "vae": ro["vae"][i],
+                "oracle": ro["oracle"][i],
+                "static": np.repeat(truth[:1], len(truth), axis=0),
+            }
             if "retrieval" in ro:  # the reference rows (absent when the rollout had no training split)
                 videos["retrieval"] = ro["retrieval"][i]
                 if ro["task_mean_valid"][i]:
                     videos["task_mean"] = ro["task_mean"][i]
             z = (states[e] - mean) / std
-            row = {"episode": int(e), "suite": ep.suite, "instruction": ep.instruction,
-                   "state_change": float(np.abs(np.diff(z, axis=0)).sum()),
-                   "gap_rmse": float(np.sqrt(np.mean((ro["oracle_gaps"][i] - np.diff(truth_keys[e])) ** 2)))}
+            row = {
+                "episode": int(e),
+                "suite": ep.suite,
+                "instruction": ep.instruction,
+                "state_change": float(np.abs(np.diff(z, axis=0)).sum()),
+                "gap_rmse": float(np.sqrt(np.mean((ro["oracle_gaps"][i] - np.diff(truth_keys[e])) ** 2))),
+            }
             row.update(keyframe_quality(ro["raw_keyframes"][i], truth, truth_keys[e]))
             for c in ("generate", "gap", "interpolate", "total"):
                 row[f"time_{c}"] = float(ro[f"time_{c}"][i])
@@ -192,8 +211,12 @@ def comparison_table(claims: pd.DataFrame) -> str:
     """Markdown: each claim as ``difference [low, high]`` (``not significant`` where the interval holds 0)."""
     if claims.empty:
         return ""
-    lines = ["## Claims, with paired bootstrap 95% intervals over episodes", "",
-             "| group | comparison | metric | difference [95% interval] | episodes |", "|---|---|---|---|---|"]
+    lines = [
+        "## Claims, with paired bootstrap 95% intervals over episodes",
+        "",
+        "| group | comparison | metric | difference [95% interval] | episodes |",
+        "|---|---|---|---|---|",
+    ]
     for c in claims.itertuples():
         text = Comparison(c.difference, c.low, c.high, c.episodes).describe(3 if c.metric != "psnr" else 2)
         lines.append(f"| {c.group} | {c.a} - {c.b} | {c.metric} | {text} | {c.episodes} |")
@@ -207,8 +230,7 @@ def is_timing(key: str) -> bool:
 
 def split_timing(metrics: Dict[str, float]) -> tuple:
     """``(computed, timing)``: the flat metrics without and with only the measured times."""
-    return ({k: v for k, v in metrics.items() if not is_timing(k)},
-            {k: v for k, v in metrics.items() if is_timing(k)})
+    return ({k: v for k, v in metrics.items() if not is_timing(k)}, {k: v for k, v in metrics.items() if is_timing(k)})
 
 
 def per_suite(metrics: Dict[str, float]) -> Dict[str, Dict[str, float]]:
@@ -228,8 +250,12 @@ def summary_table(metrics: Dict[str, float]) -> str:
     suites = [""] + sorted(per_suite(metrics))
     for suite in suites:
         prefix = f"{suite}/" if suite else ""
-        lines += [f"## {suite or 'all suites'}", "", "| method | " + " | ".join(names) + " |",
-                  "|---|" + "---|" * len(names)]
+        lines += [
+            f"## {suite or 'all suites'}",
+            "",
+            "| method | " + " | ".join(names) + " |",
+            "|---|" + "---|" * len(names),
+        ]
         for row in ROWS:
             cells = [metrics.get(f"{row}/{prefix}{n}") for n in names]
             lines.append(f"| {row} | " + " | ".join("-" if c is None else f"{c:.4g}" for c in cells) + " |")

@@ -40,8 +40,9 @@ class Comparison:
         return text if self.significant else f"{text}, not significant"
 
 
-def paired(a: Sequence[float], b: Sequence[float], confidence: float = CONFIDENCE, resamples: int = RESAMPLES,
-           seed: int = SEED) -> Comparison:
+def paired(
+    a: Sequence[float], b: Sequence[float], confidence: float = CONFIDENCE, resamples: int = RESAMPLES, seed: int = SEED
+) -> Comparison:
     """Mean of ``a - b`` with its paired bootstrap interval; episodes where either is NaN are left out. With fewer
     than 2 episodes, or identical differences, the interval is the difference itself."""
     from scipy.stats import bootstrap
@@ -54,14 +55,25 @@ def paired(a: Sequence[float], b: Sequence[float], confidence: float = CONFIDENC
     mean = float(diff.mean())
     if len(diff) < 2 or np.ptp(diff) == 0:
         return Comparison(mean, mean, mean, len(diff))
-    result = bootstrap((diff,), np.mean, confidence_level=confidence, n_resamples=resamples, method="percentile",
-                       random_state=np.random.default_rng(seed), vectorized=True)
+    result = bootstrap(
+        (diff,),
+        np.mean,
+        confidence_level=confidence,
+        n_resamples=resamples,
+        method="percentile",
+        random_state=np.random.default_rng(seed),
+        vectorized=True,
+    )
     ci = result.confidence_interval
     return Comparison(mean, float(ci.low), float(ci.high), len(diff))
 
 
-def compare_rows(table: pd.DataFrame, pairs: Iterable[Tuple[str, str]], groups: Dict[str, pd.Series],
-                 metrics: Sequence[str] = METRICS) -> pd.DataFrame:
+def compare_rows(
+    table: pd.DataFrame,
+    pairs: Iterable[Tuple[str, str]],
+    groups: Dict[str, pd.Series],
+    metrics: Sequence[str] = METRICS,
+) -> pd.DataFrame:
     """One line per (group, a, b, metric): the paired comparison of columns ``<a>/<metric>`` and ``<b>/<metric>``
     of the per-episode ``table``, over the episodes each boolean mask of ``groups`` selects."""
     lines: List[dict] = []
@@ -75,6 +87,17 @@ def compare_rows(table: pd.DataFrame, pairs: Iterable[Tuple[str, str]], groups: 
                 c = paired(part[ca], part[cb])
                 if c.episodes == 0:
                     continue
-                lines.append({"group": group, "a": a, "b": b, "metric": metric, "difference": c.difference,
-                              "low": c.low, "high": c.high, "episodes": c.episodes, "significant": c.significant})
+                lines.append(
+                    {
+                        "group": group,
+                        "a": a,
+                        "b": b,
+                        "metric": metric,
+                        "difference": c.difference,
+                        "low": c.low,
+                        "high": c.high,
+                        "episodes": c.episodes,
+                        "significant": c.significant,
+                    }
+                )
     return pd.DataFrame(lines)

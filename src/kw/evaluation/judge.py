@@ -35,8 +35,14 @@ from typing import Dict, List, Sequence
 
 import numpy as np
 
-NAMED_COLOURS = {"red": (0.9, 0.15, 0.15), "green": (0.15, 0.7, 0.2), "blue": (0.15, 0.3, 0.9),
-                 "yellow": (0.95, 0.8, 0.1), "orange": (1.0, 0.5, 0.0), "purple": (0.55, 0.2, 0.75)}
+NAMED_COLOURS = {
+    "red": (0.9, 0.15, 0.15),
+    "green": (0.15, 0.7, 0.2),
+    "blue": (0.15, 0.3, 0.9),
+    "yellow": (0.95, 0.8, 0.1),
+    "orange": (1.0, 0.5, 0.0),
+    "purple": (0.55, 0.2, 0.75),
+}
 CHROMA_TOLERANCE = 0.12  # distance in normalised rgb (r, g, b) / (r + g + b)
 MIN_SATURATION = 0.35  # (max - min) / max: table, arm and shadows are below
 MIN_PIXELS = 2  # fewer matching pixels: the cube is not visible in that frame
@@ -73,7 +79,7 @@ def reference_colours(frame: np.ndarray, names: Sequence[str], pixels: np.ndarra
             out.append(np.array(NAMED_COLOURS[word]) * 255)
             continue
         u, v = np.clip(u, 1, w - 2), np.clip(v, 1, h - 2)
-        out.append(np.median(frame[v - 1:v + 2, u - 1:u + 2].reshape(-1, 3).astype(np.float64), axis=0))
+        out.append(np.median(frame[v - 1 : v + 2, u - 1 : u + 2].reshape(-1, 3).astype(np.float64), axis=0))
     return np.array(out)
 
 
@@ -92,8 +98,9 @@ def colour_masks(video: np.ndarray, colours: np.ndarray) -> np.ndarray:
     nearest = np.zeros(video.shape[:3], np.intp)
     best = None
     for o, reference in enumerate(chromaticity(colours)):
-        dist = np.sqrt((chroma[0] - reference[0]) ** 2 + (chroma[1] - reference[1]) ** 2
-                       + (chroma[2] - reference[2]) ** 2)
+        dist = np.sqrt(
+            (chroma[0] - reference[0]) ** 2 + (chroma[1] - reference[1]) ** 2 + (chroma[2] - reference[2]) ** 2
+        )
         if best is None:
             best = dist
             continue
@@ -107,7 +114,7 @@ def colour_masks(video: np.ndarray, colours: np.ndarray) -> np.ndarray:
 def _disc(h: int, w: int, centre: np.ndarray, radius: float) -> np.ndarray:
     """``(H, W) bool``: pixels within ``radius`` of ``centre (2,)`` (u, v)."""
     vs, us = np.mgrid[0:h, 0:w]
-    return (us - centre[0]) ** 2 + (vs - centre[1]) ** 2 <= radius ** 2
+    return (us - centre[0]) ** 2 + (vs - centre[1]) ** 2 <= radius**2
 
 
 def places(first_frame: np.ndarray, colours: np.ndarray, start_pixels: np.ndarray) -> tuple:
@@ -130,8 +137,14 @@ def places(first_frame: np.ndarray, colours: np.ndarray, start_pixels: np.ndarra
     return np.array(centres), np.array(discs), np.array(footprints)
 
 
-def judge(video: np.ndarray, cubes: Sequence[str], start_pixels: np.ndarray, targets: Sequence[str],
-          dest_pixels: np.ndarray, first_frame: np.ndarray) -> Verdict:
+def judge(
+    video: np.ndarray,
+    cubes: Sequence[str],
+    start_pixels: np.ndarray,
+    targets: Sequence[str],
+    dest_pixels: np.ndarray,
+    first_frame: np.ndarray,
+) -> Verdict:
     """Which cubes ``video (F, H, W, 3)`` moved from their places in the given ``first_frame (H, W, 3)``.
     ``start_pixels (O, 2)``: the cubes' initial projections (order of ``cubes``); ``targets`` the task's target
     cubes and ``dest_pixels (S, 2)`` their destinations' projections. ``displacement``: pixels from the place to
@@ -140,7 +153,7 @@ def judge(video: np.ndarray, cubes: Sequence[str], start_pixels: np.ndarray, tar
     centres, discs, footprints = places(first_frame, colours, start_pixels)
     masks = colour_masks(video, colours)  # (F, H, W, O)
     width = video.shape[2]
-    vs, us = np.mgrid[0:video.shape[1], 0:width]
+    vs, us = np.mgrid[0 : video.shape[1], 0:width]
     early = slice(1, 1 + START_FRAMES) if len(video) > 1 else slice(0, 1)
     displacement, end = {}, {}
     for o, name in enumerate(cubes):
@@ -160,6 +173,7 @@ def judge(video: np.ndarray, cubes: Sequence[str], start_pixels: np.ndarray, tar
     moved = sorted((n for n in cubes if displacement[n] > 0), key=lambda n: -displacement[n])
     correct = set(moved) == set(targets)
     dest_pixels = np.asarray(dest_pixels, np.float64).reshape(-1, 2)
-    placed = correct and all(t in end and np.linalg.norm(end[t] - d) < PLACE_FRACTION * width
-                             for t, d in zip(targets, dest_pixels))
+    placed = correct and all(
+        t in end and np.linalg.norm(end[t] - d) < PLACE_FRACTION * width for t, d in zip(targets, dest_pixels)
+    )
     return Verdict(moved, bool(correct), bool(placed), displacement)

@@ -17,7 +17,7 @@ PSNR_CAP = 100.0
 def psnr(a: np.ndarray, b: np.ndarray) -> float:
     """PSNR (dB) between two uint8 images or videos of the same shape."""
     mse = np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2)
-    return float("inf") if mse == 0 else float(10 * np.log10(255.0 ** 2 / mse))
+    return float("inf") if mse == 0 else float(10 * np.log10(255.0**2 / mse))
 
 
 def _gaussian_filter(x: np.ndarray) -> np.ndarray:

@@ -1,5 +1,4 @@
-"""Config of the ``train_gap`` stage: the gap estimator's shape and its training loop.
-"""
+"""Config of the ``train_gap`` stage: the gap estimator's shape and its training loop."""
 
 from __future__ import annotations
 
@@ -30,16 +29,36 @@ class GapModelConfig:
 
     def __post_init__(self) -> None:
         check_param_path("model.weights", self.weights, "folder")
-        check(self.layer_type in ("basic", "bottleneck"), "model.layer_type", self.layer_type,
-               "expected basic or bottleneck")
-        check(len(self.hidden_sizes) == len(self.depths) > 0, "model.hidden_sizes", self.hidden_sizes,
-               f"needs one entry per stage of depths {self.depths}")
-        check(min(self.hidden_sizes, default=1) >= 1 and min(self.depths, default=1) >= 1, "model.hidden_sizes",
-              self.hidden_sizes, f"every stage's width and depth ({self.depths}) must be >= 1")
-        check(self.embedding_size >= 1 and self.head_width >= 1, "model.head_width", self.head_width,
-              f"must be >= 1, as must model.embedding_size ({self.embedding_size})")
-        check(self.input_size == 0 or self.input_size >= 32, "model.input_size", self.input_size,
-               "must be 0 (as prepared) or >= 32")
+        check(
+            self.layer_type in ("basic", "bottleneck"),
+            "model.layer_type",
+            self.layer_type,
+            "expected basic or bottleneck",
+        )
+        check(
+            len(self.hidden_sizes) == len(self.depths) > 0,
+            "model.hidden_sizes",
+            self.hidden_sizes,
+            f"needs one entry per stage of depths {self.depths}",
+        )
+        check(
+            min(self.hidden_sizes, default=1) >= 1 and min(self.depths, default=1) >= 1,
+            "model.hidden_sizes",
+            self.hidden_sizes,
+            f"every stage's width and depth ({self.depths}) must be >= 1",
+        )
+        check(
+            self.embedding_size >= 1 and self.head_width >= 1,
+            "model.head_width",
+            self.head_width,
+            f"must be >= 1, as must model.embedding_size ({self.embedding_size})",
+        )
+        check(
+            self.input_size == 0 or self.input_size >= 32,
+            "model.input_size",
+            self.input_size,
+            "must be 0 (as prepared) or >= 32",
+        )
         check(self.normalise in ("none", "imagenet"), "model.normalise", self.normalise, "expected none or imagenet")
 
 
@@ -49,5 +68,6 @@ class TrainGapConfig:
 
     model: GapModelConfig = field(default_factory=GapModelConfig)
     # paper: Adam, lr 3e-4, batch 8
-    loop: LoopConfig = field(default_factory=lambda: LoopConfig(steps=1500, batch_size=32, optimizer="adam", lr=3e-4,
-                                                                checkpoint_every=100))
+    loop: LoopConfig = field(
+        default_factory=lambda: LoopConfig(steps=1500, batch_size=32, optimizer="adam", lr=3e-4, checkpoint_every=100)
+    )

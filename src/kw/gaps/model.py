@@ -51,13 +51,24 @@ class GapEstimator(nn.Module):
         if cfg.weights:
             self.encoder = load_pretrained(ResNetModel, "train_gap.model.weights", cfg.weights)
         else:
-            self.encoder = ResNetModel(ResNetConfig(
-                embedding_size=cfg.embedding_size, hidden_sizes=list(cfg.hidden_sizes), depths=list(cfg.depths),
-                layer_type=cfg.layer_type, num_channels=3))
+            self.encoder = ResNetModel(
+                ResNetConfig(
+                    embedding_size=cfg.embedding_size,
+                    hidden_sizes=list(cfg.hidden_sizes),
+                    depths=list(cfg.depths),
+                    layer_type=cfg.layer_type,
+                    num_channels=3,
+                )
+            )
         self.input_size, self.normalise = cfg.input_size, cfg.normalise
         width = self.encoder.config.hidden_sizes[-1]
-        self.head = nn.Sequential(nn.Linear(3 * width, cfg.head_width), nn.GELU(),
-                                  nn.Linear(cfg.head_width, cfg.head_width), nn.GELU(), nn.Linear(cfg.head_width, 1))
+        self.head = nn.Sequential(
+            nn.Linear(3 * width, cfg.head_width),
+            nn.GELU(),
+            nn.Linear(cfg.head_width, cfg.head_width),
+            nn.GELU(),
+            nn.Linear(cfg.head_width, 1),
+        )
 
     def encoder_input(self, images: torch.Tensor) -> torch.Tensor:
         """``(B, 3, H, W)`` in [-1, 1] -> what the encoder sees: short side resized to ``input_size`` (if set),
@@ -67,8 +78,9 @@ class GapEstimator(nn.Module):
             scale = self.input_size / min(h, w)
             size = (max(1, round(h * scale)), max(1, round(w * scale)))
             if size != (h, w):
-                images = nn.functional.interpolate(images, size=size, mode="bilinear", align_corners=False,
-                                                   antialias=scale < 1)
+                images = nn.functional.interpolate(
+                    images, size=size, mode="bilinear", align_corners=False, antialias=scale < 1
+                )
         if self.normalise == "imagenet":
             mean = images.new_tensor(IMAGENET_MEAN).view(1, 3, 1, 1)
             std = images.new_tensor(IMAGENET_STD).view(1, 3, 1, 1)

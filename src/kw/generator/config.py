@@ -50,16 +50,32 @@ class VaeConfig:
         check(self.kind in VAE_KINDS, "model.kind", self.kind, f"expected one of {VAE_KINDS}")
         check(self.clip_frames >= 1, "model.clip_frames", self.clip_frames, "must be >= 1")
         if self.kind == "patch":
-            check(self.patch_size >= 1 and not self.patch_size & (self.patch_size - 1), "model.patch_size",
-                   self.patch_size, "must be a power of 2")
+            check(
+                self.patch_size >= 1 and not self.patch_size & (self.patch_size - 1),
+                "model.patch_size",
+                self.patch_size,
+                "must be a power of 2",
+            )
             check(self.pca_frames >= 1, "model.pca_frames", self.pca_frames, "must be >= 1")
             return
-        check((self.clip_frames - 1) % 8 == 0, "model.clip_frames", self.clip_frames,
-               "must be 1 + 8n (what CogVideoX's VAE reconstructs exactly)")
-        check(len(self.block_out_channels) >= 3, "model.block_out_channels", self.block_out_channels,
-               "needs at least 3 blocks (two downsamplers compress time by 4, as the pipeline assumes)")
-        check(all(c % self.norm_num_groups == 0 for c in self.block_out_channels), "model.norm_num_groups",
-               self.norm_num_groups, f"must divide every block_out_channels {self.block_out_channels}")
+        check(
+            (self.clip_frames - 1) % 8 == 0,
+            "model.clip_frames",
+            self.clip_frames,
+            "must be 1 + 8n (what CogVideoX's VAE reconstructs exactly)",
+        )
+        check(
+            len(self.block_out_channels) >= 3,
+            "model.block_out_channels",
+            self.block_out_channels,
+            "needs at least 3 blocks (two downsamplers compress time by 4, as the pipeline assumes)",
+        )
+        check(
+            all(c % self.norm_num_groups == 0 for c in self.block_out_channels),
+            "model.norm_num_groups",
+            self.norm_num_groups,
+            f"must divide every block_out_channels {self.block_out_channels}",
+        )
 
 
 @dataclass
@@ -151,48 +167,102 @@ class GeneratorConfig:
     def __post_init__(self) -> None:
         check_param_path("model.pretrained", self.pretrained, "folder")
         check(self.lora_rank >= 0, "model.lora_rank", self.lora_rank, "must be >= 0 (0: full fine-tuning)")
-        check(not self.lora_rank or self.pretrained, "model.lora_rank", self.lora_rank,
-              "LoRA adapts a pretrained transformer: set model.pretrained, or lora_rank 0")
-        check(self.lora_base_dtype in ("float32", "bfloat16", "float16"), "model.lora_base_dtype",
-              self.lora_base_dtype, "expected float32, bfloat16 or float16")
-        check(self.lora_alpha >= 0 and len(self.lora_targets) > 0, "model.lora_alpha", self.lora_alpha,
-              "must be >= 0, with at least one lora_targets module")
-        check(self.text_encoder in ("minilm", "t5"), "model.text_encoder", self.text_encoder,
-               "expected minilm or t5")
+        check(
+            not self.lora_rank or self.pretrained,
+            "model.lora_rank",
+            self.lora_rank,
+            "LoRA adapts a pretrained transformer: set model.pretrained, or lora_rank 0",
+        )
+        check(
+            self.lora_base_dtype in ("float32", "bfloat16", "float16"),
+            "model.lora_base_dtype",
+            self.lora_base_dtype,
+            "expected float32, bfloat16 or float16",
+        )
+        check(
+            self.lora_alpha >= 0 and len(self.lora_targets) > 0,
+            "model.lora_alpha",
+            self.lora_alpha,
+            "must be >= 0, with at least one lora_targets module",
+        )
+        check(self.text_encoder in ("minilm", "t5"), "model.text_encoder", self.text_encoder, "expected minilm or t5")
         check(self.patch_size_t in (0, 1, 2), "model.patch_size_t", self.patch_size_t, "expected 0 (none), 1 or 2")
-        check(self.image_conditioning in ("first", "repeat"), "model.image_conditioning", self.image_conditioning,
-               "expected first or repeat")
-        check(self.prediction_type in ("v_prediction", "sample"), "model.prediction_type", self.prediction_type,
-               "expected v_prediction or sample")
-        check(not self.residual or self.image_conditioning == "repeat", "model.residual", self.residual,
-               "needs model.image_conditioning=repeat (the residual is taken from the repeated image latent)")
-        check(len(self.train_timesteps) == 2 and 0 <= self.train_timesteps[0] < self.train_timesteps[1] <= 1000,
-              "model.train_timesteps", self.train_timesteps, "expected [lo, hi] with 0 <= lo < hi <= 1000 (half-open)")
+        check(
+            self.image_conditioning in ("first", "repeat"),
+            "model.image_conditioning",
+            self.image_conditioning,
+            "expected first or repeat",
+        )
+        check(
+            self.prediction_type in ("v_prediction", "sample"),
+            "model.prediction_type",
+            self.prediction_type,
+            "expected v_prediction or sample",
+        )
+        check(
+            not self.residual or self.image_conditioning == "repeat",
+            "model.residual",
+            self.residual,
+            "needs model.image_conditioning=repeat (the residual is taken from the repeated image latent)",
+        )
+        check(
+            len(self.train_timesteps) == 2 and 0 <= self.train_timesteps[0] < self.train_timesteps[1] <= 1000,
+            "model.train_timesteps",
+            self.train_timesteps,
+            "expected [lo, hi] with 0 <= lo < hi <= 1000 (half-open)",
+        )
         check(0 <= self.pure_noise_share <= 1, "model.pure_noise_share", self.pure_noise_share, "must be in [0, 1]")
-        check(self.head_channels >= 0 and self.head_layers >= 2, "model.head_channels", self.head_channels,
-              "must be >= 0, with model.head_layers >= 2")
+        check(
+            self.head_channels >= 0 and self.head_layers >= 2,
+            "model.head_channels",
+            self.head_channels,
+            "must be >= 0, with model.head_layers >= 2",
+        )
         check(self.loss_weighting in ("v", "x0"), "model.loss_weighting", self.loss_weighting, "expected v or x0")
         check(self.change_weight >= 0, "model.change_weight", self.change_weight, "must be >= 0")
-        check(not self.text_standardise or not self.pretrained, "model.text_standardise", self.text_standardise,
-              "a pretrained CogVideoX transformer reads raw T5 states: set model.text_standardise=false")
+        check(
+            not self.text_standardise or not self.pretrained,
+            "model.text_standardise",
+            self.text_standardise,
+            "a pretrained CogVideoX transformer reads raw T5 states: set model.text_standardise=false",
+        )
         check(self.head_kind in ("conv", "token"), "model.head_kind", self.head_kind, "expected conv or token")
-        check(not self.head_channels or not self.pretrained, "model.head_channels", self.head_channels,
-              "a pretrained CogVideoX transformer has no latent head: set model.head_channels=0")
-        check(not self.pooled_text or not self.pretrained, "model.pooled_text", self.pooled_text,
-              "a pretrained CogVideoX transformer has no pooled-text input: set model.pooled_text=false")
+        check(
+            not self.head_channels or not self.pretrained,
+            "model.head_channels",
+            self.head_channels,
+            "a pretrained CogVideoX transformer has no latent head: set model.head_channels=0",
+        )
+        check(
+            not self.pooled_text or not self.pretrained,
+            "model.pooled_text",
+            self.pooled_text,
+            "a pretrained CogVideoX transformer has no pooled-text input: set model.pooled_text=false",
+        )
         check(0 <= self.ema_decay < 1, "model.ema_decay", self.ema_decay, "must be in [0, 1) (0: no moving average)")
         check(0 <= self.dropout < 1, "model.dropout", self.dropout, "must be in [0, 1)")
-        check(not self.dropout or not self.pretrained, "model.dropout", self.dropout,
-              "a pretrained CogVideoX transformer keeps its own dropout: set model.dropout=0")
+        check(
+            not self.dropout or not self.pretrained,
+            "model.dropout",
+            self.dropout,
+            "a pretrained CogVideoX transformer keeps its own dropout: set model.dropout=0",
+        )
         check(0 <= self.text_dropout < 1, "model.text_dropout", self.text_dropout, "must be in [0, 1)")
         check(self.condition_noise >= 0, "model.condition_noise", self.condition_noise, "must be >= 0 (0: none)")
         check(0 <= self.image_dropout < 1, "model.image_dropout", self.image_dropout, "must be in [0, 1)")
         check(self.text_prior >= 0, "model.text_prior", self.text_prior, "must be >= 0 (0: none)")
-        check(not (self.text_prior and self.pretrained), "model.text_prior", self.text_prior,
-              "is for a transformer trained from scratch; set it to 0 with a pretrained checkpoint")
-        check(self.attention_head_dim >= 16 and self.attention_head_dim % 16 == 0, "model.attention_head_dim",
-              self.attention_head_dim, "must be a positive multiple of 16 (3D rotary embeddings split it 2:3:3 into "
-              "even parts)")
+        check(
+            not (self.text_prior and self.pretrained),
+            "model.text_prior",
+            self.text_prior,
+            "is for a transformer trained from scratch; set it to 0 with a pretrained checkpoint",
+        )
+        check(
+            self.attention_head_dim >= 16 and self.attention_head_dim % 16 == 0,
+            "model.attention_head_dim",
+            self.attention_head_dim,
+            "must be a positive multiple of 16 (3D rotary embeddings split it 2:3:3 into even parts)",
+        )
         for name in ("num_layers", "num_attention_heads", "max_text_tokens", "time_embed_dim", "patch_size"):
             check(getattr(self, name) >= 1, f"model.{name}", getattr(self, name), "must be >= 1")
 
@@ -203,14 +273,20 @@ class TrainGeneratorConfig:
 
     model: GeneratorConfig = field(default_factory=GeneratorConfig)
     # paper: AdamW, lr 2e-5, batch 1 (fine-tuning 5B); from scratch here, so higher
-    loop: LoopConfig = field(default_factory=lambda: LoopConfig(steps=4500, batch_size=8, lr=5e-4, weight_decay=1e-4,
-                                                                betas=[0.9, 0.95], checkpoint_every=250))
+    loop: LoopConfig = field(
+        default_factory=lambda: LoopConfig(
+            steps=4500, batch_size=8, lr=5e-4, weight_decay=1e-4, betas=[0.9, 0.95], checkpoint_every=250
+        )
+    )
     # Where the clips' VAE latents are kept while training (kw.latent_cache): memory (small runs) or disk (an
     # HDF5 file beside the checkpoints, read per sample: a full-size training set never sits in memory).
     latent_cache: str = "memory"
 
     def __post_init__(self) -> None:
         check(self.latent_cache in ("memory", "disk"), "latent_cache", self.latent_cache, "expected memory or disk")
-        check(not self.model.lora_rank or self.model.lora_base_dtype == "float32" or self.loop.mixed_precision != "no",
-              "model.lora_base_dtype", self.model.lora_base_dtype,
-              "a half-precision frozen base needs loop.mixed_precision bf16 or fp16 (autocast), or float32")
+        check(
+            not self.model.lora_rank or self.model.lora_base_dtype == "float32" or self.loop.mixed_precision != "no",
+            "model.lora_base_dtype",
+            self.model.lora_base_dtype,
+            "a half-precision frozen base needs loop.mixed_precision bf16 or fp16 (autocast), or float32",
+        )

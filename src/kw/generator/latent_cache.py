@@ -48,7 +48,7 @@ def write_latent_file(path: str | Path, batches: Iterable[Dict[str, torch.Tensor
                 value = batch[name].detach().float().cpu().numpy()
                 if name not in f:
                     f.create_dataset(name, (count, *value.shape[1:]), np.float32, chunks=(1, *value.shape[1:]))
-                f[name][written:written + b] = value
+                f[name][written : written + b] = value
             written += b
         if written != count:
             raise ValueError(f"{path}: {written} clips encoded, {count} expected")

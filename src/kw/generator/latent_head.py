@@ -93,44 +93,80 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
     _supports_gradient_checkpointing = True
 
     @register_to_config
-    def __init__(self, num_attention_heads: int = 4, attention_head_dim: int = 32, in_channels: int = 32,
-                 out_channels: int = 16, time_embed_dim: int = 64, ofs_embed_dim: Optional[int] = None,
-                 text_embed_dim: int = 384, num_layers: int = 4, dropout: float = 0.0, sample_width: int = 16,
-                 sample_height: int = 16, sample_frames: int = 17, patch_size: int = 4, patch_size_t: Optional[int] = 2,
-                 max_text_seq_length: int = 32, use_rotary_positional_embeddings: bool = True,
-                 use_learned_positional_embeddings: bool = False, head_kind: str = "conv", head_channels: int = 64,
-                 head_layers: int = 3, pooled_text: bool = False, text_standardise: bool = False,
-                 text_prior: int = 0, prior_frames: int = 0):
+    def __init__(
+        self,
+        num_attention_heads: int = 4,
+        attention_head_dim: int = 32,
+        in_channels: int = 32,
+        out_channels: int = 16,
+        time_embed_dim: int = 64,
+        ofs_embed_dim: Optional[int] = None,
+        text_embed_dim: int = 384,
+        num_layers: int = 4,
+        dropout: float = 0.0,
+        sample_width: int = 16,
+        sample_height: int = 16,
+        sample_frames: int = 17,
+        patch_size: int = 4,
+        patch_size_t: Optional[int] = 2,
+        max_text_seq_length: int = 32,
+        use_rotary_positional_embeddings: bool = True,
+        use_learned_positional_embeddings: bool = False,
+        head_kind: str = "conv",
+        head_channels: int = 64,
+        head_layers: int = 3,
+        pooled_text: bool = False,
+        text_standardise: bool = False,
+        text_prior: int = 0,
+        prior_frames: int = 0,
+    ):
         super().__init__()
         # the prompt statistics of the training set (set_text_statistics), saved with the weights
         self.register_buffer("text_mean", torch.zeros(max_text_seq_length, text_embed_dim))
         self.register_buffer("text_scale", torch.ones(text_embed_dim))
         self.transformer = CogVideoXTransformer3DModel(
-            num_attention_heads=num_attention_heads, attention_head_dim=attention_head_dim, in_channels=in_channels,
-            out_channels=out_channels, time_embed_dim=time_embed_dim, ofs_embed_dim=ofs_embed_dim,
-            text_embed_dim=text_embed_dim, num_layers=num_layers, dropout=dropout, sample_width=sample_width,
-            sample_height=sample_height, sample_frames=sample_frames, patch_size=patch_size,
-            patch_size_t=patch_size_t, max_text_seq_length=max_text_seq_length,
+            num_attention_heads=num_attention_heads,
+            attention_head_dim=attention_head_dim,
+            in_channels=in_channels,
+            out_channels=out_channels,
+            time_embed_dim=time_embed_dim,
+            ofs_embed_dim=ofs_embed_dim,
+            text_embed_dim=text_embed_dim,
+            num_layers=num_layers,
+            dropout=dropout,
+            sample_width=sample_width,
+            sample_height=sample_height,
+            sample_frames=sample_frames,
+            patch_size=patch_size,
+            patch_size_t=patch_size_t,
+            max_text_seq_length=max_text_seq_length,
             use_rotary_positional_embeddings=use_rotary_positional_embeddings,
-            use_learned_positional_embeddings=use_learned_positional_embeddings)
+            use_learned_positional_embeddings=use_learned_positional_embeddings,
+        )
         if pooled_text:  # diffusers' TimestepEmbedding adds cond_proj(timestep_cond) to its input when it has one
-            self.transformer.time_embedding.cond_proj = nn.Linear(text_embed_dim, num_attention_heads *
-                                                                  attention_head_dim, bias=False)
+            self.transformer.time_embedding.cond_proj = nn.Linear(
+                text_embed_dim, num_attention_heads * attention_head_dim, bias=False
+            )
             nn.init.zeros_(self.transformer.time_embedding.cond_proj.weight)
         self.token_head = head_kind == "token" and head_channels > 0
         if not head_channels:
             self.head = None
         elif head_kind == "token":
             per_token = patch_size * patch_size * (patch_size_t or 1)
-            self.transformer.proj_out = TokenHead(num_attention_heads * attention_head_dim, per_token * out_channels,
-                                                  per_token * in_channels, head_channels)
+            self.transformer.proj_out = TokenHead(
+                num_attention_heads * attention_head_dim,
+                per_token * out_channels,
+                per_token * in_channels,
+                head_channels,
+            )
             self.head = None
         else:
             self.head = LatentHead(in_channels + out_channels, head_channels, out_channels, head_layers)
         if text_prior:  # rank-r text-only prior: pooled prompt -> r weights -> r latent clips; zero at the start
             self.prior_text = nn.Linear(text_embed_dim, text_prior)
-            self.prior_basis = nn.Parameter(torch.zeros(text_prior, prior_frames, out_channels, sample_height,
-                                                        sample_width))
+            self.prior_basis = nn.Parameter(
+                torch.zeros(text_prior, prior_frames, out_channels, sample_height, sample_width)
+            )
 
     @torch.no_grad()
     def set_text_statistics(self, prompt_embeds: torch.Tensor) -> None:
@@ -146,23 +182,39 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
         """The pipeline wraps each denoising call in the transformer's cache context; it has none to keep here."""
         return contextlib.nullcontext()
 
-    def forward(self, hidden_states: torch.Tensor, encoder_hidden_states: torch.Tensor, timestep,
-                timestep_cond: Optional[torch.Tensor] = None, ofs=None, image_rotary_emb=None,
-                attention_kwargs: Optional[dict] = None, return_dict: bool = True):
+    def forward(
+        self,
+        hidden_states: torch.Tensor,
+        encoder_hidden_states: torch.Tensor,
+        timestep,
+        timestep_cond: Optional[torch.Tensor] = None,
+        ofs=None,
+        image_rotary_emb=None,
+        attention_kwargs: Optional[dict] = None,
+        return_dict: bool = True,
+    ):
         """``hidden_states (B, T', 2C, h, w)`` (noisy latents, then conditioning latents, on channels) ->
         ``(B, T', C, h, w)``: the transformer's estimate plus the head's correction."""
         if self.token_head:  # the token head reads each token's patch of the input
-            self.transformer.proj_out.context = patchify(hidden_states, self.config.patch_size,
-                                                         self.config.patch_size_t or 1)
+            self.transformer.proj_out.context = patchify(
+                hidden_states, self.config.patch_size, self.config.patch_size_t or 1
+            )
         if self.config.text_standardise:
-            encoder_hidden_states = (encoder_hidden_states - self.text_mean.to(encoder_hidden_states.dtype)) / \
-                self.text_scale.to(encoder_hidden_states.dtype)
+            encoder_hidden_states = (
+                encoder_hidden_states - self.text_mean.to(encoder_hidden_states.dtype)
+            ) / self.text_scale.to(encoder_hidden_states.dtype)
         if self.config.pooled_text:
             timestep_cond = encoder_hidden_states.mean(dim=1)
-        coarse = self.transformer(hidden_states=hidden_states, encoder_hidden_states=encoder_hidden_states,
-                                  timestep=timestep, timestep_cond=timestep_cond, ofs=ofs,
-                                  image_rotary_emb=image_rotary_emb, attention_kwargs=attention_kwargs,
-                                  return_dict=False)[0]
+        coarse = self.transformer(
+            hidden_states=hidden_states,
+            encoder_hidden_states=encoder_hidden_states,
+            timestep=timestep,
+            timestep_cond=timestep_cond,
+            ofs=ofs,
+            image_rotary_emb=image_rotary_emb,
+            attention_kwargs=attention_kwargs,
+            return_dict=False,
+        )[0]
         if self.token_head:
             self.transformer.proj_out.context = None
         out = coarse
@@ -178,5 +230,8 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
 
 def transformer_class(config: dict):
     """The class a saved transformer folder's ``config.json`` (``_class_name``) names: ours or diffusers'."""
-    return KeyframeTransformer if config.get("_class_name") == KeyframeTransformer.__name__ \
+    return (
+        KeyframeTransformer
+        if config.get("_class_name") == KeyframeTransformer.__name__
         else CogVideoXTransformer3DModel
+    )

@@ -37,8 +37,14 @@ def add_lora(transformer: torch.nn.Module, cfg: GeneratorConfig) -> torch.nn.Mod
     from peft import LoraConfig
 
     transformer.requires_grad_(False).to(getattr(torch, cfg.lora_base_dtype))  # frozen: needs no fp32 master copy
-    transformer.add_adapter(LoraConfig(r=cfg.lora_rank, lora_alpha=cfg.lora_alpha or cfg.lora_rank,
-                                       init_lora_weights=True, target_modules=list(cfg.lora_targets)))
+    transformer.add_adapter(
+        LoraConfig(
+            r=cfg.lora_rank,
+            lora_alpha=cfg.lora_alpha or cfg.lora_rank,
+            init_lora_weights=True,
+            target_modules=list(cfg.lora_targets),
+        )
+    )
     # PEFT gives the adapter its base layer's dtype: in bf16, AdamW's small updates would round away
     from diffusers.training_utils import cast_training_params
 
@@ -79,8 +85,9 @@ def load_generator(generator_dir: str | Path) -> torch.nn.Module:
     folder = Path(generator_dir)
     what = "generator model folder (train_generator's output)"
     if not (folder / ADAPTER).is_dir():
-        return load_pretrained(saved_class(folder / TRANSFORMER), what, folder,
-                               TRANSFORMER).requires_grad_(False).eval()
+        return (
+            load_pretrained(saved_class(folder / TRANSFORMER), what, folder, TRANSFORMER).requires_grad_(False).eval()
+        )
     config_file = folder / "config.json"
     if not config_file.is_file():
         raise InputError(f"{folder}: {ADAPTER}/ without config.json (which names the base transformer)")
@@ -88,7 +95,8 @@ def load_generator(generator_dir: str | Path) -> torch.nn.Module:
     if not base:
         raise InputError(f"{config_file}: a LoRA adapter needs the base transformer's folder as 'pretrained'")
     transformer = load_pretrained(CogVideoXTransformer3DModel, f"{config_file}: pretrained", base, TRANSFORMER)
-    transformer.load_lora_adapter(str(folder / ADAPTER), prefix=None, local_files_only=True, use_safetensors=True,
-                                  weight_name=ADAPTER_WEIGHTS)
+    transformer.load_lora_adapter(
+        str(folder / ADAPTER), prefix=None, local_files_only=True, use_safetensors=True, weight_name=ADAPTER_WEIGHTS
+    )
     transformer.fuse_lora()
     return transformer.requires_grad_(False).eval()

@@ -46,35 +46,64 @@ from kw.weights import load_pretrained
 OFS = 2.0  # the offset-embedding value CogVideoXImageToVideoPipeline passes for CogVideoX1.5-I2V
 
 
-def build_transformer(cfg: GeneratorConfig, latent_channels: int, text_dim: int, height: int, width: int,
-                      num_frames: int, spatial: int, latent_frames: int = 0):
+def build_transformer(
+    cfg: GeneratorConfig,
+    latent_channels: int,
+    text_dim: int,
+    height: int,
+    width: int,
+    num_frames: int,
+    spatial: int,
+    latent_frames: int = 0,
+):
     """The generator's transformer: the checkpoint's (``cfg.pretrained``), or a new one, ours
     (:class:`kw.generator.latent_head.KeyframeTransformer`) when a head or prompt option asks for it.
     ``latent_frames``: the clips' latent length after padding (needed by ``cfg.text_prior`` only)."""
     from diffusers import CogVideoXTransformer3DModel
 
     if cfg.pretrained:
-        model = load_pretrained(CogVideoXTransformer3DModel, "train_generator.model.pretrained", cfg.pretrained,
-                                "transformer")
+        model = load_pretrained(
+            CogVideoXTransformer3DModel, "train_generator.model.pretrained", cfg.pretrained, "transformer"
+        )
     else:
         from kw.generator.latent_head import KeyframeTransformer
 
         ours = bool(cfg.head_channels or cfg.pooled_text or cfg.text_standardise or cfg.text_prior)
-        head = {"head_kind": cfg.head_kind, "head_channels": cfg.head_channels, "head_layers": cfg.head_layers,
-                "pooled_text": cfg.pooled_text, "text_standardise": cfg.text_standardise} if ours else {}
+        head = (
+            {
+                "head_kind": cfg.head_kind,
+                "head_channels": cfg.head_channels,
+                "head_layers": cfg.head_layers,
+                "pooled_text": cfg.pooled_text,
+                "text_standardise": cfg.text_standardise,
+            }
+            if ours
+            else {}
+        )
         if cfg.text_prior:
             if latent_frames < 1:
                 raise ValueError("train_generator.model.text_prior needs the clips' latent length")
             head.update(text_prior=cfg.text_prior, prior_frames=latent_frames)
         model = (KeyframeTransformer if ours else CogVideoXTransformer3DModel)(
-            num_attention_heads=cfg.num_attention_heads, attention_head_dim=cfg.attention_head_dim,
-            in_channels=2 * latent_channels, out_channels=latent_channels, time_embed_dim=cfg.time_embed_dim,
-            ofs_embed_dim=cfg.time_embed_dim if cfg.ofs_embedding else None, text_embed_dim=text_dim,
-            num_layers=cfg.num_layers, dropout=cfg.dropout,
-            sample_width=width // spatial, sample_height=height // spatial, sample_frames=num_frames,
-            patch_size=cfg.patch_size, patch_size_t=cfg.patch_size_t or None,
-            max_text_seq_length=cfg.max_text_tokens, use_rotary_positional_embeddings=True,
-            use_learned_positional_embeddings=False, **head)
+            num_attention_heads=cfg.num_attention_heads,
+            attention_head_dim=cfg.attention_head_dim,
+            in_channels=2 * latent_channels,
+            out_channels=latent_channels,
+            time_embed_dim=cfg.time_embed_dim,
+            ofs_embed_dim=cfg.time_embed_dim if cfg.ofs_embedding else None,
+            text_embed_dim=text_dim,
+            num_layers=cfg.num_layers,
+            dropout=cfg.dropout,
+            sample_width=width // spatial,
+            sample_height=height // spatial,
+            sample_frames=num_frames,
+            patch_size=cfg.patch_size,
+            patch_size_t=cfg.patch_size_t or None,
+            max_text_seq_length=cfg.max_text_tokens,
+            use_rotary_positional_embeddings=True,
+            use_learned_positional_embeddings=False,
+            **head,
+        )
     if cfg.lora_rank:
         from kw.generator.lora import add_lora
 
@@ -92,13 +121,22 @@ def build_scheduler(cfg: GeneratorConfig):
     if cfg.pretrained:
         folder = Path(cfg.pretrained) / "scheduler"
         if not (folder / "scheduler_config.json").is_file():
-            raise InputError(f"train_generator.model.pretrained={cfg.pretrained!r}: {folder}/scheduler_config.json "
-                             "not found")
+            raise InputError(
+                f"train_generator.model.pretrained={cfg.pretrained!r}: {folder}/scheduler_config.json not found"
+            )
         return CogVideoXDPMScheduler.from_pretrained(folder, local_files_only=True)
-    return CogVideoXDPMScheduler(num_train_timesteps=1000, beta_start=0.00085, beta_end=0.012,
-                                 beta_schedule="scaled_linear", prediction_type=cfg.prediction_type, clip_sample=False,
-                                 set_alpha_to_one=True, rescale_betas_zero_snr=True, snr_shift_scale=1.0,
-                                 timestep_spacing="trailing")
+    return CogVideoXDPMScheduler(
+        num_train_timesteps=1000,
+        beta_start=0.00085,
+        beta_end=0.012,
+        beta_schedule="scaled_linear",
+        prediction_type=cfg.prediction_type,
+        clip_sample=False,
+        set_alpha_to_one=True,
+        rescale_betas_zero_snr=True,
+        snr_shift_scale=1.0,
+        timestep_spacing="trailing",
+    )
 
 
 def conditioning_latents(image: torch.Tensor, latent_frames: int, mode: str, patch_size_t: int = 0) -> torch.Tensor:
@@ -133,11 +171,20 @@ def make_pipeline(vae, transformer, scheduler, text=None, image_conditioning: st
             return super().decode_latents(latents + self.image_latent if residual else latents)
 
     if image_conditioning == "first":
-        return CogVideoXImageToVideoPipeline(tokenizer=getattr(text, "tokenizer", None),
-                                             text_encoder=getattr(text, "model", None), vae=vae,
-                                             transformer=transformer, scheduler=scheduler)
-    return KeyframePipeline(tokenizer=getattr(text, "tokenizer", None), text_encoder=getattr(text, "model", None),
-                            vae=vae, transformer=transformer, scheduler=scheduler)
+        return CogVideoXImageToVideoPipeline(
+            tokenizer=getattr(text, "tokenizer", None),
+            text_encoder=getattr(text, "model", None),
+            vae=vae,
+            transformer=transformer,
+            scheduler=scheduler,
+        )
+    return KeyframePipeline(
+        tokenizer=getattr(text, "tokenizer", None),
+        text_encoder=getattr(text, "model", None),
+        vae=vae,
+        transformer=transformer,
+        scheduler=scheduler,
+    )
 
 
 class ImageGuided(torch.nn.Module):
@@ -160,8 +207,14 @@ class ImageGuided(torch.nn.Module):
                 raise
             return getattr(self.transformer, name)
 
-    def forward(self, hidden_states: torch.Tensor, encoder_hidden_states: torch.Tensor, timestep: torch.Tensor,
-                ofs: Optional[torch.Tensor] = None, **kwargs):
+    def forward(
+        self,
+        hidden_states: torch.Tensor,
+        encoder_hidden_states: torch.Tensor,
+        timestep: torch.Tensor,
+        ofs: Optional[torch.Tensor] = None,
+        **kwargs,
+    ):
         channels = hidden_states.shape[2] // 2
         free = torch.cat([hidden_states[:, :, :channels], torch.zeros_like(hidden_states[:, :, channels:])], 2)
 
@@ -169,9 +222,14 @@ class ImageGuided(torch.nn.Module):
             return None if x is None else torch.cat([x, x])
 
         kwargs.pop("return_dict", None)
-        out = self.transformer(hidden_states=torch.cat([hidden_states, free]),
-                               encoder_hidden_states=twice(encoder_hidden_states), timestep=twice(timestep),
-                               ofs=twice(ofs), return_dict=False, **kwargs)[0]
+        out = self.transformer(
+            hidden_states=torch.cat([hidden_states, free]),
+            encoder_hidden_states=twice(encoder_hidden_states),
+            timestep=twice(timestep),
+            ofs=twice(ofs),
+            return_dict=False,
+            **kwargs,
+        )[0]
         conditioned, unconditioned = out.chunk(2)
         return (unconditioned + self.scale * (conditioned - unconditioned),)
 
@@ -182,9 +240,11 @@ def image_guided(transformer: torch.nn.Module, scale: float, image_dropout: floa
     if scale == 1:
         return transformer
     if not image_dropout:
-        raise InputError(f"rollout.image_guidance={scale}: the generator in {where} was trained with image_dropout 0, "
-                         "so it predicts nothing without its first frame; set rollout.image_guidance=1 or train "
-                         "with train_generator.model.image_dropout > 0")
+        raise InputError(
+            f"rollout.image_guidance={scale}: the generator in {where} was trained with image_dropout 0, "
+            "so it predicts nothing without its first frame; set rollout.image_guidance=1 or train "
+            "with train_generator.model.image_dropout > 0"
+        )
     return ImageGuided(transformer, scale)
 
 
@@ -195,8 +255,9 @@ def pad_for_patch_t(latents: torch.Tensor, patch_size_t: int) -> torch.Tensor:
 
 
 @torch.no_grad()
-def encode_clip_batches(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, seed: int, batch: int = 4,
-                        patch_size_t: int = 0) -> Iterator[Dict[str, torch.Tensor]]:
+def encode_clip_batches(
+    vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, seed: int, batch: int = 4, patch_size_t: int = 0
+) -> Iterator[Dict[str, torch.Tensor]]:
     """Encode key-frame clips ``clips[i]: (K, H, W, 3) uint8`` (any indexable sequence: read as they are needed),
     ``batch`` at a time. Yields per batch ``latent_mean``/``latent_std`` ``(B, T', C, h, w)`` (scaled) and padded
     conditioning latents ``image_latents`` of the same shape. The conditioning noise is drawn from ``seed`` and
@@ -225,8 +286,9 @@ def encode_clip_batches(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, 
         yield {"latent_mean": mean.cpu(), "latent_std": std.cpu(), "image_latents": padded.cpu()}
 
 
-def cache_clips(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, seed: int, batch: int = 4,
-                patch_size_t: int = 0) -> Dict[str, torch.Tensor]:
+def cache_clips(
+    vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, seed: int, batch: int = 4, patch_size_t: int = 0
+) -> Dict[str, torch.Tensor]:
     """:func:`encode_clip_batches`, kept in memory: each field ``(N, T', C, h, w)``."""
     parts = list(encode_clip_batches(vae, clips, cfg, seed, batch, patch_size_t))
     return {name: torch.cat([p[name] for p in parts]) for name in parts[0]}
@@ -235,8 +297,9 @@ def cache_clips(vae, clips: Sequence[np.ndarray], cfg: GeneratorConfig, seed: in
 class CachedClips(torch.utils.data.Dataset):
     """Cached latents plus the token states of each clip's prompt."""
 
-    def __init__(self, cache: Mapping[str, Sequence[torch.Tensor]], prompt_embeds: torch.Tensor,
-                 prompt_index: np.ndarray):
+    def __init__(
+        self, cache: Mapping[str, Sequence[torch.Tensor]], prompt_embeds: torch.Tensor, prompt_index: np.ndarray
+    ):
         self.cache, self.prompts, self.index = cache, prompt_embeds, np.asarray(prompt_index)
 
     def __len__(self) -> int:
@@ -260,7 +323,8 @@ class GeneratorLoss:
         key = (latent_frames, str(device))
         if key not in self._rotary:
             self._rotary[key] = self.pipeline._prepare_rotary_positional_embeddings(
-                self.height, self.width, latent_frames, device)
+                self.height, self.width, latent_frames, device
+            )
         return self._rotary[key]
 
     def __call__(self, transformer, batch: Dict[str, torch.Tensor]) -> torch.Tensor:
@@ -289,8 +353,14 @@ class GeneratorLoss:
         config = getattr(transformer, "module", transformer).config
         ofs = latents.new_full((b,), OFS) if config.ofs_embed_dim else None
         # (B, T', C, h, w): the x0 or v estimate of the clip's latents
-        out = transformer(hidden_states=inputs, encoder_hidden_states=prompts, timestep=t, ofs=ofs,
-                          image_rotary_emb=self.rotary(latents.shape[1], device), return_dict=False)[0]
+        out = transformer(
+            hidden_states=inputs,
+            encoder_hidden_states=prompts,
+            timestep=t,
+            ofs=ofs,
+            image_rotary_emb=self.rotary(latents.shape[1], device),
+            return_dict=False,
+        )[0]
         # v-prediction -> x0 estimate (get_velocity is its own inverse in this form); x0-prediction is x0
         x0 = out if scheduler.config.prediction_type == "sample" else scheduler.get_velocity(out, noisy, t)
         if self.cfg.loss_weighting == "v":
@@ -327,6 +397,7 @@ def latent_geometry(vae, height: int, width: int, patch_size: int = 2) -> tuple:
     """Spatial factor and latent (h, w) for frames of ``height`` x ``width``."""
     f = spatial_factor(vae)
     if height % (patch_size * f) or width % (patch_size * f):
-        raise ValueError(f"frames {height}x{width}: must be divisible by {patch_size * f} (VAE factor {f} x "
-                         f"patch {patch_size})")
+        raise ValueError(
+            f"frames {height}x{width}: must be divisible by {patch_size * f} (VAE factor {f} x patch {patch_size})"
+        )
     return f, height // f, width // f

@@ -70,10 +70,18 @@ class PatchVAE(ModelMixin, ConfigMixin):
     """Per-frame patch autoencoder with the ``AutoencoderKLCogVideoX`` interface the pipeline uses."""
 
     @register_to_config
-    def __init__(self, patch_size: int = 4, latent_channels: int = 16, hidden_channels: int = 32,
-                 refine_layers: int = 2, initial_logvar: float = -10.0, scaling_factor: float = 1.0,
-                 temporal_compression_ratio: int = 1, invert_scale_latents: bool = False,
-                 block_out_channels: Tuple[int, ...] = ()):
+    def __init__(
+        self,
+        patch_size: int = 4,
+        latent_channels: int = 16,
+        hidden_channels: int = 32,
+        refine_layers: int = 2,
+        initial_logvar: float = -10.0,
+        scaling_factor: float = 1.0,
+        temporal_compression_ratio: int = 1,
+        invert_scale_latents: bool = False,
+        block_out_channels: Tuple[int, ...] = (),
+    ):
         super().__init__()
         if patch_size < 1 or patch_size & (patch_size - 1):
             raise ValueError(f"patch_size={patch_size}: must be a power of 2")

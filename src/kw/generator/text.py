@@ -62,7 +62,12 @@ class TextEncoder:
     def encode(self, prompts: Sequence[str], batch: int = 64) -> torch.Tensor:
         out: List[torch.Tensor] = []
         for start in range(0, len(prompts), batch):
-            ids = self.tokenizer(list(prompts[start:start + batch]), padding="max_length", max_length=self.max_tokens,
-                                 truncation=True, return_tensors="pt").input_ids.to(self.model.device)
+            ids = self.tokenizer(
+                list(prompts[start : start + batch]),
+                padding="max_length",
+                max_length=self.max_tokens,
+                truncation=True,
+                return_tensors="pt",
+            ).input_ids.to(self.model.device)
             out.append(self.model(ids)[0].float().cpu())
         return torch.cat(out) if out else torch.zeros(0, self.max_tokens, self.dim)

@@ -22,8 +22,17 @@ from kw.config import as_dict
 from kw.generator.config import TrainGeneratorConfig, TrainVaeConfig, VaeConfig
 from kw.io import atomic_path, file_digest, write_json
 from kw.generator.latent_cache import cache_key, disk_cache
-from kw.generator.model import (CachedClips, GeneratorLoss, build_scheduler, build_transformer, cache_clips,
-                                 encode_clip_batches, latent_geometry, make_pipeline, pad_for_patch_t)
+from kw.generator.model import (
+    CachedClips,
+    GeneratorLoss,
+    build_scheduler,
+    build_transformer,
+    cache_clips,
+    encode_clip_batches,
+    latent_geometry,
+    make_pipeline,
+    pad_for_patch_t,
+)
 from kw.generator.lora import load_generator, save_generator, trainable_parameters  # noqa: F401 (load_generator: API)
 from kw.generator.text import TextEncoder
 from kw.generator.vae import build_vae, encode_video, load_vae, set_latent_scale, vae_loss
@@ -58,8 +67,9 @@ def _save_vae(folder: Path, vae, frames: np.ndarray) -> None:
     vae.save_pretrained(folder / "vae")
 
 
-def train_vae(prepared_dir: str | Path, out_dir: str | Path, checkpoint_dir: str | Path, live_dir: str | Path,
-              cfg: TrainVaeConfig) -> dict:
+def train_vae(
+    prepared_dir: str | Path, out_dir: str | Path, checkpoint_dir: str | Path, live_dir: str | Path, cfg: TrainVaeConfig
+) -> dict:
     """Train the small VAE on random clips of the training split (or record the pretrained one)."""
     if cfg.model.pretrained:
         with atomic_path(out_dir, is_dir=True) as tmp:
@@ -74,14 +84,25 @@ def train_vae(prepared_dir: str | Path, out_dir: str | Path, checkpoint_dir: str
     if cfg.model.kind == "patch":
         vae.fit_pca(frames.astype(np.float32) / 127.5 - 1)
     loss = functools.partial(vae_loss, kl_weight=cfg.model.kl_weight, mse_weight=cfg.model.mse_weight)
-    result = train_and_save("train_vae", vae, loss, VaeClips(prepared, cfg.model.clip_frames), cfg.model, cfg.loop,
-                            [prepared], out_dir, checkpoint_dir, live_dir,
-                            save=lambda folder, m: _save_vae(folder, m, frames))
+    result = train_and_save(
+        "train_vae",
+        vae,
+        loss,
+        VaeClips(prepared, cfg.model.clip_frames),
+        cfg.model,
+        cfg.loop,
+        [prepared],
+        out_dir,
+        checkpoint_dir,
+        live_dir,
+        save=lambda folder, m: _save_vae(folder, m, frames),
+    )
     return {"steps": result.steps, "final_loss": result.losses[-1]["loss"]}
 
 
-def _latents(vae, clips: KeyframeClips, cfg: TrainGeneratorConfig, vae_cfg: VaeConfig, data: list,
-             checkpoint_dir: str | Path):
+def _latents(
+    vae, clips: KeyframeClips, cfg: TrainGeneratorConfig, vae_cfg: VaeConfig, data: list, checkpoint_dir: str | Path
+):
     """The clips' latents, in memory or in a keyed file beside the checkpoints (``cfg.latent_cache``)."""
     model = cfg.model
     if cfg.latent_cache == "memory":
@@ -89,16 +110,29 @@ def _latents(vae, clips: KeyframeClips, cfg: TrainGeneratorConfig, vae_cfg: VaeC
     batches = encode_clip_batches(vae, clips, model, cfg.loop.seed, patch_size_t=model.patch_size_t)
     # keyed by content: ``data`` holds the VAE's weights (the pretrained checkpoint's vae/ or train_vae's folder),
     # not their path, so a checkpoint replaced in place never reuses stale latents
-    key = cache_key({"data": {str(p): file_digest(p) for p in data},
-                     "noise": [model.image_noise_mean, model.image_noise_std], "patch_size_t": model.patch_size_t,
-                     "mirror": model.mirror_augment,
-                     "seed": cfg.loop.seed, "code": code_digest()})
+    key = cache_key(
+        {
+            "data": {str(p): file_digest(p) for p in data},
+            "noise": [model.image_noise_mean, model.image_noise_std],
+            "patch_size_t": model.patch_size_t,
+            "mirror": model.mirror_augment,
+            "seed": cfg.loop.seed,
+            "code": code_digest(),
+        }
+    )
     return disk_cache(checkpoint_dir, key, batches, len(clips))
 
 
-def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir: str | Path, out_dir: str | Path,
-                    checkpoint_dir: str | Path, live_dir: str | Path, cfg: TrainGeneratorConfig,
-                    vae_cfg: VaeConfig) -> dict:
+def train_generator(
+    prepared_dir: str | Path,
+    keyframes_dir: str | Path,
+    vae_dir: str | Path,
+    out_dir: str | Path,
+    checkpoint_dir: str | Path,
+    live_dir: str | Path,
+    cfg: TrainGeneratorConfig,
+    vae_cfg: VaeConfig,
+) -> dict:
     """Fine-tune (full) or train (tiny) the CogVideoX I2V transformer on the key-frame clips of the training split."""
     prepared, keyframes = Path(prepared_dir) / "train.h5", Path(keyframes_dir) / "train.h5"
     model = cfg.model
@@ -115,22 +149,34 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
     prompts = sorted(set(instructions))
     embeds, empty, text_dim = text.encode(prompts), text.encode([""])[0], text.dim
     del text  # (T5-XXL: ~9.5 GB in bf16)
-    log.info("train_generator: %d clips of %d key frames at %dx%d, %d distinct prompts", len(clips), frames,
-             height, width, len(prompts))
+    log.info(
+        "train_generator: %d clips of %d key frames at %dx%d, %d distinct prompts",
+        len(clips),
+        frames,
+        height,
+        width,
+        len(prompts),
+    )
     seed_everything(cfg.loop.seed)  # model initialisation
     latent_frames = 0
     if model.text_prior:  # the prior covers whole latent clips: their length, padded as the cache pads it
         with torch.no_grad():
-            latent_frames = pad_for_patch_t(encode_video(vae, to_model(clips[0])[None].permute(0, 2, 1, 3, 4)),
-                                            model.patch_size_t).shape[1]
-    transformer = build_transformer(model, vae.config.latent_channels, text_dim, height, width, frames, spatial,
-                                    latent_frames)
+            latent_frames = pad_for_patch_t(
+                encode_video(vae, to_model(clips[0])[None].permute(0, 2, 1, 3, 4)), model.patch_size_t
+            ).shape[1]
+    transformer = build_transformer(
+        model, vae.config.latent_channels, text_dim, height, width, frames, spatial, latent_frames
+    )
     if model.text_standardise:
         transformer.set_text_statistics(embeds)
     if model.lora_rank:
-        log.info("train_generator: LoRA rank %d on %s: %d trainable parameters of %d", model.lora_rank,
-                 model.lora_targets, trainable_parameters(transformer),
-                 sum(p.numel() for p in transformer.parameters()))
+        log.info(
+            "train_generator: LoRA rank %d on %s: %d trainable parameters of %d",
+            model.lora_rank,
+            model.lora_targets,
+            trainable_parameters(transformer),
+            sum(p.numel() for p in transformer.parameters()),
+        )
     data = [prepared, keyframes] + ([Path(vae_cfg.pretrained) / "vae"] if vae_cfg.pretrained else [Path(vae_dir)])
     if vae_cfg.pretrained:
         vae.enable_tiling()  # 17 frames at 768x1360 in one pass would not fit; diffusers' SFT scripts do the same
@@ -139,11 +185,23 @@ def train_generator(prepared_dir: str | Path, keyframes_dir: str | Path, vae_dir
         cache = _latents(vae, clips, cfg, vae_cfg, data, checkpoint_dir)
     vae.to("cpu")
     dataset = CachedClips(cache, embeds, np.array([prompts.index(s) for s in instructions]))
-    pipeline = make_pipeline(vae, transformer, build_scheduler(model), image_conditioning=model.image_conditioning,
-                             residual=model.residual)
+    pipeline = make_pipeline(
+        vae, transformer, build_scheduler(model), image_conditioning=model.image_conditioning, residual=model.residual
+    )
     loss = GeneratorLoss(pipeline, model, empty, height, width)
     result = train_and_save(
-        "train_generator", transformer, loss, dataset, model, cfg.loop, data, out_dir, checkpoint_dir, live_dir,
+        "train_generator",
+        transformer,
+        loss,
+        dataset,
+        model,
+        cfg.loop,
+        data,
+        out_dir,
+        checkpoint_dir,
+        live_dir,
         extra_meta={"keyframes": frames, "height": height, "width": width, "text_dim": text_dim},
-        save=lambda folder, m: save_generator(folder, m, model), ema_decay=model.ema_decay)
+        save=lambda folder, m: save_generator(folder, m, model),
+        ema_decay=model.ema_decay,
+    )
     return {"steps": result.steps, "final_loss": result.losses[-1]["loss"]}

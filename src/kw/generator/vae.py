@@ -36,16 +36,25 @@ def build_vae(cfg: VaeConfig):
     if cfg.pretrained:
         return load_pretrained(vae_class(cfg), "train_vae.model.pretrained", cfg.pretrained, "vae")
     if cfg.kind == "patch":
-        return vae_class(cfg)(patch_size=cfg.patch_size, latent_channels=cfg.latent_channels,
-                              hidden_channels=cfg.hidden_channels, refine_layers=cfg.refine_layers)
+        return vae_class(cfg)(
+            patch_size=cfg.patch_size,
+            latent_channels=cfg.latent_channels,
+            hidden_channels=cfg.hidden_channels,
+            refine_layers=cfg.refine_layers,
+        )
     from diffusers import AutoencoderKLCogVideoX
 
     n = len(cfg.block_out_channels)
     return AutoencoderKLCogVideoX(
-        block_out_channels=tuple(cfg.block_out_channels), latent_channels=cfg.latent_channels,
-        layers_per_block=cfg.layers_per_block, norm_num_groups=cfg.norm_num_groups,
-        down_block_types=("CogVideoXDownBlock3D",) * n, up_block_types=("CogVideoXUpBlock3D",) * n,
-        temporal_compression_ratio=4, scaling_factor=1.0)
+        block_out_channels=tuple(cfg.block_out_channels),
+        latent_channels=cfg.latent_channels,
+        layers_per_block=cfg.layers_per_block,
+        norm_num_groups=cfg.norm_num_groups,
+        down_block_types=("CogVideoXDownBlock3D",) * n,
+        up_block_types=("CogVideoXUpBlock3D",) * n,
+        temporal_compression_ratio=4,
+        scaling_factor=1.0,
+    )
 
 
 def load_vae(vae_dir: str | Path, cfg: VaeConfig):
@@ -77,7 +86,7 @@ def set_latent_scale(vae, videos: torch.Tensor) -> float:
     """Set ``vae.config.scaling_factor`` to 1 / the std of the posterior means of ``videos (B, 3, T, H, W)``, so
     the transformer's latents have unit variance (what the noise schedule assumes; diffusers' VAEs record it the
     same way). Returns the factor."""
-    z = torch.cat([vae.encode(videos[i:i + 64]).latent_dist.mode().float() for i in range(0, len(videos), 64)])
+    z = torch.cat([vae.encode(videos[i : i + 64]).latent_dist.mode().float() for i in range(0, len(videos), 64)])
     factor = float(1.0 / z.std())
     vae.register_to_config(scaling_factor=factor)
     return factor

@@ -1,5 +1,4 @@
-"""Config of the ``train_interp`` stage: FILM's size and its training loop.
-"""
+"""Config of the ``train_interp`` stage: FILM's size and its training loop."""
 
 from __future__ import annotations
 
@@ -33,15 +32,31 @@ class FilmConfig:
     def __post_init__(self) -> None:
         check_param_path("model.weights", self.weights, "file")
         check(self.pyramid_levels >= 2, "model.pyramid_levels", self.pyramid_levels, "must be >= 2")
-        check(1 <= self.fusion_pyramid_levels <= self.pyramid_levels, "model.fusion_pyramid_levels",
-               self.fusion_pyramid_levels, f"must be in [1, pyramid_levels={self.pyramid_levels}]")
-        check(1 <= self.specialized_levels < self.pyramid_levels, "model.specialized_levels",
-               self.specialized_levels, f"must be in [1, pyramid_levels={self.pyramid_levels})")
-        check(1 <= self.sub_levels <= self.pyramid_levels, "model.sub_levels", self.sub_levels,
-               f"must be in [1, pyramid_levels={self.pyramid_levels}]")
-        check(len(self.flow_convs) == len(self.flow_filters) == self.specialized_levels + 1, "model.flow_filters",
-               self.flow_filters, f"flow_convs and flow_filters need specialized_levels + 1 = "
-               f"{self.specialized_levels + 1} entries (the last is shared by coarser levels)")
+        check(
+            1 <= self.fusion_pyramid_levels <= self.pyramid_levels,
+            "model.fusion_pyramid_levels",
+            self.fusion_pyramid_levels,
+            f"must be in [1, pyramid_levels={self.pyramid_levels}]",
+        )
+        check(
+            1 <= self.specialized_levels < self.pyramid_levels,
+            "model.specialized_levels",
+            self.specialized_levels,
+            f"must be in [1, pyramid_levels={self.pyramid_levels})",
+        )
+        check(
+            1 <= self.sub_levels <= self.pyramid_levels,
+            "model.sub_levels",
+            self.sub_levels,
+            f"must be in [1, pyramid_levels={self.pyramid_levels}]",
+        )
+        check(
+            len(self.flow_convs) == len(self.flow_filters) == self.specialized_levels + 1,
+            "model.flow_filters",
+            self.flow_filters,
+            f"flow_convs and flow_filters need specialized_levels + 1 = "
+            f"{self.specialized_levels + 1} entries (the last is shared by coarser levels)",
+        )
         check(self.filters >= 1 and min(self.flow_filters) >= 2, "model.filters", self.filters, "must be >= 1")
 
 
@@ -51,5 +66,6 @@ class TrainInterpConfig:
 
     model: FilmConfig = field(default_factory=FilmConfig)
     # paper: Adam, lr 5e-5 (fine-tuning FILM); from scratch here, so higher
-    loop: LoopConfig = field(default_factory=lambda: LoopConfig(steps=500, batch_size=8, optimizer="adam", lr=5e-4,
-                                                                checkpoint_every=100))
+    loop: LoopConfig = field(
+        default_factory=lambda: LoopConfig(steps=500, batch_size=8, optimizer="adam", lr=5e-4, checkpoint_every=100)
+    )

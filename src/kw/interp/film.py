@@ -58,12 +58,14 @@ def warp(image: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
     """Backward warp: ``out[y, x] = image[y + flow_y, x + flow_x]`` (bilinear, border padding).
     ``image (B, C, H, W)``, ``flow (B, 2, H, W)`` pixels."""
     b, _, h, w = image.shape
-    ys, xs = torch.meshgrid(torch.arange(h, device=image.device, dtype=flow.dtype),
-                            torch.arange(w, device=image.device, dtype=flow.dtype), indexing="ij")
+    ys, xs = torch.meshgrid(
+        torch.arange(h, device=image.device, dtype=flow.dtype),
+        torch.arange(w, device=image.device, dtype=flow.dtype),
+        indexing="ij",
+    )
     x = (xs + flow[:, 0]) * (2.0 / max(w - 1, 1)) - 1.0
     y = (ys + flow[:, 1]) * (2.0 / max(h - 1, 1)) - 1.0
-    return F.grid_sample(image, torch.stack([x, y], dim=-1), mode="bilinear", padding_mode="border",
-                         align_corners=True)
+    return F.grid_sample(image, torch.stack([x, y], dim=-1), mode="bilinear", padding_mode="border", align_corners=True)
 
 
 class SubTreeExtractor(nn.Module):
@@ -102,8 +104,9 @@ class FeatureExtractor(nn.Module):
     def forward(self, pyramid: Sequence[torch.Tensor]) -> List[torch.Tensor]:
         n = len(pyramid)
         subs = [self.subtree(pyramid[i], min(n - i, self.cfg.sub_levels)) for i in range(n)]
-        return [torch.cat([subs[i - j][j] for j in range(min(i, self.cfg.sub_levels - 1) + 1)], dim=1)
-                for i in range(n)]
+        return [
+            torch.cat([subs[i - j][j] for j in range(min(i, self.cfg.sub_levels - 1) + 1)], dim=1) for i in range(n)
+        ]
 
 
 class FlowEstimator(nn.Module):
@@ -128,7 +131,8 @@ class PyramidFlow(nn.Module):
         super().__init__()
         self.specialised = nn.ModuleList(
             FlowEstimator(2 * feature_channels[i], cfg.flow_convs[i], cfg.flow_filters[i])
-            for i in range(cfg.specialized_levels))
+            for i in range(cfg.specialized_levels)
+        )
         shared_level = cfg.specialized_levels  # coarser levels share one estimator (same channel count)
         self.shared = FlowEstimator(2 * feature_channels[shared_level], cfg.flow_convs[-1], cfg.flow_filters[-1])
 
@@ -156,10 +160,13 @@ class Fusion(nn.Module):
         # level i upsamples what level i + 1 produced (the coarsest level passes its input through)
         below = [in_channels[-1] if i + 1 == self.levels - 1 else width[i + 1] for i in range(self.levels - 1)]
         # 2x2 conv with TensorFlow's "same" padding (one extra row/column at the bottom/right), as FILM's
-        self.up = nn.ModuleList(nn.Sequential(nn.ZeroPad2d((0, 1, 0, 1)), nn.Conv2d(below[i], width[i], 2))
-                                for i in range(self.levels - 1))
-        self.convs = nn.ModuleList(nn.Sequential(_conv(in_channels[i] + width[i], width[i]), _conv(width[i], width[i]))
-                                   for i in range(self.levels - 1))
+        self.up = nn.ModuleList(
+            nn.Sequential(nn.ZeroPad2d((0, 1, 0, 1)), nn.Conv2d(below[i], width[i], 2)) for i in range(self.levels - 1)
+        )
+        self.convs = nn.ModuleList(
+            nn.Sequential(_conv(in_channels[i] + width[i], width[i]), _conv(width[i], width[i]))
+            for i in range(self.levels - 1)
+        )
         self.out = nn.Conv2d(width[0], 3, 1)
 
     def forward(self, pyramid: Sequence[torch.Tensor]) -> torch.Tensor:
@@ -179,13 +186,17 @@ class Encoded:
 
     def select(self, index: torch.Tensor, levels: int | None = None) -> "Encoded":
         """The entries ``index (M,) int64`` (repeats allowed) of the ``levels`` finest levels (default all)."""
-        return Encoded([p.index_select(0, index) for p in self.pyramid[:levels]],
-                       [f.index_select(0, index) for f in self.features[:levels]])
+        return Encoded(
+            [p.index_select(0, index) for p in self.pyramid[:levels]],
+            [f.index_select(0, index) for f in self.features[:levels]],
+        )
 
     @staticmethod
     def cat(parts: Sequence["Encoded"]) -> "Encoded":
-        return Encoded([torch.cat(level) for level in zip(*(p.pyramid for p in parts))],
-                       [torch.cat(level) for level in zip(*(p.features for p in parts))])
+        return Encoded(
+            [torch.cat(level) for level in zip(*(p.pyramid for p in parts))],
+            [torch.cat(level) for level in zip(*(p.features for p in parts))],
+        )
 
 
 @dataclass
@@ -197,13 +208,16 @@ class PairFlows:
     to_second: List[torch.Tensor]
 
     def select(self, index: torch.Tensor) -> "PairFlows":
-        return PairFlows([f.index_select(0, index) for f in self.to_first],
-                         [f.index_select(0, index) for f in self.to_second])
+        return PairFlows(
+            [f.index_select(0, index) for f in self.to_first], [f.index_select(0, index) for f in self.to_second]
+        )
 
     @staticmethod
     def cat(parts: Sequence["PairFlows"]) -> "PairFlows":
-        return PairFlows([torch.cat(level) for level in zip(*(p.to_first for p in parts))],
-                         [torch.cat(level) for level in zip(*(p.to_second for p in parts))])
+        return PairFlows(
+            [torch.cat(level) for level in zip(*(p.to_first for p in parts))],
+            [torch.cat(level) for level in zip(*(p.to_second for p in parts))],
+        )
 
 
 class FILM(nn.Module):
@@ -222,16 +236,18 @@ class FILM(nn.Module):
         levels = self.cfg.pyramid_levels
         side = 2 ** (levels - 1)
         if images.shape[-1] % side or images.shape[-2] % side:
-            raise ValueError(f"FILM: image size {tuple(images.shape[-2:])} must be divisible by {side} "
-                             f"(pyramid_levels={levels})")
+            raise ValueError(
+                f"FILM: image size {tuple(images.shape[-2:])} must be divisible by {side} (pyramid_levels={levels})"
+            )
         pyramid = image_pyramid((images + 1) / 2 if self.cfg.unit_range else images, levels)
         return Encoded(pyramid, self.features(pyramid))
 
     def pair_flows(self, first: Encoded, second: Encoded) -> PairFlows:
         """Bidirectional flow pyramids (finest ``fusion_pyramid_levels`` levels) of ``N`` pairs."""
         fusion = self.cfg.fusion_pyramid_levels
-        return PairFlows(self.flow(second.features, first.features)[:fusion],
-                         self.flow(first.features, second.features)[:fusion])
+        return PairFlows(
+            self.flow(second.features, first.features)[:fusion], self.flow(first.features, second.features)[:fusion]
+        )
 
     def synthesize(self, first: Encoded, second: Encoded, flows: PairFlows, t: torch.Tensor) -> torch.Tensor:
         """Frames at times ``t (N,)`` in (0, 1): warp both inputs to ``t`` and fuse. ``first``, ``second`` and
@@ -261,7 +277,7 @@ class FILM(nn.Module):
         """Frame at time ``t (B,)`` in (0, 1) between ``first`` (t = 0) and ``second`` (t = 1); any size."""
         (first, (top, left, h, w)), (second, _) = self.pad(first), self.pad(second)
         enc0, enc1 = self.encode(first), self.encode(second)
-        return self.synthesize(enc0, enc1, self.pair_flows(enc0, enc1), t)[..., top:top + h, left:left + w]
+        return self.synthesize(enc0, enc1, self.pair_flows(enc0, enc1), t)[..., top : top + h, left : left + w]
 
 
 def ssim_loss(x: torch.Tensor, y: torch.Tensor, window: int = 7) -> torch.Tensor:
@@ -269,9 +285,9 @@ def ssim_loss(x: torch.Tensor, y: torch.Tensor, window: int = 7) -> torch.Tensor
     x, y = (x + 1) / 2, (y + 1) / 2
     pool = lambda z: F.avg_pool2d(z, window, stride=1, padding=window // 2, count_include_pad=False)  # noqa: E731
     mx, my = pool(x), pool(y)
-    vx, vy, cxy = pool(x * x) - mx ** 2, pool(y * y) - my ** 2, pool(x * y) - mx * my
-    c1, c2 = 0.01 ** 2, 0.03 ** 2
-    ssim = ((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx ** 2 + my ** 2 + c1) * (vx + vy + c2))
+    vx, vy, cxy = pool(x * x) - mx**2, pool(y * y) - my**2, pool(x * y) - mx * my
+    c1, c2 = 0.01**2, 0.03**2
+    ssim = ((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx**2 + my**2 + c1) * (vx + vy + c2))
     return 1 - ssim.mean()
 
 
@@ -283,8 +299,9 @@ def film_loss(model: FILM, batch, ssim_weight: float = 0.2) -> torch.Tensor:
 
 
 @torch.no_grad()
-def interpolate_pairs(model: FILM, images: torch.Tensor, pairs: torch.Tensor, times: torch.Tensor,
-                      chunk: int = 64) -> torch.Tensor:
+def interpolate_pairs(
+    model: FILM, images: torch.Tensor, pairs: torch.Tensor, times: torch.Tensor, chunk: int = 64
+) -> torch.Tensor:
     """In-between frames ``(M, 3, H, W)``, clamped to [-1, 1]: output ``m`` lies at time ``times[m]`` in (0, 1)
     between ``images[pairs[m, 0]]`` (t = 0) and ``images[pairs[m, 1]]`` (t = 1).
 
@@ -302,19 +319,28 @@ def interpolate_pairs(model: FILM, images: torch.Tensor, pairs: torch.Tensor, ti
     images, (top, left, h, w) = model.pad(images)
     fusion = model.cfg.fusion_pyramid_levels
     used, image_of = torch.unique(pairs, return_inverse=True)  # encode only the images some pair uses
-    encoded = Encoded.cat([model.encode(images.index_select(0, used[i:i + chunk])) for i in range(0, len(used), chunk)])
+    encoded = Encoded.cat(
+        [model.encode(images.index_select(0, used[i : i + chunk])) for i in range(0, len(used), chunk)]
+    )
     distinct, pair_of = torch.unique(image_of, dim=0, return_inverse=True)
-    flows = PairFlows.cat([model.pair_flows(encoded.select(distinct[i:i + chunk, 0]),
-                                            encoded.select(distinct[i:i + chunk, 1]))
-                           for i in range(0, len(distinct), chunk)])
+    flows = PairFlows.cat(
+        [
+            model.pair_flows(encoded.select(distinct[i : i + chunk, 0]), encoded.select(distinct[i : i + chunk, 1]))
+            for i in range(0, len(distinct), chunk)
+        ]
+    )
     encoded = encoded.select(torch.arange(len(used), device=images.device), fusion)  # coarse levels: flows only
     times = times.to(images.device, images.dtype)
     out = []
     for i in range(0, len(pairs), chunk):
-        ends = image_of[i:i + chunk]
-        frames = model.synthesize(encoded.select(ends[:, 0]), encoded.select(ends[:, 1]),
-                                  flows.select(pair_of[i:i + chunk]), times[i:i + chunk])
-        out.append(frames[..., top:top + h, left:left + w].clamp(-1, 1))
+        ends = image_of[i : i + chunk]
+        frames = model.synthesize(
+            encoded.select(ends[:, 0]),
+            encoded.select(ends[:, 1]),
+            flows.select(pair_of[i : i + chunk]),
+            times[i : i + chunk],
+        )
+        out.append(frames[..., top : top + h, left : left + w].clamp(-1, 1))
     return torch.cat(out)
 
 
@@ -334,9 +360,11 @@ def load_film_weights(model: FILM, path: str) -> FILM:
     from kw.errors import InputError
     from kw.weights import weights_file
 
-    missing, unexpected = model.load_state_dict(load_file(weights_file("train_interp.model.weights", path)),
-                                                strict=False)
+    missing, unexpected = model.load_state_dict(
+        load_file(weights_file("train_interp.model.weights", path)), strict=False
+    )
     if missing or unexpected:
-        raise InputError(f"{path}: does not match this FILM config (missing {missing[:3]}..., "
-                         f"unexpected {unexpected[:3]}...)")
+        raise InputError(
+            f"{path}: does not match this FILM config (missing {missing[:3]}..., unexpected {unexpected[:3]}...)"
+        )
     return model

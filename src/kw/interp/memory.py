@@ -70,13 +70,20 @@ def count_film(cfg: FilmConfig, height: int, width: int, dtype: torch.dtype = to
                 flows = film.pair_flows(a, a)
                 fused = a.select(torch.arange(n), cfg.fusion_pyramid_levels)
             t = torch.full((n,), 0.5)
-            counted[n] = {"encode": count(lambda: film.encode(images), [film]),
-                          "flows": count(lambda: film.pair_flows(a, a), [film]),
-                          "synthesize": count(lambda: film.synthesize(fused, fused, flows, t), [film])}
-        sizes = dict(encoding=_nbytes(a.pyramid + a.features) // 2,
-                     fusion_encoding=_nbytes(fused.pyramid + fused.features) // 2,
-                     flows=_nbytes(flows.to_first + flows.to_second) // 2)
+            counted[n] = {
+                "encode": count(lambda: film.encode(images), [film]),
+                "flows": count(lambda: film.pair_flows(a, a), [film]),
+                "synthesize": count(lambda: film.synthesize(fused, fused, flows, t), [film]),
+            }
+        sizes = dict(
+            encoding=_nbytes(a.pyramid + a.features) // 2,
+            fusion_encoding=_nbytes(fused.pyramid + fused.features) // 2,
+            flows=_nbytes(flows.to_first + flows.to_second) // 2,
+        )
     one, two = counted[1], counted[2]
-    return FilmCost(flops={p: float(one[p].flops) for p in PARTS},
-                    working={p: float(two[p].activations - one[p].activations) for p in PARTS},
-                    weights=one["encode"].weights, **sizes)
+    return FilmCost(
+        flops={p: float(one[p].flops) for p in PARTS},
+        working={p: float(two[p].activations - one[p].activations) for p in PARTS},
+        weights=one["encode"].weights,
+        **sizes,
+    )

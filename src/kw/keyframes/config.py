@@ -1,5 +1,4 @@
-"""Config of the ``keyframes`` stage (section ``keyframes``) and the top-level ``keyframe_ratio``.
-"""
+"""Config of the ``keyframes`` stage (section ``keyframes``) and the top-level ``keyframe_ratio``."""
 
 from __future__ import annotations
 
@@ -28,19 +27,31 @@ class KeyframesConfig:
 
     def __post_init__(self) -> None:
         check(self.selection in SELECTIONS, "keyframes.selection", self.selection, f"expected one of {SELECTIONS}")
-        check(len(self.state_keys) > 0 and len(set(self.state_keys)) == len(self.state_keys),
-               "keyframes.state_keys", self.state_keys, "must be a non-empty list without repeats")
+        check(
+            len(self.state_keys) > 0 and len(set(self.state_keys)) == len(self.state_keys),
+            "keyframes.state_keys",
+            self.state_keys,
+            "must be a non-empty list without repeats",
+        )
         from kw.readers.libero import STATE_KEYS
 
         unknown = [k for k in self.state_keys if k not in STATE_KEYS]
-        check(not unknown, "keyframes.state_keys", self.state_keys, f"unknown {unknown}; expected names from "
-               f"{sorted(STATE_KEYS)}")
+        check(
+            not unknown,
+            "keyframes.state_keys",
+            self.state_keys,
+            f"unknown {unknown}; expected names from {sorted(STATE_KEYS)}",
+        )
         check(self.frame_multiple >= 1, "keyframes.frame_multiple", self.frame_multiple, "must be >= 1")
         check(self.plot_episodes >= 0, "keyframes.plot_episodes", self.plot_episodes, "must be >= 0")
 
 
 def check_keyframe_ratio(ratio: float) -> float:
     """``keyframe_ratio`` is the share of an episode's frames kept as key frames, in (0, 1]."""
-    check(isinstance(ratio, (int, float)) and not isinstance(ratio, bool) and 0.0 < ratio <= 1.0,
-           "keyframe_ratio", ratio, "must be a number in (0, 1] (1.0 is the frame-to-frame baseline)")
+    check(
+        isinstance(ratio, (int, float)) and not isinstance(ratio, bool) and 0.0 < ratio <= 1.0,
+        "keyframe_ratio",
+        ratio,
+        "must be a number in (0, 1] (1.0 is the frame-to-frame baseline)",
+    )
     return float(ratio)

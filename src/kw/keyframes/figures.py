@@ -22,8 +22,9 @@ from kw.visual.sheets import contact_sheet  # noqa: E402
 _PNG_META = {"Software": None}  # no version string: same figure, same bytes
 
 
-def plot_trajectory(path: Path, states: np.ndarray, labels, rdp_idx: np.ndarray, uni_idx: np.ndarray,
-                    title: str) -> None:
+def plot_trajectory(
+    path: Path, states: np.ndarray, labels, rdp_idx: np.ndarray, uni_idx: np.ndarray, title: str
+) -> None:
     """``states (F, D)`` normalised; ``labels`` D names."""
     fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
     for ax, idx, name in ((axes[0], rdp_idx, "RDP"), (axes[1], uni_idx, "Uniform")):
@@ -41,13 +42,13 @@ def plot_trajectory(path: Path, states: np.ndarray, labels, rdp_idx: np.ndarray,
     plt.close(fig)
 
 
-def draw_episode(out_dir: Path, stem: str, frames: np.ndarray, states: np.ndarray, labels, k: int,
-                 instruction: str) -> None:
+def draw_episode(
+    out_dir: Path, stem: str, frames: np.ndarray, states: np.ndarray, labels, k: int, instruction: str
+) -> None:
     """Both figures for one episode; ``states (F, D)`` already normalised."""
     rdp_idx = select_rdp(states[None], k).indices[0]
     uni_idx = select_uniform(1, len(states), k).indices[0]
-    plot_trajectory(out_dir / f"{stem}_trajectory.png", states, labels, rdp_idx, uni_idx,
-                    f"{instruction} (K={k})")
+    plot_trajectory(out_dir / f"{stem}_trajectory.png", states, labels, rdp_idx, uni_idx, f"{instruction} (K={k})")
     cv2.imwrite(str(out_dir / f"{stem}_frames.png"), contact_sheet(frames, [rdp_idx, uni_idx]))
 
 

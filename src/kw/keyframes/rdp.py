@@ -138,7 +138,7 @@ def select_rdp(points: np.ndarray, k: int, normalise: bool = True, metric: str =
     chosen = np.take_along_axis(pos, order[:, : k - 2], axis=1)
     indices = np.sort(np.concatenate([np.zeros((e, 1), np.int64), chosen, np.full((e, 1), n - 1)], axis=1), axis=1)
     if k > 2:
-        eps = np.take_along_axis(v, order[:, k - 3: k - 2], axis=1)[:, 0]
+        eps = np.take_along_axis(v, order[:, k - 3 : k - 2], axis=1)[:, 0]
     else:
         top = v.max(axis=1) if n > 2 else np.full(e, -np.inf)
         eps = np.where(np.isfinite(top), np.nextafter(np.maximum(top, 0.0), np.inf), np.inf)
@@ -166,6 +166,8 @@ def keyframe_count(ratio: float, num_frames: int = 81, multiple: int = 8) -> int
         raise ValueError(f"keyframes.frame_multiple={multiple}: must divide num_frames - 1 = {num_frames - 1}")
     steps = int(np.floor(ratio * (num_frames - 1) / multiple + 0.5))
     if steps < 1:  # the clip would silently hold another ratio's key frames
-        raise ValueError(f"keyframe_ratio={ratio:g} keeps fewer than the smallest clip of {1 + multiple} key frames of "
-                         f"{num_frames}; use keyframe_ratio >= {multiple / 2 / (num_frames - 1):g}")
+        raise ValueError(
+            f"keyframe_ratio={ratio:g} keeps fewer than the smallest clip of {1 + multiple} key frames of "
+            f"{num_frames}; use keyframe_ratio >= {multiple / 2 / (num_frames - 1):g}"
+        )
     return 1 + multiple * steps

@@ -47,6 +47,7 @@ def split_normalisation(ds: PreparedDataset, keys) -> Tuple[np.ndarray, np.ndarr
     squared deviations); bit-identical to it when the split fits in one chunk."""
     if len(ds) <= STATE_CHUNK:
         return normalisation(ds.state_vectors(keys))
+
     def flat(a: int, b: int) -> np.ndarray:
         x = ds.state_vectors(keys, a, b)
         return x.reshape(-1, x.shape[-1])
@@ -65,8 +66,11 @@ def select_split(ds: PreparedDataset, keys, mean, std, k: int, selection: str) -
     """:func:`select` over a split's normalised state vectors, :data:`STATE_CHUNK` episodes at a time (each
     episode's selection is independent of the others)."""
     parts = [select((ds.state_vectors(keys, a, b) - mean) / std, k, selection) for a, b in _chunks(len(ds))]
-    return Selection(indices=np.concatenate([p.indices for p in parts]), eps=np.concatenate([p.eps for p in parts]),
-                     exact=np.concatenate([p.exact for p in parts]))
+    return Selection(
+        indices=np.concatenate([p.indices for p in parts]),
+        eps=np.concatenate([p.eps for p in parts]),
+        exact=np.concatenate([p.exact for p in parts]),
+    )
 
 
 def normalisation(train_states: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
@@ -86,13 +90,19 @@ def select(states: np.ndarray, k: int, selection: str) -> Selection:
 def summary(sel: Selection) -> dict:
     gaps = sel.gaps
     finite = sel.eps[np.isfinite(sel.eps)]
-    return {"episodes": int(len(sel.indices)), "mean_gap": float(gaps.mean()), "max_gap": int(gaps.max()),
-            "min_gap": int(gaps.min()), "exact_fraction": float(sel.exact.mean()),
-            "eps_median": float(np.median(finite)) if len(finite) else None}
+    return {
+        "episodes": int(len(sel.indices)),
+        "mean_gap": float(gaps.mean()),
+        "max_gap": int(gaps.max()),
+        "min_gap": int(gaps.min()),
+        "exact_fraction": float(sel.exact.mean()),
+        "eps_median": float(np.median(finite)) if len(finite) else None,
+    }
 
 
-def build_keyframes(prepared_dir: str | Path, out_dir: str | Path, cfg: KeyframesConfig, ratio: float
-                    ) -> Dict[str, dict]:
+def build_keyframes(
+    prepared_dir: str | Path, out_dir: str | Path, cfg: KeyframesConfig, ratio: float
+) -> Dict[str, dict]:
     """Select key frames for every split of ``prepared_dir``; write ``out_dir`` atomically; return meta."""
     prepared_dir = Path(prepared_dir)
     paths = {split: prepared_dir / f"{split}.h5" for split in SPLITS if (prepared_dir / f"{split}.h5").exists()}
@@ -105,9 +115,14 @@ def build_keyframes(prepared_dir: str | Path, out_dir: str | Path, cfg: Keyframe
         k = keyframe_count(ratio, num_frames, cfg.frame_multiple)
     except ValueError as err:
         raise InputError(str(err)) from None
-    meta = {"stage": "keyframes", "params": {**as_dict(cfg), "keyframe_ratio": ratio}, "k": k,
-            "num_frames": num_frames, "normalisation": {"mean": np.atleast_1d(mean).tolist(),
-                                                        "std": np.atleast_1d(std).tolist()}, "splits": {}}
+    meta = {
+        "stage": "keyframes",
+        "params": {**as_dict(cfg), "keyframe_ratio": ratio},
+        "k": k,
+        "num_frames": num_frames,
+        "normalisation": {"mean": np.atleast_1d(mean).tolist(), "std": np.atleast_1d(std).tolist()},
+        "splits": {},
+    }
     with atomic_path(out_dir, is_dir=True) as tmp:
         for split, path in paths.items():
             with PreparedDataset(path) as ds:
@@ -115,7 +130,8 @@ def build_keyframes(prepared_dir: str | Path, out_dir: str | Path, cfg: Keyframe
             write_selection(tmp / f"{split}.h5", sel, k, cfg.selection, ratio)
             fault_point("keyframes.split")
             meta["splits"][split] = summary(sel)
-            log.info("%s: %d episodes, K=%d, mean gap %.2f", split, len(sel.indices), k,
-                     meta["splits"][split]["mean_gap"])
+            log.info(
+                "%s: %d episodes, K=%d, mean gap %.2f", split, len(sel.indices), k, meta["splits"][split]["mean_gap"]
+            )
         write_json(tmp / "meta.json", meta)
     return meta

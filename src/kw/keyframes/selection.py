@@ -62,5 +62,9 @@ def write_selection(path: str | Path, sel: Selection, k: int, selection: str, ra
 def read_keyframes(path: str | Path) -> Selection:
     """Read one ``<split>.h5`` written by :func:`write_selection`."""
     with open_h5(path, "key-frame selection", keys=("indices", "eps", "exact")) as f:
-        return Selection(indices=f["indices"][()], eps=f["eps"][()], exact=f["exact"][()],
-                         method=str(f.attrs.get("selection", "rdp")))
+        return Selection(
+            indices=f["indices"][()],
+            eps=f["eps"][()],
+            exact=f["exact"][()],
+            method=str(f.attrs.get("selection", "rdp")),
+        )

@@ -106,8 +106,9 @@ class GuardedWorker:
             code = self.stop()
             raise ReaderNotStarted(
                 f"the reader process could not start (exit status {code}; its own error is printed above): most "
-                "often a script that calls kw without `if __name__ == \"__main__\":` around its top level "
-                "(multiprocessing imports the script again in the reader process)")
+                'often a script that calls kw without `if __name__ == "__main__":` around its top level '
+                "(multiprocessing imports the script again in the reader process)"
+            )
 
     @property
     def running(self) -> bool:
@@ -127,8 +128,10 @@ class GuardedWorker:
             raise
         if not ready:
             self.stop()
-            raise ReadAborted(f"reading did not finish within {self.timeout_s:g} s (a corrupt file can make "
-                              "libhdf5 loop); the reader was stopped")
+            raise ReadAborted(
+                f"reading did not finish within {self.timeout_s:g} s (a corrupt file can make "
+                "libhdf5 loop); the reader was stopped"
+            )
         try:
             reply = self._conn.recv()
         except (EOFError, OSError):

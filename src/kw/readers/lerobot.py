@@ -56,6 +56,7 @@ from kw.readers.libero import ACTION_DIM, LIBERO_SUITES, RawEpisode, value_probl
 from kw.readers.lerobot_info import DEFAULT_CHUNKS_SIZE, INFO, LerobotFormatError, format_path, read_info, video_keys
 from kw.readers.media import decode_images, decode_video_frames
 from kw.errors import InputError
+
 # Per-row columns every LeRobot dataset has (lerobot.datasets.utils.DEFAULT_FEATURES)
 TIMESTAMP, INDEX, TASK_INDEX = "timestamp", "index", "task_index"
 # v3.0 episode-table columns
@@ -103,11 +104,17 @@ class LerobotDataset:
                 raise LerobotFormatError(path, None, TASK_INDEX, "missing")
             # LeRobot writes the task strings as the frame's index (restored from pandas' metadata); without that
             # metadata the index comes back as __index_level_0__ or as a plain range (no strings: an error)
-            names = table["task"] if "task" in table.columns else table["__index_level_0__"] \
-                if "__index_level_0__" in table.columns else table.index.to_series()
+            names = (
+                table["task"]
+                if "task" in table.columns
+                else table["__index_level_0__"]
+                if "__index_level_0__" in table.columns
+                else table.index.to_series()
+            )
             if not any(isinstance(t, str) for t in names):
-                raise LerobotFormatError(path, None, "task", "no task strings (expected them as the index or a "
-                                         "'task' column)")
+                raise LerobotFormatError(
+                    path, None, "task", "no task strings (expected them as the index or a 'task' column)"
+                )
             if table[TASK_INDEX].dtype.kind not in "iu":  # a nullable Int64 is "i": its nulls are checked below
                 raise LerobotFormatError(path, None, TASK_INDEX, f"type {table[TASK_INDEX].dtype}, expected integers")
             names = [None if isinstance(t, float) and math.isnan(t) else t for t in names]  # pandas' null string
@@ -119,11 +126,14 @@ class LerobotDataset:
         where: Dict[int, str] = {}
         for at, index, task in rows:
             if not _is_count(index):
-                raise LerobotFormatError(path, None, at, f"task_index {_shown(index)}, expected a non-negative "
-                                         "integer")
+                raise LerobotFormatError(path, None, at, f"task_index {_shown(index)}, expected a non-negative integer")
             if not isinstance(task, str) or not task.strip():
-                raise LerobotFormatError(path, None, at, f"task {_shown(task)} (task_index {index}), expected the "
-                                         "task's instruction (a non-empty string)")
+                raise LerobotFormatError(
+                    path,
+                    None,
+                    at,
+                    f"task {_shown(task)} (task_index {index}), expected the task's instruction (a non-empty string)",
+                )
             if index in tasks:
                 raise LerobotFormatError(path, None, at, f"task_index {index} is listed twice (also {where[index]})")
             tasks[index], where[index] = task, at
@@ -137,8 +147,9 @@ class LerobotDataset:
             at = f"line {number}"
             for key in (EPISODE_INDEX, LENGTH):
                 if not _is_count(row[key]):
-                    raise LerobotFormatError(path, None, at, f"{key} {_shown(row[key])}, expected a non-negative "
-                                             "integer")
+                    raise LerobotFormatError(
+                        path, None, at, f"{key} {_shown(row[key])}, expected a non-negative integer"
+                    )
             tasks = row.get("tasks", [])
             if not isinstance(tasks, list) or not all(isinstance(t, str) and t.strip() for t in tasks):
                 raise LerobotFormatError(path, None, at, f"tasks {tasks!r}, expected a list of task strings")
@@ -174,19 +185,35 @@ class LerobotDataset:
                 seen[i] = f"{path.relative_to(self.root).as_posix()} {at}"
                 if last < first:
                     raise LerobotFormatError(path, None, TO_INDEX, f"{at}: {last} < {FROM_INDEX} {first}")
-                data = self._template("data_path", chunk_index=values[DATA_CHUNK][row],
-                                      file_index=values[DATA_FILE][row])
-                videos = {k: (self._template("video_path", video_key=k,
-                                             chunk_index=values[f"videos/{k}/chunk_index"][row],
-                                             file_index=values[f"videos/{k}/file_index"][row]),
-                              float(values[f"videos/{k}/from_timestamp"][row])) for k in self.video_keys}
+                data = self._template(
+                    "data_path", chunk_index=values[DATA_CHUNK][row], file_index=values[DATA_FILE][row]
+                )
+                videos = {
+                    k: (
+                        self._template(
+                            "video_path",
+                            video_key=k,
+                            chunk_index=values[f"videos/{k}/chunk_index"][row],
+                            file_index=values[f"videos/{k}/file_index"][row],
+                        ),
+                        float(values[f"videos/{k}/from_timestamp"][row]),
+                    )
+                    for k in self.video_keys
+                }
                 entries.append(EpisodeEntry(i, values[LENGTH][row], data, (first, last), videos))
         return sorted(entries, key=lambda e: e.index)
 
     # -- one episode ------------------------------------------------------------------------------------------------
-    def read_episode(self, entry: EpisodeEntry, suite: str, cameras: Mapping[str, str], camera: str,
-                     states: Mapping[str, str], action: str,
-                     select_frames: Optional[Callable[[np.ndarray], np.ndarray]] = None) -> RawEpisode:
+    def read_episode(
+        self,
+        entry: EpisodeEntry,
+        suite: str,
+        cameras: Mapping[str, str],
+        camera: str,
+        states: Mapping[str, str],
+        action: str,
+        select_frames: Optional[Callable[[np.ndarray], np.ndarray]] = None,
+    ) -> RawEpisode:
         """Read and validate one episode as a :class:`RawEpisode`.
 
         ``cameras`` maps LIBERO camera names to image features and ``camera`` picks one; ``states`` maps our state
@@ -200,9 +227,12 @@ class LerobotDataset:
             raise InputError(f"prepare.camera={camera!r}: not in data.lerobot.cameras ({', '.join(cameras)})")
         image = cameras[camera]
         if image not in self.features:
-            raise LerobotFormatError(self.root / INFO, None, image,
-                                     f"no such feature (data.lerobot.cameras.{camera}; the dataset has "
-                                     f"{', '.join(self.features)})")
+            raise LerobotFormatError(
+                self.root / INFO,
+                None,
+                image,
+                f"no such feature (data.lerobot.cameras.{camera}; the dataset has {', '.join(self.features)})",
+            )
         is_video = self.features[image].get("dtype") == "video"
         action_column, action_part = parse_column(action)
         columns = [action_column, TASK_INDEX, TIMESTAMP, *(parse_column(spec)[0] for spec in states.values())]
@@ -223,16 +253,25 @@ class LerobotDataset:
         if is_video:
             times = _vectors(table, TIMESTAMP, None, where, demo)[:, 0]
             path, start = entry.videos[image]
-            frames = decode_video_frames(path, start + times[rows],
-                                         lambda file, problem: LerobotFormatError(file, demo, image, problem))
+            frames = decode_video_frames(
+                path, start + times[rows], lambda file, problem: LerobotFormatError(file, demo, image, problem)
+            )
         else:
             cells = _column(table, image, where, demo)
             encoded = [_image_bytes(cells[int(i)].as_py()) for i in rows]
             frames = decode_images(encoded, lambda problem: LerobotFormatError(where, demo, image, problem))
         instruction = self.tasks[task]
-        return RawEpisode(source=str(self.root / f"episode_{entry.index:06d}"), demo=demo, suite=suite,
-                          task=re.sub(r"[^0-9a-z]+", "_", instruction.lower()).strip("_"), instruction=instruction,
-                          actions=actions, frames=frames, states=state_arrays, frame_steps=rows)
+        return RawEpisode(
+            source=str(self.root / f"episode_{entry.index:06d}"),
+            demo=demo,
+            suite=suite,
+            task=re.sub(r"[^0-9a-z]+", "_", instruction.lower()).strip("_"),
+            instruction=instruction,
+            actions=actions,
+            frames=frames,
+            states=state_arrays,
+            frame_steps=rows,
+        )
 
     def _rows(self, entry: EpisodeEntry, demo: str, columns: Sequence[str]):
         """The episode's rows of ``columns`` (those present: a missing one is reported by its reader). A v3 file holds
@@ -252,11 +291,17 @@ class LerobotDataset:
             table = table.slice(first, count) if first >= 0 else table.slice(0, 0)
             got = _column(table, INDEX, entry.data_file, demo).to_numpy()
             if first < 0 or len(got) != count or not np.array_equal(got, np.arange(*entry.rows)):
-                raise LerobotFormatError(entry.data_file, demo, INDEX, f"rows {entry.rows[0]}..{entry.rows[1] - 1} "
-                                         "(the episode table's dataset_from/to_index) are not contiguous in the file")
+                raise LerobotFormatError(
+                    entry.data_file,
+                    demo,
+                    INDEX,
+                    f"rows {entry.rows[0]}..{entry.rows[1] - 1} "
+                    "(the episode table's dataset_from/to_index) are not contiguous in the file",
+                )
         if table.num_rows != entry.length:
-            raise LerobotFormatError(entry.data_file, demo, None,
-                                     f"{table.num_rows} rows, but the episode table says {entry.length} steps")
+            raise LerobotFormatError(
+                entry.data_file, demo, None, f"{table.num_rows} rows, but the episode table says {entry.length} steps"
+            )
         return table
 
 
@@ -273,14 +318,22 @@ def state_widths(info: dict, states: Mapping[str, str], where: Path) -> Dict[str
     for name, spec in states.items():
         column, part = parse_column(spec)
         if column not in features:
-            raise LerobotFormatError(where, None, column, f"no such feature (data.lerobot.states.{name}; the dataset "
-                                     f"has {', '.join(features)})")
+            raise LerobotFormatError(
+                where,
+                None,
+                column,
+                f"no such feature (data.lerobot.states.{name}; the dataset has {', '.join(features)})",
+            )
         width = math.prod(features[column].get("shape", [1]))  # info.json's schema: a list of integers
         if part is not None:
             start, stop = part.start or 0, width if part.stop is None else part.stop
             if not 0 <= start < stop <= width:
-                raise LerobotFormatError(where, None, column, f"data.lerobot.states.{name}={spec!r}: the slice "
-                                         f"must select 1..{width} of its {width} values")
+                raise LerobotFormatError(
+                    where,
+                    None,
+                    column,
+                    f"data.lerobot.states.{name}={spec!r}: the slice must select 1..{width} of its {width} values",
+                )
             width = stop - start
         widths[name] = width
     return widths
@@ -295,10 +348,12 @@ def _vectors(table, column: str, part: Optional[slice], path: Path, demo: str) -
     if values.null_count:
         step = int(np.flatnonzero(values.is_null().to_numpy(zero_copy_only=False))[0])
         raise LerobotFormatError(path, demo, column, f"null at step {step}")
-    if pa.types.is_list(values.type) or pa.types.is_fixed_size_list(values.type) \
-            or pa.types.is_large_list(values.type):
-        lengths = set(values.value_lengths().to_pylist()) if not pa.types.is_fixed_size_list(values.type) else \
-            {values.type.list_size}
+    if pa.types.is_list(values.type) or pa.types.is_fixed_size_list(values.type) or pa.types.is_large_list(values.type):
+        lengths = (
+            set(values.value_lengths().to_pylist())
+            if not pa.types.is_fixed_size_list(values.type)
+            else {values.type.list_size}
+        )
         if len(lengths) > 1:
             raise LerobotFormatError(path, demo, column, f"rows of different widths {sorted(lengths)}")
         width = lengths.pop() if lengths else 0
@@ -310,8 +365,12 @@ def _vectors(table, column: str, part: Optional[slice], path: Path, demo: str) -
     if part is not None:
         start, stop = part.start or 0, data.shape[1] if part.stop is None else part.stop
         if not 0 <= start < stop <= data.shape[1]:
-            raise LerobotFormatError(path, demo, column, f"slice [{part.start or ''}:{part.stop or ''}] does not fit "
-                                     f"its width {data.shape[1]} (data.lerobot)")
+            raise LerobotFormatError(
+                path,
+                demo,
+                column,
+                f"slice [{part.start or ''}:{part.stop or ''}] does not fit its width {data.shape[1]} (data.lerobot)",
+            )
         data = data[:, part]
     problem = value_problem(data)  # non-finite, or beyond any robot quantity: the LIBERO reader's rule
     if problem:
@@ -388,9 +447,13 @@ def _counts(table, key: str, path: Path, integers: bool = True) -> list:
         raise LerobotFormatError(path, None, key, f"type {column.type}, expected {kind}")
     values = column.to_pylist()
     for row, value in enumerate(values):
-        if value is None or not 0 <= value < (2 ** 63 if integers else math.inf):  # 2**63: a uint64 past int64
-            raise LerobotFormatError(path, None, key, f"row {row}: {_shown(value)}, expected a non-negative "
-                                     f"{'integer' if integers else 'number'}")
+        if value is None or not 0 <= value < (2**63 if integers else math.inf):  # 2**63: a uint64 past int64
+            raise LerobotFormatError(
+                path,
+                None,
+                key,
+                f"row {row}: {_shown(value)}, expected a non-negative {'integer' if integers else 'number'}",
+            )
     return values
 
 
@@ -408,15 +471,19 @@ def check_root(root: str | Path, splits: Dict[str, Sequence[str]]) -> None:
     (``<root>/<suite>/meta/info.json``); ``splits`` maps a split's param to its suites."""
     root = Path(root)
     if not root.is_dir():
-        raise InputError(f"{root}: LeRobot root not found (data.lerobot_root: the folder holding one LeRobot "
-                         "dataset per suite, libero_90/, ...)")
+        raise InputError(
+            f"{root}: LeRobot root not found (data.lerobot_root: the folder holding one LeRobot "
+            "dataset per suite, libero_90/, ...)"
+        )
     present = [s for s in LIBERO_SUITES if (root / s / INFO).is_file()]
     if not present:
-        raise InputError(f"{root}: no LeRobot dataset in it (expected <suite>/{INFO.as_posix()} for some of "
-                         f"{', '.join(LIBERO_SUITES)})")
+        raise InputError(
+            f"{root}: no LeRobot dataset in it (expected <suite>/{INFO.as_posix()} for some of "
+            f"{', '.join(LIBERO_SUITES)})"
+        )
     for param, suites in splits.items():
         for suite in suites:
             if suite not in present:
-                raise InputError(f"{root}: suite {suite!r} of {param} has no LeRobot dataset (this root holds "
-                                 f"{', '.join(present)})")
-
+                raise InputError(
+                    f"{root}: suite {suite!r} of {param} has no LeRobot dataset (this root holds {', '.join(present)})"
+                )

@@ -28,9 +28,11 @@ from kw.readers.libero import RawFormatError
 VERSIONS = ("v2.0", "v2.1", "v3.0")
 INFO = Path("meta") / "info.json"
 # The fields LeRobot formats data_path / video_path with: v2.x one file per episode, v3.0 files of many episodes
-PLACEHOLDERS: Dict[str, Tuple[str, ...]] = {"v2.0": ("episode_chunk", "episode_index"),
-                                            "v2.1": ("episode_chunk", "episode_index"),
-                                            "v3.0": ("chunk_index", "file_index")}
+PLACEHOLDERS: Dict[str, Tuple[str, ...]] = {
+    "v2.0": ("episode_chunk", "episode_index"),
+    "v2.1": ("episode_chunk", "episode_index"),
+    "v3.0": ("chunk_index", "file_index"),
+}
 VIDEO_KEY = "video_key"  # video_path only: the video feature's name
 MAX_FPS = 1e6  # frames per second; more is a typo (and float() of a 400-digit integer overflows)
 DEFAULT_CHUNKS_SIZE = 1000  # episodes per chunk folder when info.json does not say (LeRobot's DEFAULT_CHUNK_SIZE)
@@ -64,6 +66,7 @@ def video_keys(info: Mapping) -> List[str]:
 
 def check_info(info, path: Path) -> None:
     """One :class:`LerobotFormatError` naming ``path`` and the key unless ``info`` follows the schema above."""
+
     def fail(key: Optional[str], problem: str):
         raise LerobotFormatError(path, None, key, problem)
 
@@ -98,8 +101,9 @@ def check_info(info, path: Path) -> None:
         if videos:
             fail("video_path", f"missing (the dataset has video features: {', '.join(videos)})")
     else:
-        _check_template(path, "video_path", info["video_path"], version,
-                        [{**fields, VIDEO_KEY: k} for k in videos or ["video"]])
+        _check_template(
+            path, "video_path", info["video_path"], version, [{**fields, VIDEO_KEY: k} for k in videos or ["video"]]
+        )
 
 
 def format_path(root: Path, info_path: Path, key: str, template: str, fields: Mapping[str, object]) -> Path:
@@ -108,11 +112,14 @@ def format_path(root: Path, info_path: Path, key: str, template: str, fields: Ma
     text = template.format(**fields)
     inside = posixpath.normpath(text)
     if "\0" in text:
-        raise LerobotFormatError(info_path, None, key, f"{template!r} formats to {text!r}, a path with a NUL "
-                                 "character")
+        raise LerobotFormatError(info_path, None, key, f"{template!r} formats to {text!r}, a path with a NUL character")
     if posixpath.isabs(inside) or inside == ".." or inside.startswith("../"):
-        raise LerobotFormatError(info_path, None, key, f"{template!r} points outside the dataset folder (to "
-                                 f"{text!r}); expected a path relative to it, inside it")
+        raise LerobotFormatError(
+            info_path,
+            None,
+            key,
+            f"{template!r} points outside the dataset folder (to {text!r}); expected a path relative to it, inside it",
+        )
     return root / inside
 
 
@@ -136,8 +143,13 @@ def _check_template(path: Path, key: str, template, version: str, samples: List[
         if conversion is not None or not pattern.fullmatch(spec):
             shown = "{" + name + (f"!{conversion}" if conversion else "") + (f":{spec}" if spec else "") + "}"
             like = "{video_key}" if name == VIDEO_KEY else f"{{{name}}} or {{{name}:06d}}"
-            raise LerobotFormatError(path, None, key, f"{shown} in {template!r}: expected {like} (no conversion, "
-                                     f"{'a string' if name == VIDEO_KEY else 'an integer'} format)")
+            raise LerobotFormatError(
+                path,
+                None,
+                key,
+                f"{shown} in {template!r}: expected {like} (no conversion, "
+                f"{'a string' if name == VIDEO_KEY else 'an integer'} format)",
+            )
     for sample in samples:
         try:
             format_path(path.parent.parent, path, key, template, sample)
@@ -157,4 +169,5 @@ def _is_number(value) -> bool:
 
 def _kind(value) -> str:
     return {dict: "a mapping", list: "a list", str: "a string", type(None): "null", bool: "a boolean"}.get(
-        type(value), f"a number ({value!r})")
+        type(value), f"a number ({value!r})"
+    )

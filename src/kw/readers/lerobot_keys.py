@@ -11,7 +11,6 @@ from kw.config import ConfigError, check
 from kw.readers.libero import IMAGE_KEYS, STATE_KEYS
 
 
-
 _COLUMN_RE = re.compile(r"^(?P<column>[^\[\]]+?)(\[(?P<start>\d*):(?P<stop>\d*)\])?$")
 
 
@@ -35,20 +34,32 @@ class LerobotKeys:
     ``keyframes.state_keys=[ee_pos,gripper_states]``."""
 
     # LIBERO camera name (prepare.camera) -> image feature
-    cameras: Dict[str, str] = field(default_factory=lambda: {"agentview_rgb": "observation.images.image",
-                                                             "eye_in_hand_rgb": "observation.images.wrist_image"})
+    cameras: Dict[str, str] = field(
+        default_factory=lambda: {
+            "agentview_rgb": "observation.images.image",
+            "eye_in_hand_rgb": "observation.images.wrist_image",
+        }
+    )
     # our state name -> "column" or "column[a:b]"
-    states: Dict[str, str] = field(default_factory=lambda: {"ee_pos": "observation.state[0:3]",
-                                                            "ee_ori": "observation.state[3:6]",
-                                                            "gripper_states": "observation.state[6:8]"})
+    states: Dict[str, str] = field(
+        default_factory=lambda: {
+            "ee_pos": "observation.state[0:3]",
+            "ee_ori": "observation.state[3:6]",
+            "gripper_states": "observation.state[6:8]",
+        }
+    )
     action: str = "action"
 
     def __post_init__(self) -> None:
         unknown = [c for c in self.cameras if c not in IMAGE_KEYS]
         check(not unknown, "data.lerobot.cameras", dict(self.cameras), f"unknown {unknown}; expected {IMAGE_KEYS}")
         unknown = [n for n in self.states if n not in STATE_KEYS]
-        check(not unknown, "data.lerobot.states", dict(self.states),
-              f"unknown {unknown}; expected names from {list(STATE_KEYS)}")
+        check(
+            not unknown,
+            "data.lerobot.states",
+            dict(self.states),
+            f"unknown {unknown}; expected names from {list(STATE_KEYS)}",
+        )
         check(len(self.states) > 0, "data.lerobot.states", dict(self.states), "must not be empty")
         for name, spec in self.states.items():
             try:

@@ -112,13 +112,21 @@ def _node(group: h5py.Group, key: str, path: Path, demo: Optional[str]):
         if link is None:
             return None
         if isinstance(link, h5py.ExternalLink):
-            raise LiberoFormatError(path, demo, where, f"an external link to {link.filename}:{link.path}; external "
-                                    "links are not followed (copy the data into the task file)")
+            raise LiberoFormatError(
+                path,
+                demo,
+                where,
+                f"an external link to {link.filename}:{link.path}; external "
+                "links are not followed (copy the data into the task file)",
+            )
         try:
             node = node[part]
         except (KeyError, OSError, RuntimeError) as err:
-            target = f"a soft link to {link.path} that points nowhere" if isinstance(link, h5py.SoftLink) else \
-                f"unreadable ({err})"
+            target = (
+                f"a soft link to {link.path} that points nowhere"
+                if isinstance(link, h5py.SoftLink)
+                else f"unreadable ({err})"
+            )
             raise LiberoFormatError(path, demo, where, target) from None
     return node
 
@@ -164,8 +172,15 @@ def demo_keys(f: h5py.File, path: Path) -> list:
     return sorted(keys, key=lambda k: int(_DEMO_RE.match(k).group(1)))
 
 
-def _read(group: h5py.Group, key: str, path: Path, demo: str, shape_tail: Tuple[int, ...], kind: str,
-          rows: Optional[np.ndarray] = None) -> np.ndarray:
+def _read(
+    group: h5py.Group,
+    key: str,
+    path: Path,
+    demo: str,
+    shape_tail: Tuple[int, ...],
+    kind: str,
+    rows: Optional[np.ndarray] = None,
+) -> np.ndarray:
     node = _node(group, key, path, demo)
     if node is None:
         raise LiberoFormatError(path, demo, key, "missing")
@@ -228,9 +243,15 @@ def demo_steps(f: h5py.File, path: Path, demo: str) -> int:
     return int(node.shape[0])
 
 
-def read_episode(f: h5py.File, path: Path, suite: str, demo: str, instruction: str,
-                 camera: str = "agentview_rgb",
-                 select_frames: Optional[Callable[[np.ndarray], np.ndarray]] = None) -> RawEpisode:
+def read_episode(
+    f: h5py.File,
+    path: Path,
+    suite: str,
+    demo: str,
+    instruction: str,
+    camera: str = "agentview_rgb",
+    select_frames: Optional[Callable[[np.ndarray], np.ndarray]] = None,
+) -> RawEpisode:
     """Read and validate one demo group of an open LIBERO file.
 
     ``select_frames(actions)`` may return the sorted steps whose images are needed (images dominate the I/O),
@@ -253,8 +274,17 @@ def read_episode(f: h5py.File, path: Path, suite: str, demo: str, instruction: s
         raise LiberoFormatError(path, demo, image_key, f"shape {image.shape}, but actions has {steps} steps")
     rows = np.arange(steps) if select_frames is None else np.asarray(select_frames(actions), dtype=np.int64)
     frames = _read(g, image_key, path, demo, (None, None, 3), "uint8", None if select_frames is None else rows)
-    return RawEpisode(source=str(path), demo=demo, suite=suite, task=task_name(path), instruction=instruction,
-                      actions=actions, frames=frames, states=states, frame_steps=rows)
+    return RawEpisode(
+        source=str(path),
+        demo=demo,
+        suite=suite,
+        task=task_name(path),
+        instruction=instruction,
+        actions=actions,
+        frames=frames,
+        states=states,
+        frame_steps=rows,
+    )
 
 
 def open_task_file(path: str | Path) -> h5py.File:
@@ -278,8 +308,12 @@ def task_file_contents(path: str | Path) -> Tuple[str, list]:
     try:
         str(path).encode("utf-8")
     except UnicodeEncodeError:
-        raise LiberoFormatError(path, None, None, "the file name is not valid UTF-8 (the prepared split records it "
-                                "as text); rename the file") from None
+        raise LiberoFormatError(
+            path,
+            None,
+            None,
+            "the file name is not valid UTF-8 (the prepared split records it as text); rename the file",
+        ) from None
     f = _cached_task_file(path)
     try:
         return read_instruction(f, path), demo_keys(f, path)
@@ -287,8 +321,14 @@ def task_file_contents(path: str | Path) -> Tuple[str, list]:
         raise LiberoFormatError(path, None, None, f"unreadable metadata ({err})") from None
 
 
-def read_task_episode(path: str | Path, suite: str, demo: str, instruction: str, camera: str = "agentview_rgb",
-                      select_frames: Optional[Callable[[np.ndarray], np.ndarray]] = None) -> RawEpisode:
+def read_task_episode(
+    path: str | Path,
+    suite: str,
+    demo: str,
+    instruction: str,
+    camera: str = "agentview_rgb",
+    select_frames: Optional[Callable[[np.ndarray], np.ndarray]] = None,
+) -> RawEpisode:
     """:func:`read_episode` on the task file :func:`task_file_contents` opened (reopened if this process is new)."""
     path = Path(path)
     try:
@@ -340,13 +380,14 @@ def check_root(root: str | Path, splits: Dict[str, Sequence[str]]) -> None:
         raise InputError(f"{root}: LIBERO root not found (data.libero_root: the folder holding libero_90/, ...)")
     present = [s for s in LIBERO_SUITES if (root / s).is_dir()]
     if not present:
-        raise InputError(f"{root}: no LIBERO suite folder in it (expected some of {', '.join(LIBERO_SUITES)}: "
-                         "point data.libero_root at LIBERO's datasets folder)")
+        raise InputError(
+            f"{root}: no LIBERO suite folder in it (expected some of {', '.join(LIBERO_SUITES)}: "
+            "point data.libero_root at LIBERO's datasets folder)"
+        )
     for param, suites in splits.items():
         for suite in suites:
             if suite not in present:
-                raise InputError(f"{root}: suite {suite!r} of {param} not found (this root holds "
-                                 f"{', '.join(present)})")
+                raise InputError(f"{root}: suite {suite!r} of {param} not found (this root holds {', '.join(present)})")
             if not suite_files(root, suite):
                 raise InputError(f"{root / suite}: no *{FILE_SUFFIX} task files (suite {suite!r} of {param})")
     check_distinct_files([path for suites in splits.values() for _, path in iter_suites(root, suites)])
@@ -359,8 +400,10 @@ def check_distinct_files(paths: Sequence[Path]) -> None:
     import filecmp
 
     def same(a: Path, b: Path) -> None:
-        raise InputError(f"{b}: is the same task file as {a} (a link or a copy): each task file may sit in one suite "
-                         "only, or its demos are both trained on and tested")
+        raise InputError(
+            f"{b}: is the same task file as {a} (a link or a copy): each task file may sit in one suite "
+            "only, or its demos are both trained on and tested"
+        )
 
     by_identity: Dict[tuple, Path] = {}
     by_size: Dict[int, List[Path]] = {}
@@ -383,8 +426,15 @@ def iter_suites(root: str | Path, suites: Sequence[str]) -> Iterator[Tuple[str, 
             yield suite, path
 
 
-def write_task_file(path: str | Path, instruction: str, problem_name: str, env_args: dict, bddl_file_name: str,
-                    demos: Iterable[Tuple[int, Dict[str, np.ndarray]]], extra_attrs: Optional[dict] = None) -> int:
+def write_task_file(
+    path: str | Path,
+    instruction: str,
+    problem_name: str,
+    env_args: dict,
+    bddl_file_name: str,
+    demos: Iterable[Tuple[int, Dict[str, np.ndarray]]],
+    extra_attrs: Optional[dict] = None,
+) -> int:
     """Write one LIBERO task file; ``demos`` yields ``(number, arrays)`` with the schema's keys (images upside
     down, ``obs/...`` paths) plus any extras; ``extra_attrs`` values are stored on ``data`` as JSON.
 

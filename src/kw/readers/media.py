@@ -21,8 +21,9 @@ SEEK_MARGIN_S = 1.0  # seek this far before the first time: a keyframe at or bef
 ErrorFactory = Callable[[Path, str], Exception]
 
 
-def decode_video_frames(path: Path, times: np.ndarray, error: ErrorFactory,
-                        tolerance: float = TIME_TOLERANCE_S) -> np.ndarray:
+def decode_video_frames(
+    path: Path, times: np.ndarray, error: ErrorFactory, tolerance: float = TIME_TOLERANCE_S
+) -> np.ndarray:
     """The frames of the mp4 at ``path`` nearest to ``times (N,)`` seconds (sorted) -> ``(N, H, W, 3) uint8``.
 
     Decodes forward from the keyframe before the first time (PyAV: any codec its FFmpeg decodes, AV1 through
@@ -42,8 +43,12 @@ def decode_video_frames(path: Path, times: np.ndarray, error: ErrorFactory,
             if not container.streams.video:
                 raise error(path, "no video stream")
             stream = container.streams.video[0]
-            container.seek(max(int((times[0] - SEEK_MARGIN_S) / stream.time_base), 0), stream=stream, backward=True,
-                           any_frame=False)
+            container.seek(
+                max(int((times[0] - SEEK_MARGIN_S) / stream.time_base), 0),
+                stream=stream,
+                backward=True,
+                any_frame=False,
+            )
             for frame in container.decode(stream):
                 if frame.pts is None:
                     raise error(path, "a frame without a presentation time")
@@ -62,8 +67,11 @@ def decode_video_frames(path: Path, times: np.ndarray, error: ErrorFactory,
     if len(off):
         i = off[0]
         found = "no frame at all" if best[i] is None else f"the nearest frame is {gap[i]:.4f} s away"
-        raise error(path, f"no frame at {times[i]:.4f} s ({found}; {len(off)} of {len(times)} requested times "
-                    f"off by more than {tolerance} s)")
+        raise error(
+            path,
+            f"no frame at {times[i]:.4f} s ({found}; {len(off)} of {len(times)} requested times "
+            f"off by more than {tolerance} s)",
+        )
     return np.stack(best)
 
 

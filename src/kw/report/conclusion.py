@@ -25,8 +25,7 @@ class Finding:
     detail: str
 
 
-def _count(metrics: Mapping[str, float], row: str, suite: str = "", metric: str = "object_accuracy"
-           ) -> Optional[tuple]:
+def _count(metrics: Mapping[str, float], row: str, suite: str = "", metric: str = "object_accuracy") -> Optional[tuple]:
     """``(successes, episodes)`` of ``row`` on ``suite`` (``""``: the held-out suites together), or None when the
     run lacks either."""
     prefix = f"{suite}/" if suite else ""
@@ -61,33 +60,68 @@ def conclusion(metrics: Mapping[str, float], claims: Mapping[str, float]) -> Lis
     out: List[Finding] = []
     oracle = _count(metrics, "oracle", seen) if seen else None
     if oracle:
-        works = ("The interpolation half works." if oracle[0] >= 0.8 * oracle[1]
-                 else "The interpolation half falls short.")
-        out.append(Finding(works, f"From the true key frames, the learned gaps and FILM move the right cube in "
-                                  f"{oracle[0]} of {oracle[1]} seen-task episodes (the oracle row)."))
+        works = (
+            "The interpolation half works." if oracle[0] >= 0.8 * oracle[1] else "The interpolation half falls short."
+        )
+        out.append(
+            Finding(
+                works,
+                f"From the true key frames, the learned gaps and FILM move the right cube in "
+                f"{oracle[0]} of {oracle[1]} seen-task episodes (the oracle row).",
+            )
+        )
     generated, ceiling = (_count(metrics, row, seen) if seen else None for row in ("keyworld", "vae"))
     if generated and ceiling:
-        lead = _level(generated, ceiling, ("The generator reads the scene.", "The generator reads the scene in part.",
-                                           "The generator does not read the scene yet."))
-        out.append(Finding(lead, f"It moves the right cube in {generated[0]} of {generated[1]} seen-task episodes "
-                                 f"(training goals in new arrangements), where the true key frames through its VAE "
-                                 f"reach {ceiling[0]}."))
+        lead = _level(
+            generated,
+            ceiling,
+            (
+                "The generator reads the scene.",
+                "The generator reads the scene in part.",
+                "The generator does not read the scene yet.",
+            ),
+        )
+        out.append(
+            Finding(
+                lead,
+                f"It moves the right cube in {generated[0]} of {generated[1]} seen-task episodes "
+                f"(training goals in new arrangements), where the true key frames through its VAE "
+                f"reach {ceiling[0]}.",
+            )
+        )
     held, held_ceiling = _count(metrics, "keyworld"), _count(metrics, "vae")
     if held and held_ceiling:
-        lead = _level(held, held_ceiling, ("Held out it generalises.", "Held out it generalises in part.",
-                                           "Held out it does not generalise."))
-        out.append(Finding(lead, f"It moves the right cube in {held[0]} of {held[1]} episodes of new goals, objects, "
-                                 f"slots and chained steps; the VAE ceiling: {held_ceiling[0]}."))
+        lead = _level(
+            held,
+            held_ceiling,
+            ("Held out it generalises.", "Held out it generalises in part.", "Held out it does not generalise."),
+        )
+        out.append(
+            Finding(
+                lead,
+                f"It moves the right cube in {held[0]} of {held[1]} episodes of new goals, objects, "
+                f"slots and chained steps; the VAE ceiling: {held_ceiling[0]}.",
+            )
+        )
     psnr = _interval(claims, f"{seen}/keyworld-static/psnr", 2, " dB") if seen else None
     if psnr:
         verb = {"above": "beats", "below": "trails", "no different from": "matches"}[psnr[0]]
-        out.append(Finding(f"Its PSNR {verb} copying the first frame.",
-                           f"On seen tasks, against the static row: {psnr[1]} (paired bootstrap, 95%)."))
+        out.append(
+            Finding(
+                f"Its PSNR {verb} copying the first frame.",
+                f"On seen tasks, against the static row: {psnr[1]} (paired bootstrap, 95%).",
+            )
+        )
     lookup = _count(metrics, "retrieval", seen) if seen else None
     if lookup:
-        out.append(Finding("Memory earns little.", f"The nearest training episode, played from the given frame, "
-                                                   f"moves the right cube in {lookup[0]} of {lookup[1]} seen-task "
-                                                   "episodes."))
+        out.append(
+            Finding(
+                "Memory earns little.",
+                f"The nearest training episode, played from the given frame, "
+                f"moves the right cube in {lookup[0]} of {lookup[1]} seen-task "
+                "episodes.",
+            )
+        )
     return out[:5]
 
 
@@ -95,13 +129,23 @@ def as_html(findings: List[Finding]) -> str:
     """The findings as an HTML list (escaped), the lead of each in bold."""
     import html
 
-    items = "".join(f"<li>{f'<strong>{html.escape(f.lead)}</strong> ' if f.lead else ''}{html.escape(f.detail)}</li>"
-                    for f in findings)
+    items = "".join(
+        f"<li>{f'<strong>{html.escape(f.lead)}</strong> ' if f.lead else ''}{html.escape(f.detail)}</li>"
+        for f in findings
+    )
     return f'<ul class="conclusion">{items}</ul>'
 
 
 def as_markdown(findings: List[Finding], width: int = 118) -> str:
     """The findings as a Markdown list, each item wrapped at ``width`` columns."""
-    items = [textwrap.fill(f"- **{f.lead}** {f.detail}", width=width, subsequent_indent="  ",
-                           break_long_words=False, break_on_hyphens=False) for f in findings]
+    items = [
+        textwrap.fill(
+            f"- **{f.lead}** {f.detail}",
+            width=width,
+            subsequent_indent="  ",
+            break_long_words=False,
+            break_on_hyphens=False,
+        )
+        for f in findings
+    ]
     return "\n".join(items) + "\n"

@@ -1,5 +1,4 @@
-"""Config of the ``report`` stage (section ``report``): the browsable ``reports/index.html``.
-"""
+"""Config of the ``report`` stage (section ``report``): the browsable ``reports/index.html``."""
 
 from __future__ import annotations
 

@@ -34,8 +34,9 @@ def experiment_commits(repo: str | Path, name: str) -> List[str]:
     if subprocess.run(["git", "rev-parse", "--git-dir"], cwd=repo, capture_output=True).returncode:
         raise InputError(f"--exp={name}: {Path(repo).resolve()} is not a git repository (run kw in the project)")
     out = _git(Path(repo), "for-each-ref", "--format=%(objectname) %(refname)", "refs/exps/")
-    return [sha for sha, ref in (line.split(" ", 1) for line in out.splitlines() if line)
-            if ref.rsplit("/", 1)[-1] == name]
+    return [
+        sha for sha, ref in (line.split(" ", 1) for line in out.splitlines() if line) if ref.rsplit("/", 1)[-1] == name
+    ]
 
 
 def fetch_experiment(repo: str | Path, name: str, dest: str | Path) -> Tuple[Path, Path, str]:
@@ -46,14 +47,20 @@ def fetch_experiment(repo: str | Path, name: str, dest: str | Path) -> Tuple[Pat
     if not commits:
         raise InputError(f"--exp={name}: no DVC experiment of that name in {repo} (see `dvc exp list --all-commits`)")
     if len(commits) > 1:
-        raise InputError(f"--exp={name}: {len(commits)} experiments have that name "
-                         f"({', '.join(c[:7] for c in commits)}); remove the old ones (`dvc exp remove`) or rename")
+        raise InputError(
+            f"--exp={name}: {len(commits)} experiments have that name "
+            f"({', '.join(c[:7] for c in commits)}); remove the old ones (`dvc exp remove`) or rename"
+        )
     commit = commits[0]
     dest.mkdir(parents=True, exist_ok=True)
     params = dest / "params.yaml"
     params.write_text(_git(repo, "show", f"{commit}:params.yaml"))
-    got = subprocess.run([dvc_command(), "get", str(repo), "models", "--rev", commit, "-o",
-                          str(dest / "models")], cwd=repo, capture_output=True, text=True)
+    got = subprocess.run(
+        [dvc_command(), "get", str(repo), "models", "--rev", commit, "-o", str(dest / "models")],
+        cwd=repo,
+        capture_output=True,
+        text=True,
+    )
     if got.returncode:
         reason = " ".join(got.stderr.split())[:300]
         raise InputError(f"--exp={name}: its models (commit {commit[:7]}) could not be fetched: {reason}")

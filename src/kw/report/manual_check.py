@@ -41,8 +41,9 @@ MAX_SCALE = 8  # the videos' enlargement: 8x of 128 px is 1024 px a panel; more 
 EXPORTED = ("video", "episode", "suite")  # what export.json records of each row, to check the filled sheet against
 
 
-def export(prepared_eval: str | Path, rollout_file: str | Path, out_dir: str | Path, per_suite: int = 5,
-           scale: int = 3) -> pd.DataFrame:
+def export(
+    prepared_eval: str | Path, rollout_file: str | Path, out_dir: str | Path, per_suite: int = 5, scale: int = 3
+) -> pd.DataFrame:
     """Write the videos and ``labels.csv`` (answers empty) into ``out_dir`` (a new folder); return the table."""
     from kw.data.prepared_split import PreparedDataset
     from kw.io import atomic_path, file_digest, open_h5, write_json
@@ -60,27 +61,41 @@ def export(prepared_eval: str | Path, rollout_file: str | Path, out_dir: str | P
         if not Path(path).is_file():
             raise InputError(f"{path}: {what} not found (run `dvc repro rollout` first)")
     rows = []
-    with atomic_path(out_dir, is_dir=True) as tmp, open_h5(rollout_file, "rollout file", ("episode", "keyworld",
-                                                                                         "gaps")) as ro, \
-            PreparedDataset(prepared_eval) as ds:
+    with (
+        atomic_path(out_dir, is_dir=True) as tmp,
+        open_h5(rollout_file, "rollout file", ("episode", "keyworld", "gaps")) as ro,
+        PreparedDataset(prepared_eval) as ds,
+    ):
         episodes = [int(e) for e in ro["episode"][()]]
         if episodes and max(episodes) >= len(ds):
-            raise InputError(f"{prepared_eval}: holds {len(ds)} episodes, but {rollout_file} rolled out episode "
-                             f"{max(episodes)}: pass the evaluation split the rollout was made from (eval.h5)")
+            raise InputError(
+                f"{prepared_eval}: holds {len(ds)} episodes, but {rollout_file} rolled out episode "
+                f"{max(episodes)}: pass the evaluation split the rollout was made from (eval.h5)"
+            )
         columns = {name: ds.column(name) for name in ("suite", "task", "demo", "instruction")}
         for suite, picks in episodes_per_suite([columns["suite"][e] for e in episodes], per_suite).items():
             for n, i in enumerate(picks):
                 e = episodes[i]
                 positions = np.concatenate([[0], np.cumsum(ro["gaps"][i])])
-                video = labelled_panels([ds.frames(e), ro["keyworld"][i]], ["ground truth", "KeyWorld"],
-                                        scale=scale, keyframes=[None, positions])  # KeyWorld's key frames
+                video = labelled_panels(
+                    [ds.frames(e), ro["keyworld"][i]],
+                    ["ground truth", "KeyWorld"],
+                    scale=scale,
+                    keyframes=[None, positions],
+                )  # KeyWorld's key frames
                 name = f"{suite}_{n}.mp4"
                 write_h264(tmp / name, video, ds.fps)
                 rows.append({"video": name, "episode": e, **{k: v[e] for k, v in columns.items()}, ANSWER: ""})
         table = pd.DataFrame(rows, columns=list(COLUMNS))
         table.to_csv(tmp / LABELS, index=False)
-        write_json(tmp / EXPORT, {"rollout": str(rollout_file), "rollout_md5": file_digest(rollout_file),
-                                  "videos": [{k: r[k] for k in EXPORTED} for r in rows]})
+        write_json(
+            tmp / EXPORT,
+            {
+                "rollout": str(rollout_file),
+                "rollout_md5": file_digest(rollout_file),
+                "videos": [{k: r[k] for k in EXPORTED} for r in rows],
+            },
+        )
     return table
 
 
@@ -105,16 +120,24 @@ def read_export(labels_csv: str | Path) -> dict:
     record = Path(labels_csv).parent / EXPORT
     again = "export again into a new folder (`kw manual-check export`) and answer its sheet"
     if not record.exists():
-        raise InputError(f"{record}: missing beside {Path(labels_csv).name} (it lists the exported videos the "
-                         f"answers are checked against); {again}")
+        raise InputError(
+            f"{record}: missing beside {Path(labels_csv).name} (it lists the exported videos the "
+            f"answers are checked against); {again}"
+        )
     if not record.resolve().is_file():
         raise InputError(f"{record}: not a regular file; {again}")
     made = read_json(record)
     videos = made.get("videos") if isinstance(made, dict) else None
-    if not isinstance(made, dict) or not isinstance(made.get("rollout_md5"), str) or not isinstance(videos, list) \
-            or not all(isinstance(v, dict) and set(EXPORTED) <= set(v) for v in videos):
-        raise InputError(f"{record}: not an export record (expected rollout_md5 and videos with "
-                         f"{', '.join(EXPORTED)}); it was edited or cut: {again}")
+    if (
+        not isinstance(made, dict)
+        or not isinstance(made.get("rollout_md5"), str)
+        or not isinstance(videos, list)
+        or not all(isinstance(v, dict) and set(EXPORTED) <= set(v) for v in videos)
+    ):
+        raise InputError(
+            f"{record}: not an export record (expected rollout_md5 and videos with "
+            f"{', '.join(EXPORTED)}); it was edited or cut: {again}"
+        )
     if not videos:
         raise InputError(f"{record}: lists no exported video; {again}")
     return made
@@ -127,11 +150,15 @@ def check_rollout(labels_csv: str | Path, rollout_file: str | Path) -> None:
 
     made_from = read_export(labels_csv)
     if not Path(rollout_file).is_file():
-        raise InputError(f"{rollout_file}: rollout file not found, so the videos cannot be checked against it "
-                         "(--rollout names the folder of the rollout they were exported from)")
+        raise InputError(
+            f"{rollout_file}: rollout file not found, so the videos cannot be checked against it "
+            "(--rollout names the folder of the rollout they were exported from)"
+        )
     if made_from["rollout_md5"] != file_digest(rollout_file):
-        raise InputError(f"{labels_csv}: its videos were exported from another rollout than {rollout_file} (rerun "
-                         "since?): export again, or pass the rollout they came from")
+        raise InputError(
+            f"{labels_csv}: its videos were exported from another rollout than {rollout_file} (rerun "
+            "since?): export again, or pass the rollout they came from"
+        )
 
 
 def check_rows(table: pd.DataFrame, path: Path, made: dict) -> None:
@@ -142,20 +169,27 @@ def check_rows(table: pd.DataFrame, path: Path, made: dict) -> None:
     for i, row in table.iterrows():
         line, video = i + 2, row["video"]  # line 1 is the header
         if video in first_line:
-            raise InputError(f"{path}: line {line}: video {video!r} again (first on line {first_line[video]}); "
-                             "one row per video")
+            raise InputError(
+                f"{path}: line {line}: video {video!r} again (first on line {first_line[video]}); one row per video"
+            )
         first_line[video] = line
         if video not in exported:
-            raise InputError(f"{path}: line {line}: video {video!r} was not exported ({EXPORT} lists "
-                             f"{len(exported)}); remove the row")
+            raise InputError(
+                f"{path}: line {line}: video {video!r} was not exported ({EXPORT} lists "
+                f"{len(exported)}); remove the row"
+            )
         want = exported[video]
         if (str(row["episode"]), row["suite"]) != (str(want["episode"]), want["suite"]):
-            raise InputError(f"{path}: line {line}: {video} was exported as episode {want['episode']} of "
-                             f"{want['suite']}, not episode {row['episode']} of {row['suite']}")
+            raise InputError(
+                f"{path}: line {line}: {video} was exported as episode {want['episode']} of "
+                f"{want['suite']}, not episode {row['episode']} of {row['suite']}"
+            )
     missing = [v for v in exported if v not in first_line]
     if missing:
-        raise InputError(f"{path}: {len(missing)} of the {len(exported)} exported videos have no row (first: "
-                         f"{missing[0]}); restore them from the export and answer them")
+        raise InputError(
+            f"{path}: {len(missing)} of the {len(exported)} exported videos have no row (first: "
+            f"{missing[0]}); restore them from the export and answer them"
+        )
 
 
 def _existing_sheet(labels_csv: str | Path) -> Path:
@@ -190,8 +224,9 @@ def score(labels_csv: str | Path) -> Dict[str, float]:
     return metrics
 
 
-def write_scores(labels_csv: str | Path, output: str | Path,
-                 rollout_file: str | Path | None = None) -> Dict[str, float]:
+def write_scores(
+    labels_csv: str | Path, output: str | Path, rollout_file: str | Path | None = None
+) -> Dict[str, float]:
     """:func:`score` (and :func:`check_rollout` when ``rollout_file`` is given), written to ``output`` (JSON,
     atomically) when every check passed; returns the metrics."""
     from kw.io import check_writable, write_json
@@ -202,8 +237,10 @@ def write_scores(labels_csv: str | Path, output: str | Path,
     export_folder = _existing_sheet(labels_csv).resolve().parent
     own = {export_folder / EXPORT, *(export_folder / str(v["video"]) for v in read_export(labels_csv)["videos"])}
     if Path(output).resolve() in own:  # the record and videos the answers are checked against
-        raise InputError(f"--output={output}: is one of the export's own files; name the metrics file to write "
-                         "(e.g. metrics/manual_check.json)")
+        raise InputError(
+            f"--output={output}: is one of the export's own files; name the metrics file to write "
+            "(e.g. metrics/manual_check.json)"
+        )
     if rollout_file is not None:
         check_rollout(labels_csv, rollout_file)
     metrics = score(labels_csv)

@@ -18,8 +18,7 @@ import pandas as pd
 
 from kw.report.conclusion import Finding
 from kw.report.paper_runs import RUNS, STRIPS, comparable_runs, load_runs, machine
-from kw.report.paper_tables import (complexity_gain, counted_table1, tables, timed_alike, timed_on_label,
-                                    verdicts)
+from kw.report.paper_tables import complexity_gain, counted_table1, tables, timed_alike, timed_on_label, verdicts
 
 PAGE_VARIANTS = ("keyworld-20", "frame-to-frame", "uniform-20")  # the videos' panels after the ground truth
 OWN_FIGURES = ("figure3_*.png", "figure3_*.csv", "figure4_density.png", "strip_*.png")
@@ -27,8 +26,15 @@ OWN_FIGURES = ("figure3_*.png", "figure3_*.csv", "figure4_density.png", "strip_*
 
 def markdown(df: pd.DataFrame, digits: int = 3) -> str:
     """A table as GitHub markdown: floats to ``digits`` places, ``-`` where a value is missing."""
-    shown = df.apply(lambda col: col.map(lambda x: "-" if x is None or (isinstance(x, float) and np.isnan(x))
-                                         else (f"{x:.{digits}f}" if isinstance(x, (float, np.floating)) else x)))
+    shown = df.apply(
+        lambda col: col.map(
+            lambda x: (
+                "-"
+                if x is None or (isinstance(x, float) and np.isnan(x))
+                else (f"{x:.{digits}f}" if isinstance(x, (float, np.floating)) else x)
+            )
+        )
+    )
     return shown.to_markdown(disable_numparse=True)
 
 
@@ -50,8 +56,11 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
             continue  # their videos are not here (git-ignored: a fresh clone): the strips stay as they were made
         for stale in out_dir.glob(pattern):
             stale.unlink()
-    info = json.loads((repo / RUNS / "machine.json").read_text()) if (repo / RUNS / "machine.json").is_file() \
+    info = (
+        json.loads((repo / RUNS / "machine.json").read_text())
+        if (repo / RUNS / "machine.json").is_file()
         else machine(repo)
+    )
     where = f"profile `{info['profile']}`, {info['machine']}, device {info['device']}"
     t = tables(runs)
     counted = counted_table1(repo)
@@ -62,42 +71,55 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
     if not all(alike.values()):  # name the machines: times from two of them are not compared
         elsewhere = [n for n, same in alike.items() if not same]
         here = [n for n, same in alike.items() if same]
-        origin += (f" **Times come from more than one machine**: {', '.join(elsewhere)} on "
-                   f"{'; '.join(sorted({timed_on_label(runs[n]) for n in elsewhere}))}, the others on "
-                   f"{runs[here[0]].get('timed_on') or 'one machine not recorded (they ran before machines were)'}. "
-                   "Speed-ups and Figure 4's bars are shown only for "
-                   f"{', '.join(here)}.")
-    lines = ["# KeyWorld: the paper's tables, reproduced", "", f"Produced by: {where}. Variants: "
-             + ", ".join(runs) + ". " + origin, ""]
+        origin += (
+            f" **Times come from more than one machine**: {', '.join(elsewhere)} on "
+            f"{'; '.join(sorted({timed_on_label(runs[n]) for n in elsewhere}))}, the others on "
+            f"{runs[here[0]].get('timed_on') or 'one machine not recorded (they ran before machines were)'}. "
+            "Speed-ups and Figure 4's bars are shown only for "
+            f"{', '.join(here)}."
+        )
+    lines = [
+        "# KeyWorld: the paper's tables, reproduced",
+        "",
+        f"Produced by: {where}. Variants: " + ", ".join(runs) + ". " + origin,
+        "",
+    ]
     claims = verdicts({name: r["metrics"] for name, r in runs.items()}, alike, t.get("claims_intervals"))
     if claims:
         lines += ["## The paper's claims at this scale", ""] + [f"- {c}" for c in claims] + [""]
-    captions = {"table1_time": "Table 1: inference time per episode by component (warm-up excluded)",
-                "table2_quality": "Table 2: quality per suite (PSNR dB, SSIM, object-level accuracy by the "
-                                  "automated judge); reference rows need no generator",
-                "table3_rdp_vs_uniform": "Table 3: motion-aware (RDP) vs Uniform key frames at 20%",
-                "figure4_density": "Figure 4: cost and CV-weighted normalised quality index per key-frame density "
-                                   "(overall and per test set, as the paper draws it)",
-                "figure4_raw": "Figure 4 raw data (KeyWorld rows)",
-                "appendixE_gap_rmse": "Appendix E: gap estimator RMSE (frames) on true key frames",
-                "table1_counted": "Table 1 at paper shape, counted (not timed): FLOPs per episode of the full "
-                                  "profile's models on fake tensors (benchmarks/paper_scale.py), beside the paper's "
-                                  "measured speed-ups",
-                "claims_intervals": "The comparisons above with paired bootstrap 95% intervals over episodes "
-                                    "(\"not significant\" where the interval holds 0)"}
+    captions = {
+        "table1_time": "Table 1: inference time per episode by component (warm-up excluded)",
+        "table2_quality": "Table 2: quality per suite (PSNR dB, SSIM, object-level accuracy by the "
+        "automated judge); reference rows need no generator",
+        "table3_rdp_vs_uniform": "Table 3: motion-aware (RDP) vs Uniform key frames at 20%",
+        "figure4_density": "Figure 4: cost and CV-weighted normalised quality index per key-frame density "
+        "(overall and per test set, as the paper draws it)",
+        "figure4_raw": "Figure 4 raw data (KeyWorld rows)",
+        "appendixE_gap_rmse": "Appendix E: gap estimator RMSE (frames) on true key frames",
+        "table1_counted": "Table 1 at paper shape, counted (not timed): FLOPs per episode of the full "
+        "profile's models on fake tensors (benchmarks/paper_scale.py), beside the paper's "
+        "measured speed-ups",
+        "claims_intervals": "The comparisons above with paired bootstrap 95% intervals over episodes "
+        '("not significant" where the interval holds 0)',
+    }
     for key, df in t.items():
         stamp = [] if key == "table1_counted" else [f"_{where}_", ""]  # counted, not run on this machine
         lines += [f"## {captions[key]}", "", *stamp, markdown(df), ""]
     judge = next(iter(runs.values()))["metrics"].get("judge_gt_correct")
     if judge is not None:
-        lines += [f"Judge accuracy on ground-truth videos: {judge:.3f} (the object-level accuracy above is read "
-                  "by this judge).", ""]
+        lines += [
+            f"Judge accuracy on ground-truth videos: {judge:.3f} (the object-level accuracy above is read "
+            "by this judge).",
+            "",
+        ]
     if "figure4_density" in t:
         d = t["figure4_density"]
         panels = [c for c in d.columns if c.startswith("quality index ")] or ["quality index"]
         fig, axes = plt.subplots(1, len(panels), figsize=(3.4 * len(panels), 3.2), squeeze=False)
-        ticks = [n.replace("keyworld-", "").replace("frame-to-frame", "f2f") + ("%" if n.startswith("keyworld") else "")
-                 for n in d.index]  # key-frame share of the 81 frames
+        ticks = [
+            n.replace("keyworld-", "").replace("frame-to-frame", "f2f") + ("%" if n.startswith("keyworld") else "")
+            for n in d.index
+        ]  # key-frame share of the 81 frames
         for ax, col in zip(axes[0], panels):
             ax.bar(ticks, d["total time (s)"], color="#9db4d6")
             for tick, seconds in zip(ticks, d["total time (s)"]):
@@ -110,8 +132,9 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
             twin.set_ylim(-0.05, 1.05)
             twin.tick_params(labelsize=7)
             ax.set_title(col.replace("quality index ", "") if col != "quality index" else "all suites", fontsize=9)
-        fig.suptitle(f"cost (bars) and quality index (line) per density, one panel per test set ({info['profile']})",
-                     fontsize=9)
+        fig.suptitle(
+            f"cost (bars) and quality index (line) per density, one panel per test set ({info['profile']})", fontsize=9
+        )
         fig.tight_layout()
         fig.savefig(out_dir / "figure4_density.png", dpi=100, metadata={"Software": None})
         plt.close(fig)
@@ -131,22 +154,37 @@ def write_report(repo: str | Path = ".", out_dir: str | Path = "reports/paper") 
             fig.savefig(out_dir / f"figure3_{metric}.png", dpi=100, metadata={"Software": None})
             plt.close(fig)
             g.to_csv(out_dir / f"figure3_{metric}.csv", index=False, float_format="%.6g")
-            lines += [f"## Figure 3 ({metric}): gain against trajectory complexity", "",
-                      f"Least-squares trend: gain = {slope:.4g} x complexity + {intercept:.4g} "
-                      f"({len(g)} episodes; data in `figure3_{metric}.csv`).", "",
-                      f"![Figure 3 {metric}](figure3_{metric}.png)", ""]
+            lines += [
+                f"## Figure 3 ({metric}): gain against trajectory complexity",
+                "",
+                f"Least-squares trend: gain = {slope:.4g} x complexity + {intercept:.4g} "
+                f"({len(g)} episodes; data in `figure3_{metric}.csv`).",
+                "",
+                f"![Figure 3 {metric}](figure3_{metric}.png)",
+                "",
+            ]
     strips = _frame_strips(repo, runs, out_dir) if remakes_strips else sorted(out_dir.glob("strip_*.png"))
     if strips:
-        lines += ["## Frame strips (rows: ground truth, then each variant, named on the left; every 10th frame, "
-                  "numbered 0-80)", ""]
+        lines += [
+            "## Frame strips (rows: ground truth, then each variant, named on the left; every 10th frame, "
+            "numbered 0-80)",
+            "",
+        ]
         lines += [f"![{p.stem}]({p.name})" for p in strips] + [""]
     (out_dir / "README.md").write_text("\n".join(lines) + "\n")
     write_page(repo, out_dir, runs, t, captions, claims, f"{where}. {origin}")
     return out_dir / "README.md"
 
 
-def write_page(repo: Path, out_dir: Path, runs: Dict[str, dict], t: Dict[str, pd.DataFrame],
-               captions: Dict[str, str], claims: Sequence[str], where: str) -> Path:
+def write_page(
+    repo: Path,
+    out_dir: Path,
+    runs: Dict[str, dict],
+    t: Dict[str, pd.DataFrame],
+    captions: Dict[str, str],
+    claims: Sequence[str],
+    where: str,
+) -> Path:
     """``out_dir/index.html``: the report's tables, claims and figures, and for the episodes every variant kept,
     videos of ground truth | KeyWorld-20 | oracle key frames | frame-to-frame | Uniform-20 (``out_dir/videos/``),
     KeyWorld-20's key frames marked on the timeline."""
@@ -163,8 +201,10 @@ def write_page(repo: Path, out_dir: Path, runs: Dict[str, dict], t: Dict[str, pd
         first = videos[names[0]]
         labels += names[:1] + (["oracle key frames"] if "oracle" in first else []) + names[1:]
         shared = [int(e) for e in first["episode"] if all(int(e) in v["episode"] for v in videos.values())]
-        with atomic_path(out_dir / "videos", is_dir=True) as tmp, \
-                PreparedDataset(repo / "data" / "prepared" / "eval.h5") as ds:
+        with (
+            atomic_path(out_dir / "videos", is_dir=True) as tmp,
+            PreparedDataset(repo / "data" / "prepared" / "eval.h5") as ds,
+        ):
             suite_of, instructions = ds.column("suite"), ds.column("instruction")
             for e in shared:
                 rows = {n: int(np.flatnonzero(v["episode"] == e)[0]) for n, v in videos.items()}
@@ -179,20 +219,33 @@ def write_page(repo: Path, out_dir: Path, runs: Dict[str, dict], t: Dict[str, pd
                 ticks[1] = marks  # KeyWorld-20's key frames, under its own panel
                 name = f"episode_{e}.mp4"
                 write_h264(tmp / name, labelled_panels(panels, labels, keyframes=ticks), ds.fps)
-                clips.append(Clip(f"videos/{name}", suite_of[e], e, instructions[e],
-                                  start_s=len(panels[0]) / 2 / ds.fps))
+                clips.append(
+                    Clip(f"videos/{name}", suite_of[e], e, instructions[e], start_s=len(panels[0]) / 2 / ds.fps)
+                )
     clips.sort(key=lambda c: (c.suite, c.episode))
     figures = [p.name for p in sorted(out_dir.glob("*.png"))]
-    figure_captions = {"figure4_density": "Figure 4: cost (bars) and quality index (line) per key-frame density.",
-                       "figure3_psnr": "Figure 3: PSNR gain of RDP over Uniform key frames against trajectory "
-                                       "complexity, with its least-squares line.",
-                       "figure3_ssim": "Figure 3: the same for SSIM.",
-                       **{f"strip_{i}": f"Frame strip {i}: ground truth, then each variant; every 10th frame."
-                          for i in range(STRIPS)}}
-    page = render("KeyWorld: the paper's tables, reproduced", f"Produced by: {where}", [Finding("", c) for c in claims],
-                  None, clips, None, None, (), figures, clips_heading="Rollouts: " + " | ".join(labels),
-                  tables=[(captions[k], df) for k, df in t.items()], figures_heading="Figures and frame strips",
-                  captions=figure_captions)
+    figure_captions = {
+        "figure4_density": "Figure 4: cost (bars) and quality index (line) per key-frame density.",
+        "figure3_psnr": "Figure 3: PSNR gain of RDP over Uniform key frames against trajectory "
+        "complexity, with its least-squares line.",
+        "figure3_ssim": "Figure 3: the same for SSIM.",
+        **{f"strip_{i}": f"Frame strip {i}: ground truth, then each variant; every 10th frame." for i in range(STRIPS)},
+    }
+    page = render(
+        "KeyWorld: the paper's tables, reproduced",
+        f"Produced by: {where}",
+        [Finding("", c) for c in claims],
+        None,
+        clips,
+        None,
+        None,
+        (),
+        figures,
+        clips_heading="Rollouts: " + " | ".join(labels),
+        tables=[(captions[k], df) for k, df in t.items()],
+        figures_heading="Figures and frame strips",
+        captions=figure_captions,
+    )
     with atomic_path(out_dir / "index.html") as tmp:
         Path(tmp).write_text(page)
     return out_dir / "index.html"
@@ -221,8 +274,11 @@ def _frame_strips(repo: Path, runs: Dict[str, dict], out_dir: Path) -> List[Path
 
     from kw.data.prepared_split import PreparedDataset
 
-    order = [n for n in ("keyworld-20", "uniform-20", "frame-to-frame")
-             if n in runs and (repo / RUNS / n / "videos.npz").is_file()]
+    order = [
+        n
+        for n in ("keyworld-20", "uniform-20", "frame-to-frame")
+        if n in runs and (repo / RUNS / n / "videos.npz").is_file()
+    ]
     if not order or not (repo / "data" / "prepared" / "eval.h5").is_file():
         return []
     videos = {n: np.load(repo / RUNS / n / "videos.npz") for n in order}

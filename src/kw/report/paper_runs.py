@@ -56,8 +56,14 @@ ORPHANED = "Orphaned"  # ours: "Running" in `dvc queue status`, but no live proc
 REFERENCE = "keyworld-20"  # the variant the others are compared with, and whose pipeline they must share
 
 
-def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra: Sequence[str] = (),
-                 dvc: str = "", jobs: int = 1, poll_s: float = 5.0) -> List[str]:
+def run_variants(
+    repo: str | Path,
+    variants: Sequence[Variant] = VARIANTS,
+    extra: Sequence[str] = (),
+    dvc: str = "",
+    jobs: int = 1,
+    poll_s: float = 5.0,
+) -> List[str]:
     """Queue every variant, run the queue on ``jobs`` workers, and keep each finished variant's metrics, episode
     table and rollout videos. Returns the names of the variants that failed (each named on stderr with its log)."""
     if jobs < 1:
@@ -74,11 +80,14 @@ def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra
         print("$", " ".join(args), flush=True)
         queued = subprocess.run(args, cwd=repo, env=env, capture_output=True, text=True)
         if queued.returncode:
-            raise InputError(f"make paper: variant {v.name} ({' '.join((*v.overrides, *extra))}) could not be queued: "
-                             f"{' '.join(queued.stderr.split())[:300]}")
+            raise InputError(
+                f"make paper: variant {v.name} ({' '.join((*v.overrides, *extra))}) could not be queued: "
+                f"{' '.join(queued.stderr.split())[:300]}"
+            )
     print(f"$ {dvc} queue start --jobs {jobs}  (progress: dvc queue status, dvc exp show)", flush=True)
-    subprocess.run([dvc, "queue", "start", "--jobs", str(jobs)], cwd=repo, check=True, env=env,
-                   stdout=subprocess.DEVNULL)
+    subprocess.run(
+        [dvc, "queue", "start", "--jobs", str(jobs)], cwd=repo, check=True, env=env, stdout=subprocess.DEVNULL
+    )
     states = wait_for(repo, [v.name for v in variants], before, dvc, env, poll_s, jobs)
     failed = []
     for v in variants:
@@ -94,8 +103,12 @@ def run_variants(repo: str | Path, variants: Sequence[Variant] = VARIANTS, extra
         log = subprocess.run([dvc, "queue", "logs", v.name], cwd=repo, capture_output=True, text=True, env=env)
         (out / "failed.log").write_text(log.stdout + log.stderr)
         last = next((line for line in reversed(log.stdout.splitlines()) if line.strip()), "")
-        print(f"make paper: variant {v.name} failed ({' '.join(v.overrides)}); log: {out / 'failed.log'} "
-              f"(last line: {last.strip()[:200]})", file=sys.stderr, flush=True)
+        print(
+            f"make paper: variant {v.name} failed ({' '.join(v.overrides)}); log: {out / 'failed.log'} "
+            f"(last line: {last.strip()[:200]})",
+            file=sys.stderr,
+            flush=True,
+        )
     (repo / RUNS).mkdir(parents=True, exist_ok=True)
     (repo / RUNS / "machine.json").write_text(json.dumps(machine(repo), indent=2))
     return failed
@@ -125,15 +138,17 @@ def queue_status(repo: Path, dvc: str, env: Dict[str, str]) -> Tuple[Dict[tuple,
             continue
         cells = line.split()
         if columns and len(cells) >= 3 and cells[-1] in ("Queued", "Running", *DONE):
-            tasks[(cells[0], line[columns[0]:columns[1]].strip())] = cells[-1]
+            tasks[(cells[0], line[columns[0] : columns[1]].strip())] = cells[-1]
     return tasks, workers
 
 
 def orphan_advice(name: str) -> str:
     """The one line for a task a killed worker left "Running": what happened, and how to clear and rerun it."""
-    return (f"its queue task is 'Running' but no live worker runs it (its worker was killed); clear it with "
-            f"`dvc queue kill {name}` (or `dvc exp remove {name}`), or rerun it with `kw paper --only {name}`, "
-            "which clears it first")
+    return (
+        f"its queue task is 'Running' but no live worker runs it (its worker was killed); clear it with "
+        f"`dvc queue kill {name}` (or `dvc exp remove {name}`), or rerun it with `kw paper --only {name}`, "
+        "which clears it first"
+    )
 
 
 def orphaned_tasks(repo: Path, tasks: Dict[tuple, str], workers: Optional[int]) -> set:
@@ -155,8 +170,11 @@ def orphaned_tasks(repo: Path, tasks: Dict[tuple, str], workers: Optional[int]) 
                 process = json.loads(info.read_text())
             except (OSError, ValueError):
                 continue
-            if process.get("returncode") is None and isinstance(process.get("pid"), int) \
-                    and not pid_alive(process["pid"]):
+            if (
+                process.get("returncode") is None
+                and isinstance(process.get("pid"), int)
+                and not pid_alive(process["pid"])
+            ):
                 out.add((task, name))
     return out
 
@@ -167,14 +185,18 @@ def clear_orphans(repo: Path, names: Sequence[str], dvc: str, env: Dict[str, str
     tasks, workers = queue_status(repo, dvc, env)
     cleared = sorted({name for _, name in orphaned_tasks(repo, tasks, workers) if name in names})
     for name in cleared:
-        print(f"make paper: {name} was left 'Running' by a killed worker; clearing it (dvc queue kill {name}) and "
-              "queuing it again", flush=True)
+        print(
+            f"make paper: {name} was left 'Running' by a killed worker; clearing it (dvc queue kill {name}) and "
+            "queuing it again",
+            flush=True,
+        )
         subprocess.run([dvc, "queue", "kill", name], cwd=repo, env=env, capture_output=True)
     return cleared
 
 
-def wait_for(repo: Path, names: Sequence[str], before: set, dvc: str, env: Dict[str, str],
-             poll_s: float, jobs: int = 1) -> Dict[str, str]:
+def wait_for(
+    repo: Path, names: Sequence[str], before: set, dvc: str, env: Dict[str, str], poll_s: float, jobs: int = 1
+) -> Dict[str, str]:
     """Poll the queue until the tasks queued since ``before`` for ``names`` are done; print each change of state.
     Workers that went away with tasks still queued are started again. A task seen "Running" with nothing running
     it on two polls in a row (:func:`orphaned_tasks`: its worker was killed) is done as ``ORPHANED``, so a kill
@@ -212,19 +234,29 @@ def collect_variant(repo: Path, name: str, out: Path, dvc: str, env: Dict[str, s
         raise RuntimeError(f"make paper: {len(commits)} experiments named {name} after the queue ran")
     commit = commits[0]
     out.mkdir(parents=True, exist_ok=True)
-    baseline = subprocess.run(["git", "rev-parse", f"{commit}^"], cwd=repo, capture_output=True, text=True,
-                              check=True).stdout.strip()
-    (out / "provenance.json").write_text(json.dumps({"experiment": commit, "baseline": baseline,
-                                                     "timed_on": timed_on(machine(repo))}, indent=2))
+    baseline = subprocess.run(
+        ["git", "rev-parse", f"{commit}^"], cwd=repo, capture_output=True, text=True, check=True
+    ).stdout.strip()
+    (out / "provenance.json").write_text(
+        json.dumps({"experiment": commit, "baseline": baseline, "timed_on": timed_on(machine(repo))}, indent=2)
+    )
     for rel in ("metrics/eval.json", "metrics/timing.json"):
         shown = subprocess.run(["git", "show", f"{commit}:{rel}"], cwd=repo, capture_output=True, check=True)
         (out / Path(rel).name).write_bytes(shown.stdout)
     with tempfile.TemporaryDirectory(dir=repo / ".dvc" / "tmp") as tmp:
-        files = {"episodes.csv": "reports/evaluate/episodes.csv", "rollout.h5": "data/rollout/rollout.h5",
-                 "eval.h5": "data/prepared/eval.h5"}
+        files = {
+            "episodes.csv": "reports/evaluate/episodes.csv",
+            "rollout.h5": "data/rollout/rollout.h5",
+            "eval.h5": "data/prepared/eval.h5",
+        }
         for local, rel in files.items():
-            subprocess.run([dvc, "get", ".", rel, "--rev", commit, "-o", str(Path(tmp) / local)], cwd=repo,
-                           check=True, capture_output=True, env=env)
+            subprocess.run(
+                [dvc, "get", ".", rel, "--rev", commit, "-o", str(Path(tmp) / local)],
+                cwd=repo,
+                check=True,
+                capture_output=True,
+                env=env,
+            )
         shutil.copy2(Path(tmp) / "episodes.csv", out / "episodes.csv")
         with h5py.File(Path(tmp) / "rollout.h5", "r") as f:  # videos for the strips and the page
             episodes = f["episode"][()]
@@ -232,8 +264,13 @@ def collect_variant(repo: Path, name: str, out: Path, dvc: str, env: Dict[str, s
                 suite_of = ds.column("suite")
             per_suite = episodes_per_suite([suite_of[int(e)] for e in episodes], VIDEOS_PER_SUITE)
             keep = sorted(set(range(min(STRIPS, len(episodes)))) | {i for rows in per_suite.values() for i in rows})
-            np.savez_compressed(out / "videos.npz", keyworld=f["keyworld"][keep], oracle=f["oracle"][keep],
-                                gaps=f["gaps"][keep], episode=episodes[keep])
+            np.savez_compressed(
+                out / "videos.npz",
+                keyworld=f["keyworld"][keep],
+                oracle=f["oracle"][keep],
+                gaps=f["gaps"][keep],
+                episode=episodes[keep],
+            )
     (out / "failed.log").unlink(missing_ok=True)  # an earlier failure's log, now superseded
 
 
@@ -245,8 +282,10 @@ def cpu_model() -> str:
         info = Path("/proc/cpuinfo").read_text()
     except OSError:
         return platform.processor() or "cpu"
-    name = next((line.split(":", 1)[1].strip() for line in info.splitlines() if line.startswith("model name")),
-                platform.processor() or "cpu")
+    name = next(
+        (line.split(":", 1)[1].strip() for line in info.splitlines() if line.startswith("model name")),
+        platform.processor() or "cpu",
+    )
     flags = set(next((line.split(":", 1)[1].split() for line in info.splitlines() if line.startswith("flags")), []))
     widest = "AVX-512" if "avx512f" in flags else "AVX2" if "avx2" in flags else None
     return f"{name} ({widest})" if widest else name
@@ -265,8 +304,13 @@ def machine(repo: str | Path = ".") -> dict:
         kernels = torch.backends.cpu.get_cpu_capability()
     except Exception:  # pragma: no cover - torch is a dependency
         device, kernels = "CPU", "unknown"
-    return {"profile": params.get("profile"), "machine": f"{platform.machine()}, {cpu_model()}, "
-            f"{os.cpu_count()} cores", "device": device, "cpu_kernels": kernels, "python": platform.python_version()}
+    return {
+        "profile": params.get("profile"),
+        "machine": f"{platform.machine()}, {cpu_model()}, {os.cpu_count()} cores",
+        "device": device,
+        "cpu_kernels": kernels,
+        "python": platform.python_version(),
+    }
 
 
 def timed_on(info: dict) -> str:
@@ -278,12 +322,19 @@ def timed_on(info: dict) -> str:
 def load_runs(runs: Path) -> Dict[str, dict]:
     """Per variant folder: its ``metrics`` (eval + timing), ``episodes`` table, ``baseline`` commit and the machine
     its times were ``timed_on`` (each None for a run collected before it was recorded)."""
+
     def read(p: Path) -> dict:
         provenance = json.loads((p / "provenance.json").read_text()) if (p / "provenance.json").is_file() else {}
-        return {"metrics": {**json.loads((p / "eval.json").read_text()), **(  # times: their own file
-                    json.loads((p / "timing.json").read_text()) if (p / "timing.json").is_file() else {})},
-                "episodes": pd.read_csv(p / "episodes.csv"),
-                "baseline": provenance.get("baseline"), "timed_on": provenance.get("timed_on")}
+        return {
+            "metrics": {
+                **json.loads((p / "eval.json").read_text()),
+                # times: their own file
+                **(json.loads((p / "timing.json").read_text()) if (p / "timing.json").is_file() else {}),
+            },
+            "episodes": pd.read_csv(p / "episodes.csv"),
+            "baseline": provenance.get("baseline"),
+            "timed_on": provenance.get("timed_on"),
+        }
 
     return {p.name: read(p) for p in sorted(runs.iterdir()) if (p / "eval.json").is_file()}
 
@@ -319,21 +370,32 @@ def comparable_runs(repo: str | Path, runs: Dict[str, dict]) -> Tuple[Dict[str, 
             unrecorded.append(name)
             continue
         if baseline != reference:
-            diff = subprocess.run(["git", "diff", "--name-only", reference, baseline, "--", *files], cwd=repo,
-                                  capture_output=True, text=True)
+            diff = subprocess.run(
+                ["git", "diff", "--name-only", reference, baseline, "--", *files],
+                cwd=repo,
+                capture_output=True,
+                text=True,
+            )
             changed = diff.stdout.split() if diff.returncode == 0 else [f"commit {baseline[:7]} unknown here"]
             if changed:
                 differing[name] = changed
                 continue
         shown[name] = run
     commits = list(dict.fromkeys(named[n][:7] for n in shown))  # in the order the variants are shown
-    said = [f"The variants shown ran from commit `{commits[0]}`." if len(commits) == 1 else
-            f"The variants shown ran from commits {', '.join(f'`{c}`' for c in commits)}, with the same pipeline (the "
-            "stages' code deps, dvc.yaml and params.yaml)."]
+    said = [
+        f"The variants shown ran from commit `{commits[0]}`."
+        if len(commits) == 1
+        else f"The variants shown ran from commits {', '.join(f'`{c}`' for c in commits)}, with the same pipeline (the "
+        "stages' code deps, dvc.yaml and params.yaml)."
+    ]
     if unrecorded:
-        said.append(f"**Left out: {', '.join(unrecorded)}**, which ran before commits were recorded, maybe with "
-                    f"another pipeline (rerun: `kw paper --only {' '.join(unrecorded)}`).")
+        said.append(
+            f"**Left out: {', '.join(unrecorded)}**, which ran before commits were recorded, maybe with "
+            f"another pipeline (rerun: `kw paper --only {' '.join(unrecorded)}`)."
+        )
     for name, changed in differing.items():
-        said.append(f"**Left out: {name}**, whose pipeline differs from {REFERENCE}'s in "
-                    f"{', '.join(changed[:6])}{' ...' if len(changed) > 6 else ''} (rerun: `kw paper --only {name}`).")
+        said.append(
+            f"**Left out: {name}**, whose pipeline differs from {REFERENCE}'s in "
+            f"{', '.join(changed[:6])}{' ...' if len(changed) > 6 else ''} (rerun: `kw paper --only {name}`)."
+        )
     return shown, said

@@ -46,8 +46,13 @@ def timed_on_label(run: dict) -> str:
 
 def suites_of(metrics: dict) -> List[str]:
     """The paper's held-out suites in a run's metrics (a seen-task suite, ``<suite>_heldin``, is not the paper's)."""
-    return sorted({k.split("/")[1] for k in metrics if k.startswith("keyworld/") and k.count("/") == 2
-                   and not is_seen_goal(k.split("/")[1])})
+    return sorted(
+        {
+            k.split("/")[1]
+            for k in metrics
+            if k.startswith("keyworld/") and k.count("/") == 2 and not is_seen_goal(k.split("/")[1])
+        }
+    )
 
 
 def quality_index(table: pd.DataFrame) -> pd.Series:
@@ -69,9 +74,17 @@ def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
     m = {name: r["metrics"] for name, r in runs.items()}
     any_metrics = next(iter(m.values()))
     suites = suites_of(any_metrics)
-    timing = pd.DataFrame({name: {"key frames (s)": mm.get("time_generate"), "gaps (s)": mm.get("time_gap"),
-                                  "interpolation (s)": mm.get("time_interpolate"), "total (s)": mm.get("time_total")}
-                           for name, mm in m.items()}).T
+    timing = pd.DataFrame(
+        {
+            name: {
+                "key frames (s)": mm.get("time_generate"),
+                "gaps (s)": mm.get("time_gap"),
+                "interpolation (s)": mm.get("time_interpolate"),
+                "total (s)": mm.get("time_total"),
+            }
+            for name, mm in m.items()
+        }
+    ).T
     alike = pd.Series(timed_alike(runs))
     if "frame-to-frame" in m:
         speed_up = m["frame-to-frame"]["time_total"] / timing["total (s)"]
@@ -86,8 +99,10 @@ def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
         cells.update({f"all {q}": metrics.get(f"{prefix}/{q}") for q in QUALITY})
         return cells
 
-    for title, names in (("table2_quality", ["frame-to-frame", "keyworld-20"]),
-                         ("table3_rdp_vs_uniform", ["uniform-20", "keyworld-20"])):
+    for title, names in (
+        ("table2_quality", ["frame-to-frame", "keyworld-20"]),
+        ("table3_rdp_vs_uniform", ["uniform-20", "keyworld-20"]),
+    ):
         if title == "table3_rdp_vs_uniform" and "uniform-20" not in m:
             continue  # the ablation's table needs its row
         data = {name: row(m[name], "keyworld") for name in names if name in m}
@@ -95,11 +110,17 @@ def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
         out[title] = pd.DataFrame(data).T
     density = [n for n in ("keyworld-10", "keyworld-20", "keyworld-40", "frame-to-frame") if n in m]
     if density:
-        raw = pd.DataFrame({n: {f"{q} {s}": m[n].get(f"keyworld/{s}/{q}") for q in QUALITY for s in suites}
-                            for n in density}).T.astype(float)
+        raw = pd.DataFrame(
+            {n: {f"{q} {s}": m[n].get(f"keyworld/{s}/{q}") for q in QUALITY for s in suites} for n in density}
+        ).T.astype(float)
         raw = raw.dropna(axis=1, how="all").fillna(0.0)
-        fig4 = pd.DataFrame({"total time (s)": [m[n]["time_total"] if alike[n] else np.nan for n in density],
-                             "quality index": quality_index(raw).values}, index=density)
+        fig4 = pd.DataFrame(
+            {
+                "total time (s)": [m[n]["time_total"] if alike[n] else np.nan for n in density],
+                "quality index": quality_index(raw).values,
+            },
+            index=density,
+        )
         for s in suites:  # the paper's Figure 4 has one panel per test set: the index over that suite's columns
             cols = [c for c in raw.columns if c.endswith(f" {s}")]
             if cols:
@@ -107,7 +128,8 @@ def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
         out["figure4_density"] = fig4
         out["figure4_raw"] = raw
     out["appendixE_gap_rmse"] = pd.DataFrame(
-        {n: {s: mm.get(f"{s}/gap_rmse") for s in suites + ["all"]} for n, mm in m.items()}).T
+        {n: {s: mm.get(f"{s}/gap_rmse") for s in suites + ["all"]} for n, mm in m.items()}
+    ).T
     out["appendixE_gap_rmse"]["all"] = [mm.get("gap_rmse") for mm in m.values()]
     claims = claims_table(runs)
     if not claims.empty:
@@ -115,8 +137,12 @@ def tables(runs: Dict[str, dict]) -> Dict[str, pd.DataFrame]:
     return out
 
 
-PAPER_CLAIMS = (("keyworld-20", "frame-to-frame"), ("keyworld-20", "uniform-20"), ("keyworld-20", "static"),
-                ("keyworld-20", "retrieval"))
+PAPER_CLAIMS = (
+    ("keyworld-20", "frame-to-frame"),
+    ("keyworld-20", "uniform-20"),
+    ("keyworld-20", "static"),
+    ("keyworld-20", "retrieval"),
+)
 
 
 def claims_table(runs: Dict[str, dict]) -> pd.DataFrame:
@@ -145,10 +171,14 @@ def claims_table(runs: Dict[str, dict]) -> pd.DataFrame:
         return claims
     from kw.evaluation.intervals import Comparison
 
-    text = [Comparison(c.difference, c.low, c.high, c.episodes).describe(2 if c.metric == "psnr" else 3)
-            for c in claims.itertuples()]
-    return pd.DataFrame({"difference [95% interval]": text, "episodes": claims["episodes"].astype(int).values},
-                        index=[f"{c.group}: {c.a} - {c.b}, {c.metric}" for c in claims.itertuples()])
+    text = [
+        Comparison(c.difference, c.low, c.high, c.episodes).describe(2 if c.metric == "psnr" else 3)
+        for c in claims.itertuples()
+    ]
+    return pd.DataFrame(
+        {"difference [95% interval]": text, "episodes": claims["episodes"].astype(int).values},
+        index=[f"{c.group}: {c.a} - {c.b}, {c.metric}" for c in claims.itertuples()],
+    )
 
 
 PAPER_SCALE = Path("benchmarks/results/paper_scale.csv")
@@ -161,13 +191,22 @@ def counted_table1(repo: Path) -> pd.DataFrame | None:
     if not path.is_file():
         return None
     counted = pd.read_csv(path).set_index("variant")
-    return counted[["K", "generate TFLOP", "gap TFLOP", "interpolate TFLOP", "total TFLOP", "speed-up",
-                    "paper speed-up", "gaps+interp share"]].rename(
-        columns={"speed-up": "speed-up (counted)", "paper speed-up": "speed-up (paper, timed)"})
+    return counted[
+        [
+            "K",
+            "generate TFLOP",
+            "gap TFLOP",
+            "interpolate TFLOP",
+            "total TFLOP",
+            "speed-up",
+            "paper speed-up",
+            "gaps+interp share",
+        ]
+    ].rename(columns={"speed-up": "speed-up (counted)", "paper speed-up": "speed-up (paper, timed)"})
 
 
 def _compare(a: dict, b: dict, metric: str, suites: Sequence[str], interval: str | None = None) -> str:
-    """"0.712 vs 0.698: higher (3 of 4 suites)" for ``<row>/<metric>`` of the keyworld row of two runs; with the
+    """ "0.712 vs 0.698: higher (3 of 4 suites)" for ``<row>/<metric>`` of the keyworld row of two runs; with the
     held-out paired ``interval`` (:func:`claims_table`'s text), "not different" where it holds 0."""
     x, y = a.get(f"keyworld/{metric}"), b.get(f"keyworld/{metric}")
     if x is None or y is None:
@@ -179,8 +218,9 @@ def _compare(a: dict, b: dict, metric: str, suites: Sequence[str], interval: str
     return f"{x:.3f} vs {y:.3f}: {word} (higher in {wins} of {len(suites)} suites)"
 
 
-def verdicts(metrics: Dict[str, dict], same_machine: Dict[str, bool] | None = None,
-             intervals: pd.DataFrame | None = None) -> List[str]:
+def verdicts(
+    metrics: Dict[str, dict], same_machine: Dict[str, bool] | None = None, intervals: pd.DataFrame | None = None
+) -> List[str]:
     """The paper's claims checked on these runs, in words, whichever way the numbers fall: KeyWorld-20 against
     frame-to-frame (quality and speed) and RDP against Uniform. ``metrics``: ``{variant: eval.json}``;
     ``same_machine``: :func:`timed_alike` (default: all timed on one machine); ``intervals``: :func:`claims_table`,
@@ -196,20 +236,28 @@ def verdicts(metrics: Dict[str, dict], same_machine: Dict[str, bool] | None = No
 
     if kw20 and f2f:
         ratio = f2f["time_total"] / kw20["time_total"]
-        speed = (f"End to end it is {ratio:.2f}x {'faster' if ratio >= 1 else 'slower'} "
-                 f"({kw20['time_total']:.3f} s vs {f2f['time_total']:.3f} s per episode)."
-                 if (same_machine or {}).get("keyworld-20", True) else
-                 "Their speeds are not compared: they were timed on different machines.")
-        out.append(f"KeyWorld-20 against frame-to-frame: SSIM {against(f2f, 'frame-to-frame', 'ssim')}; object "
-                   f"accuracy {against(f2f, 'frame-to-frame', 'object_accuracy')}; PSNR "
-                   f"{against(f2f, 'frame-to-frame', 'psnr')}. {speed}")
+        speed = (
+            f"End to end it is {ratio:.2f}x {'faster' if ratio >= 1 else 'slower'} "
+            f"({kw20['time_total']:.3f} s vs {f2f['time_total']:.3f} s per episode)."
+            if (same_machine or {}).get("keyworld-20", True)
+            else "Their speeds are not compared: they were timed on different machines."
+        )
+        out.append(
+            f"KeyWorld-20 against frame-to-frame: SSIM {against(f2f, 'frame-to-frame', 'ssim')}; object "
+            f"accuracy {against(f2f, 'frame-to-frame', 'object_accuracy')}; PSNR "
+            f"{against(f2f, 'frame-to-frame', 'psnr')}. {speed}"
+        )
     if kw20 and uni:
-        out.append(f"RDP (KeyWorld-20) against Uniform-20: PSNR {against(uni, 'uniform-20', 'psnr')}; SSIM "
-                   f"{against(uni, 'uniform-20', 'ssim')}; object accuracy "
-                   f"{against(uni, 'uniform-20', 'object_accuracy')}.")
+        out.append(
+            f"RDP (KeyWorld-20) against Uniform-20: PSNR {against(uni, 'uniform-20', 'psnr')}; SSIM "
+            f"{against(uni, 'uniform-20', 'ssim')}; object accuracy "
+            f"{against(uni, 'uniform-20', 'object_accuracy')}."
+        )
     if kw20 and "static/psnr" in kw20:
-        out.append(f"KeyWorld-20 against the first frame repeated (static): PSNR {kw20['keyworld/psnr']:.2f} vs "
-                   f"{kw20['static/psnr']:.2f} dB, SSIM {kw20['keyworld/ssim']:.3f} vs {kw20['static/ssim']:.3f}.")
+        out.append(
+            f"KeyWorld-20 against the first frame repeated (static): PSNR {kw20['keyworld/psnr']:.2f} vs "
+            f"{kw20['static/psnr']:.2f} dB, SSIM {kw20['keyworld/ssim']:.3f} vs {kw20['static/ssim']:.3f}."
+        )
     return out
 
 
@@ -217,6 +265,7 @@ def complexity_gain(runs: Dict[str, dict], metric: str = "psnr") -> pd.DataFrame
     """Per episode: trajectory complexity and the gain of KeyWorld-20 over Uniform-20 in ``metric``."""
     a, b = runs["keyworld-20"]["episodes"], runs["uniform-20"]["episodes"]
     merged = a[["episode", "suite", "state_change", f"keyworld/{metric}"]].merge(
-        b[["episode", f"keyworld/{metric}"]], on="episode", suffixes=("_rdp", "_uniform"))
+        b[["episode", f"keyworld/{metric}"]], on="episode", suffixes=("_rdp", "_uniform")
+    )
     merged["gain"] = merged[f"keyworld/{metric}_rdp"] - merged[f"keyworld/{metric}_uniform"]
     return merged

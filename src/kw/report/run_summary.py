@@ -17,14 +17,29 @@ from kw.data.prepared_split import is_heldin, is_seen_goal, is_validation
 from kw.evaluation.evaluate import ROWS, per_suite
 
 QUALITY = ("psnr", "ssim", "object_accuracy", "placement_accuracy")
-DIAGNOSTICS = ("keyworld/keyframe_psnr", "keyworld/keyframe_ssim", "keyworld/first_frame_psnr", "gap_rmse",
-               "judge_gt_correct")
+DIAGNOSTICS = (
+    "keyworld/keyframe_psnr",
+    "keyworld/keyframe_ssim",
+    "keyworld/first_frame_psnr",
+    "gap_rmse",
+    "judge_gt_correct",
+)
 COMPONENTS = ("generate", "gap", "interpolate", "total")
 ALL = "held-out suites"  # the overall means: the paper's four suites, not the seen-task one
-METHODS = {"keyworld": "KeyWorld", "vae": "VAE ceiling", "oracle": "oracle key frames", "retrieval": "retrieval",
-           "task_mean": "task mean", "static": "static"}  # what each is: the page's note under the table
-SUITES = {"libero_10": "two steps chained", "libero_goal": "new goals", "libero_object": "new target object",
-          "libero_spatial": "target on a slot no cube stood on in training"}
+METHODS = {
+    "keyworld": "KeyWorld",
+    "vae": "VAE ceiling",
+    "oracle": "oracle key frames",
+    "retrieval": "retrieval",
+    "task_mean": "task mean",
+    "static": "static",
+}  # what each is: the page's note under the table
+SUITES = {
+    "libero_10": "two steps chained",
+    "libero_goal": "new goals",
+    "libero_object": "new target object",
+    "libero_spatial": "target on a slot no cube stood on in training",
+}
 
 
 def suites(metrics: Mapping[str, float]) -> List[str]:
@@ -38,9 +53,13 @@ def suite_label(suite: str) -> str:
     states``."""
     if suite == ALL:
         return "all held-out suites"
-    what = "seen tasks, new arrangements" if is_heldin(suite) else \
-        "validation: seen tasks, new arrangements (designs are chosen here)" if is_validation(suite) else \
-        SUITES.get(suite)
+    what = (
+        "seen tasks, new arrangements"
+        if is_heldin(suite)
+        else "validation: seen tasks, new arrangements (designs are chosen here)"
+        if is_validation(suite)
+        else SUITES.get(suite)
+    )
     return f"{suite}: {what}" if what else suite
 
 
@@ -89,7 +108,12 @@ def diagnostics_table(metrics: Mapping[str, float]) -> pd.DataFrame:
 def timing_table(metrics: Mapping[str, float]) -> pd.DataFrame:
     """Seconds per episode by component (warm-up excluded), per suite and overall, and the share of gaps +
     interpolation in the total."""
-    table = pd.DataFrame({f"{c} (s)": [metrics.get(key("", s, f"time_{c}"), np.nan) for s in [ALL, *suites(metrics)]]
-                          for c in COMPONENTS}, index=pd.Index([ALL, *suites(metrics)], name="suite"))
+    table = pd.DataFrame(
+        {
+            f"{c} (s)": [metrics.get(key("", s, f"time_{c}"), np.nan) for s in [ALL, *suites(metrics)]]
+            for c in COMPONENTS
+        },
+        index=pd.Index([ALL, *suites(metrics)], name="suite"),
+    )
     table["gap + interpolation share"] = (table["gap (s)"] + table["interpolate (s)"]) / table["total (s)"]
     return table

@@ -90,8 +90,10 @@ def figure_caption(stem: str) -> str:
     episode = f"{'training' if split == 'train' else 'evaluation'} episode {i}"
     if kind == "frames":
         return f"The key frames of {episode}: RDP's on the first row, Uniform's on the second (frame numbers printed)."
-    return (f"The normalised robot state of {episode} over its 81 frames, with RDP's (top) and Uniform's (bottom) "
-            "key frames.")
+    return (
+        f"The normalised robot state of {episode} over its 81 frames, with RDP's (top) and Uniform's (bottom) "
+        "key frames."
+    )
 
 
 @dataclass(frozen=True)
@@ -109,20 +111,36 @@ def _table_html(table: pd.DataFrame, digits: int = 3) -> str:
     return table.to_html(float_format=lambda x: f"{x:.{digits}f}", na_rep="n/a", border=0)
 
 
-def render(title: str, stamp: str, findings: Sequence[Finding], comparison: pd.DataFrame | None,
-           clips: Sequence[Clip], timing: pd.DataFrame | None, curves: str | None, details: Sequence[tuple],
-           figures: Sequence[str], notes: Sequence[str] = (),
-           clips_heading: str = "Rollouts: ground truth | KeyWorld | oracle key frames",
-           tables: Sequence[tuple] = (), figures_heading: str = "Key-frame figures",
-           captions: Mapping[str, str] | None = None, links: Sequence[tuple] = ()) -> str:
+def render(
+    title: str,
+    stamp: str,
+    findings: Sequence[Finding],
+    comparison: pd.DataFrame | None,
+    clips: Sequence[Clip],
+    timing: pd.DataFrame | None,
+    curves: str | None,
+    details: Sequence[tuple],
+    figures: Sequence[str],
+    notes: Sequence[str] = (),
+    clips_heading: str = "Rollouts: ground truth | KeyWorld | oracle key frames",
+    tables: Sequence[tuple] = (),
+    figures_heading: str = "Key-frame figures",
+    captions: Mapping[str, str] | None = None,
+    links: Sequence[tuple] = (),
+) -> str:
     """The page's HTML, in reading order: the title, the findings (:mod:`kw.report.conclusion`), the stamp and
     ``links`` (``(text, href)``), then the rest. ``tables``: ``(heading, DataFrame)`` shown after the comparison;
     ``details``: the same, shown folded; ``curves``: the training-curve image; ``clips``: the videos, grouped by
     suite in the given order; ``figures``: image paths (relative to the page), captioned by ``captions[stem]`` or
     :func:`figure_caption`."""
     e = html.escape
-    out = ["<!doctype html>", '<html lang="en"><head><meta charset="utf-8">', f"<title>{e(title)}</title>",
-           f"<style>{STYLE}</style></head><body>", f"<h1>{e(title)}</h1>"]
+    out = [
+        "<!doctype html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>{e(title)}</title>",
+        f"<style>{STYLE}</style></head><body>",
+        f"<h1>{e(title)}</h1>",
+    ]
     if findings:
         out.append(as_html(findings))
     out.append(f"<p><small>{e(stamp)}</small></p>")
@@ -131,29 +149,39 @@ def render(title: str, stamp: str, findings: Sequence[Finding], comparison: pd.D
     if comparison is None:
         out += [f"<p>{e(n)}</p>" for n in notes]
     if comparison is not None:
-        out += ["<h2>Methods against suites</h2>", "<p>Each cell: PSNR (dB) / SSIM / object accuracy, over frames "
-                "1-80 (frame 0 is given); - where a method does not apply.</p>", comparison.to_html(border=0)]
+        out += [
+            "<h2>Methods against suites</h2>",
+            "<p>Each cell: PSNR (dB) / SSIM / object accuracy, over frames "
+            "1-80 (frame 0 is given); - where a method does not apply.</p>",
+            comparison.to_html(border=0),
+        ]
         out += [f"<p>{e(n)}</p>" for n in notes]
     for heading, table in tables:
         out += [f"<h2>{e(heading)}</h2>", _table_html(table)]
     if clips:
-        out += [f"<h2>{e(clips_heading)}</h2>",
-                "<p>Over each panel its key frames are red ticks (ground truth: RDP's choice; KeyWorld: its generated "
-                "key frames at its predicted gaps; oracle: the true key frames at the predicted gaps); the black "
-                "cursor is the frame on screen. Each video opens mid-episode.</p>"]
+        out += [
+            f"<h2>{e(clips_heading)}</h2>",
+            "<p>Over each panel its key frames are red ticks (ground truth: RDP's choice; KeyWorld: its generated "
+            "key frames at its predicted gaps; oracle: the true key frames at the predicted gaps); the black "
+            "cursor is the frame on screen. Each video opens mid-episode.</p>",
+        ]
         for suite in dict.fromkeys(c.suite for c in clips):
             out.append(f"<h3>{e(suite_label(suite))}</h3>")
             for c in (c for c in clips if c.suite == suite):
-                out += [f'<figure><video src="{e(c.src)}#t={c.start_s:.2f}" controls muted loop playsinline '
-                        'preload="auto"></video>',
-                        f"<figcaption>Episode {c.episode}: &ldquo;{e(c.instruction)}&rdquo;</figcaption></figure>"]
+                out += [
+                    f'<figure><video src="{e(c.src)}#t={c.start_s:.2f}" controls muted loop playsinline '
+                    'preload="auto"></video>',
+                    f"<figcaption>Episode {c.episode}: &ldquo;{e(c.instruction)}&rdquo;</figcaption></figure>",
+                ]
     if timing is not None:
         out += ["<h2>Inference time per episode</h2>", _table_html(timing)]
     if curves:
-        out += ["<h2>Training curves</h2>",
-                f'<figure><img class="figure" src="{e(curves)}" alt="training curves"><figcaption>Loss against '
-                "optimizer step for each training stage (log scale): smoothed in bold, every step faint behind."
-                "</figcaption></figure>"]
+        out += [
+            "<h2>Training curves</h2>",
+            f'<figure><img class="figure" src="{e(curves)}" alt="training curves"><figcaption>Loss against '
+            "optimizer step for each training stage (log scale): smoothed in bold, every step faint behind."
+            "</figcaption></figure>",
+        ]
     if details:
         out.append("<h2>Details</h2>")
         for heading, table in details:
@@ -161,8 +189,11 @@ def render(title: str, stamp: str, findings: Sequence[Finding], comparison: pd.D
     if figures:
         out.append(f"<h2>{e(figures_heading)}</h2>")
         caption = lambda stem: (captions or {}).get(stem) or figure_caption(stem)  # noqa: E731
-        out += [f'<figure><img class="figure" src="{e(f)}" alt="{e(Path(f).stem)}">'
-                f"<figcaption>{e(caption(Path(f).stem))}</figcaption></figure>" for f in figures]
+        out += [
+            f'<figure><img class="figure" src="{e(f)}" alt="{e(Path(f).stem)}">'
+            f"<figcaption>{e(caption(Path(f).stem))}</figcaption></figure>"
+            for f in figures
+        ]
     out.append("</body></html>")
     return "\n".join(out) + "\n"
 
@@ -186,15 +217,27 @@ def provenance(repo: str | Path) -> str:
 def _ticks(rollout, row: int, true_indices: np.ndarray) -> list:
     """Each panel's key frames: RDP's on the ground truth, then KeyWorld's and the oracle's at their predicted
     gaps (``gaps``, ``oracle_gaps`` of the rollout file's ``row``)."""
+
     def positions(name):
         return np.concatenate([[0], np.cumsum(rollout[name][row])]) if name in rollout else None
+
     return [true_indices, positions("gaps"), positions("oracle_gaps")]
 
 
-def write_index(metrics_paths: Sequence[str | Path], claims_path: str | Path | None, prepared_eval: str | Path,
-                keyframes_eval: str | Path, rollout_file: str | Path, curves: Mapping[str, str | Path],
-                figures_dir: str | Path, index_path: str | Path, media_dir: str | Path, videos_per_suite: int = 2,
-                scale: int = 4, stamp: str = "") -> dict:
+def write_index(
+    metrics_paths: Sequence[str | Path],
+    claims_path: str | Path | None,
+    prepared_eval: str | Path,
+    keyframes_eval: str | Path,
+    rollout_file: str | Path,
+    curves: Mapping[str, str | Path],
+    figures_dir: str | Path,
+    index_path: str | Path,
+    media_dir: str | Path,
+    videos_per_suite: int = 2,
+    scale: int = 4,
+    stamp: str = "",
+) -> dict:
     """The ``report`` stage: read the run's metrics (flat JSON files, merged) and claims, the prepared and key-frame
     eval splits, the rollout file, loss tables (``{stage: file}``, tab-separated with ``step`` and ``loss`` columns:
     DVCLive's ``loss.tsv``) and key-frame figures; write ``media_dir`` (videos, the teaser GIF, curves) and then
@@ -233,23 +276,44 @@ def write_index(metrics_paths: Sequence[str | Path], claims_path: str | Path | N
             if teaser is not None:
                 e = episodes[teaser]
                 videos = [ds.frames(e), ro["keyworld"][teaser], ro["oracle"][teaser]]
-                write_gif(tmp / TEASER, labelled_panels(videos, labels, scale=2,
-                                                        keyframes=_ticks(ro, teaser, true_keyframes[e])), ds.fps)
+                write_gif(
+                    tmp / TEASER,
+                    labelled_panels(videos, labels, scale=2, keyframes=_ticks(ro, teaser, true_keyframes[e])),
+                    ds.fps,
+                )
     figures = [os.path.relpath(p, index_path.parent) for p in sorted(figures_dir.glob("*.png"))]
     k, count = metrics.get("keyframes"), metrics.get("episodes")
-    details = [("Quality per suite and method (PSNR dB and SSIM over frames 1-80; accuracies by the judge)",
-                quality_table(metrics)),
-               ("Where quality is lost (generated key frames, first frame, gap RMSE, the judge on true videos)",
-                diagnostics_table(metrics))]
-    notes = ["Methods: KeyWorld (the world model); the VAE ceiling (true key frames through the VAE, then gaps + "
-             "FILM); oracle key frames (true key frames, learned gaps, FILM); retrieval and task mean (no generator: "
-             "what memorising the training set scores); static (the first frame repeated: the floor a world model "
-             "must beat)."]
+    details = [
+        (
+            "Quality per suite and method (PSNR dB and SSIM over frames 1-80; accuracies by the judge)",
+            quality_table(metrics),
+        ),
+        (
+            "Where quality is lost (generated key frames, first frame, gap RMSE, the judge on true videos)",
+            diagnostics_table(metrics),
+        ),
+    ]
+    notes = [
+        "Methods: KeyWorld (the world model); the VAE ceiling (true key frames through the VAE, then gaps + "
+        "FILM); oracle key frames (true key frames, learned gaps, FILM); retrieval and task mean (no generator: "
+        "what memorising the training set scores); static (the first frame repeated: the floor a world model "
+        "must beat)."
+    ]
     stamp = f"K = {k} key frames of {frame_count}; {count} held-out episodes; {stamp}"
     paper = os.path.relpath(index_path.parent / "paper" / "index.html", index_path.parent)
-    page = render("keyworld: what this run shows", stamp, conclusion(metrics, claims), comparison_table(metrics),
-                  clips, timing_table(metrics), f"{media}/training_curves.png", details, figures, notes,
-                  links=[("the paper's tables (make paper)", paper)])
+    page = render(
+        "keyworld: what this run shows",
+        stamp,
+        conclusion(metrics, claims),
+        comparison_table(metrics),
+        clips,
+        timing_table(metrics),
+        f"{media}/training_curves.png",
+        details,
+        figures,
+        notes,
+        links=[("the paper's tables (make paper)", paper)],
+    )
     with atomic_path(index_path) as tmp:
         Path(tmp).write_text(page)
     return {"videos": len(clips), "figures": len(figures), "teaser": teaser is not None}

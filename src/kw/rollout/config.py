@@ -1,5 +1,4 @@
-"""Config of the ``rollout`` stage (section ``rollout``).
-"""
+"""Config of the ``rollout`` stage (section ``rollout``)."""
 
 from __future__ import annotations
 
@@ -45,8 +44,7 @@ class RolloutConfig:
         check(self.dtype in DTYPES, "rollout.dtype", self.dtype, f"expected one of {DTYPES}")
         check(self.guidance_scale >= 1, "rollout.guidance_scale", self.guidance_scale, "must be >= 1")
         check(self.image_guidance >= 0, "rollout.image_guidance", self.image_guidance, "must be >= 0 (1: none)")
-        check(self.warmup_batches >= 0, "rollout.warmup_batches", self.warmup_batches,
-               "must be >= 0")
+        check(self.warmup_batches >= 0, "rollout.warmup_batches", self.warmup_batches, "must be >= 0")
 
     @property
     def torch_dtype(self):

@@ -45,7 +45,7 @@ class PartWriter:
             if key not in self.file:
                 _create(self.file, key, value, 0, resizable=True)
             self.file[key].resize(self.rows + n, axis=0)
-            self.file[key][self.rows:] = value
+            self.file[key][self.rows :] = value
         self.rows += n
 
     def close(self) -> None:

@@ -87,8 +87,15 @@ class KeyWorld:
     _chunks: Dict[tuple, int] = field(default_factory=dict, repr=False)  # FILM chunks counted, per shape
 
     @classmethod
-    def load(cls, vae_dir: str | Path, generator_dir: str | Path, gap_dir: str | Path, interp_dir: str | Path,
-             device: torch.device, cfg: RolloutConfig | None = None) -> "KeyWorld":
+    def load(
+        cls,
+        vae_dir: str | Path,
+        generator_dir: str | Path,
+        gap_dir: str | Path,
+        interp_dir: str | Path,
+        device: torch.device,
+        cfg: RolloutConfig | None = None,
+    ) -> "KeyWorld":
         """Every trained part from its model folder (each folder's config.json says how to rebuild it), in
         ``cfg.dtype``, the VAE tiled with ``cfg.vae_tiling``."""
         from kw.generator.lora import load_generator
@@ -106,8 +113,10 @@ class KeyWorld:
         check_finite(vae, vae_dir)
         if cfg.vae_tiling:
             if not hasattr(vae, "enable_tiling"):
-                raise InputError(f"rollout.vae_tiling=true: the VAE in {vae_dir} ({type(vae).__name__}) decodes "
-                                 "frame by frame and has no tiled decode; set rollout.vae_tiling=false")
+                raise InputError(
+                    f"rollout.vae_tiling=true: the VAE in {vae_dir} ({type(vae).__name__}) decodes "
+                    "frame by frame and has no tiled decode; set rollout.vae_tiling=false"
+                )
             vae.enable_tiling()
             vae.enable_slicing()
         with loading(generator_dir):
@@ -119,9 +128,14 @@ class KeyWorld:
         text.model.to(dtype)
         # the pipeline is always given prompt embeddings; a text encoder on the CPU stays out of it, since diffusers
         # takes the execution device from its first module
-        pipeline = make_pipeline(vae, transformer, build_scheduler(gen_cfg),
-                                 None if cfg.text_encoder_on_cpu else text, gen_cfg.image_conditioning,
-                                 gen_cfg.residual)
+        pipeline = make_pipeline(
+            vae,
+            transformer,
+            build_scheduler(gen_cfg),
+            None if cfg.text_encoder_on_cpu else text,
+            gen_cfg.image_conditioning,
+            gen_cfg.residual,
+        )
         pipeline.set_progress_bar_config(disable=True)
         with loading(gap_dir):
             gap = load_weights(gap_dir, GapEstimator(_config(Path(gap_dir), GapModelConfig)))
@@ -134,8 +148,16 @@ class KeyWorld:
         return cls(pipeline, text, gap, film, device, film_cfg)
 
     @torch.no_grad()
-    def imagine(self, first: torch.Tensor, prompts: List[str], seeds: List[int], k: int, frames: int,
-                cfg: RolloutConfig, known_gaps: np.ndarray | None = None) -> Imagined:
+    def imagine(
+        self,
+        first: torch.Tensor,
+        prompts: List[str],
+        seeds: List[int],
+        k: int,
+        frames: int,
+        cfg: RolloutConfig,
+        known_gaps: np.ndarray | None = None,
+    ) -> Imagined:
         """The module docstring's four steps for a batch of first frames ``(B, 3, H, W)`` in [-1, 1] and their
         instructions: ``k`` key frames and a video of ``frames`` frames each. At K = F gaps and interpolation
         are skipped (0 s each); with ``known_gaps`` ``(K-1,)`` (Uniform) the gap estimator is not run (0 s)."""
@@ -148,8 +170,12 @@ class KeyWorld:
         # 2. the video starts from the given frame itself
         given = with_given_first(keyframes, first)
         if k == frames:  # frame-to-frame: the key frames are the video
-            return Imagined(keyframes, np.ones((len(prompts), k - 1), np.int64), given,
-                            dict(zip(COMPONENTS, (t1 - t0, 0.0, 0.0, t1 - t0))))
+            return Imagined(
+                keyframes,
+                np.ones((len(prompts), k - 1), np.int64),
+                given,
+                dict(zip(COMPONENTS, (t1 - t0, 0.0, 0.0, t1 - t0))),
+            )
         # 3. gaps between consecutive key frames
         gaps = self.gaps_for(given, frames, known_gaps)  # (B, K-1), each row summing to F-1
         synchronise(self.device)
@@ -161,18 +187,26 @@ class KeyWorld:
         return Imagined(keyframes, gaps, video, dict(zip(COMPONENTS, (t1 - t0, t2 - t1, t3 - t2, t3 - t0))))
 
     @torch.no_grad()
-    def generate_keyframes(self, first: torch.Tensor, prompts: List[str], k: int, cfg: RolloutConfig,
-                           seeds: List[int]) -> torch.Tensor:
+    def generate_keyframes(
+        self, first: torch.Tensor, prompts: List[str], k: int, cfg: RolloutConfig, seeds: List[int]
+    ) -> torch.Tensor:
         """``first (B, 3, H, W)`` in [-1, 1] -> key frames ``(B, K, 3, H, W)`` in [-1, 1]."""
         dtype = self.pipeline.transformer.dtype
         embeds = self.text.encode(prompts).to(self.device, dtype)  # (B, L, D)
         empty = self.text.encode([""]).to(self.device, dtype).expand(len(prompts), -1, -1)
         generators = [torch.Generator(device="cpu").manual_seed(s) for s in seeds]
-        out = self.pipeline(image=((first.float() + 1) / 2).to(self.device, dtype), prompt_embeds=embeds,
-                            negative_prompt_embeds=empty, height=first.shape[-2], width=first.shape[-1],
-                            num_frames=k, num_inference_steps=cfg.num_inference_steps,
-                            guidance_scale=cfg.guidance_scale, generator=generators,
-                            output_type="pt").frames  # (B, K, 3, H, W) in [0, 1]
+        out = self.pipeline(
+            image=((first.float() + 1) / 2).to(self.device, dtype),
+            prompt_embeds=embeds,
+            negative_prompt_embeds=empty,
+            height=first.shape[-2],
+            width=first.shape[-1],
+            num_frames=k,
+            num_inference_steps=cfg.num_inference_steps,
+            guidance_scale=cfg.guidance_scale,
+            generator=generators,
+            output_type="pt",
+        ).frames  # (B, K, 3, H, W) in [0, 1]
         return out.float() * 2 - 1
 
     @torch.no_grad()
@@ -218,8 +252,13 @@ class KeyWorld:
         if slots:
             dtype = next(self.film.parameters()).dtype
             flat = keyframes.reshape(b * k, *keyframes.shape[2:]).to(self.device, dtype)  # (B*K, 3, H, W)
-            out = interpolate_pairs(self.film, flat, torch.tensor(pairs, dtype=torch.int64),
-                                    torch.tensor(times, dtype=dtype), chunk).float().cpu()  # (pairs, 3, H, W)
+            out = (
+                interpolate_pairs(
+                    self.film, flat, torch.tensor(pairs, dtype=torch.int64), torch.tensor(times, dtype=dtype), chunk
+                )
+                .float()
+                .cpu()
+            )  # (pairs, 3, H, W)
             for (e, f), frame in zip(slots, out):
                 video[e, f] = frame
         return video
@@ -239,20 +278,40 @@ class KeyWorld:
             budget = int(cfg.memory_gb * 1e9) - others  # the other models stay on the device while FILM runs
             chunk = cost.chunk_for(k, budget, cfg.interp_chunk)
             if cost.peak(k, chunk) > budget:
-                raise InputError(f"rollout.memory_gb={cfg.memory_gb:g}: FILM needs {cost.peak(k, 1) / 1e9:.1f} GB "
-                                 f"for K={k} at {height}x{width} even one frame at a time, beside "
-                                 f"{others / 1e9:.1f} GB of the other models' weights; raise it (or set "
-                                 "rollout.text_encoder_on_cpu=true)")
-            log.info("FILM chunk %d for K=%d at %dx%d: counted peak %.1f GB + %.1f GB of the other models' weights, "
-                     "of rollout.memory_gb=%g", chunk, k, height, width, cost.peak(k, chunk) / 1e9, others / 1e9,
-                     cfg.memory_gb)
+                raise InputError(
+                    f"rollout.memory_gb={cfg.memory_gb:g}: FILM needs {cost.peak(k, 1) / 1e9:.1f} GB "
+                    f"for K={k} at {height}x{width} even one frame at a time, beside "
+                    f"{others / 1e9:.1f} GB of the other models' weights; raise it (or set "
+                    "rollout.text_encoder_on_cpu=true)"
+                )
+            log.info(
+                "FILM chunk %d for K=%d at %dx%d: counted peak %.1f GB + %.1f GB of the other models' weights, "
+                "of rollout.memory_gb=%g",
+                chunk,
+                k,
+                height,
+                width,
+                cost.peak(k, chunk) / 1e9,
+                others / 1e9,
+                cfg.memory_gb,
+            )
             self._chunks[key] = chunk
         return self._chunks[key]
 
     def resident_weight_bytes(self, film: bool = True) -> int:
         """Bytes of the weights held on the device for the whole rollout: the transformer, the VAE, the gap
         estimator, FILM (unless ``film`` is false) and the text encoder unless it runs on the CPU."""
-        modules = [getattr(self.pipeline, "transformer", None), getattr(self.pipeline, "vae", None), self.gap,
-                   self.film if film else None, getattr(self.text, "model", None)]
-        return weight_bytes([m for m in modules if isinstance(m, torch.nn.Module) and any(
-            p.device.type == self.device.type for p in m.parameters())])
+        modules = [
+            getattr(self.pipeline, "transformer", None),
+            getattr(self.pipeline, "vae", None),
+            self.gap,
+            self.film if film else None,
+            getattr(self.text, "model", None),
+        ]
+        return weight_bytes(
+            [
+                m
+                for m in modules
+                if isinstance(m, torch.nn.Module) and any(p.device.type == self.device.type for p in m.parameters())
+            ]
+        )

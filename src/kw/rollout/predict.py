@@ -45,11 +45,11 @@ def fit_image(image: np.ndarray, height: int, width: int) -> np.ndarray:
     if h * width > w * height:  # too tall: crop rows
         crop = int(round(w * height / width))
         top = (h - crop) // 2
-        image = image[top:top + crop]
+        image = image[top : top + crop]
     else:  # too wide: crop columns
         crop = int(round(h * width / height))
         left = (w - crop) // 2
-        image = image[:, left:left + crop]
+        image = image[:, left : left + crop]
     shrink = image.shape[0] > height
     return cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_CUBIC)
 
@@ -73,8 +73,10 @@ def model_dirs(models: str | Path) -> Dict[str, Path]:
     dirs = {name: root / name for name in ("vae", "generator", "gap", "interp")}
     missing = [str(d) for d in dirs.values() if not (d / "config.json").is_file()]
     if missing:
-        raise InputError(f"{root}: no trained models ({', '.join(missing)} missing); run `dvc repro` (or `make run`) "
-                         "first, or pass --models DIR")
+        raise InputError(
+            f"{root}: no trained models ({', '.join(missing)} missing); run `dvc repro` (or `make run`) "
+            "first, or pass --models DIR"
+        )
     return dirs
 
 
@@ -89,9 +91,17 @@ def predict(models, image: np.ndarray, instruction: str, k: int, frames: int, cf
     return Prediction(video=to_uint8(answer.video)[0], positions=positions, seconds=answer.seconds)
 
 
-def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path, out_dir: str | Path,
-                ratio: Optional[float] = None, frames: int = 81, cfg=None, seed: int = 0,
-                provenance: Optional[Dict[str, object]] = None) -> Dict[str, object]:
+def run_predict(
+    image_path: str | Path,
+    instruction: str,
+    models_dir: str | Path,
+    out_dir: str | Path,
+    ratio: Optional[float] = None,
+    frames: int = 81,
+    cfg=None,
+    seed: int = 0,
+    provenance: Optional[Dict[str, object]] = None,
+) -> Dict[str, object]:
     """``kw predict``: read, fit, predict, write ``video.mp4``, ``keyframes.png`` and ``prediction.json`` into
     ``out_dir``, staged together and moved into place only once all three are complete (a failure leaves the
     previous call's three as they were; other files there are left alone). ``ratio`` None: the key-frame count the
@@ -111,8 +121,9 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
     try:
         instruction.encode("utf-8")
     except UnicodeEncodeError:  # bytes the shell passed that are not UTF-8 arrive as lone surrogates
-        raise InputError(f"--instruction={instruction.encode('utf-8', 'backslashreplace').decode()}: not valid "
-                         "UTF-8 text") from None
+        raise InputError(
+            f"--instruction={instruction.encode('utf-8', 'backslashreplace').decode()}: not valid UTF-8 text"
+        ) from None
     if not instruction.strip():
         raise InputError("--instruction is empty: say what the robot should do")
     if not 2 <= frames <= MAX_FRAMES:
@@ -129,33 +140,53 @@ def run_predict(image_path: str | Path, instruction: str, models_dir: str | Path
     try:
         trained_k, height, width = int(meta["keyframes"]), int(meta["height"]), int(meta["width"])
     except (KeyError, TypeError, ValueError) as err:
-        raise InputError(f"{dirs['generator'] / 'meta.json'}: no usable {err} (keyframes, height and width: written "
-                         "by train_generator; a damaged folder? retrain or pull it again)") from None
+        raise InputError(
+            f"{dirs['generator'] / 'meta.json'}: no usable {err} (keyframes, height and width: written "
+            "by train_generator; a damaged folder? retrain or pull it again)"
+        ) from None
     if trained_k < 2 or height < 1 or width < 1:
-        raise InputError(f"{dirs['generator'] / 'meta.json'}: keyframes={trained_k}, height={height}, width={width}: "
-                         "not what train_generator writes (a damaged folder? retrain or pull it again)")
+        raise InputError(
+            f"{dirs['generator'] / 'meta.json'}: keyframes={trained_k}, height={height}, width={width}: "
+            "not what train_generator writes (a damaged folder? retrain or pull it again)"
+        )
     try:
         k = trained_k if ratio is None else keyframe_count(ratio, frames)
     except ValueError as err:  # a ratio outside (0, 1], or frames - 1 not a multiple of 8
         raise InputError(f"--ratio={ratio} --frames={frames}: {err}") from None
     if k > frames:
-        raise InputError(f"--frames={frames}: fewer frames than the {k} key frames to generate; pass --frames >= {k}"
-                         + (" or a --ratio" if ratio is None else ""))
+        raise InputError(
+            f"--frames={frames}: fewer frames than the {k} key frames to generate; pass --frames >= {k}"
+            + (" or a --ratio" if ratio is None else "")
+        )
     cfg = cfg or RolloutConfig()
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
     models = KeyWorld.load(dirs["vae"], dirs["generator"], dirs["gap"], dirs["interp"], device, cfg)
     fitted = fit_image(image, height, width)
     result = predict(models, fitted, instruction, k, frames, cfg, seed)
-    record = {"instruction": instruction, "image": str(image_path), "image_size": list(image.shape[:2]),
-              "model_size": [height, width], "keyframes": k, "frames": frames,
-              "trained_keyframes": trained_k, "keyframe_positions": result.positions.tolist(),
-              "gaps": np.diff(result.positions).tolist(),
-              "seconds": {c: round(s, 4) for c, s in result.seconds.items()},
-              "sampling_steps": cfg.num_inference_steps, "guidance_scale": cfg.guidance_scale, "seed": seed,
-              "models": str(models_dir), "device": str(device), **(provenance or {})}
+    record = {
+        "instruction": instruction,
+        "image": str(image_path),
+        "image_size": list(image.shape[:2]),
+        "model_size": [height, width],
+        "keyframes": k,
+        "frames": frames,
+        "trained_keyframes": trained_k,
+        "keyframe_positions": result.positions.tolist(),
+        "gaps": np.diff(result.positions).tolist(),
+        "seconds": {c: round(s, 4) for c, s in result.seconds.items()},
+        "sampling_steps": cfg.num_inference_steps,
+        "guidance_scale": cfg.guidance_scale,
+        "seed": seed,
+        "models": str(models_dir),
+        "device": str(device),
+        **(provenance or {}),
+    }
     with atomic_files(out, OUTPUTS) as staging:  # the three land together, or the previous three stay
-        write_h264(staging / "video.mp4", labelled_panels([result.video], ["KeyWorld"], keyframes=[result.positions]),
-                   fps=PrepareConfig().fps)  # the rate prepared episodes are resampled to (paper: 16 Hz)
+        write_h264(
+            staging / "video.mp4",
+            labelled_panels([result.video], ["KeyWorld"], keyframes=[result.positions]),
+            fps=PrepareConfig().fps,
+        )  # the rate prepared episodes are resampled to (paper: 16 Hz)
         sheet = contact_sheet(result.video, [result.positions])  # tiles labelled with their frame numbers
         (staging / "keyframes.png").write_bytes(cv2.imencode(".png", sheet)[1].tobytes())
         write_json(staging / "prediction.json", record)

@@ -40,8 +40,9 @@ def pooled(token_states: np.ndarray) -> np.ndarray:
     return mean / np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-12)
 
 
-def nearest_episode(query_text: np.ndarray, query_first: np.ndarray, train_text: np.ndarray,
-                    train_first: np.ndarray) -> int:
+def nearest_episode(
+    query_text: np.ndarray, query_first: np.ndarray, train_text: np.ndarray, train_first: np.ndarray
+) -> int:
     """Index of the nearest training episode: ``query_text (D,)`` and ``train_text (N, D)`` unit embeddings,
     ``query_first (h, w, 3)`` and ``train_first (N, h, w, 3)`` thumbnails. Instruction first, then first frame;
     ties go to the earlier episode."""

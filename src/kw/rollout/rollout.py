@@ -38,18 +38,29 @@ from kw.visual.tensors import to_model, to_uint8
 log = logging.getLogger(__name__)
 
 
-def reference_rows(models: KeyWorld, memory: TrainingMemory, instructions: List[str], tasks: List[str],
-                   first: np.ndarray, frames: int, chunk: int) -> Dict[str, np.ndarray]:
+def reference_rows(
+    models: KeyWorld,
+    memory: TrainingMemory,
+    instructions: List[str],
+    tasks: List[str],
+    first: np.ndarray,
+    frames: int,
+    chunk: int,
+) -> Dict[str, np.ndarray]:
     """The ``retrieval`` and ``task_mean`` rows (:mod:`kw.rollout.references`) of a batch of queries (instructions,
     task names, first frames ``(B, H, W, 3) uint8``): videos ``(B, F, H, W, 3) uint8`` filled by FILM between the
     references' key frames, the retrieved training episode, and ``task_mean_valid`` (False where the task is
     unseen: that row's video is then the retrieval's and is not scored)."""
     retrieved = [memory.retrieval(s, f) for s, f in zip(instructions, first)]
     means = [memory.task_mean(t, frames) for t in tasks]
-    out: Dict[str, np.ndarray] = {"retrieval_episode": np.array([j for j, _ in retrieved], np.int64),
-                                  "task_mean_valid": np.array([m is not None for m in means])}
-    for name, refs in (("retrieval", [r for _, r in retrieved]),
-                       ("task_mean", [m or r for m, (_, r) in zip(means, retrieved)])):
+    out: Dict[str, np.ndarray] = {
+        "retrieval_episode": np.array([j for j, _ in retrieved], np.int64),
+        "task_mean_valid": np.array([m is not None for m in means]),
+    }
+    for name, refs in (
+        ("retrieval", [r for _, r in retrieved]),
+        ("task_mean", [m or r for m, (_, r) in zip(means, retrieved)]),
+    ):
         keys = torch.stack([to_model(r.keyframes) for r in refs])
         gaps = np.stack([np.diff(r.positions) for r in refs])
         out[name] = to_uint8(models.fill(keys, gaps, chunk))
@@ -63,12 +74,19 @@ def training_memory(models: KeyWorld, prepared_eval: Path, keyframes_eval: Path)
     if not (prepared.is_file() and keys.is_file()):
         log.warning("no %s beside %s: the retrieval and task_mean rows are left out", prepared.name, prepared_eval)
         return None
-    return TrainingMemory(PreparedDataset(prepared), read_keyframes(keys).indices,
-                          lambda prompts: models.text.encode(prompts).numpy())
+    return TrainingMemory(
+        PreparedDataset(prepared), read_keyframes(keys).indices, lambda prompts: models.text.encode(prompts).numpy()
+    )
 
 
-def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: KeyWorld, cfg: RolloutConfig,
-            episodes: List[int], progress: bool = True) -> Iterator[Dict[str, np.ndarray]]:
+def rollout(
+    prepared_eval: str | Path,
+    keyframes_eval: str | Path,
+    models: KeyWorld,
+    cfg: RolloutConfig,
+    episodes: List[int],
+    progress: bool = True,
+) -> Iterator[Dict[str, np.ndarray]]:
     """Roll out ``episodes`` (indices into ``eval.h5``) batch by batch; yields each batch's arrays for the rollout
     file (episodes on axis 0, keys as in :mod:`kw.rollout.parts`), so that no more than one batch is in memory."""
     memory = training_memory(models, Path(prepared_eval), Path(keyframes_eval))
@@ -79,17 +97,24 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: KeyWo
         frames = ds.num_frames
         instructions, tasks = ds.column("instruction"), ds.column("task")
         keyframe_only = k == frames
-        batches = [episodes[i:i + cfg.batch_size] for i in range(0, len(episodes), cfg.batch_size)]
+        batches = [episodes[i : i + cfg.batch_size] for i in range(0, len(episodes), cfg.batch_size)]
         for b, batch in enumerate(tqdm(batches, desc="rollout", unit="batch", disable=not progress)):
             clips = np.stack([ds.frames(e) for e in batch])  # (B, F, H, W, 3)
             seeds = [int(np.random.default_rng([cfg.seed, e]).integers(2**62)) for e in batch]
-            answer = models.imagine(to_model(clips[:, 0]), [instructions[e] for e in batch], seeds, k, frames, cfg,
-                                    known)
+            answer = models.imagine(
+                to_model(clips[:, 0]), [instructions[e] for e in batch], seeds, k, frames, cfg, known
+            )
             timed = b >= cfg.warmup_batches
-            out = {f"time_{name}": np.full(len(batch), dt / len(batch) if timed else np.nan)
-                   for name, dt in answer.seconds.items()}
-            out.update(episode=np.asarray(batch, np.int64), keyworld=to_uint8(answer.video),
-                       raw_keyframes=to_uint8(answer.keyframes), gaps=answer.gaps)
+            out = {
+                f"time_{name}": np.full(len(batch), dt / len(batch) if timed else np.nan)
+                for name, dt in answer.seconds.items()
+            }
+            out.update(
+                episode=np.asarray(batch, np.int64),
+                keyworld=to_uint8(answer.video),
+                raw_keyframes=to_uint8(answer.keyframes),
+                gaps=answer.gaps,
+            )
             truth = torch.stack([to_model(clips[i, truth_keys[e]]) for i, e in enumerate(batch)])
             recon = with_given_first(models.reconstruct(truth), truth[:, 0])  # the VAE row starts from it too
             if keyframe_only:  # the oracle of frame-to-frame is the ground truth itself (and its VAE round trip)
@@ -98,12 +123,24 @@ def rollout(prepared_eval: str | Path, keyframes_eval: str | Path, models: KeyWo
             else:
                 oracle_gaps, vae_gaps = models.gaps_for(truth, frames, known), models.gaps_for(recon, frames, known)
                 chunk = models.film_chunk(cfg, truth.shape[1], *truth.shape[-2:])
-                out.update(oracle=to_uint8(models.fill(truth, oracle_gaps, chunk)),
-                           vae=to_uint8(models.fill(recon, vae_gaps, chunk)),
-                           oracle_gaps=oracle_gaps, vae_gaps=vae_gaps)
+                out.update(
+                    oracle=to_uint8(models.fill(truth, oracle_gaps, chunk)),
+                    vae=to_uint8(models.fill(recon, vae_gaps, chunk)),
+                    oracle_gaps=oracle_gaps,
+                    vae_gaps=vae_gaps,
+                )
             if memory is not None:
-                out.update(reference_rows(models, memory, [instructions[e] for e in batch], [tasks[e] for e in batch],
-                                          clips[:, 0], frames, models.film_chunk(cfg, k, *clips.shape[2:4])))
+                out.update(
+                    reference_rows(
+                        models,
+                        memory,
+                        [instructions[e] for e in batch],
+                        [tasks[e] for e in batch],
+                        clips[:, 0],
+                        frames,
+                        models.film_chunk(cfg, k, *clips.shape[2:4]),
+                    )
+                )
             yield out
             fault_point("rollout.batch")
 
@@ -125,8 +162,14 @@ def select_episodes(suites: List[str], cfg: RolloutConfig) -> List[int]:
     return sorted(chosen)
 
 
-def run(prepared_dir: str | Path, keyframes_dir: str | Path, model_dirs: Dict[str, str], out_dir: str | Path,
-        cfg: RolloutConfig, parts_dir: str | Path) -> dict:
+def run(
+    prepared_dir: str | Path,
+    keyframes_dir: str | Path,
+    model_dirs: Dict[str, str],
+    out_dir: str | Path,
+    cfg: RolloutConfig,
+    parts_dir: str | Path,
+) -> dict:
     """The rollout stage: every process rolls out its share into ``parts_dir/part-<rank>.h5``; the main one merges
     the parts into ``rollout.h5`` (:mod:`kw.rollout.parts`) and writes it with ``meta.json`` into ``out_dir``.
     The merged parts are removed (they are a copy of ``rollout.h5``). Videos to watch are the ``report`` stage's."""
@@ -140,8 +183,9 @@ def run(prepared_dir: str | Path, keyframes_dir: str | Path, model_dirs: Dict[st
     prepared, keyframes = Path(prepared_dir) / "eval.h5", Path(keyframes_dir) / "eval.h5"
     with PreparedDataset(prepared) as ds:
         episodes = select_episodes(ds.column("suite"), cfg)
-    models = KeyWorld.load(model_dirs["vae"], model_dirs["generator"], model_dirs["gap"], model_dirs["interp"],
-                           state.device, cfg)
+    models = KeyWorld.load(
+        model_dirs["vae"], model_dirs["generator"], model_dirs["gap"], model_dirs["interp"], state.device, cfg
+    )
     parts = [Path(parts_dir) / f"part-{rank}.h5" for rank in range(state.num_processes)]
     with state.split_between_processes(episodes) as mine:
         with atomic_path(parts[state.process_index]) as tmp, PartWriter(tmp) as writer:
@@ -153,9 +197,13 @@ def run(prepared_dir: str | Path, keyframes_dir: str | Path, model_dirs: Dict[st
     with atomic_path(out_dir, is_dir=True) as tmp:
         merge_parts(parts, tmp / "rollout.h5")
         with h5py.File(tmp / "rollout.h5", "r") as f:
-            meta = {"episodes": len(f["episode"]), "keyframes": int(f["raw_keyframes"].shape[1]),
-                    "frames": int(f["keyworld"].shape[1]), "processes": state.num_processes,
-                    "device": str(state.device)}
+            meta = {
+                "episodes": len(f["episode"]),
+                "keyframes": int(f["raw_keyframes"].shape[1]),
+                "frames": int(f["keyworld"].shape[1]),
+                "processes": state.num_processes,
+                "device": str(state.device),
+            }
         write_json(tmp / "meta.json", meta)
     for part in parts:
         part.unlink()

@@ -42,9 +42,18 @@ class SimulateConfig:
         for name in ("train_tasks", "eval_tasks", "demos_per_task", "eval_demos_per_task", "workers"):
             check(getattr(self, name) >= 1, f"simulate.{name}", getattr(self, name), "must be >= 1")
         check(self.image_size >= 32, "simulate.image_size", self.image_size, "must be >= 32")
-        check(len(self.cameras) >= 1 and len(set(self.cameras)) == len(self.cameras)
-              and set(self.cameras) <= set(IMAGE_KEYS), "simulate.cameras", self.cameras,
-              f"expected one or both of {list(IMAGE_KEYS)}")
+        check(
+            len(self.cameras) >= 1
+            and len(set(self.cameras)) == len(self.cameras)
+            and set(self.cameras) <= set(IMAGE_KEYS),
+            "simulate.cameras",
+            self.cameras,
+            f"expected one or both of {list(IMAGE_KEYS)}",
+        )
         check(0 < self.mesh_detail <= 1, "simulate.mesh_detail", self.mesh_detail, "must be in (0, 1]")
-        check(40 <= self.min_steps <= self.max_steps, "simulate.min_steps", self.min_steps,
-               f"must satisfy 40 <= min_steps <= max_steps ({self.max_steps})")
+        check(
+            40 <= self.min_steps <= self.max_steps,
+            "simulate.min_steps",
+            self.min_steps,
+            f"must satisfy 40 <= min_steps <= max_steps ({self.max_steps})",
+        )

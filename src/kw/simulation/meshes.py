@@ -81,7 +81,8 @@ def visual_only_meshes(model) -> List[int]:
     for g in range(model.ngeom):
         if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
             users.setdefault(int(model.geom_dataid[g]), []).append(
-                model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0)
+                model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0
+            )
     return sorted(mesh for mesh, visual in users.items() if all(visual))
 
 
@@ -96,8 +97,8 @@ def decimate_visual_meshes(root: ET.Element, keep: float) -> MeshCounts:
     for mesh in visual_only_meshes(model):
         start, count = model.mesh_faceadr[mesh], model.mesh_facenum[mesh]
         v_start, v_count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
-        faces = model.mesh_face[start:start + count]
-        vertices, faces_out = decimate(model.mesh_vert[v_start:v_start + v_count], faces, keep)
+        faces = model.mesh_face[start : start + count]
+        vertices, faces_out = decimate(model.mesh_vert[v_start : v_start + v_count], faces, keep)
         before, after = before + count, after + len(faces_out)
         if len(faces_out) == count:
             continue

@@ -103,4 +103,3 @@ class ScriptedPolicy:
             action[6] = w.gripper
             return action
         return None
-

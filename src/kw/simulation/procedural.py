@@ -27,7 +27,11 @@ from kw.readers.libero import gapped_demo_numbers, write_task_file as write_libe
 from kw.faults import fault_point
 
 CUBE_COLORS: Dict[str, Tuple[int, int, int]] = {
-    "red": (200, 40, 40), "green": (40, 170, 60), "blue": (40, 70, 210), "yellow": (225, 200, 40)}
+    "red": (200, 40, 40),
+    "green": (40, 170, 60),
+    "blue": (40, 70, 210),
+    "yellow": (225, 200, 40),
+}
 PLATE_COLORS: Dict[str, Tuple[int, int, int]] = {"white": (235, 235, 235), "pink": (240, 150, 190)}
 HOVER_Z, GRASP_Z, PLACE_Z = 0.15, 0.02, 0.05
 ZOOM = 2.1  # image widths per metre at the table centre
@@ -75,8 +79,10 @@ def make_tasks(cfg: SimulateConfig) -> List[Task]:
         tasks.append(Task("libero_spatial", 100 + i, cubes[i % 2], plates[i % 2]))
         tasks.append(Task("libero_10", _scene(i, 6), cubes[i % 2], plates[0], then=(cubes[2 + i % 2], plates[1])))
     if max(t.layout_seed for t in tasks if t.suite != "libero_spatial") >= 100:
-        raise ConfigError(f"simulate.train_tasks={cfg.train_tasks}, simulate.eval_tasks={cfg.eval_tasks}: the "
-                          "procedural backend has 99 seen layouts (at most 395 training tasks)")
+        raise ConfigError(
+            f"simulate.train_tasks={cfg.train_tasks}, simulate.eval_tasks={cfg.eval_tasks}: the "
+            "procedural backend has 99 seen layouts (at most 395 training tasks)"
+        )
     names = [(t.suite, t.file_name) for t in tasks]
     assert len(set(names)) == len(names), "procedural task files must have distinct names"
     return tasks
@@ -99,18 +105,24 @@ def _script(task: Task, objects: Dict[str, np.ndarray], rng: np.random.Generator
     pairs = [(task.target, task.plate)] + ([task.then] if task.then else [])
     for cube, plate in pairs:
         c, p = objects[f"{cube}_cube"], objects[f"{plate}_plate"]
-        steps += [(c + [0, 0, HOVER_Z], OPEN, 0, None), (c + [0, 0, GRASP_Z], OPEN, 0, None),
-                  (c + [0, 0, GRASP_Z], CLOSED, 4, f"{cube}_cube"),  # close: one command change, then no-ops
-                  (c + [0, 0, HOVER_Z], CLOSED, 0, f"{cube}_cube"), (p + [0, 0, HOVER_Z], CLOSED, 0, f"{cube}_cube"),
-                  (p + [0, 0, PLACE_Z], CLOSED, 0, f"{cube}_cube"), (p + [0, 0, PLACE_Z], OPEN, 4, None),
-                  (p + [0, 0, HOVER_Z], OPEN, 0, None)]
+        steps += [
+            (c + [0, 0, HOVER_Z], OPEN, 0, None),
+            (c + [0, 0, GRASP_Z], OPEN, 0, None),
+            (c + [0, 0, GRASP_Z], CLOSED, 4, f"{cube}_cube"),  # close: one command change, then no-ops
+            (c + [0, 0, HOVER_Z], CLOSED, 0, f"{cube}_cube"),
+            (p + [0, 0, HOVER_Z], CLOSED, 0, f"{cube}_cube"),
+            (p + [0, 0, PLACE_Z], CLOSED, 0, f"{cube}_cube"),
+            (p + [0, 0, PLACE_Z], OPEN, 4, None),
+            (p + [0, 0, HOVER_Z], OPEN, 0, None),
+        ]
     moves = [i for i, s in enumerate(steps) if s[2] == 0]
     total = int(rng.integers(cfg.min_steps, cfg.max_steps + 1)) * len(pairs)
     budget = total - sum(s[2] for s in steps)
     dist = np.array([np.linalg.norm(steps[i][0] - steps[i - 1][0]) + 0.03 for i in moves])
     lengths = np.maximum(2, np.round(budget * dist / dist.sum()).astype(int))
-    return [(pos, g, int(lengths[moves.index(i)]) if i in moves else n, att)
-            for i, (pos, g, n, att) in enumerate(steps)]
+    return [
+        (pos, g, int(lengths[moves.index(i)]) if i in moves else n, att) for i, (pos, g, n, att) in enumerate(steps)
+    ]
 
 
 def rollout(task: Task, rng: np.random.Generator, cfg: SimulateConfig) -> Dict[str, np.ndarray]:
@@ -123,7 +135,7 @@ def rollout(task: Task, rng: np.random.Generator, cfg: SimulateConfig) -> Dict[s
         begin = pos.copy()
         for k in range(n):
             s = (k + 1) / n
-            pos = begin + (target - begin) * (3 * s * s - 2 * s ** 3)  # smoothstep: starts and ends at rest
+            pos = begin + (target - begin) * (3 * s * s - 2 * s**3)  # smoothstep: starts and ends at rest
             if attached:
                 objects[attached] = pos - [0, 0, GRASP_Z]
             ee.append(pos.copy())
@@ -133,15 +145,23 @@ def rollout(task: Task, rng: np.random.Generator, cfg: SimulateConfig) -> Dict[s
                 objs[name].append(o.copy())
         attached = attach
         theta = float(np.clip(theta + rng.uniform(-0.1, 0.1), -0.4, 0.4))
-    return dict(ee=np.array(ee), grip=np.array(grip), yaw=np.array(yaw),
-                objects=np.stack([np.array(objs[n]) for n in objects], axis=1), names=list(objects))
+    return dict(
+        ee=np.array(ee),
+        grip=np.array(grip),
+        yaw=np.array(yaw),
+        objects=np.stack([np.array(objs[n]) for n in objects], axis=1),
+        names=list(objects),
+    )
 
 
 def camera_parameters(size: int) -> dict:
     """The agent view's camera record (``kw.data.cameras``); it is affine (an orthographic-like oblique view from
     the front, z lifting points up the image), so ``K`` is nominal."""
-    world_to_pixel = [[size * ZOOM, 0.0, 0.0, 0.5 * size], [0.0, -0.7 * ZOOM * size, -ZOOM * size, 0.72 * size],
-                      [0.0, 0.0, 0.0, 1.0]]
+    world_to_pixel = [
+        [size * ZOOM, 0.0, 0.0, 0.5 * size],
+        [0.0, -0.7 * ZOOM * size, -ZOOM * size, 0.72 * size],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
     K = [[size * ZOOM, 0.0, size / 2], [0.0, size * ZOOM, size / 2], [0.0, 0.0, 1.0]]
     return camera_record(K, world_to_pixel, moving=False)
 
@@ -163,8 +183,9 @@ def render(ee: np.ndarray, opening: float, objects: np.ndarray, names: List[str]
         u, v = _pixel(objects[i], size)
         name = names[i]
         if name.endswith("_plate"):
-            cv2.ellipse(img, (u, v), (int(half * 2.2), int(half * 1.2)), 0, 0, 360,
-                        PLATE_COLORS[name[:-6]], -1, cv2.LINE_AA, 2)
+            cv2.ellipse(
+                img, (u, v), (int(half * 2.2), int(half * 1.2)), 0, 0, 360, PLATE_COLORS[name[:-6]], -1, cv2.LINE_AA, 2
+            )
         else:
             top = _pixel(objects[i] + [0, 0, 0.035], size)
             cv2.rectangle(img, (u - half, top[1]), (u + half, v), CUBE_COLORS[name[:-5]], -1, cv2.LINE_AA, 2)
@@ -176,8 +197,15 @@ def render(ee: np.ndarray, opening: float, objects: np.ndarray, names: List[str]
     tip = _pixel(ee, size)
     spread = int(4 * size * ZOOM * (0.01 + opening))
     for side in (-1, 1):
-        cv2.line(img, (hand[0] + side * spread, hand[1]), (tip[0] + side * spread, tip[1]), (30, 30, 30),
-                 max(1, size // 40), cv2.LINE_AA, 2)
+        cv2.line(
+            img,
+            (hand[0] + side * spread, hand[1]),
+            (tip[0] + side * spread, tip[1]),
+            (30, 30, 30),
+            max(1, size // 40),
+            cv2.LINE_AA,
+            2,
+        )
     return img
 
 
@@ -206,28 +234,49 @@ def demo_arrays(task: Task, rng: np.random.Generator, cfg: SimulateConfig) -> Di
     actions[:-1, 5] = np.clip((r["yaw"][1:] - r["yaw"][:-1]) / 0.05, -1, 1)
     actions[:, 6] = grip
     reach = np.hypot(ee[:, 0], ee[:, 1] + 0.45)
-    joints = np.stack([np.arctan2(ee[:, 0], ee[:, 1] + 0.45), np.arccos(np.clip(reach / 0.8, -1, 1)) - 0.3,
-                       0.0 * reach, -2.2 + 1.5 * reach + 2.0 * ee[:, 2], 0.0 * reach,
-                       1.6 - 2.0 * ee[:, 2], r["yaw"] + np.pi / 4], axis=1)
+    joints = np.stack(
+        [
+            np.arctan2(ee[:, 0], ee[:, 1] + 0.45),
+            np.arccos(np.clip(reach / 0.8, -1, 1)) - 0.3,
+            0.0 * reach,
+            -2.2 + 1.5 * reach + 2.0 * ee[:, 2],
+            0.0 * reach,
+            1.6 - 2.0 * ee[:, 2],
+            r["yaw"] + np.pi / 4,
+        ],
+        axis=1,
+    )
     frames = np.stack([render(ee[t], finger[t], objects[t], r["names"], cfg.image_size) for t in range(steps)])
     wrist = np.stack([_wrist_view(frames[t], ee[t], cfg.image_size) for t in range(steps)])
     rewards = np.zeros(steps, np.uint8)
     rewards[-1] = 1
     return {
-        "actions": actions, "states": np.concatenate([ee, gripper_states, objects.reshape(steps, -1)], axis=1),
-        "robot_states": np.concatenate([gripper_states, ee, quat], axis=1), "rewards": rewards,
-        "dones": rewards.copy(), "obs/agentview_rgb": frames[:, ::-1, ::-1],
+        "actions": actions,
+        "states": np.concatenate([ee, gripper_states, objects.reshape(steps, -1)], axis=1),
+        "robot_states": np.concatenate([gripper_states, ee, quat], axis=1),
+        "rewards": rewards,
+        "dones": rewards.copy(),
+        "obs/agentview_rgb": frames[:, ::-1, ::-1],
         "obs/eye_in_hand_rgb": wrist[:, ::-1, ::-1],
-        "obs/ee_pos": ee, "obs/ee_ori": rotvec, "obs/ee_states": np.concatenate([ee, rotvec], axis=1),
-        "obs/gripper_states": gripper_states, "obs/joint_states": joints, "object_positions": objects}
+        "obs/ee_pos": ee,
+        "obs/ee_ori": rotvec,
+        "obs/ee_states": np.concatenate([ee, rotvec], axis=1),
+        "obs/gripper_states": gripper_states,
+        "obs/joint_states": joints,
+        "object_positions": objects,
+    }
 
 
 def _wrist_view(frame: np.ndarray, ee: np.ndarray, size: int) -> np.ndarray:
     """Wrist camera stand-in: a zoomed crop of the agent view around the gripper tip, closer when lower."""
     u, v = (c / 4 for c in _pixel(ee, size))
     half = size * (0.18 + 0.6 * ee[2])
-    m = np.float32([[size / (2 * half), 0, size / 2 - u * size / (2 * half)],
-                    [0, size / (2 * half), size / 2 - v * size / (2 * half)]])
+    m = np.float32(
+        [
+            [size / (2 * half), 0, size / 2 - u * size / (2 * half)],
+            [0, size / (2 * half), size / 2 - v * size / (2 * half)],
+        ]
+    )
     return cv2.warpAffine(frame, m, (size, size), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
@@ -237,17 +286,28 @@ def write_task_file(path: str | Path, task: Task, task_index: int, cfg: Simulate
 
     Demo numbers skip one value (as real LIBERO files can) when there are at least 3 demos.
     """
-    numbers = gapped_demo_numbers(cfg.demos_per_task if task.suite == "libero_90" else cfg.eval_demos_per_task,
-                                  task_index)
+    numbers = gapped_demo_numbers(
+        cfg.demos_per_task if task.suite == "libero_90" else cfg.eval_demos_per_task, task_index
+    )
     demos = ((n, demo_arrays(task, np.random.default_rng([cfg.seed, task_index, n]), cfg)) for n in numbers)
     return write_libero_file(
-        path, task.instruction, "procedural_pick_place", {"env_name": "procedural",
-                                                          "env_kwargs": {"camera_heights": cfg.image_size}},
-        task.file_name.replace("_demo.hdf5", ".bddl"), demos,
-        {"obj_of_interest": [f"{c}_{kind}" for pair in [(task.target, task.plate)] + ([task.then] if task.then else [])
-                             for c, kind in zip(pair, ("cube", "plate"))],
-         "object_names": [f"{c}_cube" for c in CUBE_COLORS] + [f"{p}_plate" for p in PLATE_COLORS],
-         "cameras": {"agentview_rgb": camera_parameters(cfg.image_size)}})
+        path,
+        task.instruction,
+        "procedural_pick_place",
+        {"env_name": "procedural", "env_kwargs": {"camera_heights": cfg.image_size}},
+        task.file_name.replace("_demo.hdf5", ".bddl"),
+        demos,
+        {
+            "obj_of_interest": [
+                f"{c}_{kind}"
+                for pair in [(task.target, task.plate)] + ([task.then] if task.then else [])
+                for c, kind in zip(pair, ("cube", "plate"))
+            ],
+            "object_names": [f"{c}_cube" for c in CUBE_COLORS] + [f"{p}_plate" for p in PLATE_COLORS],
+            "cameras": {"agentview_rgb": camera_parameters(cfg.image_size)},
+        },
+    )
+
 
 def generate(out_dir: str | Path, cfg: SimulateConfig) -> dict:
     """Write every suite folder under ``out_dir``; returns per-task counts for meta.json."""

@@ -29,8 +29,12 @@ from kw.simulation.meshes import decimate_visual_meshes
 
 log = logging.getLogger(__name__)
 
-CUBE_COLORS: Dict[str, tuple] = {"red": (0.85, 0.12, 0.12), "green": (0.15, 0.7, 0.2),
-                                 "blue": (0.15, 0.3, 0.9), "yellow": (0.95, 0.8, 0.1)}
+CUBE_COLORS: Dict[str, tuple] = {
+    "red": (0.85, 0.12, 0.12),
+    "green": (0.15, 0.7, 0.2),
+    "blue": (0.15, 0.3, 0.9),
+    "yellow": (0.95, 0.8, 0.1),
+}
 PLATE_COLORS: Dict[str, tuple] = {"black": (0.12, 0.12, 0.14), "pink": (0.98, 0.55, 0.75)}
 CUBE_HALF = 0.02  # metres
 PLATE_RADIUS, PLATE_HALF_HEIGHT = 0.05, 0.006
@@ -61,10 +65,20 @@ def make_env(image_size: int, mesh_detail: float = 1.0):
         def __init__(self):
             self.objects = {}
             super().__init__(
-                robots="Panda", has_renderer=False, has_offscreen_renderer=True, use_camera_obs=False,
-                control_freq=20, horizon=100_000, ignore_done=True, hard_reset=False,
-                initialization_noise=None, camera_names=list(CAMERAS.values()),
-                camera_heights=image_size, camera_widths=image_size, lite_physics=True)
+                robots="Panda",
+                has_renderer=False,
+                has_offscreen_renderer=True,
+                use_camera_obs=False,
+                control_freq=20,
+                horizon=100_000,
+                ignore_done=True,
+                hard_reset=False,
+                initialization_noise=None,
+                camera_names=list(CAMERAS.values()),
+                camera_heights=image_size,
+                camera_widths=image_size,
+                lite_physics=True,
+            )
 
         def _load_model(self):
             super()._load_model()
@@ -74,17 +88,25 @@ def make_env(image_size: int, mesh_detail: float = 1.0):
             arena.set_origin([0, 0, 0])
             for name, rgb in CUBE_COLORS.items():
                 self.objects[f"{name}_cube"] = BoxObject(
-                    name=f"{name}_cube", size=[CUBE_HALF] * 3, rgba=[*rgb, 1], density=200, friction=(2, 5e-3, 1e-4))
+                    name=f"{name}_cube", size=[CUBE_HALF] * 3, rgba=[*rgb, 1], density=200, friction=(2, 5e-3, 1e-4)
+                )
             for name, rgb in PLATE_COLORS.items():
                 self.objects[f"{name}_plate"] = CylinderObject(
-                    name=f"{name}_plate", size=[PLATE_RADIUS, PLATE_HALF_HEIGHT], rgba=[*rgb, 1], density=2000)
-            self.model = ManipulationTask(mujoco_arena=arena, mujoco_robots=[robot],
-                                          mujoco_objects=list(self.objects.values()))
+                    name=f"{name}_plate", size=[PLATE_RADIUS, PLATE_HALF_HEIGHT], rgba=[*rgb, 1], density=2000
+                )
+            self.model = ManipulationTask(
+                mujoco_arena=arena, mujoco_robots=[robot], mujoco_objects=list(self.objects.values())
+            )
             _fast_visuals(self.model.root)
             if mesh_detail < 1:
                 counts = decimate_visual_meshes(self.model.root, mesh_detail)
-                log.info("robot visual meshes: %d meshes decimated, %d -> %d triangles (mesh_detail %g)",
-                         counts.meshes, counts.faces_before, counts.faces_after, mesh_detail)
+                log.info(
+                    "robot visual meshes: %d meshes decimated, %d -> %d triangles (mesh_detail %g)",
+                    counts.meshes,
+                    counts.faces_before,
+                    counts.faces_after,
+                    mesh_detail,
+                )
 
         def _setup_references(self):
             super()._setup_references()
@@ -101,15 +123,18 @@ def _fast_visuals(root) -> None:
     visual = root.find("visual")
     if visual is None:
         import xml.etree.ElementTree as ET
+
         visual = ET.SubElement(root, "visual")
     quality = visual.find("quality")
     if quality is None:
         import xml.etree.ElementTree as ET
+
         quality = ET.SubElement(visual, "quality")
     quality.set("offsamples", "0")
     glob = visual.find("global")
     if glob is None:
         import xml.etree.ElementTree as ET
+
         glob = ET.SubElement(visual, "global")
     glob.set("offwidth", str(OFFSCREEN_SIZE))
     glob.set("offheight", str(OFFSCREEN_SIZE))

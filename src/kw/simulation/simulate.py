@@ -38,8 +38,7 @@ from kw.data.cameras import upright
 from kw.simulation.config import SimulateConfig
 from kw.readers.libero import gapped_demo_numbers, write_task_file
 from kw.simulation.policy import ScriptedPolicy, plan
-from kw.simulation.tasks import (ATTEMPTS, SimTask, arrangement_number, arrangement_positions, make_sim_tasks,
-                                 task_done)
+from kw.simulation.tasks import ATTEMPTS, SimTask, arrangement_number, arrangement_positions, make_sim_tasks, task_done
 from kw.faults import fault_point
 
 log = logging.getLogger(__name__)
@@ -81,8 +80,9 @@ def _env(cfg: SimulateConfig):
     return _ENV
 
 
-def run_physics(env, task: SimTask, arrangement: int, rng: np.random.Generator,
-                min_steps: int) -> Optional[Dict[str, np.ndarray]]:
+def run_physics(
+    env, task: SimTask, arrangement: int, rng: np.random.Generator, min_steps: int
+) -> Optional[Dict[str, np.ndarray]]:
     """Physics pass of one attempt in ``arrangement`` (a number of the task's arrangement space); returns the
     per-step arrays (no images) if the task succeeded, else None."""
     env.reset()
@@ -115,8 +115,9 @@ def run_physics(env, task: SimTask, arrangement: int, rng: np.random.Generator,
     return {k: np.asarray(v) for k, v in rec.items()}
 
 
-def render_pass(env, states: np.ndarray, size: int, where: str,
-                cameras: Sequence[str] = tuple(sim_scene.CAMERAS)) -> Dict[str, np.ndarray]:
+def render_pass(
+    env, states: np.ndarray, size: int, where: str, cameras: Sequence[str] = tuple(sim_scene.CAMERAS)
+) -> Dict[str, np.ndarray]:
     """Restore each flattened state ``(T, S)`` and render ``cameras`` (LIBERO keys): ``{key: (T, size, size, 3)
     uint8}`` upright. Raises :class:`RenderError` on a frame that is not an image."""
     frames = {key: np.empty((len(states), size, size, 3), np.uint8) for key in cameras}
@@ -126,8 +127,10 @@ def render_pass(env, states: np.ndarray, size: int, where: str,
         for key, out in frames.items():
             out[t] = sim_scene.render_upright(env, key, size)
             if not frame_is_sane(out[t]):
-                raise RenderError(f"{where}: camera {key}, step {t}: rendered frame is noise or blank "
-                                  f"(broken GL context? MUJOCO_GL={os.environ.get('MUJOCO_GL')})")
+                raise RenderError(
+                    f"{where}: camera {key}, step {t}: rendered frame is noise or blank "
+                    f"(broken GL context? MUJOCO_GL={os.environ.get('MUJOCO_GL')})"
+                )
     return frames
 
 
@@ -141,13 +144,18 @@ def libero_arrays(rec: Dict[str, np.ndarray], frames: Dict[str, np.ndarray]) -> 
     dones = np.zeros(steps, np.uint8)
     dones[-1] = 1
     arrays = {
-        "actions": rec["actions"], "states": rec["states"],
+        "actions": rec["actions"],
+        "states": rec["states"],
         "robot_states": np.concatenate([rec["gripper"], rec["ee_pos"], rec["ee_quat"]], axis=1),
-        "rewards": rewards, "dones": dones,
-        "obs/ee_pos": rec["ee_pos"], "obs/ee_ori": ee_ori,
+        "rewards": rewards,
+        "dones": dones,
+        "obs/ee_pos": rec["ee_pos"],
+        "obs/ee_ori": ee_ori,
         "obs/ee_states": np.concatenate([rec["ee_pos"], ee_ori], axis=1),
-        "obs/gripper_states": rec["gripper"], "obs/joint_states": rec["joints"],
-        "object_positions": rec["objects"]}
+        "obs/gripper_states": rec["gripper"],
+        "obs/joint_states": rec["joints"],
+        "object_positions": rec["objects"],
+    }
     for key, upright_frames in frames.items():  # stored as LIBERO stores them (rot180 is its own inverse)
         arrays[f"obs/{key}"] = upright(upright_frames)
     return arrays
@@ -184,14 +192,22 @@ def generate(out_dir: str | Path, cfg: SimulateConfig) -> dict:
     """Write every suite folder under ``out_dir``; returns per-task counts and success rates for meta.json."""
     out_dir = Path(out_dir)
     tasks = make_sim_tasks(cfg.train_tasks, cfg.eval_tasks)
-    per_task = [(i, t, gapped_demo_numbers(cfg.demos_per_task if t.suite == "libero_90"
-                                           else cfg.eval_demos_per_task, i)) for i, t in enumerate(tasks)]
+    per_task = [
+        (i, t, gapped_demo_numbers(cfg.demos_per_task if t.suite == "libero_90" else cfg.eval_demos_per_task, i))
+        for i, t in enumerate(tasks)
+    ]
     jobs = [(t, i, n, cfg) for i, t, numbers in per_task for n in numbers]
     results = _results(jobs, cfg.workers)
     progress = tqdm(total=len(jobs), desc="simulate", unit="demo", mininterval=5)
     summary = []
-    env_args = {"env_name": "kw_table_top", "robot": "Panda", "controller": "OSC_POSE", "control_freq": 20,
-                "camera_heights": cfg.image_size, "camera_widths": cfg.image_size}
+    env_args = {
+        "env_name": "kw_table_top",
+        "robot": "Panda",
+        "controller": "OSC_POSE",
+        "control_freq": 20,
+        "camera_heights": cfg.image_size,
+        "camera_widths": cfg.image_size,
+    }
     for i, task, numbers in per_task:
         counts = {"attempts": 0, "failed_demos": 0}
         arrangements = []
@@ -209,14 +225,32 @@ def generate(out_dir: str | Path, cfg: SimulateConfig) -> dict:
                 yield n, demo.arrays
 
         (out_dir / task.suite).mkdir(parents=True, exist_ok=True)
-        extra = {"obj_of_interest": task.objects_of_interest, "object_names": sim_scene.object_names(),
-                 "cameras": sim_scene.camera_parameters(_camera_env(cfg), cfg.image_size)}
-        written = write_task_file(out_dir / task.suite / task.file_name, task.instruction, "kw_table_top",
-                                  env_args, task.file_name.replace("_demo.hdf5", ".bddl"), demos(), extra)
-        summary.append({"suite": task.suite, "file": task.file_name, "instruction": task.instruction,
-                        "demos": written, "attempts": counts["attempts"], "failed_demos": counts["failed_demos"],
-                        "success_rate": round(written / max(1, counts["attempts"]), 4),
-                        "arrangements": arrangements})
+        extra = {
+            "obj_of_interest": task.objects_of_interest,
+            "object_names": sim_scene.object_names(),
+            "cameras": sim_scene.camera_parameters(_camera_env(cfg), cfg.image_size),
+        }
+        written = write_task_file(
+            out_dir / task.suite / task.file_name,
+            task.instruction,
+            "kw_table_top",
+            env_args,
+            task.file_name.replace("_demo.hdf5", ".bddl"),
+            demos(),
+            extra,
+        )
+        summary.append(
+            {
+                "suite": task.suite,
+                "file": task.file_name,
+                "instruction": task.instruction,
+                "demos": written,
+                "attempts": counts["attempts"],
+                "failed_demos": counts["failed_demos"],
+                "success_rate": round(written / max(1, counts["attempts"]), 4),
+                "arrangements": arrangements,
+            }
+        )
         log.info("%s: %d demos, success rate %.2f", task.file_name, written, summary[-1]["success_rate"])
         fault_point("simulate.task")
     results.close()  # shuts the worker pool down

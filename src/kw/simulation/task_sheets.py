@@ -13,8 +13,15 @@ import cv2
 import numpy as np
 
 from kw.data.cameras import upright
-from kw.readers.libero import (IMAGE_KEYS, demo_keys, iter_suites, open_task_file, read_episode, read_instruction,
-                               task_name)
+from kw.readers.libero import (
+    IMAGE_KEYS,
+    demo_keys,
+    iter_suites,
+    open_task_file,
+    read_episode,
+    read_instruction,
+    task_name,
+)
 from kw.visual.sheets import contact_sheet
 
 SHEET_STEPS = 8
@@ -27,8 +34,11 @@ def write_contact_sheets(raw_root: str | Path, suites: Sequence[str], out_dir: s
         with open_task_file(path) as f:
             demo = demo_keys(f, path)[0]
             instruction = read_instruction(f, path)
-            views = [read_episode(f, path, suite, demo, instruction, camera) for camera in IMAGE_KEYS
-                     if f"obs/{camera}" in f["data"][demo]]  # the cameras simulated (simulate.cameras)
+            views = [
+                read_episode(f, path, suite, demo, instruction, camera)
+                for camera in IMAGE_KEYS
+                if f"obs/{camera}" in f["data"][demo]
+            ]  # the cameras simulated (simulate.cameras)
         steps = np.linspace(0, views[0].num_steps - 1, SHEET_STEPS).round().astype(int)
         frames = np.concatenate([upright(v.frames) for v in views])
         sheet = contact_sheet(frames, [steps + i * views[0].num_steps for i in range(len(views))])

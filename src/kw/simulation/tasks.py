@@ -108,21 +108,27 @@ def make_sim_tasks(train_tasks: int, eval_tasks: int) -> List[SimTask]:
     """The task files of all five suites; ``eval_tasks`` per held-out suite."""
     train_goals, held_out = _split_goals()
     if train_tasks > len(train_goals):
-        raise ConfigError(f"simulate.train_tasks={train_tasks}: the robosuite backend has {len(train_goals)} "
-                          "training goals (each demo has its own arrangement: add demos_per_task instead)")
+        raise ConfigError(
+            f"simulate.train_tasks={train_tasks}: the robosuite backend has {len(train_goals)} "
+            "training goals (each demo has its own arrangement: add demos_per_task instead)"
+        )
     if eval_tasks > MAX_EVAL_TASKS:
-        raise ConfigError(f"simulate.eval_tasks={eval_tasks}: the robosuite backend has {MAX_EVAL_TASKS} "
-                          "tasks per held-out suite")
+        raise ConfigError(
+            f"simulate.eval_tasks={eval_tasks}: the robosuite backend has {MAX_EVAL_TASKS} tasks per held-out suite"
+        )
     tasks = [SimTask("libero_90", i, (goal,)) for i, goal in enumerate(train_goals[:train_tasks])]
     novel = [Step(f"{NOVEL_CUBE}_cube", f"{p}_plate") for p in PLATES] + [Step(f"{NOVEL_CUBE}_cube", "red_cube")]
     # libero_10 chains two training goals on four distinct objects
-    chains = [(a, b) for a in train_goals for b in train_goals[::-1]
-              if {a.source, a.dest}.isdisjoint({b.source, b.dest})]
+    chains = [
+        (a, b) for a in train_goals for b in train_goals[::-1] if {a.source, a.dest}.isdisjoint({b.source, b.dest})
+    ]
     for i in range(eval_tasks):
-        tasks += [SimTask("libero_goal", i, (held_out[i % len(held_out)],)),
-                  SimTask("libero_object", i, (novel[i % len(novel)],)),
-                  SimTask("libero_spatial", i, (train_goals[(2 * i + 1) % len(train_goals)],)),
-                  SimTask("libero_10", i, chains[(5 * i) % len(chains)])]
+        tasks += [
+            SimTask("libero_goal", i, (held_out[i % len(held_out)],)),
+            SimTask("libero_object", i, (novel[i % len(novel)],)),
+            SimTask("libero_spatial", i, (train_goals[(2 * i + 1) % len(train_goals)],)),
+            SimTask("libero_10", i, chains[(5 * i) % len(chains)]),
+        ]
     names = [(t.suite, t.file_name) for t in tasks]
     if len(set(names)) != len(names):
         raise ConfigError(f"simulate.eval_tasks={eval_tasks}: more held-out tasks than distinct goals")
@@ -161,8 +167,10 @@ def arrangement_number(seed: int, task: SimTask, demo: int, attempt: int, demos_
         tasks = MAX_EVAL_TASKS
     block = room // tasks
     if (demos_per_task + 1) * ATTEMPTS > block:  # +1: demo numbers have one gap (gapped_demo_numbers)
-        raise ConfigError(f"simulate.demos_per_task={demos_per_task}: more demos than distinct arrangements "
-                          f"({block // ATTEMPTS - 1} per task of {task.suite})")
+        raise ConfigError(
+            f"simulate.demos_per_task={demos_per_task}: more demos than distinct arrangements "
+            f"({block // ATTEMPTS - 1} per task of {task.suite})"
+        )
     return int(_shuffled(seed, space)[base + task.number * block + demo * ATTEMPTS + attempt])
 
 
@@ -176,8 +184,9 @@ def spatial_target(task: SimTask) -> str:
     return task.steps[0].source if task.suite == "libero_spatial" else ""
 
 
-def arrangement_positions(task: SimTask, number: int, rng: np.random.Generator
-                          ) -> Tuple[Dict[str, np.ndarray], Dict[str, float]]:
+def arrangement_positions(
+    task: SimTask, number: int, rng: np.random.Generator
+) -> Tuple[Dict[str, np.ndarray], Dict[str, float]]:
     """Object ``(x, y)`` positions and yaws of arrangement ``number`` of ``task``'s space, plus per-demo jitter
     and cube yaws from ``rng``."""
     slots = arrangement_space(spatial_target(task))[number]

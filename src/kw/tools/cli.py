@@ -68,8 +68,10 @@ def refuse_while_dvc_runs(target: Path) -> None:
                 try:
                     fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 except OSError:
-                    raise InputError(f"{target}: not written, {who} is running in {folder} (it holds {lock}); "
-                                     "print the composition with `kw params` (no --output)") from None
+                    raise InputError(
+                        f"{target}: not written, {who} is running in {folder} (it holds {lock}); "
+                        "print the composition with `kw params` (no --output)"
+                    ) from None
                 fcntl.flock(f, fcntl.LOCK_UN)
         return
 
@@ -82,8 +84,9 @@ def _deps(args: argparse.Namespace) -> int:
         print(f"{root / 'dvc.yaml'}: code deps are up to date")
         return 0
     if args.check:
-        print(f"{root / 'dvc.yaml'}: code deps differ from the stages' import closures (run `kw deps`)",
-              file=sys.stderr)
+        print(
+            f"{root / 'dvc.yaml'}: code deps differ from the stages' import closures (run `kw deps`)", file=sys.stderr
+        )
         return 1
     print(f"{root / 'dvc.yaml'}: code deps rewritten from the stages' import closures")
     return 0
@@ -104,8 +107,10 @@ def _inspect(args: argparse.Namespace) -> int:
             from kw.data.prepared_split import PreparedDataset
 
             with PreparedDataset(path) as ds:
-                print(f"{path}: prepared split, {len(ds)} episodes x {ds.num_frames} frames at {ds.fps} Hz, "
-                      f"frames {f['frames'].shape}, states {ds.state_names}")
+                print(
+                    f"{path}: prepared split, {len(ds)} episodes x {ds.num_frames} frames at {ds.fps} Hz, "
+                    f"frames {f['frames'].shape}, states {ds.state_names}"
+                )
                 for suite in sorted(set(ds.column("suite"))):
                     print(f"  {suite}: {ds.column('suite').count(suite)} episodes")
             return 0
@@ -121,8 +126,10 @@ def _inspect(args: argparse.Namespace) -> int:
             instruction, demos, lengths = worker.call(task_file_steps, path)
         except ReadAborted as err:
             raise LiberoFormatError(path, None, None, err.problem) from None
-    print(f"{path}: LIBERO task file, instruction {instruction!r}, {len(demos)} demos, "
-          f"steps min/max {min(lengths, default=0)}/{max(lengths, default=0)}")
+    print(
+        f"{path}: LIBERO task file, instruction {instruction!r}, {len(demos)} demos, "
+        f"steps min/max {min(lengths, default=0)}/{max(lengths, default=0)}"
+    )
     return 0
 
 
@@ -154,9 +161,11 @@ def _check_metrics(args: argparse.Namespace) -> int:
     for f in findings:
         if f.status not in ("ok", "ignored") or args.verbose:
             print(f.line())
-    print(f"{len(findings)} metrics compared with {args.baseline}: {len(bad)} regressions, missing or unfailable, "
-          f"{sum(f.status == 'improved' for f in findings)} improved, "
-          f"{sum(f.status == 'unchecked' for f in findings)} unchecked")
+    print(
+        f"{len(findings)} metrics compared with {args.baseline}: {len(bad)} regressions, missing or unfailable, "
+        f"{sum(f.status == 'improved' for f in findings)} improved, "
+        f"{sum(f.status == 'unchecked' for f in findings)} unchecked"
+    )
     return 1 if bad else 0
 
 
@@ -203,8 +212,9 @@ def _predict(args: argparse.Namespace) -> int:
         if args.steps is not None:
             cfg = dataclasses.replace(cfg, num_inference_steps=args.steps)
         provenance = None if commit is None else {"experiment": args.exp, "experiment_commit": commit}
-        record = run_predict(args.image, args.instruction, models, args.out, args.ratio, args.frames, cfg, args.seed,
-                             provenance)
+        record = run_predict(
+            args.image, args.instruction, models, args.out, args.ratio, args.frames, cfg, args.seed, provenance
+        )
     print(json.dumps({k: record[k] for k in ("keyframes", "keyframe_positions", "seconds")}))
     print(f"wrote {Path(args.out) / 'video.mp4'}, keyframes.png and prediction.json")
     return 0
@@ -239,10 +249,13 @@ def _convert_film(args: argparse.Namespace) -> int:
 def _manual_export(args: argparse.Namespace) -> int:
     from kw.report import manual_check
 
-    table = manual_check.export(Path(args.prepared) / "eval.h5", Path(args.rollout) / "rollout.h5", args.output,
-                                args.per_suite, args.scale)
-    print(f"wrote {len(table)} videos and {Path(args.output) / manual_check.LABELS}: fill its "
-          f"{manual_check.ANSWER} column with yes or no, then `kw manual-check score`")
+    table = manual_check.export(
+        Path(args.prepared) / "eval.h5", Path(args.rollout) / "rollout.h5", args.output, args.per_suite, args.scale
+    )
+    print(
+        f"wrote {len(table)} videos and {Path(args.output) / manual_check.LABELS}: fill its "
+        f"{manual_check.ANSWER} column with yes or no, then `kw manual-check score`"
+    )
     return 0
 
 
@@ -264,65 +277,111 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        unset = action.default is None or action.default is False or action.default is argparse.SUPPRESS \
-            or action.default == []  # identity: a default of 0 is shown (0 == False)
+        unset = (
+            action.default is None
+            or action.default is False
+            or action.default is argparse.SUPPRESS
+            or action.default == []
+        )  # identity: a default of 0 is shown (0 == False)
         if "default" in text or "%(default)" in text or unset or not action.option_strings:
             return text
         return f"{text} (default: %(default)s)"
 
 
 USER_COMMANDS = "predict, paper, manual-check, inspect, params"
+
+
 def build_parser() -> argparse.ArgumentParser:
     from kw import __version__
 
     parser = argparse.ArgumentParser(
-        prog="kw", formatter_class=HelpFormatter,
+        prog="kw",
+        formatter_class=HelpFormatter,
         description="keyworld: key-frame world models for robot manipulation. Run the pipeline with `dvc repro`; "
-                    "these commands use what it made.",
+        "these commands use what it made.",
         epilog=f"For users: {USER_COMMANDS}. For developers and CI: check-metrics, deps, smoke-copy, dry-weights, "
-               "docs-assets, docs-numbers, convert-film. `kw <command> --help` describes each.")
+        "docs-assets, docs-numbers, convert-film. `kw <command> --help` describes each.",
+    )
     parser.add_argument("--version", action="version", version=f"kw {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="<command>")
 
     def command(name: str, text: str, parent=sub) -> argparse.ArgumentParser:
-        return parent.add_parser(name, help=text, description=text[0].upper() + text[1:] + ".",
-                                 formatter_class=HelpFormatter)
+        return parent.add_parser(
+            name, help=text, description=text[0].upper() + text[1:] + ".", formatter_class=HelpFormatter
+        )
 
     # for users, in the order of a first session
     p = command("predict", "imagine a video from your own first frame and instruction with the trained models")
-    p.add_argument("--image", required=True, help="first frame (PNG, JPEG, ...; any size: centre-cropped to the "
-                                                  "model's aspect, then resized)")
-    p.add_argument("--instruction", required=True, help='what the robot should do, e.g. "put the red cube on the '
-                                                        'pink plate"')
-    p.add_argument("--output", dest="out", default=None,
-                   help="folder for video.mp4, keyframes.png and prediction.json (required)")
+    p.add_argument(
+        "--image",
+        required=True,
+        help="first frame (PNG, JPEG, ...; any size: centre-cropped to the model's aspect, then resized)",
+    )
+    p.add_argument(
+        "--instruction", required=True, help='what the robot should do, e.g. "put the red cube on the pink plate"'
+    )
+    p.add_argument(
+        "--output", dest="out", default=None, help="folder for video.mp4, keyframes.png and prediction.json (required)"
+    )
     p.add_argument("--out", dest="out", help=argparse.SUPPRESS)  # the older spelling, still accepted
-    p.add_argument("--models", default=None, help="folder with vae/ generator/ gap/ interp/ (default: the "
-                                                  "workspace's models/)")
-    p.add_argument("--exp", default=None, help="a DVC experiment's name (dvc exp run -n NAME): its models and "
-                                               "params, from the cache, instead of --models")
-    p.add_argument("--ratio", type=float, default=None,
-                   help="key-frame share of --frames (default: the key-frame count the generator was trained with)")
+    p.add_argument(
+        "--models", default=None, help="folder with vae/ generator/ gap/ interp/ (default: the workspace's models/)"
+    )
+    p.add_argument(
+        "--exp",
+        default=None,
+        help="a DVC experiment's name (dvc exp run -n NAME): its models and "
+        "params, from the cache, instead of --models",
+    )
+    p.add_argument(
+        "--ratio",
+        type=float,
+        default=None,
+        help="key-frame share of --frames (default: the key-frame count the generator was trained with)",
+    )
     p.add_argument("--frames", type=int, default=81, help="frames of the video (the prepared episodes' length)")
-    p.add_argument("--steps", type=int, default=None, help="sampling steps (default: rollout.num_inference_steps of "
-                                                          "the params)")
-    p.add_argument("--params", default=None, help="params file whose rollout section sets sampling (default: "
-                                                   "./params.yaml if there is one, else the built-in defaults)")
+    p.add_argument(
+        "--steps", type=int, default=None, help="sampling steps (default: rollout.num_inference_steps of the params)"
+    )
+    p.add_argument(
+        "--params",
+        default=None,
+        help="params file whose rollout section sets sampling (default: "
+        "./params.yaml if there is one, else the built-in defaults)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the sampling noise: the same seed, the same video")
     p.set_defaults(func=_predict)
     p = command("paper", "run KeyWorld-10/20/40, Uniform-20 and frame-to-frame, then write reports/paper")
     p.add_argument("--no-run", action="store_true", help="only rebuild the report from reports/paper/runs")
     from kw.report.paper_runs import VARIANTS
 
-    p.add_argument("--only", nargs="*", choices=[v.name for v in VARIANTS], metavar="VARIANT",
-                   help=f"variants to run, of {', '.join(v.name for v in VARIANTS)} (default: all five)")
-    p.add_argument("-j", "--jobs", type=int, default=1,
-                   help="DVC queue workers running variants at once (default 1; each shares the CPU's threads)")
-    p.add_argument("-S", "--set", action="append", default=[], metavar="OVERRIDE",
-                   help="an extra override for every variant, e.g. -S profile=smoke (repeatable)")
+    p.add_argument(
+        "--only",
+        nargs="*",
+        choices=[v.name for v in VARIANTS],
+        metavar="VARIANT",
+        help=f"variants to run, of {', '.join(v.name for v in VARIANTS)} (default: all five)",
+    )
+    p.add_argument(
+        "-j",
+        "--jobs",
+        type=int,
+        default=1,
+        help="DVC queue workers running variants at once (default 1; each shares the CPU's threads)",
+    )
+    p.add_argument(
+        "-S",
+        "--set",
+        action="append",
+        default=[],
+        metavar="OVERRIDE",
+        help="an extra override for every variant, e.g. -S profile=smoke (repeatable)",
+    )
     p.set_defaults(func=_paper)
-    p = command("manual-check", "judge object accuracy by hand (real LIBERO): export videos and labels.csv, "
-                             "then score the answers")
+    p = command(
+        "manual-check",
+        "judge object accuracy by hand (real LIBERO): export videos and labels.csv, then score the answers",
+    )
     actions = p.add_subparsers(dest="action", required=True, metavar="<action>")
     e = command("export", "write videos (ground truth | KeyWorld) and a labels.csv to fill in", actions)
     e.add_argument("--output", default="manual_check", help="new folder for the videos and labels.csv")
@@ -334,25 +393,44 @@ def build_parser() -> argparse.ArgumentParser:
     c = command("score", "score a filled labels.csv: object accuracy, overall and per suite", actions)
     c.add_argument("labels", help="the filled labels.csv of an export")
     c.add_argument("--output", default="metrics/manual_check.json", help="metrics file to write")
-    c.add_argument("--rollout", default="data/rollout", help="the rollout the export was made from (checked by "
-                                                            "its MD5)")
+    c.add_argument(
+        "--rollout", default="data/rollout", help="the rollout the export was made from (checked by its MD5)"
+    )
     c.set_defaults(func=_manual_score)
     p = command("inspect", "summarise a LIBERO task file or a prepared split")
     p.add_argument("file", help="a LIBERO *_demo.hdf5 task file, or data/prepared/{train,eval}.h5")
-    p.add_argument("--timeout", type=float, default=None, help="seconds a read may take before the file is called "
-                                                               "corrupt (default: prepare.read_timeout_s's)")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        help="seconds a read may take before the file is called corrupt (default: prepare.read_timeout_s's)",
+    )
     p.set_defaults(func=_inspect)
     p = command("params", "compose params.yaml from conf/ with hydra")
     p.add_argument("overrides", nargs="*", help="hydra overrides, e.g. profile=smoke keyframe_ratio=0.1")
-    p.add_argument("-o", "--output", default=None,
-                   help="file to write (refused while a DVC command runs); without it, print to stdout")
-    p.add_argument("--repo", default=None, help="the repository whose conf/ is composed (default: the one the "
-                                                "working directory is in)")
+    p.add_argument(
+        "-o",
+        "--output",
+        default=None,
+        help="file to write (refused while a DVC command runs); without it, print to stdout",
+    )
+    p.add_argument(
+        "--repo",
+        default=None,
+        help="the repository whose conf/ is composed (default: the one the working directory is in)",
+    )
     p.add_argument("--config-dir", default=None, help="another hydra config folder instead of the repository's conf/")
-    p.add_argument("--check", action="store_true",
-                   help="exit 1 if --output (the repository's params.yaml if not given) differs from the composition")
-    p.add_argument("--get", default=None, metavar="KEY",
-                   help="print one value of the composition, e.g. launch.command (for scripts)")
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="exit 1 if --output (the repository's params.yaml if not given) differs from the composition",
+    )
+    p.add_argument(
+        "--get",
+        default=None,
+        metavar="KEY",
+        help="print one value of the composition, e.g. launch.command (for scripts)",
+    )
     p.set_defaults(func=_params)
     # for developers and CI
     p = command("check-metrics", "compare a run's metrics with a committed baseline (dvc metrics diff)")
@@ -371,23 +449,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--source", default=".", help="the working tree to copy")
     p.add_argument("--profile", default="smoke", help="the copy's default profile (full_dry: the full-shape dry run)")
     p.set_defaults(func=_smoke_copy)
-    p = command("dry-weights", "write random weights in the real layouts for the full_dry profile "
-                               "(make full-dry-run)")
+    p = command("dry-weights", "write random weights in the real layouts for the full_dry profile (make full-dry-run)")
     p.add_argument("--params", default="params.yaml", help="params composed with profile=full_dry")
     p.set_defaults(func=_dry_weights)
-    p = command("docs-assets", "render the README's GIF and report screenshot from the run's reports/ "
-                               "(make docs-assets)")
+    p = command(
+        "docs-assets", "render the README's GIF and report screenshot from the run's reports/ (make docs-assets)"
+    )
     p.add_argument("--repo", default=".", help="the repository whose reports/ and docs/assets/ are used")
     p.set_defaults(func=_docs_assets)
     p = command("docs-numbers", "rewrite the README's and docs/' tables that quote metrics/ from the committed run")
     p.add_argument("--repo", default=".", help="the repository whose metrics/, README and docs/ are used")
     p.set_defaults(func=_docs_numbers)
     p = command("convert-film", "map a published FILM checkpoint to kw's FILM (strict), as safetensors")
-    p.add_argument("src", help="the official TF model's variables as .npz, or the PyTorch port's state_dict as "
-                               ".safetensors (how to make either: kw.tools.convert_film's docstring)")
+    p.add_argument(
+        "src",
+        help="the official TF model's variables as .npz, or the PyTorch port's state_dict as "
+        ".safetensors (how to make either: kw.tools.convert_film's docstring)",
+    )
     p.add_argument("dest", help="output .safetensors, e.g. weights/film/film_net_style.safetensors")
-    p.add_argument("--kind", choices=("tf", "port"), default=None,
-                   help="source layout (default: read from the tensor names)")
+    p.add_argument(
+        "--kind", choices=("tf", "port"), default=None, help="source layout (default: read from the tensor names)"
+    )
     p.set_defaults(func=_convert_film)
     return parser
 

@@ -55,8 +55,15 @@ from kw.errors import InputError
 from kw.interp.config import FilmConfig
 
 KINDS = ("tf", "port")
-FILM_NET = dict(pyramid_levels=7, fusion_pyramid_levels=5, specialized_levels=3, sub_levels=4, filters=64,
-                flow_convs=[3, 3, 3, 3], flow_filters=[32, 64, 128, 256])  # every published checkpoint
+FILM_NET = dict(
+    pyramid_levels=7,
+    fusion_pyramid_levels=5,
+    specialized_levels=3,
+    sub_levels=4,
+    filters=64,
+    flow_convs=[3, 3, 3, 3],
+    flow_filters=[32, 64, 128, 256],
+)  # every published checkpoint
 _W = {"kernel": "weight", "bias": "bias", "weight": "weight"}
 _PICKLED = (".pt", ".pth", ".bin", ".ckpt", ".pkl", ".jit")
 
@@ -127,8 +134,10 @@ def detect_kind(names) -> str:
     tf_like = any(n.startswith(("feat_net/", "predict_flow/", "fusion/")) for n in names)
     port_like = any(n.startswith(("extract.", "predict_flow.", "fuse.")) for n in names)
     if tf_like == port_like:
-        raise InputError(f"cannot tell the checkpoint kind from its {len(names)} tensor names "
-                         f"(e.g. {names[:2]}): pass kind='tf' or kind='port'")
+        raise InputError(
+            f"cannot tell the checkpoint kind from its {len(names)} tensor names "
+            f"(e.g. {names[:2]}): pass kind='tf' or kind='port'"
+        )
     return "tf" if tf_like else "port"
 
 
@@ -138,8 +147,9 @@ def _as_tensor(value) -> torch.Tensor:
     return torch.from_numpy(np.array(value, dtype=np.float32))
 
 
-def convert_state(source: Mapping[str, "np.ndarray | torch.Tensor"], kind: str,
-                  cfg: FilmConfig) -> Dict[str, torch.Tensor]:
+def convert_state(
+    source: Mapping[str, "np.ndarray | torch.Tensor"], kind: str, cfg: FilmConfig
+) -> Dict[str, torch.Tensor]:
     """``source`` (names and layout of ``kind``) as float32 tensors named and shaped like ``FILM(cfg).state_dict()``.
 
     Strict: a source tensor that fills no parameter, a parameter left unfilled, two tensors for one parameter or
@@ -168,17 +178,23 @@ def convert_state(source: Mapping[str, "np.ndarray | torch.Tensor"], kind: str,
         value = _as_tensor(source[name])
         if kind == "tf" and target.endswith(".weight"):
             if value.dim() != 4:
-                raise InputError(f"shape mismatch: {name!r} {tuple(value.shape)} is not a 4-D HWIO kernel "
-                                 f"(for {target} {expected[target]})")
+                raise InputError(
+                    f"shape mismatch: {name!r} {tuple(value.shape)} is not a 4-D HWIO kernel "
+                    f"(for {target} {expected[target]})"
+                )
             value = value.permute(3, 2, 0, 1)  # HWIO -> OIHW
         if tuple(value.shape) != expected[target]:
-            raise InputError(f"shape mismatch: {name!r} gives {target} shape {tuple(value.shape)}, "
-                             f"this FilmConfig needs {expected[target]}")
+            raise InputError(
+                f"shape mismatch: {name!r} gives {target} shape {tuple(value.shape)}, "
+                f"this FilmConfig needs {expected[target]}"
+            )
         out[target], origin[target] = value.contiguous(), name
     missing = [k for k in expected if k not in out]
     if missing:
-        raise InputError(f"unfilled parameter {missing[0]} {expected[missing[0]]}: no {kind} source tensor maps "
-                         f"to it; {len(missing) - 1} more unfilled")
+        raise InputError(
+            f"unfilled parameter {missing[0]} {expected[missing[0]]}: no {kind} source tensor maps "
+            f"to it; {len(missing) - 1} more unfilled"
+        )
     return {k: out[k] for k in expected}
 
 
@@ -195,9 +211,11 @@ def read_source(src: Path) -> Dict[str, torch.Tensor]:
 
         return load_file(str(src))
     if src.suffix in _PICKLED:
-        raise InputError(f"{src}: pickle/TorchScript archives are not opened here (loading them can run code); "
-                         "convert a trusted one to .safetensors with the one-liner in "
-                         "kw.tools.convert_film's docstring")
+        raise InputError(
+            f"{src}: pickle/TorchScript archives are not opened here (loading them can run code); "
+            "convert a trusted one to .safetensors with the one-liner in "
+            "kw.tools.convert_film's docstring"
+        )
     raise InputError(f"{src}: unknown checkpoint format {src.suffix!r} (expected .npz or .safetensors)")
 
 

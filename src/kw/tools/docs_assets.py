@@ -31,12 +31,25 @@ def write_docs_assets(repo: str | Path = ".", out_dir: str | Path = "docs/assets
         shutil.copyfile(teaser, tmp)
     with atomic_path(out_dir / "report.png") as tmp, tempfile.TemporaryDirectory(prefix="kw-shot-") as scratch:
         shot = Path(scratch) / "report.png"  # chromium picks the image format by the name's suffix
-        run = subprocess.run([browser, "--headless=new", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
-                              f"--window-size={WIDTH},{HEIGHT}", "--virtual-time-budget=8000",
-                              f"--screenshot={shot}", page.resolve().as_uri()], capture_output=True, text=True,
-                             timeout=120)
+        run = subprocess.run(
+            [
+                browser,
+                "--headless=new",
+                "--no-sandbox",
+                "--disable-gpu",
+                "--hide-scrollbars",
+                f"--window-size={WIDTH},{HEIGHT}",
+                "--virtual-time-budget=8000",
+                f"--screenshot={shot}",
+                page.resolve().as_uri(),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         if run.returncode != 0 or not shot.is_file() or shot.stat().st_size == 0:
-            raise InputError(f"{page}: chromium made no screenshot (exit {run.returncode}): "
-                             f"{' '.join(run.stderr.split())[-300:]}")
+            raise InputError(
+                f"{page}: chromium made no screenshot (exit {run.returncode}): {' '.join(run.stderr.split())[-300:]}"
+            )
         shutil.copyfile(shot, tmp)
     return [out_dir / "teaser.gif", out_dir / "report.png"]

@@ -98,7 +98,7 @@ def refresh_cell(cell: str, spec: str, row: str, metrics: dict) -> str:
     pieces, last = [], 0
     for n, (match, value) in enumerate(zip(numbers, flat)):
         decimals = len(match.group().split(".")[1])
-        pieces += [cell[last:match.start()], f"{value:+.{decimals}f}" if n in signed else f"{value:.{decimals}f}"]
+        pieces += [cell[last : match.start()], f"{value:+.{decimals}f}" if n in signed else f"{value:.{decimals}f}"]
         last = match.end()
     text = ("".join(pieces) + cell[last:]).replace(NOT_SIGNIFICANT, "")
     claims = [values for key, values in wanted if key.endswith("/ci")]
@@ -123,8 +123,8 @@ def refresh_page(page: Path, repo: Path) -> int:
     block = conclusion_block(lines)
     if block:
         new = conclusion_text(repo).rstrip("\n").split("\n")
-        if lines[block[0] + 1:block[1]] != new:
-            lines[block[0] + 1:block[1]] = new
+        if lines[block[0] + 1 : block[1]] != new:
+            lines[block[0] + 1 : block[1]] = new
             changed += 1
     if changed:
         page.write_text("\n".join(lines) + "\n")

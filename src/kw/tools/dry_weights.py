@@ -42,12 +42,14 @@ def _cogvideox_folder(root: Path, params: str, gen, vae_cfg) -> None:
     vae.save_pretrained(root / "vae")
     spatial, _, _ = latent_geometry(vae, prep.height, prep.width, gen.patch_size)
     scratch = dataclasses.replace(gen, pretrained="", lora_rank=0)
-    transformer = build_transformer(scratch, vae.config.latent_channels, T5_WIDTH, prep.height, prep.width, frames,
-                                    spatial)
+    transformer = build_transformer(
+        scratch, vae.config.latent_channels, T5_WIDTH, prep.height, prep.width, frames, spatial
+    )
     transformer.save_pretrained(root / "transformer")
     build_scheduler(scratch).save_pretrained(root / "scheduler")
-    T5EncoderModel(T5Config(vocab_size=30522, d_model=T5_WIDTH, d_kv=8, d_ff=64, num_layers=1, num_heads=4)
-                   ).save_pretrained(root / "text_encoder")
+    T5EncoderModel(
+        T5Config(vocab_size=30522, d_model=T5_WIDTH, d_kv=8, d_ff=64, num_layers=1, num_heads=4)
+    ).save_pretrained(root / "text_encoder")
     AutoTokenizer.from_pretrained(minilm_folder(), local_files_only=True).save_pretrained(root / "tokenizer")
 
 
@@ -65,13 +67,22 @@ def write_dry_weights(params: str | Path = "params.yaml") -> list:
     paths = [p for p in (gap.weights, film.weights, vae.pretrained, gen.pretrained) if p]
     outside = [p for p in paths if not Path(p).as_posix().startswith("weights/dry/")]
     if outside or not paths:
-        raise InputError(f"{params}: the dry run writes only under weights/dry/, but the params name "
-                         f"{outside or 'no weights'} (compose with profile=full_dry)")
+        raise InputError(
+            f"{params}: the dry run writes only under weights/dry/, but the params name "
+            f"{outside or 'no weights'} (compose with profile=full_dry)"
+        )
     torch.manual_seed(0)
     written = []
     if gap.weights:
-        ResNetModel(ResNetConfig(num_channels=3, embedding_size=gap.embedding_size, hidden_sizes=gap.hidden_sizes,
-                                 depths=gap.depths, layer_type=gap.layer_type)).save_pretrained(gap.weights)
+        ResNetModel(
+            ResNetConfig(
+                num_channels=3,
+                embedding_size=gap.embedding_size,
+                hidden_sizes=gap.hidden_sizes,
+                depths=gap.depths,
+                layer_type=gap.layer_type,
+            )
+        ).save_pretrained(gap.weights)
         written.append(gap.weights)
     if film.weights:
         model = FILM(dataclasses.replace(film, weights=""))

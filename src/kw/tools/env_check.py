@@ -27,9 +27,11 @@ def torchvision_problem() -> Optional[str]:
             version = importlib.metadata.version("torchvision")
         except importlib.metadata.PackageNotFoundError:
             version = "?"
-        return (f"torchvision {version} does not import beside torch {torch.__version__} "
-                f"({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}): install the torchvision "
-                "built for this torch, or `pip uninstall torchvision`")
+        return (
+            f"torchvision {version} does not import beside torch {torch.__version__} "
+            f"({type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}): install the torchvision "
+            "built for this torch, or `pip uninstall torchvision`"
+        )
     return None
 
 

@@ -21,25 +21,50 @@ from kw.config import check
 ACCELERATE_CONFIGS = "conf/accelerate"  # accelerate / DeepSpeed set-ups, relative to the repository
 
 
-def launch_command(processes: int, accelerate_config: str = "", machines: int = 1, machine_rank: int = 0,
-                   main_process_ip: str = "", main_process_port: int = 0) -> str:
+def launch_command(
+    processes: int,
+    accelerate_config: str = "",
+    machines: int = 1,
+    machine_rank: int = 0,
+    main_process_ip: str = "",
+    main_process_port: int = 0,
+) -> str:
     """The words ``dvc.yaml`` puts before a stage's script (see the module docstring); a bad combination raises
     :class:`ConfigError` naming the ``launch`` key."""
     check(int(processes) >= 1, "launch.processes", processes, "must be >= 1 (1: plain python)")
-    check(int(machines) >= 1 and 0 <= int(machine_rank) < int(machines), "launch.machine_rank", machine_rank,
-          f"must be in [0, launch.machines={machines})")
+    check(
+        int(machines) >= 1 and 0 <= int(machine_rank) < int(machines),
+        "launch.machine_rank",
+        machine_rank,
+        f"must be in [0, launch.machines={machines})",
+    )
     if int(processes) == 1 and int(machines) == 1 and not accelerate_config:
         return "python"
-    check(bool(accelerate_config), "launch.accelerate_config", accelerate_config,
-          f"more than one process needs an accelerate set-up (a file under {ACCELERATE_CONFIGS}/)")
-    check(accelerate_config.startswith(ACCELERATE_CONFIGS + "/") and accelerate_config.endswith(".yaml")
-          and ".." not in accelerate_config, "launch.accelerate_config", accelerate_config,
-          f"expected {ACCELERATE_CONFIGS}/<name>.yaml (relative to the repository)")
+    check(
+        bool(accelerate_config),
+        "launch.accelerate_config",
+        accelerate_config,
+        f"more than one process needs an accelerate set-up (a file under {ACCELERATE_CONFIGS}/)",
+    )
+    check(
+        accelerate_config.startswith(ACCELERATE_CONFIGS + "/")
+        and accelerate_config.endswith(".yaml")
+        and ".." not in accelerate_config,
+        "launch.accelerate_config",
+        accelerate_config,
+        f"expected {ACCELERATE_CONFIGS}/<name>.yaml (relative to the repository)",
+    )
     words = ["accelerate", "launch", "--config_file", accelerate_config, "--num_processes", str(int(processes))]
     if int(machines) > 1:  # accelerate's own multi-node flags; --num_processes counts every machine's processes
         check(bool(main_process_ip), "launch.main_process_ip", main_process_ip, "launch.machines > 1 needs it")
-        words += ["--num_machines", str(int(machines)), "--machine_rank", str(int(machine_rank)),
-                  "--main_process_ip", main_process_ip]
+        words += [
+            "--num_machines",
+            str(int(machines)),
+            "--machine_rank",
+            str(int(machine_rank)),
+            "--main_process_ip",
+            main_process_ip,
+        ]
     if int(main_process_port):
         words += ["--main_process_port", str(int(main_process_port))]
     return shlex.join(words)
@@ -60,13 +85,24 @@ class LaunchConfig:
     main_process_ip: str = ""  # the rank-0 machine, when machines > 1
     main_process_port: int = 0  # 0: accelerate's default
     # Derived when params are composed (see the module docstring); never set by hand.
-    command: str = ("${kw.launch_command:${.processes},${.accelerate_config},${.machines},${.machine_rank},"
-                    "${.main_process_ip},${.main_process_port}}")
+    command: str = (
+        "${kw.launch_command:${.processes},${.accelerate_config},${.machines},${.machine_rank},"
+        "${.main_process_ip},${.main_process_port}}"
+    )
 
     def __post_init__(self) -> None:
-        expected = launch_command(self.processes, self.accelerate_config, self.machines, self.machine_rank,
-                                  self.main_process_ip, self.main_process_port)
+        expected = launch_command(
+            self.processes,
+            self.accelerate_config,
+            self.machines,
+            self.machine_rank,
+            self.main_process_ip,
+            self.main_process_port,
+        )
         if not self.command.startswith("${"):  # resolved: a hand-set value must not disagree
-            check(self.command == expected, "launch.command", self.command,
-                  "is derived from the other launch keys: set those instead")
-
+            check(
+                self.command == expected,
+                "launch.command",
+                self.command,
+                "is derived from the other launch keys: set those instead",
+            )

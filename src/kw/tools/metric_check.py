@@ -69,15 +69,19 @@ def load_rules(path: str | Path) -> Tuple[List[Rule], List[str]]:
     for i, item in enumerate(data.get("rules", [])):
         try:
             low, high = item.get("range", [-math.inf, math.inf])
-            rule = Rule(str(item["metric"]), str(item["direction"]), float(item.get("tolerance", 0.0)),
-                        float(low), float(high))
+            rule = Rule(
+                str(item["metric"]), str(item["direction"]), float(item.get("tolerance", 0.0)), float(low), float(high)
+            )
         except (KeyError, TypeError, ValueError) as err:
-            raise InputError(f"{path}: rules[{i}]: needs metric, direction, tolerance[, range: [low, high]] "
-                             f"({err})") from None
+            raise InputError(
+                f"{path}: rules[{i}]: needs metric, direction, tolerance[, range: [low, high]] ({err})"
+            ) from None
         if rule.direction not in DIRECTIONS or not 0 <= rule.tolerance < math.inf:
-            raise InputError(f"{path}: rules[{i}]: direction={rule.direction!r} tolerance={rule.tolerance}: "
-                             f"expected one of {DIRECTIONS} and a finite tolerance >= 0 (list metrics that are "
-                             "never checked under `ignore`)")
+            raise InputError(
+                f"{path}: rules[{i}]: direction={rule.direction!r} tolerance={rule.tolerance}: "
+                f"expected one of {DIRECTIONS} and a finite tolerance >= 0 (list metrics that are "
+                "never checked under `ignore`)"
+            )
         rules.append(rule)
     return rules, [str(p) for p in data.get("ignore", [])]
 
@@ -102,16 +106,23 @@ def compare(diff: Dict[str, dict], rules: List[Rule], ignore: Sequence[str] = ()
             change = float(new) - float(old)
             worse = {"higher": -change, "lower": change, "equal": abs(change)}[rule.direction]
             better = rule.direction != "equal" and worse < -rule.tolerance
-            findings.append(Finding(metric, old, new, "regression" if worse > rule.tolerance else
-                                    ("improved" if better else "ok")))
+            findings.append(
+                Finding(metric, old, new, "regression" if worse > rule.tolerance else ("improved" if better else "ok"))
+            )
     return findings
 
 
 def _git(repo: Path, *args: str, env: Optional[dict] = None) -> str:
     import os
 
-    full = {**os.environ, "GIT_AUTHOR_NAME": "kw-ci", "GIT_AUTHOR_EMAIL": "ci@kw", "GIT_COMMITTER_NAME": "kw-ci",
-            "GIT_COMMITTER_EMAIL": "ci@kw", **(env or {})}
+    full = {
+        **os.environ,
+        "GIT_AUTHOR_NAME": "kw-ci",
+        "GIT_AUTHOR_EMAIL": "ci@kw",
+        "GIT_COMMITTER_NAME": "kw-ci",
+        "GIT_COMMITTER_EMAIL": "ci@kw",
+        **(env or {}),
+    }
     return subprocess.run(["git", *args], cwd=repo, env=full, check=True, capture_output=True, text=True).stdout
 
 
@@ -135,12 +146,14 @@ def dvc_diff(repo: str | Path, metrics_file: str, baseline: str | Path, dvc: str
     if not Path(baseline).is_file():
         raise InputError(f"{baseline}: baseline metrics file not found")
     base = baseline_commit(repo, metrics_file, baseline)
-    out = subprocess.run([dvc, "metrics", "diff", "--json", "--all", base], cwd=repo, check=True,
-                         capture_output=True, text=True).stdout
+    out = subprocess.run(
+        [dvc, "metrics", "diff", "--json", "--all", base], cwd=repo, check=True, capture_output=True, text=True
+    ).stdout
     return json.loads(out or "{}").get(metrics_file, {})
 
 
-def check(repo: str | Path, metrics_file: str, baseline: str | Path, rules_file: str | Path,
-          dvc: str = "dvc") -> List[Finding]:
+def check(
+    repo: str | Path, metrics_file: str, baseline: str | Path, rules_file: str | Path, dvc: str = "dvc"
+) -> List[Finding]:
     rules, ignore = load_rules(rules_file)
     return compare(dvc_diff(repo, metrics_file, baseline, dvc), rules, ignore)

@@ -29,14 +29,32 @@ from kw.counting import Counted, count, fake_tensors, weight_bytes
 FRAMES = 81
 PAPER_KS = (81, 33, 17, 9)  # frame-to-frame and KeyWorld-40 / 20 / 10 (K = 1 + 8 round(r 80 / 8))
 # CogVideoX1.5-5B-I2V's transformer (transformer/config.json of the release; 5.57 B parameters)
-COGVIDEOX_5B = dict(num_attention_heads=48, attention_head_dim=64, num_layers=42, time_embed_dim=512,
-                    patch_size=2, patch_size_t=2, ofs_embedding=True, max_text_tokens=226)
+COGVIDEOX_5B = dict(
+    num_attention_heads=48,
+    attention_head_dim=64,
+    num_layers=42,
+    time_embed_dim=512,
+    patch_size=2,
+    patch_size_t=2,
+    ofs_embedding=True,
+    max_text_tokens=226,
+)
 # its VAE (vae/config.json): 4 stages, 16 latent channels, 8x spatial and 4x temporal compression
-COGVIDEOX_VAE = dict(block_out_channels=[128, 256, 256, 512], latent_channels=16, layers_per_block=3,
-                     norm_num_groups=32)
+COGVIDEOX_VAE = dict(
+    block_out_channels=[128, 256, 256, 512], latent_channels=16, layers_per_block=3, norm_num_groups=32
+)
 # T5 v1.1 XXL's encoder (text_encoder/config.json): 4.76 B parameters
-T5_XXL = dict(d_model=4096, d_ff=10240, d_kv=64, num_heads=64, num_layers=24, vocab_size=32128,
-              feed_forward_proj="gated-gelu", is_encoder_decoder=False, use_cache=False)
+T5_XXL = dict(
+    d_model=4096,
+    d_ff=10240,
+    d_kv=64,
+    num_heads=64,
+    num_layers=24,
+    vocab_size=32128,
+    feed_forward_proj="gated-gelu",
+    is_encoder_decoder=False,
+    use_cache=False,
+)
 GB = 1e9
 
 
@@ -72,15 +90,22 @@ def transformer_step(k: int, shape: PaperShape = PaperShape()) -> Counted:
             x = torch.randn(batch, latent_frames(k), 32, shape.height // 8, shape.width // 8)
             text = torch.randn(batch, shape.text_tokens, T5_XXL["d_model"])
             t, ofs = torch.full((batch,), 999), torch.full((batch,), 2.0)
-            counted.append(count(lambda: model(hidden_states=x, encoder_hidden_states=text, timestep=t, ofs=ofs,
-                                               return_dict=False), [model]))
+            counted.append(
+                count(
+                    lambda: model(hidden_states=x, encoder_hidden_states=text, timestep=t, ofs=ofs, return_dict=False),
+                    [model],
+                )
+            )
     one, two = counted
     if two.activations != one.activations:
-        raise AssertionError(f"activations grew with depth ({one.activations} -> {two.activations}): the "
-                             "per-block extrapolation does not hold")
+        raise AssertionError(
+            f"activations grew with depth ({one.activations} -> {two.activations}): the "
+            "per-block extrapolation does not hold"
+        )
     more = COGVIDEOX_5B["num_layers"] - 1
-    return Counted(one.flops + more * (two.flops - one.flops), one.weights + more * (two.weights - one.weights),
-                   one.activations)
+    return Counted(
+        one.flops + more * (two.flops - one.flops), one.weights + more * (two.weights - one.weights), one.activations
+    )
 
 
 def _vae(tiled: bool):
@@ -139,8 +164,7 @@ def gap_estimate(k: int, shape: PaperShape = PaperShape()) -> Counted:
 
 def film_cost(shape: PaperShape = PaperShape()) -> FilmCost:
     """:class:`kw.interp.memory.FilmCost` of the full profile's FILM at paper shape."""
-    return count_film(replace(_full_profile().train_interp.model, weights=""), shape.height, shape.width,
-                      shape.dtype)
+    return count_film(replace(_full_profile().train_interp.model, weights=""), shape.height, shape.width, shape.dtype)
 
 
 def model_weights(shape: PaperShape = PaperShape()) -> Dict[str, int]:
@@ -155,11 +179,15 @@ def model_weights(shape: PaperShape = PaperShape()) -> Dict[str, int]:
 
     profile = _full_profile()
     with fake_tensors(shape.dtype):
-        models = {"transformer": build_transformer(GeneratorConfig(**COGVIDEOX_5B), 16, T5_XXL["d_model"],
-                                                   shape.height, shape.width, shape.frames, 8),
-                  "T5": T5EncoderModel(T5Config(**T5_XXL)), "VAE": _vae(tiled=True),
-                  "gaps": GapEstimator(replace(profile.train_gap.model, weights="")),
-                  "FILM": FILM(replace(profile.train_interp.model, weights=""))}
+        models = {
+            "transformer": build_transformer(
+                GeneratorConfig(**COGVIDEOX_5B), 16, T5_XXL["d_model"], shape.height, shape.width, shape.frames, 8
+            ),
+            "T5": T5EncoderModel(T5Config(**T5_XXL)),
+            "VAE": _vae(tiled=True),
+            "gaps": GapEstimator(replace(profile.train_gap.model, weights="")),
+            "FILM": FILM(replace(profile.train_interp.model, weights="")),
+        }
         return {name: weight_bytes([model]) for name, model in models.items()}
 
 
@@ -189,8 +217,9 @@ class RolloutCost:
         return (self.flops["gap"] + self.flops["interpolate"]) / self.flops["total"]
 
 
-def rollout_costs(ks=PAPER_KS, shape: PaperShape = PaperShape(), budget_gb: float = 40.0,
-                  text_on_cpu: bool | None = None) -> List[RolloutCost]:
+def rollout_costs(
+    ks=PAPER_KS, shape: PaperShape = PaperShape(), budget_gb: float = 40.0, text_on_cpu: bool | None = None
+) -> List[RolloutCost]:
     """:class:`RolloutCost` for each K (frame-to-frame at K = frames: no gaps, no interpolation). As the rollout
     loads them, every model stays on the GPU, T5 too unless ``text_on_cpu`` (default: the full profile's
     ``rollout.text_encoder_on_cpu``); FILM's chunk is the largest that fits ``budget_gb`` beside the other
@@ -205,17 +234,26 @@ def rollout_costs(ks=PAPER_KS, shape: PaperShape = PaperShape(), budget_gb: floa
         generate = step.flops * shape.steps + encode.flops + decode.flops
         fill = k < shape.frames
         gap = gap_estimate(k, shape) if fill else Counted(0, gap_weights, 0)
-        interpolate = int(film.flops["encode"] * k + film.flops["flows"] * (k - 1)
-                          + film.flops["synthesize"] * (shape.frames - k)) if fill else 0
+        interpolate = (
+            int(
+                film.flops["encode"] * k + film.flops["flows"] * (k - 1) + film.flops["synthesize"] * (shape.frames - k)
+            )
+            if fill
+            else 0
+        )
         flops = {"text": text.flops, "generate": generate, "gap": gap.flops, "interpolate": interpolate}
         flops["total"] = sum(flops.values())
         resident = resident_weights(weights, text_on_cpu)
         others = resident - weights["FILM"]
         chunk = film.chunk_for(k, int(budget_gb * GB) - others)
-        peaks = {"text": 0 if text_on_cpu else resident + text.activations,
-                 "denoise step": resident + step.activations, "vae decode": resident + decode.activations,
-                 "vae encode": resident + encode.activations, "gap": resident + gap.activations,
-                 "interpolate": others + film.peak(k, chunk) if fill else 0}
+        peaks = {
+            "text": 0 if text_on_cpu else resident + text.activations,
+            "denoise step": resident + step.activations,
+            "vae decode": resident + decode.activations,
+            "vae encode": resident + encode.activations,
+            "gap": resident + gap.activations,
+            "interpolate": others + film.peak(k, chunk) if fill else 0,
+        }
         costs.append(RolloutCost(k, flops, peaks, chunk if fill else 0, resident, text_on_cpu))
     return costs
 
@@ -249,15 +287,17 @@ def _state_bytes(parameters: int, trainable: int, lora: bool, gpus: int) -> int:
     return 2 * parameters + (2 + 12) * parameters // gpus
 
 
-def generator_training(k: int = 17, lora_rank: int = 0, gpus: int = 1, shape: PaperShape = PaperShape(),
-                       checkpointing: bool = True) -> TrainingCost:
+def generator_training(
+    k: int = 17, lora_rank: int = 0, gpus: int = 1, shape: PaperShape = PaperShape(), checkpointing: bool = True
+) -> TrainingCost:
     """A training step on one K-frame clip per GPU (the paper: batch 1 per GPU) with gradient checkpointing, as
     the full profile sets it; activations counted with 1 and 2 blocks and extrapolated (each checkpointed block
     keeps its input: linear in depth)."""
     parameters, trainable, activations = _training_activations(k, lora_rank, shape, checkpointing)
     setup = f"LoRA r{lora_rank}" if lora_rank else ("full fine-tuning" if gpus == 1 else f"ZeRO-2 on {gpus} GPUs")
-    return TrainingCost(setup, gpus, parameters, trainable, _state_bytes(parameters, trainable, bool(lora_rank), gpus),
-                        activations)
+    return TrainingCost(
+        setup, gpus, parameters, trainable, _state_bytes(parameters, trainable, bool(lora_rank), gpus), activations
+    )
 
 
 def lora_parameters(model: torch.nn.Module, rank: int) -> int:
@@ -267,8 +307,11 @@ def lora_parameters(model: torch.nn.Module, rank: int) -> int:
     from kw.generator.config import GeneratorConfig
 
     targets = GeneratorConfig().lora_targets
-    return sum(rank * (m.in_features + m.out_features) for name, m in model.named_modules()
-               if isinstance(m, torch.nn.Linear) and any(name == t or name.endswith("." + t) for t in targets))
+    return sum(
+        rank * (m.in_features + m.out_features)
+        for name, m in model.named_modules()
+        if isinstance(m, torch.nn.Linear) and any(name == t or name.endswith("." + t) for t in targets)
+    )
 
 
 @functools.lru_cache(maxsize=None)

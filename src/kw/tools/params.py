@@ -72,8 +72,12 @@ class WeightDeps:
     generator: str = "${kw.weights_dep:${train_generator.model.pretrained}}"  # train_generator, rollout
 
 
-WEIGHT_SOURCES = {"gap": ("train_gap", "weights"), "interp": ("train_interp", "weights"),
-                  "vae": ("train_vae", "pretrained"), "generator": ("train_generator", "pretrained")}
+WEIGHT_SOURCES = {
+    "gap": ("train_gap", "weights"),
+    "interp": ("train_interp", "weights"),
+    "vae": ("train_vae", "pretrained"),
+    "generator": ("train_generator", "pretrained"),
+}
 
 
 @dataclass
@@ -115,8 +119,10 @@ def find_repo(start: str | Path | None = None) -> Path:
     for folder in (here, *here.parents):
         if (folder / "dvc.yaml").is_file() and (folder / "conf" / f"{CONFIG_NAME}.yaml").is_file():
             return folder
-    raise InputError(f"{here}: not in a keyworld repository (no dvc.yaml with conf/{CONFIG_NAME}.yaml here or "
-                     "above); cd into one or pass --repo")
+    raise InputError(
+        f"{here}: not in a keyworld repository (no dvc.yaml with conf/{CONFIG_NAME}.yaml here or "
+        "above); cd into one or pass --repo"
+    )
 
 
 def default_config_dir() -> Path:
@@ -160,8 +166,9 @@ def validate(text: str, source: str = "params") -> Params:
     known = {f.name for f in dataclasses.fields(Params)}
     unknown = sorted(set(values) - known)
     if unknown:
-        raise ConfigError(f"{source}: {unknown[0]}={values[unknown[0]]!r}: unknown key; "
-                          f"expected one of {sorted(known)}")
+        raise ConfigError(
+            f"{source}: {unknown[0]}={values[unknown[0]]!r}: unknown key; expected one of {sorted(known)}"
+        )
     check_keyframe_ratio(values.get("keyframe_ratio"))
     sections = {}
     for f in dataclasses.fields(Params):
@@ -173,11 +180,14 @@ def validate(text: str, source: str = "params") -> Params:
     for name, (section, key) in WEIGHT_SOURCES.items():
         expected = weights_dep(getattr(getattr(sections[section], "model"), key))
         if getattr(sections["weight_deps"], name) != expected:
-            raise ConfigError(f"{source}: weight_deps.{name}={getattr(sections['weight_deps'], name)!r}: is derived "
-                              f"from {section}.model.{key} ({expected!r}); set that instead")
+            raise ConfigError(
+                f"{source}: weight_deps.{name}={getattr(sections['weight_deps'], name)!r}: is derived "
+                f"from {section}.model.{key} ({expected!r}); set that instead"
+            )
     try:  # the key-frame count the ratio gives at the prepared length, as the keyframes stage will compute it
-        keyframe_count(float(values["keyframe_ratio"]), sections["prepare"].frames,
-                       sections["keyframes"].frame_multiple)
+        keyframe_count(
+            float(values["keyframe_ratio"]), sections["prepare"].frames, sections["keyframes"].frame_multiple
+        )
     except ValueError as err:
         raise ConfigError(f"{source}: {err}") from None
     return Params(profile=str(values.get("profile")), keyframe_ratio=float(values["keyframe_ratio"]), **sections)

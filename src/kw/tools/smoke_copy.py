@@ -10,8 +10,12 @@ import subprocess
 import sys
 from pathlib import Path
 
-GIT_ENV = {"GIT_AUTHOR_NAME": "kw-test", "GIT_AUTHOR_EMAIL": "kw@test", "GIT_COMMITTER_NAME": "kw-test",
-           "GIT_COMMITTER_EMAIL": "kw@test"}
+GIT_ENV = {
+    "GIT_AUTHOR_NAME": "kw-test",
+    "GIT_AUTHOR_EMAIL": "kw@test",
+    "GIT_COMMITTER_NAME": "kw-test",
+    "GIT_COMMITTER_EMAIL": "kw@test",
+}
 
 
 def run(args, cwd, check: bool = True) -> subprocess.CompletedProcess:
@@ -34,8 +38,10 @@ def make_smoke_copy(source: str | Path, dest: str | Path, profile: str = "smoke"
             shutil.copy2(src, dest / rel)
     config = dest / "conf" / "config.yaml"
     config.write_text(config.read_text().replace("- profile: tiny", f"- profile: {profile}"))
-    run([sys.executable, "-m", "kw.tools.cli", "params", "--config-dir", str(dest / "conf"), "--output", "params.yaml"],
-        dest)
+    run(
+        [sys.executable, "-m", "kw.tools.cli", "params", "--config-dir", str(dest / "conf"), "--output", "params.yaml"],
+        dest,
+    )
     run(["git", "init", "-q"], dest)
     run(["git", "add", "-A"], dest)
     run(["git", "commit", "-qm", "smoke copy"], dest)

@@ -30,7 +30,7 @@ def batch_indices(step: int, size: int, batch: int, seed: int) -> np.ndarray:
         epoch, offset = divmod(start + filled, size)
         perm = np.random.default_rng([seed, epoch]).permutation(size)
         take = min(batch - filled, size - offset)
-        out[filled:filled + take] = perm[offset:offset + take]
+        out[filled : filled + take] = perm[offset : offset + take]
         filled += take
     return out
 
@@ -50,8 +50,9 @@ def micro_batch_size(batch: int, grad_accum: int, num_processes: int) -> int:
     ``num_processes`` processes; an error when it does not divide evenly."""
     micro = batch // (grad_accum * num_processes)
     if micro * grad_accum * num_processes != batch:
-        raise ValueError(f"loop.batch_size={batch} must be divisible by grad_accum x processes "
-                         f"({grad_accum} x {num_processes})")
+        raise ValueError(
+            f"loop.batch_size={batch} must be divisible by grad_accum x processes ({grad_accum} x {num_processes})"
+        )
     return micro
 
 
@@ -59,8 +60,9 @@ class StepBatchSampler(torch.utils.data.Sampler):
     """Yields, for steps ``first..last`` and micro-batches ``k = 0..grad_accum-1``, this process's micro-batch as a
     list of ``(dataset index, sample seed)``."""
 
-    def __init__(self, size: int, batch: int, grad_accum: int, seed: int, num_processes: int, rank: int,
-                 first: int, last: int):
+    def __init__(
+        self, size: int, batch: int, grad_accum: int, seed: int, num_processes: int, rank: int, first: int, last: int
+    ):
         if size < 1:
             raise ValueError("the training set is empty")
         self.size, self.batch, self.grad_accum, self.seed = size, batch, grad_accum, seed
@@ -74,7 +76,7 @@ class StepBatchSampler(torch.utils.data.Sampler):
         for step in range(self.first, self.last + 1):
             mine = batch_indices(step, self.size, self.batch, self.seed).reshape(self.num_processes, -1)[self.rank]
             for k in range(self.grad_accum):
-                part = mine[k * self.micro:(k + 1) * self.micro]
+                part = mine[k * self.micro : (k + 1) * self.micro]
                 yield [(int(i), sample_seed(self.seed, step, self.rank, k, p)) for p, i in enumerate(part)]
 
 
@@ -99,12 +101,19 @@ def collate(items: Sequence[Dict[str, torch.Tensor]]) -> Dict[str, torch.Tensor]
     return {k: torch.stack([torch.as_tensor(it[k]) for it in items]) for k in items[0]}
 
 
-def make_loader(dataset, sampler: StepBatchSampler, workers: int = 0, prefetch: int = 2,
-                pin_memory: bool = False) -> torch.utils.data.DataLoader:
+def make_loader(
+    dataset, sampler: StepBatchSampler, workers: int = 0, prefetch: int = 2, pin_memory: bool = False
+) -> torch.utils.data.DataLoader:
     """The loop's DataLoader: ``workers`` processes (0: built in the main process), each ``prefetch`` micro-batches
     ahead, pinned host memory for a fast copy to the GPU. Order and content do not depend on any of the three."""
     # spawn, not fork: a worker must not inherit the main process's open HDF5 handles or CUDA state; the datasets
     # drop their handles when pickled and reopen them on first access
     extra = dict(prefetch_factor=prefetch, multiprocessing_context="spawn") if workers > 0 else {}
-    return torch.utils.data.DataLoader(SeededSamples(dataset), batch_sampler=sampler, num_workers=workers,
-                                       collate_fn=collate, pin_memory=pin_memory, **extra)
+    return torch.utils.data.DataLoader(
+        SeededSamples(dataset),
+        batch_sampler=sampler,
+        num_workers=workers,
+        collate_fn=collate,
+        pin_memory=pin_memory,
+        **extra,
+    )

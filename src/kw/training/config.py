@@ -59,22 +59,43 @@ class LoopConfig:
             check(getattr(self, name) >= 1, f"loop.{name}", getattr(self, name), "must be >= 1")
         check(self.steps >= 0, "loop.steps", self.steps, "must be >= 0 (0: derived from loop.epochs)")
         check(self.epochs >= 0, "loop.epochs", self.epochs, "must be >= 0")
-        check(self.steps > 0 or self.epochs > 0, "loop.steps", self.steps,
-              "with loop.epochs=0: give one of the two > 0")
-        check(not (self.steps > 0 and self.epochs > 0), "loop.epochs", self.epochs,
-              f"and loop.steps={self.steps} both given: set one, the other 0")
+        check(
+            self.steps > 0 or self.epochs > 0, "loop.steps", self.steps, "with loop.epochs=0: give one of the two > 0"
+        )
+        check(
+            not (self.steps > 0 and self.epochs > 0),
+            "loop.epochs",
+            self.epochs,
+            f"and loop.steps={self.steps} both given: set one, the other 0",
+        )
         check(self.optimizer in OPTIMIZERS, "loop.optimizer", self.optimizer, f"expected one of {OPTIMIZERS}")
         check(self.lr > 0, "loop.lr", self.lr, "must be > 0")
         check(self.lr_decay_steps >= 0, "loop.lr_decay_steps", self.lr_decay_steps, "must be >= 0 (0: constant lr)")
-        check(self.steps == 0 or self.lr_decay_steps <= self.steps, "loop.lr_decay_steps", self.lr_decay_steps,
-              f"must be at most loop.steps={self.steps}")
+        check(
+            self.steps == 0 or self.lr_decay_steps <= self.steps,
+            "loop.lr_decay_steps",
+            self.lr_decay_steps,
+            f"must be at most loop.steps={self.steps}",
+        )
         check(0 <= self.lr_decay_to <= 1, "loop.lr_decay_to", self.lr_decay_to, "must be in [0, 1]")
-        check(len(self.betas) == 2 and all(0 <= b < 1 for b in self.betas), "loop.betas", self.betas,
-               "expected two numbers in [0, 1)")
-        check(self.mixed_precision in PRECISIONS, "loop.mixed_precision", self.mixed_precision,
-               f"expected one of {PRECISIONS}")
-        check(self.checkpoint_every >= 0 and self.keep_checkpoints >= 1, "loop.checkpoint_every",
-               self.checkpoint_every, "must be >= 0 (with keep_checkpoints >= 1)")
+        check(
+            len(self.betas) == 2 and all(0 <= b < 1 for b in self.betas),
+            "loop.betas",
+            self.betas,
+            "expected two numbers in [0, 1)",
+        )
+        check(
+            self.mixed_precision in PRECISIONS,
+            "loop.mixed_precision",
+            self.mixed_precision,
+            f"expected one of {PRECISIONS}",
+        )
+        check(
+            self.checkpoint_every >= 0 and self.keep_checkpoints >= 1,
+            "loop.checkpoint_every",
+            self.checkpoint_every,
+            "must be >= 0 (with keep_checkpoints >= 1)",
+        )
 
     def lr_at(self, step: int) -> float:
         """The learning rate of optimizer update ``step`` (1-based) of a run of ``steps`` updates (resolved)."""
@@ -95,6 +116,8 @@ class LoopConfig:
         # exact arithmetic: ceil(0.7 * 10 / 1) is 7, where floats give 8
         resolved.steps = max(1, math.ceil(Fraction(str(self.epochs)) * samples / self.batch_size))
         if self.lr_decay_steps > resolved.steps:
-            raise InputError(f"loop.lr_decay_steps={self.lr_decay_steps}: more than the {resolved.steps} steps that "
-                             f"loop.epochs={self.epochs} gives on {samples} samples")
+            raise InputError(
+                f"loop.lr_decay_steps={self.lr_decay_steps}: more than the {resolved.steps} steps that "
+                f"loop.epochs={self.epochs} gives on {samples} samples"
+            )
         return resolved

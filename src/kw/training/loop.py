@@ -79,8 +79,11 @@ def state_files(checkpoint: Path) -> Dict[str, int]:
     """``{path under the checkpoint: size in bytes}`` of its saved state, recorded in ``loop.json`` so that a file
     cut short later (a full disk, a copy that stopped) is found before it is loaded (sizes: hashing a 5B model's
     optimizer state at every checkpoint would cost minutes)."""
-    return {p.relative_to(checkpoint).as_posix(): p.stat().st_size
-            for p in sorted(checkpoint.rglob("*")) if p.is_file() and p.name != "loop.json"}
+    return {
+        p.relative_to(checkpoint).as_posix(): p.stat().st_size
+        for p in sorted(checkpoint.rglob("*"))
+        if p.is_file() and p.name != "loop.json"
+    }
 
 
 def _loop_record(ckpt: Path) -> Optional[dict]:
@@ -128,8 +131,9 @@ def _move_aside(folder: Path, fingerprint: str) -> None:
         ckpt.rename(dest / ckpt.name)
         moved[str(dest)] = moved.get(str(dest), 0) + 1
     for dest, n in moved.items():
-        log.warning("moved %d checkpoint(s) of another config, data or code to %s (delete it when no longer "
-                    "needed)", n, dest)
+        log.warning(
+            "moved %d checkpoint(s) of another config, data or code to %s (delete it when no longer needed)", n, dest
+        )
 
 
 def _logged(history: List[Dict[str, float]], cfg: LoopConfig, last: int) -> List[Dict[str, float]]:
@@ -165,8 +169,12 @@ def configure_deepspeed(accelerator, cfg: LoopConfig, micro: int) -> None:
     plugin = getattr(accelerator.state, "deepspeed_plugin", None)
     if plugin is None:
         return
-    wanted = {"train_micro_batch_size_per_gpu": micro, "gradient_accumulation_steps": cfg.grad_accum,
-              "train_batch_size": cfg.batch_size, "gradient_clipping": cfg.max_grad_norm}
+    wanted = {
+        "train_micro_batch_size_per_gpu": micro,
+        "gradient_accumulation_steps": cfg.grad_accum,
+        "train_batch_size": cfg.batch_size,
+        "gradient_clipping": cfg.max_grad_norm,
+    }
     for key, value in wanted.items():
         given = plugin.deepspeed_config.get(key, "auto")
         if given not in ("auto", value):
@@ -186,8 +194,12 @@ def _resume(accelerator, checkpoint_dir: Path, fingerprint: str, steps: int, ema
             continue  # later ones wait for more steps
         problem = checkpoint_problem(ckpt, meta)
         if problem:
-            log.warning("%s: %s is damaged (%s); trying the checkpoint before it (the damaged one is left "
-                        "where it is)", desc, ckpt, problem)
+            log.warning(
+                "%s: %s is damaged (%s); trying the checkpoint before it (the damaged one is left where it is)",
+                desc,
+                ckpt,
+                problem,
+            )
             continue
         accelerator.load_state(str(ckpt / "state"))
         if ema is not None:
@@ -219,11 +231,19 @@ def _update(accelerator, model, optimizer, params, loss_fn: Callable, batches, c
     return total
 
 
-def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, torch.Tensor]], torch.Tensor],
-        dataset, cfg: LoopConfig, checkpoint_dir: str | Path, fingerprint: str, desc: str = "train",
-        parameters: Optional[Sequence[torch.nn.Parameter]] = None,
-        stop_after: Optional[int] = None, live_dir: Optional[str | Path] = None,
-        ema_decay: float = 0.0) -> TrainResult:
+def fit(
+    model: torch.nn.Module,
+    loss_fn: Callable[[torch.nn.Module, Dict[str, torch.Tensor]], torch.Tensor],
+    dataset,
+    cfg: LoopConfig,
+    checkpoint_dir: str | Path,
+    fingerprint: str,
+    desc: str = "train",
+    parameters: Optional[Sequence[torch.nn.Parameter]] = None,
+    stop_after: Optional[int] = None,
+    live_dir: Optional[str | Path] = None,
+    ema_decay: float = 0.0,
+) -> TrainResult:
     """Train ``model`` for ``cfg.steps`` updates of ``loss_fn(model, batch)`` on ``dataset`` (a sequence of dicts
     of arrays); returns the loss log. ``parameters`` (default: all trainable ones) are optimised.
     ``stop_after`` ends early after that step (tests use it to simulate an interrupted run); ``live_dir``: the
@@ -232,8 +252,11 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
     from accelerate import Accelerator
 
     # 1. the accelerator (processes, precision, DeepSpeed), the optimizer and the moving average
-    accelerator = Accelerator(mixed_precision=cfg.mixed_precision, gradient_accumulation_steps=cfg.grad_accum,
-                              log_with="dvclive" if live_dir is not None else None)
+    accelerator = Accelerator(
+        mixed_precision=cfg.mixed_precision,
+        gradient_accumulation_steps=cfg.grad_accum,
+        log_with="dvclive" if live_dir is not None else None,
+    )
     micro = micro_batch_size(cfg.batch_size, cfg.grad_accum, accelerator.num_processes)
     configure_deepspeed(accelerator, cfg, micro)
     if accelerator.num_processes > 1 or accelerator.distributed_type.value != "NO":
@@ -265,19 +288,35 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
     began = time.perf_counter()
     last = min(cfg.steps, stop_after or cfg.steps)
     model.train()
-    bar = tqdm(range(start_step + 1, last + 1), desc=desc, unit="step", mininterval=5,
-               disable=not accelerator.is_local_main_process)
-    sampler = StepBatchSampler(len(dataset), cfg.batch_size, cfg.grad_accum, cfg.seed, accelerator.num_processes,
-                               accelerator.process_index, start_step + 1, last)
-    batches = iter(make_loader(dataset, sampler, cfg.workers, cfg.prefetch,
-                               pin_memory=accelerator.device.type == "cuda"))
+    bar = tqdm(
+        range(start_step + 1, last + 1),
+        desc=desc,
+        unit="step",
+        mininterval=5,
+        disable=not accelerator.is_local_main_process,
+    )
+    sampler = StepBatchSampler(
+        len(dataset),
+        cfg.batch_size,
+        cfg.grad_accum,
+        cfg.seed,
+        accelerator.num_processes,
+        accelerator.process_index,
+        start_step + 1,
+        last,
+    )
+    batches = iter(
+        make_loader(dataset, sampler, cfg.workers, cfg.prefetch, pin_memory=accelerator.device.type == "cuda")
+    )
     for step in bar:
         total = _update(accelerator, model, optimizer, params, loss_fn, batches, cfg, step)
         if ema is not None:
             ema.step(params)
         if not math.isfinite(total):
-            raise InputError(f"{desc}: the loss is {total} at step {step}: training diverged (lower loop.lr, or clip "
-                             "with loop.max_grad_norm); the checkpoints before it are kept")
+            raise InputError(
+                f"{desc}: the loss is {total} at step {step}: training diverged (lower loop.lr, or clip "
+                "with loop.max_grad_norm); the checkpoints before it are kept"
+            )
         lr = float(optimizer.param_groups[0]["lr"])
         history.append({"step": step, "loss": total, "lr": lr})
         if live_dir is not None:
@@ -285,8 +324,7 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
         if step % cfg.log_every == 0 or step == cfg.steps:
             bar.set_postfix(loss=f"{total:.4g}")
         if (cfg.checkpoint_every and step % cfg.checkpoint_every == 0) or step == cfg.steps:
-            _save_checkpoint(accelerator, checkpoint_dir, step, history, fingerprint, cfg.keep_checkpoints, desc,
-                             ema)
+            _save_checkpoint(accelerator, checkpoint_dir, step, history, fingerprint, cfg.keep_checkpoints, desc, ema)
     bar.close()
     # 4. the model ends as the moving average, when there is one
     if ema is not None:
@@ -294,8 +332,9 @@ def fit(model: torch.nn.Module, loss_fn: Callable[[torch.nn.Module, Dict[str, to
     if live_dir is not None:
         accelerator.end_training()
     accelerator.wait_for_everyone()
-    return TrainResult(steps=last, resumed_from=start_step, losses=_logged(history, cfg, last),
-                       seconds=time.perf_counter() - began)
+    return TrainResult(
+        steps=last, resumed_from=start_step, losses=_logged(history, cfg, last), seconds=time.perf_counter() - began
+    )
 
 
 EMA_FILE = "ema.safetensors"
@@ -313,8 +352,9 @@ def load_ema(ema, path: Path, step: int) -> None:
     ema.optimization_step = step
 
 
-def _save_checkpoint(accelerator, folder: Path, step: int, losses, fingerprint: str, keep: int,
-                     name: str = "train", ema=None) -> None:
+def _save_checkpoint(
+    accelerator, folder: Path, step: int, losses, fingerprint: str, keep: int, name: str = "train", ema=None
+) -> None:
     """``step_<s>/state`` + ``loop.json``, complete or absent (temporary name, then rename)."""
     final = folder / f"step_{step}"
     tmp = folder / f".step_{step}.tmp"
@@ -329,10 +369,13 @@ def _save_checkpoint(accelerator, folder: Path, step: int, losses, fingerprint: 
             if ema is not None:
                 from safetensors.torch import save_file
 
-                save_file({str(i): t.detach().contiguous().cpu() for i, t in enumerate(ema.shadow_params)},
-                          str(tmp / EMA_FILE))
-            (tmp / "loop.json").write_text(json.dumps({"step": step, "losses": losses, "fingerprint": fingerprint,
-                                                       "files": state_files(tmp)}))
+                save_file(
+                    {str(i): t.detach().contiguous().cpu() for i, t in enumerate(ema.shadow_params)},
+                    str(tmp / EMA_FILE),
+                )
+            (tmp / "loop.json").write_text(
+                json.dumps({"step": step, "losses": losses, "fingerprint": fingerprint, "files": state_files(tmp)})
+            )
     except (OSError, RuntimeError) as err:
         code = no_room(err)
         if code is None:

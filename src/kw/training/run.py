@@ -64,8 +64,9 @@ def fingerprint(model_config, loop: LoopConfig, data: Dict[str, str]) -> str:
     data digests, code."""
     resumable = RESUMABLE_ACROSS if not loop.lr_decay_steps else tuple(k for k in RESUMABLE_ACROSS if k != "steps")
     trajectory = {k: v for k, v in as_dict(loop).items() if k not in resumable}
-    blob = json.dumps({"model": as_dict(model_config), "loop": trajectory, "data": data, "code": code_digest()},
-                      sort_keys=True)
+    blob = json.dumps(
+        {"model": as_dict(model_config), "loop": trajectory, "data": data, "code": code_digest()}, sort_keys=True
+    )
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -89,15 +90,26 @@ def plot_losses(path: Path, losses, title: str) -> None:
     plt.close(fig)
 
 
-def train_and_save(name: str, model: torch.nn.Module, loss_fn: Callable, dataset, model_config, loop: LoopConfig,
-                   data_paths: Sequence[str | Path], out_dir: str | Path, checkpoint_dir: str | Path,
-                   live_dir: str | Path, parameters=None, extra_meta: dict | None = None,
-                   save: Callable[[Path, torch.nn.Module], None] | None = None,
-                   ema_decay: float = 0.0) -> TrainResult:
+def train_and_save(
+    name: str,
+    model: torch.nn.Module,
+    loss_fn: Callable,
+    dataset,
+    model_config,
+    loop: LoopConfig,
+    data_paths: Sequence[str | Path],
+    out_dir: str | Path,
+    checkpoint_dir: str | Path,
+    live_dir: str | Path,
+    parameters=None,
+    extra_meta: dict | None = None,
+    save: Callable[[Path, torch.nn.Module], None] | None = None,
+    ema_decay: float = 0.0,
+) -> TrainResult:
     """Fit (live metrics into ``live_dir``), then write the model folder. ``data_paths`` are hashed into the
-    fingerprint. ``save(folder, model)`` writes the weights (default: ``model.safetensors``; diffusers models pass
-    their own ``save_pretrained``); config.json, meta.json and loss.png are always written. ``ema_decay`` > 0 writes
-the moving average of the weights (``kw.training.loop.fit``)."""
+        fingerprint. ``save(folder, model)`` writes the weights (default: ``model.safetensors``; diffusers models pass
+        their own ``save_pretrained``); config.json, meta.json and loss.png are always written. ``ema_decay`` > 0 writes
+    the moving average of the weights (``kw.training.loop.fit``)."""
     from accelerate import PartialState
 
     data = {str(p): file_digest(p) for p in data_paths}
@@ -110,21 +122,51 @@ the moving average of the weights (``kw.training.loop.fit``)."""
     loop = loop.steps_for(len(dataset))  # epochs -> steps for this dataset
     fp = fingerprint(model_config, loop, data)
     per = f" ({loop.epochs:g} epochs)" if loop.epochs else ""
-    log.info("%s: %d samples, %d steps%s, batch %d, fingerprint %s, CPU kernels %s (KW_CPU_ISA: see kw)", name,
-             len(dataset), loop.steps, per, loop.batch_size, fp, torch.backends.cpu.get_cpu_capability())
-    result = fit(model, loss_fn, dataset, loop, checkpoint_dir, fp, desc=name, parameters=parameters,
-                 live_dir=live_dir, ema_decay=ema_decay)
+    log.info(
+        "%s: %d samples, %d steps%s, batch %d, fingerprint %s, CPU kernels %s (KW_CPU_ISA: see kw)",
+        name,
+        len(dataset),
+        loop.steps,
+        per,
+        loop.batch_size,
+        fp,
+        torch.backends.cpu.get_cpu_capability(),
+    )
+    result = fit(
+        model,
+        loss_fn,
+        dataset,
+        loop,
+        checkpoint_dir,
+        fp,
+        desc=name,
+        parameters=parameters,
+        live_dir=live_dir,
+        ema_decay=ema_decay,
+    )
     # meta.json is a function of the inputs (a resumed run writes the same bytes as an uninterrupted one); how this
     # run went (resumed from which step, how long) is run bookkeeping, kept beside the checkpoints.
-    meta = {"stage": name, "data": data, "samples": len(dataset), "steps": result.steps,
-            "epochs": round(result.steps * loop.batch_size / max(len(dataset), 1), 4),
-            "final_loss": result.losses[-1]["loss"] if result.losses else None,
-            "parameters": sum(p.numel() for p in model.parameters()), **(extra_meta or {})}
+    meta = {
+        "stage": name,
+        "data": data,
+        "samples": len(dataset),
+        "steps": result.steps,
+        "epochs": round(result.steps * loop.batch_size / max(len(dataset), 1), 4),
+        "final_loss": result.losses[-1]["loss"] if result.losses else None,
+        "parameters": sum(p.numel() for p in model.parameters()),
+        **(extra_meta or {}),
+    }
     if not PartialState().is_main_process:  # one writer: the weights are the same on every process
         return result
-    write_json(Path(checkpoint_dir) / RUN_RECORD, {"fingerprint": fp, "steps": result.steps,
-                                                  "resumed_from": result.resumed_from,
-                                                  "seconds": round(result.seconds, 1)})
+    write_json(
+        Path(checkpoint_dir) / RUN_RECORD,
+        {
+            "fingerprint": fp,
+            "steps": result.steps,
+            "resumed_from": result.resumed_from,
+            "seconds": round(result.seconds, 1),
+        },
+    )
     with atomic_path(out_dir, is_dir=True) as tmp:
         unwrapped = getattr(model, "module", model)
         if save is None:
@@ -137,12 +179,18 @@ the moving average of the weights (``kw.training.loop.fit``)."""
     return result
 
 
-def save_untrained(name: str, model: torch.nn.Module, model_config, out_dir: str | Path, live_dir: str | Path,
-                   reason: str) -> None:
+def save_untrained(
+    name: str, model: torch.nn.Module, model_config, out_dir: str | Path, live_dir: str | Path, reason: str
+) -> None:
     """A model folder for a model the run does not use (e.g. FILM at ``keyframe_ratio=1.0``, where every frame
     is a key frame): initial weights, ``steps`` 0 and the reason in meta.json, an empty DVCLive folder."""
-    meta = {"stage": name, "steps": 0, "final_loss": None, "unused": reason,
-            "parameters": sum(p.numel() for p in model.parameters())}
+    meta = {
+        "stage": name,
+        "steps": 0,
+        "final_loss": None,
+        "unused": reason,
+        "parameters": sum(p.numel() for p in model.parameters()),
+    }
     with atomic_path(out_dir, is_dir=True) as tmp:
         save_model(tmp, model, model_config, meta)
     write_empty_live(live_dir)

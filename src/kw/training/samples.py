@@ -79,8 +79,10 @@ class KeyframeClips:
         self.indices = read_keyframes(keyframes_file).indices  # (N, K)
         self.instructions = self.reader.instructions
         if len(self.indices) != self.reader.num_episodes:
-            raise InputError(f"{keyframes_file}: {len(self.indices)} episodes, {prepared_file}: "
-                             f"{self.reader.num_episodes} (rerun the keyframes stage)")
+            raise InputError(
+                f"{keyframes_file}: {len(self.indices)} episodes, {prepared_file}: "
+                f"{self.reader.num_episodes} (rerun the keyframes stage)"
+            )
 
     def __len__(self) -> int:
         return len(self.indices)
@@ -121,8 +123,9 @@ def mirrored(clips, where: str, key: str) -> MirroredClips:
     param) when an instruction names a side."""
     sided = sided_instructions(clips.instructions)
     if sided:
-        raise InputError(f"{where}: {key}: instruction {sided[0]!r} names a side, which a mirror would swap "
-                         f"(set it to false)")
+        raise InputError(
+            f"{where}: {key}: instruction {sided[0]!r} names a side, which a mirror would swap (set it to false)"
+        )
     return MirroredClips(clips)
 
 
@@ -164,8 +167,12 @@ class InterpolationTriplets(torch.utils.data.Dataset):
         i, j = int(self.indices[episode, p]), int(self.indices[episode, p + 1])
         m = int(torch.randint(i + 1, j, ()).item())
         first, middle, second = self.reader.frames_at(int(episode), [i, m, j])
-        return {"first": to_model(first), "second": to_model(second), "middle": to_model(middle),
-                "t": torch.tensor((m - i) / (j - i), dtype=torch.float32)}
+        return {
+            "first": to_model(first),
+            "second": to_model(second),
+            "middle": to_model(middle),
+            "t": torch.tensor((m - i) / (j - i), dtype=torch.float32),
+        }
 
 
 class VaeClips(torch.utils.data.Dataset):

@@ -25,8 +25,7 @@ log = logging.getLogger(__name__)
 def signature(path: Path) -> List[list]:
     """``[[relative path, size in bytes, mtime in ns], ...]`` of ``path`` (a file, or a folder's files, sorted)."""
     files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    return [[p.name if p == path else str(p.relative_to(path)), p.stat().st_size, p.stat().st_mtime_ns]
-            for p in files]
+    return [[p.name if p == path else str(p.relative_to(path)), p.stat().st_size, p.stat().st_mtime_ns] for p in files]
 
 
 class WeightDigests:

@@ -21,5 +21,5 @@ def contact_sheet(frames: np.ndarray, rows) -> np.ndarray:
             tile = cv2.cvtColor(tile, cv2.COLOR_RGB2BGR)
             cv2.putText(tile, str(int(i)), (2, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
             y, x = r * (h * scale + 4), c * (w * scale + 2)
-            sheet[y:y + h * scale, x:x + w * scale] = tile
+            sheet[y : y + h * scale, x : x + w * scale] = tile
     return sheet

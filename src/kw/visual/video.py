@@ -42,16 +42,44 @@ def write_h264(path: str | Path, frames: np.ndarray, fps: float) -> None:
     frames = np.ascontiguousarray(np.pad(frames, ((0, 0), (0, h % 2), (0, w % 2), (0, 0))))
     rate = str(Fraction(fps).limit_denominator())
     with atomic_path(path) as tmp:
-        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-v", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
-               "-s", f"{frames.shape[2]}x{frames.shape[1]}", "-r", rate, "-i", "-", "-an", "-vcodec", "libx264",
-               "-pix_fmt", "yuv420p", "-crf", str(H264_CRF), "-f", "mp4", "-movflags", "+faststart", str(tmp)]
+        cmd = [
+            imageio_ffmpeg.get_ffmpeg_exe(),
+            "-y",
+            "-v",
+            "error",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+            "-s",
+            f"{frames.shape[2]}x{frames.shape[1]}",
+            "-r",
+            rate,
+            "-i",
+            "-",
+            "-an",
+            "-vcodec",
+            "libx264",
+            "-pix_fmt",
+            "yuv420p",
+            "-crf",
+            str(H264_CRF),
+            "-f",
+            "mp4",
+            "-movflags",
+            "+faststart",
+            str(tmp),
+        ]
         done = subprocess.run(cmd, input=frames.tobytes(), capture_output=True)
         if done.returncode == -signal.SIGXFSZ:  # killed at the file-size limit (ulimit -f)
             raise OSError(errno.EFBIG, os.strerror(errno.EFBIG), str(path))
         if done.returncode:
             said = done.stderr.decode("utf-8", "replace")
-            for code, words in ((errno.ENOSPC, "No space left"), (errno.EFBIG, "File too large"),
-                                (errno.EDQUOT, "Disk quota")):
+            for code, words in (
+                (errno.ENOSPC, "No space left"),
+                (errno.EFBIG, "File too large"),
+                (errno.EDQUOT, "Disk quota"),
+            ):
                 if words in said:
                     raise OSError(code, os.strerror(code), str(path))
             last = next((line for line in reversed(said.splitlines()) if line.strip()), "")
@@ -70,12 +98,23 @@ def write_gif(path: str | Path, frames: np.ndarray, fps: float) -> None:
     palette = Image.fromarray(frames.reshape(-1, frames.shape[2], 3)[:: max(1, len(frames) // 8)]).quantize(255)
     images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
     with atomic_path(path) as tmp:
-        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], loop=0,
-                       duration=int(round(1000 / fps)), optimize=False)
+        images[0].save(
+            tmp,
+            format="GIF",
+            save_all=True,
+            append_images=images[1:],
+            loop=0,
+            duration=int(round(1000 / fps)),
+            optimize=False,
+        )
 
 
-def labelled_panels(videos: Sequence[np.ndarray], labels: Sequence[str], scale: int = 2,
-                    keyframes: Optional[Sequence[Optional[Sequence[int]]]] = None) -> np.ndarray:
+def labelled_panels(
+    videos: Sequence[np.ndarray],
+    labels: Sequence[str],
+    scale: int = 2,
+    keyframes: Optional[Sequence[Optional[Sequence[int]]]] = None,
+) -> np.ndarray:
     """Side by side ``videos`` (each ``(F, H, W, 3) uint8``), each enlarged ``scale`` times (nearest) under its
     label. ``keyframes``: one list of frame indices per panel (or None for a panel without); each panel then has a
     timeline of its own between its label and its frames (above the frames, where a player's controls do not cover
@@ -111,8 +150,8 @@ def timeline(frames: int, width: int, keyframes: Optional[Sequence[int]]) -> np.
     line = np.full((TIMELINE_HEIGHT, width, 3), 235, np.uint8)
     line[:, :1] = line[:, -1:] = 255  # a white seam between panels
     for k in keyframes if keyframes is not None else ():
-        line[TIMELINE_HEIGHT // 2:-1, x(k) - 1:x(k) + 1] = (200, 40, 40)
+        line[TIMELINE_HEIGHT // 2 : -1, x(k) - 1 : x(k) + 1] = (200, 40, 40)
     out = np.repeat(line[None], frames, axis=0)
     for i in range(frames):
-        out[i, 1:TIMELINE_HEIGHT // 2, x(i) - 1:x(i) + 1] = (0, 0, 0)
+        out[i, 1 : TIMELINE_HEIGHT // 2, x(i) - 1 : x(i) + 1] = (0, 0, 0)
     return out
