@@ -14,11 +14,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from kw.errors import no_room
+from kw.errors import disk_full, no_room
 from kw.tools.params import compose_params
+from conftest import REPO
 from libero_writer import marked_demo, write_libero
-
-REPO = Path(__file__).resolve().parents[1]
 
 
 def _limit(kib: int):
@@ -105,3 +104,11 @@ def test_a_checkpoint_with_no_room_ends_in_one_line_and_keeps_nothing_half_writt
 )
 def test_no_room_is_read_from_libhdf5_and_torch_messages(message, code):
     assert no_room(RuntimeError(message)) == code
+
+
+def test_a_short_write_without_a_file_name_is_still_one_line():
+    """torch.save's short write names no file: the line says what happened without one (it raised AttributeError)."""
+    line = disk_full(RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 50240 vs 50128"))
+    assert line == (
+        "not written, the disk is full (No space left on device); nothing half-written was kept: free space and rerun"
+    )

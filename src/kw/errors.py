@@ -74,7 +74,7 @@ def disk_full(err: BaseException) -> Optional[str]:
     if code is None:
         return None
     found = None if isinstance(err, OSError) and err.errno == code else HDF5_WRITE_FAILED.search(str(err))
-    filename = found["file"] if found else err.filename
+    filename = found["file"] if found else getattr(err, "filename", None)  # torch names no file
     where = f"{filename}: " if filename else ""
     return one_line(
         f"{where}not written, {DISK_FULL[code]} ({os.strerror(code)}); nothing half-written was kept: "
