@@ -238,3 +238,60 @@ def test_the_text_prior_starts_at_zero_learns_each_prompts_clip_and_round_trips(
     assert loaded.config.text_prior == 4 and loaded.config.prior_frames == 4
     with torch.no_grad():
         torch.testing.assert_close(loaded(**call)[0], model.eval()(**call)[0])
+
+
+def test_the_head_film_starts_as_the_plain_head_and_tells_prompts_and_frames_apart(tmp_path):
+    """``head_film``: the conv head's hidden layers scaled and shifted by the pooled prompt and the latent frame's
+    index. At the start it is the model without it; with the transformer's output held at zero and one input for
+    every prompt and frame, only the FiLM head fits a different target per (prompt, frame) (the head alone cannot
+    beat the targets' spread around their mean), and it round-trips."""
+
+    def build(film: bool):
+        cfg = GeneratorConfig(
+            num_attention_heads=2,
+            attention_head_dim=16,
+            num_layers=2,
+            time_embed_dim=32,
+            patch_size=P,
+            patch_size_t=PT,
+            max_text_tokens=4,
+            head_channels=16,
+            head_film=film,
+        )
+        torch.manual_seed(0)
+        return cfg, build_transformer(cfg, C, TEXT_DIM, 32, 32, 16, 4, latent_frames=4)
+
+    with pytest.raises(ValueError, match="head_film"):
+        GeneratorConfig(head_film=True)  # no head to condition
+    cfg, model = build(True)
+    _, plain = build(False)
+    plain.load_state_dict({k: v for k, v in model.state_dict().items() if "film" not in k and "head_" not in k})
+    g = torch.Generator().manual_seed(3)
+    x = torch.randn(1, 1, 2 * C, 8, 8, generator=g).expand(2, 4, -1, -1, -1)  # one input for every prompt and frame
+    text = torch.randn(2, 4, TEXT_DIM, generator=g)
+    call = dict(hidden_states=x, encoder_hidden_states=text, timestep=torch.tensor([999, 999]), return_dict=False)
+    with torch.no_grad():
+        torch.testing.assert_close(model(**call)[0], plain(**call)[0])
+    targets = torch.randn(2, 4, C, 8, 8, generator=g)
+    spread = float((targets - targets.mean(dim=(0, 1), keepdim=True)).square().mean())
+
+    def fitted(m) -> float:
+        with torch.no_grad():
+            m.transformer.proj_out.weight.zero_()
+            m.transformer.proj_out.bias.zero_()
+        trained = [p for n, p in m.named_parameters() if not n.startswith("transformer.")]
+        opt = torch.optim.Adam(trained, lr=1e-2)
+        for _ in range(400):
+            loss = (m(**call)[0] - targets).square().mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        return loss.item()
+
+    assert fitted(plain) >= 0.99 * spread
+    assert fitted(model) < 0.5 * spread
+    save_generator(tmp_path, model, cfg)
+    loaded = load_generator(tmp_path)
+    assert loaded.config.head_film
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(**call)[0], model.eval()(**call)[0])

@@ -132,6 +132,9 @@ class GeneratorConfig:
     # adaptive norms see the instruction (SD3's pooled text), not only the attention over its tokens.
     pooled_text: bool = False
     head_layers: int = 3
+    # The conv head's hidden layers scaled and shifted (FiLM) by the pooled prompt and the latent frame's index, so
+    # the pathway at the cube's scale can tell which cube the instruction names and how far along the clip a frame is.
+    head_film: bool = False
     # Prompt token states standardised on the training prompts (kw.generator.latent_head), so that one changed word
     # moves the transformer's input as much as a changed sentence does.
     text_standardise: bool = False
@@ -217,6 +220,12 @@ class GeneratorConfig:
             "model.head_channels",
             self.head_channels,
             "must be >= 0, with model.head_layers >= 2",
+        )
+        check(
+            not self.head_film or (self.head_channels and self.head_kind == "conv"),
+            "model.head_film",
+            self.head_film,
+            "conditions the conv head: needs model.head_channels > 0 and model.head_kind=conv",
         )
         check(self.loss_weighting in ("v", "x0"), "model.loss_weighting", self.loss_weighting, "expected v or x0")
         check(self.change_weight >= 0, "model.change_weight", self.change_weight, "must be >= 0")

@@ -39,10 +39,17 @@ from torch import nn
 
 class LatentHead(nn.Module):
     """``layers`` 3x3 convolutions (SiLU between), ``in_channels -> channels -> ... -> out_channels``, on
-    ``(N, in_channels, h, w)``; the last one is zero-initialised (the head starts as the zero function)."""
+    ``(N, in_channels, h, w)``; the last one is zero-initialised (the head starts as the zero function). With
+    ``condition_dim`` > 0 each hidden layer is scaled and shifted per sample by a linear map of ``condition (N,
+    condition_dim)`` (FiLM), zero at the start."""
 
-    def __init__(self, in_channels: int, channels: int, out_channels: int, layers: int):
+    def __init__(self, in_channels: int, channels: int, out_channels: int, layers: int, condition_dim: int = 0):
         super().__init__()
+        self.channels, self.hidden_layers = channels, layers - 1
+        self.film = nn.Linear(condition_dim, 2 * channels * (layers - 1)) if condition_dim else None
+        if self.film is not None:
+            nn.init.zeros_(self.film.weight)
+            nn.init.zeros_(self.film.bias)
         widths = [in_channels] + [channels] * (layers - 1) + [out_channels]
         convs = []
         for i, (a, b) in enumerate(zip(widths[:-1], widths[1:])):
@@ -53,8 +60,16 @@ class LatentHead(nn.Module):
         nn.init.zeros_(convs[-1].bias)
         self.net = nn.Sequential(*convs)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x)
+    def forward(self, x: torch.Tensor, condition: Optional[torch.Tensor] = None) -> torch.Tensor:
+        if self.film is None:
+            return self.net(x)
+        # (N, hidden_layers, 2, channels, 1, 1): a scale and a shift per hidden layer and channel
+        film = self.film(condition).view(len(x), self.hidden_layers, 2, self.channels, 1, 1)
+        layers = list(self.net)
+        for i in range(self.hidden_layers):
+            x = layers[2 * i](x) * (1 + film[:, i, 0]) + film[:, i, 1]
+            x = layers[2 * i + 1](x)
+        return layers[-1](x)
 
 
 def patchify(latents: torch.Tensor, p: int, p_t: int) -> torch.Tensor:
@@ -119,6 +134,7 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
         text_standardise: bool = False,
         text_prior: int = 0,
         prior_frames: int = 0,
+        head_film: bool = False,
     ):
         super().__init__()
         # the prompt statistics of the training set (set_text_statistics), saved with the weights
@@ -161,7 +177,13 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
             )
             self.head = None
         else:
-            self.head = LatentHead(in_channels + out_channels, head_channels, out_channels, head_layers)
+            film = head_channels if head_film else 0
+            self.head = LatentHead(in_channels + out_channels, head_channels, out_channels, head_layers, film)
+        if head_film:  # the head's FiLM input: the pooled prompt plus the latent frame's index, through a SiLU
+            if head_kind != "conv" or not head_channels or prior_frames < 1:
+                raise ValueError("head_film needs a conv head (head_channels > 0) and prior_frames (the clip length)")
+            self.head_text = nn.Linear(text_embed_dim, head_channels)
+            self.head_frame = nn.Embedding(prior_frames, head_channels)
         if text_prior:  # rank-r text-only prior: pooled prompt -> r weights -> r latent clips; zero at the start
             self.prior_text = nn.Linear(text_embed_dim, text_prior)
             self.prior_basis = nn.Parameter(
@@ -221,7 +243,12 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
         if self.head is not None and not self.token_head:
             b, t = coarse.shape[:2]
             features = torch.cat([coarse, hidden_states.to(coarse.dtype)], dim=2).flatten(0, 1)
-            out = coarse + self.head(features).unflatten(0, (b, t))
+            condition = None
+            if self.config.head_film:  # (B * T', head_channels): which cube the prompt names, and when
+                pooled = self.head_text(encoder_hidden_states.mean(dim=1).to(coarse.dtype))  # (B, channels)
+                frame = self.head_frame.weight[:t].to(coarse.dtype)  # (T', channels)
+                condition = torch.nn.functional.silu(pooled[:, None] + frame[None]).flatten(0, 1)
+            out = coarse + self.head(features, condition).unflatten(0, (b, t))
         if self.config.text_prior:
             weights = self.prior_text(encoder_hidden_states.mean(dim=1).to(out.dtype))  # (B, r)
             out = out + torch.einsum("br,rtchw->btchw", weights, self.prior_basis.to(out.dtype))

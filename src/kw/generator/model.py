@@ -58,7 +58,7 @@ def build_transformer(
 ):
     """The generator's transformer: the checkpoint's (``cfg.pretrained``), or a new one, ours
     (:class:`kw.generator.latent_head.KeyframeTransformer`) when a head or prompt option asks for it.
-    ``latent_frames``: the clips' latent length after padding (needed by ``cfg.text_prior`` only)."""
+    ``latent_frames``: the clips' latent length after padding (needed by ``cfg.text_prior`` and ``cfg.head_film``)."""
     from diffusers import CogVideoXTransformer3DModel
 
     if cfg.pretrained:
@@ -76,13 +76,14 @@ def build_transformer(
                 "head_layers": cfg.head_layers,
                 "pooled_text": cfg.pooled_text,
                 "text_standardise": cfg.text_standardise,
+                "head_film": cfg.head_film,
             }
             if ours
             else {}
         )
-        if cfg.text_prior:
+        if cfg.text_prior or cfg.head_film:
             if latent_frames < 1:
-                raise ValueError("train_generator.model.text_prior needs the clips' latent length")
+                raise ValueError("train_generator.model.text_prior and head_film need the clips' latent length")
             head.update(text_prior=cfg.text_prior, prior_frames=latent_frames)
         model = (KeyframeTransformer if ours else CogVideoXTransformer3DModel)(
             num_attention_heads=cfg.num_attention_heads,

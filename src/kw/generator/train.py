@@ -159,7 +159,8 @@ def train_generator(
     )
     seed_everything(cfg.loop.seed)  # model initialisation
     latent_frames = 0
-    if model.text_prior:  # the prior covers whole latent clips: their length, padded as the cache pads it
+    # the prior and the head's frame index cover whole latent clips: their length, padded as the cache pads it
+    if model.text_prior or model.head_film:
         with torch.no_grad():
             latent_frames = pad_for_patch_t(
                 encode_video(vae, to_model(clips[0])[None].permute(0, 2, 1, 3, 4)), model.patch_size_t
