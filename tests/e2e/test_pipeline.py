@@ -65,6 +65,7 @@ def test_repro_builds_the_data(smoke_repo):
         given = np.stack([ds.frames(int(e))[0] for e in ro["episode"][()]])
         assert np.array_equal(ro["keyworld"][:, 0], given) and np.array_equal(ro["vae"][:, 0], given)
         assert not np.array_equal(ro["raw_keyframes"][:, 0], given)  # the generator's own copy is kept apart
+    assert all(metrics[f"keyworld/{s}/given_first_frame"] == 1.0 for s in suites)  # ... and the metric says so
     assert metrics["keyframes"] == 17
     timing = json.loads((smoke_repo / "metrics" / "timing.json").read_text())  # measured: a file of their own
     assert all(timing[f"time_{c}"] > 0 for c in ("generate", "gap", "interpolate", "total"))

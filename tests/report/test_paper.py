@@ -114,10 +114,11 @@ def test_times_from_another_machine_are_not_compared(tmp_path):
 def test_the_claims_are_stated_whichever_way_they_fall():
     from kw.report.paper_tables import verdicts
 
-    def run(ssim, acc, psnr, total, per_suite_ssim):
+    def run(ssim, acc, psnr, total, per_suite_ssim, placed=0.1):
         m = {
             "keyworld/ssim": ssim,
             "keyworld/object_accuracy": acc,
+            "keyworld/placement_accuracy": placed,
             "keyworld/psnr": psnr,
             "time_total": total,
             "static/psnr": 15.0,
@@ -125,16 +126,17 @@ def test_the_claims_are_stated_whichever_way_they_fall():
         }
         for s, v in zip(SUITES, per_suite_ssim):
             m.update({f"keyworld/{s}/ssim": v, f"keyworld/{s}/object_accuracy": acc, f"keyworld/{s}/psnr": psnr})
+            m[f"keyworld/{s}/placement_accuracy"] = placed
         return m
 
-    kw20 = run(0.70, 0.25, 16.0, 0.5, [0.72, 0.60])
+    kw20 = run(0.70, 0.25, 16.0, 0.5, [0.72, 0.60], placed=0.15)
     f2f = run(0.65, 0.25, 17.0, 1.0, [0.66, 0.64])
     uni = run(0.71, 0.50, 15.5, 0.45, [0.70, 0.72])
     said = verdicts({"keyworld-20": kw20, "frame-to-frame": f2f, "uniform-20": uni})
     assert said[0].startswith(
         "KeyWorld-20 against frame-to-frame: SSIM 0.700 vs 0.650: higher (higher in 1 of 2 "
-        "suites); object accuracy 0.250 vs 0.250: equal (higher in 0 of 2 suites); PSNR "
-        "16.000 vs 17.000: lower"
+        "suites); object accuracy 0.250 vs 0.250: equal (higher in 0 of 2 suites); placement 0.150 vs 0.100: "
+        "higher (higher in 2 of 2 suites); PSNR 16.000 vs 17.000: lower"
     )
     assert "2.00x faster (0.500 s vs 1.000 s per episode)" in said[0]
     assert said[1] == (

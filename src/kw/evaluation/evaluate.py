@@ -1,20 +1,20 @@
 """Evaluation (paper section 4 and appendix E): every rolled-out video against its ground truth.
 
 Rows: ``keyworld`` (the pipeline's answer), ``vae`` (true key frames through the VAE, then learned gaps + FILM: the
-ceiling of anything that goes through the VAE), ``oracle`` (true key frames + learned gaps + FILM: the
-interpolator's ceiling), ``retrieval`` and ``task_mean`` (the training set as a lookup table, no generator:
-``kw.rollout.references``; task_mean only on seen tasks) and ``static`` (the first frame repeated: the floor a world
-model must beat). Overall means are over the held-out suites; the seen-task suite (``<suite>_heldin``: new initial
-states of training tasks) is reported on its own. Where the
-generator loses quality: ``keyworld/keyframe_psnr`` / ``keyframe_ssim`` (generated key frames against the true
-frames at the true key-frame indices) and ``keyworld/first_frame_psnr`` (the generated first frame against the
-conditioning frame). Per row, per held-out suite and overall: PSNR and SSIM over the predicted frames 1..F-1,
-object-level accuracy (the right objects moved, ``kw.evaluation.judge``) and placement accuracy (and they ended on
-their destinations). Beside them: the judge's own accuracy on the ground-truth videos, the gap estimator's RMSE in
-frames on true key frames (appendix E), and the mean time per component and episode (Table 1). Metrics go to
-flat JSON (``<row>/<metric>``, ``<row>/<suite>/<metric>``) for ``dvc metrics``, in two files: what is computed
-(quality, accuracy, gap RMSE: a function of the inputs) and what is measured (``time_*`` seconds, which change on
-every run; :func:`split_timing`), so that ``dvc metrics diff`` and ``dvc exp show --only-changed`` between two runs
+ceiling of anything that goes through the VAE), ``oracle`` (true key frames + learned gaps + FILM: the interpolator's
+ceiling), ``retrieval`` and ``task_mean`` (the training set as a lookup table, no generator: ``kw.rollout.references``;
+task_mean only on seen tasks) and ``static`` (the first frame repeated: the floor a world model must beat). Overall
+means are over the held-out suites; the seen-task suite (``<suite>_heldin``: new initial states of training tasks) is
+reported on its own. Where the generator loses quality: ``keyworld/keyframe_psnr`` / ``keyframe_ssim`` (generated key
+frames against the true frames at the true key-frame indices) and ``keyworld/first_frame_psnr`` (the generated first
+frame against the conditioning frame), beside ``keyworld/given_first_frame`` (the share of videos whose frame 0 is the
+given frame exactly, what the pipeline's step 2 guarantees). Per row, per held-out suite and overall: PSNR and SSIM over
+the predicted frames 1..F-1, object-level accuracy (the right objects moved, ``kw.evaluation.judge``) and placement
+accuracy (and they ended on their destinations). Beside them: the judge's own accuracy on the ground-truth videos, the
+gap estimator's RMSE in frames on true key frames (appendix E), and the mean time per component and episode (Table 1).
+Metrics go to flat JSON (``<row>/<metric>``, ``<row>/<suite>/<metric>``) for ``dvc metrics``, in two files: what is
+computed (quality, accuracy, gap RMSE: a function of the inputs) and what is measured (``time_*`` seconds, which change
+on every run; :func:`split_timing`), so that ``dvc metrics diff`` and ``dvc exp show --only-changed`` between two runs
 show quality first. One CSV row per episode (with the trajectory complexity of Figure 3) goes to the reports.
 
 **The conditioning frame is not scored.** Frame 0 is the input every row is given (the static row is nothing but
@@ -139,6 +139,9 @@ def evaluate(
                 "gap_rmse": float(np.sqrt(np.mean((ro["oracle_gaps"][i] - np.diff(truth_keys[e])) ** 2))),
             }
             row.update(keyframe_quality(ro["raw_keyframes"][i], truth, truth_keys[e]))
+            # 1 where the video starts from the given frame exactly (the pipeline puts it there), whatever the
+            # generator's own copy of it scores (first_frame_psnr)
+            row["keyworld/given_first_frame"] = float(np.array_equal(videos["keyworld"][0], truth[0]))
             for c in ("generate", "gap", "interpolate", "total"):
                 row[f"time_{c}"] = float(ro[f"time_{c}"][i])
             inputs = judge_inputs(raw_dir, ep.source, ep.demo, ep.steps, truth.shape[1:3])

@@ -18,7 +18,7 @@ import pandas as pd
 CONFIDENCE = 0.95
 RESAMPLES = 9999
 SEED = 0
-METRICS = ("psnr", "ssim", "object_accuracy")
+METRICS = ("psnr", "ssim", "object_accuracy", "placement_accuracy")
 
 
 @dataclass(frozen=True)

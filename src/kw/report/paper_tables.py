@@ -27,7 +27,7 @@ import pandas as pd
 
 from kw.data.prepared_split import is_seen_goal
 
-QUALITY = ("psnr", "ssim", "object_accuracy")
+QUALITY = ("psnr", "ssim", "object_accuracy", "placement_accuracy")
 TIME_REFERENCES = ("frame-to-frame", "keyworld-20")  # whose machine the times are compared on: the first present
 
 
@@ -244,7 +244,8 @@ def verdicts(
         )
         out.append(
             f"KeyWorld-20 against frame-to-frame: SSIM {against(f2f, 'frame-to-frame', 'ssim')}; object "
-            f"accuracy {against(f2f, 'frame-to-frame', 'object_accuracy')}; PSNR "
+            f"accuracy {against(f2f, 'frame-to-frame', 'object_accuracy')}; placement "
+            f"{against(f2f, 'frame-to-frame', 'placement_accuracy')}; PSNR "
             f"{against(f2f, 'frame-to-frame', 'psnr')}. {speed}"
         )
     if kw20 and uni:
