@@ -1,0 +1,88 @@
+"""Does the generator move the right cube on its own training episodes? Fitting against generalising.
+
+For ``--per-task`` training episodes of each training goal (``data/prepared/train.h5``, file order), the run's
+models generate the key frames from the episode's first frame and instruction, as the rollout does (one seed per
+episode, frame 0 the given frame), and ``kw.evaluation.judge`` judges those key frames, anchored to the given first
+frame, beside the true key frames (the judge's own check). A generator that fails here as often as on the validation
+split does not fit its training clips: more data cannot be the first lever, capacity and training length are.
+Reads the workspace's models, so run it after ``dvc repro`` (or after ``dvc exp apply NAME``); a minute on 2 cores:
+
+    python benchmarks/training_episodes.py [--per-task 3] [--output benchmarks/results/training_episodes.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import torch
+import yaml
+
+from kw.data.prepared_split import PreparedDataset
+from kw.evaluation.evaluate import judge_inputs
+from kw.evaluation.judge import judge
+from kw.io import write_json
+from kw.keyframes.selection import read_keyframes
+from kw.rollout.config import RolloutConfig
+from kw.rollout.pipeline import KeyWorld, with_given_first
+from kw.visual.tensors import to_model, to_uint8
+
+
+def first_per_task(instructions: list, per_task: int) -> list:
+    """The first ``per_task`` episode indices of each instruction, in file order."""
+    counts: dict = {}
+    chosen = []
+    for e, text in enumerate(instructions):
+        if counts.get(text, 0) < per_task:
+            chosen.append(e)
+            counts[text] = counts.get(text, 0) + 1
+    return chosen
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--per-task", type=int, default=3)
+    parser.add_argument("--output", type=Path, default=Path("benchmarks/results/training_episodes.json"))
+    args = parser.parse_args()
+    params = yaml.safe_load(Path("params.yaml").read_text())
+    cfg = RolloutConfig(
+        num_inference_steps=params["rollout"]["num_inference_steps"],
+        guidance_scale=params["rollout"]["guidance_scale"],
+    )
+    models = KeyWorld.load("models/vae", "models/generator", "models/gap", "models/interp", torch.device("cpu"), cfg)
+    keys = read_keyframes("data/keyframes/train.h5").indices  # (N, K) true key-frame indices
+    moved = placed = truth_moved = 0
+    lines = []
+    with PreparedDataset("data/prepared/train.h5") as ds:
+        chosen = first_per_task(list(ds.column("instruction")), args.per_task)
+        for e in chosen:
+            ep = ds[e]
+            first = to_model(ep.frames[:1])  # (1, 3, H, W)
+            seed = int(np.random.default_rng([cfg.seed, e]).integers(2**62))
+            generated = models.generate_keyframes(first, [ep.instruction], keys.shape[1], cfg, [seed]).cpu()
+            generated = to_uint8(with_given_first(generated, first))[0]  # (K, H, W, 3)
+            inputs = judge_inputs(Path("data/raw"), ep.source, ep.demo, ep.steps, ep.frames.shape[1:3])
+            args_judge = (inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"], ep.frames[0])
+            verdict, truth = judge(generated, *args_judge), judge(ep.frames[keys[e]], *args_judge)
+            moved, placed, truth_moved = moved + verdict.correct, placed + verdict.placed, truth_moved + truth.correct
+            lines.append(f"{e:4d} {ep.instruction}: moved {verdict.correct}, placed {verdict.placed}")
+    print("\n".join(lines))
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    result = {
+        "commit": commit,
+        "profile": params.get("profile"),
+        "generator_steps": params["train_generator"]["loop"]["steps"],
+        "episodes": len(chosen),
+        "keyworld_moved": int(moved),
+        "keyworld_placed": int(placed),
+        "truth_moved": int(truth_moved),
+    }
+    print(json.dumps(result))
+    write_json(args.output, result)
+
+
+if __name__ == "__main__":
+    main()
