@@ -198,6 +198,7 @@ train_generator:
     head_kind: conv
     pooled_text: true
     head_layers: 3
+    head_film: true
     text_standardise: true
     loss_weighting: x0
     change_weight: 3.0

@@ -39,6 +39,7 @@ train_generator:
     prediction_type: sample
     text_prior: 32
     head_channels: 64
+    head_film: true  # the head reads the prompt and the frame's index: it can tell which cube to take, and when
     condition_noise: 0.5  # fresh noise on the conditioning latents each step: a clip is not told by its first frame
     # what made the instruction's object move on seen tasks (docs/tiny-settings.md): prompts standardised on the
     # training set and pooled into the adaptive norms, every noise level weighed alike with 3/4 of the draws at
