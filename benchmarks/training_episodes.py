@@ -21,7 +21,9 @@ import numpy as np
 import torch
 import yaml
 
+from kw.config import structured
 from kw.data.prepared_split import PreparedDataset
+from kw.errors import InputError
 from kw.evaluation.evaluate import judge_inputs
 from kw.evaluation.judge import judge
 from kw.io import write_json
@@ -48,10 +50,7 @@ def main() -> None:
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results/training_episodes.json"))
     args = parser.parse_args()
     params = yaml.safe_load(Path("params.yaml").read_text())
-    cfg = RolloutConfig(
-        num_inference_steps=params["rollout"]["num_inference_steps"],
-        guidance_scale=params["rollout"]["guidance_scale"],
-    )
+    cfg = structured(RolloutConfig, params["rollout"], "rollout", "params.yaml")  # as the rollout stage samples
     models = KeyWorld.load("models/vae", "models/generator", "models/gap", "models/interp", torch.device("cpu"), cfg)
     keys = read_keyframes("data/keyframes/train.h5").indices  # (N, K) true key-frame indices
     moved = placed = truth_moved = 0
@@ -65,6 +64,11 @@ def main() -> None:
             generated = models.generate_keyframes(first, [ep.instruction], keys.shape[1], cfg, [seed]).cpu()
             generated = to_uint8(with_given_first(generated, first))[0]  # (K, H, W, 3)
             inputs = judge_inputs(Path("data/raw"), ep.source, ep.demo, ep.steps, ep.frames.shape[1:3])
+            if inputs is None:
+                raise InputError(
+                    f"data/raw/{ep.source}, {ep.demo}: no object_positions, cameras or obj_of_interest; the judge "
+                    "needs the simulator's records (data.source=simulate)"
+                )
             args_judge = (inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"], ep.frames[0])
             verdict, truth = judge(generated, *args_judge), judge(ep.frames[keys[e]], *args_judge)
             moved, placed, truth_moved = moved + verdict.correct, placed + verdict.placed, truth_moved + truth.correct
@@ -85,4 +89,7 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except InputError as err:  # raw files without the simulator's records: one line, not a traceback
+        raise SystemExit(f"training_episodes: {err}") from None

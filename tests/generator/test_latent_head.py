@@ -16,8 +16,9 @@ LATENT = (1, 8, C, 8, 8)  # 4 x 4 x 4 = 64 tokens
 TEXT_DIM = 24
 
 
-def toy(head_kind: str = "", head_channels: int = 0, pooled_text: bool = False) -> torch.nn.Module:
-    cfg = GeneratorConfig(
+def toy_config(**fields) -> GeneratorConfig:
+    """A two-layer, 32-wide generator config with ``fields`` set."""
+    shape = dict(
         num_attention_heads=2,
         attention_head_dim=16,
         num_layers=2,
@@ -25,10 +26,12 @@ def toy(head_kind: str = "", head_channels: int = 0, pooled_text: bool = False) 
         patch_size=P,
         patch_size_t=PT,
         max_text_tokens=4,
-        head_kind=head_kind or "conv",
-        head_channels=head_channels,
-        pooled_text=pooled_text,
     )
+    return GeneratorConfig(**(shape | fields))
+
+
+def toy(head_kind: str = "", head_channels: int = 0, pooled_text: bool = False) -> torch.nn.Module:
+    cfg = toy_config(head_kind=head_kind or "conv", head_channels=head_channels, pooled_text=pooled_text)
     torch.manual_seed(0)
     return build_transformer(cfg, C, TEXT_DIM, 8 * 4, 8 * 4, 16, 4)
 
@@ -198,17 +201,7 @@ def test_text_standardise_centres_prompts_on_the_training_set_and_saves_its_stat
 def test_the_text_prior_starts_at_zero_learns_each_prompts_clip_and_round_trips(tmp_path):
     """``text_prior``: a rank-r map from the mean token state to a whole latent clip, added to the output. It
     starts as the model without it, and alone (the transformer frozen) it fits a different clip per prompt."""
-    cfg = GeneratorConfig(
-        num_attention_heads=2,
-        attention_head_dim=16,
-        num_layers=2,
-        time_embed_dim=32,
-        patch_size=P,
-        patch_size_t=PT,
-        max_text_tokens=4,
-        head_channels=0,
-        text_prior=4,
-    )
+    cfg = toy_config(head_channels=0, text_prior=4)
     with pytest.raises(ValueError, match="latent length"):
         build_transformer(cfg, C, TEXT_DIM, 32, 32, 16, 4)
     torch.manual_seed(0)
@@ -247,17 +240,7 @@ def test_the_head_film_starts_as_the_plain_head_and_tells_prompts_and_frames_apa
     beat the targets' spread around their mean), and it round-trips."""
 
     def build(film: bool):
-        cfg = GeneratorConfig(
-            num_attention_heads=2,
-            attention_head_dim=16,
-            num_layers=2,
-            time_embed_dim=32,
-            patch_size=P,
-            patch_size_t=PT,
-            max_text_tokens=4,
-            head_channels=16,
-            head_film=film,
-        )
+        cfg = toy_config(head_channels=16, head_film=film)
         torch.manual_seed(0)
         return cfg, build_transformer(cfg, C, TEXT_DIM, 32, 32, 16, 4, latent_frames=4)
 

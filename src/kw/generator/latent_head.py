@@ -9,14 +9,16 @@ plain diffusers model.
 
 :class:`KeyframeTransformer` keeps the diffusers transformer unchanged (its output is the coarse estimate) and adds
 :class:`LatentHead`: a few 3x3 convolutions per latent frame over ``[coarse, transformer input]``, i.e. the coarse
-estimate beside the noisy latents and the conditioning latents, at full latent resolution, whose output is added to
-the coarse estimate. It is nonlinear and sees the conditioning frame's latent at every pixel, so what it outputs is
-not confined to a subspace. Its last convolution starts at zero: at initialisation the model is the plain
-transformer exactly. Three prompt options live here too: ``pooled_text`` (the mean token state into the timestep
-embedding), ``text_standardise`` (token states standardised on the training prompts, the statistics saved as
-buffers with the weights) and ``text_prior`` (a rank-r map from the mean token state to a whole latent clip, added to
-the output and zero at the start: what the instruction alone predicts, such as a task's mean change from its first
-frame, learned directly instead of through attention; the transformer learns what the first frame adds).
+estimate beside the noisy latents and the conditioning latents, at full latent resolution, whose output is added to the
+coarse estimate. It is nonlinear and sees the conditioning frame's latent at every pixel, so what it outputs is not
+confined to a subspace. Its last convolution starts at zero: at initialisation the model is the plain transformer
+exactly. With ``head_film`` the head's hidden layers are scaled and shifted per latent frame by the pooled prompt plus a
+learned embedding of the frame's index (FiLM, zero at the start), so the pathway at a cube's scale can tell which cube
+the instruction names and when it should move. Three prompt options live here too: ``pooled_text`` (the mean token state
+into the timestep embedding), ``text_standardise`` (token states standardised on the training prompts, the statistics
+saved as buffers with the weights) and ``text_prior`` (a rank-r map from the mean token state to a whole latent clip,
+added to the output and zero at the start: what the instruction alone predicts, such as a task's mean change from its
+first frame, learned directly instead of through attention; the transformer learns what the first frame adds).
 
 The class is a diffusers ``ModelMixin`` with the transformer's config fields (the I2V pipeline reads
 ``patch_size``, ``patch_size_t``, ``in_channels``, ``sample_*``, ``ofs_embed_dim`` ... from ``config``), so
