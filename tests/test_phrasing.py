@@ -39,10 +39,10 @@ UNWRAPPED_TABLES = {
         "| variant | K | generate TFLOP | gap TFLOP | interpolate TFLOP | "
         "total TFLOP | speed-up (counted) | speed-up (paper, timed) | gaps + interp. share |",
     ),
-    "docs/tiny-settings.md": (
+    "docs/tiny-settings.md": ("| key | value | why |",),
+    "docs/experiments.md": (
         "| experiment | overrides | `train_arrangements` (training demos) | steps | val object | "
         "val placed | val PSNR / SSIM | VAE val object |",
-        "| key | value | why |",
     ),
 }
 
