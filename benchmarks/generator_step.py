@@ -7,6 +7,8 @@ error on the transformer's output, so what is measured is the transformer's forw
 and the loop around them (DeepSpeed's micro-batch and accumulation filled from the loop config).
 
     python benchmarks/generator_step.py                                   # toy shape, CPU
+    python benchmarks/generator_step.py --shape profile --batch-size 8 --steps 10 --set head_channels=32
+                                              # the generator params.yaml configures, one field changed
     python benchmarks/generator_step.py --shape cogvideox-5b --lora-rank 64 --dtype bf16     # one GPU
     accelerate launch --config_file conf/accelerate/deepspeed_zero2.yaml --num_processes 8 \\
         benchmarks/generator_step.py --shape cogvideox-5b --dtype bf16                     # ZeRO-2, full FT
@@ -15,16 +17,19 @@ and the loop around them (DeepSpeed's micro-batch and accumulation filled from t
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 import time
 from types import SimpleNamespace
 
 import torch
+import yaml
 
+from kw.config import load_section
 from kw.generator.config import GeneratorConfig, VaeConfig
 from kw.generator.lora import add_lora, trainable_parameters
-from kw.generator.model import build_scheduler, build_transformer, make_pipeline
-from kw.generator.vae import build_vae
+from kw.generator.model import build_scheduler, build_transformer, latent_geometry, make_pipeline, pad_for_patch_t
+from kw.generator.vae import build_vae, encode_video
 from kw.training.config import LoopConfig
 from kw.training.loop import fit
 
@@ -60,6 +65,31 @@ SHAPES = {  # generator config, text width, frame size, key frames
     ),
 }
 LATENT_CHANNELS = 16  # CogVideoX's
+PROFILE_TEXT_DIM = 384  # MiniLM's, the tiny profile's text encoder
+
+
+def profile_shape(overrides: list, keyframes: int) -> tuple:
+    """The generator and VAE ``params.yaml`` configures (``train_generator.model``, ``train_vae.model``, the
+    frame size of ``prepare``), with ``overrides`` (``field=value``, YAML values) on the generator's fields, and the
+    latent shape ``(T', 2C, h, w)`` of a ``keyframes``-frame clip: what ``train_generator`` trains."""
+    cfg = load_section(GeneratorConfig, "train_generator.model")
+    fields = {f.name for f in dataclasses.fields(cfg)}
+    changes = {}
+    for item in overrides:
+        name, sep, value = item.partition("=")
+        if not sep or name not in fields:
+            raise SystemExit(f"--set {item!r}: expected field=value, field one of train_generator.model's")
+        changes[name] = yaml.safe_load(value)
+    cfg = dataclasses.replace(cfg, **changes)
+    vae_cfg = load_section(VaeConfig, "train_vae.model")
+    if vae_cfg.pretrained:
+        raise SystemExit("--shape profile: train_vae.model.pretrained is set; use --shape cogvideox-5b for that size")
+    height, width = (yaml.safe_load(open("params.yaml"))["prepare"][k] for k in ("height", "width"))
+    vae = build_vae(vae_cfg)
+    with torch.no_grad():
+        latents = pad_for_patch_t(encode_video(vae, torch.zeros(1, 3, keyframes, height, width)), cfg.patch_size_t)
+    _, _, channels, h, w = latents.shape
+    return cfg, vae, (latents.shape[1], 2 * channels, h, w), (height, width)
 
 
 class RandomClips(torch.utils.data.Dataset):
@@ -81,7 +111,9 @@ class RandomClips(torch.utils.data.Dataset):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--shape", choices=sorted(SHAPES), default="tiny")
+    parser.add_argument("--shape", choices=sorted(SHAPES) + ["profile"], default="tiny")
+    parser.add_argument("--set", action="append", default=[], help="profile: a generator field=value, repeatable")
+    parser.add_argument("--keyframes", type=int, default=17, help="profile: key frames per clip")
     parser.add_argument("--lora-rank", type=int, default=0, help="0: full fine-tuning")
     parser.add_argument("--dtype", choices=["no", "bf16", "fp16"], default="no", help="mixed precision")
     parser.add_argument("--steps", type=int, default=3, help="steps run (the first is not timed)")
@@ -91,11 +123,22 @@ def main() -> None:
     from accelerate import PartialState
 
     state = PartialState()
-    gen_kwargs, text_dim, (height, width), k = SHAPES[args.shape]
-    cfg = GeneratorConfig(**gen_kwargs)
-    vae = build_vae(VaeConfig(block_out_channels=[8, 8, 8, 8], latent_channels=LATENT_CHANNELS, norm_num_groups=4))
-    torch.manual_seed(0)
-    transformer = build_transformer(cfg, LATENT_CHANNELS, text_dim, height, width, k, 8)
+    if args.shape == "profile":
+        k, text_dim = args.keyframes, PROFILE_TEXT_DIM
+        cfg, vae, latent_shape, (height, width) = profile_shape(args.set, k)
+        spatial, _, _ = latent_geometry(vae, height, width, cfg.patch_size)
+        torch.manual_seed(0)
+        transformer = build_transformer(
+            cfg, latent_shape[1] // 2, text_dim, height, width, k, spatial, latent_frames=latent_shape[0]
+        )
+    else:
+        gen_kwargs, text_dim, (height, width), k = SHAPES[args.shape]
+        cfg = GeneratorConfig(**gen_kwargs)
+        vae = build_vae(VaeConfig(block_out_channels=[8, 8, 8, 8], latent_channels=LATENT_CHANNELS, norm_num_groups=4))
+        torch.manual_seed(0)
+        transformer = build_transformer(cfg, LATENT_CHANNELS, text_dim, height, width, k, 8)
+        latent_frames = (k - 1) // 4 + 1 + 1  # CogVideoX 1.5: one latent frame repeated in front for patch_size_t 2
+        latent_shape = (latent_frames, 2 * LATENT_CHANNELS, height // 8, width // 8)
     if args.lora_rank:
         base_dtype = "bfloat16" if args.dtype == "bf16" else "float16" if args.dtype == "fp16" else "float32"
         add_lora(
@@ -108,9 +151,7 @@ def main() -> None:
             ),
         )
     pipe = make_pipeline(vae, transformer, build_scheduler(cfg))
-    latent_frames = (k - 1) // 4 + 1 + 1  # CogVideoX 1.5: one latent frame repeated in front for patch_size_t 2
-    latent_shape = (latent_frames, 2 * LATENT_CHANNELS, height // 8, width // 8)
-    rotary = pipe._prepare_rotary_positional_embeddings(height, width, latent_frames, state.device)
+    rotary = pipe._prepare_rotary_positional_embeddings(height, width, latent_shape[0], state.device)
 
     calls = []  # when each step's forward starts: the first step (set-up, compilation) is not timed
 
@@ -122,7 +163,7 @@ def main() -> None:
             hidden_states=x,
             encoder_hidden_states=batch["text"],
             timestep=timestep,
-            ofs=torch.full((x.shape[0],), 2.0, device=x.device),
+            ofs=torch.full((x.shape[0],), 2.0, device=x.device) if cfg.ofs_embedding else None,
             image_rotary_emb=rotary,
             return_dict=False,
         )[0]
