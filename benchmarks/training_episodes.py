@@ -44,6 +44,15 @@ def first_per_task(instructions: list, per_task: int) -> list:
     return chosen
 
 
+def generator_md5(lock: Path) -> str | None:
+    """The md5 ``dvc.lock`` records for ``models/generator``: which run's (or experiment's) generator was judged,
+    since the commit alone does not say so after ``dvc exp apply`` or a checkout of another lock."""
+    if not lock.exists():
+        return None
+    stage = (yaml.safe_load(lock.read_text()).get("stages") or {}).get("train_generator") or {}
+    return next((out.get("md5") for out in stage.get("outs", []) if out.get("path") == "models/generator"), None)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--per-task", type=int, default=3)
@@ -77,6 +86,7 @@ def main() -> None:
     commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
     result = {
         "commit": commit,
+        "generator_md5": generator_md5(Path("dvc.lock")),
         "profile": params.get("profile"),
         "generator_steps": params["train_generator"]["loop"]["steps"],
         "episodes": len(chosen),
