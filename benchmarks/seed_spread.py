@@ -40,12 +40,17 @@ def flatten(tree: dict, prefix: tuple = ()) -> dict:
 
 
 def runs(show: list) -> list:
-    """``(name, rev, params, metrics)`` of the baseline and each of its experiments, from ``dvc exp show --json``."""
+    """``(name, rev, params, metrics)`` of the baseline and each of its finished experiments, from ``dvc exp show
+    --json``."""
     out = []
     for row in show:
         if row.get("rev") == "workspace":
             continue
-        candidates = [row] + [rev for exp in row.get("experiments") or [] for rev in exp.get("revs", [])]
+        # a queued or running experiment shows its baseline's metrics: only finished ones count
+        finished = [
+            e for e in row.get("experiments") or [] if (e.get("executor") or {}).get("state") in (None, "success")
+        ]
+        candidates = [row] + [rev for exp in finished for rev in exp.get("revs", [])]
         for rev in candidates:
             data = rev.get("data") or {}
             params = ((data.get("params") or {}).get("params.yaml") or {}).get("data")
@@ -112,7 +117,7 @@ def main() -> None:
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(result, indent=2) + "\n")
     for suite, values in result["spread"].items():
-        line = ", ".join(f"{m} {v['min']:.2f}-{v['max']:.2f} (mean {v['mean']:.2f})" for m, v in values.items())
+        line = ", ".join(f"{m} {v['min']:.2f} to {v['max']:.2f} (mean {v['mean']:.2f})" for m, v in values.items())
         print(f"{suite} over seeds {result['seeds']}: {line}")
     print(f"wrote {args.output}")
 

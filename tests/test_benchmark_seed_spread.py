@@ -40,7 +40,8 @@ def test_only_runs_that_differ_in_the_seed_alone_are_counted_once_per_seed():
         {"revs": [_rev("seed1", 1, _metrics(0.4, 0.1))]},
         {"revs": [_rev("lr", 0, _metrics(0.9, 0.9), lr=2e-3)]},  # another design: not a seed
         {"revs": [_rev("again", 1, _metrics(0.0, 0.0))]},  # a second run of seed 1: the first counts
-        {"revs": [_rev("seed2", 2, _metrics(0.0, 0.2))]},
+        {"revs": [_rev("seed2", 2, _metrics(0.0, 0.2))], "executor": {"state": "success"}},
+        {"revs": [_rev("seed3", 3, _metrics(0.2, 0.0))], "executor": {"state": "running"}},  # baseline's metrics
     ]
     show = [{"rev": "workspace", "data": {}}, base]
     chosen = seed_spread.seed_runs(seed_spread.runs(show))
