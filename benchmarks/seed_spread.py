@@ -76,7 +76,7 @@ def seed_runs(all_runs: list) -> list:
 def summarise(chosen: list, episodes: dict) -> dict:
     """Per seed and over the seeds (min, max, mean) of each suite's accuracies and PSNR gain over static."""
     per_seed = []
-    for name, rev, params, metrics in chosen:
+    for name, rev, params, metrics in sorted(chosen, key=lambda run: run[2][SEED_KEY]):
         row = {"seed": params[SEED_KEY], "name": name, "rev": rev, "suites": {}}
         for suite in SUITES:
             values = {m: metrics[f"keyworld/{suite}/{m}"] for m in METRICS}

@@ -52,3 +52,31 @@ def test_only_runs_that_differ_in_the_seed_alone_are_counted_once_per_seed():
     assert heldin["object_accuracy"] == {"min": 0.0, "max": 0.4, "mean": pytest.approx(0.2)}
     assert heldin["psnr_minus_static"]["min"] == pytest.approx(0.5)
     assert result["runs"][1]["suites"]["libero_90_heldin"]["episodes"] == 27
+
+
+def test_the_results_page_quotes_the_committed_seed_spread():
+    """docs/results.md's table under ``<!-- seeds: benchmarks/results/seed_spread.json -->`` has a row per seed of
+    the committed result: seen-task and libero_spatial accuracies, and the seen-task PSNR gain over static."""
+    import json
+    import re
+
+    repo = SCRIPT.parents[1]
+    result = json.loads((repo / "benchmarks" / "results" / "seed_spread.json").read_text())
+    lines = (repo / "docs" / "results.md").read_text().splitlines()
+    start = lines.index("<!-- seeds: benchmarks/results/seed_spread.json -->") + 3  # after the header and rule
+    rows = []
+    for line in lines[start:]:
+        if not line.startswith("|"):
+            break
+        rows.append([c.strip() for c in line.strip("|").split("|")])
+    assert [int(re.match(r"\d+", r[0]).group()) for r in rows] == result["seeds"]
+    for row, run in zip(rows, result["runs"]):
+        seen, spatial = run["suites"]["libero_90_heldin"], run["suites"]["libero_spatial"]
+        expected = [
+            seen["object_accuracy"],
+            seen["placement_accuracy"],
+            spatial["object_accuracy"],
+            spatial["placement_accuracy"],
+            seen["psnr_minus_static"],
+        ]
+        assert [float(c) for c in row[1:]] == [round(v, 2) for v in expected], row
