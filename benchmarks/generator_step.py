@@ -17,7 +17,6 @@ and the loop around them (DeepSpeed's micro-batch and accumulation filled from t
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import tempfile
 import time
 from types import SimpleNamespace
@@ -25,7 +24,8 @@ from types import SimpleNamespace
 import torch
 import yaml
 
-from kw.config import load_section
+from kw.config import ConfigError, load_section, read_params, structured
+
 from kw.generator.config import GeneratorConfig, VaeConfig
 from kw.generator.lora import add_lora, trainable_parameters
 from kw.generator.model import build_scheduler, build_transformer, latent_geometry, make_pipeline, pad_for_patch_t
@@ -72,19 +72,20 @@ def profile_shape(overrides: list, keyframes: int) -> tuple:
     """The generator and VAE ``params.yaml`` configures (``train_generator.model``, ``train_vae.model``, the
     frame size of ``prepare``), with ``overrides`` (``field=value``, YAML values) on the generator's fields, and the
     latent shape ``(T', 2C, h, w)`` of a ``keyframes``-frame clip: what ``train_generator`` trains."""
-    cfg = load_section(GeneratorConfig, "train_generator.model")
-    fields = {f.name for f in dataclasses.fields(cfg)}
-    changes = {}
+    section = dict(read_params()["train_generator"]["model"])
     for item in overrides:
         name, sep, value = item.partition("=")
-        if not sep or name not in fields:
+        if not sep or name not in section:
             raise SystemExit(f"--set {item!r}: expected field=value, field one of train_generator.model's")
-        changes[name] = yaml.safe_load(value)
-    cfg = dataclasses.replace(cfg, **changes)
+        section[name] = yaml.safe_load(value)
+    try:  # checked as the stage checks it on load
+        cfg = structured(GeneratorConfig, section, "train_generator", "params.yaml --set")
+    except ConfigError as err:
+        raise SystemExit(str(err)) from None
     vae_cfg = load_section(VaeConfig, "train_vae.model")
     if vae_cfg.pretrained:
         raise SystemExit("--shape profile: train_vae.model.pretrained is set; use --shape cogvideox-5b for that size")
-    height, width = (yaml.safe_load(open("params.yaml"))["prepare"][k] for k in ("height", "width"))
+    height, width = (read_params()["prepare"][k] for k in ("height", "width"))
     vae = build_vae(vae_cfg)
     with torch.no_grad():
         latents = pad_for_patch_t(encode_video(vae, torch.zeros(1, 3, keyframes, height, width)), cfg.patch_size_t)
@@ -190,7 +191,8 @@ def main() -> None:
     if state.device.type == "cuda":
         torch.cuda.synchronize()
     calls.append(time.perf_counter())
-    seconds = (calls[-1] - calls[1]) / max(1, len(calls) - 2) if len(calls) > 2 else float("nan")
+    durations = sorted(b - a for a, b in zip(calls[1:], calls[2:]))  # each timed step, forward to forward
+    seconds = durations[len(durations) // 2] if durations else float("nan")  # the median: robust to a noisy step
     peak = torch.cuda.max_memory_allocated() / 2**30 if state.device.type == "cuda" else float("nan")
     if state.is_main_process:
         total = sum(p.numel() for p in transformer.parameters())
@@ -198,7 +200,7 @@ def main() -> None:
             f"shape {args.shape} {height}x{width} K={k} latents {latent_shape}, {state.num_processes} process(es), "
             f"{'LoRA rank ' + str(args.lora_rank) if args.lora_rank else 'full fine-tuning'}, mixed {args.dtype}: "
             f"{total / 1e9:.2f} B parameters ({trainable_parameters(transformer) / 1e6:.1f} M trainable), "
-            f"{seconds:.2f} s/step (after the first), peak memory {peak:.1f} GiB, "
+            f"{seconds:.2f} s/step (median after the first), peak memory {peak:.1f} GiB, "
             f"last loss {result.losses[-1]['loss']:.4g}"
         )
 

@@ -7,7 +7,7 @@ Queue the seeds first, then read them back (``dvc exp show --json``; nothing is 
     dvc exp run --queue -n seed1 -S train_generator.loop.seed=1
     dvc exp run --queue -n seed2 -S train_generator.loop.seed=2
     dvc queue start --jobs 1                      # one at a time: two trainings on 2 cores run 4-5x slower each
-    python benchmarks/seed_spread.py
+    python benchmarks/seed_spread.py [--rev COMMIT]      # the commit the seeds were run on (default HEAD)
 
 Writes ``benchmarks/results/seed_spread.json``: per seed, the experiment's name and commit, each suite's object and
 placement accuracy (shares; episodes per suite beside them) and KeyWorld's PSNR minus static's; then each
@@ -40,12 +40,15 @@ def flatten(tree: dict, prefix: tuple = ()) -> dict:
 
 
 def runs(show: list) -> list:
-    """``(name, rev, params, metrics)`` of the baseline and each of its finished experiments, from ``dvc exp show
-    --json``."""
+    """``(name, rev, params, metrics)`` of the baseline (first) and each of its finished experiments, from ``dvc exp
+    show --json``; exits with one line when the baseline has no params or metrics to compare with."""
     out = []
     for row in show:
         if row.get("rev") == "workspace":
             continue
+        data = row.get("data") or {}
+        if not ((data.get("params") or {}).get("params.yaml") and (data.get("metrics") or {}).get("metrics/eval.json")):
+            sys.exit(f"seed_spread: the baseline {row.get('rev', '?')[:10]} has no params.yaml or metrics/eval.json")
         # a queued or running experiment shows its baseline's metrics: only finished ones count
         finished = [
             e for e in row.get("experiments") or [] if (e.get("executor") or {}).get("state") in (None, "success")
@@ -97,16 +100,25 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results/seed_spread.json"))
     parser.add_argument("--episodes", type=Path, default=Path("reports/evaluate/episodes.csv"))
+    parser.add_argument("--rev", default="HEAD", help="the commit the seed experiments were run on (their baseline)")
     args = parser.parse_args()
     env = dict(
         os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(Path("src").resolve()), os.environ.get("PYTHONPATH")]))
     )
-    shown = subprocess.run(["dvc", "exp", "show", "--json"], capture_output=True, text=True, env=env)
+    shown = subprocess.run(
+        [sys.executable, "-m", "dvc", "exp", "show", "--json", "--rev", args.rev],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     if shown.returncode:
         sys.exit(f"seed_spread: dvc exp show failed: {shown.stderr.strip().splitlines()[-1:]}")
     chosen = seed_runs(runs(json.loads(shown.stdout)))
     if len(chosen) < 2:
-        sys.exit("seed_spread: no experiment differs from the baseline in train_generator.loop.seed alone")
+        sys.exit(
+            f"seed_spread: no finished experiment on {args.rev} differs from it in train_generator.loop.seed alone "
+            "(`dvc exp list --all-commits` shows which commits have experiments; pass one as --rev)"
+        )
     episodes = {}
     if args.episodes.exists():
         import pandas as pd
