@@ -72,7 +72,8 @@ def profile_shape(overrides: list, keyframes: int) -> tuple:
     """The generator and VAE ``params.yaml`` configures (``train_generator.model``, ``train_vae.model``, the
     frame size of ``prepare``), with ``overrides`` (``field=value``, YAML values) on the generator's fields, and the
     latent shape ``(T', 2C, h, w)`` of a ``keyframes``-frame clip: what ``train_generator`` trains."""
-    section = dict(read_params()["train_generator"]["model"])
+    params = read_params()
+    section = dict(params["train_generator"]["model"])
     for item in overrides:
         name, sep, value = item.partition("=")
         if not sep or name not in section:
@@ -85,7 +86,7 @@ def profile_shape(overrides: list, keyframes: int) -> tuple:
     vae_cfg = load_section(VaeConfig, "train_vae.model")
     if vae_cfg.pretrained:
         raise SystemExit("--shape profile: train_vae.model.pretrained is set; use --shape cogvideox-5b for that size")
-    height, width = (read_params()["prepare"][k] for k in ("height", "width"))
+    height, width = (params["prepare"][k] for k in ("height", "width"))
     vae = build_vae(vae_cfg)
     with torch.no_grad():
         latents = pad_for_patch_t(encode_video(vae, torch.zeros(1, 3, keyframes, height, width)), cfg.patch_size_t)
@@ -120,6 +121,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3, help="steps run (the first is not timed)")
     parser.add_argument("--batch-size", type=int, default=0, help="global batch (0: one clip per process)")
     args = parser.parse_args()
+    if args.set and args.shape != "profile":
+        parser.error("--set changes the profile's generator: it needs --shape profile")
 
     from accelerate import PartialState
 

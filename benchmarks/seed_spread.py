@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -102,14 +101,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=Path, default=Path("reports/evaluate/episodes.csv"))
     parser.add_argument("--rev", default="HEAD", help="the commit the seed experiments were run on (their baseline)")
     args = parser.parse_args()
-    env = dict(
-        os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(Path("src").resolve()), os.environ.get("PYTHONPATH")]))
-    )
     shown = subprocess.run(
-        [sys.executable, "-m", "dvc", "exp", "show", "--json", "--rev", args.rev],
-        capture_output=True,
-        text=True,
-        env=env,
+        [sys.executable, "-m", "dvc", "exp", "show", "--json", "--rev", args.rev], capture_output=True, text=True
     )
     if shown.returncode:
         sys.exit(f"seed_spread: dvc exp show failed: {shown.stderr.strip().splitlines()[-1:]}")
