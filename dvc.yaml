@@ -223,6 +223,7 @@ stages:
       - src/kw/generator/model.py
       - src/kw/generator/patch_vae.py
       - src/kw/generator/text.py
+      - src/kw/generator/transport.py
       - src/kw/generator/vae.py
       - src/kw/interp
       - src/kw/io.py

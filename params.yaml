@@ -212,6 +212,7 @@ train_generator:
     condition_noise: 0.5
     image_dropout: 0.0
     text_prior: 32
+    transport: 0
     gradient_checkpointing: false
     lora_rank: 0
     lora_alpha: 0.0

@@ -159,6 +159,9 @@ class GeneratorConfig:
     condition_noise: float = 0.0  # std of fresh noise on the conditioning latents at every training step (0: none)
     image_dropout: float = 0.0  # clips trained with no conditioning frame (zeros): what the text alone predicts
     text_prior: int = 0  # rank of a text-only latent prior added to the output (kw.generator.latent_head); 0: none
+    # > 0: a transport head of that query width (kw.generator.transport): each output latent may copy the first
+    # frame's content from another place, so a moved cube is the scene's own cube, not a redrawn mean (0: none)
+    transport: int = 0
     gradient_checkpointing: bool = False
     # LoRA (kw.generator.lora): > 0 freezes the pretrained transformer and trains rank-r adapters on lora_targets
     # (0: full fine-tuning); lora_alpha 0 means alpha = rank (scale 1).
@@ -264,6 +267,13 @@ class GeneratorConfig:
             not (self.text_prior and self.pretrained),
             "model.text_prior",
             self.text_prior,
+            "is for a transformer trained from scratch; set it to 0 with a pretrained checkpoint",
+        )
+        check(self.transport >= 0, "model.transport", self.transport, "must be >= 0 (0: none)")
+        check(
+            not (self.transport and self.pretrained),
+            "model.transport",
+            self.transport,
             "is for a transformer trained from scratch; set it to 0 with a pretrained checkpoint",
         )
         check(

@@ -19,6 +19,8 @@ into the timestep embedding), ``text_standardise`` (token states standardised on
 saved as buffers with the weights) and ``text_prior`` (a rank-r map from the mean token state to a whole latent clip,
 added to the output and zero at the start: what the instruction alone predicts, such as a task's mean change from its
 first frame, learned directly instead of through attention; the transformer learns what the first frame adds).
+``transport`` adds :class:`kw.generator.transport.TransportHead` last: output latents that copy the first frame's
+content from another place (a cube moved, not redrawn).
 
 The class is a diffusers ``ModelMixin`` with the transformer's config fields (the I2V pipeline reads
 ``patch_size``, ``patch_size_t``, ``in_channels``, ``sample_*``, ``ofs_embed_dim`` ... from ``config``), so
@@ -37,6 +39,8 @@ from diffusers.configuration_utils import ConfigMixin, register_to_config
 from diffusers.models.modeling_outputs import Transformer2DModelOutput
 from diffusers.models.modeling_utils import ModelMixin
 from torch import nn
+
+from kw.generator.transport import TransportHead
 
 
 class LatentHead(nn.Module):
@@ -137,6 +141,7 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
         text_prior: int = 0,
         prior_frames: int = 0,
         head_film: bool = False,
+        transport: int = 0,
     ):
         super().__init__()
         # the prompt statistics of the training set (set_text_statistics), saved with the weights
@@ -186,6 +191,10 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
                 raise ValueError("head_film needs a conv head (head_channels > 0) and prior_frames (the clip length)")
             self.head_text = nn.Linear(text_embed_dim, head_channels)
             self.head_frame = nn.Embedding(prior_frames, head_channels)
+        if transport:  # first-frame content moved by attention (kw.generator.transport)
+            if prior_frames < 1:
+                raise ValueError("transport needs prior_frames (the clip length)")
+            self.transport_head = TransportHead(out_channels, transport, text_embed_dim, prior_frames)
         if text_prior:  # rank-r text-only prior: pooled prompt -> r weights -> r latent clips; zero at the start
             self.prior_text = nn.Linear(text_embed_dim, text_prior)
             self.prior_basis = nn.Parameter(
@@ -254,6 +263,9 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
         if self.config.text_prior:
             weights = self.prior_text(encoder_hidden_states.mean(dim=1).to(out.dtype))  # (B, r)
             out = out + torch.einsum("br,rtchw->btchw", weights, self.prior_basis.to(out.dtype))
+        if self.config.transport:  # the conditioning frame's latent is the second half of the input's channels
+            first = hidden_states[:, 0, out.shape[2] :].to(out.dtype)
+            out = out + self.transport_head(out, first, encoder_hidden_states.mean(dim=1).to(out.dtype))
         return Transformer2DModelOutput(sample=out) if return_dict else (out,)
 
 

@@ -68,7 +68,7 @@ def build_transformer(
     else:
         from kw.generator.latent_head import KeyframeTransformer
 
-        ours = bool(cfg.head_channels or cfg.pooled_text or cfg.text_standardise or cfg.text_prior)
+        ours = bool(cfg.head_channels or cfg.pooled_text or cfg.text_standardise or cfg.text_prior or cfg.transport)
         head = (
             {
                 "head_kind": cfg.head_kind,
@@ -81,10 +81,12 @@ def build_transformer(
             if ours
             else {}
         )
-        if cfg.text_prior or cfg.head_film:
+        if cfg.text_prior or cfg.head_film or cfg.transport:
             if latent_frames < 1:
-                raise ValueError("train_generator.model.text_prior and head_film need the clips' latent length")
-            head.update(text_prior=cfg.text_prior, prior_frames=latent_frames)
+                raise ValueError(
+                    "train_generator.model.text_prior, head_film and transport need the clips' latent length"
+                )
+            head.update(text_prior=cfg.text_prior, prior_frames=latent_frames, transport=cfg.transport)
         model = (KeyframeTransformer if ours else CogVideoXTransformer3DModel)(
             num_attention_heads=cfg.num_attention_heads,
             attention_head_dim=cfg.attention_head_dim,
