@@ -94,3 +94,39 @@ def test_a_running_task_with_a_live_worker_is_waited_for(tmp_path):
     (tmp_path / "bin" / "queue.json").write_text(json.dumps(state))
     before = {("0000000", "keyworld-20")}
     assert wait_for(tmp_path / "repo", ["keyworld-10"], before, dvc, env, poll_s=0.01) == {"keyworld-10": ORPHANED}
+
+
+DAEMON_START = r"""
+elif args[:2] == ["queue", "start"]:  # DVC's way: a worker is left running, holding the stdout it was given
+    import subprocess
+    flag = state_file.with_name("release")
+    wait = f"import os, time\nwhile not os.path.exists({str(flag)!r}): time.sleep(0.05)"
+    subprocess.Popen([sys.executable, "-c", wait])
+    state["tasks"] = [[t, n, "Success" if s == "Queued" else s] for t, n, s in state["tasks"]]
+    state["workers"] = 1
+"""
+
+
+def test_restarting_a_worker_does_not_wait_for_it(tmp_path):
+    """``wait_for`` starts a worker again when none is left with tasks queued; DVC's `queue start` returns while
+    the worker it forked lives on with its stdout, so reading that output would hang until the worker ends."""
+    import threading
+
+    dvc = _fake_dvc(tmp_path, tasks=[("0000000", "keyworld-10", "Queued")], workers=0)
+    script = open(dvc).read()
+    start = script.index('elif args[:2] == ["queue", "start"]')
+    end = script.index('elif args[:2] == ["queue", "logs"]')
+    open(dvc, "w").write(script[:start] + DAEMON_START.lstrip("\n") + script[end:])
+    result = {}
+    waiting = threading.Thread(
+        target=lambda: result.update(wait_for(tmp_path / "repo", ["keyworld-10"], set(), dvc, dict(os.environ), 0.01))
+    )
+    waiting.start()
+    try:
+        waiting.join(timeout=60)  # a hang guard, not a timing: the fixed wait returns within a few polls
+        assert not waiting.is_alive(), "wait_for blocked on the output of the worker it started"
+    finally:
+        (tmp_path / "bin" / "release").touch()  # let the stand-in worker end either way
+        waiting.join()
+    assert result == {"keyworld-10": "Success"}
+    assert "queue start --jobs 1" in _state(tmp_path)["calls"]

@@ -210,7 +210,9 @@ def wait_for(
         confirmed, suspects = orphans & suspects, orphans
         ours = {name: (ORPHANED if (task, name) in confirmed else tasks[(task, name)]) for task, name in ours_keys}
         if workers == 0 and "Queued" in ours.values():
-            subprocess.run([dvc, "queue", "start", "--jobs", str(jobs)], cwd=repo, env=env, capture_output=True)
+            # not captured: `dvc queue start` leaves its worker running with the stdout it was given, so a pipe
+            # would never reach end-of-file and the wait would hang while the worker lives
+            subprocess.run([dvc, "queue", "start", "--jobs", str(jobs)], cwd=repo, env=env, stdout=subprocess.DEVNULL)
         for name, state in sorted(ours.items()):
             if shown.get(name) != state:
                 done = sum(s in (*DONE, ORPHANED) for s in ours.values())
