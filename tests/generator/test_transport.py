@@ -1,6 +1,6 @@
 """The transport head starts near the identity (its change is a literal share of the first frame's mean), moves a
-"cube" it has never seen at that place onto the marked "plate" in any arrangement (which a per-pixel model cannot:
-its best is the mean over arrangements), and travels inside the generator through save and load."""
+"cube" onto the marked "plate" in arrangements no training step drew (the cube's value is not at the plate's pixel,
+so only a copy brings it there), and travels inside the generator through save and load."""
 
 import math
 
@@ -98,6 +98,10 @@ def test_the_generator_carries_it_through_save_and_load(tmp_path, width):
         torch.testing.assert_close(loaded(**call)[0], model.eval()(**call)[0])
 
 
-def test_a_pretrained_transformer_takes_no_transport():
-    with pytest.raises(ValueError, match="model.transport"):
+def test_a_negative_width_or_a_pretrained_transformer_takes_no_transport():
+    from kw.config import ConfigError
+
+    with pytest.raises(ConfigError, match="model.transport.*>= 0"):
         GeneratorConfig(transport=-1)
+    with pytest.raises(ConfigError, match="model.transport.*trained from scratch"):
+        GeneratorConfig(pretrained="/nonexistent", transport=32)
