@@ -219,6 +219,7 @@ stages:
       - src/kw/gaps
       - src/kw/generator/config.py
       - src/kw/generator/latent_head.py
+      - src/kw/generator/locator.py
       - src/kw/generator/lora.py
       - src/kw/generator/model.py
       - src/kw/generator/patch_vae.py

@@ -213,6 +213,8 @@ train_generator:
     image_dropout: 0.0
     text_prior: 32
     transport: 0
+    locator: 0
+    locator_weight: 1.0
     gradient_checkpointing: false
     lora_rank: 0
     lora_alpha: 0.0

@@ -162,6 +162,11 @@ class GeneratorConfig:
     # > 0: a transport head of that query width (kw.generator.transport): each output latent may copy the first
     # frame's content from another place, so a moved cube is the scene's own cube, not a redrawn mean (0: none)
     transport: int = 0
+    # > 0: a scene locator of that many per-pixel maps of the first frame (kw.generator.locator) joins the input, so
+    # where the named cube stands is read from its colour, not remembered per demo (0: none); locator_weight weighs
+    # its plan loss (the key frames' end-effector positions, linear in the maps' points; 0: the diffusion loss only)
+    locator: int = 0
+    locator_weight: float = 1.0
     gradient_checkpointing: bool = False
     # LoRA (kw.generator.lora): > 0 freezes the pretrained transformer and trains rank-r adapters on lora_targets
     # (0: full fine-tuning); lora_alpha 0 means alpha = rank (scale 1).
@@ -270,6 +275,14 @@ class GeneratorConfig:
             "is for a transformer trained from scratch; set it to 0 with a pretrained checkpoint",
         )
         check(self.transport >= 0, "model.transport", self.transport, "must be >= 0 (0: none)")
+        check(self.locator >= 0, "model.locator", self.locator, "must be >= 0 (0: none)")
+        check(self.locator_weight >= 0, "model.locator_weight", self.locator_weight, "must be >= 0")
+        check(
+            not (self.locator and (self.pretrained or self.mirror_augment)),
+            "model.locator",
+            self.locator,
+            "needs a transformer of ours (no pretrained) and unmirrored clips (a mirror moves the end effector)",
+        )
         check(
             not (self.transport and self.pretrained),
             "model.transport",

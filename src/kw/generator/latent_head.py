@@ -20,7 +20,8 @@ saved as buffers with the weights) and ``text_prior`` (a rank-r map from the mea
 added to the output and zero at the start: what the instruction alone predicts, such as a task's mean change from its
 first frame, learned directly instead of through attention; the transformer learns what the first frame adds).
 ``transport`` adds :class:`kw.generator.transport.TransportHead` last: output latents that copy the first frame's
-content from another place (a cube moved, not redrawn).
+content from another place (a cube moved, not redrawn). ``locator`` adds :class:`kw.generator.locator.SceneLocator`
+first: per-pixel maps of where the named objects stand in the first frame, beside the input at every latent frame.
 
 The class is a diffusers ``ModelMixin`` with the transformer's config fields (the I2V pipeline reads
 ``patch_size``, ``patch_size_t``, ``in_channels``, ``sample_*``, ``ofs_embed_dim`` ... from ``config``), so
@@ -40,6 +41,7 @@ from diffusers.models.modeling_outputs import Transformer2DModelOutput
 from diffusers.models.modeling_utils import ModelMixin
 from torch import nn
 
+from kw.generator.locator import SceneLocator
 from kw.generator.transport import TransportHead
 
 
@@ -142,15 +144,17 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
         prior_frames: int = 0,
         head_film: bool = False,
         transport: int = 0,
+        locator: int = 0,
     ):
         super().__init__()
         # the prompt statistics of the training set (set_text_statistics), saved with the weights
         self.register_buffer("text_mean", torch.zeros(max_text_seq_length, text_embed_dim))
         self.register_buffer("text_scale", torch.ones(text_embed_dim))
+        # the locator's maps join the input on channels (config.in_channels stays what the pipeline passes)
         self.transformer = CogVideoXTransformer3DModel(
             num_attention_heads=num_attention_heads,
             attention_head_dim=attention_head_dim,
-            in_channels=in_channels,
+            in_channels=in_channels + locator,
             out_channels=out_channels,
             time_embed_dim=time_embed_dim,
             ofs_embed_dim=ofs_embed_dim,
@@ -185,7 +189,7 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
             self.head = None
         else:
             film = head_channels if head_film else 0
-            self.head = LatentHead(in_channels + out_channels, head_channels, out_channels, head_layers, film)
+            self.head = LatentHead(in_channels + locator + out_channels, head_channels, out_channels, head_layers, film)
         if head_film:  # the head's FiLM input: the pooled prompt plus the latent frame's index, through a SiLU
             if head_kind != "conv" or not head_channels or prior_frames < 1:
                 raise ValueError("head_film needs a conv head (head_channels > 0) and prior_frames (the clip length)")
@@ -195,6 +199,11 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
             if prior_frames < 1:
                 raise ValueError("transport needs prior_frames (the clip length)")
             self.transport_head = TransportHead(out_channels, transport, text_embed_dim, prior_frames)
+        self.last_plan: Optional[torch.Tensor] = None  # (B, T', 3): the locator's plan of the last forward call
+        if locator:  # per-pixel maps of the named objects (kw.generator.locator)
+            if prior_frames < 1:
+                raise ValueError("locator needs prior_frames (the clip length)")
+            self.scene_locator = SceneLocator(out_channels, locator, text_embed_dim, prior_frames)
         if text_prior:  # rank-r text-only prior: pooled prompt -> r weights -> r latent clips; zero at the start
             self.prior_text = nn.Linear(text_embed_dim, text_prior)
             self.prior_basis = nn.Parameter(
@@ -238,6 +247,14 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
             ) / self.text_scale.to(encoder_hidden_states.dtype)
         if self.config.pooled_text:
             timestep_cond = encoder_hidden_states.mean(dim=1)
+        if self.config.locator:  # the maps at every latent frame, after the conditioning channels
+            pooled = encoder_hidden_states.mean(dim=1).to(hidden_states.dtype)
+            first = hidden_states[:, 0, self.config.out_channels :]
+            probabilities = self.scene_locator.probabilities(first, pooled)
+            # kept for the plan loss (kw.generator.model.GeneratorLoss), which reads it after this call
+            self.last_plan = self.scene_locator.plan(probabilities, pooled, hidden_states.shape[1])
+            maps = probabilities / probabilities.amax(dim=(2, 3), keepdim=True)
+            hidden_states = torch.cat([hidden_states, maps[:, None].expand(-1, hidden_states.shape[1], -1, -1, -1)], 2)
         coarse = self.transformer(
             hidden_states=hidden_states,
             encoder_hidden_states=encoder_hidden_states,
@@ -263,8 +280,8 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
         if self.config.text_prior:
             weights = self.prior_text(encoder_hidden_states.mean(dim=1).to(out.dtype))  # (B, r)
             out = out + torch.einsum("br,rtchw->btchw", weights, self.prior_basis.to(out.dtype))
-        if self.config.transport:  # the conditioning frame's latent is the second half of the input's channels
-            first = hidden_states[:, 0, out.shape[2] :].to(out.dtype)
+        if self.config.transport:  # the conditioning frame's latent follows the noisy latents on channels
+            first = hidden_states[:, 0, out.shape[2] : 2 * out.shape[2]].to(out.dtype)
             out = out + self.transport_head(out, first, encoder_hidden_states.mean(dim=1).to(out.dtype))
         return Transformer2DModelOutput(sample=out) if return_dict else (out,)
 

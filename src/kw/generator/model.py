@@ -68,7 +68,14 @@ def build_transformer(
     else:
         from kw.generator.latent_head import KeyframeTransformer
 
-        ours = bool(cfg.head_channels or cfg.pooled_text or cfg.text_standardise or cfg.text_prior or cfg.transport)
+        ours = bool(
+            cfg.head_channels
+            or cfg.pooled_text
+            or cfg.text_standardise
+            or cfg.text_prior
+            or cfg.transport
+            or cfg.locator
+        )
         head = (
             {
                 "head_kind": cfg.head_kind,
@@ -81,12 +88,14 @@ def build_transformer(
             if ours
             else {}
         )
-        if cfg.text_prior or cfg.head_film or cfg.transport:
+        if cfg.text_prior or cfg.head_film or cfg.transport or cfg.locator:
             if latent_frames < 1:
                 raise ValueError(
-                    "train_generator.model.text_prior, head_film and transport need the clips' latent length"
+                    "train_generator.model.text_prior, head_film, transport and locator need the clips' latent length"
                 )
-            head.update(text_prior=cfg.text_prior, prior_frames=latent_frames, transport=cfg.transport)
+            head.update(
+                text_prior=cfg.text_prior, prior_frames=latent_frames, transport=cfg.transport, locator=cfg.locator
+            )
         model = (KeyframeTransformer if ours else CogVideoXTransformer3DModel)(
             num_attention_heads=cfg.num_attention_heads,
             attention_head_dim=cfg.attention_head_dim,
@@ -298,12 +307,18 @@ def cache_clips(
 
 
 class CachedClips(torch.utils.data.Dataset):
-    """Cached latents plus the token states of each clip's prompt."""
+    """Cached latents plus the token states of each clip's prompt, and its plan targets ``(T', 3)`` if given
+    (``plan_targets (N, T', 3)``: the standardised end-effector position at each latent frame)."""
 
     def __init__(
-        self, cache: Mapping[str, Sequence[torch.Tensor]], prompt_embeds: torch.Tensor, prompt_index: np.ndarray
+        self,
+        cache: Mapping[str, Sequence[torch.Tensor]],
+        prompt_embeds: torch.Tensor,
+        prompt_index: np.ndarray,
+        plan_targets: Optional[torch.Tensor] = None,
     ):
         self.cache, self.prompts, self.index = cache, prompt_embeds, np.asarray(prompt_index)
+        self.plan_targets = plan_targets
 
     def __len__(self) -> int:
         return len(self.index)
@@ -311,6 +326,8 @@ class CachedClips(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> Dict[str, torch.Tensor]:
         item = {k: v[i] for k, v in self.cache.items()}  # in-memory tensors or a kw.generator.latent_cache.LatentFile
         item["prompt_embeds"] = self.prompts[self.index[i]]
+        if self.plan_targets is not None:
+            item["plan_targets"] = self.plan_targets[i]
         return item
 
 
@@ -370,7 +387,12 @@ class GeneratorLoss:
             weights = (1 / (1 - scheduler.alphas_cumprod.to(device)[t])).view(b, 1, 1, 1, 1)  # the v loss, on x0
         else:
             weights = latents.new_ones(b, 1, 1, 1, 1)
-        return (weights * where * (x0.float() - latents.float()) ** 2).mean()
+        loss = (weights * where * (x0.float() - latents.float()) ** 2).mean()
+        if self.cfg.locator and self.cfg.locator_weight and "plan_targets" in batch:
+            # the scene locator's plan of this call (kw.generator.locator): the key frames' end effector
+            plan = getattr(transformer, "module", transformer).last_plan
+            loss = loss + self.cfg.locator_weight * ((plan.float() - batch["plan_targets"].float()) ** 2).mean()
+        return loss
 
 
 def noisy_condition(image_latents: torch.Tensor, std: float) -> torch.Tensor:

@@ -19,6 +19,8 @@ import torch
 from accelerate import PartialState
 
 from kw.config import as_dict
+from kw.data.prepared_split import PreparedDataset
+from kw.errors import InputError
 from kw.generator.config import TrainGeneratorConfig, TrainVaeConfig, VaeConfig
 from kw.io import atomic_path, file_digest, write_json
 from kw.generator.latent_cache import cache_key, disk_cache
@@ -123,6 +125,21 @@ def _latents(
     return disk_cache(checkpoint_dir, key, batches, len(clips))
 
 
+def plan_targets(prepared: Path, indices: np.ndarray, patch_size_t: int) -> torch.Tensor:
+    """The scene locator's targets (``kw.generator.locator``): ``(N, T', 3) float32``, the end effector's position
+    ``states/ee_pos`` (metres) at each clip's key frames ``indices (N, K)``, padded in front as the latents are
+    (:func:`pad_for_patch_t`) and standardised per axis over the split."""
+    with PreparedDataset(prepared) as ds:
+        if "ee_pos" not in ds.state_names:
+            raise InputError(
+                f"{prepared}: states/ee_pos: missing (train_generator.model.locator needs it; set it to 0)"
+            )
+        ee = ds.states("ee_pos")  # (N, F, 3)
+    keyed = np.take_along_axis(ee, np.asarray(indices)[..., None], axis=1)  # (N, K, 3)
+    keyed = (keyed - keyed.mean(axis=(0, 1))) / keyed.std(axis=(0, 1)).clip(1e-6)
+    return pad_for_patch_t(torch.from_numpy(keyed.astype(np.float32)), patch_size_t)
+
+
 def train_generator(
     prepared_dir: str | Path,
     keyframes_dir: str | Path,
@@ -160,7 +177,7 @@ def train_generator(
     seed_everything(cfg.loop.seed)  # model initialisation
     latent_frames = 0
     # the prior and the head's frame index cover whole latent clips: their length, padded as the cache pads it
-    if model.text_prior or model.head_film:
+    if model.text_prior or model.head_film or model.locator:
         with torch.no_grad():
             latent_frames = pad_for_patch_t(
                 encode_video(vae, to_model(clips[0])[None].permute(0, 2, 1, 3, 4)), model.patch_size_t
@@ -185,7 +202,8 @@ def train_generator(
     with state.main_process_first():  # rank 0 writes a disk cache, the others then find and reuse it
         cache = _latents(vae, clips, cfg, vae_cfg, data, checkpoint_dir)
     vae.to("cpu")
-    dataset = CachedClips(cache, embeds, np.array([prompts.index(s) for s in instructions]))
+    targets = plan_targets(prepared, clips.indices, model.patch_size_t) if model.locator else None
+    dataset = CachedClips(cache, embeds, np.array([prompts.index(s) for s in instructions]), targets)
     pipeline = make_pipeline(
         vae, transformer, build_scheduler(model), image_conditioning=model.image_conditioning, residual=model.residual
     )

@@ -1,0 +1,78 @@
+"""A scene locator: maps of where the named objects stand in the first frame, read per pixel, beside the generator's
+input.
+
+Why: the generator has to find the named cube and its destination in a new arrangement, and a transformer with
+positional tokens finds it easier to remember where a cube stood in each training demo than to read it (so does a
+small CNN given pixel coordinates: docs/experiments.md). What tells the named cube is its colour, a property of each
+pixel. :class:`SceneLocator`
+reads the conditioning frame's latent with 1x1 convolutions only, scaled and shifted (FiLM) by the pooled prompt, and
+softmaxes ``maps`` logits over the pixels: a map can say "the pixels of the named colour", never "where this
+training demo had it". Its maps (each divided by its peak, so 1 where it points) join the transformer's input and the
+conv head's features at every latent frame (:class:`kw.generator.latent_head.KeyframeTransformer`).
+
+What trains the maps: the diffusion loss through them, plus (``locator_weight`` > 0) a plan loss: each map's
+soft-argmax ``(u, v)`` and the prompt predict, linearly, the end effector's position at every key frame
+(:meth:`SceneLocator.plan`), against the recorded ``ee_pos`` every LIBERO demo carries. A linear read-out of a few
+points cannot remember arrangements, so the loss is lowest when the points sit on what the path depends on: the
+named cube and its destination.
+
+Conventions: the conditioning latent ``(B, C, h, w)``, the prompt ``(B, D)`` (the mean token state); pixel
+coordinates ``(u, v)`` in ``[-1, 1]``, ``u`` along the width, ``v`` down the rows (row 0 at the top); the plan
+``(B, T', 3)`` per latent frame, in the units its targets were standardised to.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+class SceneLocator(nn.Module):
+    """``maps`` per-pixel maps of ``latent_channels``-channel latents, ``hidden`` wide; the plan covers ``frames``
+    latent frames of ``plan_dims`` numbers each (0: no plan read-out)."""
+
+    def __init__(
+        self, latent_channels: int, maps: int, text_dim: int, frames: int, hidden: int = 64, plan_dims: int = 3
+    ):
+        super().__init__()
+        self.hidden, self.frames, self.plan_dims = hidden, frames, plan_dims
+        self.inp = nn.Conv2d(latent_channels, hidden, 1)
+        self.mid = nn.Conv2d(hidden, hidden, 1)
+        self.out = nn.Conv2d(hidden, maps, 1)
+        self.film = nn.Linear(text_dim, 4 * hidden)  # a scale and a shift for each hidden layer (zero at the start)
+        nn.init.zeros_(self.film.weight)
+        nn.init.zeros_(self.film.bias)
+        if plan_dims:
+            self.plan_points = nn.Linear(2 * maps, frames * plan_dims)
+            self.plan_text = nn.Linear(text_dim, frames * plan_dims)
+
+    def probabilities(self, first: torch.Tensor, prompt: torch.Tensor) -> torch.Tensor:
+        """``(B, maps, h, w)``: each map a distribution over the first frame's pixels (sums to 1)."""
+        b, _, h, w = first.shape
+        g1, b1, g2, b2 = self.film(prompt)[:, :, None, None].chunk(4, dim=1)
+        x = nn.functional.silu(self.inp(first) * (1 + g1) + b1)
+        x = nn.functional.silu(self.mid(x) * (1 + g2) + b2)
+        return torch.softmax(self.out(x).flatten(2), dim=-1).view(b, -1, h, w)
+
+    @staticmethod
+    def points(probabilities: torch.Tensor) -> torch.Tensor:
+        """``(B, maps, 2)``: each map's expected ``(u, v)`` in ``[-1, 1]`` (the soft-argmax)."""
+        h, w = probabilities.shape[-2:]
+        v = torch.linspace(-1, 1, h, device=probabilities.device, dtype=probabilities.dtype)
+        u = torch.linspace(-1, 1, w, device=probabilities.device, dtype=probabilities.dtype)
+        return torch.stack([(probabilities.sum(2) * u).sum(-1), (probabilities.sum(3) * v).sum(-1)], dim=-1)
+
+    def plan(self, probabilities: torch.Tensor, prompt: torch.Tensor, frames: int) -> torch.Tensor:
+        """``(B, frames, plan_dims)``: the end effector at each latent frame, linear in the maps' points and the
+        prompt."""
+        if not self.plan_dims:
+            raise ValueError("scene locator: built without a plan read-out (plan_dims 0)")
+        if frames > self.frames:
+            raise ValueError(f"scene locator: a clip of {frames} latent frames, a plan of {self.frames}")
+        flat = self.plan_points(self.points(probabilities).flatten(1)) + self.plan_text(prompt)
+        return flat.view(len(flat), self.frames, self.plan_dims)[:, :frames]
+
+    def forward(self, first: torch.Tensor, prompt: torch.Tensor) -> torch.Tensor:
+        """``(B, maps, h, w)``: the maps the generator reads, each divided by its peak (1 where it points)."""
+        p = self.probabilities(first, prompt)
+        return p / p.amax(dim=(2, 3), keepdim=True)
