@@ -115,35 +115,42 @@ def error_cm(path: torch.Tensor, truth: torch.Tensor) -> float:
     return round(float((path - truth).norm(dim=-1).mean()) * 100, 2)
 
 
-@torch.no_grad()
-def generator_plan(generator_dir: Path, data: dict) -> torch.Tensor:
-    """The trained generator's locator plan ``(N, K, 3)`` metres for ``data``'s first frames and prompts, read as
-    the generator reads them (the VAE's conditioning latent, the standardised prompt), de-standardised with the
-    training split's key-frame statistics (``kw.generator.train.plan_targets``)."""
-    import yaml
+class GeneratorLocator:
+    """A trained generator's own locator, read as the generator reads it: the VAE's conditioning latent of the first
+    frame and the standardised prompt (the run's VAE and text encoder, ``params.yaml``), each loaded once."""
 
-    from kw.config import load_section
-    from kw.generator.config import VaeConfig
-    from kw.generator.lora import load_generator
-    from kw.generator.text import TextEncoder
-    from kw.generator.vae import encode_video, load_vae
-    from kw.visual.tensors import to_model
+    def __init__(self, generator_dir: Path):
+        import yaml
 
-    generator = load_generator(generator_dir)
-    if not generator.config.get("locator"):
-        raise SystemExit(f"{generator_dir}: trained without train_generator.model.locator")
-    vae = load_vae("models/vae", load_section(VaeConfig, "train_vae.model"))
-    model = yaml.safe_load(Path("params.yaml").read_text())["train_generator"]["model"]
-    text = TextEncoder(model["text_encoder"], model["max_text_tokens"], model["pretrained"])
-    frames = torch.stack(
-        [to_model((f.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)[None]) for f in data["image"]]
-    )
-    first = encode_video(vae, frames.permute(0, 2, 1, 3, 4))[:, 0]  # (N, C, h, w), the posterior mode
-    prompt = text.encode(data["prompts"])
-    prompt = ((prompt - generator.text_mean) / generator.text_scale).mean(dim=1)
-    locator = generator.scene_locator
-    plan = locator.plan(locator.probabilities(first, prompt), prompt, locator.frames)
-    return plan[:, -data["ee"].shape[1] :]  # the front padding frame (patch_size_t) dropped
+        from kw.config import load_section
+        from kw.generator.config import VaeConfig
+        from kw.generator.lora import load_generator
+        from kw.generator.text import TextEncoder
+        from kw.generator.vae import load_vae
+
+        self.generator = load_generator(generator_dir)
+        if not self.generator.config.get("locator"):
+            raise SystemExit(f"{generator_dir}: trained without train_generator.model.locator")
+        self.vae = load_vae("models/vae", load_section(VaeConfig, "train_vae.model"))
+        model = yaml.safe_load(Path("params.yaml").read_text())["train_generator"]["model"]
+        self.text = TextEncoder(model["text_encoder"], model["max_text_tokens"], model["pretrained"])
+
+    @torch.no_grad()
+    def plan(self, data: dict) -> torch.Tensor:
+        """``(N, K, 3)``: the plan for ``data``'s first frames and prompts, in the standardised units of
+        ``kw.generator.train.plan_targets`` (the front padding frame of ``patch_size_t`` dropped)."""
+        from kw.generator.vae import encode_video
+        from kw.visual.tensors import to_model
+
+        frames = torch.stack(
+            [to_model((f.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)[None]) for f in data["image"]]
+        )
+        first = encode_video(self.vae, frames.permute(0, 2, 1, 3, 4))[:, 0]  # (N, C, h, w), the posterior mode
+        g = self.generator
+        prompt = ((self.text.encode(data["prompts"]) - g.text_mean) / g.text_scale).mean(dim=1)
+        locator = g.scene_locator
+        plan = locator.plan(locator.probabilities(first, prompt), prompt, locator.frames)
+        return plan[:, -data["ee"].shape[1] :]
 
 
 def main() -> None:
@@ -179,8 +186,11 @@ def main() -> None:
         print(name, {s: e[name] for s, e in result["error_cm"].items()}, flush=True)
     if args.generator:
         result["generator"] = str(args.generator)
+        locator = GeneratorLocator(args.generator)
+        # plan_targets' statistics: numpy's std over the training key frames (no Bessel correction)
+        plan_std = train["ee"].std(dim=(0, 1), correction=0)
         for split, data in {"train": train, **suites}.items():
-            path = generator_plan(args.generator, data) * std + mean
+            path = locator.plan(data) * plan_std + mean
             result["error_cm"][split]["generator_locator"] = error_cm(path, data["ee"])
     for split, data in {"train": train, **suites}.items():
         path = torch.stack([goal_mean[p] for p in data["prompts"]])

@@ -253,7 +253,7 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
             probabilities = self.scene_locator.probabilities(first, pooled)
             # kept for the plan loss (kw.generator.model.GeneratorLoss), which reads it after this call
             self.last_plan = self.scene_locator.plan(probabilities, pooled, hidden_states.shape[1])
-            maps = probabilities / probabilities.amax(dim=(2, 3), keepdim=True)
+            maps = self.scene_locator.peaked(probabilities)
             hidden_states = torch.cat([hidden_states, maps[:, None].expand(-1, hidden_states.shape[1], -1, -1, -1)], 2)
         coarse = self.transformer(
             hidden_states=hidden_states,

@@ -4,11 +4,11 @@ input.
 Why: the generator has to find the named cube and its destination in a new arrangement, and a transformer with
 positional tokens finds it easier to remember where a cube stood in each training demo than to read it (so does a
 small CNN given pixel coordinates: docs/experiments.md). What tells the named cube is its colour, a property of each
-pixel. :class:`SceneLocator`
-reads the conditioning frame's latent with 1x1 convolutions only, scaled and shifted (FiLM) by the pooled prompt, and
-softmaxes ``maps`` logits over the pixels: a map can say "the pixels of the named colour", never "where this
-training demo had it". Its maps (each divided by its peak, so 1 where it points) join the transformer's input and the
-conv head's features at every latent frame (:class:`kw.generator.latent_head.KeyframeTransformer`).
+pixel. :class:`SceneLocator` reads the conditioning frame's latent with 1x1 convolutions only, scaled and shifted
+(FiLM) by the pooled prompt, and softmaxes ``maps`` logits over the pixels: a map can say "the pixels of the named
+colour", never "where this training demo had it". Its maps (each divided by its peak, so 1 where it points) join
+the transformer's input and the conv head's features at every latent frame
+(:class:`kw.generator.latent_head.KeyframeTransformer`).
 
 What trains the maps: the diffusion loss through them, plus (``locator_weight`` > 0) a plan loss: each map's
 soft-argmax ``(u, v)`` and the prompt predict, linearly, the end effector's position at every key frame
@@ -26,25 +26,24 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+PLAN_DIMS = 3  # the plan's numbers per latent frame: the end effector's (x, y, z)
+
 
 class SceneLocator(nn.Module):
     """``maps`` per-pixel maps of ``latent_channels``-channel latents, ``hidden`` wide; the plan covers ``frames``
-    latent frames of ``plan_dims`` numbers each (0: no plan read-out)."""
+    latent frames."""
 
-    def __init__(
-        self, latent_channels: int, maps: int, text_dim: int, frames: int, hidden: int = 64, plan_dims: int = 3
-    ):
+    def __init__(self, latent_channels: int, maps: int, text_dim: int, frames: int, hidden: int = 64):
         super().__init__()
-        self.hidden, self.frames, self.plan_dims = hidden, frames, plan_dims
+        self.frames = frames
         self.inp = nn.Conv2d(latent_channels, hidden, 1)
         self.mid = nn.Conv2d(hidden, hidden, 1)
         self.out = nn.Conv2d(hidden, maps, 1)
         self.film = nn.Linear(text_dim, 4 * hidden)  # a scale and a shift for each hidden layer (zero at the start)
         nn.init.zeros_(self.film.weight)
         nn.init.zeros_(self.film.bias)
-        if plan_dims:
-            self.plan_points = nn.Linear(2 * maps, frames * plan_dims)
-            self.plan_text = nn.Linear(text_dim, frames * plan_dims)
+        self.plan_points = nn.Linear(2 * maps, frames * PLAN_DIMS)
+        self.plan_text = nn.Linear(text_dim, frames * PLAN_DIMS)
 
     def probabilities(self, first: torch.Tensor, prompt: torch.Tensor) -> torch.Tensor:
         """``(B, maps, h, w)``: each map a distribution over the first frame's pixels (sums to 1)."""
@@ -63,16 +62,17 @@ class SceneLocator(nn.Module):
         return torch.stack([(probabilities.sum(2) * u).sum(-1), (probabilities.sum(3) * v).sum(-1)], dim=-1)
 
     def plan(self, probabilities: torch.Tensor, prompt: torch.Tensor, frames: int) -> torch.Tensor:
-        """``(B, frames, plan_dims)``: the end effector at each latent frame, linear in the maps' points and the
-        prompt."""
-        if not self.plan_dims:
-            raise ValueError("scene locator: built without a plan read-out (plan_dims 0)")
+        """``(B, frames, 3)``: the end effector at each latent frame, linear in the maps' points and the prompt."""
         if frames > self.frames:
             raise ValueError(f"scene locator: a clip of {frames} latent frames, a plan of {self.frames}")
         flat = self.plan_points(self.points(probabilities).flatten(1)) + self.plan_text(prompt)
-        return flat.view(len(flat), self.frames, self.plan_dims)[:, :frames]
+        return flat.view(len(flat), self.frames, PLAN_DIMS)[:, :frames]
+
+    @staticmethod
+    def peaked(probabilities: torch.Tensor) -> torch.Tensor:
+        """``(B, maps, h, w)``: each map divided by its peak (1 where it points), what the generator reads."""
+        return probabilities / probabilities.amax(dim=(2, 3), keepdim=True)
 
     def forward(self, first: torch.Tensor, prompt: torch.Tensor) -> torch.Tensor:
-        """``(B, maps, h, w)``: the maps the generator reads, each divided by its peak (1 where it points)."""
-        p = self.probabilities(first, prompt)
-        return p / p.amax(dim=(2, 3), keepdim=True)
+        """``(B, maps, h, w)``: the maps the generator reads (:meth:`peaked` of :meth:`probabilities`)."""
+        return self.peaked(self.probabilities(first, prompt))

@@ -388,7 +388,7 @@ class GeneratorLoss:
         else:
             weights = latents.new_ones(b, 1, 1, 1, 1)
         loss = (weights * where * (x0.float() - latents.float()) ** 2).mean()
-        if self.cfg.locator and self.cfg.locator_weight and "plan_targets" in batch:
+        if self.cfg.locator and self.cfg.locator_weight:
             # the scene locator's plan of this call (kw.generator.locator): the key frames' end effector
             plan = getattr(transformer, "module", transformer).last_plan
             loss = loss + self.cfg.locator_weight * ((plan.float() - batch["plan_targets"].float()) ** 2).mean()
