@@ -19,6 +19,8 @@ state = json.loads(state_file.read_text())
 args = sys.argv[1:]
 state["calls"].append(" ".join(args))
 if args[:2] == ["queue", "status"]:
+    if state.get("succeed_after") is not None and state["calls"].count("queue status") > state["succeed_after"]:
+        state["tasks"] = [[t, n, "Success" if s == "Running" else s] for t, n, s in state["tasks"]]
     print("Task     Name            Created    Status")
     for task, name, status in state["tasks"]:
         print(f"{task:<8} {name:<15} 01:02 PM   {status}")
@@ -89,11 +91,38 @@ def test_a_running_task_with_a_live_worker_is_waited_for(tmp_path):
     assert orphaned_tasks(tmp_path / "repo", {("0000001", "keyworld-10"): "Running"}, 1) == {("0000001", "keyworld-10")}
     record.write_text(json.dumps({"pid": os.getpid(), "returncode": None}))  # alive: still running
     assert orphaned_tasks(tmp_path / "repo", {("0000001", "keyworld-10"): "Running"}, 1) == set()
+    # a worker busy with the task does not answer celery's ping: DVC shows 0 workers, the process is alive
+    assert orphaned_tasks(tmp_path / "repo", {("0000001", "keyworld-10"): "Running"}, 0) == set()
+    # the experiment ended but no worker is left to record it: orphaned
+    record.write_text(json.dumps({"pid": gone.pid, "returncode": 0}))
+    assert orphaned_tasks(tmp_path / "repo", {("0000001", "keyworld-10"): "Running"}, 0) == {("0000001", "keyworld-10")}
+    assert orphaned_tasks(tmp_path / "repo", {("0000001", "keyworld-10"): "Running"}, 1) == set()
     state = _state(tmp_path)
-    state["workers"] = 0  # the worker is killed: the wait ends, naming the task as orphaned
+    state["workers"] = 0  # the worker is killed with its experiment: the wait ends, naming the task as orphaned
     (tmp_path / "bin" / "queue.json").write_text(json.dumps(state))
+    record.write_text(json.dumps({"pid": gone.pid, "returncode": None}))
     before = {("0000000", "keyworld-20")}
     assert wait_for(tmp_path / "repo", ["keyworld-10"], before, dvc, env, poll_s=0.01) == {"keyworld-10": ORPHANED}
+
+
+def test_a_long_task_under_a_busy_worker_that_shows_0_workers_is_waited_for(tmp_path):
+    """DVC's worker runs one task at a time and answers no ping meanwhile, so ``dvc queue status`` prints
+    "0 active, 0 idle" for as long as the experiment runs; the wait follows the experiment's own process."""
+    dvc = _fake_dvc(tmp_path, tasks=[("0000001", "keyworld-10", "Running")], workers=0)
+    runner = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    record = tmp_path / "repo" / ".dvc" / "tmp" / "exps" / "run" / "0000001abcdef" / "0000001abcdef.json"
+    record.parent.mkdir(parents=True)
+    record.write_text(json.dumps({"pid": runner.pid, "returncode": None}))
+    state = _state(tmp_path)
+    state["succeed_after"] = 5  # the experiment succeeds after five polls that showed no worker
+    (tmp_path / "bin" / "queue.json").write_text(json.dumps(state))
+    try:
+        states = wait_for(tmp_path / "repo", ["keyworld-10"], set(), dvc, dict(os.environ), poll_s=0.01)
+    finally:
+        runner.kill()
+        runner.wait()
+    assert _state(tmp_path)["calls"].count("queue status") == 6
+    assert states == {"keyworld-10": "Success"}
 
 
 DAEMON_START = r"""

@@ -153,28 +153,33 @@ def orphan_advice(name: str) -> str:
 
 def orphaned_tasks(repo: Path, tasks: Dict[tuple, str], workers: Optional[int]) -> set:
     """The ``(task, name)`` keys of ``tasks`` that ``dvc queue status`` calls "Running" although nothing runs
-    them: no worker is alive at all, or the experiment's process (its record under ``.dvc/tmp/exps/run/``, named
-    by the full revision the task id begins) has neither ended nor a live pid."""
+    them. The experiment's own process record (under ``.dvc/tmp/exps/run/``, named by the full revision the task
+    id begins) decides: orphaned if its pid is gone without an exit status, or if it ended and no worker is left
+    to report it. Without a record, orphaned only if no worker is alive. DVC's worker count alone cannot decide:
+    a worker busy with a task does not answer celery's ping, so ``dvc queue status`` shows 0 workers all the
+    while a long experiment runs."""
     from kw.io import pid_alive
 
     running = [key for key, state in tasks.items() if state == "Running"]
     if not running or workers is None:
         return set()
-    if workers == 0:
-        return set(running)
     records = repo / ".dvc" / "tmp" / "exps" / "run"
     out = set()
     for task, name in running:
-        for info in records.glob(f"{task}*/{task}*.json") if records.is_dir() else ():
+        processes = []
+        for info in sorted(records.glob(f"{task}*/{task}*.json")) if records.is_dir() else ():
             try:
-                process = json.loads(info.read_text())
+                processes.append(json.loads(info.read_text()))
             except (OSError, ValueError):
                 continue
-            if (
-                process.get("returncode") is None
-                and isinstance(process.get("pid"), int)
-                and not pid_alive(process["pid"])
-            ):
+        if not processes:
+            if workers == 0:
+                out.add((task, name))
+            continue
+        for process in processes:
+            ended = process.get("returncode") is not None
+            alive = isinstance(process.get("pid"), int) and pid_alive(process["pid"])
+            if (not ended and not alive) or (ended and workers == 0):
                 out.add((task, name))
     return out
 
