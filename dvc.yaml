@@ -150,6 +150,7 @@ stages:
       - stages/train_vae.py
       - src/kw/__init__.py
       - src/kw/config.py
+      - src/kw/data/cameras.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py
       - src/kw/faults.py
@@ -174,11 +175,12 @@ stages:
           x: step
 
   train_generator:
-    cmd: ${launch.command} stages/train_generator.py data/prepared data/keyframes models/vae models/generator checkpoints/train_generator dvclive/train_generator
+    cmd: ${launch.command} stages/train_generator.py data/prepared data/keyframes models/vae models/generator checkpoints/train_generator dvclive/train_generator "${data.raw_root}"
     deps:
       - stages/train_generator.py
       - src/kw/__init__.py
       - src/kw/config.py
+      - src/kw/data/cameras.py
       - src/kw/data/prepared_split.py
       - src/kw/errors.py
       - src/kw/faults.py
@@ -191,6 +193,7 @@ stages:
       - data/prepared
       - data/keyframes
       - models/vae
+      - ${data.raw_root}
       - ${weight_deps.vae}
       - ${weight_deps.generator}
     params:

@@ -215,6 +215,8 @@ train_generator:
     transport: 0
     locator: 0
     locator_weight: 1.0
+    path: false
+    path_jitter: 0.05
     gradient_checkpointing: false
     lora_rank: 0
     lora_alpha: 0.0

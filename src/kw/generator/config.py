@@ -167,6 +167,10 @@ class GeneratorConfig:
     # its plan loss (the key frames' end-effector positions, linear in the maps' points; 0: the diffusion loss only)
     locator: int = 0
     locator_weight: float = 1.0
+    # with a locator: its plan also says where the end effector appears at each key frame, and the generator reads a
+    # bump there per latent frame (the true path while training, jittered by path_jitter in [-1, 1] image units)
+    path: bool = False
+    path_jitter: float = 0.05
     gradient_checkpointing: bool = False
     # LoRA (kw.generator.lora): > 0 freezes the pretrained transformer and trains rank-r adapters on lora_targets
     # (0: full fine-tuning); lora_alpha 0 means alpha = rank (scale 1).
@@ -277,6 +281,8 @@ class GeneratorConfig:
         check(self.transport >= 0, "model.transport", self.transport, "must be >= 0 (0: none)")
         check(self.locator >= 0, "model.locator", self.locator, "must be >= 0 (0: none)")
         check(self.locator_weight >= 0, "model.locator_weight", self.locator_weight, "must be >= 0")
+        check(not self.path or self.locator, "model.path", self.path, "needs model.locator > 0 (its plan is the path)")
+        check(self.path_jitter >= 0, "model.path_jitter", self.path_jitter, "must be >= 0")
         check(
             not (self.locator and (self.pretrained or self.mirror_augment)),
             "model.locator",

@@ -21,7 +21,8 @@ added to the output and zero at the start: what the instruction alone predicts, 
 first frame, learned directly instead of through attention; the transformer learns what the first frame adds).
 ``transport`` adds :class:`kw.generator.transport.TransportHead` last: output latents that copy the first frame's
 content from another place (a cube moved, not redrawn). ``locator`` adds :class:`kw.generator.locator.SceneLocator`
-first: per-pixel maps of where the named objects stand in the first frame, beside the input at every latent frame.
+first: per-pixel maps of where the named objects stand in the first frame, beside the input at every latent frame;
+``path`` adds, per latent frame, a bump where the end effector is planned to be (the true path while training).
 
 The class is a diffusers ``ModelMixin`` with the transformer's config fields (the I2V pipeline reads
 ``patch_size``, ``patch_size_t``, ``in_channels``, ``sample_*``, ``ofs_embed_dim`` ... from ``config``), so
@@ -41,7 +42,7 @@ from diffusers.models.modeling_outputs import Transformer2DModelOutput
 from diffusers.models.modeling_utils import ModelMixin
 from torch import nn
 
-from kw.generator.locator import SceneLocator
+from kw.generator.locator import PATH_DIMS, PLAN_DIMS, SceneLocator, path_maps
 from kw.generator.transport import TransportHead
 
 
@@ -145,16 +146,21 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
         head_film: bool = False,
         transport: int = 0,
         locator: int = 0,
+        path: bool = False,
     ):
         super().__init__()
+        if path and not locator:
+            raise ValueError("path needs a locator (its plan says where the path goes)")
+        extra = locator + int(path)  # input channels the locator adds: its maps, and the path's bump
         # the prompt statistics of the training set (set_text_statistics), saved with the weights
         self.register_buffer("text_mean", torch.zeros(max_text_seq_length, text_embed_dim))
         self.register_buffer("text_scale", torch.ones(text_embed_dim))
-        # the locator's maps join the input on channels (config.in_channels stays what the pipeline passes)
+        # the locator's maps (and the path) join the input on channels (config.in_channels stays what the pipeline
+        # passes)
         self.transformer = CogVideoXTransformer3DModel(
             num_attention_heads=num_attention_heads,
             attention_head_dim=attention_head_dim,
-            in_channels=in_channels + locator,
+            in_channels=in_channels + extra,
             out_channels=out_channels,
             time_embed_dim=time_embed_dim,
             ofs_embed_dim=ofs_embed_dim,
@@ -189,7 +195,7 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
             self.head = None
         else:
             film = head_channels if head_film else 0
-            self.head = LatentHead(in_channels + locator + out_channels, head_channels, out_channels, head_layers, film)
+            self.head = LatentHead(in_channels + extra + out_channels, head_channels, out_channels, head_layers, film)
         if head_film:  # the head's FiLM input: the pooled prompt plus the latent frame's index, through a SiLU
             if head_kind != "conv" or not head_channels or prior_frames < 1:
                 raise ValueError("head_film needs a conv head (head_channels > 0) and prior_frames (the clip length)")
@@ -199,11 +205,13 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
             if prior_frames < 1:
                 raise ValueError("transport needs prior_frames (the clip length)")
             self.transport_head = TransportHead(out_channels, transport, text_embed_dim, prior_frames)
-        self.last_plan: Optional[torch.Tensor] = None  # (B, T', 3): the locator's plan of the last forward call
+        self.last_plan: Optional[torch.Tensor] = None  # (B, T', 3 or 5): the locator's plan of the last forward call
+        self.given_path: Optional[torch.Tensor] = None  # (B, T', 2): the path to read instead of the plan's (training)
         if locator:  # per-pixel maps of the named objects (kw.generator.locator)
             if prior_frames < 1:
                 raise ValueError("locator needs prior_frames (the clip length)")
-            self.scene_locator = SceneLocator(out_channels, locator, text_embed_dim, prior_frames)
+            dims = PLAN_DIMS + PATH_DIMS * int(path)
+            self.scene_locator = SceneLocator(out_channels, locator, text_embed_dim, prior_frames, plan_dims=dims)
         if text_prior:  # rank-r text-only prior: pooled prompt -> r weights -> r latent clips; zero at the start
             self.prior_text = nn.Linear(text_embed_dim, text_prior)
             self.prior_basis = nn.Parameter(
@@ -219,6 +227,16 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
         mean = prompt_embeds.mean(dim=0)
         self.text_mean.copy_(mean)
         self.text_scale.copy_((prompt_embeds - mean).flatten(0, 1).std(dim=0).clamp_min(1e-3))
+
+    @contextlib.contextmanager
+    def path_given(self, points: torch.Tensor):
+        """Within the block, forward calls read the path ``points (B, T', 2)`` (the module's image-point
+        convention: :mod:`kw.generator.locator`) instead of the plan's own: training shows the true path."""
+        self.given_path = points
+        try:
+            yield
+        finally:
+            self.given_path = None
 
     def cache_context(self, name: str):
         """The pipeline wraps each denoising call in the transformer's cache context; it has none to keep here."""
@@ -255,6 +273,10 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
             self.last_plan = self.scene_locator.plan(probabilities, pooled, hidden_states.shape[1])
             maps = self.scene_locator.peaked(probabilities)
             hidden_states = torch.cat([hidden_states, maps[:, None].expand(-1, hidden_states.shape[1], -1, -1, -1)], 2)
+            if self.config.path:  # at each latent frame, a bump where the end effector is (given) or planned to be
+                points = self.given_path if self.given_path is not None else self.last_plan[..., PLAN_DIMS:].detach()
+                bumps = path_maps(points.to(hidden_states.dtype), *hidden_states.shape[-2:])
+                hidden_states = torch.cat([hidden_states, bumps], dim=2)
         coarse = self.transformer(
             hidden_states=hidden_states,
             encoder_hidden_states=encoder_hidden_states,

@@ -31,6 +31,8 @@ inference position tokens identically. Conventions: latents ``(B, T', C, h, w)``
 
 from __future__ import annotations
 
+import contextlib
+
 from pathlib import Path
 from typing import Dict, Iterator, Mapping, Optional, Sequence
 
@@ -96,6 +98,8 @@ def build_transformer(
             head.update(
                 text_prior=cfg.text_prior, prior_frames=latent_frames, transport=cfg.transport, locator=cfg.locator
             )
+            if cfg.path:  # only when on: a saved config without it loads as before
+                head.update(path=True)
         model = (KeyframeTransformer if ours else CogVideoXTransformer3DModel)(
             num_attention_heads=cfg.num_attention_heads,
             attention_head_dim=cfg.attention_head_dim,
@@ -307,18 +311,19 @@ def cache_clips(
 
 
 class CachedClips(torch.utils.data.Dataset):
-    """Cached latents plus the token states of each clip's prompt, and its plan targets ``(T', 3)`` if given
-    (``plan_targets (N, T', 3)``: the standardised end-effector position at each latent frame)."""
+    """Cached latents plus the token states of each clip's prompt, and its per-clip targets if given (``targets``
+    ``{name: (N, ...)}``, e.g. ``plan_targets (N, T', 3)``, the standardised end-effector position at each latent
+    frame, and ``path_targets (N, T', 2)``, its image point: :mod:`kw.generator.train`)."""
 
     def __init__(
         self,
         cache: Mapping[str, Sequence[torch.Tensor]],
         prompt_embeds: torch.Tensor,
         prompt_index: np.ndarray,
-        plan_targets: Optional[torch.Tensor] = None,
+        targets: Optional[Mapping[str, torch.Tensor]] = None,
     ):
         self.cache, self.prompts, self.index = cache, prompt_embeds, np.asarray(prompt_index)
-        self.plan_targets = plan_targets
+        self.targets = dict(targets or {})
 
     def __len__(self) -> int:
         return len(self.index)
@@ -326,8 +331,7 @@ class CachedClips(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> Dict[str, torch.Tensor]:
         item = {k: v[i] for k, v in self.cache.items()}  # in-memory tensors or a kw.generator.latent_cache.LatentFile
         item["prompt_embeds"] = self.prompts[self.index[i]]
-        if self.plan_targets is not None:
-            item["plan_targets"] = self.plan_targets[i]
+        item.update({name: values[i] for name, values in self.targets.items()})
         return item
 
 
@@ -372,15 +376,20 @@ class GeneratorLoss:
         inputs = torch.cat([noisy, condition], dim=2)  # (B, T', 2C, h, w): CogVideoX I2V's channel concat
         config = getattr(transformer, "module", transformer).config
         ofs = latents.new_full((b,), OFS) if config.ofs_embed_dim else None
-        # (B, T', C, h, w): the x0 or v estimate of the clip's latents
-        out = transformer(
-            hidden_states=inputs,
-            encoder_hidden_states=prompts,
-            timestep=t,
-            ofs=ofs,
-            image_rotary_emb=self.rotary(latents.shape[1], device),
-            return_dict=False,
-        )[0]
+        module = getattr(transformer, "module", transformer)
+        given = contextlib.nullcontext()
+        if self.cfg.path:  # the true path (kw.generator.locator), jittered as far as a plan may miss it
+            path = batch["path_targets"].to(device)
+            given = module.path_given(path + self.cfg.path_jitter * torch.randn_like(path))
+        with given:  # (B, T', C, h, w): the x0 or v estimate of the clip's latents
+            out = transformer(
+                hidden_states=inputs,
+                encoder_hidden_states=prompts,
+                timestep=t,
+                ofs=ofs,
+                image_rotary_emb=self.rotary(latents.shape[1], device),
+                return_dict=False,
+            )[0]
         # v-prediction -> x0 estimate (get_velocity is its own inverse in this form); x0-prediction is x0
         x0 = out if scheduler.config.prediction_type == "sample" else scheduler.get_velocity(out, noisy, t)
         if self.cfg.loss_weighting == "v":
@@ -390,8 +399,11 @@ class GeneratorLoss:
         loss = (weights * where * (x0.float() - latents.float()) ** 2).mean()
         if self.cfg.locator and self.cfg.locator_weight:
             # the scene locator's plan of this call (kw.generator.locator): the key frames' end effector
-            plan = getattr(transformer, "module", transformer).last_plan
-            loss = loss + self.cfg.locator_weight * ((plan.float() - batch["plan_targets"].float()) ** 2).mean()
+            targets = batch["plan_targets"]
+            if self.cfg.path:  # and where it appears in the image
+                targets = torch.cat([targets, batch["path_targets"]], dim=-1)
+            plan = module.last_plan
+            loss = loss + self.cfg.locator_weight * ((plan.float() - targets.float().to(plan.device)) ** 2).mean()
         return loss
 
 

@@ -11,14 +11,17 @@ the adapter alone: ``kw.generator.lora``), each beside ``config.json`` / ``meta.
 from __future__ import annotations
 
 import functools
+import json
 import logging
 from pathlib import Path
 
+import h5py
 import numpy as np
 import torch
 from accelerate import PartialState
 
 from kw.config import as_dict
+from kw.data.cameras import camera_size, project
 from kw.data.prepared_split import PreparedDataset
 from kw.errors import InputError
 from kw.generator.config import TrainGeneratorConfig, TrainVaeConfig, VaeConfig
@@ -140,6 +143,38 @@ def plan_targets(prepared: Path, indices: np.ndarray, patch_size_t: int) -> torc
     return pad_for_patch_t(torch.from_numpy(keyed.astype(np.float32)), patch_size_t)
 
 
+def path_targets(
+    prepared: Path, raw_root: Path, indices: np.ndarray, patch_size_t: int, camera: str = "agentview_rgb"
+) -> torch.Tensor:
+    """The path's targets (``kw.generator.locator``): ``(N, T', 2) float32``, where the end effector ``states/ee_pos``
+    appears in the prepared image at each clip's key frames ``indices (N, K)``, in the locator's ``[-1, 1]`` image
+    convention, projected by the camera record of each episode's raw file (``data.attrs["cameras"][camera]``) and
+    padded in front as the latents are."""
+    with PreparedDataset(prepared) as ds:
+        if "ee_pos" not in ds.state_names:
+            raise InputError(f"{prepared}: states/ee_pos: missing (train_generator.model.path needs it; set it off)")
+        ee, sources = ds.states("ee_pos"), ds.column("source")  # (N, F, 3) metres
+        height, width = ds.frame_shape[1:3]
+    records: dict = {}
+    for source in sorted(set(sources)):
+        path = Path(raw_root) / source
+        with h5py.File(path, "r") as f:
+            cameras = json.loads(f["data"].attrs.get("cameras", "{}"))
+        if camera not in cameras or "world_to_pixel" not in cameras[camera]:
+            raise InputError(
+                f"{path}: data.attrs['cameras'][{camera!r}].world_to_pixel: missing (train_generator.model.path "
+                "projects the end effector with it; set it off for data without cameras)"
+            )
+        records[source] = cameras[camera]
+    keyed = np.take_along_axis(ee, np.asarray(indices)[..., None], axis=1)  # (N, K, 3)
+    points = np.empty(keyed.shape[:2] + (2,), np.float64)
+    for i, source in enumerate(sources):
+        record = records[source]
+        points[i] = project(record["world_to_pixel"], keyed[i], camera_size(record), (height, width))
+    points = 2 * points / np.array([width, height]) - 1  # pixels (u, v) from the top-left corner -> [-1, 1]
+    return pad_for_patch_t(torch.from_numpy(points.astype(np.float32)), patch_size_t)
+
+
 def train_generator(
     prepared_dir: str | Path,
     keyframes_dir: str | Path,
@@ -149,8 +184,10 @@ def train_generator(
     live_dir: str | Path,
     cfg: TrainGeneratorConfig,
     vae_cfg: VaeConfig,
+    raw_root: str | Path = "data/raw",
 ) -> dict:
-    """Fine-tune (full) or train (tiny) the CogVideoX I2V transformer on the key-frame clips of the training split."""
+    """Fine-tune (full) or train (tiny) the CogVideoX I2V transformer on the key-frame clips of the training split
+    (``raw_root``: the raw files the prepared ones came from, read for their cameras by ``model.path``)."""
     prepared, keyframes = Path(prepared_dir) / "train.h5", Path(keyframes_dir) / "train.h5"
     model = cfg.model
     clips = KeyframeClips(prepared, keyframes)
@@ -202,7 +239,11 @@ def train_generator(
     with state.main_process_first():  # rank 0 writes a disk cache, the others then find and reuse it
         cache = _latents(vae, clips, cfg, vae_cfg, data, checkpoint_dir)
     vae.to("cpu")
-    targets = plan_targets(prepared, clips.indices, model.patch_size_t) if model.locator else None
+    targets = {}
+    if model.locator:
+        targets["plan_targets"] = plan_targets(prepared, clips.indices, model.patch_size_t)
+    if model.path:
+        targets["path_targets"] = path_targets(prepared, Path(raw_root), clips.indices, model.patch_size_t)
     dataset = CachedClips(cache, embeds, np.array([prompts.index(s) for s in instructions]), targets)
     pipeline = make_pipeline(
         vae, transformer, build_scheduler(model), image_conditioning=model.image_conditioning, residual=model.residual
