@@ -5,14 +5,20 @@ models generate the key frames from the episode's first frame and instruction, a
 episode, frame 0 the given frame), and ``kw.evaluation.judge`` judges those key frames, anchored to the given first
 frame, beside the true key frames (the judge's own check). A generator that fails here as often as on the validation
 split does not fit its training clips: more data cannot be the first lever, capacity and training length are.
+``--split validation`` judges the validation split's episodes instead (``libero_90_val`` of ``eval.h5``, as
+the rollout's own scores do). ``--given-path`` (a generator with ``train_generator.model.path``) gives it the true
+path, where the end effector is at each true key frame, instead of its own plan's: the ceiling of that design, what
+the frames would be if the plan were right (a diagnosis, never a score).
 Reads the workspace's models, so run it after ``dvc repro`` (or after ``dvc exp apply NAME``); a minute on 2 cores:
 
-    python benchmarks/training_episodes.py [--per-task 3] [--output benchmarks/results/training_episodes.json]
+    python benchmarks/training_episodes.py [--per-task 3] [--split train|validation] [--given-path]
+        [--output benchmarks/results/training_episodes.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import subprocess
 from pathlib import Path
@@ -22,10 +28,11 @@ import torch
 import yaml
 
 from kw.config import structured
-from kw.data.prepared_split import PreparedDataset
+from kw.data.prepared_split import PreparedDataset, is_validation
 from kw.errors import InputError
 from kw.evaluation.evaluate import judge_inputs
 from kw.evaluation.judge import judge
+from kw.generator.train import path_targets
 from kw.io import write_json
 from kw.keyframes.selection import read_keyframes
 from kw.rollout.config import RolloutConfig
@@ -56,21 +63,35 @@ def generator_md5(lock: Path) -> str | None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--per-task", type=int, default=3)
+    parser.add_argument("--split", choices=("train", "validation"), default="train")
+    parser.add_argument("--given-path", action="store_true", help="the true path instead of the plan's (a ceiling)")
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results/training_episodes.json"))
     args = parser.parse_args()
     params = yaml.safe_load(Path("params.yaml").read_text())
     cfg = structured(RolloutConfig, params["rollout"], "rollout", "params.yaml")  # as the rollout stage samples
     models = KeyWorld.load("models/vae", "models/generator", "models/gap", "models/interp", torch.device("cpu"), cfg)
-    keys = read_keyframes("data/keyframes/train.h5").indices  # (N, K) true key-frame indices
+    split = "train" if args.split == "train" else "eval"
+    keys = read_keyframes(f"data/keyframes/{split}.h5").indices  # (N, K) true key-frame indices
+    transformer = models.pipeline.transformer
+    if args.given_path and not getattr(transformer.config, "path", False):
+        raise InputError("--given-path: the workspace's generator has no path (train_generator.model.path)")
+    if args.given_path:
+        patch_t = params["train_generator"]["model"]["patch_size_t"]
+        paths = path_targets(Path(f"data/prepared/{split}.h5"), Path("data/raw"), keys, patch_t)  # (N, T', 2)
     moved = placed = truth_moved = 0
     lines = []
-    with PreparedDataset("data/prepared/train.h5") as ds:
-        chosen = first_per_task(list(ds.column("instruction")), args.per_task)
+    with PreparedDataset(f"data/prepared/{split}.h5") as ds:
+        suites = ds.column("suite")
+        order = [e for e in range(len(ds)) if split == "train" or is_validation(suites[e])]
+        instructions = ds.column("instruction")
+        chosen = [order[i] for i in first_per_task([instructions[e] for e in order], args.per_task)]
         for e in chosen:
             ep = ds[e]
             first = to_model(ep.frames[:1])  # (1, 3, H, W)
             seed = int(np.random.default_rng([cfg.seed, e]).integers(2**62))
-            generated = models.generate_keyframes(first, [ep.instruction], keys.shape[1], cfg, [seed]).cpu()
+            given = transformer.path_given(paths[e : e + 1]) if args.given_path else contextlib.nullcontext()
+            with given:
+                generated = models.generate_keyframes(first, [ep.instruction], keys.shape[1], cfg, [seed]).cpu()
             generated = to_uint8(with_given_first(generated, first))[0]  # (K, H, W, 3)
             inputs = judge_inputs(Path("data/raw"), ep.source, ep.demo, ep.steps, ep.frames.shape[1:3])
             if inputs is None:
@@ -89,6 +110,8 @@ def main() -> None:
         "generator_md5": generator_md5(Path("dvc.lock")),
         "profile": params.get("profile"),
         "generator_steps": params["train_generator"]["loop"]["steps"],
+        "split": args.split,
+        "given_path": args.given_path,
         "episodes": len(chosen),
         "keyworld_moved": int(moved),
         "keyworld_placed": int(placed),

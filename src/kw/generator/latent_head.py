@@ -274,7 +274,9 @@ class KeyframeTransformer(ModelMixin, ConfigMixin):
             maps = self.scene_locator.peaked(probabilities)
             hidden_states = torch.cat([hidden_states, maps[:, None].expand(-1, hidden_states.shape[1], -1, -1, -1)], 2)
             if self.config.path:  # at each latent frame, a bump where the end effector is (given) or planned to be
-                points = self.given_path if self.given_path is not None else self.last_plan[..., PLAN_DIMS:].detach()
+                points = self.last_plan[..., PLAN_DIMS:].detach()
+                if self.given_path is not None:  # classifier-free guidance stacks copies of the batch: one path each
+                    points = self.given_path.to(points.device).repeat(len(points) // len(self.given_path), 1, 1)
                 bumps = path_maps(points.to(hidden_states.dtype), *hidden_states.shape[-2:])
                 hidden_states = torch.cat([hidden_states, bumps], dim=2)
         coarse = self.transformer(
