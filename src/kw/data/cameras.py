@@ -47,13 +47,6 @@ def camera_record(
     return record
 
 
-def camera_size(record: dict) -> tuple:
-    """``(H, W)`` of the images a camera record's ``world_to_pixel`` is calibrated for (its principal point is the
-    image centre in LIBERO and the embedded simulator)."""
-    K = record["K"]
-    return int(round(2 * K[1][2])), int(round(2 * K[0][2]))
-
-
 def project(
     world_to_pixel: np.ndarray,
     points: np.ndarray,

@@ -41,7 +41,7 @@ import h5py
 import numpy as np
 import pandas as pd
 
-from kw.data.cameras import camera_size, project
+from kw.data.cameras import project
 from kw.data.prepared_split import PreparedDataset, is_seen_goal
 from kw.evaluation.intervals import Comparison, compare_rows
 from kw.evaluation.judge import judge
@@ -75,7 +75,7 @@ def judge_inputs(raw_dir: Path, source: str, demo: str, steps: np.ndarray, size)
         names = json.loads(attrs["object_names"])
         interest = json.loads(attrs["obj_of_interest"])
         positions = group["object_positions"][()]
-    cam_size = camera_size(camera)
+    cam_size = (int(round(2 * camera["K"][1][2])), int(round(2 * camera["K"][0][2])))
     w2p = np.array(camera["world_to_pixel"])
     cubes = [n for n in names if n.endswith("_cube")]
     start = project(w2p, positions[steps[0], [names.index(c) for c in cubes]], cam_size, size)

@@ -21,7 +21,7 @@ import torch
 from accelerate import PartialState
 
 from kw.config import as_dict
-from kw.data.cameras import camera_size, project
+from kw.data.cameras import project
 from kw.data.prepared_split import PreparedDataset
 from kw.errors import InputError
 from kw.generator.config import TrainGeneratorConfig, TrainVaeConfig, VaeConfig
@@ -170,7 +170,8 @@ def path_targets(
     points = np.empty(keyed.shape[:2] + (2,), np.float64)
     for i, source in enumerate(sources):
         record = records[source]
-        points[i] = project(record["world_to_pixel"], keyed[i], camera_size(record), (height, width))
+        camera_size = (round(2 * record["K"][1][2]), round(2 * record["K"][0][2]))  # (H, W), as the judge reads it
+        points[i] = project(record["world_to_pixel"], keyed[i], camera_size, (height, width))
     points = 2 * points / np.array([width, height]) - 1  # pixels (u, v) from the top-left corner -> [-1, 1]
     return pad_for_patch_t(torch.from_numpy(points.astype(np.float32)), patch_size_t)
 
