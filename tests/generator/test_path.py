@@ -2,6 +2,7 @@
 into the prepared image by its raw file's camera, a transformer that reads the given path while training and its
 own plan's when sampling, the path's plan loss, and the option's refusals."""
 
+import contextlib
 import json
 from types import SimpleNamespace
 
@@ -84,7 +85,7 @@ def test_a_raw_file_without_a_camera_is_named_with_its_key(tmp_path):
 
 
 def small_config(**overrides) -> GeneratorConfig:
-    return GeneratorConfig(
+    base = dict(
         num_attention_heads=2,
         attention_head_dim=16,
         num_layers=1,
@@ -95,8 +96,8 @@ def small_config(**overrides) -> GeneratorConfig:
         head_channels=8,
         locator=2,
         path=True,
-        **overrides,
     )
+    return GeneratorConfig(**{**base, **overrides})
 
 
 def test_the_generator_reads_the_given_path_and_else_its_plan_through_save_and_load(tmp_path):
@@ -167,3 +168,66 @@ def test_a_path_needs_a_locator_and_a_jitter_of_at_least_0():
         GeneratorConfig(path=True)
     with pytest.raises(ConfigError, match="model.path_jitter.*>= 0"):
         GeneratorConfig(locator=2, path=True, path_jitter=-0.1)
+
+
+def cube_paths(n: int, seed: int):
+    """``n`` latent clips ``(4, C, 8, 8)`` of a cube (a fixed code) at a random pixel in each latent frame on an
+    empty table, their conditioning (the first latent frame, then zeros) and the path through the cube's pixels."""
+    g = torch.Generator().manual_seed(seed)
+    code = torch.tensor([2.0, 0.0, 1.0, 0.0])
+    pixels = torch.randint(0, 64, (n, 4), generator=g)
+    latents = torch.zeros(n, 4, C, 8, 8)
+    rows, cols = pixels // 8, pixels % 8
+    for i in range(n):
+        for t in range(4):
+            latents[i, t, :, rows[i, t], cols[i, t]] = code
+    condition = torch.zeros_like(latents)
+    condition[:, 0] = latents[:, 0]
+    path = torch.stack([(2 * cols + 1) / 8 - 1, (2 * rows + 1) / 8 - 1], dim=-1).float()
+    return latents, condition, path, pixels
+
+
+@pytest.mark.parametrize("path", [True, False])
+def test_a_generator_shown_the_path_draws_the_cube_on_paths_it_never_saw(path):
+    """One sampling step from pure noise, on 64 paths no training step drew: with the path given, the cube's
+    brightest pixel is where the path says in most later frames; without it, at chance (1 in 64)."""
+    cfg = small_config(path=path, locator_weight=0.0, text_dropout=0.0, path_jitter=0.0, pure_noise_share=0.5)
+    torch.manual_seed(0)
+    model = build_transformer(cfg, C, TEXT_DIM, 32, 32, 4, 4, latent_frames=4)
+    scheduler = build_scheduler(cfg)
+    pipeline = SimpleNamespace(scheduler=scheduler, _prepare_rotary_positional_embeddings=lambda h, w, t, d: None)
+    loss_fn = GeneratorLoss(pipeline, cfg, torch.zeros(4, TEXT_DIM), 32, 32)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    prompts = torch.zeros(16, 4, TEXT_DIM)
+    for step in range(300):
+        latents, condition, points, _ = cube_paths(16, seed=step)
+        batch = {
+            "latent_mean": latents,
+            "latent_std": torch.zeros_like(latents),
+            "image_latents": condition,
+            "prompt_embeds": prompts,
+            "plan_targets": torch.zeros(16, 4, 3),
+            "path_targets": points,
+        }
+        loss = loss_fn(model, batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    latents, condition, points, pixels = cube_paths(64, seed=10_000)
+    top = torch.full((64,), scheduler.config.num_train_timesteps - 1)
+    noisy = torch.randn(latents.shape, generator=torch.Generator().manual_seed(1))
+    model.eval()
+    with torch.no_grad(), model.path_given(points) if path else contextlib.nullcontext():
+        out = model(
+            hidden_states=torch.cat([noisy, condition], 2),
+            encoder_hidden_states=torch.zeros(64, 4, TEXT_DIM),
+            timestep=top,
+            return_dict=False,
+        )[0]
+    x0 = scheduler.get_velocity(out, noisy, top)  # v-prediction -> x0, as the loss reads it
+    drawn = x0[:, 1:, 0].flatten(2).argmax(-1)  # (64, 3): the brightest pixel of the cube's channel per frame
+    hits = (drawn == pixels[:, 1:]).float().mean().item()
+    if path:
+        assert hits > 0.8, hits
+    else:
+        assert hits < 0.1, hits
