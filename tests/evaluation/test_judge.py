@@ -144,3 +144,25 @@ def test_colour_masks_equal_the_reduction_form_bit_for_bit(seed, colours, frames
         refs[-1] = refs[0]
     video[:, -1, :] = np.round(refs[0]).astype(np.uint8)  # pixels at a reference exactly
     assert np.array_equal(colour_masks(video, refs), _masks_by_reductions(video, refs))
+
+
+def test_the_at_start_share_decides_whether_a_softly_drawn_cube_counts():
+    """A generator's cube drawn softer than the render (here 2x2 of its 4x4 pixels after frame 0) moved to the
+    plate: the judge's share of the given frame's pixels (half) rejects it; a quarter credits it, and still credits
+    neither a video of another arrangement nor a colour painted onto the destination."""
+    video = _video({"red_cube": tuple(PLATE)})
+    for t in range(1, len(video)):  # keep the 2x2 core of each 4x4 cube: a quarter of its pixels
+        soft = np.full_like(video[t], 245)
+        for name in START:
+            rows, cols = np.nonzero(np.all(video[t] == COLOURS[name], axis=-1))
+            soft[rows.min() + 1 : rows.min() + 3, cols.min() + 1 : cols.min() + 3] = COLOURS[name]
+        video[t] = soft
+    names = list(START)
+    args = (names, np.array([START[n] for n in names], float), ["red_cube"], np.array([PLATE]), _video({})[0])
+    assert not judge(video, *args).correct
+    assert judge(video, *args, visible_share=0.25).placed
+    other = {"red_cube": (50, 55), "blue_cube": (10, 55), "green_cube": (30, 55)}
+    assert not judge(_video({"red_cube": tuple(PLATE)}, start=other), *args, visible_share=0.25).correct
+    painted = _video({})
+    painted[len(painted) // 2 :, 10:14, 30:34] = COLOURS["red_cube"]  # red on the plate, the cube still in place
+    assert not judge(painted, *args, visible_share=0.25).correct

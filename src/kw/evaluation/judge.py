@@ -144,11 +144,14 @@ def judge(
     targets: Sequence[str],
     dest_pixels: np.ndarray,
     first_frame: np.ndarray,
+    visible_share: float = VISIBLE_SHARE,
 ) -> Verdict:
     """Which cubes ``video (F, H, W, 3)`` moved from their places in the given ``first_frame (H, W, 3)``.
     ``start_pixels (O, 2)``: the cubes' initial projections (order of ``cubes``); ``targets`` the task's target
     cubes and ``dest_pixels (S, 2)`` their destinations' projections. ``displacement``: pixels from the place to
-    where the cube was last seen outside it (0 where it did not leave)."""
+    where the cube was last seen outside it (0 where it did not leave). ``visible_share``: the share of its given-frame
+    pixels a cube must show to be seen, at its place at the start and away from it at the end (the evaluate stage
+    keeps :data:`VISIBLE_SHARE`; other values are for calibration, ``benchmarks/judge_visibility.py``)."""
     colours = reference_colours(first_frame, cubes, start_pixels)
     centres, discs, footprints = places(first_frame, colours, start_pixels)
     masks = colour_masks(video, colours)  # (F, H, W, O)
@@ -157,7 +160,7 @@ def judge(
     early = slice(1, 1 + START_FRAMES) if len(video) > 1 else slice(0, 1)
     displacement, end = {}, {}
     for o, name in enumerate(cubes):
-        need = max(MIN_PIXELS, VISIBLE_SHARE * footprints[o])
+        need = max(MIN_PIXELS, visible_share * footprints[o])
         inside = (masks[..., o] & discs[o]).sum(axis=(1, 2))  # (F,) pixels of its colour at its place
         at_start = footprints[o] > 0 and inside[early].max() >= need
         left = at_start and np.median(inside[-END_FRAMES:]) < LEFT_SHARE * footprints[o]
