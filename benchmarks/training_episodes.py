@@ -8,10 +8,11 @@ split does not fit its training clips: more data cannot be the first lever, capa
 ``--split validation`` judges the validation split's episodes instead (``libero_90_val`` of ``eval.h5``, as
 the rollout's own scores do). ``--given-path`` (a generator with ``train_generator.model.path``) gives it the true
 path, where the end effector is at each true key frame, instead of its own plan's: the ceiling of that design, what
-the frames would be if the plan were right (a diagnosis, never a score).
+the frames would be if the plan were right (a diagnosis, never a score). ``--visible-share`` judges with another
+at-start share than the judge's (``benchmarks/judge_visibility.py`` says why).
 Reads the workspace's models, so run it after ``dvc repro`` (or after ``dvc exp apply NAME``); a minute on 2 cores:
 
-    python benchmarks/training_episodes.py [--per-task 3] [--split train|validation] [--given-path]
+    python benchmarks/training_episodes.py [--per-task 3] [--split train|validation] [--given-path] [--visible-share S]
         [--output benchmarks/results/training_episodes.json]
 """
 
@@ -31,7 +32,7 @@ from kw.config import structured
 from kw.data.prepared_split import PreparedDataset, is_validation
 from kw.errors import InputError
 from kw.evaluation.evaluate import judge_inputs
-from kw.evaluation.judge import judge
+from kw.evaluation.judge import VISIBLE_SHARE, judge
 from kw.generator.train import path_targets
 from kw.io import write_json
 from kw.keyframes.selection import read_keyframes
@@ -65,6 +66,9 @@ def main() -> None:
     parser.add_argument("--per-task", type=int, default=3)
     parser.add_argument("--split", choices=("train", "validation"), default="train")
     parser.add_argument("--given-path", action="store_true", help="the true path instead of the plan's (a ceiling)")
+    parser.add_argument(
+        "--visible-share", type=float, default=VISIBLE_SHARE, help="the judge's at-start share (a calibration check)"
+    )
     parser.add_argument("--output", type=Path, default=Path("benchmarks/results/training_episodes.json"))
     args = parser.parse_args()
     params = yaml.safe_load(Path("params.yaml").read_text())
@@ -75,9 +79,11 @@ def main() -> None:
     transformer = models.pipeline.transformer
     if args.given_path and not getattr(transformer.config, "path", False):
         raise InputError("--given-path: the workspace's generator has no path (train_generator.model.path)")
-    if args.given_path:
+    has_path = bool(getattr(transformer.config, "path", False))
+    if has_path:  # the true path, to give it (--given-path) or to measure how far the plan's misses it
         patch_t = params["train_generator"]["model"]["patch_size_t"]
         paths = path_targets(Path(f"data/prepared/{split}.h5"), Path("data/raw"), keys, patch_t)  # (N, T', 2)
+    misses = []  # the plan's path against the true one, prepared-image pixels per latent frame
     moved = placed = truth_moved = 0
     lines = []
     with PreparedDataset(f"data/prepared/{split}.h5") as ds:
@@ -92,6 +98,10 @@ def main() -> None:
             given = transformer.path_given(paths[e : e + 1]) if args.given_path else contextlib.nullcontext()
             with given:
                 generated = models.generate_keyframes(first, [ep.instruction], keys.shape[1], cfg, [seed]).cpu()
+            if has_path:  # the last call's plan (one sampling step, no guidance batch: this episode's)
+                planned = transformer.last_plan[0, :, -2:].float().cpu()
+                scale = torch.tensor(ep.frames.shape[2:0:-1], dtype=torch.float32) / 2  # (W, H) / 2 pixels per unit
+                misses.append(((planned - paths[e]) * scale).norm(dim=-1).mean().item())
             generated = to_uint8(with_given_first(generated, first))[0]  # (K, H, W, 3)
             inputs = judge_inputs(Path("data/raw"), ep.source, ep.demo, ep.steps, ep.frames.shape[1:3])
             if inputs is None:
@@ -100,7 +110,8 @@ def main() -> None:
                     "needs the simulator's records (data.source=simulate)"
                 )
             args_judge = (inputs["cubes"], inputs["start"], inputs["targets"], inputs["dest"], ep.frames[0])
-            verdict, truth = judge(generated, *args_judge), judge(ep.frames[keys[e]], *args_judge)
+            share = {"visible_share": args.visible_share}
+            verdict, truth = judge(generated, *args_judge, **share), judge(ep.frames[keys[e]], *args_judge, **share)
             moved, placed, truth_moved = moved + verdict.correct, placed + verdict.placed, truth_moved + truth.correct
             lines.append(f"{e:4d} {ep.instruction}: moved {verdict.correct}, placed {verdict.placed}")
     print("\n".join(lines))
@@ -112,11 +123,14 @@ def main() -> None:
         "generator_steps": params["train_generator"]["loop"]["steps"],
         "split": args.split,
         "given_path": args.given_path,
+        "visible_share": args.visible_share,
         "episodes": len(chosen),
         "keyworld_moved": int(moved),
         "keyworld_placed": int(placed),
         "truth_moved": int(truth_moved),
     }
+    if misses:
+        result["plan_path_miss_px"] = round(float(np.mean(misses)), 2)
     print(json.dumps(result))
     write_json(args.output, result)
 
