@@ -7,8 +7,9 @@ softer than the render. This re-judges the rollout's stored videos (``data/rollo
 stage judged) of the validation episodes at the judge's share and lower ones: the ``vae`` row (the true motion
 through the VAE) says how many true motions the rule rejects; ``static`` (the first frame repeated) and
 ``retrieval`` (another arrangement's training video) say what a looser rule would wrongly credit. ``carried``
-counts the correct verdicts whose target is also seen in transit: in a frame between, its colour away from both its
-place and where it ends (a cube that fades at its place while its colour appears on the plate, teleported, is not).
+counts the correct verdicts whose target is also seen in transit (``Verdict.carried``: in a frame between, its
+colour away from both its place and where it ends; a cube that fades at its place while its colour appears on the
+plate is not).
 A calibration measurement for the judge, never a score: the evaluate stage's numbers stay the judge's own.
 
     python benchmarks/judge_visibility.py [--shares 0.5 0.35 0.25] [--output benchmarks/results/judge_visibility.json]
@@ -26,40 +27,10 @@ import yaml
 
 from kw.data.prepared_split import PreparedDataset, is_validation
 from kw.evaluation.evaluate import judge_inputs
-from kw.evaluation.judge import (
-    MIN_PIXELS,
-    MOTION_FRACTION,
-    VISIBLE_SHARE,
-    colour_masks,
-    judge,
-    places,
-    reference_colours,
-)
+from kw.evaluation.judge import VISIBLE_SHARE, judge
 from kw.io import open_h5, write_json
 
 ROWS = ("keyworld", "vae", "oracle", "retrieval", "static")
-
-
-def seen_in_transit(video: np.ndarray, cube: int, inputs: dict, first: np.ndarray, share: float) -> bool:
-    """Whether cube ``cube`` of ``inputs["cubes"]`` is seen, in some frame of ``video (F, H, W, 3)`` before its last
-    five, with ``share`` of its given-frame pixels outside its place whose centroid is a place's radius away from
-    both its place and the median of its last five such centroids (where it ends)."""
-    colours = reference_colours(first, inputs["cubes"], inputs["start"])
-    centres, discs, footprints = places(first, colours, inputs["start"])
-    outside = colour_masks(video, colours)[..., cube] & ~discs[cube]  # (F, H, W)
-    count = outside.sum(axis=(1, 2))
-    seen = np.flatnonzero(count >= max(MIN_PIXELS, share * footprints[cube]))
-    if len(seen) < 2:
-        return False
-    vs, us = np.mgrid[0 : video.shape[1], 0 : video.shape[2]]
-    centroids = np.stack([(outside * us).sum(axis=(1, 2)), (outside * vs).sum(axis=(1, 2))], -1)[seen]
-    centroids = centroids / count[seen, None]
-    end, radius = np.median(centroids[-5:], axis=0), MOTION_FRACTION * video.shape[2]
-    between = seen < len(video) - 5
-    away = (np.linalg.norm(centroids - centres[cube], axis=1) > radius) & (
-        np.linalg.norm(centroids - end, axis=1) > radius
-    )
-    return bool((between & away).any())
 
 
 def main() -> None:
@@ -96,11 +67,7 @@ def main() -> None:
                         tally = counts[f"{share:g}"].setdefault(row, {"moved": 0, "placed": 0, "carried": 0})
                         tally["moved"] += int(verdict.correct)
                         tally["placed"] += int(verdict.placed)
-                        targets = [inputs["cubes"].index(t) for t in inputs["targets"]]
-                        tally["carried"] += int(
-                            verdict.correct
-                            and all(seen_in_transit(video, t, inputs, ep.frames[0], share) for t in targets)
-                        )
+                        tally["carried"] += int(verdict.carried)
     params = yaml.safe_load(Path("params.yaml").read_text())
     commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
     result = {

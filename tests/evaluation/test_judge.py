@@ -166,3 +166,18 @@ def test_the_at_start_share_decides_whether_a_softly_drawn_cube_counts():
     painted = _video({})
     painted[len(painted) // 2 :, 10:14, 30:34] = COLOURS["red_cube"]  # red on the plate, the cube still in place
     assert not judge(painted, *args, visible_share=0.25).correct
+
+
+def test_a_cube_that_vanishes_here_and_appears_there_is_moved_but_not_carried():
+    """The generator's one-step failure: the named cube fades at its place and its colour appears on the plate,
+    with nothing in between. The judge calls it moved (it left, and is seen elsewhere), never carried; a cube moved
+    along the way is both."""
+    names = list(START)
+    args = (names, np.array([START[n] for n in names], float), ["red_cube"], np.array([PLATE]), _video({})[0])
+    carried = judge(_video({"red_cube": tuple(PLATE)}), *args)
+    assert carried.correct and carried.carried
+    teleported = _video({})
+    half = len(teleported) // 2
+    teleported[half:] = _video({"red_cube": tuple(PLATE)})[-1]  # the end state from the middle on
+    verdict = judge(teleported, *args)
+    assert verdict.correct and verdict.placed and not verdict.carried

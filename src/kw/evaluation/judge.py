@@ -20,7 +20,9 @@ the judge decides which object the video moved **from where it stands in the giv
    of another arrangement moves nothing that stands in the given scene, and a cube's colour painted onto its
    destination while the cube stays put is no motion. The verdict is *correct* when the moved cubes are exactly
    the task's targets (one, or two for two-step tasks), and *placed* when, in addition, each target's pixels
-   outside its place end within ``PLACE_FRACTION`` of its destination's projection.
+   outside its place end within ``PLACE_FRACTION`` of its destination's projection, and *carried* when, in
+   addition to correct, each target is also seen in transit (:func:`in_transit`), not only gone from its place
+   and present at its end (the evaluate stage does not report it yet: ``benchmarks/judge_visibility.py``).
 
 The judge is itself measured: run on the ground-truth videos it should call (nearly) all of them correct; that
 rate is reported beside every accuracy it produces. Conventions: videos ``(F, H, W, 3) uint8`` upright; pixel
@@ -60,6 +62,7 @@ class Verdict:
     correct: bool  # the moved cubes are exactly the targets
     placed: bool  # correct, and every target ends at its destination
     displacement: Dict[str, float]  # pixels, per cube
+    carried: bool = False  # correct, and every target is seen in transit (not only gone here and present there)
 
 
 def chromaticity(rgb: np.ndarray) -> np.ndarray:
@@ -158,7 +161,7 @@ def judge(
     width = video.shape[2]
     vs, us = np.mgrid[0 : video.shape[1], 0:width]
     early = slice(1, 1 + START_FRAMES) if len(video) > 1 else slice(0, 1)
-    displacement, end = {}, {}
+    displacement, end, transit = {}, {}, {}
     for o, name in enumerate(cubes):
         need = max(MIN_PIXELS, visible_share * footprints[o])
         inside = (masks[..., o] & discs[o]).sum(axis=(1, 2))  # (F,) pixels of its colour at its place
@@ -173,10 +176,29 @@ def judge(
         centroid = np.stack([(outside[seen] * us).sum(axis=(1, 2)), (outside[seen] * vs).sum(axis=(1, 2))], -1)
         end[name] = np.median(centroid / count[seen, None], axis=0)
         displacement[name] = float(np.linalg.norm(end[name] - centres[o]))
+        transit[name] = in_transit(outside, count, need, centres[o], end[name], MOTION_FRACTION * width)
     moved = sorted((n for n in cubes if displacement[n] > 0), key=lambda n: -displacement[n])
     correct = set(moved) == set(targets)
     dest_pixels = np.asarray(dest_pixels, np.float64).reshape(-1, 2)
     placed = correct and all(
         t in end and np.linalg.norm(end[t] - d) < PLACE_FRACTION * width for t, d in zip(targets, dest_pixels)
     )
-    return Verdict(moved, bool(correct), bool(placed), displacement)
+    carried = correct and all(transit.get(t, False) for t in targets)
+    return Verdict(moved, bool(correct), bool(placed), displacement, bool(carried))
+
+
+def in_transit(
+    outside: np.ndarray, count: np.ndarray, need: float, place: np.ndarray, end: np.ndarray, radius: float
+) -> bool:
+    """Whether a cube is seen on its way: in some frame before the last ``END_FRAMES``, ``need`` of its pixels
+    outside its place (``outside (F, H, W) bool``, ``count (F,)`` their number) with their centroid more than
+    ``radius`` from both its ``place (2,)`` and where it ends (``end (2,)``). A cube that fades at its place while
+    its colour appears at the destination (drawn there, not carried) is never in between."""
+    frames = np.flatnonzero(count[: max(len(count) - END_FRAMES, 0)] >= need)
+    if not len(frames):
+        return False
+    vs, us = np.mgrid[0 : outside.shape[1], 0 : outside.shape[2]]
+    centroid = np.stack([(outside[frames] * us).sum(axis=(1, 2)), (outside[frames] * vs).sum(axis=(1, 2))], -1)
+    centroid = centroid / count[frames, None]
+    away = (np.linalg.norm(centroid - place, axis=1) > radius) & (np.linalg.norm(centroid - end, axis=1) > radius)
+    return bool(away.any())
