@@ -35,7 +35,7 @@ ARGV = {  # each stage's positional arguments, relative to the case's folder
     "train_vae": ["prepared", "vae", "ck", "live"],
     "train_gap": ["prepared", "keyframes", "gap", "ck", "live"],
     "train_interp": ["prepared", "keyframes", "interp", "ck", "live"],
-    "train_generator": ["prepared", "keyframes", "vae", "gen", "ck", "live"],
+    "train_generator": ["prepared", "keyframes", "vae", "gen", "ck", "live", "raw"],
     "rollout": ["prepared", "keyframes", "vae", "gen", "gap", "interp", "rollout"],
     "evaluate": ["raw", "prepared", "keyframes", "rollout", "m.json", "t.json", "c.json", "ereports"],
     "report": [

@@ -31,7 +31,7 @@ TRAIN = {  # stage: positional arguments (relative to the run folder)
     "train_vae": ["prepared", "vae", "ck/vae", "live/vae"],
     "train_gap": ["prepared", "keyframes", "gap", "ck/gap", "live/gap"],
     "train_interp": ["prepared", "keyframes", "interp", "ck/interp", "live/interp"],
-    "train_generator": ["prepared", "keyframes", "vae", "generator", "ck/generator", "live/generator"],
+    "train_generator": ["prepared", "keyframes", "vae", "generator", "ck/generator", "live/generator", "raw"],
 }
 FULL = {  # the full profile's layout: the VAE recorded from the checkpoint, a LoRA generator over it
     "train_vae": ["prepared", "vae_full", "ck/vae_full", "live/vae_full"],
@@ -42,6 +42,7 @@ FULL = {  # the full profile's layout: the VAE recorded from the checkpoint, a L
         "generator_lora",
         "ck/generator_lora",
         "live/generator_lora",
+        "raw",
     ],
 }
 
