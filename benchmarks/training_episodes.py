@@ -77,9 +77,9 @@ def main() -> None:
     split = "train" if args.split == "train" else "eval"
     keys = read_keyframes(f"data/keyframes/{split}.h5").indices  # (N, K) true key-frame indices
     transformer = models.pipeline.transformer
-    if args.given_path and not getattr(transformer.config, "path", False):
-        raise InputError("--given-path: the workspace's generator has no path (train_generator.model.path)")
     has_path = bool(getattr(transformer.config, "path", False))
+    if args.given_path and not has_path:
+        raise InputError("--given-path: the workspace's generator has no path (train_generator.model.path)")
     if has_path:  # the true path, to give it (--given-path) or to measure how far the plan's misses it
         patch_t = params["train_generator"]["model"]["patch_size_t"]
         paths = path_targets(Path(f"data/prepared/{split}.h5"), Path("data/raw"), keys, patch_t)  # (N, T', 2)

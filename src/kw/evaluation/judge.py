@@ -159,7 +159,6 @@ def judge(
     centres, discs, footprints = places(first_frame, colours, start_pixels)
     masks = colour_masks(video, colours)  # (F, H, W, O)
     width = video.shape[2]
-    vs, us = np.mgrid[0 : video.shape[1], 0:width]
     early = slice(1, 1 + START_FRAMES) if len(video) > 1 else slice(0, 1)
     displacement, end, transit = {}, {}, {}
     for o, name in enumerate(cubes):
@@ -173,8 +172,7 @@ def judge(
         if not left or not len(seen):  # gone from its place but seen nowhere else: hidden there (by the arm)
             displacement[name] = 0.0
             continue
-        centroid = np.stack([(outside[seen] * us).sum(axis=(1, 2)), (outside[seen] * vs).sum(axis=(1, 2))], -1)
-        end[name] = np.median(centroid / count[seen, None], axis=0)
+        end[name] = np.median(centroids(outside, count, seen), axis=0)
         displacement[name] = float(np.linalg.norm(end[name] - centres[o]))
         transit[name] = in_transit(outside, count, need, centres[o], end[name], MOTION_FRACTION * width)
     moved = sorted((n for n in cubes if displacement[n] > 0), key=lambda n: -displacement[n])
@@ -187,6 +185,14 @@ def judge(
     return Verdict(moved, bool(correct), bool(placed), displacement, bool(carried))
 
 
+def centroids(mask: np.ndarray, count: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """``(len(frames), 2)``: the ``(u, v)`` centroid of ``mask (F, H, W) bool`` in each of ``frames``, whose pixel
+    counts ``count (F,)`` are > 0."""
+    vs, us = np.mgrid[0 : mask.shape[1], 0 : mask.shape[2]]
+    sums = np.stack([(mask[frames] * us).sum(axis=(1, 2)), (mask[frames] * vs).sum(axis=(1, 2))], -1)
+    return sums / count[frames, None]
+
+
 def in_transit(
     outside: np.ndarray, count: np.ndarray, need: float, place: np.ndarray, end: np.ndarray, radius: float
 ) -> bool:
@@ -197,8 +203,6 @@ def in_transit(
     frames = np.flatnonzero(count[: max(len(count) - END_FRAMES, 0)] >= need)
     if not len(frames):
         return False
-    vs, us = np.mgrid[0 : outside.shape[1], 0 : outside.shape[2]]
-    centroid = np.stack([(outside[frames] * us).sum(axis=(1, 2)), (outside[frames] * vs).sum(axis=(1, 2))], -1)
-    centroid = centroid / count[frames, None]
+    centroid = centroids(outside, count, frames)
     away = (np.linalg.norm(centroid - place, axis=1) > radius) & (np.linalg.norm(centroid - end, axis=1) > radius)
     return bool(away.any())
