@@ -228,6 +228,6 @@ def test_a_generator_shown_the_path_draws_the_cube_on_paths_it_never_saw(path):
     drawn = x0[:, 1:, 0].flatten(2).argmax(-1)  # (64, 3): the brightest pixel of the cube's channel per frame
     hits = (drawn == pixels[:, 1:]).float().mean().item()
     if path:
-        assert hits > 0.8, hits
+        assert hits > 0.8, hits  # measured 1.0
     else:
-        assert hits < 0.1, hits
+        assert hits < 0.1, hits  # measured 0.016, chance 1 in 64
